@@ -1,0 +1,69 @@
+//! The `vti` command line: argument definitions and glue, one file per subcommand.
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+use crate::workdir;
+
+mod dataset;
+mod describe;
+mod keyframes;
+
+const ABOUT: &str = "Turn a first-person walk through a building into a navigation instruction.";
+
+const LONG_ABOUT: &str = "\
+Turn a first-person walk through a building into a navigation instruction.
+
+vti implements VTInstructor (MM '26) as Unix-style stages that pass JSON Lines records, one
+trajectory per line, from stdin or files to stdout. Each stage fills its own fields and keeps
+all others. Logs and errors go to stderr; stdout carries only data.";
+
+const EXAMPLES: &str = "\
+Examples:
+  # R2R-CE ground truth to instructions, one per episode:
+  vti dataset import r2r-ce --episodes val_seen.json.gz --gt val_seen_gt.json.gz \\
+    | vti keyframes --preset reference | vti describe
+
+  # The same, one record per trajectory with all its human instructions as references:
+  vti dataset import r2r-ce --episodes val_seen.json.gz --gt val_seen_gt.json.gz \\
+    --group trajectory --turn-deg 30 | vti keyframes | vti describe --format jsonl
+
+Run 'vti <command> --help' for each command's options and examples.";
+
+/// The `vti` command line.
+#[derive(Debug, Parser)]
+#[command(name = "vti", version, about = ABOUT, long_about = LONG_ABOUT, after_help = EXAMPLES)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+
+    /// Directory for stage artefacts (frames, masks, overlays); paths in records are relative to it.
+    #[arg(long, global = true, value_name = "DIR", default_value = workdir::DEFAULT)]
+    workdir: PathBuf,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Import public navigation datasets as records.
+    #[command(subcommand)]
+    Dataset(dataset::Command),
+    /// Compress each trajectory into navigation events and keyframes (EDTC).
+    Keyframes(keyframes::Args),
+    /// Write an instruction for each trajectory.
+    Describe(describe::Args),
+}
+
+/// Runs the parsed command.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Dataset(cmd) => dataset::run(cmd),
+        Command::Keyframes(args) => keyframes::run(args, &cli.workdir),
+        Command::Describe(args) => describe::run(args, &cli.workdir),
+    }
+}
+
+/// Context for an error about one record of an input.
+fn at(path: &std::path::Path, line: usize) -> String {
+    format!("{}:{line}", path.display())
+}

@@ -1,0 +1,3 @@
+//! Dataset import: public navigation datasets to pipe records.
+
+pub mod vlnce;

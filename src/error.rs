@@ -1,0 +1,63 @@
+//! The library's error type.
+//!
+//! Every error names the thing that was wrong (a file and line, a record id, a parameter), so the
+//! binary can print it on one line without further context.
+
+use std::io;
+use std::path::PathBuf;
+
+/// Errors raised by the vti library.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// Reading or writing a file (or stdin/stdout) failed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file, or `-` for stdin/stdout.
+        path: PathBuf,
+        /// The underlying error; a `BrokenPipe` here means the reader went away.
+        #[source]
+        source: io::Error,
+    },
+    /// A line of a JSON Lines input is not a valid record.
+    #[error("{}:{line}: {message}", path.display())]
+    Record {
+        /// The input file, or `-` for stdin.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong with the line.
+        message: String,
+    },
+    /// A dataset file (episodes, ground truth) does not have the expected layout.
+    #[error("{}: {message}", path.display())]
+    Dataset {
+        /// The dataset file.
+        path: PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A record is well-formed but cannot be processed by a stage (e.g. it has no actions).
+    #[error("record {id}: {message}")]
+    Unusable {
+        /// The record's id.
+        id: String,
+        /// Why the stage cannot use it.
+        message: String,
+    },
+    /// A parameter value is out of range.
+    #[error("invalid parameter: {0}")]
+    Parameter(String),
+}
+
+/// Shorthand for results with the library's error type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    /// Wraps an I/O error with the path it concerns.
+    pub fn io(path: impl Into<PathBuf>, source: io::Error) -> Self {
+        Error::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}

@@ -1,0 +1,242 @@
+//! Inputs and outputs of the pipe stages.
+//!
+//! Inputs are files or `-` (stdin), plain or gzip-compressed (detected by content). Outputs go to
+//! stdout, or to a file that appears only when complete: data is written to a temporary file beside
+//! it and renamed into place by [`Output::finish`], so an interrupted run never leaves a partial
+//! file behind.
+
+use std::fs::File;
+use std::io::{self, BufRead, BufReader, BufWriter, IsTerminal, Write};
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::record::{Record, RecordReader, to_line};
+
+/// Opens an input for reading; `-` is stdin.
+pub fn open_input(path: &Path) -> Result<Box<dyn BufRead>> {
+    let raw: Box<dyn io::Read> = if path == Path::new("-") {
+        Box::new(io::stdin())
+    } else {
+        Box::new(File::open(path).map_err(|e| Error::io(path, e))?)
+    };
+    let mut reader = BufReader::with_capacity(1 << 16, raw);
+    let is_gzip = reader
+        .fill_buf()
+        .map_err(|e| Error::io(path, e))?
+        .starts_with(&[0x1f, 0x8b]);
+    Ok(if is_gzip {
+        Box::new(BufReader::new(flate2::bufread::MultiGzDecoder::new(reader)))
+    } else {
+        Box::new(reader)
+    })
+}
+
+/// Calls `f` on every record of `inputs` in order (stdin when empty), with the input's name and
+/// the record's line number. Stops at the first error.
+pub fn for_each_record<E: From<Error>>(
+    inputs: &[PathBuf],
+    mut f: impl FnMut(&Path, usize, Record) -> std::result::Result<(), E>,
+) -> std::result::Result<(), E> {
+    let stdin = [PathBuf::from("-")];
+    let inputs = if inputs.is_empty() {
+        &stdin[..]
+    } else {
+        inputs
+    };
+    if inputs.iter().filter(|p| p.as_os_str() == "-").count() > 1 {
+        return Err(Error::Parameter("standard input (-) can be read only once".into()).into());
+    }
+    for path in inputs {
+        if path.as_os_str() == "-" && io::stdin().is_terminal() {
+            eprintln!("vti: reading records from standard input (end with Ctrl-D)");
+        }
+        let mut reader = RecordReader::new(open_input(path)?, path);
+        while let Some((line, record)) = reader.next_record()? {
+            f(path, line, record)?;
+        }
+    }
+    Ok(())
+}
+
+/// Where a stage writes its output.
+pub struct Output {
+    sink: Sink,
+    line_buffered: bool,
+}
+
+enum Sink {
+    Stdout(BufWriter<io::Stdout>),
+    File {
+        writer: Option<BufWriter<File>>,
+        tmp: PathBuf,
+        dest: PathBuf,
+    },
+}
+
+impl Output {
+    /// Stdout when `dest` is `None` or `-`, otherwise an atomically written file.
+    pub fn create(dest: Option<&Path>) -> Result<Output> {
+        match dest {
+            None => Ok(Output::stdout()),
+            Some(p) if p == Path::new("-") => Ok(Output::stdout()),
+            Some(dest) => {
+                let name = dest.file_name().ok_or_else(|| {
+                    Error::Parameter(format!("{} is not a file name", dest.display()))
+                })?;
+                let tmp = dest.with_file_name(format!(
+                    ".{}.{}.tmp",
+                    name.to_string_lossy(),
+                    std::process::id()
+                ));
+                let file = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+                Ok(Output {
+                    sink: Sink::File {
+                        writer: Some(BufWriter::new(file)),
+                        tmp,
+                        dest: dest.to_path_buf(),
+                    },
+                    line_buffered: false,
+                })
+            }
+        }
+    }
+
+    fn stdout() -> Output {
+        // Flush every line when a person is watching; batch otherwise.
+        let line_buffered = io::stdout().is_terminal();
+        Output {
+            sink: Sink::Stdout(BufWriter::with_capacity(1 << 16, io::stdout())),
+            line_buffered,
+        }
+    }
+
+    /// Writes one line (a newline is added).
+    pub fn line(&mut self, text: &str) -> Result<()> {
+        let (w, path): (&mut dyn Write, &Path) = match &mut self.sink {
+            Sink::Stdout(w) => (w, Path::new("-")),
+            Sink::File {
+                writer: Some(w),
+                tmp,
+                ..
+            } => (w, tmp.as_path()),
+            Sink::File {
+                writer: None, dest, ..
+            } => {
+                return Err(Error::io(
+                    dest.as_path(),
+                    io::Error::other("output already finished"),
+                ));
+            }
+        };
+        w.write_all(text.as_bytes())
+            .and_then(|_| w.write_all(b"\n"))
+            .map_err(|e| Error::io(path, e))?;
+        if self.line_buffered {
+            w.flush().map_err(|e| Error::io(path, e))?;
+        }
+        Ok(())
+    }
+
+    /// Writes a record as one JSON line.
+    pub fn record(&mut self, record: &Record) -> Result<()> {
+        self.line(&to_line(record))
+    }
+
+    /// Flushes, and for a file moves it into place.
+    pub fn finish(mut self) -> Result<()> {
+        match &mut self.sink {
+            Sink::Stdout(w) => w.flush().map_err(|e| Error::io("-", e)),
+            Sink::File { writer, tmp, dest } => {
+                let w = writer.take().ok_or_else(|| {
+                    Error::io(dest.as_path(), io::Error::other("output already finished"))
+                })?;
+                let file = w
+                    .into_inner()
+                    .map_err(|e| Error::io(tmp.as_path(), e.into_error()))?;
+                file.sync_all().map_err(|e| Error::io(tmp.as_path(), e))?;
+                std::fs::rename(&tmp, &dest).map_err(|e| Error::io(dest.as_path(), e))
+            }
+        }
+    }
+}
+
+impl Drop for Output {
+    fn drop(&mut self) {
+        if let Sink::File {
+            writer: Some(_),
+            tmp,
+            ..
+        } = &self.sink
+        {
+            // Not finished: an error happened, so the partial output is discarded.
+            let _ = std::fs::remove_file(tmp);
+        }
+    }
+}
+
+/// Whether an error (anywhere in its chain) is a write to a closed pipe.
+pub fn is_broken_pipe(err: &(dyn std::error::Error + 'static)) -> bool {
+    let mut cur: Option<&(dyn std::error::Error + 'static)> = Some(err);
+    while let Some(e) = cur {
+        if let Some(io) = e.downcast_ref::<io::Error>() {
+            if io.kind() == io::ErrorKind::BrokenPipe {
+                return true;
+            }
+        }
+        cur = e.source();
+    }
+    false
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn file_output_appears_only_when_finished() {
+        let dir = tempfile::tempdir().unwrap();
+        let dest = dir.path().join("out.jsonl");
+        let mut out = Output::create(Some(&dest)).unwrap();
+        out.line("one").unwrap();
+        assert!(!dest.exists());
+        out.finish().unwrap();
+        assert_eq!(std::fs::read_to_string(&dest).unwrap(), "one\n");
+
+        let mut out = Output::create(Some(&dest)).unwrap();
+        out.line("partial").unwrap();
+        drop(out); // as on an error path
+        assert_eq!(std::fs::read_to_string(&dest).unwrap(), "one\n");
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            1,
+            "temporary file left behind"
+        );
+    }
+
+    #[test]
+    fn gzip_inputs_are_read_transparently() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("in.jsonl.gz");
+        let mut enc =
+            flate2::write::GzEncoder::new(File::create(&p).unwrap(), flate2::Compression::fast());
+        enc.write_all(b"{\"vti\":1,\"id\":\"z\"}\n").unwrap();
+        enc.finish().unwrap();
+        let mut ids = Vec::new();
+        for_each_record(&[p], |_, line, r| -> Result<()> {
+            ids.push((line, r.id));
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(ids, [(1, "z".to_string())]);
+    }
+
+    #[test]
+    fn broken_pipe_is_found_in_the_chain() {
+        let e = Error::io("-", io::Error::from(io::ErrorKind::BrokenPipe));
+        assert!(is_broken_pipe(&e));
+        assert!(!is_broken_pipe(&Error::io(
+            "-",
+            io::Error::from(io::ErrorKind::NotFound)
+        )));
+    }
+}

@@ -1,0 +1,26 @@
+//! vti: from a first-person walk through a building to a navigation instruction.
+//!
+//! The library behind the `vti` command. Each pipeline stage is a module that works on
+//! [`record::Record`]s, the JSON Lines records that flow between subcommands:
+//!
+//! - [`datasets`]: R2R-CE / RxR-CE episodes to records.
+//! - [`edtc`]: event-driven trajectory compression to keyframes.
+//! - [`speaker`]: instructions from the events.
+//!
+//! The [`cli`] module holds the command-line front end; nothing else prints.
+
+#![deny(missing_docs)]
+
+pub mod actions;
+pub mod cli;
+pub mod datasets;
+pub mod edtc;
+pub mod error;
+pub mod features;
+pub mod geometry;
+pub mod io;
+pub mod record;
+pub mod speaker;
+pub mod workdir;
+
+pub use error::{Error, Result};

@@ -1,0 +1,453 @@
+//! The pipe record: one trajectory per JSON Lines line, growing as it passes through the stages.
+//!
+//! ```json
+//! {"vti": 1, "id": "val_seen-ep1",
+//!  "source": {"kind": "r2r-ce", "split": "val_seen", "episode_id": 1, "trajectory_id": 37},
+//!  "action_space": {"forward_m": 0.25, "turn_deg": 15.0},
+//!  "steps": [{"action": 2, "pose": {"t": [5.58, -1.63, 2.82], "q": [0, 0.97, 0, -0.26]}}, …],
+//!  "events": [{"kind": "left", "count": 12, "start_step": 0, "end_step": 11, …}],
+//!  "keyframes": [{"step": 0}, {"step": 12, "event": 0}, …],
+//!  "instruction": "…", "speaker": {"kind": "builtin", …},
+//!  "references": ["Walk down the stairs, …"]}
+//! ```
+//!
+//! Invariants and conventions:
+//! - `vti` is the schema version. A record without it is not a vti record; one with a version
+//!   newer than [`SCHEMA_VERSION`] is refused rather than half-understood.
+//! - `steps[i].action` is the i-th action and `steps[i].pose` the pose at which it starts
+//!   (see [`crate::geometry`] for the frame convention). "Frame k" is the state after k actions,
+//!   so a keyframe's `step` is the number of actions executed before it (0 = the start).
+//! - Each stage fills its own fields (`keyframes` owns `events`, `keyframes`, `edtc`; `describe`
+//!   owns `instruction`, `speaker`) and keeps every other field, including fields it does not know:
+//!   those are kept at the top level and inside `source`, `steps[]` and `keyframes[]`.
+
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value};
+
+use crate::actions::{Action, ActionSpace};
+use crate::error::{Error, Result};
+use crate::geometry::Pose;
+
+/// The record schema version this program writes and the newest it reads.
+pub const SCHEMA_VERSION: u64 = 1;
+
+/// One trajectory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Record {
+    /// Schema version.
+    pub vti: u64,
+    /// Identifier, unique within a batch; also used to name work-directory entries.
+    pub id: String,
+    /// Where the trajectory came from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<Source>,
+    /// Step sizes of the actions in `steps`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub action_space: Option<ActionSpace>,
+    /// The action sequence, with per-step data.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub steps: Vec<Step>,
+    /// The navigation goal, when known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal: Option<Goal>,
+    /// Navigation events from EDTC; `None` until `vti keyframes` has run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub events: Option<Vec<Event>>,
+    /// Keyframes from EDTC: the start and the end of each event.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keyframes: Option<Vec<Keyframe>>,
+    /// How the events were computed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub edtc: Option<EdtcInfo>,
+    /// The generated instruction.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instruction: Option<String>,
+    /// Which speaker wrote `instruction`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speaker: Option<SpeakerInfo>,
+    /// Human reference instructions for evaluation.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub references: Vec<String>,
+    /// Fields this program does not know, kept as they came.
+    #[serde(flatten)]
+    pub extra: Map<String, Value>,
+}
+
+impl Record {
+    /// An empty record with the current schema version.
+    pub fn new(id: impl Into<String>) -> Record {
+        Record {
+            vti: SCHEMA_VERSION,
+            id: id.into(),
+            source: None,
+            action_space: None,
+            steps: Vec::new(),
+            goal: None,
+            events: None,
+            keyframes: None,
+            edtc: None,
+            instruction: None,
+            speaker: None,
+            references: Vec::new(),
+            extra: Map::new(),
+        }
+    }
+
+    /// The actions of `steps`.
+    pub fn actions(&self) -> Vec<Action> {
+        self.steps.iter().map(|s| s.action).collect()
+    }
+}
+
+/// Provenance of a trajectory.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Source {
+    /// `r2r-ce`, `rxr-ce`, `video`, `synth`, …
+    pub kind: String,
+    /// Input file, for file-based sources.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path: Option<String>,
+    /// Dataset split (`train`, `val_seen`, `val_unseen`, …).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split: Option<String>,
+    /// Dataset episode id, as the dataset spells it (a number for R2R-CE, a string for RxR-CE).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episode_id: Option<Value>,
+    /// All episodes merged into this record (trajectory grouping).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episode_ids: Option<Vec<Value>>,
+    /// Dataset trajectory id (R2R `path_id`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trajectory_id: Option<Value>,
+    /// Scene asset, for simulator episodes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scene_id: Option<String>,
+    /// Where the actions came from (`gt` or `reference_path`, for datasets).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub actions_from: Option<String>,
+    /// Unknown fields, kept.
+    #[serde(flatten)]
+    pub extra: Map<String, Value>,
+}
+
+/// One action and what is known at the moment it starts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Step {
+    /// The action taken.
+    pub action: Action,
+    /// Pose before the action.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pose: Option<Pose>,
+    /// Video frame index, for video sources.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame: Option<u64>,
+    /// Timestamp in seconds, for video sources.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub t: Option<f64>,
+    /// Image of the view before the action, relative to the work directory or absolute.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image: Option<String>,
+    /// A frozen appearance feature of that view; used by DPC's visual term.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feature: Option<Vec<f32>>,
+    /// Unknown fields, kept.
+    #[serde(flatten)]
+    pub extra: Map<String, Value>,
+}
+
+impl Step {
+    /// A step with only its action.
+    pub fn new(action: Action) -> Step {
+        Step {
+            action,
+            pose: None,
+            frame: None,
+            t: None,
+            image: None,
+            feature: None,
+            extra: Map::new(),
+        }
+    }
+}
+
+/// The navigation goal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Goal {
+    /// Goal position (world frame).
+    pub position: [f64; 3],
+    /// Success radius in metres, if the dataset gives one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius: Option<f64>,
+}
+
+/// What an event (or a part of a combo) does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EventKind {
+    /// A run of forward steps.
+    Forward,
+    /// A run of left turns.
+    Left,
+    /// A run of right turns.
+    Right,
+    /// Several consecutive runs treated as one event.
+    Combo,
+}
+
+/// One part of a combo event: a run of identical actions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Part {
+    /// Forward, left or right.
+    pub kind: EventKind,
+    /// Number of actions in the run.
+    pub count: u32,
+}
+
+/// One navigation event: a run of identical actions, or a combo of runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    /// The event's kind.
+    pub kind: EventKind,
+    /// Number of actions (plain events) or of parts (combos), as in the reference layout.
+    pub count: u32,
+    /// Index of the event's first action in `steps`.
+    pub start_step: usize,
+    /// Index of the event's last action in `steps`.
+    pub end_step: usize,
+    /// Distance walked during the event, metres.
+    pub forward_m: f64,
+    /// Net rotation during the event, degrees, left positive.
+    pub turn_deg: f64,
+    /// The action snippet shown to instruction models (`go forward for 2.5m`, …).
+    pub text: String,
+    /// The parts of a combo.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parts: Option<Vec<Part>>,
+}
+
+impl Event {
+    /// The runs this event is made of (a plain event is one run).
+    pub fn runs(&self) -> Vec<Part> {
+        match &self.parts {
+            Some(parts) => parts.clone(),
+            None => vec![Part {
+                kind: self.kind,
+                count: self.count,
+            }],
+        }
+    }
+}
+
+/// One keyframe.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Keyframe {
+    /// Frame index: the number of actions executed before this view.
+    pub step: usize,
+    /// The event that ends here (`None` for the start frame).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub event: Option<usize>,
+    /// Unknown fields (and those later stages add: image, depth, mask, overlay), kept.
+    #[serde(flatten)]
+    pub extra: Map<String, Value>,
+}
+
+/// How EDTC produced the events of a record.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EdtcInfo {
+    /// Preset name the parameters started from.
+    pub preset: String,
+    /// The effective parameters.
+    pub params: Value,
+    /// Events after levels 1–2, before the frame cap.
+    pub events_before_cap: usize,
+    /// Event boundaries removed by DPC (their events merged into the next one).
+    pub merged: usize,
+    /// Events dropped from the end by truncation (the `reference` cap).
+    pub truncated: usize,
+    /// Which terms DPC's priority used: `geometry` or `visual+geometry`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dpc_terms: Option<String>,
+}
+
+/// Which speaker produced an instruction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SpeakerInfo {
+    /// `builtin`, `vlm`, `api`, …
+    pub kind: String,
+    /// Version of the speaker.
+    pub version: String,
+    /// Instruction style (`r2r`, `rxr`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub style: Option<String>,
+    /// Unknown fields, kept.
+    #[serde(flatten)]
+    pub extra: Map<String, Value>,
+}
+
+/// Reads records from JSON Lines, one per non-blank line, reporting errors with file and line.
+pub struct RecordReader<R> {
+    reader: R,
+    path: PathBuf,
+    line: usize,
+    buf: String,
+}
+
+impl<R: BufRead> RecordReader<R> {
+    /// Reads from `reader`; `path` names it in error messages (`-` for stdin).
+    pub fn new(reader: R, path: impl Into<PathBuf>) -> Self {
+        RecordReader {
+            reader,
+            path: path.into(),
+            line: 0,
+            buf: String::new(),
+        }
+    }
+
+    /// The input's name.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The next record, or `None` at the end of the input.
+    pub fn next_record(&mut self) -> Result<Option<(usize, Record)>> {
+        loop {
+            self.buf.clear();
+            let n = self.reader.read_line(&mut self.buf).map_err(|e| {
+                if e.kind() == std::io::ErrorKind::InvalidData {
+                    self.error(self.line + 1, "line is not valid UTF-8".into())
+                } else {
+                    Error::io(&self.path, e)
+                }
+            })?;
+            if n == 0 {
+                return Ok(None);
+            }
+            self.line += 1;
+            if self.buf.trim().is_empty() {
+                continue;
+            }
+            return parse_record(&self.buf)
+                .map(|r| Some((self.line, r)))
+                .map_err(|m| self.error(self.line, m));
+        }
+    }
+
+    fn error(&self, line: usize, message: String) -> Error {
+        Error::Record {
+            path: self.path.clone(),
+            line,
+            message,
+        }
+    }
+}
+
+impl<R: BufRead> Iterator for RecordReader<R> {
+    type Item = Result<Record>;
+    fn next(&mut self) -> Option<Self::Item> {
+        self.next_record().map(|o| o.map(|(_, r)| r)).transpose()
+    }
+}
+
+/// Parses one JSON line into a record, checking the schema version first so that a record from a
+/// newer vti gets a message about versions rather than about some field it does not understand.
+pub fn parse_record(line: &str) -> std::result::Result<Record, String> {
+    let value: Value = serde_json::from_str(line).map_err(|e| format!("not valid JSON: {e}"))?;
+    let Value::Object(map) = &value else {
+        return Err("a record must be a JSON object".into());
+    };
+    match map.get("vti") {
+        None => return Err("not a vti record (no \"vti\" schema version field)".into()),
+        Some(Value::Number(n)) if n.as_u64().is_some() => {
+            let v = n.as_u64().unwrap_or(0);
+            if v > SCHEMA_VERSION {
+                return Err(format!(
+                    "record has schema version {v}, newer than this vti understands ({SCHEMA_VERSION}); upgrade vti"
+                ));
+            }
+        }
+        Some(other) => {
+            return Err(format!(
+                "\"vti\" must be a schema version number, found {other}"
+            ));
+        }
+    }
+    serde_json::from_value(value).map_err(|e| format!("invalid record: {e}"))
+}
+
+/// Serialises a record as one JSON line (without the newline).
+pub fn to_line(record: &Record) -> String {
+    // Records contain only strings, numbers and maps with string keys, so this cannot fail.
+    serde_json::to_string(record)
+        .unwrap_or_else(|e| unreachable!("record serialisation failed: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_fields_survive_a_round_trip_at_every_level() {
+        let line = r#"{"vti":1,"id":"a","mine":{"x":[1,2]},"source":{"kind":"video","camera_model":"gopro"},"steps":[{"action":1,"depth":"d.png"},{"action":0}],"keyframes":[{"step":0,"overlay":"o.png"}],"z":0.1}"#;
+        let r = parse_record(line).unwrap();
+        assert_eq!(r.extra["mine"], serde_json::json!({"x": [1, 2]}));
+        assert_eq!(r.source.as_ref().unwrap().extra["camera_model"], "gopro");
+        assert_eq!(r.steps[0].extra["depth"], "d.png");
+        let back: Value = serde_json::from_str(&to_line(&r)).unwrap();
+        let orig: Value = serde_json::from_str(line).unwrap();
+        assert_eq!(back, orig);
+    }
+
+    #[test]
+    fn floats_round_trip_exactly() {
+        let line = r#"{"vti":1,"id":"a","steps":[{"action":0,"pose":{"t":[5.582849979400635,-1.6265579462051392,0.1],"q":[-0.0,0.9659258262890683,-0.0,-0.25881904510252063]}}]}"#;
+        let r = parse_record(line).unwrap();
+        let again = parse_record(&to_line(&r)).unwrap();
+        assert_eq!(r, again);
+        assert_eq!(again.steps[0].pose.unwrap().t[0], 5.582849979400635);
+    }
+
+    #[test]
+    fn schema_version_is_checked() {
+        assert!(
+            parse_record(r#"{"id":"a"}"#)
+                .unwrap_err()
+                .contains("no \"vti\"")
+        );
+        assert!(
+            parse_record(r#"{"vti":2,"id":"a"}"#)
+                .unwrap_err()
+                .contains("newer")
+        );
+        assert!(
+            parse_record(r#"{"vti":"1","id":"a"}"#)
+                .unwrap_err()
+                .contains("schema version number")
+        );
+        assert!(parse_record(r#"[1]"#).unwrap_err().contains("JSON object"));
+    }
+
+    #[test]
+    fn reader_names_the_line_and_skips_blank_lines() {
+        let input = "{\"vti\":1,\"id\":\"a\"}\n\n   \n{\"vti\":1,\"id\":\"b\",\"steps\":[{\"action\":9}]}\n";
+        let mut rd = RecordReader::new(input.as_bytes(), "in.jsonl");
+        assert_eq!(rd.next_record().unwrap().unwrap().1.id, "a");
+        let err = rd.next_record().unwrap_err().to_string();
+        assert!(err.starts_with("in.jsonl:4: invalid record"), "{err}");
+        assert!(err.contains("unknown action id 9"), "{err}");
+    }
+
+    #[test]
+    fn reader_reports_non_utf8_and_accepts_empty_input() {
+        let mut rd = RecordReader::new(&b"{\"vti\":1,\"id\":\"a\"}\n\xff\xfe\n"[..], "-");
+        assert!(rd.next_record().unwrap().is_some());
+        assert_eq!(
+            rd.next_record().unwrap_err().to_string(),
+            "-:2: line is not valid UTF-8"
+        );
+        let mut empty = RecordReader::new(&b""[..], "-");
+        assert!(empty.next_record().unwrap().is_none());
+    }
+}

@@ -1,0 +1,587 @@
+//! The built-in speaker: a deterministic instruction written from the events alone.
+//!
+//! It knows the route's geometry and nothing about the scene, so it never names a landmark, room
+//! or object: every word comes from the templates here. The events are flattened into walks and
+//! turns, merged the way a person would say them (consecutive turns add up; "turn around" for
+//! about 180°, "make a slight right" below 60°, "walk about three metres"), and rendered in one of
+//! two styles:
+//!
+//! - `r2r`: one or two concise sentences, 15–45 words, ending with the stop.
+//! - `rxr`: a step-by-step narration, 50–120 words, with the turn angles and the total distance.
+//!
+//! A route too detailed for the word limit is simplified (tiny turns and short walks are absorbed
+//! into their neighbours, more and more coarsely); if that is not enough, the last part is summed
+//! up as "keep following the route for about N more metres". A route with no motion at all gets
+//! one fixed sentence.
+
+use crate::actions::ActionSpace;
+use crate::geometry::wrap_degrees;
+use crate::record::{Event, EventKind};
+
+use super::words::{about_metres, degrees, metres};
+
+/// Version of the built-in speaker's wording; bump it when the output changes.
+pub const VERSION: &str = "1";
+
+/// Instruction style.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Style {
+    /// R2R: concise, 15–45 words.
+    R2r,
+    /// RxR: step by step, 50–120 words.
+    Rxr,
+}
+
+impl Style {
+    /// The style's name in records.
+    pub fn name(self) -> &'static str {
+        match self {
+            Style::R2r => "r2r",
+            Style::Rxr => "rxr",
+        }
+    }
+
+    /// Allowed word counts (inclusive) and the preferred length.
+    pub fn words(self) -> (usize, usize, usize) {
+        match self {
+            Style::R2r => (15, 45, 28),
+            Style::Rxr => (50, 120, 75),
+        }
+    }
+}
+
+/// One thing a person would say: walk a distance, or turn by a signed angle (left positive).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Move {
+    /// Walk forward this many metres.
+    Walk(f64),
+    /// Turn by this many degrees, left positive.
+    Turn(f64),
+}
+
+/// Turns smaller than this are not worth mentioning at all.
+const NEGLIGIBLE_TURN_DEG: f64 = 15.0;
+
+/// Simplification levels: (smallest turn kept, shortest walk kept).
+const LEVELS: [(f64, f64); 5] = [
+    (NEGLIGIBLE_TURN_DEG, 0.0),
+    (40.0, 0.5),
+    (60.0, 1.0),
+    (100.0, 2.0),
+    (150.0, 3.0),
+];
+
+/// The walks and turns of a list of events, merged.
+pub fn moves(events: &[Event], space: ActionSpace) -> Vec<Move> {
+    let mut out = Vec::new();
+    for e in events {
+        for r in e.runs() {
+            let n = r.count as f64;
+            out.push(match r.kind {
+                EventKind::Forward => Move::Walk(n * space.forward_m),
+                EventKind::Left => Move::Turn(n * space.turn_deg),
+                EventKind::Right => Move::Turn(-n * space.turn_deg),
+                EventKind::Combo => continue,
+            });
+        }
+    }
+    coalesce(out)
+}
+
+/// Merges neighbouring moves of the same type and drops empty ones (turns that cancel out let the
+/// walks around them join up).
+fn coalesce(moves: Vec<Move>) -> Vec<Move> {
+    let zero = |m: &Move| match m {
+        Move::Walk(d) => *d <= 1e-9,
+        Move::Turn(a) => wrap_degrees(*a).abs() <= 1e-9,
+    };
+    let mut out: Vec<Move> = Vec::with_capacity(moves.len());
+    for m in moves.into_iter().filter(|m| !zero(m)) {
+        match (out.last_mut(), m) {
+            (Some(Move::Walk(a)), Move::Walk(b)) => *a += b,
+            (Some(Move::Turn(a)), Move::Turn(b)) => {
+                *a += b;
+                if out.last().is_some_and(zero) {
+                    out.pop();
+                }
+            }
+            _ => out.push(m),
+        }
+    }
+    out
+}
+
+/// Absorbs turns below `min_turn` and walks below `min_walk` (never the longest walk), repeating
+/// until nothing changes.
+fn simplify(moves: Vec<Move>, min_turn: f64, min_walk: f64) -> Vec<Move> {
+    let mut moves = coalesce(moves);
+    loop {
+        let longest = moves
+            .iter()
+            .map(|m| if let Move::Walk(d) = m { *d } else { 0.0 })
+            .fold(0.0, f64::max);
+        let drop = moves.iter().position(|m| match m {
+            Move::Turn(a) => wrap_degrees(*a).abs() < min_turn,
+            Move::Walk(d) => *d < min_walk && *d < longest,
+        });
+        match drop {
+            Some(i) => {
+                moves.remove(i);
+                moves = coalesce(moves);
+            }
+            None => return moves,
+        }
+    }
+}
+
+/// How a turn is said.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TurnSize {
+    Slight,
+    Normal,
+    Around,
+}
+
+fn turn_size(a: f64) -> Option<TurnSize> {
+    let a = wrap_degrees(a).abs();
+    if a < NEGLIGIBLE_TURN_DEG {
+        None
+    } else if a < 60.0 {
+        Some(TurnSize::Slight)
+    } else if a < 135.0 {
+        Some(TurnSize::Normal)
+    } else {
+        Some(TurnSize::Around)
+    }
+}
+
+fn side(a: f64) -> &'static str {
+    if wrap_degrees(a) > 0.0 {
+        "left"
+    } else {
+        "right"
+    }
+}
+
+/// The built-in speaker.
+#[derive(Debug, Clone, Copy)]
+pub struct BuiltinSpeaker {
+    /// Which style to write in.
+    pub style: Style,
+}
+
+impl BuiltinSpeaker {
+    /// Writes the instruction for a route given as events.
+    pub fn describe(&self, events: &[Event], space: ActionSpace) -> String {
+        self.describe_moves(&moves(events, space))
+    }
+
+    /// Writes the instruction for a route given as moves.
+    pub fn describe_moves(&self, route: &[Move]) -> String {
+        let route = simplify(route.to_vec(), NEGLIGIBLE_TURN_DEG, 0.0);
+        if route.is_empty() {
+            return match self.style {
+                Style::R2r => "Do not move: the route starts and ends in the same place, so simply stay where you are and wait.",
+                Style::Rxr => "There is nowhere to go this time: the route starts and ends in the same place, so do not walk or turn at all, and simply stay where you are and wait.",
+            }
+            .to_string();
+        }
+        let (min, max, target) = self.style.words();
+        for &(min_turn, min_walk) in &LEVELS {
+            let simple = simplify(route.clone(), min_turn, min_walk);
+            let best = (0..3)
+                .map(|verbosity| self.render(&simple, verbosity, min))
+                .filter(|t| word_count(t) <= max)
+                .min_by_key(|t| word_count(t).abs_diff(target));
+            if let Some(text) = best {
+                return text;
+            }
+        }
+        // Even the coarsest wording is too long: describe a prefix, then sum up the rest.
+        let (coarse_turn, coarse_walk) = LEVELS[LEVELS.len() - 1];
+        let simple = simplify(route, coarse_turn, coarse_walk);
+        for keep in (1..simple.len()).rev() {
+            let rest: f64 = simple[keep..]
+                .iter()
+                .map(|m| if let Move::Walk(d) = m { *d } else { 0.0 })
+                .sum();
+            let text = self.render_prefix(&simple[..keep], rest);
+            if word_count(&text) <= max {
+                return text;
+            }
+        }
+        self.render_prefix(&simple[..1], 0.0)
+    }
+
+    /// Renders all moves at a verbosity (0 terse – 2 detailed), padded with true route facts up to
+    /// `min` words.
+    fn render(&self, route: &[Move], verbosity: u8, min: usize) -> String {
+        let mut text = match self.style {
+            Style::R2r => r2r(route, verbosity, None),
+            Style::Rxr => rxr(route, verbosity, None),
+        };
+        let total: f64 = route
+            .iter()
+            .map(|m| if let Move::Walk(d) = m { *d } else { 0.0 })
+            .sum();
+        let turns = route.iter().filter(|m| matches!(m, Move::Turn(_))).count();
+        let facts = [
+            if total > 0.0 {
+                format!("The whole route is {} long.", about_metres(total))
+            } else {
+                "You do not need to walk anywhere.".to_string()
+            },
+            match turns {
+                0 => "There are no turns along the way.".to_string(),
+                1 => "There is only one turn along the way.".to_string(),
+                n => format!(
+                    "There are {} turns along the way.",
+                    super::words::number(n as u32)
+                ),
+            },
+            "Check that you are facing the right way before you start walking.".to_string(),
+        ];
+        for fact in facts {
+            if word_count(&text) >= min {
+                break;
+            }
+            text.push(' ');
+            text.push_str(&fact);
+        }
+        text
+    }
+
+    fn render_prefix(&self, route: &[Move], rest_m: f64) -> String {
+        match self.style {
+            Style::R2r => r2r(route, 0, Some(rest_m)),
+            Style::Rxr => rxr(route, 0, Some(rest_m)),
+        }
+    }
+}
+
+/// Number of words as the style limits count them.
+pub fn word_count(s: &str) -> usize {
+    s.split_whitespace().count()
+}
+
+fn capitalise(s: &str) -> String {
+    let mut c = s.chars();
+    match c.next() {
+        Some(f) => f.to_uppercase().chain(c).collect(),
+        None => String::new(),
+    }
+}
+
+fn r2r_turn(a: f64, verbosity: u8) -> String {
+    match turn_size(a) {
+        Some(TurnSize::Slight) if verbosity == 0 => format!("bear {}", side(a)),
+        Some(TurnSize::Slight) => format!("make a slight {}", side(a)),
+        Some(TurnSize::Normal) => format!("turn {}", side(a)),
+        Some(TurnSize::Around) | None => "turn around".to_string(),
+    }
+}
+
+fn r2r_walk(d: f64, verbosity: u8, first: bool) -> String {
+    if d < 0.75 {
+        return if verbosity == 0 {
+            "take a step forward".into()
+        } else {
+            "take a small step forward".into()
+        };
+    }
+    let m = metres(d);
+    match verbosity {
+        0 => format!("walk about {m}"),
+        1 if first => format!("walk forward about {m}"),
+        1 => format!("walk about {m}"),
+        _ => format!("walk straight ahead for about {m}"),
+    }
+}
+
+/// R2R style: clauses "turn left and walk about two metres", two to a sentence, ending in a stop.
+fn r2r(route: &[Move], verbosity: u8, rest_m: Option<f64>) -> String {
+    let mut clauses: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < route.len() {
+        let first = clauses.is_empty();
+        match (route[i], route.get(i + 1)) {
+            (Move::Turn(a), Some(Move::Walk(d))) => {
+                clauses.push(format!(
+                    "{} and {}",
+                    r2r_turn(a, verbosity),
+                    r2r_walk(*d, verbosity, false)
+                ));
+                i += 2;
+            }
+            (Move::Turn(a), _) => {
+                clauses.push(r2r_turn(a, verbosity));
+                i += 1;
+            }
+            (Move::Walk(d), _) => {
+                clauses.push(r2r_walk(d, verbosity, first));
+                i += 1;
+            }
+        }
+    }
+    match rest_m {
+        Some(rest) if rest > 0.0 => clauses.push(format!(
+            "keep following the route for {} more",
+            about_metres(rest)
+        )),
+        _ => {}
+    }
+    let ending = match verbosity {
+        0 => " and stop",
+        1 => " and stop there",
+        _ => " and then stop and wait there",
+    };
+    let mut sentences = Vec::new();
+    for pair in clauses.chunks(2) {
+        let mut s = capitalise(&pair[0]);
+        if let Some(second) = pair.get(1) {
+            s.push_str(", then ");
+            s.push_str(second);
+        }
+        sentences.push(s);
+    }
+    if let Some(last) = sentences.last_mut() {
+        last.push_str(ending);
+    }
+    sentences
+        .iter()
+        .map(|s| format!("{s}."))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+const TRANSITIONS: [&str; 5] = ["Then", "After that", "Next", "Now", "From there"];
+
+fn rxr_turn(a: f64, verbosity: u8) -> String {
+    let (dir, deg) = (side(a), degrees(a));
+    match (turn_size(a), verbosity) {
+        (Some(TurnSize::Slight), 0) => format!("make a slight {dir}"),
+        (Some(TurnSize::Slight), _) => format!("turn slightly to your {dir}, about {deg} degrees"),
+        (Some(TurnSize::Normal), 0) => format!("turn {dir}"),
+        (Some(TurnSize::Normal), _) => format!("turn to your {dir}, roughly {deg} degrees"),
+        (_, 0) => "turn around".to_string(),
+        (_, _) => format!(
+            "turn all the way around to your {dir}, so that you face the opposite direction"
+        ),
+    }
+}
+
+fn rxr_walk(d: f64, verbosity: u8) -> String {
+    if d < 0.75 {
+        return "take a small step forward".into();
+    }
+    let m = metres(d);
+    match verbosity {
+        0 => format!("walk forward about {m}"),
+        1 => format!("walk straight ahead for about {m}"),
+        _ => format!("walk straight ahead for about {m}, keeping to a straight line"),
+    }
+}
+
+/// RxR style: one sentence per move with transitions, an overview and a closing with the total.
+fn rxr(route: &[Move], verbosity: u8, rest_m: Option<f64>) -> String {
+    let total: f64 = route
+        .iter()
+        .map(|m| if let Move::Walk(d) = m { *d } else { 0.0 })
+        .sum::<f64>()
+        + rest_m.unwrap_or(0.0);
+    let mut sentences: Vec<String> = Vec::new();
+    if verbosity >= 1 {
+        sentences.push(if total > 0.0 {
+            format!(
+                "You are going to follow a route of {} in total.",
+                about_metres(total)
+            )
+        } else {
+            "You are going to turn on the spot.".to_string()
+        });
+    }
+    if verbosity >= 2 {
+        sentences.push(
+            "Before you start, look straight ahead: that is the direction you are facing now."
+                .into(),
+        );
+    }
+    for (i, m) in route.iter().enumerate() {
+        let body = match *m {
+            Move::Turn(a) => rxr_turn(a, verbosity),
+            Move::Walk(d) => rxr_walk(d, verbosity),
+        };
+        let lead = if i == 0 {
+            "First".to_string()
+        } else {
+            TRANSITIONS[(i - 1) % TRANSITIONS.len()].to_string()
+        };
+        sentences.push(format!("{lead}, {body}."));
+    }
+    if let Some(rest) = rest_m.filter(|r| *r > 0.0) {
+        sentences.push(format!(
+            "After that, keep following the route for {} more.",
+            about_metres(rest)
+        ));
+    }
+    sentences.push(match verbosity {
+        0 => "Stop there; that is the end of the route.".into(),
+        _ if total == 0.0 => "Stay there and wait; that is the end of the route.".into(),
+        _ => format!("You have now walked {} in total, so stop there and wait; that is the end of the route.", about_metres(total)),
+    });
+    sentences.join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn r2r() -> BuiltinSpeaker {
+        BuiltinSpeaker { style: Style::R2r }
+    }
+    fn rxr() -> BuiltinSpeaker {
+        BuiltinSpeaker { style: Style::Rxr }
+    }
+
+    #[test]
+    fn fine_steps_merge_into_moves_a_person_would_say() {
+        use Move::*;
+        // 12 × 15° left is "turn around"; 30° right is slight; 12 × 0.25 m is three metres.
+        let text = r2r().describe_moves(&[
+            Turn(90.0),
+            Turn(90.0),
+            Walk(1.5),
+            Walk(1.5),
+            Turn(-30.0),
+            Walk(2.0),
+        ]);
+        assert!(text.starts_with("Turn around and walk"), "{text}");
+        assert!(text.contains("three metres"), "{text}");
+        assert!(
+            text.contains("slight right") || text.contains("bear right"),
+            "{text}"
+        );
+        assert!(
+            text.ends_with("stop.") || text.ends_with("there."),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn opposite_turns_cancel_and_tiny_turns_vanish() {
+        use Move::*;
+        let plain = r2r().describe_moves(&[Walk(4.0)]);
+        assert_eq!(
+            r2r().describe_moves(&[Walk(2.0), Turn(30.0), Turn(-30.0), Walk(2.0)]),
+            plain
+        );
+        assert_eq!(
+            r2r().describe_moves(&[Walk(2.0), Turn(10.0), Walk(2.0)]),
+            plain
+        );
+        let lower = plain.to_lowercase();
+        assert!(
+            !["turn left", "turn right", "turn around", "slight"]
+                .iter()
+                .any(|t| lower.contains(t)),
+            "{plain}"
+        );
+    }
+
+    #[test]
+    fn directions_are_right() {
+        use Move::*;
+        let t = r2r()
+            .describe_moves(&[Walk(3.0), Turn(-90.0), Walk(3.0), Turn(60.0), Walk(1.0)])
+            .to_lowercase();
+        let right = t.find("turn right").expect(&t);
+        let left = t.find("turn left").expect(&t);
+        assert!(right < left, "{t}");
+        let t = rxr().describe_moves(&[Turn(-120.0), Walk(3.0)]);
+        assert!(t.contains("right") && !t.contains("left"), "{t}");
+    }
+
+    #[test]
+    fn motionless_routes_say_so() {
+        let t = r2r().describe_moves(&[]);
+        assert!(t.starts_with("Do not move"), "{t}");
+        assert_eq!(
+            rxr().describe_moves(&[Move::Turn(360.0)]),
+            rxr().describe_moves(&[])
+        );
+    }
+
+    #[test]
+    fn long_routes_are_summarised_within_the_limit() {
+        use Move::*;
+        let mut route = Vec::new();
+        for i in 0..60 {
+            route.push(Walk(3.0 + (i % 4) as f64));
+            route.push(Turn(if i % 2 == 0 { 170.0 } else { -170.0 }));
+        }
+        for style in [Style::R2r, Style::Rxr] {
+            let t = BuiltinSpeaker { style }.describe_moves(&route);
+            assert!(
+                word_count(&t) <= style.words().1,
+                "{} words: {t}",
+                word_count(&t)
+            );
+            assert!(t.contains("more"), "{t}");
+        }
+    }
+
+    /// Every word the templates can produce. A template that names a landmark, room or object
+    /// would add a word outside this list.
+    const VOCABULARY: &str = "
+        a about after ahead all along and anywhere are around at bear before check degrees direction
+        do eight eighteen eighty eleven end ends face facing fifteen fifty first five follow
+        following for forty forward four fourteen from go going half have hundred in is keep keeping
+        left less line long look make metre metres more move need next nine nineteen ninety no not
+        now nowhere of on one only opposite or place right roughly route same seven seventeen
+        seventy simply six sixteen sixty slight slightly small so spot start starts stay step stop
+        straight take ten than that the then there thirteen thirty this three time to total turn
+        turns twelve twenty two wait walk walked walking way where whole will you your";
+
+    fn check_vocabulary(text: &str) -> Result<(), TestCaseError> {
+        let vocab: std::collections::HashSet<&str> = VOCABULARY.split_whitespace().collect();
+        for w in text.split(|c: char| !c.is_alphanumeric() && c != '\'') {
+            let w = w.to_lowercase();
+            if w.is_empty() || w.chars().all(|c| c.is_ascii_digit()) {
+                continue;
+            }
+            prop_assert!(
+                vocab.contains(w.as_str()),
+                "word {w:?} is not template vocabulary: {text}"
+            );
+        }
+        Ok(())
+    }
+
+    fn route() -> impl Strategy<Value = Vec<Move>> {
+        let m = prop_oneof![
+            (1u32..40).prop_map(|n| Move::Walk(n as f64 * 0.25)),
+            (-12i32..=12).prop_map(|n| Move::Turn(n as f64 * 15.0)),
+        ];
+        proptest::collection::vec(m, 0..80)
+    }
+
+    proptest! {
+        #[test]
+        fn word_limits_hold_and_nothing_is_invented(route in route()) {
+            let moving = !simplify(route.clone(), NEGLIGIBLE_TURN_DEG, 0.0).is_empty();
+            for style in [Style::R2r, Style::Rxr] {
+                let t = BuiltinSpeaker { style }.describe_moves(&route);
+                let (min, max, _) = style.words();
+                let n = word_count(&t);
+                prop_assert!(n <= max, "{} words > {}: {}", n, max, t);
+                if moving {
+                    prop_assert!(n >= min, "{} words < {}: {}", n, min, t);
+                }
+                check_vocabulary(&t)?;
+                // Deterministic.
+                prop_assert_eq!(&t, &BuiltinSpeaker { style }.describe_moves(&route));
+            }
+        }
+    }
+}
