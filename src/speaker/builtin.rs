@@ -59,8 +59,8 @@ pub enum Move {
     Turn(f64),
 }
 
-/// Turns smaller than this are not worth mentioning at all.
-const NEGLIGIBLE_TURN_DEG: f64 = 15.0;
+/// Turns smaller than this are not worth mentioning (a single 15° step of R2R-CE is a nudge).
+const NEGLIGIBLE_TURN_DEG: f64 = 20.0;
 
 /// Simplification levels: (smallest turn kept, shortest walk kept).
 const LEVELS: [(f64, f64); 5] = [

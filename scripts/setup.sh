@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Installs what vti needs to build and test on Debian 12 (bookworm). Idempotent: a second run
+# installs nothing and takes a second. Runs as root or through sudo.
+set -euo pipefail
+
+# System packages: a C toolchain for crates with C parts, and Python for the scripts/ harnesses.
+packages=(build-essential pkg-config ca-certificates curl python3)
+
+as_root() {
+  if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi
+}
+
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup: installing ${missing[*]}" >&2
+  as_root apt-get update -qq
+  as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >&2
+fi
+
+# Rust: Debian 12's rustc (1.63) is too old for the crates vti uses, so a toolchain from rustup is
+# required. Use the one on PATH (or in ~/.cargo) if it is recent enough.
+need_minor=85
+[ -x "$HOME/.cargo/bin/cargo" ] && export PATH="$HOME/.cargo/bin:$PATH"
+have_minor=$(cargo --version 2>/dev/null | sed -n 's/^cargo 1\.\([0-9]*\).*/\1/p')
+if [ -z "$have_minor" ] || [ "$have_minor" -lt "$need_minor" ]; then
+  echo "setup: installing a Rust toolchain (>= 1.$need_minor) with rustup" >&2
+  curl --proto '=https' --tlsv1.2 -sSf https://sh.rustup.rs | sh -s -- -y --profile minimal >&2
+  export PATH="$HOME/.cargo/bin:$PATH"
+fi
+echo "setup: ready ($(cargo --version))" >&2

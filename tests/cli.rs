@@ -1,0 +1,415 @@
+//! Integration tests: the `vti` binary on inputs the tests write themselves.
+
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+use serde_json::{Value, json};
+
+struct Run {
+    out: Output,
+    cmd: String,
+}
+
+impl Run {
+    fn stdout(&self) -> String {
+        String::from_utf8(self.out.stdout.clone()).expect("stdout is UTF-8")
+    }
+    fn stderr(&self) -> String {
+        String::from_utf8_lossy(&self.out.stderr).into_owned()
+    }
+    fn ok(self) -> Self {
+        assert!(
+            self.out.status.success(),
+            "`{}` failed:\n{}",
+            self.cmd,
+            self.stderr()
+        );
+        self
+    }
+    fn fails(self) -> Self {
+        assert!(
+            !self.out.status.success(),
+            "`{}` should have failed; stdout:\n{}",
+            self.cmd,
+            self.stdout()
+        );
+        let err = self.stderr();
+        assert_eq!(
+            err.trim_end().lines().count(),
+            1,
+            "error should be one line:\n{err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+        self
+    }
+    fn records(&self) -> Vec<Value> {
+        self.stdout()
+            .lines()
+            .map(|l| serde_json::from_str(l).expect("stdout line is JSON"))
+            .collect()
+    }
+}
+
+fn vti(args: &[&str], stdin: &[u8], dir: &Path) -> Run {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_vti"))
+        .args(args)
+        .current_dir(dir)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("vti runs");
+    let mut input = child.stdin.take().unwrap();
+    let data = stdin.to_vec();
+    let writer = std::thread::spawn(move || {
+        let _ = input.write_all(&data);
+    });
+    let out = child.wait_with_output().unwrap();
+    writer.join().unwrap();
+    Run {
+        out,
+        cmd: format!("vti {}", args.join(" ")),
+    }
+}
+
+fn gzip(path: &Path, v: &Value) {
+    let f = std::fs::File::create(path).unwrap();
+    let mut enc = flate2::write::GzEncoder::new(f, flate2::Compression::fast());
+    enc.write_all(&serde_json::to_vec(v).unwrap()).unwrap();
+    enc.finish().unwrap();
+}
+
+/// A small R2R-CE-shaped split: trajectory 7 walked by episodes 1–3, trajectory 8 by episode 4.
+fn write_split(dir: &Path) -> (PathBuf, PathBuf) {
+    let episode = |id: u64, traj: u64, text: &str| {
+        json!({
+            "episode_id": id, "trajectory_id": traj, "scene_id": "mp3d/abc/abc.glb",
+            "start_position": [1.0, 0.1, 2.0], "start_rotation": [0.0, 0.7071067811865476, 0.0, 0.7071067811865476],
+            "info": {"geodesic_distance": 6.0},
+            "goals": [{"position": [-3.0, 0.1, 0.0], "radius": 3.0}],
+            "reference_path": [[1.0, 0.1, 2.0], [-3.0, 0.1, 2.0], [-3.0, 0.1, 0.0]],
+            "instruction": {"instruction_text": text, "instruction_tokens": [4, 5, 0, 0]}
+        })
+    };
+    let episodes = json!({
+        "episodes": [
+            episode(1, 7, "Walk forward and turn right. Stop by the sofa. "),
+            episode(2, 7, "Go straight, then right, and wait at the couch."),
+            episode(3, 7, "Head down the hall and turn right at the end."),
+            episode(4, 8, "Turn around and leave the room."),
+        ],
+        "instruction_vocab": {"word_list": []}
+    });
+    // Forward 4 m, turn right 90° (6 × 15°), forward 2 m; then a turn-around and a short walk.
+    let mut a: Vec<u8> = vec![1; 16];
+    a.extend([3; 6]);
+    a.extend([1; 8]);
+    a.push(0);
+    let mut b: Vec<u8> = vec![2; 12];
+    b.extend([1; 5]);
+    b.push(0);
+    let gt = json!({
+        "1": {"actions": a, "forward_steps": 24},
+        "2": {"actions": a, "forward_steps": 24},
+        "3": {"actions": a, "forward_steps": 24},
+        "4": {"actions": b, "forward_steps": 5},
+    });
+    let (e, g) = (
+        dir.join("val_tiny.json.gz"),
+        dir.join("val_tiny_gt.json.gz"),
+    );
+    gzip(&e, &episodes);
+    gzip(&g, &gt);
+    (e, g)
+}
+
+fn import(dir: &Path, extra: &[&str]) -> Run {
+    let mut args = vec![
+        "dataset",
+        "import",
+        "r2r-ce",
+        "--episodes",
+        "val_tiny.json.gz",
+        "--gt",
+        "val_tiny_gt.json.gz",
+    ];
+    args.extend_from_slice(extra);
+    vti(&args, b"", dir).ok()
+}
+
+#[test]
+fn import_keyframes_describe_pipe() {
+    let dir = tempfile::tempdir().unwrap();
+    write_split(dir.path());
+    let imported = import(dir.path(), &[]);
+    let recs = imported.records();
+    assert_eq!(recs.len(), 4);
+    assert_eq!(recs[0]["id"], "val_tiny-ep1");
+    assert_eq!(
+        recs[0]["references"],
+        json!(["Walk forward and turn right. Stop by the sofa."])
+    );
+    assert_eq!(recs[0]["steps"].as_array().unwrap().len(), 31);
+
+    let keyframes = vti(
+        &["keyframes", "--preset", "reference"],
+        imported.stdout().as_bytes(),
+        dir.path(),
+    )
+    .ok();
+    let kf = keyframes.records();
+    assert_eq!(kf.len(), 4);
+    let texts: Vec<&str> = kf[0]["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["text"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        texts,
+        [
+            "go forward for 4m",
+            "turn right for 90 degrees",
+            "go forward for 2m"
+        ]
+    );
+    let steps: Vec<u64> = kf[0]["keyframes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|k| k["step"].as_u64().unwrap())
+        .collect();
+    assert_eq!(steps, [0, 16, 22, 30]);
+    assert_eq!(kf[0]["edtc"]["preset"], "reference");
+    // Stage output keeps what earlier stages wrote.
+    assert_eq!(kf[0]["references"], recs[0]["references"]);
+    assert_eq!(kf[0]["source"]["geodesic_distance"], 6.0);
+
+    let described = vti(&["describe"], keyframes.stdout().as_bytes(), dir.path()).ok();
+    let lines: Vec<String> = described.stdout().lines().map(String::from).collect();
+    assert_eq!(lines.len(), 4, "one instruction per episode");
+    let first = lines[0].to_lowercase();
+    assert!(
+        first.contains("four metres")
+            && first.contains("turn right")
+            && first.contains("two metres"),
+        "{first}"
+    );
+    assert!(
+        lines[3].to_lowercase().starts_with("turn around"),
+        "{}",
+        lines[3]
+    );
+    // Deterministic.
+    let again = vti(&["describe"], keyframes.stdout().as_bytes(), dir.path()).ok();
+    assert_eq!(again.stdout(), described.stdout());
+    assert!(
+        described.stderr().is_empty(),
+        "stderr: {}",
+        described.stderr()
+    );
+}
+
+#[test]
+fn trajectory_grouping_and_requantisation() {
+    let dir = tempfile::tempdir().unwrap();
+    write_split(dir.path());
+    let recs = import(dir.path(), &["--group", "trajectory", "--turn-deg", "30"]).records();
+    assert_eq!(recs.len(), 2);
+    assert_eq!(recs[0]["id"], "val_tiny-tr7");
+    assert_eq!(recs[0]["references"].as_array().unwrap().len(), 3);
+    assert_eq!(recs[0]["source"]["episode_ids"], json!([1, 2, 3]));
+    assert_eq!(recs[0]["action_space"]["turn_deg"], 30.0);
+    let turns = recs[0]["steps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["action"] == 3)
+        .count();
+    assert_eq!(turns, 3, "6 × 15° right is 3 × 30° right");
+}
+
+#[test]
+fn describe_jsonl_fills_instruction_and_keeps_unknown_fields() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = json!({"vti": 1, "id": "x", "action_space": {"forward_m": 0.25, "turn_deg": 30.0},
+        "steps": [{"action": 1, "lidar": "scan0.bin"}, {"action": 1}, {"action": 1}, {"action": 1}, {"action": 2}, {"action": 2}, {"action": 2}, {"action": 1}, {"action": 1}, {"action": 1}, {"action": 1}, {"action": 0}],
+        "my_label": {"reviewed": true}});
+    let out = vti(
+        &["describe", "--format", "jsonl", "--style", "rxr"],
+        format!("{rec}\n").as_bytes(),
+        dir.path(),
+    )
+    .ok();
+    let r = &out.records()[0];
+    assert_eq!(r["my_label"], json!({"reviewed": true}));
+    assert_eq!(r["steps"][0]["lidar"], "scan0.bin");
+    assert_eq!(r["speaker"]["kind"], "builtin");
+    assert_eq!(r["speaker"]["style"], "rxr");
+    assert!(
+        r["events"].is_array(),
+        "describe compresses records that have no events yet"
+    );
+    let words = r["instruction"]
+        .as_str()
+        .unwrap()
+        .split_whitespace()
+        .count();
+    assert!((50..=120).contains(&words), "{words} words");
+}
+
+#[test]
+fn malformed_input_is_a_one_line_error_naming_the_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = r#"{"vti":1,"id":"a","action_space":{"forward_m":0.25,"turn_deg":30},"steps":[{"action":1},{"action":0}]}"#;
+    std::fs::write(
+        dir.path().join("in.jsonl"),
+        format!("{good}\n{{\"vti\": 1, \"id\": \n"),
+    )
+    .unwrap();
+    let r = vti(&["keyframes", "in.jsonl"], b"", dir.path()).fails();
+    assert!(
+        r.stderr().starts_with("vti: in.jsonl:2: not valid JSON"),
+        "{}",
+        r.stderr()
+    );
+
+    let r = vti(&["describe"], b"{\"vti\": 9, \"id\": \"a\"}\n", dir.path()).fails();
+    assert!(
+        r.stderr().contains("-:1: record has schema version 9"),
+        "{}",
+        r.stderr()
+    );
+
+    let r = vti(
+        &["keyframes"],
+        b"{\"vti\": 1, \"id\": \"no-actions\"}\n",
+        dir.path(),
+    )
+    .fails();
+    assert!(
+        r.stderr().contains("record no-actions: has no actions"),
+        "{}",
+        r.stderr()
+    );
+
+    let r = vti(&["describe"], b"\xff\xfe\n", dir.path()).fails();
+    assert!(r.stderr().contains("not valid UTF-8"), "{}", r.stderr());
+
+    let r = vti(&["keyframes", "missing.jsonl"], b"", dir.path()).fails();
+    assert!(r.stderr().contains("missing.jsonl"), "{}", r.stderr());
+
+    let r = vti(&["keyframes", "--max-frames", "1"], b"", dir.path()).fails();
+    assert!(
+        r.stderr().contains("max frames must be at least 2"),
+        "{}",
+        r.stderr()
+    );
+
+    let r = vti(
+        &["dataset", "import", "r2r-ce", "--episodes", "in.jsonl"],
+        b"",
+        dir.path(),
+    )
+    .fails();
+    assert!(
+        r.stderr().contains("in.jsonl: not a VLN-CE episodes file"),
+        "{}",
+        r.stderr()
+    );
+}
+
+#[test]
+fn empty_input_is_not_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    for stage in ["keyframes", "describe"] {
+        let r = vti(&[stage], b"", dir.path()).ok();
+        assert!(r.stdout().is_empty() && r.stderr().is_empty());
+        let r = vti(&[stage], b"\n  \n", dir.path()).ok();
+        assert!(r.stdout().is_empty());
+    }
+}
+
+#[test]
+fn failed_runs_leave_no_output_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = r#"{"vti":1,"id":"a","action_space":{"forward_m":0.25,"turn_deg":30},"steps":[{"action":1},{"action":0}]}"#;
+    let input = format!("{good}\n{good}\nnot json\n");
+    vti(
+        &["keyframes", "-o", "out.jsonl"],
+        input.as_bytes(),
+        dir.path(),
+    )
+    .fails();
+    let names: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert!(names.is_empty(), "left behind: {names:?}");
+    vti(
+        &["keyframes", "-o", "out.jsonl"],
+        format!("{good}\n").as_bytes(),
+        dir.path(),
+    )
+    .ok();
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("out.jsonl"))
+            .unwrap()
+            .lines()
+            .count(),
+        1
+    );
+}
+
+#[test]
+fn closed_stdout_ends_quietly() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = r#"{"vti":1,"id":"a","action_space":{"forward_m":0.25,"turn_deg":30},"steps":[{"action":1},{"action":1},{"action":3},{"action":1},{"action":0}]}"#;
+    let input: String = std::iter::repeat_n(format!("{rec}\n"), 20_000).collect();
+    std::fs::write(dir.path().join("many.jsonl"), input).unwrap();
+    for args in [
+        &["describe", "many.jsonl"][..],
+        &["keyframes", "many.jsonl"][..],
+    ] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_vti"))
+            .args(args)
+            .current_dir(dir.path())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut first = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut first)
+            .unwrap();
+        assert!(!first.is_empty());
+        // The reader is gone now, like `| head -1`.
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "{args:?}: {:?}", out.status);
+        assert!(
+            out.stderr.is_empty(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
+
+#[test]
+fn help_has_examples_and_version_is_printed() {
+    let dir = tempfile::tempdir().unwrap();
+    for args in [
+        &["--help"][..],
+        &["keyframes", "--help"],
+        &["describe", "--help"],
+        &["dataset", "import", "--help"],
+    ] {
+        let mut a = args.to_vec();
+        let r = vti(&a, b"", dir.path()).ok();
+        assert!(r.stdout().contains("Examples:"), "{a:?}");
+        a.retain(|x| *x != "--help");
+        assert!(r.stdout().contains("vti"), "{a:?}");
+    }
+    let r = vti(&["--version"], b"", dir.path()).ok();
+    assert!(r.stdout().starts_with("vti "), "{}", r.stdout());
+}
