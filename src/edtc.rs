@@ -382,10 +382,16 @@ pub fn compress_record(
             }
         }
     }
-    let c = compress(&actions, space, preset.name(), p, &|k| {
+    let mut c = compress(&actions, space, preset.name(), p, &|k| {
         feats.get(&k).cloned()
     })
     .map_err(|e| unusable(e.to_string()))?;
+    let height = |k: usize| record.steps.get(k).and_then(|s| s.pose).map(|p| p.t[1]);
+    for e in &mut c.events {
+        e.rise_m = height(e.start_step)
+            .zip(height(e.end_step + 1))
+            .map(|(a, b)| b - a);
+    }
     record.events = Some(c.events);
     record.keyframes = Some(c.keyframes);
     record.edtc = Some(c.info);
@@ -508,6 +514,7 @@ fn make_event(g: &[Segment], space: ActionSpace) -> Event {
         forward_m,
         turn_deg,
         text,
+        rise_m: None,
         parts,
     }
 }
@@ -837,6 +844,90 @@ mod tests {
         let c = compress_with(&run(&[(F, 20), (L, 3)]), ActionSpace::PAPER, &p);
         assert_eq!(texts(&c), ["go forward for 5m", "turn left for 90 degrees"]);
         assert_eq!(c.events[0].kind, EventKind::Forward);
+    }
+
+    fn record_with_poses(actions: &[Action], heights: &[f64]) -> Record {
+        let mut r = Record::new("r");
+        r.action_space = Some(ActionSpace::PAPER);
+        r.steps = actions
+            .iter()
+            .zip(heights)
+            .map(|(a, h)| crate::record::Step {
+                pose: Some(crate::geometry::Pose::from_yaw([0.0, *h, 0.0], 0.0)),
+                ..crate::record::Step::new(*a)
+            })
+            .collect();
+        r
+    }
+
+    #[test]
+    fn compress_record_measures_the_height_change_of_each_event() {
+        // Climb 3 m over a 4 m walk, then turn.
+        let acts = run(&[(F, 16), (L, 3)]);
+        let heights: Vec<f64> = (0..acts.len())
+            .map(|i| (i.min(16) as f64) * 3.0 / 16.0)
+            .collect();
+        let mut r = record_with_poses(&acts, &heights);
+        compress_record(
+            &mut r,
+            Preset::Paper,
+            &Preset::Paper.params(),
+            Path::new("."),
+        )
+        .unwrap();
+        let events = r.events.unwrap();
+        assert!((events[0].rise_m.unwrap() - 3.0).abs() < 1e-9);
+        assert_eq!(events[1].rise_m, Some(0.0));
+        assert_eq!(r.keyframes.unwrap().len(), 3);
+        // Without poses there is no height.
+        let mut r = Record::new("r");
+        r.action_space = Some(ActionSpace::PAPER);
+        r.steps = acts.iter().map(|a| crate::record::Step::new(*a)).collect();
+        compress_record(
+            &mut r,
+            Preset::Paper,
+            &Preset::Paper.params(),
+            Path::new("."),
+        )
+        .unwrap();
+        assert_eq!(r.events.unwrap()[0].rise_m, None);
+    }
+
+    #[test]
+    fn compress_record_reads_step_images_for_the_visual_term() {
+        let dir = tempfile::tempdir().unwrap();
+        let acts = run(&[(F, 4), (L, 3), (F, 4)]);
+        let mut r = record_with_poses(&acts, &vec![0.0; acts.len()]);
+        for (k, s) in r.steps.iter_mut().enumerate() {
+            let name = format!("f{k}.png");
+            let img = image::RgbImage::from_fn(32, 24, |x, y| {
+                image::Rgb([(x * 8 + k as u32 * 20) as u8, (y * 10) as u8, 7])
+            });
+            img.save(dir.path().join(&name)).unwrap();
+            s.image = Some(name);
+        }
+        let p = Params {
+            max_frames: 3,
+            ..Preset::Paper.params()
+        };
+        compress_record(&mut r, Preset::Paper, &p, dir.path()).unwrap();
+        assert_eq!(
+            r.edtc.as_ref().unwrap().dpc_terms.as_deref(),
+            Some("visual+geometry")
+        );
+        // A missing image is an error naming it, not a silent fall-back.
+        std::fs::remove_file(dir.path().join("f4.png")).unwrap();
+        let e = compress_record(&mut r, Preset::Paper, &p, dir.path())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("f4.png"), "{e}");
+        // Without the visual term the images are not read at all.
+        let geo = Params {
+            lambda_vis: 0.0,
+            ..p
+        };
+        compress_record(&mut r, Preset::Paper, &geo, dir.path()).unwrap();
+        assert_eq!(r.edtc.unwrap().dpc_terms.as_deref(), Some("geometry"));
     }
 
     #[test]

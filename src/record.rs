@@ -223,6 +223,9 @@ pub struct Event {
     pub turn_deg: f64,
     /// The action snippet shown to instruction models (`go forward for 2.5m`, …).
     pub text: String,
+    /// Change of height during the event in metres (up positive), when the steps have poses.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rise_m: Option<f64>,
     /// The parts of a combo.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub parts: Option<Vec<Part>>,

@@ -50,14 +50,30 @@ impl Style {
     }
 }
 
-/// One thing a person would say: walk a distance, or turn by a signed angle (left positive).
+/// One thing a person would say: walk a distance, take stairs, or turn by a signed angle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Move {
-    /// Walk forward this many metres.
+    /// Walk forward this many metres on the level.
     Walk(f64),
+    /// Walk this many metres while climbing (rise > 0) or descending this many metres.
+    Stairs(f64, f64),
     /// Turn by this many degrees, left positive.
     Turn(f64),
 }
+
+impl Move {
+    fn distance(&self) -> f64 {
+        match self {
+            Move::Walk(d) | Move::Stairs(d, _) => *d,
+            Move::Turn(_) => 0.0,
+        }
+    }
+}
+
+/// Walking that climbs or descends at least this steeply (rise over distance) may be stairs…
+const STAIRS_SLOPE: f64 = 0.25;
+/// …and is said to take the stairs once a flight of them changes height by this many metres.
+const STAIRS_RISE_M: f64 = 1.0;
 
 /// Turns smaller than this are not worth mentioning (a single 15° step of R2R-CE is a nudge).
 const NEGLIGIBLE_TURN_DEG: f64 = 20.0;
@@ -72,18 +88,67 @@ const LEVELS: [(f64, f64); 5] = [
 ];
 
 /// The walks and turns of a list of events, merged.
+///
+/// Stairs are recognised from the events' height changes (`rise_m`): a flight is a stretch of
+/// steep walking in one direction, possibly with turns in between (landings, winding stairs),
+/// that changes height by at least [`STAIRS_RISE_M`]. It becomes one [`Move::Stairs`]; the turns
+/// inside it are part of taking the stairs and are not said separately.
 pub fn moves(events: &[Event], space: ActionSpace) -> Vec<Move> {
-    let mut out = Vec::new();
+    // Walks with their share of the event's height change.
+    let mut raw: Vec<(Move, f64)> = Vec::new();
     for e in events {
+        let rise = e.rise_m.unwrap_or(0.0);
         for r in e.runs() {
             let n = r.count as f64;
-            out.push(match r.kind {
-                EventKind::Forward => Move::Walk(n * space.forward_m),
-                EventKind::Left => Move::Turn(n * space.turn_deg),
-                EventKind::Right => Move::Turn(-n * space.turn_deg),
+            raw.push(match r.kind {
+                EventKind::Forward => {
+                    let d = n * space.forward_m;
+                    (
+                        Move::Walk(d),
+                        if e.forward_m > 0.0 {
+                            rise * d / e.forward_m
+                        } else {
+                            0.0
+                        },
+                    )
+                }
+                EventKind::Left => (Move::Turn(n * space.turn_deg), 0.0),
+                EventKind::Right => (Move::Turn(-n * space.turn_deg), 0.0),
                 EventKind::Combo => continue,
             });
         }
+    }
+    let steep = |(m, rise): &(Move, f64), sign: f64| {
+        m.distance() > 0.0 && rise * sign / m.distance() >= STAIRS_SLOPE
+    };
+    let mut out = Vec::with_capacity(raw.len());
+    let mut i = 0;
+    while i < raw.len() {
+        let sign = raw[i].1.signum();
+        if !steep(&raw[i], sign) {
+            out.push(raw[i].0);
+            i += 1;
+            continue;
+        }
+        // Extend over steep walks of the same direction and the turns between them.
+        let (mut end, mut j) = (i, i + 1);
+        while j < raw.len() && (matches!(raw[j].0, Move::Turn(_)) || steep(&raw[j], sign)) {
+            if steep(&raw[j], sign) {
+                end = j;
+            }
+            j += 1;
+        }
+        let flight = &raw[i..=end];
+        let rise: f64 = flight.iter().map(|x| x.1).sum();
+        if rise.abs() >= STAIRS_RISE_M {
+            out.push(Move::Stairs(
+                flight.iter().map(|x| x.0.distance()).sum(),
+                rise,
+            ));
+        } else {
+            out.extend(flight.iter().map(|x| x.0));
+        }
+        i = end + 1;
     }
     coalesce(out)
 }
@@ -92,13 +157,17 @@ pub fn moves(events: &[Event], space: ActionSpace) -> Vec<Move> {
 /// walks around them join up).
 fn coalesce(moves: Vec<Move>) -> Vec<Move> {
     let zero = |m: &Move| match m {
-        Move::Walk(d) => *d <= 1e-9,
+        Move::Walk(d) | Move::Stairs(d, _) => *d <= 1e-9,
         Move::Turn(a) => wrap_degrees(*a).abs() <= 1e-9,
     };
     let mut out: Vec<Move> = Vec::with_capacity(moves.len());
     for m in moves.into_iter().filter(|m| !zero(m)) {
         match (out.last_mut(), m) {
             (Some(Move::Walk(a)), Move::Walk(b)) => *a += b,
+            (Some(Move::Stairs(a, h)), Move::Stairs(b, g)) if h.signum() == g.signum() => {
+                *a += b;
+                *h += g;
+            }
             (Some(Move::Turn(a)), Move::Turn(b)) => {
                 *a += b;
                 if out.last().is_some_and(zero) {
@@ -111,18 +180,16 @@ fn coalesce(moves: Vec<Move>) -> Vec<Move> {
     out
 }
 
-/// Absorbs turns below `min_turn` and walks below `min_walk` (never the longest walk), repeating
-/// until nothing changes.
+/// Absorbs turns below `min_turn` and level walks below `min_walk` (never the longest walk, never
+/// stairs), repeating until nothing changes.
 fn simplify(moves: Vec<Move>, min_turn: f64, min_walk: f64) -> Vec<Move> {
     let mut moves = coalesce(moves);
     loop {
-        let longest = moves
-            .iter()
-            .map(|m| if let Move::Walk(d) = m { *d } else { 0.0 })
-            .fold(0.0, f64::max);
+        let longest = moves.iter().map(Move::distance).fold(0.0, f64::max);
         let drop = moves.iter().position(|m| match m {
             Move::Turn(a) => wrap_degrees(*a).abs() < min_turn,
             Move::Walk(d) => *d < min_walk && *d < longest,
+            Move::Stairs(..) => false,
         });
         match drop {
             Some(i) => {
@@ -201,10 +268,7 @@ impl BuiltinSpeaker {
         let (coarse_turn, coarse_walk) = LEVELS[LEVELS.len() - 1];
         let simple = simplify(route, coarse_turn, coarse_walk);
         for keep in (1..simple.len()).rev() {
-            let rest: f64 = simple[keep..]
-                .iter()
-                .map(|m| if let Move::Walk(d) = m { *d } else { 0.0 })
-                .sum();
+            let rest: f64 = simple[keep..].iter().map(Move::distance).sum();
             let text = self.render_prefix(&simple[..keep], rest);
             if word_count(&text) <= max {
                 return text;
@@ -220,10 +284,7 @@ impl BuiltinSpeaker {
             Style::R2r => r2r(route, verbosity, None),
             Style::Rxr => rxr(route, verbosity, None),
         };
-        let total: f64 = route
-            .iter()
-            .map(|m| if let Move::Walk(d) = m { *d } else { 0.0 })
-            .sum();
+        let total: f64 = route.iter().map(Move::distance).sum();
         let turns = route.iter().filter(|m| matches!(m, Move::Turn(_))).count();
         let facts = [
             if total > 0.0 {
@@ -281,7 +342,20 @@ fn r2r_turn(a: f64, verbosity: u8) -> String {
     }
 }
 
-fn r2r_walk(d: f64, verbosity: u8, first: bool) -> String {
+fn stairs_way(rise: f64) -> &'static str {
+    if rise > 0.0 { "up" } else { "down" }
+}
+
+fn r2r_walk(mv: Move, verbosity: u8, first: bool) -> String {
+    let d = mv.distance();
+    if let Move::Stairs(_, rise) = mv {
+        let way = stairs_way(rise);
+        return match verbosity {
+            0 => format!("go {way} the stairs"),
+            1 => format!("walk {way} the stairs"),
+            _ => format!("walk {way} the stairs for about {}", metres(d)),
+        };
+    }
     if d < 0.75 {
         return if verbosity == 0 {
             "take a step forward".into()
@@ -305,11 +379,11 @@ fn r2r(route: &[Move], verbosity: u8, rest_m: Option<f64>) -> String {
     while i < route.len() {
         let first = clauses.is_empty();
         match (route[i], route.get(i + 1)) {
-            (Move::Turn(a), Some(Move::Walk(d))) => {
+            (Move::Turn(a), Some(next @ (Move::Walk(_) | Move::Stairs(..)))) => {
                 clauses.push(format!(
                     "{} and {}",
                     r2r_turn(a, verbosity),
-                    r2r_walk(*d, verbosity, false)
+                    r2r_walk(*next, verbosity, false)
                 ));
                 i += 2;
             }
@@ -317,8 +391,8 @@ fn r2r(route: &[Move], verbosity: u8, rest_m: Option<f64>) -> String {
                 clauses.push(r2r_turn(a, verbosity));
                 i += 1;
             }
-            (Move::Walk(d), _) => {
-                clauses.push(r2r_walk(d, verbosity, first));
+            (walk, _) => {
+                clauses.push(r2r_walk(walk, verbosity, first));
                 i += 1;
             }
         }
@@ -370,7 +444,19 @@ fn rxr_turn(a: f64, verbosity: u8) -> String {
     }
 }
 
-fn rxr_walk(d: f64, verbosity: u8) -> String {
+fn rxr_walk(mv: Move, verbosity: u8) -> String {
+    let d = mv.distance();
+    if let Move::Stairs(_, rise) = mv {
+        let (way, end) = (stairs_way(rise), if rise > 0.0 { "top" } else { "bottom" });
+        return match verbosity {
+            0 => format!("walk {way} the stairs"),
+            1 => format!("walk {way} the stairs, about {}", metres(d)),
+            _ => format!(
+                "walk {way} the stairs, about {}, until you reach the {end}",
+                metres(d)
+            ),
+        };
+    }
     if d < 0.75 {
         return "take a small step forward".into();
     }
@@ -384,11 +470,7 @@ fn rxr_walk(d: f64, verbosity: u8) -> String {
 
 /// RxR style: one sentence per move with transitions, an overview and a closing with the total.
 fn rxr(route: &[Move], verbosity: u8, rest_m: Option<f64>) -> String {
-    let total: f64 = route
-        .iter()
-        .map(|m| if let Move::Walk(d) = m { *d } else { 0.0 })
-        .sum::<f64>()
-        + rest_m.unwrap_or(0.0);
+    let total: f64 = route.iter().map(Move::distance).sum::<f64>() + rest_m.unwrap_or(0.0);
     let mut sentences: Vec<String> = Vec::new();
     if verbosity >= 1 {
         sentences.push(if total > 0.0 {
@@ -409,7 +491,7 @@ fn rxr(route: &[Move], verbosity: u8, rest_m: Option<f64>) -> String {
     for (i, m) in route.iter().enumerate() {
         let body = match *m {
             Move::Turn(a) => rxr_turn(a, verbosity),
-            Move::Walk(d) => rxr_walk(d, verbosity),
+            walk => rxr_walk(walk, verbosity),
         };
         let lead = if i == 0 {
             "First".to_string()
@@ -503,6 +585,62 @@ mod tests {
     }
 
     #[test]
+    fn height_changes_become_stairs() {
+        let space = ActionSpace::PAPER;
+        let event = |kind, count: u32, turn_deg: f64, rise_m| Event {
+            kind,
+            count,
+            start_step: 0,
+            end_step: 0,
+            forward_m: if kind == EventKind::Forward {
+                count as f64 * 0.25
+            } else {
+                0.0
+            },
+            turn_deg,
+            text: String::new(),
+            rise_m,
+            parts: None,
+        };
+        let events = [
+            event(EventKind::Forward, 12, 0.0, Some(0.05)),
+            event(EventKind::Left, 3, 90.0, Some(0.0)),
+            event(EventKind::Forward, 16, 0.0, Some(-2.8)),
+        ];
+        let t = r2r().describe(&events, space).to_lowercase();
+        assert!(
+            t.contains("turn left and") && t.contains("down the stairs"),
+            "{t}"
+        );
+        assert!(!t.contains("up the stairs"), "{t}");
+        let t = rxr().describe(&events, space);
+        assert!(t.contains("down the stairs") && t.contains("bottom"), "{t}");
+        // Small height changes (a ramp, pose noise) are not stairs.
+        let flat = [event(EventKind::Forward, 12, 0.0, Some(0.6))];
+        assert!(!r2r().describe(&flat, space).contains("stairs"));
+        // A winding flight: steep walks split by turns add up to one flight of stairs going up.
+        let winding = [
+            event(EventKind::Forward, 12, 0.0, Some(0.0)),
+            event(EventKind::Forward, 3, 0.0, Some(0.5)),
+            event(EventKind::Right, 3, -90.0, Some(0.0)),
+            event(EventKind::Forward, 3, 0.0, Some(0.6)),
+            event(EventKind::Left, 3, 90.0, Some(0.0)),
+            event(EventKind::Forward, 8, 0.0, Some(0.0)),
+        ];
+        let t = r2r().describe(&winding, space).to_lowercase();
+        assert_eq!(t.matches("up the stairs").count(), 1, "{t}");
+        assert!(t.find("three metres") < t.find("up the stairs"), "{t}");
+        assert!(
+            t.contains("turn left"),
+            "the turn after the flight is said: {t}"
+        );
+        assert!(
+            !t.contains("turn right"),
+            "the turn inside the flight is not: {t}"
+        );
+    }
+
+    #[test]
     fn motionless_routes_say_so() {
         let t = r2r().describe_moves(&[]);
         assert!(t.starts_with("Do not move"), "{t}");
@@ -534,14 +672,15 @@ mod tests {
     /// Every word the templates can produce. A template that names a landmark, room or object
     /// would add a word outside this list.
     const VOCABULARY: &str = "
-        a about after ahead all along and anywhere are around at bear before check degrees direction
-        do eight eighteen eighty eleven end ends face facing fifteen fifty first five follow
-        following for forty forward four fourteen from go going half have hundred in is keep keeping
-        left less line long look make metre metres more move need next nine nineteen ninety no not
-        now nowhere of on one only opposite or place right roughly route same seven seventeen
-        seventy simply six sixteen sixty slight slightly small so spot start starts stay step stop
-        straight take ten than that the then there thirteen thirty this three time to total turn
-        turns twelve twenty two wait walk walked walking way where whole will you your";
+        a about after ahead all along and anywhere are around at bear before bottom check degrees
+        direction do down eight eighteen eighty eleven end ends face facing fifteen fifty first five
+        follow following for forty forward four fourteen from go going half have hundred in is keep
+        keeping left less line long look make metre metres more move need next nine nineteen ninety
+        no not now nowhere of on one only opposite or place reach right roughly route same seven
+        seventeen seventy simply six sixteen sixty slight slightly small so spot stairs start starts
+        stay step stop straight take ten than that the then there thirteen thirty this three time to
+        top total turn turns twelve twenty two until up wait walk walked walking way where whole
+        will you your";
 
     fn check_vocabulary(text: &str) -> Result<(), TestCaseError> {
         let vocab: std::collections::HashSet<&str> = VOCABULARY.split_whitespace().collect();
@@ -560,8 +699,9 @@ mod tests {
 
     fn route() -> impl Strategy<Value = Vec<Move>> {
         let m = prop_oneof![
-            (1u32..40).prop_map(|n| Move::Walk(n as f64 * 0.25)),
-            (-12i32..=12).prop_map(|n| Move::Turn(n as f64 * 15.0)),
+            4 => (1u32..40).prop_map(|n| Move::Walk(n as f64 * 0.25)),
+            1 => (1u32..40, -4.0f64..4.0).prop_map(|(n, h)| Move::Stairs(n as f64 * 0.25, h)),
+            4 => (-12i32..=12).prop_map(|n| Move::Turn(n as f64 * 15.0)),
         ];
         proptest::collection::vec(m, 0..80)
     }
