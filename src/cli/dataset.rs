@@ -24,12 +24,13 @@ steps: each run of consecutive turns is converted by its net angle and the remai
 to the next run, so the heading never drifts by more than half a step. A 15° remainder that ties
 (an odd number of 15° steps) is rounded in the direction of the run itself.";
 
-const IMPORT_EXAMPLES: &str = "\
+pub(super) const IMPORT_EXAMPLES: &str = "\
 Examples:
-  vti dataset import r2r-ce --episodes val_unseen.json.gz --gt val_unseen_gt.json.gz > val_unseen.jsonl
+  vti dataset import r2r-ce --episodes val_unseen.json.gz \\
+    --gt val_unseen_gt.json.gz > val_unseen.jsonl
   vti dataset import r2r-ce --episodes train.json.gz --turn-deg 30 -o train.jsonl
-  vti dataset import rxr-ce --episodes val_unseen_guide.json.gz --gt val_unseen_guide_gt.json.gz \\
-    --group trajectory";
+  vti dataset import rxr-ce --episodes val_unseen_guide.json.gz \\
+    --gt val_unseen_guide_gt.json.gz --group trajectory";
 
 #[derive(Debug, Subcommand)]
 pub(super) enum Command {

@@ -8,7 +8,7 @@ use crate::io::{Output, for_each_record};
 use crate::record::Record;
 use crate::speaker::{self, BuiltinSpeaker, Style};
 
-const HELP: &str = "\
+pub(super) const HELP: &str = "\
 Writes a navigation instruction for each record and prints it, one line per record, or the whole
 record with `instruction` and `speaker` filled in (--format jsonl).
 
@@ -20,16 +20,20 @@ Style r2r writes one or two concise sentences (15-45 words); rxr a step-by-step 
 
 Records that have not been through `vti keyframes` are compressed with its default preset first.";
 
-const EXAMPLES: &str = "\
+pub(super) const EXAMPLES: &str = "\
 Examples:
   vti keyframes episodes.jsonl | vti describe
   vti describe --style rxr --format jsonl keyframes.jsonl > described.jsonl
-  vti dataset import r2r-ce --episodes val_seen.json.gz --gt val_seen_gt.json.gz | vti describe | head -3";
+  vti dataset import r2r-ce --episodes val_seen.json.gz \\
+    --gt val_seen_gt.json.gz | vti describe | head -3";
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum StyleArg {
+    /// rxr for records from rxr-ce, r2r for all others.
     Auto,
+    /// Concise, 15-45 words.
     R2r,
+    /// Step by step, 50-120 words.
     Rxr,
 }
 
@@ -48,7 +52,6 @@ enum SpeakerArg {
 }
 
 #[derive(Debug, clap::Args)]
-#[command(long_about = HELP, after_help = EXAMPLES)]
 pub(super) struct Args {
     /// Record files (JSON Lines, optionally gzipped); `-` or nothing reads stdin.
     #[arg(value_name = "INPUT")]

@@ -7,7 +7,7 @@ use anyhow::Context;
 use crate::edtc::{self, Cap, Preset};
 use crate::io::{Output, for_each_record};
 
-const HELP: &str = "\
+pub(super) const HELP: &str = "\
 Compresses each record's action sequence into navigation events and keyframes with event-driven
 trajectory compression (EDTC): run-length segments, a split of over-long walks, combos of small
 steps, and a cap on the number of frames. Writes the record with `events`, `keyframes` (the start
@@ -28,14 +28,14 @@ first and last frames always stay. The visual term is used when every event boun
 feature (steps[].feature) or an image (steps[].image, relative to --workdir); otherwise J is
 geometric. Truncation drops the tail of long trajectories, as the authors' code does.";
 
-const EXAMPLES: &str = "\
+pub(super) const EXAMPLES: &str = "\
 Examples:
   vti keyframes episodes.jsonl > keyframes.jsonl
-  vti dataset import r2r-ce --episodes val_seen.json.gz --gt val_seen_gt.json.gz | vti keyframes --preset reference
+  vti dataset import r2r-ce --episodes val_seen.json.gz \\
+    --gt val_seen_gt.json.gz | vti keyframes --preset reference
   vti keyframes --preset paper --max-frames 16 --split-m off episodes.jsonl";
 
 #[derive(Debug, clap::Args)]
-#[command(long_about = HELP, after_help = EXAMPLES)]
 pub(super) struct Args {
     /// Record files (JSON Lines, optionally gzipped); `-` or nothing reads stdin.
     #[arg(value_name = "INPUT")]

@@ -22,12 +22,13 @@ all others. Logs and errors go to stderr; stdout carries only data.";
 const EXAMPLES: &str = "\
 Examples:
   # R2R-CE ground truth to instructions, one per episode:
-  vti dataset import r2r-ce --episodes val_seen.json.gz --gt val_seen_gt.json.gz \\
-    | vti keyframes --preset reference | vti describe
+  vti dataset import r2r-ce --episodes val_seen.json.gz \\
+    --gt val_seen_gt.json.gz | vti keyframes --preset reference | vti describe
 
   # The same, one record per trajectory with all its human instructions as references:
-  vti dataset import r2r-ce --episodes val_seen.json.gz --gt val_seen_gt.json.gz \\
-    --group trajectory --turn-deg 30 | vti keyframes | vti describe --format jsonl
+  vti dataset import r2r-ce --episodes val_seen.json.gz \\
+    --gt val_seen_gt.json.gz --group trajectory --turn-deg 30 \\
+    | vti keyframes | vti describe --format jsonl
 
 Run 'vti <command> --help' for each command's options and examples.";
 
@@ -46,11 +47,13 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Import public navigation datasets as records.
-    #[command(subcommand)]
+    #[command(subcommand, after_help = dataset::IMPORT_EXAMPLES)]
     Dataset(dataset::Command),
     /// Compress each trajectory into navigation events and keyframes (EDTC).
+    #[command(long_about = keyframes::HELP, after_help = keyframes::EXAMPLES)]
     Keyframes(keyframes::Args),
     /// Write an instruction for each trajectory.
+    #[command(long_about = describe::HELP, after_help = describe::EXAMPLES)]
     Describe(describe::Args),
 }
 
