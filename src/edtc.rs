@@ -875,14 +875,12 @@ mod tests {
             Path::new("."),
         )
         .unwrap();
-        let events = r.events.unwrap();
+        let events = r.events.as_ref().unwrap();
         assert!((events[0].rise_m.unwrap() - 3.0).abs() < 1e-9);
         assert_eq!(events[1].rise_m, Some(0.0));
-        assert_eq!(r.keyframes.unwrap().len(), 3);
+        assert_eq!(r.keyframes.as_ref().unwrap().len(), 3);
         // Without poses there is no height.
-        let mut r = Record::new("r");
-        r.action_space = Some(ActionSpace::PAPER);
-        r.steps = acts.iter().map(|a| crate::record::Step::new(*a)).collect();
+        r.steps.iter_mut().for_each(|s| s.pose = None);
         compress_record(
             &mut r,
             Preset::Paper,

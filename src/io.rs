@@ -31,6 +31,8 @@ pub fn open_input(path: &Path) -> Result<Box<dyn BufRead>> {
     })
 }
 
+const VIDEO_EXTENSIONS: [&str; 6] = ["mp4", "mkv", "webm", "mov", "avi", "m4v"];
+
 /// Calls `f` on every record of `inputs` in order (stdin when empty), with the input's name and
 /// the record's line number. Stops at the first error.
 pub fn for_each_record<E: From<Error>>(
@@ -47,6 +49,17 @@ pub fn for_each_record<E: From<Error>>(
         return Err(Error::Parameter("standard input (-) can be read only once".into()).into());
     }
     for path in inputs {
+        let ext = path.extension().map(|e| e.to_string_lossy().to_lowercase());
+        if ext
+            .as_deref()
+            .is_some_and(|e| VIDEO_EXTENSIONS.contains(&e))
+        {
+            return Err(Error::Parameter(format!(
+                "{}: reading videos is not implemented yet; give JSON Lines record files",
+                path.display()
+            ))
+            .into());
+        }
         if path.as_os_str() == "-" && io::stdin().is_terminal() {
             eprintln!("vti: reading records from standard input (end with Ctrl-D)");
         }

@@ -297,6 +297,14 @@ fn malformed_input_is_a_one_line_error_naming_the_line() {
     let r = vti(&["describe"], b"\xff\xfe\n", dir.path()).fails();
     assert!(r.stderr().contains("not valid UTF-8"), "{}", r.stderr());
 
+    let r = vti(&["keyframes", "tour.mp4"], b"", dir.path()).fails();
+    assert!(
+        r.stderr()
+            .contains("tour.mp4: reading videos is not implemented yet"),
+        "{}",
+        r.stderr()
+    );
+
     let r = vti(&["keyframes", "missing.jsonl"], b"", dir.path()).fails();
     assert!(r.stderr().contains("missing.jsonl"), "{}", r.stderr());
 
