@@ -359,7 +359,7 @@ pub fn compress_record(
     let space = record
         .action_space
         .ok_or_else(|| unusable("has actions but no action_space".into()))?;
-    space.validate().map_err(|m| unusable(m))?;
+    space.validate().map_err(&unusable)?;
     let actions = record.actions();
     let mut feats: HashMap<usize, Vec<f32>> = HashMap::new();
     if p.cap == Cap::Dpc && p.lambda_vis > 0.0 {

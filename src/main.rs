@@ -8,7 +8,7 @@ fn main() -> ExitCode {
     match vti::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         // The reader of our output went away (`vti … | head`): that is a normal way to end.
-        Err(e) if e.chain().any(|c| vti::io::is_broken_pipe(c)) => ExitCode::SUCCESS,
+        Err(e) if e.chain().any(vti::io::is_broken_pipe) => ExitCode::SUCCESS,
         Err(e) => {
             let _ = writeln!(std::io::stderr(), "vti: {e:#}");
             ExitCode::FAILURE

@@ -85,7 +85,7 @@ fn write_split(dir: &Path) -> (PathBuf, PathBuf) {
     let episode = |id: u64, traj: u64, text: &str| {
         json!({
             "episode_id": id, "trajectory_id": traj, "scene_id": "mp3d/abc/abc.glb",
-            "start_position": [1.0, 0.1, 2.0], "start_rotation": [0.0, 0.7071067811865476, 0.0, 0.7071067811865476],
+            "start_position": [1.0, 0.1, 2.0], "start_rotation": [0.0, std::f64::consts::FRAC_1_SQRT_2, 0.0, std::f64::consts::FRAC_1_SQRT_2],
             "info": {"geodesic_distance": 6.0},
             "goals": [{"position": [-3.0, 0.1, 0.0], "radius": 3.0}],
             "reference_path": [[1.0, 0.1, 2.0], [-3.0, 0.1, 2.0], [-3.0, 0.1, 0.0]],
