@@ -19,6 +19,7 @@ pub mod error;
 pub mod features;
 pub mod geometry;
 pub mod io;
+pub mod metrics;
 pub mod record;
 pub mod speaker;
 pub mod workdir;

@@ -9,6 +9,7 @@ use crate::workdir;
 mod dataset;
 mod describe;
 mod keyframes;
+mod tokenize;
 
 const ABOUT: &str = "Turn a first-person walk through a building into a navigation instruction.";
 
@@ -55,6 +56,9 @@ enum Command {
     /// Write an instruction for each trajectory.
     #[command(long_about = describe::HELP, after_help = describe::EXAMPLES)]
     Describe(describe::Args),
+    /// Show the tokens the metrics see (the toolkit's PTB tokenisation).
+    #[command(long_about = tokenize::HELP, after_help = tokenize::EXAMPLES)]
+    Tokenize(tokenize::Args),
 }
 
 /// Runs the parsed command.
@@ -63,6 +67,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Dataset(cmd) => dataset::run(cmd),
         Command::Keyframes(args) => keyframes::run(args, &cli.workdir),
         Command::Describe(args) => describe::run(args, &cli.workdir),
+        Command::Tokenize(args) => tokenize::run(args),
     }
 }
 

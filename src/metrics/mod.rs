@@ -1,0 +1,3 @@
+//! Instruction metrics, computed exactly as the coco-caption toolkit (`pycocoevalcap` 1.2) does.
+
+pub mod ptb;

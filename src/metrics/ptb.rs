@@ -1,0 +1,684 @@
+//! The PTB tokenizer of the coco-caption toolkit, natively.
+//!
+//! The toolkit runs Stanford CoreNLP 3.4.1's `PTBTokenizer -preserveLines -lowerCase` over all
+//! captions joined by newlines, then drops punctuation tokens. CoreNLP's tokenizer is a JFlex
+//! lexer; this module re-expresses its token grammar (default options of that version: PTB3
+//! escaping, no americanisation, assimilations split) as regular expressions and applies JFlex's
+//! rule: at each point the rule with the longest match wins, counting trailing context, and the
+//! earliest rule breaks ties. The lexer is `%caseless`, which in JFlex makes literal text match
+//! either case but leaves character classes exact; the patterns below follow that with `(?i:…)`
+//! around literals only.
+//!
+//! All rules are matched at once by one lazy multi-pattern DFA that reports every pattern's
+//! matches (`MatchKind::All`) in a single pass over the text ahead.
+
+use std::sync::OnceLock;
+
+use regex_automata::hybrid::dfa::{Cache, DFA};
+use regex_automata::util::syntax;
+use regex_automata::{Anchored, Input, MatchKind};
+
+/// Tokens that the toolkit removes after tokenising.
+pub const PUNCTUATION: [&str; 17] = [
+    "''", "'", "``", "`", "-LRB-", "-RRB-", "-LCB-", "-RCB-", ".", "?", "!", ",", ":", "-", "--",
+    "...", ";",
+];
+
+/// What a rule does with the text it matched.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Action {
+    /// The text is the token.
+    Keep,
+    /// The token is the text without its last n characters, which are scanned again.
+    PushBack(usize),
+    /// The token is the text, and its final character is also scanned again (an abbreviation
+    /// that ends a sentence yields its own period as well).
+    AlsoRescanLast,
+    /// Acronym before a sentence-initial word: two-character ones ("I.") lose their period.
+    Acronym,
+    /// Replaced by a fixed string.
+    Fixed(&'static str),
+    /// Soft hyphens removed.
+    Word,
+    /// `&amp;` becomes `&`.
+    Amp,
+    /// LaTeX-style quotes; the flag says whether an ASCII quote is probably opening.
+    Quote(bool),
+    /// Spaces inside the token become no-break spaces.
+    NoBreak,
+    /// Parentheses inside the token become -LRB- / -RRB- (and spaces no-break spaces).
+    Parens,
+    /// Cent, pound and other currency signs.
+    Currency,
+    /// Vulgar fraction characters become "1/2" etc.
+    Fraction,
+    /// Three or four hyphens make a dash.
+    Hyphens,
+    /// Skipped (spaces, control characters, untokenizable characters).
+    Skip,
+    /// A line break.
+    Newline,
+}
+
+/// One lexer rule: a pattern, an optional trailing context, an action.
+struct Rule {
+    pattern: String,
+    context: Option<String>,
+    action: Action,
+}
+
+struct Lexer {
+    dfa: DFA,
+    /// For each DFA pattern id: (rule index, whether it is the rule's pattern with its context).
+    ids: Vec<(usize, bool)>,
+    /// Anchored whole-string matchers of each rule's trailing context.
+    contexts: Vec<Option<regex::Regex>>,
+    actions: Vec<Action>,
+}
+
+const LETTER_EXTRA: &str = r"\x{AD}\x{237}-\x{24F}\x{2C2}-\x{2C5}\x{2D2}-\x{2DF}\x{2E5}-\x{2FF}\x{300}-\x{36F}\x{370}-\x{37D}\x{384}\x{385}\x{3CF}\x{3F6}\x{3FC}-\x{3FF}\x{483}-\x{487}\x{4CF}\x{4F6}-\x{4FF}\x{510}-\x{525}\x{55A}-\x{55F}\x{591}-\x{5BD}\x{5BF}\x{5C1}\x{5C2}\x{5C4}\x{5C5}\x{5C7}\x{615}-\x{61A}\x{63B}-\x{63F}\x{64B}-\x{65E}\x{670}\x{6D6}-\x{6EF}\x{6FA}-\x{6FF}\x{70F}\x{711}\x{730}-\x{74F}\x{750}-\x{77F}\x{7A6}-\x{7B1}\x{7CA}-\x{7F5}\x{7FA}\x{900}-\x{903}\x{93C}\x{93E}-\x{94E}\x{951}-\x{955}\x{962}-\x{963}\x{981}-\x{983}\x{9BC}-\x{9C4}\x{9C7}\x{9C8}\x{9CB}-\x{9CD}\x{9D7}\x{9E2}\x{9E3}\x{A01}-\x{A03}\x{A3C}\x{A3E}-\x{A4F}\x{A81}-\x{A83}\x{ABC}-\x{ACF}\x{B82}\x{BBE}-\x{BC2}\x{BC6}-\x{BC8}\x{BCA}-\x{BCD}\x{C01}-\x{C03}\x{C3E}-\x{C56}\x{D3E}-\x{D44}\x{D46}-\x{D48}\x{E30}-\x{E3A}\x{E47}-\x{E4E}\x{EB1}-\x{EBC}\x{EC8}-\x{ECD}";
+const MISC_SYMBOL: &str = r"+%&~\^|\\¦\x{A7}¨\x{A9}\x{AC}\x{AE}¯\x{B0}-\x{B3}\x{B4}-\x{BA}\x{D7}\x{F7}\x{387}\x{5BE}\x{5C0}\x{5C3}\x{5C6}\x{5F3}\x{5F4}\x{600}-\x{603}\x{606}-\x{60A}\x{60C}\x{614}\x{61B}\x{61E}\x{66A}\x{66D}\x{703}-\x{70D}\x{7F6}\x{7F7}\x{7F8}\x{964}\x{965}\x{E4F}\x{1FBD}\x{2016}\x{2017}\x{2020}-\x{2023}\x{2030}-\x{2038}\x{203B}\x{203E}-\x{2042}\x{2044}\x{207A}-\x{207F}\x{208A}-\x{208E}\x{2100}-\x{214F}\x{2190}-\x{21FF}\x{2200}-\x{2BFF}\x{3012}\x{30FB}\x{FF01}-\x{FF0F}\x{FF1A}-\x{FF20}\x{FF3B}-\x{FF40}\x{FF5B}-\x{FF65}\x{FF65}";
+
+/// The grammar's named sub-expressions, expanded in order (later ones may use earlier ones).
+fn macros() -> Vec<(&'static str, String)> {
+    let defs: Vec<(&str, &str)> = vec![
+        ("SPLET", r"&[aeiouAEIOU](?i:acute|grave|uml);"),
+        ("LETTER", r"(?:\p{L}|{SPLET}|[{LETTER_EXTRA}])"),
+        ("SPACE", r"[ \t\x{A0}\x{2000}-\x{200A}\x{3000}]"),
+        (
+            "NEWLINE",
+            r"(?:\r|\r?\n|\x{2028}|\x{2029}|\x{0B}|\x{0C}|\x{85})",
+        ),
+        ("SPACENL", r"(?:{SPACE}|{NEWLINE})"),
+        ("SPACENLS", r"{SPACENL}+"),
+        (
+            "SGML",
+            r#"<(?:[!?][A-Za-z\-][^>\r\n]*|[A-Za-z][A-Za-z0-9_:.\-]*(?:[ ]+(?:[A-Za-z][A-Za-z0-9_:.\-]*|[A-Za-z][A-Za-z0-9_:.\-]*[ ]*=[ ]*(?:'[^']*'|"[^"]*")))*[ ]*/?|/[A-Za-z][A-Za-z0-9_:.\-]*)[ ]*>"#,
+        ),
+        ("SENTEND", r"{SPACENL}(?:{SPACENL}|\p{Lu}|{SGML})"),
+        ("DIGIT", r"(?:\p{Nd}|[\x{7C0}-\x{7C9}])"),
+        ("DATE", r"{DIGIT}{1,2}[\-/]{DIGIT}{1,2}[\-/]{DIGIT}{2,4}"),
+        (
+            "NUM",
+            r"(?:{DIGIT}+|{DIGIT}*(?:[.:,\x{AD}\x{66B}\x{66C}]{DIGIT}+)+)",
+        ),
+        ("NUMBER", r"[\-+]?{NUM}"),
+        (
+            "SUBSUPNUM",
+            r"[\x{207A}\x{207B}\x{208A}\x{208B}]?(?:[\x{2070}\x{B9}\x{B2}\x{B3}\x{2074}-\x{2079}]+|[\x{2080}-\x{2089}]+)",
+        ),
+        (
+            "FRAC",
+            r"(?:{DIGIT}{1,4}[\- \x{A0}])?{DIGIT}{1,4}(?:\\?/|\x{2044}){DIGIT}{1,4}",
+        ),
+        ("FRAC2", r"[\x{BC}\x{BD}\x{BE}\x{2153}-\x{215E}]"),
+        ("DOLSIGN", r"(?:[A-Z]*\$|#)"),
+        (
+            "DOLSIGN2",
+            r"[\x{A2}\x{A3}\x{A4}\x{A5}\x{80}\x{20A0}\x{20AC}\x{60B}\x{E3F}\x{20A4}\x{FFE0}\x{FFE1}\x{FFE5}\x{FFE6}]",
+        ),
+        (
+            "WORD",
+            r"{LETTER}(?:{LETTER}|{DIGIT})*(?:[.!?]{LETTER}(?:{LETTER}|{DIGIT})*)*",
+        ),
+        (
+            "FILENAME_EXT",
+            r"(?i:bat|bmp|c|class|cgi|cpp|dll|doc|docx|exe|gif|gz|h|htm|html|jar|java|jpeg|jpg|mov|mp3|pdf|php|pl|png|ppt|ps|py|sql|tar|txt|wav|x|xml|zip)",
+        ),
+        (
+            "FILENAME",
+            r"(?:{LETTER}|{DIGIT})+(?:[.](?:{LETTER}|{DIGIT})+)*(?:[.]{FILENAME_EXT})",
+        ),
+        ("APOS", r"(?:['\x{92}\x{2019}]|&(?i:apos);)"),
+        ("APOSETCETERA", r"(?:{APOS}|[`\x{91}\x{2018}\x{201B}])"),
+        ("HYPHEN", r"[\-_\x{58A}\x{2010}\x{2011}]"),
+        (
+            "THING",
+            r"(?:[dDoOlL]{APOSETCETERA}(?:\p{L}|\p{Nd}))?(?:\p{L}|\p{Nd})+(?:{HYPHEN}(?:[dDoOlL]{APOSETCETERA}(?:\p{L}|\p{Nd}))?(?:\p{L}|\p{Nd})+)*",
+        ),
+        ("SPAMP", r"&(?i:amp);"),
+        ("THINGA", r"[A-Z]+(?:(?:[+&]|{SPAMP})[A-Z]+)+"),
+        (
+            "THING3",
+            r"[A-Za-z0-9]+(?:-[A-Za-z]+){0,2}(?:\\?/[A-Za-z0-9]+(?:-[A-Za-z]+){0,2}){1,2}",
+        ),
+        (
+            "ACRO2",
+            r"(?:[A-Za-z](?:\.[A-Za-z])+|(?i:(?:canada|sino|korean|eu|japan|non)-u\.s|u\.s\.-(?:u\.k|u\.s\.s\.r)))",
+        ),
+        (
+            "HTHING",
+            r"[A-Za-z0-9][A-Za-z0-9.,\x{AD}]*(?:-(?:[A-Za-z0-9\x{AD}]+|{ACRO2}\.))+",
+        ),
+        ("REDAUX", r"{APOS}(?:[msdMSD]|(?i:re|ve|ll))"),
+        ("SWORD", r"[A-Za-z\x{AD}]*[A-MO-Za-mo-z]\x{AD}*"),
+        ("SREDAUX", r"(?i:n){APOSETCETERA}(?i:t)"),
+        (
+            "APOWORD",
+            r"(?:{APOS}(?i:n){APOS}?|[lLdDjJ]{APOS}|(?i:dunkin){APOS}|(?i:somethin){APOS}|(?i:ol){APOS}|{APOS}(?i:em)|[A-HJ-XZn]{APOSETCETERA}\p{L}{2}\p{L}*|{APOS}[2-9](?i:0s)|{APOS}(?i:till?)|\p{L}\p{L}*[aeiouyAEIOUY]{APOSETCETERA}[aeiouA-Z]\p{L}*|{APOS}(?i:cause)|(?i:cont'd)\.?|(?i:'twas)|(?i:nor'easter)|(?i:c'mon)|(?i:e'er)|(?i:s'mores)|(?i:ev'ry)|(?i:li'l)|(?i:nat'l)|(?i:o){APOSETCETERA}(?i:o))",
+        ),
+        ("APOWORD2", r"(?i:y){APOS}"),
+        (
+            "FULLURL",
+            r#"(?i:https?)://[^ \t\n\f\r"<>|(){}]+[^ \t\n\f\r"<>|.!?(){},\-]"#,
+        ),
+        // The class `,-_` of the original is a range (',' to '_'), kept as such.
+        (
+            "LIKELYURL",
+            r#"(?:(?:(?i:www)\.(?:[^ \t\n\f\r"<>|.!?(){},]+\.)+[a-zA-Z]{2,4})|(?:(?:[^ \t\n\f\r"`'<>|.!?(){}\x{2C}-\x{5F}$]+\.)+(?i:com|net|org|edu)))(?:/[^ \t\n\f\r"<>|()]+[^ \t\n\f\r"<>|.!?(){},\-])?"#,
+        ),
+        (
+            "EMAIL",
+            r#"(?:&(?i:lt);|<)?[a-zA-Z0-9][^ \t\n\f\r"<>|()\x{A0}{}]*@(?:[^ \t\n\f\r"<>|(){}.\x{A0}]+\.)*(?:[^ \t\n\f\r"<>|(){}.\x{A0}]+)(?:&(?i:gt);|>)?"#,
+        ),
+        ("TWITTER", r"(?:@[a-zA-Z_][a-zA-Z_0-9]*|#{LETTER}+)"),
+        (
+            "ABMONTH",
+            r"(?i:jan|feb|mar|apr|jun|jul|aug|sep|sept|oct|nov|dec)",
+        ),
+        ("ABDAYS", r"(?i:mon|tue|tues|wed|thu|thurs|fri)"),
+        (
+            "ABSTATE",
+            r"(?:(?i:ala|ariz)|[A](?i:z)|[A](?i:rk)|(?i:calif|colo|conn|ct|dak)|[D](?i:el)|(?i:fla|ga)|[I](?i:ll)|(?i:ind|kans?|ky)|[L](?i:a)|[M](?i:ass)|(?i:md|mich|minn)|[M](?i:iss)|(?i:mo|mont|neb|nev|okla)|[O](?i:re)|[P](?i:a)|(?i:penn|tenn)|[T](?i:ex)|(?i:va|vt)|[W](?i:ash)|(?i:wisc?|wyo))",
+        ),
+        (
+            "ABCOMP",
+            r"(?:(?i:inc|cos?|corp)|(?i:pp?t)[ye](?i:s)?|(?i:ltd|plc|rt|bancorp|bhd|assn|univ|intl|sys))",
+        ),
+        ("ABNUM", r"(?i:tel|est|ext|sq)"),
+        ("ABPTIT", r"(?i:jr|sr|bros|(?:ed|ph)\.d|blvd|rd|esq)"),
+        (
+            "ABBREV1",
+            r"(?:{ABMONTH}|{ABDAYS}|{ABSTATE}|{ABCOMP}|{ABNUM}|{ABPTIT}|(?i:etc|al|seq|bldg))\.",
+        ),
+        (
+            "ACRO",
+            r"(?:[A-Za-z](?:\.[A-Za-z])*|(?i:(?:canada|sino|korean|eu|japan|non)-u\.s|u\.s\.-(?:u\.k|u\.s\.s\.r)))",
+        ),
+        (
+            "ABTITLE",
+            r"(?:(?i:mr|mrs|ms)|[M](?i:iss)|(?i:drs?|profs?|sens?|reps?|attys?|lt|col|gen|messrs|govs?|adm|rev|maj|sgt|cpl|pvt|capt|ste?|ave|pres|lieut|hon|brig|co?mdr|pfc|spc|supts?|det|mt|ft|adj|adv|asst|assoc|ens|insp|mlle|mme|msgr|sfc))",
+        ),
+        (
+            "ABCOMP2",
+            r"(?:(?i:invt|elec|natl)|(?i:m)[ft](?i:g)|(?i:dept))",
+        ),
+        (
+            "ABBREV4",
+            r"(?:{ABTITLE}|(?i:vs|alex|wm|jos|cie|a\.k\.a|cf|treas|ph)|{ACRO}|{ABCOMP2})",
+        ),
+        ("ABBREV2", r"{ABBREV4}\."),
+        ("ACRONYM", r"{ACRO}\."),
+        ("ABBREV3", r"(?i:ca|figs?|prop|nos?|art|bldg|prop|pp|op)\."),
+        (
+            "PHONE",
+            r"(?:(?:\([0-9]{2,3}\)[ \x{A0}]?|(?:\+\+?)?(?:[0-9]{2,4}[\- \x{A0}])?[0-9]{2,4}[\- \x{A0}])[0-9]{3,4}[\- \x{A0}]?[0-9]{3,5}|(?:(?:\+\+?)?[0-9]{2,4}\.)?[0-9]{2,4}\.[0-9]{3,4}\.[0-9]{3,5})",
+        ),
+        (
+            "LDOTS",
+            r"(?:\.{3,5}|(?:\.[ \x{A0}]){2,4}\.|[\x{85}\x{2026}])",
+        ),
+        ("INSENTP", r"[,;:\x{3001}]"),
+        (
+            "QUOTES",
+            r"(?:{APOS}|''|[`\x{2018}\x{2019}\x{201A}\x{201B}\x{201C}\x{201D}\x{91}\x{92}\x{93}\x{94}\x{201E}\x{201F}\x{2039}\x{203A}\x{AB}\x{BB}]{1,2})",
+        ),
+        ("DBLQUOT", r#"(?:"|&(?i:quot);)"#),
+        (
+            "TBSPEC",
+            r"(?:-(?i:rrb|lrb|rcb|lcb|rsb|lsb)-|(?i:c\.d\.s)|(?i:pro)-|(?i:anti)-|(?i:s)(?:&|&(?i:amp);)(?i:p)-500|(?i:s)(?:&|&(?i:amp);)(?i:ls)|(?i:cap){APOS}(?i:n)|(?i:c){APOS}(?i:est))",
+        ),
+        ("TBSPEC2", r"{APOS}[0-9][0-9]"),
+        ("SMILEY", r"[<>]?[:;=][\-o*']?[()DPdpO\\{@|\[\]]"),
+        (
+            "ASIANSMILEY",
+            r"(?:[\^x=~<>]\.\[\^(?i:x)=~<>\]|[\-\^x=~<>']_[\-\^x=~<>']|\([\-\^x=~<>'][_.]?[\-\^x=~<>']\)|\([\^x=~<>']-[\^x=~<>'`]\))",
+        ),
+        ("MISCSYMBOL", r"[{MISC_SYMBOL}]"),
+        (
+            "ACRONYM_NEXT",
+            r"(?:[A](?i:bout)|[A](?i:ccording)|[A](?i:dditionally)|[A](?i:fter)|[A](?i:n)|[A]|[A](?i:s)|[A](?i:t)|[B](?i:ut)|[E](?i:arlier)|[H](?i:e)|[H](?i:er)|[H](?i:ere)|[H](?i:owever)|[I](?i:f)|[I](?i:n)|[I](?i:t)|[L](?i:ast)|[M](?i:any)|[M](?i:ore)|[M](?i:r)\.|[M](?i:s)\.|[N](?i:ow)|[O](?i:nce)|[O](?i:ne)|[O](?i:ther)|[O](?i:ur)|[S](?i:he)|[S](?i:ince)|[S](?i:o)|[S](?i:ome)|[S](?i:uch)|[T](?i:hat)|[T](?i:he)|[T](?i:heir)|[T](?i:hen)|[T](?i:here)|[T](?i:hese)|[T](?i:hey)|[T](?i:his)|[W](?i:e)|[W](?i:hen)|[W](?i:hile)|[W](?i:hat)|[Y](?i:et)|[Y](?i:ou)|{SGML})",
+        ),
+    ];
+    let mut out: Vec<(&'static str, String)> = Vec::new();
+    for (name, body) in defs {
+        let mut s = body
+            .replace("{LETTER_EXTRA}", LETTER_EXTRA)
+            .replace("{MISC_SYMBOL}", MISC_SYMBOL);
+        for (m, v) in &out {
+            s = s.replace(&format!("{{{m}}}"), v);
+        }
+        out.push((name, s));
+    }
+    out
+}
+
+fn rules() -> Vec<Rule> {
+    use Action::*;
+    let m = macros();
+    let x = |s: &str| -> String {
+        let mut s = s.to_string();
+        for (name, v) in m.iter().rev() {
+            s = s.replace(&format!("{{{name}}}"), v);
+        }
+        s
+    };
+    let r = |p: &str, a: Action| Rule {
+        pattern: x(p),
+        context: None,
+        action: a,
+    };
+    let t = |p: &str, c: &str, a: Action| Rule {
+        pattern: x(p),
+        context: Some(x(c)),
+        action: a,
+    };
+    vec![
+        r(r"(?i:c)[+][+]", Keep),
+        r(r"(?i:c|f)#", Keep),
+        r(r"(?i:cannot)", PushBack(3)),
+        r(r"(?i:'twas)", PushBack(3)),
+        r(r"(?i:'tis)", PushBack(2)),
+        r(r"(?i:gonna|gotta|lemme|gimme|wanna)", PushBack(2)),
+        r(r"{SGML}", NoBreak),
+        r(
+            r"&(?i:md|mdash|ndash);|[\x{96}\x{97}\x{2013}\x{2014}\x{2015}]",
+            Fixed("--"),
+        ),
+        r(r"{SPAMP}", Amp),
+        r(r"&(?:(?i:ht|tl|ur|lr|qc|ql|qr|odq|cdq)|#[0-9]+);", Keep),
+        t(r"{WORD}", r"{REDAUX}", Word),
+        t(r"{SWORD}", r"{SREDAUX}", Word),
+        r(r"{WORD}", Word),
+        r(r"{APOWORD}", Keep),
+        t(r"{APOWORD2}", r"\p{L}", Keep),
+        r(r"{FULLURL}", Keep),
+        r(r"{LIKELYURL}", Keep),
+        r(r"{EMAIL}", Keep),
+        r(r"{TWITTER}", Keep),
+        t(r"{REDAUX}", r"[^A-Za-z]", Quote(false)),
+        t(r"{SREDAUX}", r"[^A-Za-z]", Quote(false)),
+        r(r"{DATE}", Keep),
+        r(r"{NUMBER}", Word),
+        r(r"{SUBSUPNUM}", Keep),
+        r(r"{FRAC}", NoBreak),
+        r(r"{FRAC2}", Fraction),
+        r(r"{TBSPEC}", Amp),
+        r(r"{THING3}", Keep),
+        r(r"{DOLSIGN}", Keep),
+        r(r"{DOLSIGN2}", Currency),
+        t(r"{ACRONYM}", r"{SPACENLS}{ACRONYM_NEXT}{SPACENL}", Acronym),
+        t(r"{ABBREV3}", r"{SPACENL}?\p{Nd}", Keep),
+        t(r"(?:(?i:pt)[eyEY]|(?i:co))\.", r"{SPACE}(?i:ltd|lim)", Keep),
+        t(r"{ABBREV1}", r"{SENTEND}", AlsoRescanLast),
+        t(r"{ABBREV1}", r"[\s\S][\s\S]", Keep),
+        r(r"{ABBREV1}", AlsoRescanLast),
+        r(r"{ABBREV2}", Keep),
+        t(r"{ABBREV4}", r"{SPACE}", Keep),
+        t(r"{ACRO}", r"{SPACENL}", Keep),
+        t(r"{TBSPEC2}", r"{SPACENL}", Keep),
+        t(r"{FILENAME}", r"(?:{SPACENL}|[.?!,])", Keep),
+        t(r"{WORD}\.", r"{INSENTP}", Word),
+        r(r"{PHONE}", Parens),
+        t(r"{DBLQUOT}", r"[A-Za-z0-9$]", Quote(true)),
+        r(r"{DBLQUOT}", Quote(false)),
+        r(r"\x{7F}", Skip),
+        r(r"<|&(?i:lt);", Fixed("<")),
+        r(r">|&(?i:gt);", Fixed(">")),
+        t(r"{SMILEY}", r"[^A-Za-z0-9]", Parens),
+        r(r"{ASIANSMILEY}", Parens),
+        r(r"\{", Fixed("-LCB-")),
+        r(r"\}", Fixed("-RCB-")),
+        r(r"\[", Fixed("-LSB-")),
+        r(r"\]", Fixed("-RSB-")),
+        r(r"\(", Fixed("-LRB-")),
+        r(r"\)", Fixed("-RRB-")),
+        r(r"-+", Hyphens),
+        r(r"{LDOTS}", Fixed("...")),
+        r(r"@+|#+|_+", Keep),
+        r(r"\*+|(?:\\\*){1,3}", Keep),
+        r(r"{INSENTP}", Keep),
+        r(r"[?!]+", Keep),
+        r(
+            r"[.\x{A1}\x{BF}\x{37E}\x{589}\x{61F}\x{6D4}\x{700}-\x{702}\x{7FA}\x{3002}]",
+            Keep,
+        ),
+        r(r"=", Keep),
+        r(r"/", Keep),
+        t(r"{HTHING}\.", r"{INSENTP}", Word),
+        r(r"{HTHING}", Word),
+        t(r"{THING}\.", r"{INSENTP}", Keep),
+        r(r"{THING}", Keep),
+        t(r"{THINGA}\.", r"{INSENTP}", Amp),
+        r(r"{THINGA}", Amp),
+        t(r"'", r"[A-Za-z][^ \t\n\r\x{A0}]", Quote(true)),
+        r(r"{REDAUX}", Quote(false)),
+        r(r"{SREDAUX}", Quote(false)),
+        r(r"{QUOTES}", Quote(false)),
+        r(r"<<|>>", Keep),
+        r(r"{MISCSYMBOL}", Keep),
+        r(r"\x{00}|{SPACE}+|[\x{200B}\x{200E}-\x{200F}\x{FEFF}]", Skip),
+        r(r"{NEWLINE}", Newline),
+        r(r"&(?i:nbsp);", Skip),
+        r(r"[^\n]", Skip),
+    ]
+}
+
+impl Lexer {
+    fn new() -> Lexer {
+        let rules = rules();
+        let mut patterns = Vec::new();
+        let mut ids = Vec::new();
+        for (i, rule) in rules.iter().enumerate() {
+            patterns.push(rule.pattern.clone());
+            ids.push((i, false));
+            if let Some(c) = &rule.context {
+                patterns.push(format!("(?:{})(?:{c})", rule.pattern));
+                ids.push((i, true));
+            }
+        }
+        let dfa = DFA::builder()
+            .configure(
+                DFA::config()
+                    .match_kind(MatchKind::All)
+                    .cache_capacity(32 << 20)
+                    .minimum_cache_clear_count(None),
+            )
+            .syntax(syntax::Config::new().unicode(true).utf8(true))
+            .build_many(&patterns)
+            .unwrap_or_else(|e| {
+                unreachable!("the PTB grammar is a fixed, valid set of patterns: {e}")
+            });
+        let contexts = rules
+            .iter()
+            .map(|r| {
+                r.context.as_ref().map(|c| {
+                    regex::Regex::new(&format!(r"\A(?:{c})\z"))
+                        .unwrap_or_else(|e| unreachable!("fixed trailing-context pattern: {e}"))
+                })
+            })
+            .collect();
+        Lexer {
+            dfa,
+            ids,
+            contexts,
+            actions: rules.iter().map(|r| r.action).collect(),
+        }
+    }
+
+    /// Every (pattern id, end) of the patterns matching at `start`.
+    fn matches(&self, cache: &mut Cache, text: &str, start: usize, out: &mut Vec<(usize, usize)>) {
+        out.clear();
+        let bytes = text.as_bytes();
+        let input = Input::new(text).range(start..).anchored(Anchored::Yes);
+        let Ok(mut sid) = self.dfa.start_state_forward(cache, &input) else {
+            return;
+        };
+        let record = |cache: &Cache, sid, end: usize, out: &mut Vec<(usize, usize)>| {
+            for i in 0..self.dfa.match_len(cache, sid) {
+                out.push((self.dfa.match_pattern(cache, sid, i).as_usize(), end));
+            }
+        };
+        for (at, &b) in bytes.iter().enumerate().skip(start) {
+            let Ok(next) = self.dfa.next_state(cache, sid, b) else {
+                return;
+            };
+            sid = next;
+            if sid.is_tagged() {
+                if sid.is_match() {
+                    record(cache, sid, at, out);
+                } else if sid.is_dead() || sid.is_quit() {
+                    return;
+                }
+            }
+        }
+        if let Ok(eoi) = self.dfa.next_eoi_state(cache, sid) {
+            if eoi.is_match() {
+                record(cache, eoi, bytes.len(), out);
+            }
+        }
+    }
+
+    /// The rule that applies at `start`: (rule, token length), by JFlex's longest-match rule.
+    fn choose(
+        &self,
+        cache: &mut Cache,
+        text: &str,
+        start: usize,
+        buf: &mut Vec<(usize, usize)>,
+    ) -> (usize, usize) {
+        self.matches(cache, text, start, buf);
+        // Longest total match (trailing context included), then earliest rule.
+        let mut best: Option<(usize, usize)> = None; // (rule, total end)
+        for &(pid, end) in buf.iter() {
+            let (rule, with_context) = self.ids[pid];
+            if self.contexts[rule].is_some() && !with_context {
+                continue;
+            }
+            let better = match best {
+                None => true,
+                Some((r, e)) => end > e || (end == e && rule < r),
+            };
+            if better && end > start {
+                best = Some((rule, end));
+            }
+        }
+        let Some((rule, end)) = best else {
+            // Nothing matches (cannot happen: the last rule takes any character but '\n', and
+            // '\n' is a newline); consume one character.
+            let len = text[start..].chars().next().map_or(1, char::len_utf8);
+            return (usize::MAX, len);
+        };
+        let Some(context) = &self.contexts[rule] else {
+            return (rule, end - start);
+        };
+        // The token is the longest match of the rule's own pattern that the context follows.
+        let mut split = None;
+        for &(pid, e) in buf.iter() {
+            if self.ids[pid] == (rule, false) && e <= end && context.is_match(&text[e..end]) {
+                split = Some(split.map_or(e, |s: usize| s.max(e)));
+            }
+        }
+        (rule, split.unwrap_or(end) - start)
+    }
+}
+
+fn lexer() -> &'static Lexer {
+    static LEXER: OnceLock<Lexer> = OnceLock::new();
+    LEXER.get_or_init(Lexer::new)
+}
+
+/// A token, or the end of a line.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Token {
+    /// A token's text.
+    Word(String),
+    /// A line break.
+    Newline,
+}
+
+fn quotes(tok: &str, probably_left: bool) -> String {
+    let mut s = tok.replace("&apos;", "'").replace("&quot;", "\"");
+    s = if probably_left {
+        s.replace('\'', "`").replace('"', "``")
+    } else {
+        s.replace('"', "''")
+    };
+    s.chars()
+        .map(|c| match c {
+            '\u{91}' | '\u{2018}' | '\u{201B}' | '\u{2039}' => "`".to_string(),
+            '\u{92}' | '\u{2019}' | '\u{203A}' => "'".to_string(),
+            '\u{93}' | '\u{201C}' | '\u{AB}' => "``".to_string(),
+            '\u{94}' | '\u{201D}' | '\u{BB}' => "''".to_string(),
+            c => c.to_string(),
+        })
+        .collect()
+}
+
+fn amp(tok: &str) -> String {
+    let lower = tok.to_ascii_lowercase();
+    if !lower.contains("&amp;") {
+        return tok.to_string();
+    }
+    let mut out = String::new();
+    let mut i = 0;
+    while i < tok.len() {
+        if lower[i..].starts_with("&amp;") {
+            out.push('&');
+            i += 5;
+        } else {
+            let c = tok[i..].chars().next().unwrap_or(' ');
+            out.push(c);
+            i += c.len_utf8();
+        }
+    }
+    out
+}
+
+fn without_soft_hyphens(tok: &str) -> String {
+    if !tok.contains('\u{AD}') {
+        return tok.to_string();
+    }
+    let s: String = tok.chars().filter(|c| *c != '\u{AD}').collect();
+    if s.is_empty() { "-".to_string() } else { s }
+}
+
+/// Splits text into PTB tokens, as CoreNLP 3.4.1's `PTBTokenizer` with its default options.
+pub fn tokenize(text: &str) -> Vec<Token> {
+    let lx = lexer();
+    let mut cache = lx.dfa.create_cache();
+    let mut buf = Vec::new();
+    let mut out = Vec::new();
+    let mut pos = 0;
+    while pos < text.len() {
+        let (rule, len) = lx.choose(&mut cache, text, pos, &mut buf);
+        let action = lx.actions.get(rule).copied().unwrap_or(Action::Skip);
+        let matched = &text[pos..pos + len];
+        let (token, consumed): (Option<String>, usize) = match action {
+            Action::Keep => (Some(matched.to_string()), len),
+            Action::PushBack(n) => {
+                let keep = matched
+                    .char_indices()
+                    .rev()
+                    .nth(n - 1)
+                    .map_or(0, |(i, _)| i);
+                (Some(matched[..keep].to_string()), keep)
+            }
+            Action::AlsoRescanLast => {
+                let last = matched.char_indices().last().map_or(0, |(i, _)| i);
+                (Some(matched.to_string()), last)
+            }
+            Action::Acronym => {
+                let last = matched.char_indices().last().map_or(0, |(i, _)| i);
+                if matched.chars().count() == 2 {
+                    (Some(matched[..last].to_string()), last)
+                } else {
+                    (Some(matched.to_string()), last)
+                }
+            }
+            Action::Fixed(s) => (Some(s.to_string()), len),
+            Action::Word => (Some(without_soft_hyphens(matched)), len),
+            Action::Amp => (Some(amp(matched)), len),
+            Action::Quote(left) => (Some(quotes(matched, left)), len),
+            Action::NoBreak => (Some(matched.replace(' ', "\u{A0}")), len),
+            Action::Parens => (
+                Some(
+                    matched
+                        .replace(' ', "\u{A0}")
+                        .replace('(', "-LRB-")
+                        .replace(')', "-RRB-"),
+                ),
+                len,
+            ),
+            Action::Currency => {
+                let s: String = matched
+                    .chars()
+                    .map(|c| match c {
+                        '\u{A2}' => "cents".to_string(),
+                        '\u{A3}' => "#".to_string(),
+                        '\u{80}' | '\u{A4}' | '\u{20A0}' | '\u{20AC}' => "$".to_string(),
+                        c => c.to_string(),
+                    })
+                    .collect();
+                (Some(s), len)
+            }
+            Action::Fraction => {
+                let s = match matched {
+                    "\u{BC}" => "1/4",
+                    "\u{BD}" => "1/2",
+                    "\u{BE}" => "3/4",
+                    "\u{2153}" => "1/3",
+                    "\u{2154}" => "2/3",
+                    other => other,
+                };
+                (Some(s.to_string()), len)
+            }
+            Action::Hyphens => {
+                let n = matched.len();
+                (
+                    Some(if (3..=4).contains(&n) {
+                        "--".to_string()
+                    } else {
+                        matched.to_string()
+                    }),
+                    len,
+                )
+            }
+            Action::Skip => (None, len),
+            Action::Newline => {
+                out.push(Token::Newline);
+                (None, len)
+            }
+        };
+        if let Some(t) = token {
+            out.push(Token::Word(t));
+        }
+        // A rule that consumes nothing would loop; JFlex never produces such a match.
+        pos += consumed.max(1).min(text.len() - pos);
+        while !text.is_char_boundary(pos) {
+            pos += 1;
+        }
+    }
+    out
+}
+
+/// Whitespace as Python's `str.split()` sees it.
+fn is_py_space(c: char) -> bool {
+    c.is_whitespace() || ('\u{1C}'..='\u{1F}').contains(&c)
+}
+
+/// Collapses runs of whitespace to single spaces and trims, like `" ".join(s.split())`.
+pub fn normalise_whitespace(s: &str) -> String {
+    s.split(is_py_space)
+        .filter(|w| !w.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// The toolkit's tokenisation of a batch of captions: each caption's PTB tokens, lower-cased,
+/// without punctuation, joined by single spaces. The captions are tokenised together, as the
+/// toolkit does, because a few rules look past the end of a line.
+pub fn tokenize_captions<S: AsRef<str>>(captions: &[S]) -> Vec<String> {
+    let joined = captions
+        .iter()
+        .map(|c| normalise_whitespace(c.as_ref()))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let mut lines = vec![Vec::new()];
+    for t in tokenize(&joined) {
+        match t {
+            Token::Newline => lines.push(Vec::new()),
+            Token::Word(w) => {
+                let w = w.to_lowercase();
+                if !PUNCTUATION.contains(&w.as_str()) {
+                    if let Some(l) = lines.last_mut() {
+                        l.push(w);
+                    }
+                }
+            }
+        }
+    }
+    lines.truncate(captions.len());
+    lines.resize(captions.len(), Vec::new());
+    lines.into_iter().map(|l| l.join(" ")).collect()
+}
