@@ -8,6 +8,7 @@ use crate::workdir;
 
 mod dataset;
 mod describe;
+mod eval;
 mod keyframes;
 mod tokenize;
 
@@ -56,6 +57,9 @@ enum Command {
     /// Write an instruction for each trajectory.
     #[command(long_about = describe::HELP, after_help = describe::EXAMPLES)]
     Describe(describe::Args),
+    /// Score instructions against references (BLEU, METEOR, ROUGE-L, CIDEr, SPICE).
+    #[command(long_about = eval::HELP, after_help = eval::EXAMPLES)]
+    Eval(eval::Args),
     /// Show the tokens the metrics see (the toolkit's PTB tokenisation).
     #[command(long_about = tokenize::HELP, after_help = tokenize::EXAMPLES)]
     Tokenize(tokenize::Args),
@@ -67,6 +71,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Dataset(cmd) => dataset::run(cmd),
         Command::Keyframes(args) => keyframes::run(args, &cli.workdir),
         Command::Describe(args) => describe::run(args, &cli.workdir),
+        Command::Eval(args) => eval::run(args),
         Command::Tokenize(args) => tokenize::run(args),
     }
 }

@@ -1,3 +1,14 @@
 //! Instruction metrics, computed exactly as the coco-caption toolkit (`pycocoevalcap` 1.2) does.
+//!
+//! Texts are whitespace-normalised and tokenised with [`ptb`] (the toolkit's PTB tokenizer,
+//! punctuation dropped), then scored. BLEU, ROUGE-L and CIDEr-D reproduce the toolkit's
+//! floating-point operations in the same order, so their values are equal, not merely close.
 
+pub mod bleu;
+pub mod cider;
+pub mod corpus;
+pub mod input;
+pub mod ngrams;
+pub mod numpy;
 pub mod ptb;
+pub mod rouge;

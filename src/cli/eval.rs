@@ -1,0 +1,141 @@
+//! `vti eval`: the standard instruction metrics.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use serde_json::{Value, json};
+
+use crate::io::Output;
+use crate::metrics::corpus::{self, Report, Score};
+use crate::metrics::input;
+
+pub(super) const HELP: &str = "\
+Scores generated instructions against human references with BLEU-1..4, METEOR, ROUGE-L, CIDEr-D
+and SPICE, computed as the coco-caption toolkit (pycocoevalcap 1.2) computes them: texts are
+whitespace-normalised and PTB-tokenised (see `vti tokenize`), BLEU is aggregated from summed
+n-gram statistics with the closest reference length, ROUGE-L and CIDEr-D are means of item
+scores, and CIDEr-D's document frequencies come from the evaluated references. BLEU, ROUGE-L and
+CIDEr-D equal the toolkit's values exactly. METEOR and SPICE are reported as unavailable, with
+the reason, until they are implemented.
+
+Inputs: vti records (JSON Lines with `instruction` and `references`, e.g. from
+`vti describe --format jsonl`), or the authors' evaluator format (a JSON list of
+{prediction, references}). With --references, references come from an R2R-style file
+([{path_id, instructions}]) by trajectory id instead. Several inputs are scored as one corpus.
+Follow the standard protocol by giving one item per trajectory with all of its instructions as
+references (`vti dataset import … --group trajectory`).";
+
+pub(super) const EXAMPLES: &str = "\
+Examples:
+  vti describe --format jsonl trajectories.jsonl > predictions.jsonl
+  vti eval predictions.jsonl
+  vti eval --format json --per-item scores.jsonl predictions.jsonl
+  vti eval --references R2R_val_unseen.json predictions.json";
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Format {
+    /// A table for people.
+    Table,
+    /// One JSON object: a key per metric (null when unavailable) and the item count.
+    Json,
+}
+
+#[derive(Debug, clap::Args)]
+pub(super) struct Args {
+    /// Prediction files (JSON Lines records or a JSON list); `-` or nothing reads stdin.
+    #[arg(value_name = "INPUT")]
+    inputs: Vec<PathBuf>,
+    /// R2R-style references file ([{path_id, instructions}]) to join by trajectory id.
+    #[arg(long, value_name = "FILE")]
+    references: Option<PathBuf>,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "table")]
+    format: Format,
+    /// Also write per-item scores as JSON Lines to this file.
+    #[arg(long, value_name = "FILE")]
+    per_item: Option<PathBuf>,
+}
+
+const NAMES: [&str; 8] = [
+    "BLEU-1", "BLEU-2", "BLEU-3", "BLEU-4", "METEOR", "ROUGE-L", "CIDEr", "SPICE",
+];
+
+fn values(r: &Report) -> [Score; 8] {
+    let v = Score::Value;
+    [
+        v(r.bleu[0]),
+        v(r.bleu[1]),
+        v(r.bleu[2]),
+        v(r.bleu[3]),
+        r.meteor.clone(),
+        v(r.rouge_l),
+        v(r.cider),
+        r.spice.clone(),
+    ]
+}
+
+pub(super) fn run(args: Args) -> anyhow::Result<()> {
+    let refs = args
+        .references
+        .as_deref()
+        .map(input::read_references)
+        .transpose()?;
+    let inputs = if args.inputs.is_empty() {
+        vec![PathBuf::from("-")]
+    } else {
+        args.inputs
+    };
+    let mut items = Vec::new();
+    for path in &inputs {
+        items.extend(input::read_items(path, refs.as_ref())?);
+    }
+    let Some(report) = corpus::evaluate(&items) else {
+        bail!("nothing to evaluate: the input has no items");
+    };
+
+    if let Some(path) = &args.per_item {
+        let mut out = Output::create(Some(path))?;
+        for s in &report.per_item {
+            let row = json!({
+                "id": s.id, "BLEU-1": s.bleu[0], "BLEU-2": s.bleu[1], "BLEU-3": s.bleu[2], "BLEU-4": s.bleu[3],
+                "METEOR": s.meteor, "ROUGE-L": s.rouge_l, "CIDEr": s.cider, "SPICE": s.spice,
+            });
+            out.line(&row.to_string())?;
+        }
+        out.finish()
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+
+    let mut out = Output::create(None)?;
+    match args.format {
+        Format::Json => {
+            let mut obj = serde_json::Map::new();
+            let mut unavailable = serde_json::Map::new();
+            for (name, score) in NAMES.iter().zip(values(&report)) {
+                match score {
+                    Score::Value(v) => obj.insert(name.to_string(), json!(v)),
+                    Score::Unavailable(why) => {
+                        unavailable.insert(name.to_string(), Value::String(why));
+                        obj.insert(name.to_string(), Value::Null)
+                    }
+                };
+            }
+            obj.insert("items".into(), json!(report.items));
+            obj.insert("unavailable".into(), Value::Object(unavailable));
+            out.line(&Value::Object(obj).to_string())?;
+        }
+        Format::Table => {
+            for (name, score) in NAMES.iter().zip(values(&report)) {
+                match score {
+                    Score::Value(v) => out.line(&format!("{name:<8} {v:.4}"))?,
+                    Score::Unavailable(why) => {
+                        out.line(&format!("{name:<8} unavailable: {why}"))?
+                    }
+                }
+            }
+            out.line(&format!("{:<8} {}", "items", report.items))?;
+        }
+    }
+    out.finish()?;
+    Ok(())
+}

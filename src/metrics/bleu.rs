@@ -1,0 +1,119 @@
+//! BLEU-1…4 as the toolkit's `Bleu(4)` computes them ("closest" reference length).
+
+use super::ngrams::{Counts, N};
+use super::numpy::py_pow;
+use std::collections::HashMap;
+
+const TINY: f64 = 1e-15;
+const SMALL: f64 = 1e-9;
+
+/// The sufficient statistics of one candidate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stats {
+    /// Candidate length in words.
+    pub testlen: usize,
+    /// The reference length closest to it (ties: the shorter).
+    pub reflen: usize,
+    /// Candidate n-grams per order.
+    pub guess: [usize; N],
+    /// Clipped matches per order.
+    pub correct: [usize; N],
+}
+
+/// Statistics of one tokenised candidate against its tokenised references.
+pub fn stats(candidate: &str, references: &[&str]) -> Stats {
+    let mut maxcounts: HashMap<[&str; N], u32> = HashMap::new();
+    let mut reflens = Vec::with_capacity(references.len());
+    for r in references {
+        let c = Counts::new(r);
+        reflens.push(c.len);
+        for (g, _, n) in &c.items {
+            let e = maxcounts.entry(*g).or_insert(0);
+            *e = (*e).max(*n);
+        }
+    }
+    let test = Counts::new(candidate);
+    let testlen = test.len;
+    let reflen = reflens
+        .iter()
+        .copied()
+        .min_by_key(|&l| (l.abs_diff(testlen), l))
+        .unwrap_or(0);
+    let mut guess = [0; N];
+    for (k, g) in guess.iter_mut().enumerate() {
+        *g = (testlen + 1).saturating_sub(k + 1);
+    }
+    let mut correct = [0; N];
+    for (g, k, n) in &test.items {
+        correct[*k] += maxcounts.get(g).copied().unwrap_or(0).min(*n) as usize;
+    }
+    Stats {
+        testlen,
+        reflen,
+        guess,
+        correct,
+    }
+}
+
+fn score(testlen: f64, reflen: f64, guess: &[usize; N], correct: &[usize; N]) -> [f64; N] {
+    let mut out = [0.0; N];
+    let mut bleu = 1.0f64;
+    for k in 0..N {
+        bleu *= (correct[k] as f64 + TINY) / (guess[k] as f64 + SMALL);
+        out[k] = py_pow(bleu, 1.0 / (k as f64 + 1.0));
+    }
+    let ratio = (testlen + TINY) / (reflen + SMALL);
+    if ratio < 1.0 {
+        for o in &mut out {
+            *o *= (1.0 - 1.0 / ratio).exp();
+        }
+    }
+    out
+}
+
+/// BLEU-1…4 of one candidate on its own (the toolkit's per-item values).
+pub fn sentence(s: &Stats) -> [f64; N] {
+    score(s.testlen as f64, s.reflen as f64, &s.guess, &s.correct)
+}
+
+/// Corpus BLEU-1…4 from summed statistics (not a mean of sentence scores).
+pub fn corpus(all: &[Stats]) -> [f64; N] {
+    let (mut testlen, mut reflen) = (0usize, 0usize);
+    let (mut guess, mut correct) = ([0usize; N], [0usize; N]);
+    for s in all {
+        testlen += s.testlen;
+        reflen += s.reflen;
+        for k in 0..N {
+            guess[k] += s.guess[k];
+            correct[k] += s.correct[k];
+        }
+    }
+    score(testlen as f64, reflen as f64, &guess, &correct)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exact_match_scores_one_and_brevity_is_penalised() {
+        let s = stats("walk to the door and stop", &["walk to the door and stop"]);
+        let b = sentence(&s);
+        for v in b {
+            assert!((v - 1.0).abs() < 1e-9, "{b:?}");
+        }
+        let short = sentence(&stats("walk to the door", &["walk to the door and stop"]));
+        assert!(short[0] < 0.75 && short[0] > 0.5, "{short:?}");
+    }
+
+    #[test]
+    fn counts_are_clipped_by_the_best_single_reference() {
+        let s = stats("the the the the", &["the cat", "the the dog"]);
+        assert_eq!(s.correct[0], 2);
+        assert_eq!(s.guess, [4, 3, 2, 1]);
+        // Closest reference length to 4 among 2 and 3 is 3.
+        assert_eq!(s.reflen, 3);
+        // Ties go to the shorter reference.
+        assert_eq!(stats("a b c", &["a b c d", "a b"]).reflen, 2);
+    }
+}

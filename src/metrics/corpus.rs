@@ -1,0 +1,192 @@
+//! Scoring a corpus the way the coco-caption toolkit's `COCOEvalCap` does.
+//!
+//! One candidate per item, one or more references. All references are tokenised together, then
+//! all candidates, as the toolkit does; BLEU is aggregated from summed statistics, ROUGE-L and
+//! CIDEr-D are numpy means of the item scores, CIDEr's document frequencies come from the
+//! evaluated references.
+
+use serde::Serialize;
+
+use super::{bleu, cider, numpy, ptb, rouge};
+
+/// One item to score: a candidate and its references, as raw text.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Item {
+    /// Identifier, echoed in per-item scores.
+    pub id: String,
+    /// The generated instruction.
+    pub candidate: String,
+    /// Human references (at least one).
+    pub references: Vec<String>,
+}
+
+/// A corpus-level score, or why there is none.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Score {
+    /// The value.
+    Value(f64),
+    /// Not computed, with the reason.
+    Unavailable(String),
+}
+
+impl Score {
+    /// The value, if any.
+    pub fn value(&self) -> Option<f64> {
+        match self {
+            Score::Value(v) => Some(*v),
+            Score::Unavailable(_) => None,
+        }
+    }
+}
+
+/// Scores of one item.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ItemScores {
+    /// The item's id.
+    pub id: String,
+    /// BLEU-1…4.
+    pub bleu: [f64; 4],
+    /// METEOR, when available.
+    pub meteor: Option<f64>,
+    /// ROUGE-L.
+    pub rouge_l: f64,
+    /// CIDEr-D.
+    pub cider: f64,
+    /// SPICE, when available.
+    pub spice: Option<f64>,
+}
+
+/// Corpus scores.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Report {
+    /// Number of items.
+    pub items: usize,
+    /// BLEU-1…4.
+    pub bleu: [f64; 4],
+    /// METEOR.
+    pub meteor: Score,
+    /// ROUGE-L.
+    pub rouge_l: f64,
+    /// CIDEr-D.
+    pub cider: f64,
+    /// SPICE.
+    pub spice: Score,
+    /// Per-item scores, in input order.
+    pub per_item: Vec<ItemScores>,
+}
+
+/// Why METEOR has no value in this version.
+pub const METEOR_UNAVAILABLE: &str = "METEOR is not implemented natively yet";
+/// Why SPICE has no value in this version.
+pub const SPICE_UNAVAILABLE: &str = "SPICE needs the official jar with Java and Stanford CoreNLP 3.6.0, which this version does not drive yet";
+
+/// Tokenises candidates and references as the toolkit does: (candidates, references per item).
+pub fn tokenize(items: &[Item]) -> (Vec<String>, Vec<Vec<String>>) {
+    let flat: Vec<&str> = items
+        .iter()
+        .flat_map(|i| i.references.iter().map(String::as_str))
+        .collect();
+    let mut toks = ptb::tokenize_captions(&flat).into_iter();
+    let refs = items
+        .iter()
+        .map(|i| toks.by_ref().take(i.references.len()).collect())
+        .collect();
+    let cands: Vec<&str> = items.iter().map(|i| i.candidate.as_str()).collect();
+    (ptb::tokenize_captions(&cands), refs)
+}
+
+/// Scores a corpus; `None` when it is empty.
+pub fn evaluate(items: &[Item]) -> Option<Report> {
+    if items.is_empty() {
+        return None;
+    }
+    let (cands, refs) = tokenize(items);
+    let df = cider::DocumentFrequency::new(refs.iter().map(|r| r.iter().map(String::as_str)));
+    let mut stats = Vec::with_capacity(items.len());
+    let mut per_item = Vec::with_capacity(items.len());
+    for ((item, c), r) in items.iter().zip(&cands).zip(&refs) {
+        let r: Vec<&str> = r.iter().map(String::as_str).collect();
+        let s = bleu::stats(c, &r);
+        stats.push(s);
+        per_item.push(ItemScores {
+            id: item.id.clone(),
+            bleu: bleu::sentence(&s),
+            meteor: None,
+            rouge_l: rouge::sentence(c, &r),
+            cider: cider::sentence(c, &r, &df),
+            spice: None,
+        });
+    }
+    let rouge_l = numpy::mean(&per_item.iter().map(|s| s.rouge_l).collect::<Vec<_>>());
+    let cider = numpy::mean(&per_item.iter().map(|s| s.cider).collect::<Vec<_>>());
+    Some(Report {
+        items: items.len(),
+        bleu: bleu::corpus(&stats),
+        meteor: Score::Unavailable(METEOR_UNAVAILABLE.into()),
+        rouge_l,
+        cider,
+        spice: Score::Unavailable(SPICE_UNAVAILABLE.into()),
+        per_item,
+    })
+}
+
+/// Scores of one tokenised candidate for a training reward, with a supplied CIDEr document
+/// frequency table (e.g. over the whole training corpus).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sentence {
+    /// BLEU-1…4 (the toolkit's per-item values).
+    pub bleu: [f64; 4],
+    /// ROUGE-L.
+    pub rouge_l: f64,
+    /// CIDEr-D.
+    pub cider: f64,
+}
+
+/// Scores one already tokenised candidate against tokenised references.
+pub fn score_sentence(
+    candidate: &str,
+    references: &[&str],
+    df: &cider::DocumentFrequency,
+) -> Sentence {
+    Sentence {
+        bleu: bleu::sentence(&bleu::stats(candidate, references)),
+        rouge_l: rouge::sentence(candidate, references),
+        cider: cider::sentence(candidate, references, df),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn item(id: &str, c: &str, r: &[&str]) -> Item {
+        Item {
+            id: id.into(),
+            candidate: c.into(),
+            references: r.iter().map(|s| s.to_string()).collect(),
+        }
+    }
+
+    #[test]
+    fn references_are_tokenised_per_item_in_order() {
+        let items = [
+            item("a", "Go, now!", &["Walk.", "Don't stop."]),
+            item("b", "Turn (left).", &["Stop."]),
+        ];
+        let (c, r) = tokenize(&items);
+        assert_eq!(c, ["go now", "turn -lrb- left -rrb-"]);
+        assert_eq!(r, [vec!["walk", "do n't stop"], vec!["stop"]]);
+    }
+
+    #[test]
+    fn empty_corpus_has_no_report_and_sentence_scores_use_the_given_table() {
+        assert!(evaluate(&[]).is_none());
+        let df = cider::DocumentFrequency::new(vec![
+            vec!["walk to the door"],
+            vec!["turn left"],
+            vec!["stop"],
+        ]);
+        let s = score_sentence("walk to the door", &["walk to the door"], &df);
+        assert!((s.bleu[3] - 1.0).abs() < 1e-9 && s.rouge_l == 1.0 && s.cider > 0.0);
+    }
+}

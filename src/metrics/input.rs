@@ -1,0 +1,286 @@
+//! Reading what to evaluate: candidates with their references, in the formats people have.
+//!
+//! - vti records (JSON Lines): `instruction` and `references`.
+//! - The authors' evaluator format: a JSON array of `{"prediction": …, "references": […]}` (or
+//!   `"reference": "…"`); extra keys are ignored.
+//! - Either of those without references, plus an R2R-style references file
+//!   (`[{"path_id": …, "instructions": […]}]`), joined by trajectory id (`trajectory_id` or
+//!   `path_id` of an item, or a record's `source.trajectory_id`).
+//!
+//! Texts are whitespace-normalised on reading, as every evaluator in this field does.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use serde_json::Value;
+
+use super::corpus::Item;
+use super::ptb::normalise_whitespace;
+use crate::error::{Error, Result};
+
+fn bad(path: &Path, line: usize, message: String) -> Error {
+    Error::Record {
+        path: path.to_path_buf(),
+        line,
+        message,
+    }
+}
+
+fn id_string(v: &Value) -> Option<String> {
+    match v {
+        Value::String(s) => Some(s.clone()),
+        Value::Number(n) => Some(n.to_string()),
+        _ => None,
+    }
+}
+
+/// The trajectory id of an item: `trajectory_id`, `path_id`, or `source.trajectory_id`.
+fn trajectory_id(obj: &serde_json::Map<String, Value>) -> Option<String> {
+    obj.get("trajectory_id")
+        .or_else(|| obj.get("path_id"))
+        .or_else(|| obj.get("source").and_then(|s| s.get("trajectory_id")))
+        .and_then(id_string)
+}
+
+fn strings(v: &Value) -> Option<Vec<String>> {
+    v.as_array()?
+        .iter()
+        .map(|x| x.as_str().map(normalise_whitespace))
+        .collect()
+}
+
+/// One item from a JSON object; `n` is its position (line or array index, 1-based).
+fn item(
+    path: &Path,
+    n: usize,
+    v: &Value,
+    refs: Option<&HashMap<String, Vec<String>>>,
+) -> Result<Item> {
+    let Value::Object(obj) = v else {
+        return Err(bad(path, n, "an item must be a JSON object".into()));
+    };
+    let candidate = obj
+        .get("instruction")
+        .or_else(|| obj.get("prediction"))
+        .ok_or_else(|| {
+            bad(
+                path,
+                n,
+                "item has no \"instruction\" or \"prediction\"".into(),
+            )
+        })?;
+    let candidate = candidate.as_str().ok_or_else(|| {
+        bad(
+            path,
+            n,
+            "the instruction/prediction must be a string".into(),
+        )
+    })?;
+    let id = obj
+        .get("id")
+        .and_then(id_string)
+        .or_else(|| trajectory_id(obj))
+        .unwrap_or_else(|| n.to_string());
+    let references = match refs {
+        Some(table) => {
+            let tid = trajectory_id(obj).ok_or_else(|| {
+                bad(
+                    path,
+                    n,
+                    "item has no trajectory_id to look its references up by".into(),
+                )
+            })?;
+            table.get(&tid).cloned().ok_or_else(|| {
+                bad(
+                    path,
+                    n,
+                    format!("no references for trajectory {tid} in the references file"),
+                )
+            })?
+        }
+        None => match (obj.get("references"), obj.get("reference")) {
+            (Some(r), _) => strings(r)
+                .ok_or_else(|| bad(path, n, "\"references\" must be a list of strings".into()))?,
+            (None, Some(Value::String(r))) => vec![normalise_whitespace(r)],
+            _ => return Err(bad(path, n, format!("item {id} has no \"references\""))),
+        },
+    };
+    if references.is_empty() {
+        return Err(bad(
+            path,
+            n,
+            format!("item {id} has an empty reference list"),
+        ));
+    }
+    Ok(Item {
+        id,
+        candidate: normalise_whitespace(candidate),
+        references,
+    })
+}
+
+/// Reads an R2R-style references file: `[{"path_id": …, "instructions": […]}]`.
+pub fn read_references(path: &Path) -> Result<HashMap<String, Vec<String>>> {
+    let text = read_text(path)?;
+    let v: Value = serde_json::from_str(&text).map_err(|e| Error::Dataset {
+        path: path.into(),
+        message: format!("not valid JSON: {e}"),
+    })?;
+    let list = v.as_array().ok_or_else(|| Error::Dataset {
+        path: path.into(),
+        message: "expected a JSON list of {path_id, instructions}".into(),
+    })?;
+    let mut out = HashMap::new();
+    for (i, e) in list.iter().enumerate() {
+        let err = |m: &str| Error::Dataset {
+            path: path.into(),
+            message: format!("entry {}: {m}", i + 1),
+        };
+        let id = e
+            .get("path_id")
+            .and_then(id_string)
+            .ok_or_else(|| err("no path_id"))?;
+        let ins = e
+            .get("instructions")
+            .and_then(strings)
+            .ok_or_else(|| err("\"instructions\" must be a list of strings"))?;
+        out.insert(id, ins);
+    }
+    Ok(out)
+}
+
+fn read_text(path: &Path) -> Result<String> {
+    let bytes = if path == Path::new("-") {
+        let mut b = Vec::new();
+        std::io::Read::read_to_end(&mut std::io::stdin(), &mut b)
+            .map_err(|e| Error::io(path, e))?;
+        b
+    } else {
+        std::fs::read(path).map_err(|e| Error::io(path, e))?
+    };
+    String::from_utf8(bytes).map_err(|e| Error::Dataset {
+        path: path.into(),
+        message: format!("not valid UTF-8 (byte {})", e.utf8_error().valid_up_to()),
+    })
+}
+
+/// Reads the items of one input file (`-` for stdin), in order.
+pub fn read_items(path: &Path, refs: Option<&HashMap<String, Vec<String>>>) -> Result<Vec<Item>> {
+    let text = read_text(path)?;
+    if text.trim_start().starts_with('[') {
+        let v: Value = serde_json::from_str(&text)
+            .map_err(|e| bad(path, e.line(), format!("not valid JSON: {e}")))?;
+        let list = v.as_array().map(Vec::as_slice).unwrap_or_default();
+        return list
+            .iter()
+            .enumerate()
+            .map(|(i, x)| item(path, i + 1, x, refs))
+            .collect();
+    }
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let v: Value = serde_json::from_str(line)
+            .map_err(|e| bad(path, i + 1, format!("not valid JSON: {e}")))?;
+        out.push(item(path, i + 1, &v, refs)?);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(dir: &Path, name: &str, s: &str) -> std::path::PathBuf {
+        let p = dir.join(name);
+        std::fs::write(&p, s).unwrap();
+        p
+    }
+
+    #[test]
+    fn reads_records_author_lists_and_reference_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let jsonl = write(
+            dir.path(),
+            "a.jsonl",
+            "{\"vti\":1,\"id\":\"x\",\"instruction\":\" Walk  on. \",\"references\":[\"Go\\non\"],\"source\":{\"trajectory_id\":7}}\n\n",
+        );
+        let items = read_items(&jsonl, None).unwrap();
+        assert_eq!(
+            items,
+            [Item {
+                id: "x".into(),
+                candidate: "Walk on.".into(),
+                references: vec!["Go on".into()]
+            }]
+        );
+
+        let list = write(
+            dir.path(),
+            "b.json",
+            r#"[{"prediction": "a", "reference": "b", "extra": 1}, {"prediction": "c", "references": ["d", "e"], "trajectory_id": 4}]"#,
+        );
+        let items = read_items(&list, None).unwrap();
+        assert_eq!(items[0].references, ["b"]);
+        assert_eq!(items[1].id, "4");
+
+        let refs = write(
+            dir.path(),
+            "r.json",
+            r#"[{"path_id": 7, "instructions": ["one", "two", "three"]}]"#,
+        );
+        let table = read_references(&refs).unwrap();
+        let joined = read_items(&jsonl, Some(&table)).unwrap();
+        assert_eq!(joined[0].references.len(), 3);
+    }
+
+    #[test]
+    fn bad_items_name_the_problem() {
+        let dir = tempfile::tempdir().unwrap();
+        let cases = [
+            (
+                "{\"references\": [\"a\"]}\n",
+                "1: item has no \"instruction\" or \"prediction\"",
+            ),
+            (
+                "{\"prediction\": \"a\", \"references\": []}\n",
+                "1: item 1 has an empty reference list",
+            ),
+            ("{\"prediction\": \"a\"}\n", "has no \"references\""),
+            (
+                "{\"prediction\": \"a\", \"references\": [3]}\n",
+                "must be a list of strings",
+            ),
+            ("[1, 2", "not valid JSON"),
+            (
+                "{\"prediction\": 5, \"references\": [\"a\"]}\n",
+                "must be a string",
+            ),
+        ];
+        for (i, (text, want)) in cases.iter().enumerate() {
+            let p = write(dir.path(), &format!("{i}.json"), text);
+            let e = read_items(&p, None).unwrap_err().to_string();
+            assert!(e.contains(want), "{text}: {e}");
+        }
+        let p = dir.path().join("bin.jsonl");
+        std::fs::write(&p, b"{\"prediction\": \"\xff\"}").unwrap();
+        assert!(
+            read_items(&p, None)
+                .unwrap_err()
+                .to_string()
+                .contains("not valid UTF-8")
+        );
+        let p = write(dir.path(), "nort.jsonl", "{\"prediction\": \"a\"}\n");
+        let e = read_items(&p, Some(&HashMap::new()))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no trajectory_id"), "{e}");
+        assert!(
+            read_items(&write(dir.path(), "empty.jsonl", ""), None)
+                .unwrap()
+                .is_empty()
+        );
+    }
+}
