@@ -421,3 +421,103 @@ fn help_has_examples_and_version_is_printed() {
     let r = vti(&["--version"], b"", dir.path()).ok();
     assert!(r.stdout().starts_with("vti "), "{}", r.stdout());
 }
+
+#[test]
+fn eval_scores_records_and_reports_what_it_cannot_compute() {
+    let dir = tempfile::tempdir().unwrap();
+    let recs = [
+        json!({"vti": 1, "id": "t1", "instruction": "Walk past the sofa and stop.", "references": ["Walk past the sofa and stop.", "Go by the couch."], "source": {"kind": "r2r-ce", "trajectory_id": 1}}),
+        json!({"vti": 1, "id": "t2", "instruction": "Turn left.", "references": ["Turn right and wait."], "source": {"kind": "r2r-ce", "trajectory_id": 2}}),
+    ];
+    let input: String = recs.iter().map(|r| format!("{r}\n")).collect();
+    std::fs::write(dir.path().join("pred.jsonl"), &input).unwrap();
+    let r = vti(
+        &[
+            "eval",
+            "--format",
+            "json",
+            "--per-item",
+            "items.jsonl",
+            "pred.jsonl",
+        ],
+        b"",
+        dir.path(),
+    )
+    .ok();
+    let v: Value = serde_json::from_str(r.stdout().trim()).unwrap();
+    for k in ["BLEU-1", "BLEU-2", "BLEU-3", "BLEU-4", "ROUGE-L", "CIDEr"] {
+        assert!(v[k].as_f64().is_some_and(|x| x.is_finite()), "{k}: {v}");
+    }
+    assert!(v["METEOR"].is_null() && v["SPICE"].is_null(), "{v}");
+    assert!(v["unavailable"]["METEOR"].as_str().is_some());
+    assert_eq!(v["items"], 2);
+    let per_item = std::fs::read_to_string(dir.path().join("items.jsonl")).unwrap();
+    assert_eq!(per_item.lines().count(), 2);
+    assert!(per_item.lines().next().unwrap().contains("\"id\":\"t1\""));
+
+    let table = vti(&["eval"], input.as_bytes(), dir.path()).ok().stdout();
+    assert!(
+        table.contains("BLEU-4")
+            && table.contains("METEOR   unavailable:")
+            && table.contains("items    2"),
+        "{table}"
+    );
+
+    // References joined from an R2R-style file by trajectory id.
+    std::fs::write(dir.path().join("refs.json"), r#"[{"path_id": 1, "instructions": ["a", "b", "c"]}, {"path_id": 2, "instructions": ["d"]}]"#).unwrap();
+    let joined = vti(
+        &[
+            "eval",
+            "--format",
+            "json",
+            "--references",
+            "refs.json",
+            "pred.jsonl",
+        ],
+        b"",
+        dir.path(),
+    )
+    .ok();
+    let j: Value = serde_json::from_str(joined.stdout().trim()).unwrap();
+    assert_eq!(j["items"], 2);
+    assert_ne!(j["BLEU-1"], v["BLEU-1"]);
+}
+
+#[test]
+fn eval_bad_inputs_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = vti(&["eval"], b"", dir.path()).fails();
+    assert!(r.stderr().contains("nothing to evaluate"), "{}", r.stderr());
+    let r = vti(
+        &["eval"],
+        b"{\"instruction\": \"go\", \"references\": []}\n",
+        dir.path(),
+    )
+    .fails();
+    assert!(
+        r.stderr()
+            .contains("-:1: item 1 has an empty reference list"),
+        "{}",
+        r.stderr()
+    );
+    let r = vti(
+        &["eval"],
+        b"{\"instruction\": \"go\"}\n{\"references\": [\"x\"]}\n",
+        dir.path(),
+    )
+    .fails();
+    assert!(
+        r.stderr().contains("has no \"references\""),
+        "{}",
+        r.stderr()
+    );
+    let r = vti(&["eval"], b"{\"instruction\": \"\xff\"}\n", dir.path()).fails();
+    assert!(r.stderr().contains("not valid UTF-8"), "{}", r.stderr());
+    let r = vti(
+        &["eval", "--references", "missing.json"],
+        b"{\"instruction\": \"go\", \"trajectory_id\": 3}\n",
+        dir.path(),
+    )
+    .fails();
+    assert!(r.stderr().contains("missing.json"), "{}", r.stderr());
+}

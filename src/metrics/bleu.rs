@@ -1,8 +1,9 @@
 //! BLEU-1…4 as the toolkit's `Bleu(4)` computes them ("closest" reference length).
 
-use super::ngrams::{Counts, N};
+use rustc_hash::FxHashMap as HashMap;
+
+use super::ngrams::{Counts, N, NGram};
 use super::numpy::py_pow;
-use std::collections::HashMap;
 
 const TINY: f64 = 1e-15;
 const SMALL: f64 = 1e-9;
@@ -20,23 +21,19 @@ pub struct Stats {
     pub correct: [usize; N],
 }
 
-/// Statistics of one tokenised candidate against its tokenised references.
-pub fn stats(candidate: &str, references: &[&str]) -> Stats {
-    let mut maxcounts: HashMap<[&str; N], u32> = HashMap::new();
-    let mut reflens = Vec::with_capacity(references.len());
+/// Statistics of a candidate against its references, all given as n-gram counts.
+pub fn stats(candidate: &Counts, references: &[&Counts]) -> Stats {
+    let mut maxcounts: HashMap<NGram, u32> = HashMap::default();
     for r in references {
-        let c = Counts::new(r);
-        reflens.push(c.len);
-        for (g, _, n) in &c.items {
+        for (g, _, n) in &r.items {
             let e = maxcounts.entry(*g).or_insert(0);
             *e = (*e).max(*n);
         }
     }
-    let test = Counts::new(candidate);
-    let testlen = test.len;
-    let reflen = reflens
+    let testlen = candidate.len;
+    let reflen = references
         .iter()
-        .copied()
+        .map(|r| r.len)
         .min_by_key(|&l| (l.abs_diff(testlen), l))
         .unwrap_or(0);
     let mut guess = [0; N];
@@ -44,7 +41,7 @@ pub fn stats(candidate: &str, references: &[&str]) -> Stats {
         *g = (testlen + 1).saturating_sub(k + 1);
     }
     let mut correct = [0; N];
-    for (g, k, n) in &test.items {
+    for (g, k, n) in &candidate.items {
         correct[*k] += maxcounts.get(g).copied().unwrap_or(0).min(*n) as usize;
     }
     Stats {
@@ -93,27 +90,40 @@ pub fn corpus(all: &[Stats]) -> [f64; N] {
 
 #[cfg(test)]
 mod tests {
+    use super::super::ngrams::Vocab;
     use super::*;
+
+    fn stats_of(c: &str, refs: &[&str]) -> Stats {
+        let mut v = Vocab::default();
+        let c = Counts::new(&v.sentence(c));
+        let refs: Vec<Counts> = refs.iter().map(|r| Counts::new(&v.sentence(r))).collect();
+        stats(&c, &refs.iter().collect::<Vec<_>>())
+    }
 
     #[test]
     fn exact_match_scores_one_and_brevity_is_penalised() {
-        let s = stats("walk to the door and stop", &["walk to the door and stop"]);
-        let b = sentence(&s);
+        let b = sentence(&stats_of(
+            "walk to the door and stop",
+            &["walk to the door and stop"],
+        ));
         for v in b {
             assert!((v - 1.0).abs() < 1e-9, "{b:?}");
         }
-        let short = sentence(&stats("walk to the door", &["walk to the door and stop"]));
+        let short = sentence(&stats_of(
+            "walk to the door",
+            &["walk to the door and stop"],
+        ));
         assert!(short[0] < 0.75 && short[0] > 0.5, "{short:?}");
     }
 
     #[test]
     fn counts_are_clipped_by_the_best_single_reference() {
-        let s = stats("the the the the", &["the cat", "the the dog"]);
+        let s = stats_of("the the the the", &["the cat", "the the dog"]);
         assert_eq!(s.correct[0], 2);
         assert_eq!(s.guess, [4, 3, 2, 1]);
         // Closest reference length to 4 among 2 and 3 is 3.
         assert_eq!(s.reflen, 3);
         // Ties go to the shorter reference.
-        assert_eq!(stats("a b c", &["a b c d", "a b"]).reflen, 2);
+        assert_eq!(stats_of("a b c", &["a b c d", "a b"]).reflen, 2);
     }
 }

@@ -1,83 +1,76 @@
 //! CIDEr-D as the toolkit's `Cider` computes it (σ = 6, ×10, bigram-count length penalty).
 
-use std::collections::{HashMap, HashSet};
+use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
 
-use super::ngrams::{Counts, N, NGram};
+use super::ngrams::{Counts, N, NGram, Overlay, Vocab};
 use super::numpy::{self, py_pow};
 
 const SIGMA: f64 = 6.0;
 
-/// Document frequencies of reference n-grams and the log of the number of documents.
+/// Document frequencies of reference n-grams and the number of documents.
 ///
 /// The toolkit builds this from the evaluated corpus (each item's references are one document);
 /// a training reward may instead supply one built over the whole training corpus.
 #[derive(Debug, Clone, Default)]
 pub struct DocumentFrequency {
-    df: HashMap<Box<str>, f64>,
+    pub(crate) vocab: Vocab,
+    df: HashMap<NGram, f64>,
     documents: usize,
 }
 
-fn key(g: &NGram, buf: &mut String) {
-    buf.clear();
-    for (i, w) in g.iter().filter(|w| !w.is_empty()).enumerate() {
-        if i > 0 {
-            buf.push(' ');
-        }
-        buf.push_str(w);
-    }
-}
-
 impl DocumentFrequency {
-    /// Counts, for each n-gram, the documents (reference sets) in which it occurs.
+    /// Builds the table from tokenised reference sets, one set per document.
     pub fn new<'a, I, R>(documents: I) -> DocumentFrequency
     where
         I: IntoIterator<Item = R>,
         R: IntoIterator<Item = &'a str>,
     {
-        let mut out = DocumentFrequency::default();
-        let mut buf = String::new();
+        let mut vocab = Vocab::default();
+        let docs: Vec<Vec<Counts>> = documents
+            .into_iter()
+            .map(|refs| {
+                refs.into_iter()
+                    .map(|r| Counts::new(&vocab.sentence(r)))
+                    .collect()
+            })
+            .collect();
+        DocumentFrequency::from_counts(vocab, &docs)
+    }
+
+    /// Builds the table from reference sets already counted with `vocab`'s ids.
+    pub(crate) fn from_counts(vocab: Vocab, documents: &[Vec<Counts>]) -> DocumentFrequency {
+        let mut df: HashMap<NGram, f64> = HashMap::default();
+        let mut seen: HashSet<NGram> = HashSet::default();
         for refs in documents {
-            out.documents += 1;
-            let mut seen: HashSet<Box<str>> = HashSet::new();
+            seen.clear();
             for r in refs {
-                for (g, _, _) in Counts::new(r).items {
-                    key(&g, &mut buf);
-                    if !seen.contains(buf.as_str()) {
-                        seen.insert(buf.as_str().into());
-                    }
-                }
+                seen.extend(r.items.iter().map(|(g, _, _)| *g));
             }
-            for g in seen {
-                *out.df.entry(g).or_insert(0.0) += 1.0;
+            for g in &seen {
+                *df.entry(*g).or_insert(0.0) += 1.0;
             }
         }
-        out
+        DocumentFrequency {
+            vocab,
+            df,
+            documents: documents.len(),
+        }
     }
 
     /// Number of documents.
     pub fn documents(&self) -> usize {
         self.documents
     }
-
-    fn get(&self, g: &NGram, buf: &mut String) -> f64 {
-        key(g, buf);
-        self.df.get(buf.as_str()).copied().unwrap_or(0.0)
-    }
 }
 
-struct Vector<'a> {
-    weights: [Vec<(NGram<'a>, f64)>; N],
-    index: [HashMap<NGram<'a>, usize>; N],
+struct Vector {
+    weights: [Vec<(NGram, f64)>; N],
+    index: [HashMap<NGram, usize>; N],
     norm: [f64; N],
     length: f64,
 }
 
-fn vectorise<'a>(
-    c: &Counts<'a>,
-    df: &DocumentFrequency,
-    ref_len: f64,
-    buf: &mut String,
-) -> Vector<'a> {
+fn vectorise(c: &Counts, df: &DocumentFrequency, ref_len: f64) -> Vector {
     let mut v = Vector {
         weights: Default::default(),
         index: Default::default(),
@@ -86,7 +79,7 @@ fn vectorise<'a>(
     };
     let mut length = 0u64;
     for (g, n, tf) in &c.items {
-        let d = df.get(g, buf).max(1.0).ln();
+        let d = df.df.get(g).copied().unwrap_or(0.0).max(1.0).ln();
         let w = *tf as f64 * (ref_len - d);
         v.index[*n].insert(*g, v.weights[*n].len());
         v.weights[*n].push((*g, w));
@@ -121,23 +114,32 @@ fn similarity(h: &Vector, r: &Vector) -> [f64; N] {
     val
 }
 
-/// CIDEr-D of one tokenised candidate against its tokenised references, with the given
-/// document frequencies.
-pub fn sentence(candidate: &str, references: &[&str], df: &DocumentFrequency) -> f64 {
+/// CIDEr-D of a candidate against its references, counted with the ids of `df`'s vocabulary.
+pub(crate) fn score(candidate: &Counts, references: &[&Counts], df: &DocumentFrequency) -> f64 {
     let ref_len = (df.documents as f64).ln();
-    let mut buf = String::new();
-    let h = vectorise(&Counts::new(candidate), df, ref_len, &mut buf);
-    let mut score = [0.0f64; N];
+    let h = vectorise(candidate, df, ref_len);
+    let mut total = [0.0f64; N];
     for r in references {
-        let rv = vectorise(&Counts::new(r), df, ref_len, &mut buf);
-        let s = similarity(&h, &rv);
+        let s = similarity(&h, &vectorise(r, df, ref_len));
         for n in 0..N {
-            score[n] += s[n];
+            total[n] += s[n];
         }
     }
-    let mut avg = numpy::mean(&score);
+    let mut avg = numpy::mean(&total);
     avg /= references.len() as f64;
     avg * 10.0
+}
+
+/// CIDEr-D of one tokenised candidate against tokenised references with the given document
+/// frequencies (words the table has never seen simply have document frequency 0).
+pub fn sentence(candidate: &str, references: &[&str], df: &DocumentFrequency) -> f64 {
+    let mut vocab = Overlay::new(&df.vocab);
+    let c = Counts::new(&vocab.sentence(candidate));
+    let refs: Vec<Counts> = references
+        .iter()
+        .map(|r| Counts::new(&vocab.sentence(r)))
+        .collect();
+    score(&c, &refs.iter().collect::<Vec<_>>(), df)
 }
 
 #[cfg(test)]
@@ -147,11 +149,11 @@ mod tests {
     #[test]
     fn document_frequency_counts_each_ngram_once_per_document() {
         let df = DocumentFrequency::new(vec![vec!["a b a", "a c"], vec!["a"]]);
-        let mut buf = String::new();
+        let id = |w: &str| df.vocab.get(w).unwrap();
         assert_eq!(df.documents(), 2);
-        assert_eq!(df.get(&["a", "", "", ""], &mut buf), 2.0);
-        assert_eq!(df.get(&["a", "b", "", ""], &mut buf), 1.0);
-        assert_eq!(df.get(&["z", "", "", ""], &mut buf), 0.0);
+        assert_eq!(df.df[&[id("a"), 0, 0, 0]], 2.0);
+        assert_eq!(df.df[&[id("a"), id("b"), 0, 0]], 1.0);
+        assert!(!df.df.contains_key(&[id("b"), id("c"), 0, 0]));
     }
 
     #[test]
@@ -165,6 +167,9 @@ mod tests {
         let good = sentence("walk to the door", &docs[0], &df);
         let bad = sentence("stop by the bed", &docs[0], &df);
         assert!(good > 1.0 && bad == 0.0, "{good} {bad}");
+        // Words unknown to the table still match each other.
+        let unseen = sentence("open the red gate", &["open the red gate"], &df);
+        assert!(unseen > 1.0, "{unseen}");
         // A single document gives zero weights everywhere (log 1 = 0), hence 0.
         let one = DocumentFrequency::new(vec![vec!["walk to the door"]]);
         assert_eq!(

@@ -7,6 +7,7 @@
 
 use serde::Serialize;
 
+use super::ngrams::{Counts, Overlay, Vocab};
 use super::{bleu, cider, numpy, ptb, rouge};
 
 /// One item to score: a candidate and its references, as raw text.
@@ -81,18 +82,27 @@ pub const METEOR_UNAVAILABLE: &str = "METEOR is not implemented natively yet";
 pub const SPICE_UNAVAILABLE: &str = "SPICE needs the official jar with Java and Stanford CoreNLP 3.6.0, which this version does not drive yet";
 
 /// Tokenises candidates and references as the toolkit does: (candidates, references per item).
+/// The two batches are independent, so they are tokenised on two threads.
 pub fn tokenize(items: &[Item]) -> (Vec<String>, Vec<Vec<String>>) {
     let flat: Vec<&str> = items
         .iter()
         .flat_map(|i| i.references.iter().map(String::as_str))
         .collect();
-    let mut toks = ptb::tokenize_captions(&flat).into_iter();
+    let cands: Vec<&str> = items.iter().map(|i| i.candidate.as_str()).collect();
+    let (cand_toks, ref_toks) = std::thread::scope(|s| {
+        let refs = s.spawn(|| ptb::tokenize_captions(&flat));
+        let cands = ptb::tokenize_captions(&cands);
+        (
+            cands,
+            refs.join().unwrap_or_else(|p| std::panic::resume_unwind(p)),
+        )
+    });
+    let mut toks = ref_toks.into_iter();
     let refs = items
         .iter()
         .map(|i| toks.by_ref().take(i.references.len()).collect())
         .collect();
-    let cands: Vec<&str> = items.iter().map(|i| i.candidate.as_str()).collect();
-    (ptb::tokenize_captions(&cands), refs)
+    (cand_toks, refs)
 }
 
 /// Scores a corpus; `None` when it is empty.
@@ -101,22 +111,55 @@ pub fn evaluate(items: &[Item]) -> Option<Report> {
         return None;
     }
     let (cands, refs) = tokenize(items);
-    let df = cider::DocumentFrequency::new(refs.iter().map(|r| r.iter().map(String::as_str)));
-    let mut stats = Vec::with_capacity(items.len());
-    let mut per_item = Vec::with_capacity(items.len());
-    for ((item, c), r) in items.iter().zip(&cands).zip(&refs) {
-        let r: Vec<&str> = r.iter().map(String::as_str).collect();
-        let s = bleu::stats(c, &r);
-        stats.push(s);
-        per_item.push(ItemScores {
-            id: item.id.clone(),
+    let mut vocab = Vocab::default();
+    let cand_words: Vec<Vec<u32>> = cands.iter().map(|c| vocab.sentence(c)).collect();
+    let ref_words: Vec<Vec<Vec<u32>>> = refs
+        .iter()
+        .map(|r| r.iter().map(|s| vocab.sentence(s)).collect())
+        .collect();
+    let ref_counts: Vec<Vec<Counts>> = ref_words
+        .iter()
+        .map(|r| r.iter().map(|w| Counts::new(w)).collect())
+        .collect();
+    let df = cider::DocumentFrequency::from_counts(vocab, &ref_counts);
+    // Items are scored independently; split them over the available cores.
+    let score_item = |i: usize| {
+        let c = Counts::new(&cand_words[i]);
+        let rc: Vec<&Counts> = ref_counts[i].iter().collect();
+        let rw: Vec<&[u32]> = ref_words[i].iter().map(Vec::as_slice).collect();
+        let s = bleu::stats(&c, &rc);
+        let scores = ItemScores {
+            id: items[i].id.clone(),
             bleu: bleu::sentence(&s),
             meteor: None,
-            rouge_l: rouge::sentence(c, &r),
-            cider: cider::sentence(c, &r, &df),
+            rouge_l: rouge::sentence(&cand_words[i], &rw),
+            cider: cider::score(&c, &rc, &df),
             spice: None,
-        });
-    }
+        };
+        (s, scores)
+    };
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(items.len());
+    let chunk = items.len().div_ceil(threads);
+    let scored: Vec<(bleu::Stats, ItemScores)> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..items.len())
+            .step_by(chunk)
+            .map(|start| {
+                let score_item = &score_item;
+                s.spawn(move || {
+                    (start..(start + chunk).min(items.len()))
+                        .map(score_item)
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .collect()
+    });
+    let (stats, per_item): (Vec<bleu::Stats>, Vec<ItemScores>) = scored.into_iter().unzip();
     let rouge_l = numpy::mean(&per_item.iter().map(|s| s.rouge_l).collect::<Vec<_>>());
     let cider = numpy::mean(&per_item.iter().map(|s| s.cider).collect::<Vec<_>>());
     Some(Report {
@@ -148,10 +191,16 @@ pub fn score_sentence(
     references: &[&str],
     df: &cider::DocumentFrequency,
 ) -> Sentence {
+    let mut vocab = Overlay::new(&df.vocab);
+    let cw = vocab.sentence(candidate);
+    let rw: Vec<Vec<u32>> = references.iter().map(|r| vocab.sentence(r)).collect();
+    let c = Counts::new(&cw);
+    let rc: Vec<Counts> = rw.iter().map(|w| Counts::new(w)).collect();
+    let rc: Vec<&Counts> = rc.iter().collect();
     Sentence {
-        bleu: bleu::sentence(&bleu::stats(candidate, references)),
-        rouge_l: rouge::sentence(candidate, references),
-        cider: cider::sentence(candidate, references, df),
+        bleu: bleu::sentence(&bleu::stats(&c, &rc)),
+        rouge_l: rouge::sentence(&cw, &rw.iter().map(Vec::as_slice).collect::<Vec<_>>()),
+        cider: cider::score(&c, &rc, df),
     }
 }
 
