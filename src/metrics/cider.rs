@@ -95,6 +95,7 @@ fn vectorise(c: &Counts, df: &DocumentFrequency, ref_len: f64) -> Vector {
     v
 }
 
+#[allow(clippy::needless_range_loop)] // the four orders are indexed in step
 fn similarity(h: &Vector, r: &Vector) -> [f64; N] {
     let delta = h.length - r.length;
     let mut val = [0.0f64; N];
