@@ -45,7 +45,7 @@ fn bleu_rouge_cider_equal_the_toolkit_exactly() {
         })
         .collect();
     let golden = fixture("golden.json");
-    let report = corpus::evaluate(&items).unwrap();
+    let report = corpus::evaluate(&items, &corpus::Options::default()).unwrap();
     let c = &golden["corpus"];
     let f = |v: &Value| v.as_f64().unwrap();
     for k in 0..4 {

@@ -7,7 +7,7 @@ use serde_json::{Value, json};
 
 use crate::io::Output;
 use crate::metrics::corpus::{self, Report, Score};
-use crate::metrics::input;
+use crate::metrics::{input, spice};
 
 pub(super) const HELP: &str = "\
 Scores generated instructions against human references with BLEU-1..4, METEOR, ROUGE-L, CIDEr-D
@@ -15,8 +15,10 @@ and SPICE, computed as the coco-caption toolkit (pycocoevalcap 1.2) computes the
 whitespace-normalised and PTB-tokenised (see `vti tokenize`), BLEU is aggregated from summed
 n-gram statistics with the closest reference length, ROUGE-L and CIDEr-D are means of item
 scores, and CIDEr-D's document frequencies come from the evaluated references. BLEU, ROUGE-L and
-CIDEr-D equal the toolkit's values exactly. METEOR and SPICE are reported as unavailable, with
-the reason, until they are implemented.
+CIDEr-D equal the toolkit's values exactly. METEOR is reported as unavailable until its native
+port lands. SPICE runs the official jar when it is set up (--spice-jar or VTI_SPICE_JAR, with
+Java and Stanford CoreNLP 3.6.0; see README) and is otherwise reported as unavailable with the
+reason, never as 0.
 
 Inputs: vti records (JSON Lines with `instruction` and `references`, e.g. from
 `vti describe --format jsonl`), or the authors' evaluator format (a JSON list of
@@ -54,6 +56,12 @@ pub(super) struct Args {
     /// Also write per-item scores as JSON Lines to this file.
     #[arg(long, value_name = "FILE")]
     per_item: Option<PathBuf>,
+    /// SPICE's jar (spice-1.0.jar, with CoreNLP 3.6.0 in lib/ beside it) [env: VTI_SPICE_JAR].
+    #[arg(long, value_name = "JAR")]
+    spice_jar: Option<PathBuf>,
+    /// Cut every tokenised text to N words before SPICE (the authors' protocol: 100; 150 for RxR).
+    #[arg(long, value_name = "N")]
+    max_words: Option<usize>,
 }
 
 const NAMES: [&str; 8] = [
@@ -89,7 +97,11 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     for path in &inputs {
         items.extend(input::read_items(path, refs.as_ref())?);
     }
-    let Some(report) = corpus::evaluate(&items) else {
+    let opts = corpus::Options {
+        spice: spice::locate(args.spice_jar.as_deref()),
+        max_words: args.max_words,
+    };
+    let Some(report) = corpus::evaluate(&items, &opts) else {
         bail!("nothing to evaluate: the input has no items");
     };
 

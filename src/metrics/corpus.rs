@@ -8,7 +8,7 @@
 use serde::Serialize;
 
 use super::ngrams::{Counts, Overlay, Vocab};
-use super::{bleu, cider, numpy, ptb, rouge};
+use super::{bleu, cider, numpy, ptb, rouge, spice};
 
 /// One item to score: a candidate and its references, as raw text.
 #[derive(Debug, Clone, PartialEq)]
@@ -78,8 +78,23 @@ pub struct Report {
 
 /// Why METEOR has no value in this version.
 pub const METEOR_UNAVAILABLE: &str = "METEOR is not implemented natively yet";
-/// Why SPICE has no value in this version.
-pub const SPICE_UNAVAILABLE: &str = "SPICE needs the official jar with Java and Stanford CoreNLP 3.6.0, which this version does not drive yet";
+/// How to evaluate beyond the defaults.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// SPICE's jar and Java, or why SPICE cannot run.
+    pub spice: Result<spice::Setup, String>,
+    /// Cut texts to this many words before SPICE (the authors' protocol: 100, 150 for RxR).
+    pub max_words: Option<usize>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            spice: Err("SPICE was not requested".into()),
+            max_words: None,
+        }
+    }
+}
 
 /// Tokenises candidates and references as the toolkit does: (candidates, references per item).
 /// The two batches are independent, so they are tokenised on two threads.
@@ -106,7 +121,7 @@ pub fn tokenize(items: &[Item]) -> (Vec<String>, Vec<Vec<String>>) {
 }
 
 /// Scores a corpus; `None` when it is empty.
-pub fn evaluate(items: &[Item]) -> Option<Report> {
+pub fn evaluate(items: &[Item], opts: &Options) -> Option<Report> {
     if items.is_empty() {
         return None;
     }
@@ -159,7 +174,19 @@ pub fn evaluate(items: &[Item]) -> Option<Report> {
             .flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
             .collect()
     });
-    let (stats, per_item): (Vec<bleu::Stats>, Vec<ItemScores>) = scored.into_iter().unzip();
+    let (stats, mut per_item): (Vec<bleu::Stats>, Vec<ItemScores>) = scored.into_iter().unzip();
+    let spice = match &opts.spice {
+        Ok(setup) => match spice::score(setup, &cands, &refs, opts.max_words) {
+            Ok((mean, items)) => {
+                for (p, s) in per_item.iter_mut().zip(items) {
+                    p.spice = s;
+                }
+                Score::Value(mean)
+            }
+            Err(why) => Score::Unavailable(why),
+        },
+        Err(why) => Score::Unavailable(why.clone()),
+    };
     let rouge_l = numpy::mean(&per_item.iter().map(|s| s.rouge_l).collect::<Vec<_>>());
     let cider = numpy::mean(&per_item.iter().map(|s| s.cider).collect::<Vec<_>>());
     Some(Report {
@@ -168,7 +195,7 @@ pub fn evaluate(items: &[Item]) -> Option<Report> {
         meteor: Score::Unavailable(METEOR_UNAVAILABLE.into()),
         rouge_l,
         cider,
-        spice: Score::Unavailable(SPICE_UNAVAILABLE.into()),
+        spice,
         per_item,
     })
 }
@@ -229,7 +256,7 @@ mod tests {
 
     #[test]
     fn empty_corpus_has_no_report_and_sentence_scores_use_the_given_table() {
-        assert!(evaluate(&[]).is_none());
+        assert!(evaluate(&[], &Options::default()).is_none());
         let df = cider::DocumentFrequency::new(vec![
             vec!["walk to the door"],
             vec!["turn left"],

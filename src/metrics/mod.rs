@@ -12,3 +12,4 @@ pub mod ngrams;
 pub mod numpy;
 pub mod ptb;
 pub mod rouge;
+pub mod spice;
