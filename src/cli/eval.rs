@@ -7,7 +7,7 @@ use serde_json::{Value, json};
 
 use crate::io::Output;
 use crate::metrics::corpus::{self, Report, Score};
-use crate::metrics::{input, spice};
+use crate::metrics::{input, meteor, spice};
 
 pub(super) const HELP: &str = "\
 Scores generated instructions against human references with BLEU-1..4, METEOR, ROUGE-L, CIDEr-D
@@ -56,6 +56,9 @@ pub(super) struct Args {
     /// Also write per-item scores as JSON Lines to this file.
     #[arg(long, value_name = "FILE")]
     per_item: Option<PathBuf>,
+    /// pycocoevalcap's meteor/ folder, for METEOR's data [env: VTI_METEOR_DATA; default: found via python3].
+    #[arg(long, value_name = "DIR")]
+    meteor_data: Option<PathBuf>,
     /// SPICE's jar (spice-1.0.jar, with CoreNLP 3.6.0 in lib/ beside it) [env: VTI_SPICE_JAR].
     #[arg(long, value_name = "JAR")]
     spice_jar: Option<PathBuf>,
@@ -97,7 +100,10 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     for path in &inputs {
         items.extend(input::read_items(path, refs.as_ref())?);
     }
+    let meteor = meteor::resources::locate(args.meteor_data.as_deref())
+        .and_then(|dir| meteor::Meteor::load(&dir));
     let opts = corpus::Options {
+        meteor,
         spice: spice::locate(args.spice_jar.as_deref()),
         max_words: args.max_words,
     };

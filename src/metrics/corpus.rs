@@ -8,7 +8,7 @@
 use serde::Serialize;
 
 use super::ngrams::{Counts, Overlay, Vocab};
-use super::{bleu, cider, numpy, ptb, rouge, spice};
+use super::{bleu, cider, meteor, numpy, ptb, rouge, spice};
 
 /// One item to score: a candidate and its references, as raw text.
 #[derive(Debug, Clone, PartialEq)]
@@ -76,11 +76,10 @@ pub struct Report {
     pub per_item: Vec<ItemScores>,
 }
 
-/// Why METEOR has no value in this version.
-pub const METEOR_UNAVAILABLE: &str = "METEOR is not implemented natively yet";
 /// How to evaluate beyond the defaults.
-#[derive(Debug, Clone)]
 pub struct Options {
+    /// The METEOR scorer, or why METEOR cannot run.
+    pub meteor: Result<meteor::Meteor, String>,
     /// SPICE's jar and Java, or why SPICE cannot run.
     pub spice: Result<spice::Setup, String>,
     /// Cut texts to this many words before SPICE (the authors' protocol: 100, 150 for RxR).
@@ -90,6 +89,7 @@ pub struct Options {
 impl Default for Options {
     fn default() -> Self {
         Options {
+            meteor: Err("METEOR was not requested".into()),
             spice: Err("SPICE was not requested".into()),
             max_words: None,
         }
@@ -175,6 +175,16 @@ pub fn evaluate(items: &[Item], opts: &Options) -> Option<Report> {
             .collect()
     });
     let (stats, mut per_item): (Vec<bleu::Stats>, Vec<ItemScores>) = scored.into_iter().unzip();
+    let meteor = match &opts.meteor {
+        Ok(m) => {
+            let (corpus, items) = m.corpus(&cands, &refs);
+            for (p, s) in per_item.iter_mut().zip(items) {
+                p.meteor = Some(s);
+            }
+            Score::Value(corpus)
+        }
+        Err(why) => Score::Unavailable(why.clone()),
+    };
     let spice = match &opts.spice {
         Ok(setup) => match spice::score(setup, &cands, &refs, opts.max_words) {
             Ok((mean, items)) => {
@@ -192,7 +202,7 @@ pub fn evaluate(items: &[Item], opts: &Options) -> Option<Report> {
     Some(Report {
         items: items.len(),
         bleu: bleu::corpus(&stats),
-        meteor: Score::Unavailable(METEOR_UNAVAILABLE.into()),
+        meteor,
         rouge_l,
         cider,
         spice,

@@ -8,6 +8,7 @@ pub mod bleu;
 pub mod cider;
 pub mod corpus;
 pub mod input;
+pub mod meteor;
 pub mod ngrams;
 pub mod numpy;
 pub mod ptb;

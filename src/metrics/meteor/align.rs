@@ -1,0 +1,381 @@
+//! METEOR's aligner: candidate matches from four modules (exact, stem, synonym, paraphrase),
+//! then a beam search for the alignment with the most weighted matches, fewest chunks and
+//! smallest distance.
+//!
+//! Faithful to METEOR 1.5 in the details that change scores:
+//! - Words are compared by Java's `String.hashCode`, so (rare) hash collisions count as matches.
+//! - The search weights a match by 1 (exact) or 0.5 (other modules) and accumulates into integers
+//!   with Java's truncating `int += double`, so single-word non-exact matches add nothing to the
+//!   ranking score.
+//! - A quirk of the original adds the distance of a newly opened match to the path it branched
+//!   from, not to the new path.
+
+use super::resources::Resources;
+use rust_stemmers::{Algorithm, Stemmer};
+
+/// One match: `length` words of the reference from `start`, `match_length` words of the
+/// candidate from `match_start`, found by `module`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Match {
+    start: usize,
+    length: usize,
+    match_start: usize,
+    match_length: usize,
+    module: usize,
+}
+
+/// The ranking weights of the modules (exact, stem, synonym, paraphrase) during the search.
+const SEARCH_WEIGHTS: [f64; 4] = [1.0, 0.5, 0.5, 0.5];
+/// Paths kept at each step.
+const BEAM: usize = 40;
+
+/// Java's `String.hashCode` over UTF-16 code units.
+pub fn java_hash(s: &str) -> i32 {
+    s.encode_utf16()
+        .fold(0i32, |h, c| h.wrapping_mul(31).wrapping_add(c as i32))
+}
+
+/// The result of aligning a candidate (line 1) with a reference (line 2).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Alignment {
+    /// Candidate words.
+    pub len1: usize,
+    /// Reference words.
+    pub len2: usize,
+    /// Function words in the candidate and in the reference.
+    pub function1: usize,
+    /// Function words in the reference.
+    pub function2: usize,
+    /// Per module: matched candidate content words, reference content words, candidate
+    /// function words, reference function words.
+    pub content1: [usize; 4],
+    /// See `content1`.
+    pub content2: [usize; 4],
+    /// See `content1`.
+    pub functional1: [usize; 4],
+    /// See `content1`.
+    pub functional2: [usize; 4],
+    /// Number of chunks.
+    pub chunks: usize,
+}
+
+struct Stage {
+    matches: Vec<Vec<Match>>,
+    coverage1: Vec<u32>,
+    coverage2: Vec<u32>,
+}
+
+impl Stage {
+    fn add(&mut self, m: Match) {
+        self.matches[m.start].push(m);
+        for k in 0..m.match_length {
+            self.coverage1[m.match_start + k] += 1;
+        }
+        for k in 0..m.length {
+            self.coverage2[m.start + k] += 1;
+        }
+    }
+}
+
+#[derive(Clone)]
+struct Path {
+    matches: Vec<Option<Match>>,
+    matches1: i32,
+    matches2: i32,
+    chunks: i32,
+    idx: usize,
+    last_match_end: Option<usize>,
+    distance: i32,
+    used1: Vec<bool>,
+    used2: Vec<bool>,
+}
+
+impl Path {
+    fn is_used(&self, m: &Match) -> bool {
+        (0..m.length).any(|i| self.used2[m.start + i])
+            || (0..m.match_length).any(|i| self.used1[m.match_start + i])
+    }
+
+    fn set_used(&mut self, m: &Match) {
+        for i in 0..m.length {
+            self.used2[m.start + i] = true;
+        }
+        for i in 0..m.match_length {
+            self.used1[m.match_start + i] = true;
+        }
+    }
+
+    /// Takes `m` into the running totals (everything but the distance).
+    fn take(&mut self, m: &Match) {
+        let w = SEARCH_WEIGHTS[m.module];
+        // Java's `int += double` truncates.
+        self.matches1 = (self.matches1 as f64 + m.match_length as f64 * w) as i32;
+        self.matches2 = (self.matches2 as f64 + m.length as f64 * w) as i32;
+        if self.last_match_end.is_some_and(|e| e != m.match_start) {
+            self.chunks += 1;
+        }
+        self.idx = m.start + m.length;
+        self.last_match_end = Some(m.match_start + m.match_length);
+    }
+}
+
+fn rank(paths: &mut [Path]) {
+    paths.sort_by(|x, y| {
+        (y.matches1 + y.matches2)
+            .cmp(&(x.matches1 + x.matches2))
+            .then(x.chunks.cmp(&y.chunks))
+            .then(x.distance.cmp(&y.distance))
+    });
+}
+
+fn resolve(stage: &Stage, start: Path) -> Path {
+    let n = stage.matches.len();
+    let mut next = vec![start];
+    for current in 0..=n {
+        let mut paths = std::mem::take(&mut next);
+        rank(&mut paths);
+        let first = paths[0].clone();
+        for mut path in paths.into_iter().take(BEAM) {
+            if current == n {
+                if path.last_match_end.is_some() {
+                    path.chunks += 1;
+                }
+                next.push(path);
+                continue;
+            }
+            if path.used2[current] {
+                if current < path.idx {
+                    next.push(path);
+                } else if let Some(m) = path.matches[path.idx] {
+                    path.take(&m);
+                    path.distance += (m.start as i32 - m.match_start as i32).abs();
+                    next.push(path);
+                }
+                continue;
+            }
+            for m in &stage.matches[current] {
+                if path.is_used(m) {
+                    continue;
+                }
+                let mut branch = path.clone();
+                branch.set_used(m);
+                branch.matches[current] = Some(*m);
+                branch.take(m);
+                path.distance += (m.start as i32 - m.match_start as i32).abs();
+                next.push(branch);
+            }
+            if path.last_match_end.is_some() {
+                path.chunks += 1;
+                path.last_match_end = None;
+            }
+            path.idx += 1;
+            next.push(path);
+        }
+        if next.is_empty() {
+            next.push(first);
+        }
+    }
+    rank(&mut next);
+    next.swap_remove(0)
+}
+
+/// Aligns normalised candidate words with normalised reference words.
+pub fn align(words1: &[&str], words2: &[&str], res: &Resources, stemmer: &Stemmer) -> Alignment {
+    let h1: Vec<i32> = words1.iter().map(|w| java_hash(w)).collect();
+    let h2: Vec<i32> = words2.iter().map(|w| java_hash(w)).collect();
+    let (n1, n2) = (words1.len(), words2.len());
+    let mut stage = Stage {
+        matches: vec![Vec::new(); n2],
+        coverage1: vec![0; n1],
+        coverage2: vec![0; n2],
+    };
+    let single = |j: usize, i: usize, module: usize| Match {
+        start: j,
+        length: 1,
+        match_start: i,
+        match_length: 1,
+        module,
+    };
+    let modules = if n1 == n2 && h1 == h2 { 1 } else { 4 };
+    for module in 0..modules {
+        match module {
+            0 => {
+                for j in 0..n2 {
+                    for i in 0..n1 {
+                        if h1[i] == h2[j] {
+                            stage.add(single(j, i, 0));
+                        }
+                    }
+                }
+            }
+            1 => {
+                let s1: Vec<i32> = words1.iter().map(|w| java_hash(&stemmer.stem(w))).collect();
+                let s2: Vec<i32> = words2.iter().map(|w| java_hash(&stemmer.stem(w))).collect();
+                for j in 0..n2 {
+                    for i in 0..n1 {
+                        if s1[i] == s2[j] && h1[i] != h2[j] {
+                            stage.add(single(j, i, 1));
+                        }
+                    }
+                }
+            }
+            2 => {
+                let syn1: Vec<_> = words1.iter().map(|w| res.synonyms.all_synsets(w)).collect();
+                let syn2: Vec<_> = words2.iter().map(|w| res.synonyms.all_synsets(w)).collect();
+                for j in 0..n2 {
+                    for i in 0..n1 {
+                        if !syn1[i].is_disjoint(&syn2[j]) && h1[i] != h2[j] {
+                            stage.add(single(j, i, 2));
+                        }
+                    }
+                }
+            }
+            _ => {
+                let p = &res.paraphrases;
+                let l1: Vec<Option<u32>> = words1.iter().map(|w| p.id(w)).collect();
+                let l2: Vec<Option<u32>> = words2.iter().map(|w| p.id(w)).collect();
+                let occurs = |line: &[Option<u32>], at: usize, words: &[u32]| {
+                    words
+                        .iter()
+                        .enumerate()
+                        .all(|(k, w)| line.get(at + k).copied().flatten() == Some(*w))
+                };
+                for j in 0..n2 {
+                    for (len, idx) in p.paths(&l2, j) {
+                        let words = p.paraphrase(idx);
+                        for i in 0..n1 {
+                            if occurs(&l1, i, words) {
+                                let m = Match {
+                                    start: j,
+                                    length: len,
+                                    match_start: i,
+                                    match_length: words.len(),
+                                    module: 3,
+                                };
+                                stage.add(m);
+                            }
+                        }
+                    }
+                }
+                for i in 0..n1 {
+                    for (len, idx) in p.paths(&l1, i) {
+                        let words = p.paraphrase(idx);
+                        for j in 0..n2 {
+                            if occurs(&l2, j, words) {
+                                let m = Match {
+                                    start: j,
+                                    length: words.len(),
+                                    match_start: i,
+                                    match_length: len,
+                                    module: 3,
+                                };
+                                stage.add(m);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    // Matches that are the only option for every word they cover are fixed from the start.
+    let mut initial = Path {
+        matches: vec![None; n2],
+        matches1: 0,
+        matches2: 0,
+        chunks: 0,
+        idx: 0,
+        last_match_end: None,
+        distance: 0,
+        used1: vec![false; n1],
+        used2: vec![false; n2],
+    };
+    for i in 0..n2 {
+        if let [m] = stage.matches[i][..] {
+            let overlap = (0..m.length).any(|j| stage.coverage2[i + j] != 1)
+                || (0..m.match_length).any(|j| stage.coverage1[m.match_start + j] != 1);
+            if !overlap {
+                initial.matches[i] = Some(m);
+                initial.set_used(&m);
+            }
+        }
+    }
+    let best = resolve(&stage, initial);
+
+    let is_function1: Vec<bool> = words1
+        .iter()
+        .map(|w| res.function_words.contains(&w.to_lowercase()))
+        .collect();
+    let is_function2: Vec<bool> = words2
+        .iter()
+        .map(|w| res.function_words.contains(&w.to_lowercase()))
+        .collect();
+    let mut a = Alignment {
+        len1: n1,
+        len2: n2,
+        function1: is_function1.iter().filter(|f| **f).count(),
+        function2: is_function2.iter().filter(|f| **f).count(),
+        ..Alignment::default()
+    };
+    for m in best.matches.iter().flatten() {
+        for j in 0..m.match_length {
+            if is_function1[m.match_start + j] {
+                a.functional1[m.module] += 1;
+            } else {
+                a.content1[m.module] += 1;
+            }
+        }
+        for j in 0..m.length {
+            if is_function2[m.start + j] {
+                a.functional2[m.module] += 1;
+            } else {
+                a.content2[m.module] += 1;
+            }
+        }
+    }
+    a.chunks = count_chunks(&best.matches);
+    a
+}
+
+fn count_chunks(matches: &[Option<Match>]) -> usize {
+    let (mut chunks, mut idx, mut last_end) = (0, 0, None);
+    while idx < matches.len() {
+        match matches[idx] {
+            None => {
+                if last_end.take().is_some() {
+                    chunks += 1;
+                }
+                idx += 1;
+            }
+            Some(m) => {
+                if last_end.is_some_and(|e| e != m.match_start) {
+                    chunks += 1;
+                }
+                idx = m.start + m.length;
+                last_end = Some(m.match_start + m.match_length);
+            }
+        }
+    }
+    if last_end.is_some() {
+        chunks += 1;
+    }
+    chunks
+}
+
+/// The Snowball English stemmer METEOR uses.
+pub fn stemmer() -> Stemmer {
+    Stemmer::create(Algorithm::English)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn java_string_hash() {
+        assert_eq!(java_hash(""), 0);
+        assert_eq!(java_hash("walk"), 3641801);
+        assert_eq!(java_hash("Aa"), java_hash("BB"));
+        assert_eq!(java_hash("polygenelubricants"), i32::MIN);
+    }
+}

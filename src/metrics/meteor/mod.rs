@@ -1,0 +1,176 @@
+//! METEOR 1.5, natively, as the coco-caption toolkit runs it (`-l en -norm`, default "rank"
+//! parameters: α 0.85, β 0.2, γ 0.6, δ 0.75; module weights 1.0 0.6 0.8 0.6 for exact, stem,
+//! synonym and paraphrase matches).
+//!
+//! Each candidate is aligned with each of its references and keeps the statistics of the best
+//! one; the item score is computed from those statistics, and the corpus score from their sums
+//! (not a mean of item scores), as the jar's `EVAL` does. The synonym and paraphrase data are
+//! read from an installed pycocoevalcap ([`resources`]).
+
+pub mod align;
+pub mod normalize;
+pub mod resources;
+
+use align::Alignment;
+use resources::Resources;
+
+const ALPHA: f64 = 0.85;
+const BETA: f64 = 0.2;
+const GAMMA: f64 = 0.6;
+const DELTA: f64 = 0.75;
+const WEIGHTS: [f64; 4] = [1.0, 0.6, 0.8, 0.6];
+
+/// METEOR's sufficient statistics (what the jar prints for a `SCORE` line).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Stats {
+    test_length: f64,
+    reference_length: f64,
+    test_function_words: f64,
+    reference_function_words: f64,
+    test_content: [f64; 4],
+    reference_content: [f64; 4],
+    test_function: [f64; 4],
+    reference_function: [f64; 4],
+    chunks: f64,
+    test_word_matches: f64,
+    reference_word_matches: f64,
+}
+
+impl Stats {
+    fn from_alignment(a: &Alignment) -> Stats {
+        let f = |x: [usize; 4]| x.map(|v| v as f64);
+        let sum = |a: &[usize; 4], b: &[usize; 4]| a.iter().chain(b).sum::<usize>() as f64;
+        Stats {
+            test_length: a.len1 as f64,
+            reference_length: a.len2 as f64,
+            test_function_words: a.function1 as f64,
+            reference_function_words: a.function2 as f64,
+            test_content: f(a.content1),
+            reference_content: f(a.content2),
+            test_function: f(a.functional1),
+            reference_function: f(a.functional2),
+            chunks: a.chunks as f64,
+            test_word_matches: sum(&a.content1, &a.functional1),
+            reference_word_matches: sum(&a.content2, &a.functional2),
+        }
+    }
+
+    fn test_total(&self) -> f64 {
+        (0..4)
+            .map(|i| self.test_content[i] + self.test_function[i])
+            .fold(0.0, |s, x| s + x)
+    }
+
+    fn reference_total(&self) -> f64 {
+        (0..4)
+            .map(|i| self.reference_content[i] + self.reference_function[i])
+            .fold(0.0, |s, x| s + x)
+    }
+
+    fn is_perfect(&self) -> bool {
+        self.test_total() == self.test_length
+            && self.reference_total() == self.reference_length
+            && self.chunks == 1.0
+    }
+
+    /// The METEOR score of these statistics.
+    pub fn score(&self) -> f64 {
+        let twl = DELTA * (self.test_length - self.test_function_words)
+            + (1.0 - DELTA) * self.test_function_words;
+        let rwl = DELTA * (self.reference_length - self.reference_function_words)
+            + (1.0 - DELTA) * self.reference_function_words;
+        let (mut twm, mut rwm) = (0.0, 0.0);
+        for i in 0..4 {
+            twm += self.test_content[i] * WEIGHTS[i] * DELTA;
+        }
+        for i in 0..4 {
+            rwm += self.reference_content[i] * WEIGHTS[i] * DELTA;
+        }
+        for i in 0..4 {
+            twm += self.test_function[i] * WEIGHTS[i] * (1.0 - DELTA);
+        }
+        for i in 0..4 {
+            rwm += self.reference_function[i] * WEIGHTS[i] * (1.0 - DELTA);
+        }
+        let precision = twm / twl;
+        let recall = rwm / rwl;
+        let fmean = 1.0 / ((1.0 - ALPHA) / precision + ALPHA / recall);
+        let frag = if self.is_perfect() {
+            0.0
+        } else {
+            self.chunks / ((self.test_word_matches + self.reference_word_matches) / 2.0)
+        };
+        let penalty = GAMMA * frag.powf(BETA);
+        let score = fmean * (1.0 - penalty);
+        if score.is_nan() { 0.0 } else { score.max(0.0) }
+    }
+
+    /// Adds another item's statistics; a perfect item's single chunk is not counted, as in the jar.
+    pub fn add(&mut self, o: &Stats) {
+        self.test_length += o.test_length;
+        self.reference_length += o.reference_length;
+        self.test_function_words += o.test_function_words;
+        self.reference_function_words += o.reference_function_words;
+        for i in 0..4 {
+            self.test_content[i] += o.test_content[i];
+            self.reference_content[i] += o.reference_content[i];
+            self.test_function[i] += o.test_function[i];
+            self.reference_function[i] += o.reference_function[i];
+        }
+        if !o.is_perfect() {
+            self.chunks += o.chunks;
+        }
+        self.test_word_matches += o.test_word_matches;
+        self.reference_word_matches += o.reference_word_matches;
+    }
+}
+
+/// A loaded METEOR scorer.
+pub struct Meteor {
+    res: Resources,
+    stemmer: rust_stemmers::Stemmer,
+}
+
+impl Meteor {
+    /// Loads the resources from pycocoevalcap's `meteor/` folder.
+    pub fn load(dir: &std::path::Path) -> Result<Meteor, String> {
+        Ok(Meteor {
+            res: Resources::load(dir)?,
+            stemmer: align::stemmer(),
+        })
+    }
+
+    fn prepare(&self, s: &str) -> String {
+        normalize::normalize(s.trim(), &self.res.prefixes).to_lowercase()
+    }
+
+    /// The statistics of a tokenised candidate against its best reference.
+    pub fn stats(&self, candidate: &str, references: &[&str]) -> Stats {
+        let cand = self.prepare(&candidate.replace("|||", "").replace("  ", " "));
+        let w1: Vec<&str> = cand.split_whitespace().collect();
+        let mut best: Option<(f64, Stats)> = None;
+        for r in references {
+            let r = self.prepare(r);
+            let w2: Vec<&str> = r.split_whitespace().collect();
+            let s = Stats::from_alignment(&align::align(&w1, &w2, &self.res, &self.stemmer));
+            let score = s.score();
+            if best.as_ref().is_none_or(|(b, _)| score > *b) {
+                best = Some((score, s));
+            }
+        }
+        best.map(|(_, s)| s).unwrap_or_default()
+    }
+
+    /// Corpus METEOR (from summed statistics) and item scores.
+    pub fn corpus(&self, candidates: &[String], references: &[Vec<String>]) -> (f64, Vec<f64>) {
+        let mut total = Stats::default();
+        let mut items = Vec::with_capacity(candidates.len());
+        for (c, r) in candidates.iter().zip(references) {
+            let refs: Vec<&str> = r.iter().map(String::as_str).collect();
+            let s = self.stats(c, &refs);
+            items.push(s.score());
+            total.add(&s);
+        }
+        (total.score(), items)
+    }
+}
