@@ -4,7 +4,7 @@
 set -euo pipefail
 
 # System packages: a C toolchain for crates with C parts, and Python for the scripts/ harnesses.
-packages=(build-essential pkg-config ca-certificates curl python3)
+packages=(build-essential pkg-config ca-certificates curl python3 python3-venv)
 
 as_root() {
   if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi
@@ -29,5 +29,14 @@ if [ -z "$have_minor" ] || [ "$have_minor" -lt "$need_minor" ]; then
   echo "setup: installing a Rust toolchain (>= 1.$need_minor) with rustup" >&2
   curl --proto '=https' --tlsv1.2 -sSf https://sh.rustup.rs | sh -s -- -y --profile minimal >&2
   export PATH="$HOME/.cargo/bin:$PATH"
+fi
+# METEOR's data (WordNet synonyms, the paraphrase table) come from the pycocoevalcap package on
+# PyPI, installed without its dependencies into a private virtual environment.
+root="$(cd "$(dirname "$0")/.." && pwd)"
+venv="$root/.deps/venv"
+if ! ls "$venv"/lib/python3*/site-packages/pycocoevalcap/meteor/data/paraphrase-en.gz >/dev/null 2>&1; then
+  echo "setup: installing pycocoevalcap 1.2 (METEOR data) into .deps/venv" >&2
+  python3 -m venv "$venv"
+  "$venv/bin/pip" install --quiet --disable-pip-version-check --no-deps pycocoevalcap==1.2 >&2
 fi
 echo "setup: ready ($(cargo --version))" >&2

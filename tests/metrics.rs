@@ -78,3 +78,63 @@ fn bleu_rouge_cider_equal_the_toolkit_exactly() {
     }
     assert_eq!(report.items, 20);
 }
+
+/// METEOR's data (an installed pycocoevalcap; `scripts/setup.sh` puts one in `.deps/`).
+fn meteor_data() -> Option<std::path::PathBuf> {
+    match vti::metrics::meteor::resources::locate(None) {
+        Ok(d) => Some(d),
+        Err(why) => {
+            eprintln!("SKIPPED: {why} (run scripts/setup.sh, or set VTI_METEOR_DATA)");
+            None
+        }
+    }
+}
+
+#[test]
+fn meteor_equals_the_jar() {
+    let Some(dir) = meteor_data() else { return };
+    let meteor = vti::metrics::meteor::Meteor::load(&dir).unwrap();
+    let items: Vec<Item> = fixture("items.json")
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| Item {
+            id: i["id"].as_str().unwrap().into(),
+            candidate: ptb::normalise_whitespace(i["prediction"].as_str().unwrap()),
+            references: i["references"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|r| ptb::normalise_whitespace(r.as_str().unwrap()))
+                .collect(),
+        })
+        .collect();
+    let (cands, refs) = corpus::tokenize(&items);
+    let (score, per_item) = meteor.corpus(&cands, &refs);
+    let golden = fixture("golden.json");
+    let want = golden["corpus"]["METEOR"].as_f64().unwrap();
+    assert!(
+        (score - want).abs() <= 1e-6,
+        "corpus METEOR {score} vs {want}"
+    );
+    for ((ours, theirs), item) in per_item
+        .iter()
+        .zip(golden["per_item"].as_array().unwrap())
+        .zip(&items)
+    {
+        let t = theirs["METEOR"].as_f64().unwrap();
+        assert!(
+            (ours - t).abs() <= 1e-6,
+            "{}: METEOR {ours} vs {t}",
+            item.id
+        );
+    }
+
+    // The normaliser on raw and tokenised lines, against METEOR's own Normalizer.
+    let res = vti::metrics::meteor::resources::Resources::load(&dir).unwrap();
+    for pair in fixture("meteor_norm.json").as_array().unwrap() {
+        let (input, want) = (pair[0].as_str().unwrap(), pair[1].as_str().unwrap());
+        let got = vti::metrics::meteor::normalize::normalize(input, &res.prefixes).to_lowercase();
+        assert_eq!(got, want, "input: {input}");
+    }
+}

@@ -10,7 +10,8 @@
 //! - A quirk of the original adds the distance of a newly opened match to the path it branched
 //!   from, not to the new path.
 
-use super::resources::Resources;
+use super::resources::{Paraphrases, Resources};
+
 use rust_stemmers::{Algorithm, Stemmer};
 
 /// One match: `length` words of the reference from `start`, `match_length` words of the
@@ -179,10 +180,47 @@ fn resolve(stage: &Stage, start: Path) -> Path {
     next.swap_remove(0)
 }
 
+/// What the matchers need to know about one word, computed once per distinct word.
+#[derive(Debug, Clone)]
+pub struct Word {
+    hash: i32,
+    stem: i32,
+    synsets: Vec<u32>,
+    paraphrase_id: Option<u32>,
+    function: bool,
+}
+
+impl Word {
+    /// Looks a word up in every resource.
+    pub fn new(w: &str, res: &Resources, paraphrases: &Paraphrases, stemmer: &Stemmer) -> Word {
+        let mut synsets: Vec<u32> = res.synonyms.all_synsets(w).into_iter().collect();
+        synsets.sort_unstable();
+        Word {
+            hash: java_hash(w),
+            stem: java_hash(&stemmer.stem(w)),
+            synsets,
+            paraphrase_id: paraphrases.id(w),
+            function: res.function_words.contains(&w.to_lowercase()),
+        }
+    }
+}
+
+fn share_a_synset(a: &[u32], b: &[u32]) -> bool {
+    let (mut i, mut j) = (0, 0);
+    while i < a.len() && j < b.len() {
+        match a[i].cmp(&b[j]) {
+            std::cmp::Ordering::Less => i += 1,
+            std::cmp::Ordering::Greater => j += 1,
+            std::cmp::Ordering::Equal => return true,
+        }
+    }
+    false
+}
+
 /// Aligns normalised candidate words with normalised reference words.
-pub fn align(words1: &[&str], words2: &[&str], res: &Resources, stemmer: &Stemmer) -> Alignment {
-    let h1: Vec<i32> = words1.iter().map(|w| java_hash(w)).collect();
-    let h2: Vec<i32> = words2.iter().map(|w| java_hash(w)).collect();
+pub fn align(words1: &[&Word], words2: &[&Word], paraphrases: &Paraphrases) -> Alignment {
+    let h1: Vec<i32> = words1.iter().map(|w| w.hash).collect();
+    let h2: Vec<i32> = words2.iter().map(|w| w.hash).collect();
     let (n1, n2) = (words1.len(), words2.len());
     let mut stage = Stage {
         matches: vec![Vec::new(); n2],
@@ -209,31 +247,28 @@ pub fn align(words1: &[&str], words2: &[&str], res: &Resources, stemmer: &Stemme
                 }
             }
             1 => {
-                let s1: Vec<i32> = words1.iter().map(|w| java_hash(&stemmer.stem(w))).collect();
-                let s2: Vec<i32> = words2.iter().map(|w| java_hash(&stemmer.stem(w))).collect();
                 for j in 0..n2 {
                     for i in 0..n1 {
-                        if s1[i] == s2[j] && h1[i] != h2[j] {
+                        if words1[i].stem == words2[j].stem && h1[i] != h2[j] {
                             stage.add(single(j, i, 1));
                         }
                     }
                 }
             }
             2 => {
-                let syn1: Vec<_> = words1.iter().map(|w| res.synonyms.all_synsets(w)).collect();
-                let syn2: Vec<_> = words2.iter().map(|w| res.synonyms.all_synsets(w)).collect();
                 for j in 0..n2 {
                     for i in 0..n1 {
-                        if !syn1[i].is_disjoint(&syn2[j]) && h1[i] != h2[j] {
+                        if share_a_synset(&words1[i].synsets, &words2[j].synsets) && h1[i] != h2[j]
+                        {
                             stage.add(single(j, i, 2));
                         }
                     }
                 }
             }
             _ => {
-                let p = &res.paraphrases;
-                let l1: Vec<Option<u32>> = words1.iter().map(|w| p.id(w)).collect();
-                let l2: Vec<Option<u32>> = words2.iter().map(|w| p.id(w)).collect();
+                let p = paraphrases;
+                let l1: Vec<Option<u32>> = words1.iter().map(|w| w.paraphrase_id).collect();
+                let l2: Vec<Option<u32>> = words2.iter().map(|w| w.paraphrase_id).collect();
                 let occurs = |line: &[Option<u32>], at: usize, words: &[u32]| {
                     words
                         .iter()
@@ -302,14 +337,8 @@ pub fn align(words1: &[&str], words2: &[&str], res: &Resources, stemmer: &Stemme
     }
     let best = resolve(&stage, initial);
 
-    let is_function1: Vec<bool> = words1
-        .iter()
-        .map(|w| res.function_words.contains(&w.to_lowercase()))
-        .collect();
-    let is_function2: Vec<bool> = words2
-        .iter()
-        .map(|w| res.function_words.contains(&w.to_lowercase()))
-        .collect();
+    let is_function1: Vec<bool> = words1.iter().map(|w| w.function).collect();
+    let is_function2: Vec<bool> = words2.iter().map(|w| w.function).collect();
     let mut a = Alignment {
         len1: n1,
         len2: n2,

@@ -11,8 +11,10 @@ pub mod align;
 pub mod normalize;
 pub mod resources;
 
-use align::Alignment;
-use resources::Resources;
+use std::collections::{HashMap, HashSet};
+
+use align::{Alignment, Word};
+use resources::{Paraphrases, Resources};
 
 const ALPHA: f64 = 0.85;
 const BETA: f64 = 0.2;
@@ -144,15 +146,25 @@ impl Meteor {
         normalize::normalize(s.trim(), &self.res.prefixes).to_lowercase()
     }
 
-    /// The statistics of a tokenised candidate against its best reference.
-    pub fn stats(&self, candidate: &str, references: &[&str]) -> Stats {
+    /// Normalised candidate and references, as the jar prepares a `SCORE` line.
+    fn prepare_item(&self, candidate: &str, references: &[String]) -> (String, Vec<String>) {
         let cand = self.prepare(&candidate.replace("|||", "").replace("  ", " "));
-        let w1: Vec<&str> = cand.split_whitespace().collect();
+        (cand, references.iter().map(|r| self.prepare(r)).collect())
+    }
+
+    fn best(
+        &self,
+        cand: &str,
+        refs: &[String],
+        table: &Paraphrases,
+        words: &HashMap<&str, Word>,
+    ) -> Stats {
+        let look =
+            |s: &str| -> Vec<&Word> { s.split_whitespace().filter_map(|w| words.get(w)).collect() };
+        let w1 = look(cand);
         let mut best: Option<(f64, Stats)> = None;
-        for r in references {
-            let r = self.prepare(r);
-            let w2: Vec<&str> = r.split_whitespace().collect();
-            let s = Stats::from_alignment(&align::align(&w1, &w2, &self.res, &self.stemmer));
+        for r in refs {
+            let s = Stats::from_alignment(&align::align(&w1, &look(r), table));
             let score = s.score();
             if best.as_ref().is_none_or(|(b, _)| score > *b) {
                 best = Some((score, s));
@@ -161,16 +173,61 @@ impl Meteor {
         best.map(|(_, s)| s).unwrap_or_default()
     }
 
-    /// Corpus METEOR (from summed statistics) and item scores.
-    pub fn corpus(&self, candidates: &[String], references: &[Vec<String>]) -> (f64, Vec<f64>) {
-        let mut total = Stats::default();
-        let mut items = Vec::with_capacity(candidates.len());
-        for (c, r) in candidates.iter().zip(references) {
-            let refs: Vec<&str> = r.iter().map(String::as_str).collect();
-            let s = self.stats(c, &refs);
-            items.push(s.score());
-            total.add(&s);
-        }
-        (total.score(), items)
+    /// Statistics of prepared items against their best references, with the paraphrase table
+    /// cut down to the words that occur in them.
+    fn stats_of(&self, prepared: &[(String, Vec<String>)]) -> Vec<Stats> {
+        let distinct: HashSet<&str> = prepared
+            .iter()
+            .flat_map(|(c, r)| {
+                c.split_whitespace()
+                    .chain(r.iter().flat_map(|x| x.split_whitespace()))
+            })
+            .collect();
+        // Only entries made of these words can ever match.
+        let table = self
+            .res
+            .paraphrases
+            .table(Some(&|w: &str| distinct.contains(w)));
+        let words: HashMap<&str, Word> = distinct
+            .iter()
+            .map(|w| (*w, Word::new(w, &self.res, &table, &self.stemmer)))
+            .collect();
+        parallel_map(prepared, |(c, r)| self.best(c, r, &table, &words))
     }
+
+    /// The statistics of a tokenised candidate against its best reference.
+    pub fn stats(&self, candidate: &str, references: &[String]) -> Stats {
+        let prepared = [self.prepare_item(candidate, references)];
+        self.stats_of(&prepared).pop().unwrap_or_default()
+    }
+
+    /// Corpus METEOR (from summed statistics) and item scores of tokenised texts.
+    pub fn corpus(&self, candidates: &[String], references: &[Vec<String>]) -> (f64, Vec<f64>) {
+        let pairs: Vec<(&String, &Vec<String>)> = candidates.iter().zip(references).collect();
+        let prepared = parallel_map(&pairs, |(c, r)| self.prepare_item(c, r));
+        let stats = self.stats_of(&prepared);
+        let mut total = Stats::default();
+        for s in &stats {
+            total.add(s);
+        }
+        (total.score(), stats.iter().map(Stats::score).collect())
+    }
+}
+
+/// Maps `f` over `items` on all cores, keeping the order.
+fn parallel_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(items.len().max(1));
+    let chunk = items.len().div_ceil(threads).max(1);
+    std::thread::scope(|s| {
+        let handles: Vec<_> = items
+            .chunks(chunk)
+            .map(|c| s.spawn(|| c.iter().map(&f).collect::<Vec<_>>()))
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .collect()
+    })
 }

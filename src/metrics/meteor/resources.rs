@@ -17,7 +17,7 @@ pub struct Resources {
     /// WordNet synonyms.
     pub synonyms: Synonyms,
     /// The paraphrase table.
-    pub paraphrases: Paraphrases,
+    pub paraphrases: ParaphraseStore,
 }
 
 /// Where METEOR's data can be found, or why it cannot.
@@ -81,7 +81,7 @@ impl Resources {
             &jar_entry(&mut jar, "synonym/english.exceptions")?,
             &jar_entry(&mut jar, "synonym/english.synsets")?,
         );
-        let paraphrases = Paraphrases::load(&dir.join("data/paraphrase-en.gz"))?;
+        let paraphrases = ParaphraseStore::load(&dir.join("data/paraphrase-en.gz"))?;
         Ok(Resources {
             function_words,
             prefixes,
@@ -166,74 +166,197 @@ impl Synonyms {
     }
 }
 
-/// The paraphrase table as a trie over phrase word ids.
+/// The paraphrase table in compact form: its vocabulary and, per entry, the word ids of a phrase
+/// and of its paraphrase, in file order. Parsing the 272 MB text takes seconds, so the compact
+/// form is cached on disk (in `$XDG_CACHE_HOME/vti`, else `~/.cache/vti`) after the first use.
 #[derive(Debug, Default)]
-pub struct Paraphrases {
+pub struct ParaphraseStore {
+    words: Vec<String>,
     vocab: HashMap<String, u32>,
-    /// Trie nodes: transitions and the paraphrases a path ending here emits.
-    nodes: Vec<(HashMap<u32, u32>, Vec<u32>)>,
-    paraphrases: Vec<Vec<u32>>,
+    /// Entries as `[phrase length, paraphrase length, phrase ids…, paraphrase ids…]`.
+    data: Vec<u32>,
 }
 
-impl Paraphrases {
-    fn load(path: &Path) -> Result<Paraphrases, String> {
+const CACHE_MAGIC: &[u8; 8] = b"VTIPARA1";
+
+fn cache_path(source: &Path) -> Option<PathBuf> {
+    let meta = std::fs::metadata(source).ok()?;
+    let mtime = meta
+        .modified()
+        .ok()?
+        .duration_since(std::time::UNIX_EPOCH)
+        .ok()?
+        .as_secs();
+    let base = std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+        .unwrap_or_else(std::env::temp_dir);
+    Some(
+        base.join("vti")
+            .join(format!("paraphrase-en-{}-{mtime}.bin", meta.len())),
+    )
+}
+
+impl ParaphraseStore {
+    /// Loads the table from `paraphrase-en.gz`, through the on-disk cache when possible.
+    pub fn load(path: &Path) -> Result<ParaphraseStore, String> {
+        let cache = cache_path(path);
+        if let Some(store) = cache
+            .as_deref()
+            .and_then(|c| ParaphraseStore::read_cache(c).ok())
+        {
+            return Ok(store);
+        }
         let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let mut text = String::new();
+        let mut text = Vec::new();
         flate2::read::MultiGzDecoder::new(&bytes[..])
-            .read_to_string(&mut text)
+            .read_to_end(&mut text)
             .map_err(|e| format!("{}: {e}", path.display()))?;
-        Ok(Paraphrases::parse(&text))
+        let text =
+            String::from_utf8(text).map_err(|_| format!("{}: not UTF-8 text", path.display()))?;
+        let store = ParaphraseStore::parse(&text);
+        if let Some(c) = cache {
+            // A cache that cannot be written only costs time on the next run.
+            let _ = store.write_cache(&c);
+        }
+        Ok(store)
     }
 
-    /// Parses the table: blocks of three lines (probability, phrase, paraphrase).
-    pub fn parse(text: &str) -> Paraphrases {
-        let mut p = Paraphrases {
-            nodes: vec![(HashMap::new(), Vec::new())],
-            ..Default::default()
-        };
+    /// Parses the table's text: blocks of three lines (probability, phrase, paraphrase).
+    pub fn parse(text: &str) -> ParaphraseStore {
+        let mut s = ParaphraseStore::default();
         let mut lines = text.lines();
+        let ids = |w: &str, s: &mut ParaphraseStore| -> u32 {
+            if let Some(&i) = s.vocab.get(w) {
+                return i;
+            }
+            let i = s.words.len() as u32;
+            s.words.push(w.to_string());
+            s.vocab.insert(w.to_string(), i);
+            i
+        };
         while let (Some(_prob), Some(phrase), Some(para)) =
             (lines.next(), lines.next(), lines.next())
         {
-            let phrase: Vec<u32> = tokens(phrase).map(|w| p.map(w)).collect();
-            let para: Vec<u32> = tokens(para).map(|w| p.map(w)).collect();
-            let idx = p.paraphrases.len() as u32;
-            p.paraphrases.push(para);
-            let mut node = 0usize;
-            for w in phrase {
-                let next = p.nodes.len() as u32;
-                let n = *p.nodes[node].0.entry(w).or_insert(next);
-                if n == next {
-                    p.nodes.push((HashMap::new(), Vec::new()));
-                }
-                node = n as usize;
-            }
-            p.nodes[node].1.push(idx);
+            let p: Vec<u32> = tokens(phrase).map(|w| ids(w, &mut s)).collect();
+            let q: Vec<u32> = tokens(para).map(|w| ids(w, &mut s)).collect();
+            s.data.push(p.len() as u32);
+            s.data.push(q.len() as u32);
+            s.data.extend(p);
+            s.data.extend(q);
         }
-        p
+        s
     }
 
-    fn map(&mut self, w: &str) -> u32 {
-        let next = self.vocab.len() as u32;
-        *self.vocab.entry(w.to_string()).or_insert(next)
+    fn write_cache(&self, path: &Path) -> std::io::Result<()> {
+        let mut out = Vec::with_capacity(16 + self.data.len() * 4);
+        out.extend_from_slice(CACHE_MAGIC);
+        out.extend_from_slice(&(self.words.len() as u32).to_le_bytes());
+        for w in &self.words {
+            out.extend_from_slice(&(w.len() as u32).to_le_bytes());
+            out.extend_from_slice(w.as_bytes());
+        }
+        out.extend_from_slice(&(self.data.len() as u64).to_le_bytes());
+        for x in &self.data {
+            out.extend_from_slice(&x.to_le_bytes());
+        }
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir)?;
+        }
+        let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+        std::fs::write(&tmp, out)?;
+        std::fs::rename(&tmp, path)
     }
 
+    fn read_cache(path: &Path) -> Result<ParaphraseStore, String> {
+        let b = std::fs::read(path).map_err(|e| e.to_string())?;
+        let bad = || "corrupt paraphrase cache".to_string();
+        let mut pos = 0usize;
+        let mut take = |n: usize| -> Result<&[u8], String> {
+            let s = b.get(pos..pos + n).ok_or_else(bad)?;
+            pos += n;
+            Ok(s)
+        };
+        if take(8)? != CACHE_MAGIC {
+            return Err(bad());
+        }
+        let u32_at = |s: &[u8]| u32::from_le_bytes([s[0], s[1], s[2], s[3]]);
+        let n = u32_at(take(4)?) as usize;
+        let mut s = ParaphraseStore::default();
+        for i in 0..n {
+            let len = u32_at(take(4)?) as usize;
+            let w = std::str::from_utf8(take(len)?)
+                .map_err(|_| bad())?
+                .to_string();
+            s.vocab.insert(w.clone(), i as u32);
+            s.words.push(w);
+        }
+        let count = take(8)?;
+        let count = u64::from_le_bytes(count.try_into().map_err(|_| bad())?) as usize;
+        let raw = take(count.checked_mul(4).ok_or_else(bad)?)?;
+        s.data = raw.chunks_exact(4).map(u32_at).collect();
+        Ok(s)
+    }
+
+    /// The matching table, keeping only entries whose words all satisfy `keep` (for a corpus,
+    /// the words that occur in it: no other entry can match), or all entries.
+    pub fn table(&self, keep: Option<&dyn Fn(&str) -> bool>) -> Paraphrases<'_> {
+        let wanted: Option<Vec<bool>> = keep.map(|k| self.words.iter().map(|w| k(w)).collect());
+        let mut t = Paraphrases {
+            vocab: &self.vocab,
+            phrases: Default::default(),
+            paraphrases: Vec::new(),
+            max_len: 0,
+        };
+        let mut i = 0;
+        while i + 1 < self.data.len() {
+            let (pl, ql) = (self.data[i] as usize, self.data[i + 1] as usize);
+            let (p, q) = (
+                &self.data[i + 2..i + 2 + pl],
+                &self.data[i + 2 + pl..i + 2 + pl + ql],
+            );
+            i += 2 + pl + ql;
+            if wanted
+                .as_ref()
+                .is_some_and(|w| !p.iter().chain(q).all(|&x| w[x as usize]))
+            {
+                continue;
+            }
+            let idx = t.paraphrases.len() as u32;
+            t.paraphrases.push(q.into());
+            t.max_len = t.max_len.max(pl);
+            t.phrases.entry(p.into()).or_default().push(idx);
+        }
+        t
+    }
+}
+
+/// A paraphrase table ready for matching: phrase → paraphrases, in file order.
+#[derive(Debug)]
+pub struct Paraphrases<'a> {
+    vocab: &'a HashMap<String, u32>,
+    phrases: rustc_hash::FxHashMap<Box<[u32]>, Vec<u32>>,
+    paraphrases: Vec<Box<[u32]>>,
+    max_len: usize,
+}
+
+impl Paraphrases<'_> {
     /// A word's id in the table, or `None` (the table has never seen it).
     pub fn id(&self, w: &str) -> Option<u32> {
         self.vocab.get(w).copied()
     }
 
-    /// The paraphrases of phrases starting at `start`: (phrase length, paraphrase index).
+    /// The paraphrases of phrases starting at `start`, shortest phrases first:
+    /// (phrase length, paraphrase index).
     pub fn paths(&self, words: &[Option<u32>], start: usize) -> Vec<(usize, usize)> {
         let mut out = Vec::new();
-        let mut node = 0usize;
-        for (i, w) in words[start..].iter().enumerate() {
+        let mut phrase = Vec::with_capacity(self.max_len);
+        for w in words[start..].iter().take(self.max_len) {
             let Some(w) = w else { break };
-            let Some(&n) = self.nodes[node].0.get(w) else {
-                break;
-            };
-            node = n as usize;
-            out.extend(self.nodes[node].1.iter().map(|&j| (i + 1, j as usize)));
+            phrase.push(*w);
+            if let Some(list) = self.phrases.get(phrase.as_slice()) {
+                out.extend(list.iter().map(|&j| (phrase.len(), j as usize)));
+            }
         }
         out
     }
