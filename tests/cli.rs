@@ -438,6 +438,8 @@ fn eval_scores_records_and_reports_what_it_cannot_compute() {
             "json",
             "--per-item",
             "items.jsonl",
+            "--meteor-data",
+            "no-such-dir",
             "pred.jsonl",
         ],
         b"",
@@ -449,19 +451,46 @@ fn eval_scores_records_and_reports_what_it_cannot_compute() {
         assert!(v[k].as_f64().is_some_and(|x| x.is_finite()), "{k}: {v}");
     }
     assert!(v["METEOR"].is_null() && v["SPICE"].is_null(), "{v}");
-    assert!(v["unavailable"]["METEOR"].as_str().is_some());
+    assert!(
+        v["unavailable"]["METEOR"]
+            .as_str()
+            .unwrap()
+            .contains("no-such-dir"),
+        "{v}"
+    );
+    assert!(v["unavailable"]["SPICE"].as_str().is_some());
     assert_eq!(v["items"], 2);
     let per_item = std::fs::read_to_string(dir.path().join("items.jsonl")).unwrap();
     assert_eq!(per_item.lines().count(), 2);
     assert!(per_item.lines().next().unwrap().contains("\"id\":\"t1\""));
 
-    let table = vti(&["eval"], input.as_bytes(), dir.path()).ok().stdout();
+    let table = vti(
+        &["eval", "--meteor-data", "no-such-dir"],
+        input.as_bytes(),
+        dir.path(),
+    )
+    .ok()
+    .stdout();
     assert!(
         table.contains("BLEU-4")
             && table.contains("METEOR   unavailable:")
             && table.contains("items    2"),
         "{table}"
     );
+
+    // With METEOR's data (scripts/setup.sh installs it), METEOR is a number.
+    if vti::metrics::meteor::resources::locate(None).is_ok() {
+        let with = vti(&["eval", "--format", "json", "pred.jsonl"], b"", dir.path()).ok();
+        let w: Value = serde_json::from_str(with.stdout().trim()).unwrap();
+        assert!(
+            w["METEOR"]
+                .as_f64()
+                .is_some_and(|x| (0.0..=1.0).contains(&x)),
+            "{w}"
+        );
+    } else {
+        eprintln!("SKIPPED the METEOR part: no METEOR data (run scripts/setup.sh)");
+    }
 
     // References joined from an R2R-style file by trajectory id.
     std::fs::write(dir.path().join("refs.json"), r#"[{"path_id": 1, "instructions": ["a", "b", "c"]}, {"path_id": 2, "instructions": ["d"]}]"#).unwrap();

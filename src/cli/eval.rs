@@ -15,8 +15,11 @@ and SPICE, computed as the coco-caption toolkit (pycocoevalcap 1.2) computes the
 whitespace-normalised and PTB-tokenised (see `vti tokenize`), BLEU is aggregated from summed
 n-gram statistics with the closest reference length, ROUGE-L and CIDEr-D are means of item
 scores, and CIDEr-D's document frequencies come from the evaluated references. BLEU, ROUGE-L and
-CIDEr-D equal the toolkit's values exactly. METEOR is reported as unavailable until its native
-port lands. SPICE runs the official jar when it is set up (--spice-jar or VTI_SPICE_JAR, with
+CIDEr-D equal the toolkit's values exactly. METEOR 1.5 is computed natively (normalisation,
+exact/stem/synonym/paraphrase matching, the jar's beam-search alignment and its corpus
+aggregation, which sums statistics) from the WordNet and paraphrase data of an installed
+pycocoevalcap (--meteor-data, VTI_METEOR_DATA, or found through python3; scripts/setup.sh
+installs it); without the data METEOR is reported as unavailable. SPICE runs the official jar when it is set up (--spice-jar or VTI_SPICE_JAR, with
 Java and Stanford CoreNLP 3.6.0; see README) and is otherwise reported as unavailable with the
 reason, never as 0.
 
