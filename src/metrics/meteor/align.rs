@@ -10,6 +10,8 @@
 //! - A quirk of the original adds the distance of a newly opened match to the path it branched
 //!   from, not to the new path.
 
+use std::rc::Rc;
+
 use super::resources::{Paraphrases, Resources};
 
 use rust_stemmers::{Algorithm, Stemmer};
@@ -78,31 +80,57 @@ impl Stage {
     }
 }
 
+/// A partial alignment. The per-word arrays are shared between a path and the paths derived from
+/// it until one of them changes them (only opening a match does), which keeps the beam cheap.
 #[derive(Clone)]
 struct Path {
-    matches: Vec<Option<Match>>,
+    matches: Rc<Vec<Option<Match>>>,
     matches1: i32,
     matches2: i32,
     chunks: i32,
     idx: usize,
     last_match_end: Option<usize>,
     distance: i32,
-    used1: Vec<bool>,
-    used2: Vec<bool>,
+    /// Used words as bits: the reference's first (`n2` of them), then the candidate's.
+    used: Rc<Vec<u64>>,
+    n2: usize,
 }
 
 impl Path {
+    fn new(n1: usize, n2: usize) -> Path {
+        Path {
+            matches: Rc::new(vec![None; n2]),
+            matches1: 0,
+            matches2: 0,
+            chunks: 0,
+            idx: 0,
+            last_match_end: None,
+            distance: 0,
+            used: Rc::new(vec![0; (n1 + n2).div_ceil(64)]),
+            n2,
+        }
+    }
+
+    fn bit(&self, i: usize) -> bool {
+        self.used[i / 64] >> (i % 64) & 1 == 1
+    }
+
+    fn used2(&self, j: usize) -> bool {
+        self.bit(j)
+    }
+
     fn is_used(&self, m: &Match) -> bool {
-        (0..m.length).any(|i| self.used2[m.start + i])
-            || (0..m.match_length).any(|i| self.used1[m.match_start + i])
+        (m.start..m.start + m.length).any(|j| self.bit(j))
+            || (m.match_start..m.match_start + m.match_length).any(|i| self.bit(self.n2 + i))
     }
 
     fn set_used(&mut self, m: &Match) {
-        for i in 0..m.length {
-            self.used2[m.start + i] = true;
-        }
-        for i in 0..m.match_length {
-            self.used1[m.match_start + i] = true;
+        let bits = (m.start..m.start + m.length)
+            .chain((m.match_start..m.match_start + m.match_length).map(|i| self.n2 + i));
+        let bits: Vec<usize> = bits.collect();
+        let used = Rc::make_mut(&mut self.used);
+        for b in bits {
+            used[b / 64] |= 1 << (b % 64);
         }
     }
 
@@ -120,64 +148,130 @@ impl Path {
     }
 }
 
-fn rank(paths: &mut [Path]) {
-    paths.sort_by(|x, y| {
-        (y.matches1 + y.matches2)
-            .cmp(&(x.matches1 + x.matches2))
-            .then(x.chunks.cmp(&y.chunks))
-            .then(x.distance.cmp(&y.distance))
-    });
+/// How a path of the next step derives from a path of this one.
+#[derive(Clone, Copy)]
+enum Op {
+    /// Unchanged.
+    Keep,
+    /// Takes the match already fixed at its position (`Path::idx`).
+    Advance,
+    /// End of the reference: closes the open chunk.
+    Close,
+    /// Opens match `m` at the current position (the branch keeps its parent's distance so far).
+    Branch(Match, i32),
+    /// Leaves the current word unmatched, after branching (with its final distance).
+    Skip(i32),
 }
 
+/// The ranking key of a path: more weighted matches, then fewer chunks, then less distance.
+fn key(p: &Path) -> (i32, i32, i32) {
+    (-(p.matches1 + p.matches2), p.chunks, p.distance)
+}
+
+fn apply(mut p: Path, op: Op, current: usize) -> Path {
+    match op {
+        Op::Keep => {}
+        Op::Advance => {
+            if let Some(m) = p.matches[p.idx] {
+                p.take(&m);
+                p.distance += (m.start as i32 - m.match_start as i32).abs();
+            }
+        }
+        Op::Close => {
+            if p.last_match_end.is_some() {
+                p.chunks += 1;
+            }
+        }
+        Op::Branch(m, distance) => {
+            p.set_used(&m);
+            Rc::make_mut(&mut p.matches)[current] = Some(m);
+            p.take(&m);
+            p.distance = distance;
+        }
+        Op::Skip(distance) => {
+            if p.last_match_end.is_some() {
+                p.chunks += 1;
+                p.last_match_end = None;
+            }
+            p.idx += 1;
+            p.distance = distance;
+        }
+    }
+    p
+}
+
+/// The key `apply` would give, without building the path.
+fn key_after(p: &Path, op: Op) -> (i32, i32, i32) {
+    match op {
+        Op::Keep => key(p),
+        Op::Advance => key(&apply(p.clone(), op, 0)),
+        Op::Close => (
+            -(p.matches1 + p.matches2),
+            p.chunks + p.last_match_end.is_some() as i32,
+            p.distance,
+        ),
+        Op::Branch(m, distance) => {
+            let w = SEARCH_WEIGHTS[m.module];
+            let m1 = (p.matches1 as f64 + m.match_length as f64 * w) as i32;
+            let m2 = (p.matches2 as f64 + m.length as f64 * w) as i32;
+            let chunks = p.chunks + p.last_match_end.is_some_and(|e| e != m.match_start) as i32;
+            (-(m1 + m2), chunks, distance)
+        }
+        Op::Skip(distance) => (
+            -(p.matches1 + p.matches2),
+            p.chunks + p.last_match_end.is_some() as i32,
+            distance,
+        ),
+    }
+}
+
+/// The beam search. Each step ranks the paths (a stable sort, as Java's), extends the best
+/// `BEAM` of them, and builds only the extensions that can survive the next ranking.
 fn resolve(stage: &Stage, start: Path) -> Path {
     let n = stage.matches.len();
-    let mut next = vec![start];
+    let mut paths = vec![start];
     for current in 0..=n {
-        let mut paths = std::mem::take(&mut next);
-        rank(&mut paths);
-        let first = paths[0].clone();
-        for mut path in paths.into_iter().take(BEAM) {
+        paths.sort_by_key(key);
+        paths.truncate(BEAM);
+        let mut next: Vec<((i32, i32, i32), usize, Op)> = Vec::new();
+        for (k, path) in paths.iter().enumerate() {
+            let mut push = |op: Op| next.push((key_after(path, op), k, op));
             if current == n {
-                if path.last_match_end.is_some() {
-                    path.chunks += 1;
-                }
-                next.push(path);
+                push(Op::Close);
                 continue;
             }
-            if path.used2[current] {
+            if path.used2(current) {
                 if current < path.idx {
-                    next.push(path);
-                } else if let Some(m) = path.matches[path.idx] {
-                    path.take(&m);
-                    path.distance += (m.start as i32 - m.match_start as i32).abs();
-                    next.push(path);
+                    push(Op::Keep);
+                } else if path.matches[path.idx].is_some() {
+                    push(Op::Advance);
                 }
                 continue;
             }
+            let mut distance = path.distance;
             for m in &stage.matches[current] {
                 if path.is_used(m) {
                     continue;
                 }
-                let mut branch = path.clone();
-                branch.set_used(m);
-                branch.matches[current] = Some(*m);
-                branch.take(m);
-                path.distance += (m.start as i32 - m.match_start as i32).abs();
-                next.push(branch);
+                push(Op::Branch(*m, distance));
+                distance += (m.start as i32 - m.match_start as i32).abs();
             }
-            if path.last_match_end.is_some() {
-                path.chunks += 1;
-                path.last_match_end = None;
-            }
-            path.idx += 1;
-            next.push(path);
+            push(Op::Skip(distance));
         }
         if next.is_empty() {
-            next.push(first);
+            // METEOR warns and carries on with the best path of the step.
+            paths.truncate(1);
+            continue;
         }
+        next.sort_by_key(|e| e.0);
+        let keep = if current == n { 1 } else { BEAM };
+        paths = next
+            .into_iter()
+            .take(keep)
+            .map(|(_, k, op)| apply(paths[k].clone(), op, current))
+            .collect();
     }
-    rank(&mut next);
-    next.swap_remove(0)
+    paths.swap_remove(0)
 }
 
 /// What the matchers need to know about one word, computed once per distinct word.
@@ -186,6 +280,8 @@ pub struct Word {
     hash: i32,
     stem: i32,
     synsets: Vec<u32>,
+    /// One bit per synset id modulo 64: two words can share a synset only if these overlap.
+    synset_bits: u64,
     paraphrase_id: Option<u32>,
     function: bool,
 }
@@ -198,6 +294,7 @@ impl Word {
         Word {
             hash: java_hash(w),
             stem: java_hash(&stemmer.stem(w)),
+            synset_bits: synsets.iter().fold(0, |b, s| b | 1 << (s % 64)),
             synsets,
             paraphrase_id: paraphrases.id(w),
             function: res.function_words.contains(&w.to_lowercase()),
@@ -205,7 +302,11 @@ impl Word {
     }
 }
 
-fn share_a_synset(a: &[u32], b: &[u32]) -> bool {
+fn share_a_synset(x: &Word, y: &Word) -> bool {
+    if x.synset_bits & y.synset_bits == 0 {
+        return false;
+    }
+    let (a, b) = (&x.synsets, &y.synsets);
     let (mut i, mut j) = (0, 0);
     while i < a.len() && j < b.len() {
         match a[i].cmp(&b[j]) {
@@ -258,8 +359,7 @@ pub fn align(words1: &[&Word], words2: &[&Word], paraphrases: &Paraphrases) -> A
             2 => {
                 for j in 0..n2 {
                     for i in 0..n1 {
-                        if share_a_synset(&words1[i].synsets, &words2[j].synsets) && h1[i] != h2[j]
-                        {
+                        if h1[i] != h2[j] && share_a_synset(words1[i], words2[j]) {
                             stage.add(single(j, i, 2));
                         }
                     }
@@ -314,23 +414,13 @@ pub fn align(words1: &[&Word], words2: &[&Word], paraphrases: &Paraphrases) -> A
     }
 
     // Matches that are the only option for every word they cover are fixed from the start.
-    let mut initial = Path {
-        matches: vec![None; n2],
-        matches1: 0,
-        matches2: 0,
-        chunks: 0,
-        idx: 0,
-        last_match_end: None,
-        distance: 0,
-        used1: vec![false; n1],
-        used2: vec![false; n2],
-    };
+    let mut initial = Path::new(n1, n2);
     for i in 0..n2 {
         if let [m] = stage.matches[i][..] {
             let overlap = (0..m.length).any(|j| stage.coverage2[i + j] != 1)
                 || (0..m.match_length).any(|j| stage.coverage1[m.match_start + j] != 1);
             if !overlap {
-                initial.matches[i] = Some(m);
+                Rc::make_mut(&mut initial.matches)[i] = Some(m);
                 initial.set_used(&m);
             }
         }
