@@ -80,58 +80,105 @@ impl Stage {
     }
 }
 
-/// A partial alignment. The per-word arrays are shared between a path and the paths derived from
-/// it until one of them changes them (only opening a match does), which keeps the beam cheap.
+/// Which words a path has used, as bits (the reference's words first, then the candidate's):
+/// inline for the usual sentence lengths, on the heap beyond 256 words.
+#[derive(Clone)]
+enum Bits {
+    Inline([u64; 4]),
+    Heap(Rc<Vec<u64>>),
+}
+
+impl Bits {
+    fn new(n: usize) -> Bits {
+        if n <= 256 {
+            Bits::Inline([0; 4])
+        } else {
+            Bits::Heap(Rc::new(vec![0; n.div_ceil(64)]))
+        }
+    }
+
+    fn get(&self, i: usize) -> bool {
+        let w = match self {
+            Bits::Inline(a) => a[i / 64],
+            Bits::Heap(v) => v[i / 64],
+        };
+        w >> (i % 64) & 1 == 1
+    }
+
+    fn set(&mut self, i: usize) {
+        match self {
+            Bits::Inline(a) => a[i / 64] |= 1 << (i % 64),
+            Bits::Heap(v) => Rc::make_mut(v)[i / 64] |= 1 << (i % 64),
+        }
+    }
+}
+
+/// The matches a path opened, newest first, shared with the paths it branched from.
+struct Opened {
+    m: Match,
+    older: Option<Rc<Opened>>,
+}
+
+/// A partial alignment. Matches fixed before the search are shared by all paths; the search
+/// only reads those (a path reaching a used word takes the match fixed there), so the matches a
+/// path opens itself live in a shared list, and copying a path is cheap.
 #[derive(Clone)]
 struct Path {
-    matches: Rc<Vec<Option<Match>>>,
+    fixed: Rc<Vec<Option<Match>>>,
+    opened: Option<Rc<Opened>>,
     matches1: i32,
     matches2: i32,
     chunks: i32,
     idx: usize,
     last_match_end: Option<usize>,
     distance: i32,
-    /// Used words as bits: the reference's first (`n2` of them), then the candidate's.
-    used: Rc<Vec<u64>>,
+    used: Bits,
     n2: usize,
 }
 
 impl Path {
     fn new(n1: usize, n2: usize) -> Path {
         Path {
-            matches: Rc::new(vec![None; n2]),
+            fixed: Rc::new(vec![None; n2]),
+            opened: None,
             matches1: 0,
             matches2: 0,
             chunks: 0,
             idx: 0,
             last_match_end: None,
             distance: 0,
-            used: Rc::new(vec![0; (n1 + n2).div_ceil(64)]),
+            used: Bits::new(n1 + n2),
             n2,
         }
     }
 
-    fn bit(&self, i: usize) -> bool {
-        self.used[i / 64] >> (i % 64) & 1 == 1
-    }
-
     fn used2(&self, j: usize) -> bool {
-        self.bit(j)
+        self.used.get(j)
     }
 
     fn is_used(&self, m: &Match) -> bool {
-        (m.start..m.start + m.length).any(|j| self.bit(j))
-            || (m.match_start..m.match_start + m.match_length).any(|i| self.bit(self.n2 + i))
+        (m.start..m.start + m.length).any(|j| self.used.get(j))
+            || (m.match_start..m.match_start + m.match_length).any(|i| self.used.get(self.n2 + i))
     }
 
     fn set_used(&mut self, m: &Match) {
-        let bits = (m.start..m.start + m.length)
-            .chain((m.match_start..m.match_start + m.match_length).map(|i| self.n2 + i));
-        let bits: Vec<usize> = bits.collect();
-        let used = Rc::make_mut(&mut self.used);
-        for b in bits {
-            used[b / 64] |= 1 << (b % 64);
+        for j in m.start..m.start + m.length {
+            self.used.set(j);
         }
+        for i in m.match_start..m.match_start + m.match_length {
+            self.used.set(self.n2 + i);
+        }
+    }
+
+    /// All matches by reference position.
+    fn matches(&self) -> Vec<Option<Match>> {
+        let mut all = (*self.fixed).clone();
+        let mut node = self.opened.as_deref();
+        while let Some(n) = node {
+            all[n.m.start] = Some(n.m);
+            node = n.older.as_deref();
+        }
+        all
     }
 
     /// Takes `m` into the running totals (everything but the distance).
@@ -168,11 +215,11 @@ fn key(p: &Path) -> (i32, i32, i32) {
     (-(p.matches1 + p.matches2), p.chunks, p.distance)
 }
 
-fn apply(mut p: Path, op: Op, current: usize) -> Path {
+fn apply(mut p: Path, op: Op) -> Path {
     match op {
         Op::Keep => {}
         Op::Advance => {
-            if let Some(m) = p.matches[p.idx] {
+            if let Some(m) = p.fixed[p.idx] {
                 p.take(&m);
                 p.distance += (m.start as i32 - m.match_start as i32).abs();
             }
@@ -184,7 +231,10 @@ fn apply(mut p: Path, op: Op, current: usize) -> Path {
         }
         Op::Branch(m, distance) => {
             p.set_used(&m);
-            Rc::make_mut(&mut p.matches)[current] = Some(m);
+            p.opened = Some(Rc::new(Opened {
+                m,
+                older: p.opened.take(),
+            }));
             p.take(&m);
             p.distance = distance;
         }
@@ -204,7 +254,7 @@ fn apply(mut p: Path, op: Op, current: usize) -> Path {
 fn key_after(p: &Path, op: Op) -> (i32, i32, i32) {
     match op {
         Op::Keep => key(p),
-        Op::Advance => key(&apply(p.clone(), op, 0)),
+        Op::Advance => key(&apply(p.clone(), op)),
         Op::Close => (
             -(p.matches1 + p.matches2),
             p.chunks + p.last_match_end.is_some() as i32,
@@ -243,7 +293,7 @@ fn resolve(stage: &Stage, start: Path) -> Path {
             if path.used2(current) {
                 if current < path.idx {
                     push(Op::Keep);
-                } else if path.matches[path.idx].is_some() {
+                } else if path.fixed[path.idx].is_some() {
                     push(Op::Advance);
                 }
                 continue;
@@ -268,7 +318,7 @@ fn resolve(stage: &Stage, start: Path) -> Path {
         paths = next
             .into_iter()
             .take(keep)
-            .map(|(_, k, op)| apply(paths[k].clone(), op, current))
+            .map(|(_, k, op)| apply(paths[k].clone(), op))
             .collect();
     }
     paths.swap_remove(0)
@@ -319,6 +369,7 @@ fn share_a_synset(x: &Word, y: &Word) -> bool {
 }
 
 /// Aligns normalised candidate words with normalised reference words.
+#[allow(clippy::needless_range_loop)] // the matchers walk both lines by position, as METEOR does
 pub fn align(words1: &[&Word], words2: &[&Word], paraphrases: &Paraphrases) -> Alignment {
     let h1: Vec<i32> = words1.iter().map(|w| w.hash).collect();
     let h2: Vec<i32> = words2.iter().map(|w| w.hash).collect();
@@ -420,7 +471,7 @@ pub fn align(words1: &[&Word], words2: &[&Word], paraphrases: &Paraphrases) -> A
             let overlap = (0..m.length).any(|j| stage.coverage2[i + j] != 1)
                 || (0..m.match_length).any(|j| stage.coverage1[m.match_start + j] != 1);
             if !overlap {
-                Rc::make_mut(&mut initial.matches)[i] = Some(m);
+                Rc::make_mut(&mut initial.fixed)[i] = Some(m);
                 initial.set_used(&m);
             }
         }
@@ -436,7 +487,8 @@ pub fn align(words1: &[&Word], words2: &[&Word], paraphrases: &Paraphrases) -> A
         function2: is_function2.iter().filter(|f| **f).count(),
         ..Alignment::default()
     };
-    for m in best.matches.iter().flatten() {
+    let matches = best.matches();
+    for m in matches.iter().flatten() {
         for j in 0..m.match_length {
             if is_function1[m.match_start + j] {
                 a.functional1[m.module] += 1;
@@ -452,7 +504,7 @@ pub fn align(words1: &[&Word], words2: &[&Word], paraphrases: &Paraphrases) -> A
             }
         }
     }
-    a.chunks = count_chunks(&best.matches);
+    a.chunks = count_chunks(&matches);
     a
 }
 

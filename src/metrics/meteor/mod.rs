@@ -81,18 +81,19 @@ impl Stats {
             + (1.0 - DELTA) * self.test_function_words;
         let rwl = DELTA * (self.reference_length - self.reference_function_words)
             + (1.0 - DELTA) * self.reference_function_words;
+        // Four separate passes, in the jar's order, so the sums round the same way.
         let (mut twm, mut rwm) = (0.0, 0.0);
-        for i in 0..4 {
-            twm += self.test_content[i] * WEIGHTS[i] * DELTA;
+        for (c, w) in self.test_content.iter().zip(WEIGHTS) {
+            twm += c * w * DELTA;
         }
-        for i in 0..4 {
-            rwm += self.reference_content[i] * WEIGHTS[i] * DELTA;
+        for (c, w) in self.reference_content.iter().zip(WEIGHTS) {
+            rwm += c * w * DELTA;
         }
-        for i in 0..4 {
-            twm += self.test_function[i] * WEIGHTS[i] * (1.0 - DELTA);
+        for (f, w) in self.test_function.iter().zip(WEIGHTS) {
+            twm += f * w * (1.0 - DELTA);
         }
-        for i in 0..4 {
-            rwm += self.reference_function[i] * WEIGHTS[i] * (1.0 - DELTA);
+        for (f, w) in self.reference_function.iter().zip(WEIGHTS) {
+            rwm += f * w * (1.0 - DELTA);
         }
         let precision = twm / twl;
         let recall = rwm / rwl;

@@ -129,11 +129,10 @@ pub fn normalize(line: &str, prefixes: &HashMap<String, Prefix>) -> String {
                 sb.push_str(&word.replace('.', ""));
             } else if kind == Some(&Prefix::Any)
                 || next.is_some_and(|n| n.starts_with(|c: char| c.is_ascii_lowercase()))
+                || (kind == Some(&Prefix::NumericOnly)
+                    && next.is_some_and(|n| n.starts_with(|c: char| c.is_ascii_digit())))
             {
-                sb.push_str(word);
-            } else if kind == Some(&Prefix::NumericOnly)
-                && next.is_some_and(|n| n.starts_with(|c: char| c.is_ascii_digit()))
-            {
+                // A non-breaking prefix (or one followed by lower case): the dot stays.
                 sb.push_str(word);
             } else {
                 sb.push_str(pre);

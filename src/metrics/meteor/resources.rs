@@ -173,11 +173,12 @@ impl Synonyms {
 pub struct ParaphraseStore {
     words: Vec<String>,
     vocab: HashMap<String, u32>,
-    /// Entries as `[phrase length, paraphrase length, phrase ids…, paraphrase ids…]`.
-    data: Vec<u32>,
+    /// Entries as `[phrase length, paraphrase length, phrase ids…, paraphrase ids…]`; 16 bits
+    /// suffice for the English table (43,139 words), which halves what the cache has to read.
+    data: Vec<u16>,
 }
 
-const CACHE_MAGIC: &[u8; 8] = b"VTIPARA1";
+const CACHE_MAGIC: &[u8; 8] = b"VTIPARA2";
 
 fn cache_path(source: &Path) -> Option<PathBuf> {
     let meta = std::fs::metadata(source).ok()?;
@@ -193,7 +194,7 @@ fn cache_path(source: &Path) -> Option<PathBuf> {
         .unwrap_or_else(std::env::temp_dir);
     Some(
         base.join("vti")
-            .join(format!("paraphrase-en-{}-{mtime}.bin", meta.len())),
+            .join(format!("paraphrase-en-v2-{}-{mtime}.bin", meta.len())),
     )
 }
 
@@ -214,7 +215,8 @@ impl ParaphraseStore {
             .map_err(|e| format!("{}: {e}", path.display()))?;
         let text =
             String::from_utf8(text).map_err(|_| format!("{}: not UTF-8 text", path.display()))?;
-        let store = ParaphraseStore::parse(&text);
+        let store =
+            ParaphraseStore::parse(&text).map_err(|e| format!("{}: {e}", path.display()))?;
         if let Some(c) = cache {
             // A cache that cannot be written only costs time on the next run.
             let _ = store.write_cache(&c);
@@ -223,33 +225,39 @@ impl ParaphraseStore {
     }
 
     /// Parses the table's text: blocks of three lines (probability, phrase, paraphrase).
-    pub fn parse(text: &str) -> ParaphraseStore {
+    pub fn parse(text: &str) -> Result<ParaphraseStore, String> {
         let mut s = ParaphraseStore::default();
         let mut lines = text.lines();
-        let ids = |w: &str, s: &mut ParaphraseStore| -> u32 {
+        let id = |w: &str, s: &mut ParaphraseStore| -> Result<u16, String> {
             if let Some(&i) = s.vocab.get(w) {
-                return i;
+                return Ok(i as u16);
             }
-            let i = s.words.len() as u32;
+            let i = u16::try_from(s.words.len())
+                .map_err(|_| "more than 65,536 distinct words in the paraphrase table")?;
             s.words.push(w.to_string());
-            s.vocab.insert(w.to_string(), i);
-            i
+            s.vocab.insert(w.to_string(), i as u32);
+            Ok(i)
         };
         while let (Some(_prob), Some(phrase), Some(para)) =
             (lines.next(), lines.next(), lines.next())
         {
-            let p: Vec<u32> = tokens(phrase).map(|w| ids(w, &mut s)).collect();
-            let q: Vec<u32> = tokens(para).map(|w| ids(w, &mut s)).collect();
-            s.data.push(p.len() as u32);
-            s.data.push(q.len() as u32);
+            let p = tokens(phrase)
+                .map(|w| id(w, &mut s))
+                .collect::<Result<Vec<u16>, _>>()?;
+            let q = tokens(para)
+                .map(|w| id(w, &mut s))
+                .collect::<Result<Vec<u16>, _>>()?;
+            let too_long = || "a paraphrase of more than 65,535 words".to_string();
+            s.data.push(u16::try_from(p.len()).map_err(|_| too_long())?);
+            s.data.push(u16::try_from(q.len()).map_err(|_| too_long())?);
             s.data.extend(p);
             s.data.extend(q);
         }
-        s
+        Ok(s)
     }
 
     fn write_cache(&self, path: &Path) -> std::io::Result<()> {
-        let mut out = Vec::with_capacity(16 + self.data.len() * 4);
+        let mut out = Vec::with_capacity(16 + self.data.len() * 2);
         out.extend_from_slice(CACHE_MAGIC);
         out.extend_from_slice(&(self.words.len() as u32).to_le_bytes());
         for w in &self.words {
@@ -265,7 +273,17 @@ impl ParaphraseStore {
         }
         let tmp = path.with_extension(format!("tmp{}", std::process::id()));
         std::fs::write(&tmp, out)?;
-        std::fs::rename(&tmp, path)
+        std::fs::rename(&tmp, path)?;
+        // Caches of other versions of the table (or of this format) are stale now.
+        if let (Some(dir), Some(name)) = (path.parent(), path.file_name()) {
+            for e in std::fs::read_dir(dir)?.flatten() {
+                let other = e.file_name();
+                if other != name && other.to_string_lossy().starts_with("paraphrase-en-") {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
+        Ok(())
     }
 
     fn read_cache(path: &Path) -> Result<ParaphraseStore, String> {
@@ -293,8 +311,11 @@ impl ParaphraseStore {
         }
         let count = take(8)?;
         let count = u64::from_le_bytes(count.try_into().map_err(|_| bad())?) as usize;
-        let raw = take(count.checked_mul(4).ok_or_else(bad)?)?;
-        s.data = raw.chunks_exact(4).map(u32_at).collect();
+        let raw = take(count.checked_mul(2).ok_or_else(bad)?)?;
+        s.data = raw
+            .chunks_exact(2)
+            .map(|c| u16::from_le_bytes([c[0], c[1]]))
+            .collect();
         Ok(s)
     }
 
@@ -323,9 +344,12 @@ impl ParaphraseStore {
                 continue;
             }
             let idx = t.paraphrases.len() as u32;
-            t.paraphrases.push(q.into());
+            t.paraphrases.push(q.iter().map(|&x| x as u32).collect());
             t.max_len = t.max_len.max(pl);
-            t.phrases.entry(p.into()).or_default().push(idx);
+            t.phrases
+                .entry(p.iter().map(|&x| x as u32).collect())
+                .or_default()
+                .push(idx);
         }
         t
     }
