@@ -103,8 +103,8 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     for path in &inputs {
         items.extend(input::read_items(path, refs.as_ref())?);
     }
-    let meteor = meteor::resources::locate(args.meteor_data.as_deref())
-        .and_then(|dir| meteor::Meteor::load(&dir));
+    let meteor =
+        meteor::resources::locate(args.meteor_data.as_deref()).map(corpus::MeteorSource::Data);
     let opts = corpus::Options {
         meteor,
         spice: spice::locate(args.spice_jar.as_deref()),

@@ -76,10 +76,18 @@ pub struct Report {
     pub per_item: Vec<ItemScores>,
 }
 
+/// Where METEOR comes from.
+pub enum MeteorSource {
+    /// pycocoevalcap's `meteor/` folder; loaded while the other metrics are computed.
+    Data(std::path::PathBuf),
+    /// A scorer loaded before (to reuse it across evaluations).
+    Loaded(std::sync::Arc<meteor::Meteor>),
+}
+
 /// How to evaluate beyond the defaults.
 pub struct Options {
-    /// The METEOR scorer, or why METEOR cannot run.
-    pub meteor: Result<meteor::Meteor, String>,
+    /// METEOR's data or a loaded scorer, or why METEOR cannot run.
+    pub meteor: Result<MeteorSource, String>,
     /// SPICE's jar and Java, or why SPICE cannot run.
     pub spice: Result<spice::Setup, String>,
     /// Cut texts to this many words before SPICE (the authors' protocol: 100, 150 for RxR).
@@ -125,6 +133,32 @@ pub fn evaluate(items: &[Item], opts: &Options) -> Option<Report> {
     if items.is_empty() {
         return None;
     }
+    std::thread::scope(|scope| {
+        // METEOR's data take a while to load: do it alongside the other metrics.
+        let loading = match &opts.meteor {
+            Ok(MeteorSource::Data(dir)) => {
+                Some(scope.spawn(|| meteor::Meteor::load(dir).map(std::sync::Arc::new)))
+            }
+            _ => None,
+        };
+        let meteor = match (&opts.meteor, loading) {
+            (_, Some(h)) => Err(h),
+            (Ok(MeteorSource::Loaded(m)), None) => Ok(Ok(m.clone())),
+            (Err(why), None) => Ok(Err(why.clone())),
+            (Ok(MeteorSource::Data(_)), None) => unreachable!("data are always being loaded"),
+        };
+        Some(evaluate_with(items, opts, meteor))
+    })
+}
+
+type Loading<'s> =
+    std::thread::ScopedJoinHandle<'s, Result<std::sync::Arc<meteor::Meteor>, String>>;
+
+fn evaluate_with(
+    items: &[Item],
+    opts: &Options,
+    meteor: Result<Result<std::sync::Arc<meteor::Meteor>, String>, Loading<'_>>,
+) -> Report {
     let (cands, refs) = tokenize(items);
     let mut vocab = Vocab::default();
     let cand_words: Vec<Vec<u32>> = cands.iter().map(|c| vocab.sentence(c)).collect();
@@ -175,7 +209,13 @@ pub fn evaluate(items: &[Item], opts: &Options) -> Option<Report> {
             .collect()
     });
     let (stats, mut per_item): (Vec<bleu::Stats>, Vec<ItemScores>) = scored.into_iter().unzip();
-    let meteor = match &opts.meteor {
+    let meteor = match meteor {
+        Ok(ready) => ready,
+        Err(loading) => loading
+            .join()
+            .unwrap_or_else(|p| std::panic::resume_unwind(p)),
+    };
+    let meteor = match meteor {
         Ok(m) => {
             let (corpus, items) = m.corpus(&cands, &refs);
             for (p, s) in per_item.iter_mut().zip(items) {
@@ -183,7 +223,7 @@ pub fn evaluate(items: &[Item], opts: &Options) -> Option<Report> {
             }
             Score::Value(corpus)
         }
-        Err(why) => Score::Unavailable(why.clone()),
+        Err(why) => Score::Unavailable(why),
     };
     let spice = match &opts.spice {
         Ok(setup) => match spice::score(setup, &cands, &refs, opts.max_words) {
@@ -199,7 +239,7 @@ pub fn evaluate(items: &[Item], opts: &Options) -> Option<Report> {
     };
     let rouge_l = numpy::mean(&per_item.iter().map(|s| s.rouge_l).collect::<Vec<_>>());
     let cider = numpy::mean(&per_item.iter().map(|s| s.cider).collect::<Vec<_>>());
-    Some(Report {
+    Report {
         items: items.len(),
         bleu: bleu::corpus(&stats),
         meteor,
@@ -207,7 +247,7 @@ pub fn evaluate(items: &[Item], opts: &Options) -> Option<Report> {
         cider,
         spice,
         per_item,
-    })
+    }
 }
 
 /// Scores of one tokenised candidate for a training reward, with a supplied CIDEr document
