@@ -69,25 +69,28 @@ def main():
     toolkit_all = sum(times.values())
     toolkit_shared = toolkit_all - times["METEOR"]
 
+    def time_vti(path, *extra):
+        runs, out = [], None
+        for _ in range(args.runs):
+            t = time.perf_counter()
+            out = subprocess.run([args.vti, "eval", "--format", "json", *extra, path], stdout=subprocess.PIPE, check=True).stdout
+            runs.append(time.perf_counter() - t)
+        return statistics.median(runs), json.loads(out)
+
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "pred.json")
         json.dump([{"prediction": c, "references": r} for c, r in items], open(path, "w"))
-        runs = []
-        for _ in range(args.runs):
-            t = time.perf_counter()
-            out = subprocess.run([args.vti, "eval", "--format", "json", path], stdout=subprocess.PIPE, check=True).stdout
-            runs.append(time.perf_counter() - t)
-        ours = json.loads(out)
-    vti_t = statistics.median(runs)
+        vti_all, ours = time_vti(path)
+        vti_shared, _ = time_vti(path, "--meteor-data", os.path.join(tmp, "none"))
 
     print(f"{len(items)} candidates x 3 references; {os.cpu_count()} cores\n")
     print("| step | pycocoevalcap s |\n|---|---|")
     for k, v in times.items():
         print(f"| {k} | {v:.3f} |")
     print(f"| total (with METEOR) | {toolkit_all:.3f} |\n")
-    print(f"vti eval (whole command, median of {args.runs}): {vti_t:.3f} s")
-    print(f"speed-up on the metrics vti computes (tokenizer, BLEU, ROUGE-L, CIDEr): {toolkit_shared / vti_t:.0f}x")
-    print(f"against the toolkit's full run with METEOR: {toolkit_all / vti_t:.0f}x (METEOR not yet computed by vti)\n")
+    print(f"vti eval, whole command, median of {args.runs}: {vti_all:.3f} s with METEOR, {vti_shared:.3f} s without")
+    print(f"speed-up, all metrics the toolkit computes here (tokenizer, BLEU, METEOR, ROUGE-L, CIDEr): {toolkit_all / vti_all:.1f}x")
+    print(f"speed-up without METEOR on either side: {toolkit_shared / vti_shared:.1f}x\n")
     print("| metric | pycocoevalcap | vti | identical |\n|---|---|---|---|")
     bad = 0
     for k, v in theirs.items():
