@@ -6,6 +6,7 @@
 //! - [`datasets`]: R2R-CE / RxR-CE episodes to records.
 //! - [`edtc`]: event-driven trajectory compression to keyframes.
 //! - [`speaker`]: instructions from the events.
+//! - [`metrics`]: BLEU, METEOR, ROUGE-L, CIDEr-D and SPICE as the coco-caption toolkit computes them.
 //!
 //! The [`cli`] module holds the command-line front end; nothing else prints.
 

@@ -15,6 +15,25 @@ fn fixture(name: &str) -> Value {
     serde_json::from_str(&std::fs::read_to_string(&path).expect(&path)).expect(&path)
 }
 
+/// The fixture items, whitespace-normalised as every reader does.
+fn fixture_items() -> Vec<Item> {
+    fixture("items.json")
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| Item {
+            id: i["id"].as_str().unwrap().into(),
+            candidate: ptb::normalise_whitespace(i["prediction"].as_str().unwrap()),
+            references: i["references"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|r| ptb::normalise_whitespace(r.as_str().unwrap()))
+                .collect(),
+        })
+        .collect()
+}
+
 #[test]
 fn tokenizer_matches_the_toolkit() {
     let pairs = fixture("ptb.json");
@@ -29,21 +48,7 @@ fn tokenizer_matches_the_toolkit() {
 
 #[test]
 fn bleu_rouge_cider_equal_the_toolkit_exactly() {
-    let items: Vec<Item> = fixture("items.json")
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|i| Item {
-            id: i["id"].as_str().unwrap().into(),
-            candidate: ptb::normalise_whitespace(i["prediction"].as_str().unwrap()),
-            references: i["references"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|r| ptb::normalise_whitespace(r.as_str().unwrap()))
-                .collect(),
-        })
-        .collect();
+    let items = fixture_items();
     let golden = fixture("golden.json");
     let report = corpus::evaluate(&items, &corpus::Options::default()).unwrap();
     let c = &golden["corpus"];
@@ -94,21 +99,7 @@ fn meteor_data() -> Option<std::path::PathBuf> {
 fn meteor_equals_the_jar() {
     let Some(dir) = meteor_data() else { return };
     let meteor = vti::metrics::meteor::Meteor::load(&dir).unwrap();
-    let items: Vec<Item> = fixture("items.json")
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|i| Item {
-            id: i["id"].as_str().unwrap().into(),
-            candidate: ptb::normalise_whitespace(i["prediction"].as_str().unwrap()),
-            references: i["references"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|r| ptb::normalise_whitespace(r.as_str().unwrap()))
-                .collect(),
-        })
-        .collect();
+    let items = fixture_items();
     let (cands, refs) = corpus::tokenize(&items);
     let (score, per_item) = meteor.corpus(&cands, &refs);
     let golden = fixture("golden.json");

@@ -19,9 +19,9 @@ CIDEr-D equal the toolkit's values exactly. METEOR 1.5 is computed natively (nor
 exact/stem/synonym/paraphrase matching, the jar's beam-search alignment and its corpus
 aggregation, which sums statistics) from the WordNet and paraphrase data of an installed
 pycocoevalcap (--meteor-data, VTI_METEOR_DATA, or found through python3; scripts/setup.sh
-installs it); without the data METEOR is reported as unavailable. SPICE runs the official jar when it is set up (--spice-jar or VTI_SPICE_JAR, with
-Java and Stanford CoreNLP 3.6.0; see README) and is otherwise reported as unavailable with the
-reason, never as 0.
+installs it); without the data METEOR is reported as unavailable. SPICE runs the official jar
+when it is set up (--spice-jar or VTI_SPICE_JAR, with Java and Stanford CoreNLP 3.6.0; see the
+README) and is otherwise reported as unavailable with the reason, never as 0.
 
 Inputs: vti records (JSON Lines with `instruction` and `references`, e.g. from
 `vti describe --format jsonl`), or the authors' evaluator format (a JSON list of

@@ -2,7 +2,9 @@
 //!
 //! Texts are whitespace-normalised and tokenised with [`ptb`] (the toolkit's PTB tokenizer,
 //! punctuation dropped), then scored. BLEU, ROUGE-L and CIDEr-D reproduce the toolkit's
-//! floating-point operations in the same order, so their values are equal, not merely close.
+//! floating-point operations in the same order, so their values are equal, not merely close;
+//! [`meteor`] is a port of the METEOR 1.5 jar; [`spice`] drives the SPICE jar when it is set up.
+//! [`corpus::evaluate`] puts them together.
 
 pub mod bleu;
 pub mod cider;
