@@ -339,8 +339,7 @@ pub struct Word {
 impl Word {
     /// Looks a word up in every resource.
     pub fn new(w: &str, res: &Resources, paraphrases: &Paraphrases, stemmer: &Stemmer) -> Word {
-        let mut synsets: Vec<u32> = res.synonyms.all_synsets(w).into_iter().collect();
-        synsets.sort_unstable();
+        let synsets = res.synonyms.all_synsets(w);
         Word {
             hash: java_hash(w),
             stem: java_hash(&stemmer.stem(w)),

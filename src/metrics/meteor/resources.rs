@@ -99,8 +99,8 @@ fn tokens(line: &str) -> impl Iterator<Item = &str> {
 /// WordNet synsets of words and of their base forms.
 #[derive(Debug, Default)]
 pub struct Synonyms {
-    word_to_bases: HashMap<String, Vec<String>>,
-    word_to_synsets: HashMap<String, HashSet<u32>>,
+    word_to_bases: rustc_hash::FxHashMap<String, Vec<String>>,
+    word_to_synsets: rustc_hash::FxHashMap<String, Vec<u32>>,
 }
 
 const SUFFIXES: [&str; 20] = [
@@ -127,23 +127,28 @@ impl Synonyms {
         }
         let mut lines = synsets.lines();
         while let (Some(word), Some(ids)) = (lines.next(), lines.next()) {
-            let set = tokens(ids).filter_map(|t| t.parse().ok()).collect();
-            s.word_to_synsets.insert(word.to_string(), set);
+            let ids = tokens(ids).filter_map(|t| t.parse().ok()).collect();
+            s.word_to_synsets.insert(word.to_string(), ids);
         }
         s
     }
 
-    fn synsets(&self, word: &str) -> HashSet<u32> {
-        self.word_to_synsets.get(word).cloned().unwrap_or_default()
+    fn synsets(&self, word: &str) -> &[u32] {
+        self.word_to_synsets.get(word).map_or(&[], Vec::as_slice)
     }
 
-    /// The synsets of a word and of its base forms (irregular forms, else WordNet's suffix rules).
-    pub fn all_synsets(&self, word: &str) -> HashSet<u32> {
-        let mut set = self.synsets(word);
+    /// The synsets of a word and of its base forms (irregular forms, else WordNet's suffix
+    /// rules), sorted and without repeats.
+    pub fn all_synsets(&self, word: &str) -> Vec<u32> {
+        let mut set = self.synsets(word).to_vec();
         match self.word_to_bases.get(word) {
-            Some(bases) => bases.iter().for_each(|b| set.extend(self.synsets(b))),
-            None => set.extend(self.synsets(&self.morph(word))),
+            Some(bases) => bases
+                .iter()
+                .for_each(|b| set.extend_from_slice(self.synsets(b))),
+            None => set.extend_from_slice(self.synsets(&self.morph(word))),
         }
+        set.sort_unstable();
+        set.dedup();
         set
     }
 
@@ -173,9 +178,22 @@ impl Synonyms {
 pub struct ParaphraseStore {
     words: Vec<String>,
     vocab: HashMap<String, u32>,
-    /// Entries as `[phrase length, paraphrase length, phrase ids…, paraphrase ids…]`; 16 bits
-    /// suffice for the English table (43,139 words), which halves what the cache has to read.
-    data: Vec<u16>,
+    /// Entries as `[phrase length, paraphrase length, phrase ids…, paraphrase ids…]`, as
+    /// little-endian 16-bit numbers from byte `start` on (16 bits suffice for the English table's
+    /// 43,139 words). Kept as the bytes read from the cache, so loading is a single read.
+    raw: Vec<u8>,
+    start: usize,
+}
+
+impl ParaphraseStore {
+    fn get(&self, i: usize) -> u16 {
+        let o = self.start + 2 * i;
+        u16::from_le_bytes([self.raw[o], self.raw[o + 1]])
+    }
+
+    fn len(&self) -> usize {
+        (self.raw.len() - self.start) / 2
+    }
 }
 
 const CACHE_MAGIC: &[u8; 8] = b"VTIPARA2";
@@ -238,6 +256,7 @@ impl ParaphraseStore {
             s.vocab.insert(w.to_string(), i as u32);
             Ok(i)
         };
+        let mut data: Vec<u16> = Vec::new();
         while let (Some(_prob), Some(phrase), Some(para)) =
             (lines.next(), lines.next(), lines.next())
         {
@@ -248,26 +267,25 @@ impl ParaphraseStore {
                 .map(|w| id(w, &mut s))
                 .collect::<Result<Vec<u16>, _>>()?;
             let too_long = || "a paraphrase of more than 65,535 words".to_string();
-            s.data.push(u16::try_from(p.len()).map_err(|_| too_long())?);
-            s.data.push(u16::try_from(q.len()).map_err(|_| too_long())?);
-            s.data.extend(p);
-            s.data.extend(q);
+            data.push(u16::try_from(p.len()).map_err(|_| too_long())?);
+            data.push(u16::try_from(q.len()).map_err(|_| too_long())?);
+            data.extend(p);
+            data.extend(q);
         }
+        s.raw = data.iter().flat_map(|x| x.to_le_bytes()).collect();
         Ok(s)
     }
 
     fn write_cache(&self, path: &Path) -> std::io::Result<()> {
-        let mut out = Vec::with_capacity(16 + self.data.len() * 2);
+        let mut out = Vec::with_capacity(16 + self.raw.len() - self.start);
         out.extend_from_slice(CACHE_MAGIC);
         out.extend_from_slice(&(self.words.len() as u32).to_le_bytes());
         for w in &self.words {
             out.extend_from_slice(&(w.len() as u32).to_le_bytes());
             out.extend_from_slice(w.as_bytes());
         }
-        out.extend_from_slice(&(self.data.len() as u64).to_le_bytes());
-        for x in &self.data {
-            out.extend_from_slice(&x.to_le_bytes());
-        }
+        out.extend_from_slice(&(self.len() as u64).to_le_bytes());
+        out.extend_from_slice(&self.raw[self.start..]);
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir)?;
         }
@@ -287,35 +305,33 @@ impl ParaphraseStore {
     }
 
     fn read_cache(path: &Path) -> Result<ParaphraseStore, String> {
-        let b = std::fs::read(path).map_err(|e| e.to_string())?;
+        let raw = std::fs::read(path).map_err(|e| e.to_string())?;
         let bad = || "corrupt paraphrase cache".to_string();
-        let mut pos = 0usize;
-        let mut take = |n: usize| -> Result<&[u8], String> {
-            let s = b.get(pos..pos + n).ok_or_else(bad)?;
-            pos += n;
-            Ok(s)
-        };
-        if take(8)? != CACHE_MAGIC {
+        let bytes = |pos: usize, n: usize| raw.get(pos..pos + n).ok_or_else(bad);
+        let u32_at =
+            |pos: usize| bytes(pos, 4).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]));
+        if bytes(0, 8)? != CACHE_MAGIC {
             return Err(bad());
         }
-        let u32_at = |s: &[u8]| u32::from_le_bytes([s[0], s[1], s[2], s[3]]);
-        let n = u32_at(take(4)?) as usize;
+        let n = u32_at(8)? as usize;
+        let mut pos = 12;
         let mut s = ParaphraseStore::default();
         for i in 0..n {
-            let len = u32_at(take(4)?) as usize;
-            let w = std::str::from_utf8(take(len)?)
+            let len = u32_at(pos)? as usize;
+            let w = std::str::from_utf8(bytes(pos + 4, len)?)
                 .map_err(|_| bad())?
                 .to_string();
+            pos += 4 + len;
             s.vocab.insert(w.clone(), i as u32);
             s.words.push(w);
         }
-        let count = take(8)?;
-        let count = u64::from_le_bytes(count.try_into().map_err(|_| bad())?) as usize;
-        let raw = take(count.checked_mul(2).ok_or_else(bad)?)?;
-        s.data = raw
-            .chunks_exact(2)
-            .map(|c| u16::from_le_bytes([c[0], c[1]]))
-            .collect();
+        let count = u64::from_le_bytes(bytes(pos, 8)?.try_into().map_err(|_| bad())?) as usize;
+        let start = pos + 8;
+        if raw.len() != start + count.checked_mul(2).ok_or_else(bad)? {
+            return Err(bad());
+        }
+        s.raw = raw;
+        s.start = start;
         Ok(s)
     }
 
@@ -329,25 +345,25 @@ impl ParaphraseStore {
             paraphrases: Vec::new(),
             max_len: 0,
         };
-        let mut i = 0;
-        while i + 1 < self.data.len() {
-            let (pl, ql) = (self.data[i] as usize, self.data[i + 1] as usize);
-            let (p, q) = (
-                &self.data[i + 2..i + 2 + pl],
-                &self.data[i + 2 + pl..i + 2 + pl + ql],
-            );
+        let (mut i, n) = (0, self.len());
+        while i + 1 < n {
+            let (pl, ql) = (self.get(i) as usize, self.get(i + 1) as usize);
+            let (p, q) = (i + 2..i + 2 + pl, i + 2 + pl..i + 2 + pl + ql);
             i += 2 + pl + ql;
+            if i > n {
+                break;
+            }
             if wanted
                 .as_ref()
-                .is_some_and(|w| !p.iter().chain(q).all(|&x| w[x as usize]))
+                .is_some_and(|w| !p.clone().chain(q.clone()).all(|x| w[self.get(x) as usize]))
             {
                 continue;
             }
             let idx = t.paraphrases.len() as u32;
-            t.paraphrases.push(q.iter().map(|&x| x as u32).collect());
+            t.paraphrases.push(q.map(|x| self.get(x) as u32).collect());
             t.max_len = t.max_len.max(pl);
             t.phrases
-                .entry(p.iter().map(|&x| x as u32).collect())
+                .entry(p.map(|x| self.get(x) as u32).collect())
                 .or_default()
                 .push(idx);
         }
