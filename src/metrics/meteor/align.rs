@@ -279,13 +279,17 @@ fn key_after(p: &Path, op: Op) -> (i32, i32, i32) {
 /// `BEAM` of them, and builds only the extensions that can survive the next ranking.
 fn resolve(stage: &Stage, start: Path) -> Path {
     let n = stage.matches.len();
+    // The paths of a step, best first: the extensions are built in rank order from a ranking
+    // that is already sorted, so Java's per-step re-sort changes nothing and is skipped.
     let mut paths = vec![start];
+    let mut fresh: Vec<Path> = Vec::with_capacity(BEAM);
+    // (key, order of creation, parent, how): ties keep creation order, as Java's stable sort.
+    let mut next: Vec<((i32, i32, i32), u32, u32, Op)> = Vec::new();
     for current in 0..=n {
-        paths.sort_by_key(key);
-        paths.truncate(BEAM);
-        let mut next: Vec<((i32, i32, i32), usize, Op)> = Vec::new();
+        next.clear();
         for (k, path) in paths.iter().enumerate() {
-            let mut push = |op: Op| next.push((key_after(path, op), k, op));
+            let mut push =
+                |op: Op| next.push((key_after(path, op), next.len() as u32, k as u32, op));
             if current == n {
                 push(Op::Close);
                 continue;
@@ -313,13 +317,18 @@ fn resolve(stage: &Stage, start: Path) -> Path {
             paths.truncate(1);
             continue;
         }
-        next.sort_by_key(|e| e.0);
         let keep = if current == n { 1 } else { BEAM };
-        paths = next
-            .into_iter()
-            .take(keep)
-            .map(|(_, k, op)| apply(paths[k].clone(), op))
-            .collect();
+        if next.len() > keep {
+            next.select_nth_unstable_by_key(keep - 1, |e| (e.0, e.1));
+            next.truncate(keep);
+        }
+        next.sort_unstable_by_key(|e| (e.0, e.1));
+        fresh.clear();
+        fresh.extend(
+            next.iter()
+                .map(|&(_, _, k, op)| apply(paths[k as usize].clone(), op)),
+        );
+        std::mem::swap(&mut paths, &mut fresh);
     }
     paths.swap_remove(0)
 }
@@ -419,43 +428,60 @@ pub fn align(words1: &[&Word], words2: &[&Word], paraphrases: &Paraphrases) -> A
                 let p = paraphrases;
                 let l1: Vec<Option<u32>> = words1.iter().map(|w| w.paraphrase_id).collect();
                 let l2: Vec<Option<u32>> = words2.iter().map(|w| w.paraphrase_id).collect();
-                let occurs = |line: &[Option<u32>], at: usize, words: &[u32]| {
-                    words
-                        .iter()
-                        .enumerate()
-                        .all(|(k, w)| line.get(at + k).copied().flatten() == Some(*w))
+                // Where each word occurs in each line, so a paraphrase is only tried where its
+                // first word is (positions ascending, the order METEOR tries them in).
+                let index = |line: &[Option<u32>]| {
+                    let mut at: rustc_hash::FxHashMap<u32, Vec<usize>> = Default::default();
+                    for (i, w) in line.iter().enumerate() {
+                        if let Some(w) = w {
+                            at.entry(*w).or_default().push(i);
+                        }
+                    }
+                    at
+                };
+                let (at1, at2) = (index(&l1), index(&l2));
+                let occurrences = |line: &[Option<u32>],
+                                   at: &rustc_hash::FxHashMap<u32, Vec<usize>>,
+                                   words: &[u32]| {
+                    let starts: Vec<usize> = match words.first() {
+                        None => (0..line.len()).collect(),
+                        Some(first) => at.get(first).cloned().unwrap_or_default(),
+                    };
+                    starts
+                        .into_iter()
+                        .filter(|&s| {
+                            words
+                                .iter()
+                                .enumerate()
+                                .all(|(k, w)| line.get(s + k).copied().flatten() == Some(*w))
+                        })
+                        .collect::<Vec<_>>()
                 };
                 for j in 0..n2 {
                     for (len, idx) in p.paths(&l2, j) {
                         let words = p.paraphrase(idx);
-                        for i in 0..n1 {
-                            if occurs(&l1, i, words) {
-                                let m = Match {
-                                    start: j,
-                                    length: len,
-                                    match_start: i,
-                                    match_length: words.len(),
-                                    module: 3,
-                                };
-                                stage.add(m);
-                            }
+                        for i in occurrences(&l1, &at1, words) {
+                            stage.add(Match {
+                                start: j,
+                                length: len,
+                                match_start: i,
+                                match_length: words.len(),
+                                module: 3,
+                            });
                         }
                     }
                 }
                 for i in 0..n1 {
                     for (len, idx) in p.paths(&l1, i) {
                         let words = p.paraphrase(idx);
-                        for j in 0..n2 {
-                            if occurs(&l2, j, words) {
-                                let m = Match {
-                                    start: j,
-                                    length: words.len(),
-                                    match_start: i,
-                                    match_length: len,
-                                    module: 3,
-                                };
-                                stage.add(m);
-                            }
+                        for j in occurrences(&l2, &at2, words) {
+                            stage.add(Match {
+                                start: j,
+                                length: words.len(),
+                                match_start: i,
+                                match_length: len,
+                                module: 3,
+                            });
                         }
                     }
                 }

@@ -344,6 +344,7 @@ impl ParaphraseStore {
             phrases: Default::default(),
             paraphrases: Vec::new(),
             max_len: 0,
+            prefixes: Default::default(),
         };
         let (mut i, n) = (0, self.len());
         while i + 1 < n {
@@ -362,10 +363,13 @@ impl ParaphraseStore {
             let idx = t.paraphrases.len() as u32;
             t.paraphrases.push(q.map(|x| self.get(x) as u32).collect());
             t.max_len = t.max_len.max(pl);
-            t.phrases
-                .entry(p.map(|x| self.get(x) as u32).collect())
-                .or_default()
-                .push(idx);
+            let phrase: Box<[u32]> = p.map(|x| self.get(x) as u32).collect();
+            for k in 1..phrase.len() {
+                if !t.prefixes.contains(&phrase[..k]) {
+                    t.prefixes.insert(phrase[..k].into());
+                }
+            }
+            t.phrases.entry(phrase).or_default().push(idx);
         }
         t
     }
@@ -378,6 +382,9 @@ pub struct Paraphrases<'a> {
     phrases: rustc_hash::FxHashMap<Box<[u32]>, Vec<u32>>,
     paraphrases: Vec<Box<[u32]>>,
     max_len: usize,
+    /// Proper prefixes of the phrases: a walk along a line stops where none continues, as
+    /// METEOR's trie walk does.
+    prefixes: rustc_hash::FxHashSet<Box<[u32]>>,
 }
 
 impl Paraphrases<'_> {
@@ -394,8 +401,12 @@ impl Paraphrases<'_> {
         for w in words[start..].iter().take(self.max_len) {
             let Some(w) = w else { break };
             phrase.push(*w);
-            if let Some(list) = self.phrases.get(phrase.as_slice()) {
+            let full = self.phrases.get(phrase.as_slice());
+            if let Some(list) = full {
                 out.extend(list.iter().map(|&j| (phrase.len(), j as usize)));
+            }
+            if !self.prefixes.contains(phrase.as_slice()) {
+                break;
             }
         }
         out
