@@ -277,14 +277,17 @@ fn key_after(p: &Path, op: Op) -> (i32, i32, i32) {
 
 /// The beam search. Each step ranks the paths (a stable sort, as Java's), extends the best
 /// `BEAM` of them, and builds only the extensions that can survive the next ranking.
+/// A candidate path of the next step: (key, order of creation, parent, how). Ties keep the
+/// order of creation, as Java's stable sort does.
+type Extension = ((i32, i32, i32), u32, u32, Op);
+
 fn resolve(stage: &Stage, start: Path) -> Path {
     let n = stage.matches.len();
     // The paths of a step, best first: the extensions are built in rank order from a ranking
     // that is already sorted, so Java's per-step re-sort changes nothing and is skipped.
     let mut paths = vec![start];
     let mut fresh: Vec<Path> = Vec::with_capacity(BEAM);
-    // (key, order of creation, parent, how): ties keep creation order, as Java's stable sort.
-    let mut next: Vec<((i32, i32, i32), u32, u32, Op)> = Vec::new();
+    let mut next: Vec<Extension> = Vec::new();
     for current in 0..=n {
         next.clear();
         for (k, path) in paths.iter().enumerate() {
