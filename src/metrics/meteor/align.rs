@@ -45,7 +45,7 @@ pub struct Alignment {
     pub len1: usize,
     /// Reference words.
     pub len2: usize,
-    /// Function words in the candidate and in the reference.
+    /// Function words in the candidate.
     pub function1: usize,
     /// Function words in the reference.
     pub function2: usize,

@@ -232,3 +232,49 @@ fn parallel_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Ve
             .collect()
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stats(len: f64, matched: f64, chunks: f64) -> Stats {
+        Stats {
+            test_length: len,
+            reference_length: len,
+            test_content: [matched, 0.0, 0.0, 0.0],
+            reference_content: [matched, 0.0, 0.0, 0.0],
+            chunks,
+            test_word_matches: matched,
+            reference_word_matches: matched,
+            ..Stats::default()
+        }
+    }
+
+    #[test]
+    fn perfect_matches_have_no_fragmentation_penalty() {
+        assert_eq!(stats(5.0, 5.0, 1.0).score(), 1.0);
+        // Same words in two chunks: penalty γ·(2/5)^β.
+        let s = stats(5.0, 5.0, 2.0).score();
+        assert!(
+            (s - (1.0 - 0.6 * (2.0f64 / 5.0).powf(0.2))).abs() < 1e-12,
+            "{s}"
+        );
+        // Nothing matched: 0, not NaN.
+        assert_eq!(stats(5.0, 0.0, 0.0).score(), 0.0);
+        assert_eq!(Stats::default().score(), 0.0);
+    }
+
+    #[test]
+    fn the_corpus_sums_statistics_and_skips_perfect_items_chunks() {
+        let mut total = Stats::default();
+        total.add(&stats(4.0, 4.0, 1.0));
+        total.add(&stats(6.0, 3.0, 2.0));
+        assert_eq!(
+            (total.test_length, total.chunks, total.test_word_matches),
+            (10.0, 2.0, 7.0)
+        );
+        // Not the mean of the item scores.
+        let mean = (stats(4.0, 4.0, 1.0).score() + stats(6.0, 3.0, 2.0).score()) / 2.0;
+        assert!((total.score() - mean).abs() > 1e-3);
+    }
+}
