@@ -63,17 +63,17 @@ impl DocumentFrequency {
     }
 }
 
+/// TF-IDF weights of a sentence's n-grams, in the order of its [`Counts`] (the order the toolkit
+/// iterates its dictionaries in), with the norm per order and the length (bigram count).
 struct Vector {
-    weights: [Vec<(NGram, f64)>; N],
-    index: [HashMap<NGram, usize>; N],
+    weights: Vec<f64>,
     norm: [f64; N],
     length: f64,
 }
 
 fn vectorise(c: &Counts, df: &DocumentFrequency, ref_len: f64) -> Vector {
     let mut v = Vector {
-        weights: Default::default(),
-        index: Default::default(),
+        weights: Vec::with_capacity(c.items.len()),
         norm: [0.0; N],
         length: 0.0,
     };
@@ -81,8 +81,7 @@ fn vectorise(c: &Counts, df: &DocumentFrequency, ref_len: f64) -> Vector {
     for (g, n, tf) in &c.items {
         let d = df.df.get(g).copied().unwrap_or(0.0).max(1.0).ln();
         let w = *tf as f64 * (ref_len - d);
-        v.index[*n].insert(*g, v.weights[*n].len());
-        v.weights[*n].push((*g, w));
+        v.weights.push(w);
         v.norm[*n] += py_pow(w, 2.0);
         if *n == 1 {
             length += *tf as u64;
@@ -95,22 +94,22 @@ fn vectorise(c: &Counts, df: &DocumentFrequency, ref_len: f64) -> Vector {
     v
 }
 
-#[allow(clippy::needless_range_loop)] // the four orders are indexed in step
-fn similarity(h: &Vector, r: &Vector) -> [f64; N] {
+fn similarity((hc, h): (&Counts, &Vector), (rc, r): (&Counts, &Vector)) -> [f64; N] {
     let delta = h.length - r.length;
     let mut val = [0.0f64; N];
+    for ((g, n, _), wh) in hc.items.iter().zip(&h.weights) {
+        let wr = rc.position(g).map_or(0.0, |i| r.weights[i]);
+        val[*n] += wh.min(wr) * wr;
+    }
+    let penalty = py_pow(
+        std::f64::consts::E,
+        -py_pow(delta, 2.0) / (2.0 * py_pow(SIGMA, 2.0)),
+    );
     for n in 0..N {
-        for (g, wh) in &h.weights[n] {
-            let wr = r.index[n].get(g).map_or(0.0, |&i| r.weights[n][i].1);
-            val[n] += wh.min(wr) * wr;
-        }
         if h.norm[n] != 0.0 && r.norm[n] != 0.0 {
             val[n] /= h.norm[n] * r.norm[n];
         }
-        val[n] *= py_pow(
-            std::f64::consts::E,
-            -py_pow(delta, 2.0) / (2.0 * py_pow(SIGMA, 2.0)),
-        );
+        val[n] *= penalty;
     }
     val
 }
@@ -121,7 +120,7 @@ pub(crate) fn score(candidate: &Counts, references: &[&Counts], df: &DocumentFre
     let h = vectorise(candidate, df, ref_len);
     let mut total = [0.0f64; N];
     for r in references {
-        let s = similarity(&h, &vectorise(r, df, ref_len));
+        let s = similarity((candidate, &h), (r, &vectorise(r, df, ref_len)));
         for n in 0..N {
             total[n] += s[n];
         }

@@ -111,6 +111,11 @@ impl Counts {
         c
     }
 
+    /// Where an n-gram is in `items`.
+    pub fn position(&self, g: &NGram) -> Option<usize> {
+        self.index.get(g).copied()
+    }
+
     /// The count of an n-gram (0 if absent).
     pub fn get(&self, g: &NGram) -> u32 {
         self.index.get(g).map_or(0, |&i| self.items[i].2)
