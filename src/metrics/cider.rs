@@ -105,11 +105,11 @@ fn similarity((hc, h): (&Counts, &Vector), (rc, r): (&Counts, &Vector)) -> [f64;
         std::f64::consts::E,
         -py_pow(delta, 2.0) / (2.0 * py_pow(SIGMA, 2.0)),
     );
-    for n in 0..N {
-        if h.norm[n] != 0.0 && r.norm[n] != 0.0 {
-            val[n] /= h.norm[n] * r.norm[n];
+    for ((v, hn), rn) in val.iter_mut().zip(h.norm).zip(r.norm) {
+        if hn != 0.0 && rn != 0.0 {
+            *v /= hn * rn;
         }
-        val[n] *= penalty;
+        *v *= penalty;
     }
     val
 }
