@@ -431,39 +431,21 @@ pub fn align(words1: &[&Word], words2: &[&Word], paraphrases: &Paraphrases) -> A
                 let p = paraphrases;
                 let l1: Vec<Option<u32>> = words1.iter().map(|w| w.paraphrase_id).collect();
                 let l2: Vec<Option<u32>> = words2.iter().map(|w| w.paraphrase_id).collect();
-                // Where each word occurs in each line, so a paraphrase is only tried where its
-                // first word is (positions ascending, the order METEOR tries them in).
-                let index = |line: &[Option<u32>]| {
-                    let mut at: rustc_hash::FxHashMap<u32, Vec<usize>> = Default::default();
-                    for (i, w) in line.iter().enumerate() {
-                        if let Some(w) = w {
-                            at.entry(*w).or_default().push(i);
-                        }
-                    }
-                    at
-                };
-                let (at1, at2) = (index(&l1), index(&l2));
-                let occurrences = |line: &[Option<u32>],
-                                   at: &rustc_hash::FxHashMap<u32, Vec<usize>>,
-                                   words: &[u32]| {
-                    let starts: Vec<usize> = match words.first() {
-                        None => (0..line.len()).collect(),
-                        Some(first) => at.get(first).cloned().unwrap_or_default(),
-                    };
-                    starts
-                        .into_iter()
+                // Where a paraphrase occurs in a line, positions ascending (METEOR's order).
+                let occurrences = |line: &[Option<u32>], words: &[u32]| -> Vec<usize> {
+                    (0..line.len())
                         .filter(|&s| {
                             words
                                 .iter()
                                 .enumerate()
                                 .all(|(k, w)| line.get(s + k).copied().flatten() == Some(*w))
                         })
-                        .collect::<Vec<_>>()
+                        .collect()
                 };
                 for j in 0..n2 {
                     for (len, idx) in p.paths(&l2, j) {
                         let words = p.paraphrase(idx);
-                        for i in occurrences(&l1, &at1, words) {
+                        for i in occurrences(&l1, words) {
                             stage.add(Match {
                                 start: j,
                                 length: len,
@@ -477,7 +459,7 @@ pub fn align(words1: &[&Word], words2: &[&Word], paraphrases: &Paraphrases) -> A
                 for i in 0..n1 {
                     for (len, idx) in p.paths(&l1, i) {
                         let words = p.paraphrase(idx);
-                        for j in occurrences(&l2, &at2, words) {
+                        for j in occurrences(&l2, words) {
                             stage.add(Match {
                                 start: j,
                                 length: words.len(),
