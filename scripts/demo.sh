@@ -3,10 +3,7 @@
 # import, EDTC and the built-in speaker, one instruction per episode on stdout.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
-[ -x "$HOME/.cargo/bin/cargo" ] && export PATH="$HOME/.cargo/bin:$PATH"
-VTI_METEOR_DATA="$(ls -d "$PWD"/.deps/venv/lib/python3*/site-packages/pycocoevalcap/meteor | head -1)"
-export VTI_METEOR_DATA
+source scripts/env.sh
 cargo build --release --locked --quiet
 vti=target/release/vti
 "$vti" dataset import r2r-ce --episodes examples/r2r-ce-tiny/episodes.json --gt examples/r2r-ce-tiny/episodes_gt.json \
