@@ -135,30 +135,33 @@ pub fn evaluate(items: &[Item], opts: &Options) -> Option<Report> {
     }
     std::thread::scope(|scope| {
         // METEOR's data take a while to load: do it alongside the other metrics.
-        let loading = match &opts.meteor {
+        let meteor = match &opts.meteor {
             Ok(MeteorSource::Data(dir)) => {
-                Some(scope.spawn(|| meteor::Meteor::load(dir).map(std::sync::Arc::new)))
+                Pending::Loading(scope.spawn(|| meteor::Meteor::load(dir).map(std::sync::Arc::new)))
             }
-            _ => None,
-        };
-        let meteor = match (&opts.meteor, loading) {
-            (_, Some(h)) => Err(h),
-            (Ok(MeteorSource::Loaded(m)), None) => Ok(Ok(m.clone())),
-            (Err(why), None) => Ok(Err(why.clone())),
-            (Ok(MeteorSource::Data(_)), None) => unreachable!("data are always being loaded"),
+            Ok(MeteorSource::Loaded(m)) => Pending::Ready(Ok(m.clone())),
+            Err(why) => Pending::Ready(Err(why.clone())),
         };
         Some(evaluate_with(items, opts, meteor))
     })
 }
 
-type Loading<'s> =
-    std::thread::ScopedJoinHandle<'s, Result<std::sync::Arc<meteor::Meteor>, String>>;
+/// METEOR's scorer, or why there is none, possibly still being loaded.
+enum Pending<'s> {
+    Ready(Result<std::sync::Arc<meteor::Meteor>, String>),
+    Loading(std::thread::ScopedJoinHandle<'s, Result<std::sync::Arc<meteor::Meteor>, String>>),
+}
 
-fn evaluate_with(
-    items: &[Item],
-    opts: &Options,
-    meteor: Result<Result<std::sync::Arc<meteor::Meteor>, String>, Loading<'_>>,
-) -> Report {
+impl Pending<'_> {
+    fn get(self) -> Result<std::sync::Arc<meteor::Meteor>, String> {
+        match self {
+            Pending::Ready(r) => r,
+            Pending::Loading(h) => h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)),
+        }
+    }
+}
+
+fn evaluate_with(items: &[Item], opts: &Options, meteor: Pending<'_>) -> Report {
     let (cands, refs) = tokenize(items);
     let mut vocab = Vocab::default();
     let cand_words: Vec<Vec<u32>> = cands.iter().map(|c| vocab.sentence(c)).collect();
@@ -209,13 +212,7 @@ fn evaluate_with(
             .collect()
     });
     let (stats, mut per_item): (Vec<bleu::Stats>, Vec<ItemScores>) = scored.into_iter().unzip();
-    let meteor = match meteor {
-        Ok(ready) => ready,
-        Err(loading) => loading
-            .join()
-            .unwrap_or_else(|p| std::panic::resume_unwind(p)),
-    };
-    let meteor = match meteor {
+    let meteor = match meteor.get() {
         Ok(m) => {
             let (corpus, items) = m.corpus(&cands, &refs);
             for (p, s) in per_item.iter_mut().zip(items) {
