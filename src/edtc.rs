@@ -862,32 +862,23 @@ mod tests {
 
     #[test]
     fn compress_record_measures_the_height_change_of_each_event() {
+        let paper = |r: &mut Record| {
+            compress_record(r, Preset::Paper, &Preset::Paper.params(), Path::new(".")).unwrap()
+        };
         // Climb 3 m over a 4 m walk, then turn.
         let acts = run(&[(F, 16), (L, 3)]);
         let heights: Vec<f64> = (0..acts.len())
             .map(|i| (i.min(16) as f64) * 3.0 / 16.0)
             .collect();
         let mut r = record_with_poses(&acts, &heights);
-        compress_record(
-            &mut r,
-            Preset::Paper,
-            &Preset::Paper.params(),
-            Path::new("."),
-        )
-        .unwrap();
+        paper(&mut r);
         let events = r.events.as_ref().unwrap();
         assert!((events[0].rise_m.unwrap() - 3.0).abs() < 1e-9);
         assert_eq!(events[1].rise_m, Some(0.0));
         assert_eq!(r.keyframes.as_ref().unwrap().len(), 3);
         // Without poses there is no height.
         r.steps.iter_mut().for_each(|s| s.pose = None);
-        compress_record(
-            &mut r,
-            Preset::Paper,
-            &Preset::Paper.params(),
-            Path::new("."),
-        )
-        .unwrap();
+        paper(&mut r);
         assert_eq!(r.events.unwrap()[0].rise_m, None);
     }
 
