@@ -21,6 +21,7 @@ pub mod features;
 pub mod geometry;
 pub mod io;
 pub mod metrics;
+pub mod parallel;
 pub mod record;
 pub mod speaker;
 pub mod workdir;

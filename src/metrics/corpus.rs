@@ -174,7 +174,6 @@ fn evaluate_with(items: &[Item], opts: &Options, meteor: Pending<'_>) -> Report 
         .map(|r| r.iter().map(|w| Counts::new(w)).collect())
         .collect();
     let df = cider::DocumentFrequency::from_counts(vocab, &ref_counts);
-    // Items are scored independently; split them over the available cores.
     let score_item = |i: usize| {
         let c = Counts::new(&cand_words[i]);
         let rc: Vec<&Counts> = ref_counts[i].iter().collect();
@@ -190,27 +189,8 @@ fn evaluate_with(items: &[Item], opts: &Options, meteor: Pending<'_>) -> Report 
         };
         (s, scores)
     };
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(items.len());
-    let chunk = items.len().div_ceil(threads);
-    let scored: Vec<(bleu::Stats, ItemScores)> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..items.len())
-            .step_by(chunk)
-            .map(|start| {
-                let score_item = &score_item;
-                s.spawn(move || {
-                    (start..(start + chunk).min(items.len()))
-                        .map(score_item)
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
-            .collect()
-    });
+    let indices: Vec<usize> = (0..items.len()).collect();
+    let scored = crate::parallel::map(&indices, |&i| score_item(i));
     let (stats, mut per_item): (Vec<bleu::Stats>, Vec<ItemScores>) = scored.into_iter().unzip();
     let meteor = match meteor.get() {
         Ok(m) => {

@@ -12,6 +12,7 @@
 use std::collections::HashMap;
 use std::path::Path;
 
+use serde::Deserialize;
 use serde_json::Value;
 
 use super::corpus::Item;
@@ -34,14 +35,6 @@ fn id_string(v: &Value) -> Option<String> {
     }
 }
 
-/// The trajectory id of an item: `trajectory_id`, `path_id`, or `source.trajectory_id`.
-fn trajectory_id(obj: &serde_json::Map<String, Value>) -> Option<String> {
-    obj.get("trajectory_id")
-        .or_else(|| obj.get("path_id"))
-        .or_else(|| obj.get("source").and_then(|s| s.get("trajectory_id")))
-        .and_then(id_string)
-}
-
 fn strings(v: &Value) -> Option<Vec<String>> {
     v.as_array()?
         .iter()
@@ -49,19 +42,43 @@ fn strings(v: &Value) -> Option<Vec<String>> {
         .collect()
 }
 
-/// One item from a JSON object; `n` is its position (line or array index, 1-based).
+/// The fields of an item that evaluation reads. Deserialising into it skips everything else
+/// (a record's steps, poses and keyframes) without building it, which keeps large pipe records
+/// cheap to read.
+#[derive(Debug, Default, serde::Deserialize)]
+struct Fields {
+    instruction: Option<Value>,
+    prediction: Option<Value>,
+    id: Option<Value>,
+    trajectory_id: Option<Value>,
+    path_id: Option<Value>,
+    source: Option<Value>,
+    references: Option<Value>,
+    reference: Option<Value>,
+}
+
+impl Fields {
+    /// The trajectory id: `trajectory_id`, `path_id`, or `source.trajectory_id`.
+    fn trajectory_id(&self) -> Option<String> {
+        self.trajectory_id
+            .as_ref()
+            .or(self.path_id.as_ref())
+            .or_else(|| self.source.as_ref()?.get("trajectory_id"))
+            .and_then(id_string)
+    }
+}
+
+/// One item from its fields; `n` is its position (line or array index, 1-based).
 fn item(
     path: &Path,
     n: usize,
-    v: &Value,
+    f: Fields,
     refs: Option<&HashMap<String, Vec<String>>>,
 ) -> Result<Item> {
-    let Value::Object(obj) = v else {
-        return Err(bad(path, n, "an item must be a JSON object".into()));
-    };
-    let candidate = obj
-        .get("instruction")
-        .or_else(|| obj.get("prediction"))
+    let candidate = f
+        .instruction
+        .as_ref()
+        .or(f.prediction.as_ref())
         .ok_or_else(|| {
             bad(
                 path,
@@ -76,14 +93,14 @@ fn item(
             "the instruction/prediction must be a string".into(),
         )
     })?;
-    let id = obj
-        .get("id")
-        .and_then(id_string)
-        .or_else(|| trajectory_id(obj))
-        .unwrap_or_else(|| n.to_string());
+    let id =
+        f.id.as_ref()
+            .and_then(id_string)
+            .or_else(|| f.trajectory_id())
+            .unwrap_or_else(|| n.to_string());
     let references = match refs {
         Some(table) => {
-            let tid = trajectory_id(obj).ok_or_else(|| {
+            let tid = f.trajectory_id().ok_or_else(|| {
                 bad(
                     path,
                     n,
@@ -98,7 +115,7 @@ fn item(
                 )
             })?
         }
-        None => match (obj.get("references"), obj.get("reference")) {
+        None => match (&f.references, &f.reference) {
             (Some(r), _) => strings(r)
                 .ok_or_else(|| bad(path, n, "\"references\" must be a list of strings".into()))?,
             (None, Some(Value::String(r))) => vec![normalise_whitespace(r)],
@@ -167,26 +184,43 @@ fn read_text(path: &Path) -> Result<String> {
 /// Reads the items of one input file (`-` for stdin), in order.
 pub fn read_items(path: &Path, refs: Option<&HashMap<String, Vec<String>>>) -> Result<Vec<Item>> {
     let text = read_text(path)?;
+    let not_object = |n| bad(path, n, "an item must be a JSON object".into());
+    let invalid = |n, e: serde_json::Error| bad(path, n, format!("not valid JSON: {e}"));
     if text.trim_start().starts_with('[') {
-        let v: Value = serde_json::from_str(&text)
-            .map_err(|e| bad(path, e.line(), format!("not valid JSON: {e}")))?;
+        let v: Value = serde_json::from_str(&text).map_err(|e| invalid(e.line(), e))?;
         let list = v.as_array().map(Vec::as_slice).unwrap_or_default();
         return list
             .iter()
             .enumerate()
-            .map(|(i, x)| item(path, i + 1, x, refs))
+            .map(|(i, x)| {
+                if !x.is_object() {
+                    return Err(not_object(i + 1));
+                }
+                let f = Fields::deserialize(x).map_err(|e| bad(path, i + 1, e.to_string()))?;
+                item(path, i + 1, f, refs)
+            })
             .collect();
     }
-    let mut out = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        if line.trim().is_empty() {
-            continue;
+    let lines: Vec<(usize, &str)> = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| (i + 1, l))
+        .collect();
+    // Pipe records can be large (every step's pose): parse lines on all cores.
+    crate::parallel::map(&lines, |&(n, line)| {
+        // A struct would also accept a JSON array; an item must be an object.
+        if !line.trim_start().starts_with('{') {
+            return match serde_json::from_str::<serde::de::IgnoredAny>(line) {
+                Ok(_) => Err(not_object(n)),
+                Err(e) => Err(invalid(n, e)),
+            };
         }
-        let v: Value = serde_json::from_str(line)
-            .map_err(|e| bad(path, i + 1, format!("not valid JSON: {e}")))?;
-        out.push(item(path, i + 1, &v, refs)?);
-    }
-    Ok(out)
+        let f: Fields = serde_json::from_str(line).map_err(|e| invalid(n, e))?;
+        item(path, n, f, refs)
+    })
+    .into_iter()
+    .collect()
 }
 
 #[cfg(test)]

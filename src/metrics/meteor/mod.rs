@@ -193,7 +193,7 @@ impl Meteor {
             .iter()
             .map(|w| (*w, Word::new(w, &self.res, &table, &self.stemmer)))
             .collect();
-        parallel_map(prepared, |(c, r)| self.best(c, r, &table, &words))
+        crate::parallel::map(prepared, |(c, r)| self.best(c, r, &table, &words))
     }
 
     /// The statistics of a tokenised candidate against its best reference.
@@ -205,7 +205,7 @@ impl Meteor {
     /// Corpus METEOR (from summed statistics) and item scores of tokenised texts.
     pub fn corpus(&self, candidates: &[String], references: &[Vec<String>]) -> (f64, Vec<f64>) {
         let pairs: Vec<(&String, &Vec<String>)> = candidates.iter().zip(references).collect();
-        let prepared = parallel_map(&pairs, |(c, r)| self.prepare_item(c, r));
+        let prepared = crate::parallel::map(&pairs, |(c, r)| self.prepare_item(c, r));
         let stats = self.stats_of(&prepared);
         let mut total = Stats::default();
         for s in &stats {
@@ -213,24 +213,6 @@ impl Meteor {
         }
         (total.score(), stats.iter().map(Stats::score).collect())
     }
-}
-
-/// Maps `f` over `items` on all cores, keeping the order.
-fn parallel_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(items.len().max(1));
-    let chunk = items.len().div_ceil(threads).max(1);
-    std::thread::scope(|s| {
-        let handles: Vec<_> = items
-            .chunks(chunk)
-            .map(|c| s.spawn(|| c.iter().map(&f).collect::<Vec<_>>()))
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
-            .collect()
-    })
 }
 
 #[cfg(test)]

@@ -94,6 +94,18 @@ fn java_trim(s: &str) -> &str {
 
 /// Normalises one line as `Normalizer.normalizeLine(line, LANG_EN, keepPunctuation = true)`.
 pub fn normalize(line: &str, prefixes: &HashMap<String, Prefix>) -> String {
+    // Lower-case letters, digits and spaces are left alone by every rewrite below (and cannot
+    // spell the DOTMULTI placeholder): only the spacing changes. Tokenised text is mostly that.
+    if line
+        .bytes()
+        .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b' ')
+    {
+        return line
+            .split(' ')
+            .filter(|t| !t.is_empty())
+            .collect::<Vec<_>>()
+            .join(" ");
+    }
     let p = patterns();
     let mut w = format!(" {line} ");
     w = p.sep_other.replace_all(&w, " $1 ").into_owned();

@@ -198,21 +198,22 @@ impl ParaphraseStore {
 
 const CACHE_MAGIC: &[u8; 8] = b"VTIPARA2";
 
+/// The cache file for a table. It is named after the gzip file's size and trailer (the CRC-32
+/// and length of the text), so every installed copy of the same table shares one cache.
 fn cache_path(source: &Path) -> Option<PathBuf> {
-    let meta = std::fs::metadata(source).ok()?;
-    let mtime = meta
-        .modified()
-        .ok()?
-        .duration_since(std::time::UNIX_EPOCH)
-        .ok()?
-        .as_secs();
+    use std::io::{Seek, SeekFrom};
+    let mut f = std::fs::File::open(source).ok()?;
+    let len = f.seek(SeekFrom::End(-8)).ok()? + 8;
+    let mut trailer = [0u8; 8];
+    f.read_exact(&mut trailer).ok()?;
+    let trailer: String = trailer.iter().map(|b| format!("{b:02x}")).collect();
     let base = std::env::var_os("XDG_CACHE_HOME")
         .map(PathBuf::from)
         .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
         .unwrap_or_else(std::env::temp_dir);
     Some(
         base.join("vti")
-            .join(format!("paraphrase-en-v2-{}-{mtime}.bin", meta.len())),
+            .join(format!("paraphrase-en-v2-{len}-{trailer}.bin")),
     )
 }
 
