@@ -10,8 +10,6 @@
 //! - A quirk of the original adds the distance of a newly opened match to the path it branched
 //!   from, not to the new path.
 
-use std::rc::Rc;
-
 use super::resources::{Paraphrases, Resources};
 
 use rust_stemmers::{Algorithm, Stemmer};
@@ -25,6 +23,23 @@ pub struct Match {
     match_start: usize,
     match_length: usize,
     module: usize,
+}
+
+impl Match {
+    fn single(start: usize, match_start: usize, module: usize) -> Match {
+        Match {
+            start,
+            length: 1,
+            match_start,
+            match_length: 1,
+            module,
+        }
+    }
+
+    /// How far the match moves words (the search's tie-breaker).
+    fn shift(&self) -> i32 {
+        (self.start as i32 - self.match_start as i32).abs()
+    }
 }
 
 /// The ranking weights of the modules (exact, stem, synonym, paraphrase) during the search.
@@ -62,125 +77,62 @@ pub struct Alignment {
     pub chunks: usize,
 }
 
+/// The candidate matches of a pair of lines, by reference position, in the order METEOR finds
+/// them (module by module), with how many matches cover each word.
 struct Stage {
-    matches: Vec<Vec<Match>>,
+    /// All matches, grouped by `start`; `from[j]..from[j + 1]` are those starting at `j`.
+    matches: Vec<Match>,
+    from: Vec<usize>,
     coverage1: Vec<u32>,
     coverage2: Vec<u32>,
 }
 
 impl Stage {
-    fn add(&mut self, m: Match) {
-        self.matches[m.start].push(m);
-        for k in 0..m.match_length {
-            self.coverage1[m.match_start + k] += 1;
-        }
-        for k in 0..m.length {
-            self.coverage2[m.start + k] += 1;
-        }
-    }
-}
-
-/// Which words a path has used, as bits (the reference's words first, then the candidate's):
-/// inline for the usual sentence lengths, on the heap beyond 256 words.
-#[derive(Clone)]
-enum Bits {
-    Inline([u64; 4]),
-    Heap(Rc<Vec<u64>>),
-}
-
-impl Bits {
-    fn new(n: usize) -> Bits {
-        if n <= 256 {
-            Bits::Inline([0; 4])
-        } else {
-            Bits::Heap(Rc::new(vec![0; n.div_ceil(64)]))
-        }
-    }
-
-    fn get(&self, i: usize) -> bool {
-        let w = match self {
-            Bits::Inline(a) => a[i / 64],
-            Bits::Heap(v) => v[i / 64],
+    fn new(found: Vec<Match>, n1: usize, n2: usize) -> Stage {
+        let mut s = Stage {
+            matches: found,
+            from: vec![0; n2 + 1],
+            coverage1: vec![0; n1],
+            coverage2: vec![0; n2],
         };
-        w >> (i % 64) & 1 == 1
-    }
-
-    fn set(&mut self, i: usize) {
-        match self {
-            Bits::Inline(a) => a[i / 64] |= 1 << (i % 64),
-            Bits::Heap(v) => Rc::make_mut(v)[i / 64] |= 1 << (i % 64),
+        // A stable sort keeps METEOR's order among the matches of one position.
+        s.matches.sort_by_key(|m| m.start);
+        for m in &s.matches {
+            s.from[m.start + 1] += 1;
+            for k in 0..m.match_length {
+                s.coverage1[m.match_start + k] += 1;
+            }
+            for k in 0..m.length {
+                s.coverage2[m.start + k] += 1;
+            }
         }
+        for j in 0..n2 {
+            s.from[j + 1] += s.from[j];
+        }
+        s
+    }
+
+    fn at(&self, j: usize) -> &[Match] {
+        &self.matches[self.from[j]..self.from[j + 1]]
     }
 }
 
-/// The matches a path opened, newest first, shared with the paths it branched from.
-struct Opened {
-    m: Match,
-    older: Option<Rc<Opened>>,
-}
-
-/// A partial alignment. Matches fixed before the search are shared by all paths; the search
-/// only reads those (a path reaching a used word takes the match fixed there), so the matches a
-/// path opens itself live in a shared list, and copying a path is cheap.
-#[derive(Clone)]
+/// A partial alignment during the search. The matches fixed before the search are shared by
+/// all paths and only read; the matches a path opened itself are a chain in an arena, and the
+/// words it used are bits kept beside it, so a path is a small copyable value.
+#[derive(Clone, Copy)]
 struct Path {
-    fixed: Rc<Vec<Option<Match>>>,
-    opened: Option<Rc<Opened>>,
     matches1: i32,
     matches2: i32,
     chunks: i32,
+    distance: i32,
     idx: usize,
     last_match_end: Option<usize>,
-    distance: i32,
-    used: Bits,
-    n2: usize,
+    /// 1 + the arena index of the newest match the path opened; 0 for none.
+    opened: u32,
 }
 
 impl Path {
-    fn new(n1: usize, n2: usize) -> Path {
-        Path {
-            fixed: Rc::new(vec![None; n2]),
-            opened: None,
-            matches1: 0,
-            matches2: 0,
-            chunks: 0,
-            idx: 0,
-            last_match_end: None,
-            distance: 0,
-            used: Bits::new(n1 + n2),
-            n2,
-        }
-    }
-
-    fn used2(&self, j: usize) -> bool {
-        self.used.get(j)
-    }
-
-    fn is_used(&self, m: &Match) -> bool {
-        (m.start..m.start + m.length).any(|j| self.used.get(j))
-            || (m.match_start..m.match_start + m.match_length).any(|i| self.used.get(self.n2 + i))
-    }
-
-    fn set_used(&mut self, m: &Match) {
-        for j in m.start..m.start + m.length {
-            self.used.set(j);
-        }
-        for i in m.match_start..m.match_start + m.match_length {
-            self.used.set(self.n2 + i);
-        }
-    }
-
-    /// All matches by reference position.
-    fn matches(&self) -> Vec<Option<Match>> {
-        let mut all = (*self.fixed).clone();
-        let mut node = self.opened.as_deref();
-        while let Some(n) = node {
-            all[n.m.start] = Some(n.m);
-            node = n.older.as_deref();
-        }
-        all
-    }
-
     /// Takes `m` into the running totals (everything but the distance).
     fn take(&mut self, m: &Match) {
         let w = SEARCH_WEIGHTS[m.module];
@@ -192,6 +144,11 @@ impl Path {
         }
         self.idx = m.start + m.length;
         self.last_match_end = Some(m.match_start + m.match_length);
+    }
+
+    /// The ranking key: more weighted matches, then fewer chunks, then less distance.
+    fn key(&self) -> (i32, i32, i32) {
+        (-(self.matches1 + self.matches2), self.chunks, self.distance)
     }
 }
 
@@ -210,130 +167,208 @@ enum Op {
     Skip(i32),
 }
 
-/// The ranking key of a path: more weighted matches, then fewer chunks, then less distance.
-fn key(p: &Path) -> (i32, i32, i32) {
-    (-(p.matches1 + p.matches2), p.chunks, p.distance)
+/// The paths of one search step, best first, with the words each has used: `stride` words of
+/// bits per path (the reference's words first, then the candidate's).
+struct Step {
+    paths: Vec<Path>,
+    used: Vec<u64>,
+    stride: usize,
 }
 
-fn apply(mut p: Path, op: Op) -> Path {
-    match op {
-        Op::Keep => {}
-        Op::Advance => {
-            if let Some(m) = p.fixed[p.idx] {
+impl Step {
+    fn used(&self, k: usize, i: usize) -> bool {
+        self.used[k * self.stride + i / 64] >> (i % 64) & 1 == 1
+    }
+}
+
+/// The search over one pair of lines.
+struct Search<'a> {
+    fixed: &'a [Option<Match>],
+    n2: usize,
+    /// Matches opened by any path: (match, 1 + index of the path's previous one, or 0).
+    opened: Vec<(Match, u32)>,
+}
+
+impl Search<'_> {
+    fn overlaps(&self, step: &Step, k: usize, m: &Match) -> bool {
+        (m.start..m.start + m.length).any(|j| step.used(k, j))
+            || (m.match_start..m.match_start + m.match_length).any(|i| step.used(k, self.n2 + i))
+    }
+
+    /// The key `apply` would give, without building the path.
+    fn key_after(&self, p: &Path, op: Op) -> (i32, i32, i32) {
+        let mut q = *p;
+        match op {
+            Op::Keep => {}
+            Op::Advance => {
+                if let Some(m) = self.fixed[p.idx] {
+                    q.take(&m);
+                    q.distance += m.shift();
+                }
+            }
+            Op::Close | Op::Skip(_) => {
+                q.chunks += p.last_match_end.is_some() as i32;
+                if let Op::Skip(d) = op {
+                    q.distance = d;
+                }
+            }
+            Op::Branch(m, distance) => {
+                q.take(&m);
+                q.distance = distance;
+            }
+        }
+        q.key()
+    }
+
+    /// Builds the path `op` makes of path `k` of `from`, appending it to `to`.
+    fn apply(&mut self, from: &Step, k: usize, op: Op, to: &mut Step) {
+        let mut p = from.paths[k];
+        let bits = to.used.len();
+        to.used
+            .extend_from_slice(&from.used[k * from.stride..(k + 1) * from.stride]);
+        match op {
+            Op::Keep => {}
+            Op::Advance => {
+                if let Some(m) = self.fixed[p.idx] {
+                    p.take(&m);
+                    p.distance += m.shift();
+                }
+            }
+            Op::Close => {
+                if p.last_match_end.is_some() {
+                    p.chunks += 1;
+                }
+            }
+            Op::Branch(m, distance) => {
+                let n2 = self.n2;
+                let set = |used: &mut [u64], i: usize| used[i / 64] |= 1 << (i % 64);
+                for j in m.start..m.start + m.length {
+                    set(&mut to.used[bits..], j);
+                }
+                for i in m.match_start..m.match_start + m.match_length {
+                    set(&mut to.used[bits..], n2 + i);
+                }
+                self.opened.push((m, p.opened));
+                p.opened = self.opened.len() as u32;
                 p.take(&m);
-                p.distance += (m.start as i32 - m.match_start as i32).abs();
+                p.distance = distance;
+            }
+            Op::Skip(distance) => {
+                if p.last_match_end.is_some() {
+                    p.chunks += 1;
+                    p.last_match_end = None;
+                }
+                p.idx += 1;
+                p.distance = distance;
             }
         }
-        Op::Close => {
-            if p.last_match_end.is_some() {
-                p.chunks += 1;
-            }
-        }
-        Op::Branch(m, distance) => {
-            p.set_used(&m);
-            p.opened = Some(Rc::new(Opened {
-                m,
-                older: p.opened.take(),
-            }));
-            p.take(&m);
-            p.distance = distance;
-        }
-        Op::Skip(distance) => {
-            if p.last_match_end.is_some() {
-                p.chunks += 1;
-                p.last_match_end = None;
-            }
-            p.idx += 1;
-            p.distance = distance;
-        }
+        to.paths.push(p);
     }
-    p
-}
 
-/// The key `apply` would give, without building the path.
-fn key_after(p: &Path, op: Op) -> (i32, i32, i32) {
-    match op {
-        Op::Keep => key(p),
-        Op::Advance => key(&apply(p.clone(), op)),
-        Op::Close => (
-            -(p.matches1 + p.matches2),
-            p.chunks + p.last_match_end.is_some() as i32,
-            p.distance,
-        ),
-        Op::Branch(m, distance) => {
-            let w = SEARCH_WEIGHTS[m.module];
-            let m1 = (p.matches1 as f64 + m.match_length as f64 * w) as i32;
-            let m2 = (p.matches2 as f64 + m.length as f64 * w) as i32;
-            let chunks = p.chunks + p.last_match_end.is_some_and(|e| e != m.match_start) as i32;
-            (-(m1 + m2), chunks, distance)
+    /// All matches of a path, by reference position.
+    fn matches(&self, p: &Path) -> Vec<Option<Match>> {
+        let mut all = self.fixed.to_vec();
+        let mut node = p.opened;
+        while node != 0 {
+            let (m, older) = self.opened[node as usize - 1];
+            all[m.start] = Some(m);
+            node = older;
         }
-        Op::Skip(distance) => (
-            -(p.matches1 + p.matches2),
-            p.chunks + p.last_match_end.is_some() as i32,
-            distance,
-        ),
+        all
     }
 }
 
-/// The beam search. Each step ranks the paths (a stable sort, as Java's), extends the best
-/// `BEAM` of them, and builds only the extensions that can survive the next ranking.
 /// A candidate path of the next step: (key, order of creation, parent, how). Ties keep the
 /// order of creation, as Java's stable sort does.
 type Extension = ((i32, i32, i32), u32, u32, Op);
 
-fn resolve(stage: &Stage, start: Path) -> Path {
-    let n = stage.matches.len();
-    // The paths of a step, best first: the extensions are built in rank order from a ranking
-    // that is already sorted, so Java's per-step re-sort changes nothing and is skipped.
-    let mut paths = vec![start];
-    let mut fresh: Vec<Path> = Vec::with_capacity(BEAM);
+/// The beam search: each step ranks the paths (a stable sort, as Java's), extends the best
+/// `BEAM` of them, and builds only the extensions that can survive the next ranking. Returns
+/// the best alignment's matches by reference position.
+fn resolve(stage: &Stage, fixed: &[Option<Match>], n1: usize) -> Vec<Option<Match>> {
+    let n = fixed.len();
+    let stride = (n + n1).div_ceil(64).max(1);
+    let mut search = Search {
+        fixed,
+        n2: n,
+        opened: Vec::new(),
+    };
+    let mut step = Step {
+        paths: vec![Path {
+            matches1: 0,
+            matches2: 0,
+            chunks: 0,
+            distance: 0,
+            idx: 0,
+            last_match_end: None,
+            opened: 0,
+        }],
+        used: vec![0; stride],
+        stride,
+    };
+    for m in fixed.iter().flatten() {
+        for j in m.start..m.start + m.length {
+            step.used[j / 64] |= 1 << (j % 64);
+        }
+        for i in m.match_start..m.match_start + m.match_length {
+            step.used[(n + i) / 64] |= 1 << ((n + i) % 64);
+        }
+    }
+    let mut fresh = Step {
+        paths: Vec::with_capacity(BEAM),
+        used: Vec::with_capacity(BEAM * stride),
+        stride,
+    };
     let mut next: Vec<Extension> = Vec::new();
     for current in 0..=n {
         next.clear();
-        for (k, path) in paths.iter().enumerate() {
+        for (k, path) in step.paths.iter().enumerate() {
             let mut push =
-                |op: Op| next.push((key_after(path, op), next.len() as u32, k as u32, op));
+                |op: Op| next.push((search.key_after(path, op), next.len() as u32, k as u32, op));
             if current == n {
                 push(Op::Close);
                 continue;
             }
-            if path.used2(current) {
+            if step.used(k, current) {
                 if current < path.idx {
                     push(Op::Keep);
-                } else if path.fixed[path.idx].is_some() {
+                } else if fixed[path.idx].is_some() {
                     push(Op::Advance);
                 }
                 continue;
             }
             let mut distance = path.distance;
-            for m in &stage.matches[current] {
-                if path.is_used(m) {
+            for m in stage.at(current) {
+                if search.overlaps(&step, k, m) {
                     continue;
                 }
                 push(Op::Branch(*m, distance));
-                distance += (m.start as i32 - m.match_start as i32).abs();
+                distance += m.shift();
             }
             push(Op::Skip(distance));
         }
         if next.is_empty() {
             // METEOR warns and carries on with the best path of the step.
-            paths.truncate(1);
+            step.paths.truncate(1);
+            step.used.truncate(stride);
             continue;
         }
+        // The extensions are made in rank order from a ranking that is already sorted, so
+        // Java's per-step re-sort of the survivors changes nothing and is skipped.
         let keep = if current == n { 1 } else { BEAM };
         if next.len() > keep {
             next.select_nth_unstable_by_key(keep - 1, |e| (e.0, e.1));
             next.truncate(keep);
         }
         next.sort_unstable_by_key(|e| (e.0, e.1));
-        fresh.clear();
-        fresh.extend(
-            next.iter()
-                .map(|&(_, _, k, op)| apply(paths[k as usize].clone(), op)),
-        );
-        std::mem::swap(&mut paths, &mut fresh);
+        fresh.paths.clear();
+        fresh.used.clear();
+        for &(_, _, k, op) in &next {
+            search.apply(&step, k as usize, op, &mut fresh);
+        }
+        std::mem::swap(&mut step, &mut fresh);
     }
-    paths.swap_remove(0)
+    search.matches(&step.paths[0])
 }
 
 /// What the matchers need to know about one word, computed once per distinct word.
@@ -379,135 +414,158 @@ fn share_a_synset(x: &Word, y: &Word) -> bool {
     false
 }
 
-/// Aligns normalised candidate words with normalised reference words.
-#[allow(clippy::needless_range_loop)] // the matchers walk both lines by position, as METEOR does
-pub fn align(words1: &[&Word], words2: &[&Word], paraphrases: &Paraphrases) -> Alignment {
-    let h1: Vec<i32> = words1.iter().map(|w| w.hash).collect();
-    let h2: Vec<i32> = words2.iter().map(|w| w.hash).collect();
+/// A normalised line ready for alignment: its words, and what the paraphrase matcher needs
+/// (computed once per line, though a candidate is aligned with each of its references).
+pub struct Line<'w> {
+    words: Vec<&'w Word>,
+    /// Table entries whose phrase starts in the line: (start, phrase length, paraphrase),
+    /// positions ascending, shortest phrases first.
+    phrases: Vec<(usize, usize, usize)>,
+    /// Sorted hashes of the line's word-id n-grams, to rule out paraphrases that cannot occur.
+    ngrams: Vec<u64>,
+    ids: Vec<Option<u32>>,
+}
+
+impl<'w> Line<'w> {
+    /// Prepares a line of words.
+    pub fn new(words: Vec<&'w Word>, table: &Paraphrases) -> Line<'w> {
+        let ids: Vec<Option<u32>> = words.iter().map(|w| w.paraphrase_id).collect();
+        let mut phrases = Vec::new();
+        let mut ngrams = Vec::new();
+        for start in 0..ids.len() {
+            table.phrases_at(&ids, start, |len, idx| phrases.push((start, len, idx)));
+            let mut h = NGRAM_SEED;
+            for id in ids[start..].iter().take(table.max_paraphrase_len()) {
+                let Some(id) = id else { break };
+                h = ngram_step(h, *id);
+                ngrams.push(h);
+            }
+        }
+        ngrams.sort_unstable();
+        ngrams.dedup();
+        Line {
+            words,
+            phrases,
+            ngrams,
+            ids,
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.words.len()
+    }
+
+    /// Where `words` occur in the line, positions ascending (METEOR's order).
+    fn occurrences<'a>(&'a self, words: &'a [u32], hash: u64) -> impl Iterator<Item = usize> + 'a {
+        // Every position "holds" the empty phrase, as in METEOR's scan.
+        let possible = words.is_empty() || self.ngrams.binary_search(&hash).is_ok();
+        let n = if possible { self.len() } else { 0 };
+        (0..n).filter(move |&s| {
+            words
+                .iter()
+                .enumerate()
+                .all(|(k, w)| self.ids.get(s + k).copied().flatten() == Some(*w))
+        })
+    }
+}
+
+/// The hash of a word-id sequence, built a word at a step (see [`Paraphrases`]).
+pub const NGRAM_SEED: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// Extends an n-gram hash by one word id.
+pub fn ngram_step(h: u64, id: u32) -> u64 {
+    (h.rotate_left(5) ^ id as u64).wrapping_mul(0x517C_C1B7_2722_0A95)
+}
+
+/// Aligns a normalised candidate (line 1) with a normalised reference (line 2).
+pub fn align(line1: &Line, line2: &Line, table: &Paraphrases) -> Alignment {
+    let (words1, words2) = (&line1.words, &line2.words);
     let (n1, n2) = (words1.len(), words2.len());
-    let mut stage = Stage {
-        matches: vec![Vec::new(); n2],
-        coverage1: vec![0; n1],
-        coverage2: vec![0; n2],
-    };
-    let single = |j: usize, i: usize, module: usize| Match {
-        start: j,
-        length: 1,
-        match_start: i,
-        match_length: 1,
-        module,
-    };
-    let modules = if n1 == n2 && h1 == h2 { 1 } else { 4 };
-    for module in 0..modules {
-        match module {
-            0 => {
-                for j in 0..n2 {
-                    for i in 0..n1 {
-                        if h1[i] == h2[j] {
-                            stage.add(single(j, i, 0));
-                        }
-                    }
-                }
-            }
-            1 => {
-                for j in 0..n2 {
-                    for i in 0..n1 {
-                        if words1[i].stem == words2[j].stem && h1[i] != h2[j] {
-                            stage.add(single(j, i, 1));
-                        }
-                    }
-                }
-            }
-            2 => {
-                for j in 0..n2 {
-                    for i in 0..n1 {
-                        if h1[i] != h2[j] && share_a_synset(words1[i], words2[j]) {
-                            stage.add(single(j, i, 2));
-                        }
-                    }
-                }
-            }
-            _ => {
-                let p = paraphrases;
-                let l1: Vec<Option<u32>> = words1.iter().map(|w| w.paraphrase_id).collect();
-                let l2: Vec<Option<u32>> = words2.iter().map(|w| w.paraphrase_id).collect();
-                // Where a paraphrase occurs in a line, positions ascending (METEOR's order).
-                let occurrences = |line: &[Option<u32>], words: &[u32]| -> Vec<usize> {
-                    (0..line.len())
-                        .filter(|&s| {
-                            words
-                                .iter()
-                                .enumerate()
-                                .all(|(k, w)| line.get(s + k).copied().flatten() == Some(*w))
-                        })
-                        .collect()
-                };
-                for j in 0..n2 {
-                    for (len, idx) in p.paths(&l2, j) {
-                        let words = p.paraphrase(idx);
-                        for i in occurrences(&l1, words) {
-                            stage.add(Match {
-                                start: j,
-                                length: len,
-                                match_start: i,
-                                match_length: words.len(),
-                                module: 3,
-                            });
-                        }
-                    }
-                }
-                for i in 0..n1 {
-                    for (len, idx) in p.paths(&l1, i) {
-                        let words = p.paraphrase(idx);
-                        for j in occurrences(&l2, words) {
-                            stage.add(Match {
-                                start: j,
-                                length: words.len(),
-                                match_start: i,
-                                match_length: len,
-                                module: 3,
-                            });
-                        }
-                    }
-                }
+    let mut found = Vec::new();
+    let identical = n1 == n2
+        && words1
+            .iter()
+            .zip(words2.iter())
+            .all(|(a, b)| a.hash == b.hash);
+    for (j, b) in words2.iter().enumerate() {
+        for (i, a) in words1.iter().enumerate() {
+            if a.hash == b.hash {
+                found.push(Match::single(j, i, 0));
             }
         }
     }
+    if !identical {
+        for (j, b) in words2.iter().enumerate() {
+            for (i, a) in words1.iter().enumerate() {
+                if a.stem == b.stem && a.hash != b.hash {
+                    found.push(Match::single(j, i, 1));
+                }
+            }
+        }
+        for (j, b) in words2.iter().enumerate() {
+            for (i, a) in words1.iter().enumerate() {
+                if a.hash != b.hash && share_a_synset(a, b) {
+                    found.push(Match::single(j, i, 2));
+                }
+            }
+        }
+        for &(j, len, idx) in &line2.phrases {
+            let (words, hash) = table.paraphrase(idx);
+            for i in line1.occurrences(words, hash) {
+                found.push(Match {
+                    start: j,
+                    length: len,
+                    match_start: i,
+                    match_length: words.len(),
+                    module: 3,
+                });
+            }
+        }
+        for &(i, len, idx) in &line1.phrases {
+            let (words, hash) = table.paraphrase(idx);
+            for j in line2.occurrences(words, hash) {
+                found.push(Match {
+                    start: j,
+                    length: words.len(),
+                    match_start: i,
+                    match_length: len,
+                    module: 3,
+                });
+            }
+        }
+    }
+    let stage = Stage::new(found, n1, n2);
 
     // Matches that are the only option for every word they cover are fixed from the start.
-    let mut initial = Path::new(n1, n2);
-    for i in 0..n2 {
-        if let [m] = stage.matches[i][..] {
-            let overlap = (0..m.length).any(|j| stage.coverage2[i + j] != 1)
-                || (0..m.match_length).any(|j| stage.coverage1[m.match_start + j] != 1);
-            if !overlap {
-                Rc::make_mut(&mut initial.fixed)[i] = Some(m);
-                initial.set_used(&m);
+    let fixed: Vec<Option<Match>> = (0..n2)
+        .map(|j| match stage.at(j) {
+            &[m] => {
+                let alone = (0..m.length).all(|k| stage.coverage2[j + k] == 1)
+                    && (0..m.match_length).all(|k| stage.coverage1[m.match_start + k] == 1);
+                alone.then_some(m)
             }
-        }
-    }
-    let best = resolve(&stage, initial);
+            _ => None,
+        })
+        .collect();
+    let matches = resolve(&stage, &fixed, n1);
 
-    let is_function1: Vec<bool> = words1.iter().map(|w| w.function).collect();
-    let is_function2: Vec<bool> = words2.iter().map(|w| w.function).collect();
     let mut a = Alignment {
         len1: n1,
         len2: n2,
-        function1: is_function1.iter().filter(|f| **f).count(),
-        function2: is_function2.iter().filter(|f| **f).count(),
+        function1: words1.iter().filter(|w| w.function).count(),
+        function2: words2.iter().filter(|w| w.function).count(),
         ..Alignment::default()
     };
-    let matches = best.matches();
     for m in matches.iter().flatten() {
-        for j in 0..m.match_length {
-            if is_function1[m.match_start + j] {
+        for w in &words1[m.match_start..m.match_start + m.match_length] {
+            if w.function {
                 a.functional1[m.module] += 1;
             } else {
                 a.content1[m.module] += 1;
             }
         }
-        for j in 0..m.length {
-            if is_function2[m.start + j] {
+        for w in &words2[m.start..m.start + m.length] {
+            if w.function {
                 a.functional2[m.module] += 1;
             } else {
                 a.content2[m.module] += 1;

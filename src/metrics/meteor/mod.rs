@@ -11,9 +11,11 @@ pub mod align;
 pub mod normalize;
 pub mod resources;
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashSet;
 
-use align::{Alignment, Word};
+use rustc_hash::FxHashMap;
+
+use align::{Alignment, Line, Word};
 use resources::{Paraphrases, Resources};
 
 const ALPHA: f64 = 0.85;
@@ -158,14 +160,16 @@ impl Meteor {
         cand: &str,
         refs: &[String],
         table: &Paraphrases,
-        words: &HashMap<&str, Word>,
+        words: &FxHashMap<&str, Word>,
     ) -> Stats {
-        let look =
-            |s: &str| -> Vec<&Word> { s.split_whitespace().filter_map(|w| words.get(w)).collect() };
-        let w1 = look(cand);
+        let line = |s: &str| {
+            let w = s.split_whitespace().filter_map(|w| words.get(w)).collect();
+            Line::new(w, table)
+        };
+        let candidate = line(cand);
         let mut best: Option<(f64, Stats)> = None;
         for r in refs {
-            let s = Stats::from_alignment(&align::align(&w1, &look(r), table));
+            let s = Stats::from_alignment(&align::align(&candidate, &line(r), table));
             let score = s.score();
             if best.as_ref().is_none_or(|(b, _)| score > *b) {
                 best = Some((score, s));
@@ -189,7 +193,7 @@ impl Meteor {
             .res
             .paraphrases
             .table(Some(&|w: &str| distinct.contains(w)));
-        let words: HashMap<&str, Word> = distinct
+        let words: FxHashMap<&str, Word> = distinct
             .iter()
             .map(|w| (*w, Word::new(w, &self.res, &table, &self.stemmer)))
             .collect();

@@ -6,6 +6,7 @@ use std::collections::{HashMap, HashSet};
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
+use super::align::{NGRAM_SEED, ngram_step};
 use super::normalize::{Prefix, parse_prefixes};
 
 /// The English resources the matcher and scorer need.
@@ -345,6 +346,7 @@ impl ParaphraseStore {
             phrases: Default::default(),
             paraphrases: Vec::new(),
             max_len: 0,
+            max_paraphrase_len: 0,
             prefixes: Default::default(),
         };
         let (mut i, n) = (0, self.len());
@@ -362,7 +364,10 @@ impl ParaphraseStore {
                 continue;
             }
             let idx = t.paraphrases.len() as u32;
-            t.paraphrases.push(q.map(|x| self.get(x) as u32).collect());
+            let words: Box<[u32]> = q.map(|x| self.get(x) as u32).collect();
+            let hash = words.iter().fold(NGRAM_SEED, |h, &w| ngram_step(h, w));
+            t.max_paraphrase_len = t.max_paraphrase_len.max(words.len());
+            t.paraphrases.push((words, hash));
             t.max_len = t.max_len.max(pl);
             let phrase: Box<[u32]> = p.map(|x| self.get(x) as u32).collect();
             for k in 1..phrase.len() {
@@ -381,8 +386,10 @@ impl ParaphraseStore {
 pub struct Paraphrases<'a> {
     vocab: &'a HashMap<String, u32>,
     phrases: rustc_hash::FxHashMap<Box<[u32]>, Vec<u32>>,
-    paraphrases: Vec<Box<[u32]>>,
+    /// Paraphrases with their n-gram hashes ([`ngram_step`]).
+    paraphrases: Vec<(Box<[u32]>, u64)>,
     max_len: usize,
+    max_paraphrase_len: usize,
     /// Proper prefixes of the phrases: a walk along a line stops where none continues, as
     /// METEOR's trie walk does.
     prefixes: rustc_hash::FxHashSet<Box<[u32]>>,
@@ -394,27 +401,35 @@ impl Paraphrases<'_> {
         self.vocab.get(w).copied()
     }
 
-    /// The paraphrases of phrases starting at `start`, shortest phrases first:
-    /// (phrase length, paraphrase index).
-    pub fn paths(&self, words: &[Option<u32>], start: usize) -> Vec<(usize, usize)> {
-        let mut out = Vec::new();
+    /// Calls `found(phrase length, paraphrase index)` for the paraphrases of the phrases that
+    /// start at `start`, shortest phrases first.
+    pub fn phrases_at(
+        &self,
+        words: &[Option<u32>],
+        start: usize,
+        mut found: impl FnMut(usize, usize),
+    ) {
         let mut phrase = Vec::with_capacity(self.max_len);
         for w in words[start..].iter().take(self.max_len) {
             let Some(w) = w else { break };
             phrase.push(*w);
-            let full = self.phrases.get(phrase.as_slice());
-            if let Some(list) = full {
-                out.extend(list.iter().map(|&j| (phrase.len(), j as usize)));
+            if let Some(list) = self.phrases.get(phrase.as_slice()) {
+                list.iter().for_each(|&j| found(phrase.len(), j as usize));
             }
             if !self.prefixes.contains(phrase.as_slice()) {
                 break;
             }
         }
-        out
     }
 
-    /// The words of a paraphrase.
-    pub fn paraphrase(&self, idx: usize) -> &[u32] {
-        &self.paraphrases[idx]
+    /// The words of a paraphrase, and their n-gram hash.
+    pub fn paraphrase(&self, idx: usize) -> (&[u32], u64) {
+        let (words, hash) = &self.paraphrases[idx];
+        (words, *hash)
+    }
+
+    /// The length of the longest paraphrase.
+    pub fn max_paraphrase_len(&self) -> usize {
+        self.max_paraphrase_len
     }
 }
