@@ -386,15 +386,37 @@ pub struct Word {
 impl Word {
     /// Looks a word up in every resource.
     pub fn new(w: &str, res: &Resources, paraphrases: &Paraphrases, stemmer: &Stemmer) -> Word {
-        let synsets = res.synonyms.all_synsets(w);
-        Word {
+        let mut word = Word {
             hash: java_hash(w),
             stem: java_hash(&stemmer.stem(w)),
-            synset_bits: synsets.iter().fold(0, |b, s| b | 1 << (s % 64)),
-            synsets,
+            synsets: Vec::new(),
+            synset_bits: 0,
             paraphrase_id: paraphrases.id(w),
             function: res.function_words.contains(&w.to_lowercase()),
+        };
+        word.set_synsets(res.synonyms.all_synsets(w));
+        word
+    }
+
+    fn set_synsets(&mut self, synsets: Vec<u32>) {
+        self.synset_bits = synsets.iter().fold(0, |b, s| b | 1 << (s % 64));
+        self.synsets = synsets;
+    }
+}
+
+/// Drops the synsets that no other of `words` has: they can never make a synonym match
+/// among these words, and common words have dozens of them.
+pub fn keep_shared_synsets<'a>(words: impl Iterator<Item = &'a mut Word>) {
+    let mut words: Vec<&mut Word> = words.collect();
+    let mut count: rustc_hash::FxHashMap<u32, u32> = Default::default();
+    for w in &words {
+        for s in &w.synsets {
+            *count.entry(*s).or_default() += 1;
         }
+    }
+    for w in &mut words {
+        let shared = w.synsets.iter().copied().filter(|s| count[s] > 1).collect();
+        w.set_synsets(shared);
     }
 }
 

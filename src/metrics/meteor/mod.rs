@@ -193,10 +193,11 @@ impl Meteor {
             .res
             .paraphrases
             .table(Some(&|w: &str| distinct.contains(w)));
-        let words: FxHashMap<&str, Word> = distinct
+        let mut words: FxHashMap<&str, Word> = distinct
             .iter()
             .map(|w| (*w, Word::new(w, &self.res, &table, &self.stemmer)))
             .collect();
+        align::keep_shared_synsets(words.values_mut());
         crate::parallel::map(prepared, |(c, r)| self.best(c, r, &table, &words))
     }
 
