@@ -189,10 +189,8 @@ impl Meteor {
             })
             .collect();
         // Only entries made of these words can ever match.
-        let table = self
-            .res
-            .paraphrases
-            .table(Some(&|w: &str| distinct.contains(w)));
+        let corpus: Vec<&str> = distinct.iter().copied().collect();
+        let table = self.res.paraphrases.table(Some(&corpus));
         let mut words: FxHashMap<&str, Word> = distinct
             .iter()
             .map(|w| (*w, Word::new(w, &self.res, &table, &self.stemmer)))

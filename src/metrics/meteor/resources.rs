@@ -172,32 +172,60 @@ impl Synonyms {
     }
 }
 
-/// The paraphrase table in compact form: its vocabulary and, per entry, the word ids of a phrase
-/// and of its paraphrase, in file order. Parsing the 272 MB text takes seconds, so the compact
-/// form is cached on disk (in `$XDG_CACHE_HOME/vti`, else `~/.cache/vti`) after the first use.
-#[derive(Debug, Default)]
+/// The paraphrase table in compact form, as cached on disk (parsing the 272 MB text takes
+/// seconds, so it is done once, into `$XDG_CACHE_HOME/vti`, else `~/.cache/vti`).
+///
+/// Entries are grouped by their rarest word (the one in fewest entries): an entry can only
+/// match in a corpus that has all of its words, rarest included, so cutting the table down to a
+/// corpus visits only the groups of the corpus's words. Each entry is kept as little-endian
+/// 16-bit numbers: its index in the file (two numbers, low first), the lengths of its phrase and
+/// paraphrase, then their word ids (16 bits suffice for the English table's 43,139 words).
+/// The cache is memory-mapped, so only the groups a corpus needs are ever read.
 pub struct ParaphraseStore {
-    words: Vec<String>,
     vocab: HashMap<String, u32>,
-    /// Entries as `[phrase length, paraphrase length, phrase ids…, paraphrase ids…]`, as
-    /// little-endian 16-bit numbers from byte `start` on (16 bits suffice for the English table's
-    /// 43,139 words). Kept as the bytes read from the cache, so loading is a single read.
-    raw: Vec<u8>,
-    start: usize,
+    data: Data,
+    /// Where each word's group starts, in 16-bit numbers from `entries`; one more than words.
+    groups: usize,
+    entries: usize,
+}
+
+/// The store's bytes: mapped from the cache, or built in memory when it cannot be written.
+enum Data {
+    Mapped(memmap2::Mmap),
+    Owned(Vec<u8>),
+}
+
+impl std::ops::Deref for Data {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            Data::Mapped(m) => m,
+            Data::Owned(v) => v,
+        }
+    }
 }
 
 impl ParaphraseStore {
-    fn get(&self, i: usize) -> u16 {
-        let o = self.start + 2 * i;
-        u16::from_le_bytes([self.raw[o], self.raw[o + 1]])
+    fn u16_at(&self, i: usize) -> u16 {
+        let o = self.entries + 2 * i;
+        u16::from_le_bytes([self.data[o], self.data[o + 1]])
     }
 
-    fn len(&self) -> usize {
-        (self.raw.len() - self.start) / 2
+    fn group(&self, w: usize) -> std::ops::Range<usize> {
+        let at = |k: usize| {
+            let o = self.groups + 4 * k;
+            u32::from_le_bytes([
+                self.data[o],
+                self.data[o + 1],
+                self.data[o + 2],
+                self.data[o + 3],
+            ]) as usize
+        };
+        at(w)..at(w + 1)
     }
 }
 
-const CACHE_MAGIC: &[u8; 8] = b"VTIPARA2";
+const CACHE_MAGIC: &[u8; 8] = b"VTIPARA3";
 
 /// The cache file for a table. It is named after the gzip file's size and trailer (the CRC-32
 /// and length of the text), so every installed copy of the same table shares one cache.
@@ -214,7 +242,7 @@ fn cache_path(source: &Path) -> Option<PathBuf> {
         .unwrap_or_else(std::env::temp_dir);
     Some(
         base.join("vti")
-            .join(format!("paraphrase-en-v2-{len}-{trailer}.bin")),
+            .join(format!("paraphrase-en-v3-{len}-{trailer}.bin")),
     )
 }
 
@@ -222,10 +250,7 @@ impl ParaphraseStore {
     /// Loads the table from `paraphrase-en.gz`, through the on-disk cache when possible.
     pub fn load(path: &Path) -> Result<ParaphraseStore, String> {
         let cache = cache_path(path);
-        if let Some(store) = cache
-            .as_deref()
-            .and_then(|c| ParaphraseStore::read_cache(c).ok())
-        {
+        if let Some(store) = cache.as_deref().and_then(|c| ParaphraseStore::open(c).ok()) {
             return Ok(store);
         }
         let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -235,81 +260,112 @@ impl ParaphraseStore {
             .map_err(|e| format!("{}: {e}", path.display()))?;
         let text =
             String::from_utf8(text).map_err(|_| format!("{}: not UTF-8 text", path.display()))?;
-        let store =
-            ParaphraseStore::parse(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let image =
+            ParaphraseStore::build(&text).map_err(|e| format!("{}: {e}", path.display()))?;
         if let Some(c) = cache {
             // A cache that cannot be written only costs time on the next run.
-            let _ = store.write_cache(&c);
+            if write_cache(&c, &image).is_ok()
+                && let Ok(store) = ParaphraseStore::open(&c)
+            {
+                return Ok(store);
+            }
         }
-        Ok(store)
+        ParaphraseStore::from_data(Data::Owned(image))
     }
 
-    /// Parses the table's text: blocks of three lines (probability, phrase, paraphrase).
-    pub fn parse(text: &str) -> Result<ParaphraseStore, String> {
-        let mut s = ParaphraseStore::default();
+    /// Builds the store's bytes from the table's text: blocks of three lines (probability,
+    /// phrase, paraphrase).
+    pub fn build<'a>(text: &'a str) -> Result<Vec<u8>, String> {
+        let mut words: Vec<&str> = Vec::new();
+        let mut vocab: HashMap<&str, u16> = HashMap::new();
+        // Entries in file order: (phrase, paraphrase) as word ids.
+        let mut list: Vec<(Vec<u16>, Vec<u16>)> = Vec::new();
         let mut lines = text.lines();
-        let id = |w: &str, s: &mut ParaphraseStore| -> Result<u16, String> {
-            if let Some(&i) = s.vocab.get(w) {
-                return Ok(i as u16);
-            }
-            let i = u16::try_from(s.words.len())
-                .map_err(|_| "more than 65,536 distinct words in the paraphrase table")?;
-            s.words.push(w.to_string());
-            s.vocab.insert(w.to_string(), i as u32);
-            Ok(i)
-        };
-        let mut data: Vec<u16> = Vec::new();
         while let (Some(_prob), Some(phrase), Some(para)) =
             (lines.next(), lines.next(), lines.next())
         {
-            let p = tokens(phrase)
-                .map(|w| id(w, &mut s))
-                .collect::<Result<Vec<u16>, _>>()?;
-            let q = tokens(para)
-                .map(|w| id(w, &mut s))
-                .collect::<Result<Vec<u16>, _>>()?;
-            let too_long = || "a paraphrase of more than 65,535 words".to_string();
-            data.push(u16::try_from(p.len()).map_err(|_| too_long())?);
-            data.push(u16::try_from(q.len()).map_err(|_| too_long())?);
-            data.extend(p);
-            data.extend(q);
+            let mut ids = |line: &'a str| -> Result<Vec<u16>, String> {
+                tokens(line)
+                    .map(|w| match vocab.get(w) {
+                        Some(&i) => Ok(i),
+                        None => {
+                            let i = u16::try_from(words.len()).map_err(
+                                |_| "more than 65,536 distinct words in the paraphrase table",
+                            )?;
+                            words.push(w);
+                            vocab.insert(w, i);
+                            Ok(i)
+                        }
+                    })
+                    .collect()
+            };
+            let (p, q) = (ids(phrase)?, ids(para)?);
+            if p.len() > u16::MAX as usize || q.len() > u16::MAX as usize {
+                return Err("a phrase of more than 65,535 words".into());
+            }
+            list.push((p, q));
         }
-        s.raw = data.iter().flat_map(|x| x.to_le_bytes()).collect();
-        Ok(s)
-    }
-
-    fn write_cache(&self, path: &Path) -> std::io::Result<()> {
-        let mut out = Vec::with_capacity(16 + self.raw.len() - self.start);
+        if list.len() > u32::MAX as usize {
+            return Err("more than 2^32 entries".into());
+        }
+        let mut uses = vec![0u32; words.len()];
+        for (p, q) in &list {
+            for &w in p.iter().chain(q) {
+                uses[w as usize] += 1;
+            }
+        }
+        // An entry's group: its rarest word (lowest id among equals). Entries without a phrase
+        // can never match and are left out.
+        let key = |(p, q): &(Vec<u16>, Vec<u16>)| {
+            p.iter()
+                .chain(q)
+                .min_by_key(|&&w| (uses[w as usize], w))
+                .copied()
+        };
+        let mut by_group: Vec<Vec<u32>> = vec![Vec::new(); words.len()];
+        for (i, e) in list.iter().enumerate() {
+            if let (false, Some(k)) = (e.0.is_empty(), key(e)) {
+                by_group[k as usize].push(i as u32);
+            }
+        }
+        let mut out = Vec::new();
         out.extend_from_slice(CACHE_MAGIC);
-        out.extend_from_slice(&(self.words.len() as u32).to_le_bytes());
-        for w in &self.words {
+        out.extend_from_slice(&(words.len() as u32).to_le_bytes());
+        for w in &words {
             out.extend_from_slice(&(w.len() as u32).to_le_bytes());
             out.extend_from_slice(w.as_bytes());
         }
-        out.extend_from_slice(&(self.len() as u64).to_le_bytes());
-        out.extend_from_slice(&self.raw[self.start..]);
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir)?;
-        }
-        let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-        std::fs::write(&tmp, out)?;
-        std::fs::rename(&tmp, path)?;
-        // Caches of other versions of the table (or of this format) are stale now.
-        if let (Some(dir), Some(name)) = (path.parent(), path.file_name()) {
-            for e in std::fs::read_dir(dir)?.flatten() {
-                let other = e.file_name();
-                if other != name && other.to_string_lossy().starts_with("paraphrase-en-") {
-                    let _ = std::fs::remove_file(e.path());
-                }
+        let mut numbers: Vec<u16> = Vec::new();
+        let mut starts: Vec<u32> = Vec::with_capacity(words.len() + 1);
+        for group in &by_group {
+            starts.push(u32::try_from(numbers.len()).map_err(|_| "paraphrase table too large")?);
+            for &i in group {
+                let (p, q) = &list[i as usize];
+                numbers.extend([i as u16, (i >> 16) as u16, p.len() as u16, q.len() as u16]);
+                numbers.extend(p.iter().chain(q));
             }
         }
-        Ok(())
+        starts.push(u32::try_from(numbers.len()).map_err(|_| "paraphrase table too large")?);
+        for s in starts {
+            out.extend_from_slice(&s.to_le_bytes());
+        }
+        for n in numbers {
+            out.extend_from_slice(&n.to_le_bytes());
+        }
+        Ok(out)
     }
 
-    fn read_cache(path: &Path) -> Result<ParaphraseStore, String> {
-        let raw = std::fs::read(path).map_err(|e| e.to_string())?;
+    fn open(path: &Path) -> Result<ParaphraseStore, String> {
+        let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+        // SAFETY: the cache is only ever replaced by renaming a new file over it, never written
+        // in place, so the mapped bytes do not change under us.
+        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| e.to_string())?;
+        ParaphraseStore::from_data(Data::Mapped(map))
+    }
+
+    fn from_data(data: Data) -> Result<ParaphraseStore, String> {
         let bad = || "corrupt paraphrase cache".to_string();
-        let bytes = |pos: usize, n: usize| raw.get(pos..pos + n).ok_or_else(bad);
+        let bytes = |pos: usize, n: usize| data.get(pos..pos + n).ok_or_else(bad);
         let u32_at =
             |pos: usize| bytes(pos, 4).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]));
         if bytes(0, 8)? != CACHE_MAGIC {
@@ -317,82 +373,147 @@ impl ParaphraseStore {
         }
         let n = u32_at(8)? as usize;
         let mut pos = 12;
-        let mut s = ParaphraseStore::default();
+        let mut vocab = HashMap::with_capacity(n);
         for i in 0..n {
             let len = u32_at(pos)? as usize;
-            let w = std::str::from_utf8(bytes(pos + 4, len)?)
-                .map_err(|_| bad())?
-                .to_string();
+            let w = std::str::from_utf8(bytes(pos + 4, len)?).map_err(|_| bad())?;
+            vocab.insert(w.to_string(), i as u32);
             pos += 4 + len;
-            s.vocab.insert(w.clone(), i as u32);
-            s.words.push(w);
         }
-        let count = u64::from_le_bytes(bytes(pos, 8)?.try_into().map_err(|_| bad())?) as usize;
-        let start = pos + 8;
-        if raw.len() != start + count.checked_mul(2).ok_or_else(bad)? {
+        let groups = pos;
+        let entries = groups + 4 * (n + 1);
+        let total = u32_at(groups + 4 * n)? as usize;
+        if data.len() != entries + 2 * total {
             return Err(bad());
         }
-        s.raw = raw;
-        s.start = start;
-        Ok(s)
+        let store = ParaphraseStore {
+            vocab,
+            data,
+            groups,
+            entries,
+        };
+        // Every group must lie inside the data and in order.
+        let mut last = 0;
+        for w in 0..n {
+            let g = store.group(w);
+            if g.start < last || g.end < g.start {
+                return Err(bad());
+            }
+            last = g.end;
+        }
+        Ok(store)
     }
 
-    /// The matching table, keeping only entries whose words all satisfy `keep` (for a corpus,
-    /// the words that occur in it: no other entry can match), or all entries.
-    pub fn table(&self, keep: Option<&dyn Fn(&str) -> bool>) -> Paraphrases<'_> {
-        let wanted: Option<Vec<bool>> = keep.map(|k| self.words.iter().map(|w| k(w)).collect());
+    /// The matching table, keeping only the entries all of whose words are in `corpus` (no
+    /// other entry can match in it), or all entries.
+    pub fn table<'s>(&'s self, corpus: Option<&[&str]>) -> Paraphrases<'s> {
+        let n = self.vocab.len();
+        let wanted: Vec<bool> = match corpus {
+            Some(words) => {
+                let mut w = vec![false; n];
+                for id in words.iter().filter_map(|x| self.vocab.get(*x)) {
+                    w[*id as usize] = true;
+                }
+                w
+            }
+            None => vec![true; n],
+        };
+        // Entries that survive, as (index in the file, position of its numbers).
+        let mut kept: Vec<(u32, usize)> = Vec::new();
+        for w in (0..n).filter(|&w| wanted[w]) {
+            let g = self.group(w);
+            let mut i = g.start;
+            while i + 4 <= g.end {
+                let idx = self.u16_at(i) as u32 | (self.u16_at(i + 1) as u32) << 16;
+                let len = self.u16_at(i + 2) as usize + self.u16_at(i + 3) as usize;
+                if i + 4 + len > g.end {
+                    break; // a damaged group
+                }
+                if (i + 4..i + 4 + len).all(|k| wanted[self.u16_at(k) as usize]) {
+                    kept.push((idx, i));
+                }
+                i += 4 + len;
+            }
+        }
+        let hash = |ws: &mut dyn Iterator<Item = u32>| ws.fold(NGRAM_SEED, ngram_step);
+        let phrase_hash = |i: usize| {
+            let pl = self.u16_at(i + 2) as usize;
+            hash(&mut (i + 4..i + 4 + pl).map(|k| self.u16_at(k) as u32))
+        };
+        // Entries of a phrase (hash) next to each other, each phrase's in file order.
+        let mut kept: Vec<(u64, u32, usize)> = kept
+            .into_iter()
+            .map(|(idx, i)| (phrase_hash(i), idx, i))
+            .collect();
+        kept.sort_unstable();
         let mut t = Paraphrases {
             vocab: &self.vocab,
             phrases: Default::default(),
-            paraphrases: Vec::new(),
+            words: Vec::new(),
+            entries: Vec::with_capacity(kept.len()),
             max_len: 0,
             max_paraphrase_len: 0,
-            prefixes: Default::default(),
         };
-        let (mut i, n) = (0, self.len());
-        while i + 1 < n {
-            let (pl, ql) = (self.get(i) as usize, self.get(i + 1) as usize);
-            let (p, q) = (i + 2..i + 2 + pl, i + 2 + pl..i + 2 + pl + ql);
-            i += 2 + pl + ql;
-            if i > n {
-                break;
-            }
-            if wanted
-                .as_ref()
-                .is_some_and(|w| !p.clone().chain(q.clone()).all(|x| w[self.get(x) as usize]))
-            {
-                continue;
-            }
-            let idx = t.paraphrases.len() as u32;
-            let words: Box<[u32]> = q.map(|x| self.get(x) as u32).collect();
-            let hash = words.iter().fold(NGRAM_SEED, |h, &w| ngram_step(h, w));
-            t.max_paraphrase_len = t.max_paraphrase_len.max(words.len());
-            t.paraphrases.push((words, hash));
+        for (h, _, i) in kept {
+            let (pl, ql) = (self.u16_at(i + 2) as usize, self.u16_at(i + 3) as usize);
+            let at = t.words.len() as u32;
+            t.words
+                .extend((i + 4..i + 4 + pl + ql).map(|k| self.u16_at(k) as u32));
+            let range = t.phrases.entry(h).or_insert((t.entries.len() as u32, 0));
+            range.1 += 1;
+            t.entries.push(Entry {
+                at,
+                phrase_len: pl as u32,
+                para_len: ql as u32,
+                para_hash: hash(&mut t.words[at as usize + pl..].iter().copied()),
+            });
             t.max_len = t.max_len.max(pl);
-            let phrase: Box<[u32]> = p.map(|x| self.get(x) as u32).collect();
-            for k in 1..phrase.len() {
-                if !t.prefixes.contains(&phrase[..k]) {
-                    t.prefixes.insert(phrase[..k].into());
-                }
-            }
-            t.phrases.entry(phrase).or_default().push(idx);
+            t.max_paraphrase_len = t.max_paraphrase_len.max(ql);
         }
         t
     }
+}
+
+fn write_cache(path: &Path, image: &[u8]) -> std::io::Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    std::fs::write(&tmp, image)?;
+    std::fs::rename(&tmp, path)?;
+    // Caches of other versions of the table (or of older formats) are stale now.
+    if let (Some(dir), Some(name)) = (path.parent(), path.file_name()) {
+        for e in std::fs::read_dir(dir)?.flatten() {
+            let other = e.file_name();
+            if other != name && other.to_string_lossy().starts_with("paraphrase-en-") {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+    Ok(())
+}
+
+/// One entry of a [`Paraphrases`] table: its phrase and paraphrase, one after the other in
+/// the table's word list from `at`.
+#[derive(Debug, Clone, Copy)]
+struct Entry {
+    at: u32,
+    phrase_len: u32,
+    para_len: u32,
+    para_hash: u64,
 }
 
 /// A paraphrase table ready for matching: phrase → paraphrases, in file order.
 #[derive(Debug)]
 pub struct Paraphrases<'a> {
     vocab: &'a HashMap<String, u32>,
-    phrases: rustc_hash::FxHashMap<Box<[u32]>, Vec<u32>>,
-    /// Paraphrases with their n-gram hashes ([`ngram_step`]).
-    paraphrases: Vec<(Box<[u32]>, u64)>,
+    /// The entries (first, count) whose phrases have an n-gram hash ([`ngram_step`]), in file
+    /// order; phrases with the same hash are told apart by their words.
+    phrases: rustc_hash::FxHashMap<u64, (u32, u32)>,
+    words: Vec<u32>,
+    entries: Vec<Entry>,
     max_len: usize,
     max_paraphrase_len: usize,
-    /// Proper prefixes of the phrases: a walk along a line stops where none continues, as
-    /// METEOR's trie walk does.
-    prefixes: rustc_hash::FxHashSet<Box<[u32]>>,
 }
 
 impl Paraphrases<'_> {
@@ -402,34 +523,103 @@ impl Paraphrases<'_> {
     }
 
     /// Calls `found(phrase length, paraphrase index)` for the paraphrases of the phrases that
-    /// start at `start`, shortest phrases first.
+    /// start at `start`, shortest phrases first, each phrase's in file order.
     pub fn phrases_at(
         &self,
         words: &[Option<u32>],
         start: usize,
         mut found: impl FnMut(usize, usize),
     ) {
-        let mut phrase = Vec::with_capacity(self.max_len);
-        for w in words[start..].iter().take(self.max_len) {
+        let mut h = NGRAM_SEED;
+        for (len, w) in words[start..].iter().take(self.max_len).enumerate() {
             let Some(w) = w else { break };
-            phrase.push(*w);
-            if let Some(list) = self.phrases.get(phrase.as_slice()) {
-                list.iter().for_each(|&j| found(phrase.len(), j as usize));
-            }
-            if !self.prefixes.contains(phrase.as_slice()) {
-                break;
+            h = ngram_step(h, *w);
+            let phrase = || {
+                words[start..=start + len]
+                    .iter()
+                    .map(|x| x.unwrap_or(u32::MAX))
+            };
+            let (first, count) = self.phrases.get(&h).copied().unwrap_or_default();
+            for e in first..first + count {
+                let entry = self.entries[e as usize];
+                let at = entry.at as usize;
+                if entry.phrase_len as usize == len + 1
+                    && self.words[at..at + len + 1].iter().copied().eq(phrase())
+                {
+                    found(len + 1, e as usize);
+                }
             }
         }
     }
 
     /// The words of a paraphrase, and their n-gram hash.
     pub fn paraphrase(&self, idx: usize) -> (&[u32], u64) {
-        let (words, hash) = &self.paraphrases[idx];
-        (words, *hash)
+        let e = self.entries[idx];
+        let at = (e.at + e.phrase_len) as usize;
+        (&self.words[at..at + e.para_len as usize], e.para_hash)
     }
 
     /// The length of the longest paraphrase.
     pub fn max_paraphrase_len(&self) -> usize {
         self.max_paraphrase_len
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TABLE: &str = "0.5\nthe door\nthe doorway\n\
+                         0.4\nwalk\ngo\n\
+                         0.3\nthe door\nthe exit\n\
+                         0.2\nwalk\nstroll\n\
+                         0.1\nthe door\nthe gate\n";
+
+    fn store() -> ParaphraseStore {
+        ParaphraseStore::from_data(Data::Owned(ParaphraseStore::build(TABLE).unwrap())).unwrap()
+    }
+
+    /// The paraphrases of the phrases at the start of `line`, as text.
+    fn found(t: &Paraphrases, line: &str) -> Vec<String> {
+        let ids: Vec<Option<u32>> = line.split(' ').map(|w| t.id(w)).collect();
+        let mut out = Vec::new();
+        t.phrases_at(&ids, 0, |len, idx| {
+            let words = t.paraphrase(idx).0;
+            let text: Vec<&str> = words
+                .iter()
+                .map(|&i| t.vocab.iter().find(|(_, v)| **v == i).unwrap().0.as_str())
+                .collect();
+            out.push(format!("{len}:{}", text.join(" ")));
+        });
+        out
+    }
+
+    #[test]
+    fn a_corpus_table_keeps_file_order_and_only_entries_of_its_words() {
+        let s = store();
+        let all = s.table(None);
+        assert_eq!(
+            found(&all, "the door"),
+            ["2:the doorway", "2:the exit", "2:the gate"]
+        );
+        assert_eq!(found(&all, "walk"), ["1:go", "1:stroll"]);
+        // "doorway" and "stroll" are not in this corpus: their entries cannot match.
+        let corpus = ["the", "door", "exit", "gate", "walk", "go"];
+        let t = s.table(Some(&corpus));
+        assert_eq!(found(&t, "the door"), ["2:the exit", "2:the gate"]);
+        assert_eq!(found(&t, "walk"), ["1:go"]);
+        assert!(found(&t, "door").is_empty());
+    }
+
+    #[test]
+    fn a_damaged_cache_is_refused() {
+        let image = ParaphraseStore::build(TABLE).unwrap();
+        for cut in [4, 20, image.len() - 1] {
+            let e = ParaphraseStore::from_data(Data::Owned(image[..cut].to_vec()));
+            assert!(e.is_err(), "cut at {cut}");
+        }
+        let mut other = image.clone();
+        other[..8].copy_from_slice(b"VTIPARA2");
+        assert!(ParaphraseStore::from_data(Data::Owned(other)).is_err());
     }
 }
