@@ -80,7 +80,7 @@ impl Resources {
         let prefixes = parse_prefixes(&jar_entry(&mut jar, "nonbreaking/english.prefixes")?);
         let synonyms = Synonyms::parse(
             &jar_entry(&mut jar, "synonym/english.exceptions")?,
-            &jar_entry(&mut jar, "synonym/english.synsets")?,
+            jar_entry(&mut jar, "synonym/english.synsets")?,
         );
         let paraphrases = ParaphraseStore::load(&dir.join("data/paraphrase-en.gz"))?;
         Ok(Resources {
@@ -92,16 +92,34 @@ impl Resources {
     }
 }
 
+/// The line that starts at byte `at`, as `str::lines` gives it.
+fn line_at(text: &str, at: usize) -> &str {
+    text[at..].lines().next().unwrap_or("")
+}
+
 fn tokens(line: &str) -> impl Iterator<Item = &str> {
     line.split([' ', '\t', '\n', '\r', '\x0C'])
         .filter(|t| !t.is_empty())
 }
 
 /// WordNet synsets of words and of their base forms.
+///
+/// The synsets file (a line with a word, a line with its synset ids) is kept as text with an
+/// index from the hash of each word to its line: only the few thousand words of a corpus are
+/// ever looked up, so their ids are parsed on demand.
 #[derive(Debug, Default)]
 pub struct Synonyms {
     word_to_bases: rustc_hash::FxHashMap<String, Vec<String>>,
-    word_to_synsets: rustc_hash::FxHashMap<String, Vec<u32>>,
+    synsets: String,
+    /// Word hash → offset of the word's line in `synsets`.
+    index: rustc_hash::FxHashMap<u64, u32>,
+    /// Entries whose word's hash another word already has (practically never).
+    collisions: Vec<(u64, u32)>,
+}
+
+fn word_hash(w: &str) -> u64 {
+    use std::hash::BuildHasher;
+    rustc_hash::FxBuildHasher.hash_one(w)
 }
 
 const SUFFIXES: [&str; 20] = [
@@ -113,9 +131,9 @@ const ENDINGS: [&str; 20] = [
 ];
 
 impl Synonyms {
-    /// Parses the exceptions file (base, then its irregular forms, line by line) and the
+    /// Reads the exceptions file (base, then its irregular forms, line by line) and indexes the
     /// synsets file (word, then its synset ids).
-    pub fn parse(exceptions: &str, synsets: &str) -> Synonyms {
+    pub fn parse(exceptions: &str, synsets: String) -> Synonyms {
         let mut s = Synonyms::default();
         let mut lines = exceptions.lines();
         while let (Some(base), Some(forms)) = (lines.next(), lines.next()) {
@@ -126,27 +144,61 @@ impl Synonyms {
                     .push(base.to_string());
             }
         }
-        let mut lines = synsets.lines();
-        while let (Some(word), Some(ids)) = (lines.next(), lines.next()) {
-            let ids = tokens(ids).filter_map(|t| t.parse().ok()).collect();
-            s.word_to_synsets.insert(word.to_string(), ids);
+        let mut at = 0;
+        let mut word_line = true;
+        for line in synsets.split_inclusive('\n') {
+            if word_line {
+                let word = line_at(line, 0);
+                let h = word_hash(word);
+                match s
+                    .index
+                    .get(&h)
+                    .map(|&o| line_at(&synsets, o as usize) == word)
+                {
+                    None | Some(true) => {
+                        // A word listed twice keeps its last entry.
+                        s.index.insert(h, at as u32);
+                    }
+                    Some(false) => s.collisions.push((h, at as u32)),
+                }
+            }
+            word_line = !word_line;
+            at += line.len();
         }
+        s.synsets = synsets;
         s
     }
 
-    fn synsets(&self, word: &str) -> &[u32] {
-        self.word_to_synsets.get(word).map_or(&[], Vec::as_slice)
+    /// Where the entry of `word` starts, if it has one.
+    fn find(&self, word: &str) -> Option<usize> {
+        let h = word_hash(word);
+        let o = *self.index.get(&h)? as usize;
+        if line_at(&self.synsets, o) == word {
+            return Some(o);
+        }
+        self.collisions
+            .iter()
+            .rev()
+            .find(|(ch, co)| *ch == h && line_at(&self.synsets, *co as usize) == word)
+            .map(|(_, co)| *co as usize)
+    }
+
+    fn synsets(&self, word: &str) -> Vec<u32> {
+        let Some(o) = self.find(word) else {
+            return Vec::new();
+        };
+        let mut lines = self.synsets[o..].lines();
+        let ids = lines.nth(1).unwrap_or("");
+        tokens(ids).filter_map(|t| t.parse().ok()).collect()
     }
 
     /// The synsets of a word and of its base forms (irregular forms, else WordNet's suffix
     /// rules), sorted and without repeats.
     pub fn all_synsets(&self, word: &str) -> Vec<u32> {
-        let mut set = self.synsets(word).to_vec();
+        let mut set = self.synsets(word);
         match self.word_to_bases.get(word) {
-            Some(bases) => bases
-                .iter()
-                .for_each(|b| set.extend_from_slice(self.synsets(b))),
-            None => set.extend_from_slice(self.synsets(&self.morph(word))),
+            Some(bases) => bases.iter().for_each(|b| set.extend(self.synsets(b))),
+            None => set.extend(self.synsets(&self.morph(word))),
         }
         set.sort_unstable();
         set.dedup();
@@ -163,7 +215,7 @@ impl Synonyms {
         for (suffix, ending) in SUFFIXES.iter().zip(ENDINGS) {
             if let Some(stem) = word.strip_suffix(suffix) {
                 let candidate = format!("{stem}{ending}");
-                if self.word_to_synsets.contains_key(&candidate) {
+                if self.find(&candidate).is_some() {
                     return candidate + end;
                 }
             }
@@ -609,6 +661,20 @@ mod tests {
         assert_eq!(found(&t, "the door"), ["2:the exit", "2:the gate"]);
         assert_eq!(found(&t, "walk"), ["1:go"]);
         assert!(found(&t, "door").is_empty());
+    }
+
+    #[test]
+    fn synsets_come_from_the_word_its_irregular_base_or_a_suffix_rule() {
+        let exceptions = "go\nwent gone\n";
+        let synsets = "go\n3 1\nwalk\n2 7\nstair\n9\nwalk\n2 5\n".to_string();
+        let s = Synonyms::parse(exceptions, synsets);
+        assert_eq!(s.all_synsets("go"), [1, 3]);
+        assert_eq!(s.all_synsets("went"), [1, 3]);
+        // Listed twice: the last entry counts. "walked" and "stairs" reach their bases by rule.
+        assert_eq!(s.all_synsets("walk"), [2, 5]);
+        assert_eq!(s.all_synsets("walked"), [2, 5]);
+        assert_eq!(s.all_synsets("stairs"), [9]);
+        assert!(s.all_synsets("door").is_empty());
     }
 
     #[test]
