@@ -42,8 +42,16 @@ impl Match {
     }
 }
 
-/// The ranking weights of the modules (exact, stem, synonym, paraphrase) during the search.
-const SEARCH_WEIGHTS: [f64; 4] = [1.0, 0.5, 0.5, 0.5];
+/// What `words` words matched by `module` add to the search's running total: METEOR weighs
+/// exact matches 1 and the others 0.5, adding into an `int` (Java's `int += double`
+/// truncates, which on a non-negative integer total is halving with integer division).
+fn gain(words: usize, module: usize) -> i32 {
+    if module == 0 {
+        words as i32
+    } else {
+        (words / 2) as i32
+    }
+}
 /// Paths kept at each step.
 const BEAM: usize = 40;
 
@@ -135,10 +143,8 @@ struct Path {
 impl Path {
     /// Takes `m` into the running totals (everything but the distance).
     fn take(&mut self, m: &Match) {
-        let w = SEARCH_WEIGHTS[m.module];
-        // Java's `int += double` truncates.
-        self.matches1 = (self.matches1 as f64 + m.match_length as f64 * w) as i32;
-        self.matches2 = (self.matches2 as f64 + m.length as f64 * w) as i32;
+        self.matches1 += gain(m.match_length, m.module);
+        self.matches2 += gain(m.length, m.module);
         if self.last_match_end.is_some_and(|e| e != m.match_start) {
             self.chunks += 1;
         }
@@ -161,8 +167,9 @@ enum Op {
     Advance,
     /// End of the reference: closes the open chunk.
     Close,
-    /// Opens match `m` at the current position (the branch keeps its parent's distance so far).
-    Branch(Match, i32),
+    /// Opens a match (its index in the stage) at the current position; the branch keeps its
+    /// parent's distance so far.
+    Branch(u32, i32),
     /// Leaves the current word unmatched, after branching (with its final distance).
     Skip(i32),
 }
@@ -183,6 +190,7 @@ impl Step {
 
 /// The search over one pair of lines.
 struct Search<'a> {
+    stage: &'a Stage,
     fixed: &'a [Option<Match>],
     n2: usize,
     /// Matches opened by any path: (match, 1 + index of the path's previous one, or 0).
@@ -213,7 +221,7 @@ impl Search<'_> {
                 }
             }
             Op::Branch(m, distance) => {
-                q.take(&m);
+                q.take(&self.stage.matches[m as usize]);
                 q.distance = distance;
             }
         }
@@ -240,6 +248,7 @@ impl Search<'_> {
                 }
             }
             Op::Branch(m, distance) => {
+                let m = self.stage.matches[m as usize];
                 let n2 = self.n2;
                 let set = |used: &mut [u64], i: usize| used[i / 64] |= 1 << (i % 64);
                 for j in m.start..m.start + m.length {
@@ -289,6 +298,7 @@ fn resolve(stage: &Stage, fixed: &[Option<Match>], n1: usize) -> Vec<Option<Matc
     let n = fixed.len();
     let stride = (n + n1).div_ceil(64).max(1);
     let mut search = Search {
+        stage,
         fixed,
         n2: n,
         opened: Vec::new(),
@@ -338,11 +348,11 @@ fn resolve(stage: &Stage, fixed: &[Option<Match>], n1: usize) -> Vec<Option<Matc
                 continue;
             }
             let mut distance = path.distance;
-            for m in stage.at(current) {
+            for (at, m) in stage.at(current).iter().enumerate() {
                 if search.overlaps(&step, k, m) {
                     continue;
                 }
-                push(Op::Branch(*m, distance));
+                push(Op::Branch((stage.from[current] + at) as u32, distance));
                 distance += m.shift();
             }
             push(Op::Skip(distance));
@@ -377,8 +387,8 @@ pub struct Word {
     hash: i32,
     stem: i32,
     synsets: Vec<u32>,
-    /// One bit per synset id modulo 64: two words can share a synset only if these overlap.
-    synset_bits: u64,
+    /// Its number among the words of a [`SynonymPairs`].
+    index: u32,
     paraphrase_id: Option<u32>,
     function: bool,
 }
@@ -386,54 +396,46 @@ pub struct Word {
 impl Word {
     /// Looks a word up in every resource.
     pub fn new(w: &str, res: &Resources, paraphrases: &Paraphrases, stemmer: &Stemmer) -> Word {
-        let mut word = Word {
+        Word {
             hash: java_hash(w),
             stem: java_hash(&stemmer.stem(w)),
-            synsets: Vec::new(),
-            synset_bits: 0,
+            synsets: res.synonyms.all_synsets(w),
+            index: 0,
             paraphrase_id: paraphrases.id(w),
             function: res.function_words.contains(&w.to_lowercase()),
-        };
-        word.set_synsets(res.synonyms.all_synsets(w));
-        word
-    }
-
-    fn set_synsets(&mut self, synsets: Vec<u32>) {
-        self.synset_bits = synsets.iter().fold(0, |b, s| b | 1 << (s % 64));
-        self.synsets = synsets;
+        }
     }
 }
 
-/// Drops the synsets that no other of `words` has: they can never make a synonym match
-/// among these words, and common words have dozens of them.
-pub fn keep_shared_synsets<'a>(words: impl Iterator<Item = &'a mut Word>) {
-    let mut words: Vec<&mut Word> = words.collect();
-    let mut count: rustc_hash::FxHashMap<u32, u32> = Default::default();
-    for w in &words {
-        for s in &w.synsets {
-            *count.entry(*s).or_default() += 1;
-        }
-    }
-    for w in &mut words {
-        let shared = w.synsets.iter().copied().filter(|s| count[s] > 1).collect();
-        w.set_synsets(shared);
-    }
-}
+/// The pairs of words, among those of a corpus, that share a WordNet synset. Common words have
+/// dozens of synsets, so comparing synset lists for every pair of words the aligner meets
+/// costs far more than listing the pairs once.
+#[derive(Debug, Default)]
+pub struct SynonymPairs(rustc_hash::FxHashSet<(u32, u32)>);
 
-fn share_a_synset(x: &Word, y: &Word) -> bool {
-    if x.synset_bits & y.synset_bits == 0 {
-        return false;
-    }
-    let (a, b) = (&x.synsets, &y.synsets);
-    let (mut i, mut j) = (0, 0);
-    while i < a.len() && j < b.len() {
-        match a[i].cmp(&b[j]) {
-            std::cmp::Ordering::Less => i += 1,
-            std::cmp::Ordering::Greater => j += 1,
-            std::cmp::Ordering::Equal => return true,
+impl SynonymPairs {
+    /// Numbers the words and finds the pairs that share a synset.
+    pub fn new<'a>(words: impl Iterator<Item = &'a mut Word>) -> SynonymPairs {
+        let mut by_synset: rustc_hash::FxHashMap<u32, Vec<u32>> = Default::default();
+        for (i, w) in words.enumerate() {
+            w.index = i as u32;
+            for s in &w.synsets {
+                by_synset.entry(*s).or_default().push(i as u32);
+            }
         }
+        let mut pairs = rustc_hash::FxHashSet::default();
+        for words in by_synset.values().filter(|w| w.len() > 1) {
+            for (k, &a) in words.iter().enumerate() {
+                pairs.extend(words[k + 1..].iter().map(|&b| (a.min(b), a.max(b))));
+            }
+        }
+        SynonymPairs(pairs)
     }
-    false
+
+    fn contains(&self, a: &Word, b: &Word) -> bool {
+        self.0
+            .contains(&(a.index.min(b.index), a.index.max(b.index)))
+    }
 }
 
 /// A normalised line ready for alignment: its words, and what the paraphrase matcher needs
@@ -500,7 +502,12 @@ pub fn ngram_step(h: u64, id: u32) -> u64 {
 }
 
 /// Aligns a normalised candidate (line 1) with a normalised reference (line 2).
-pub fn align(line1: &Line, line2: &Line, table: &Paraphrases) -> Alignment {
+pub fn align(
+    line1: &Line,
+    line2: &Line,
+    synonyms: &SynonymPairs,
+    table: &Paraphrases,
+) -> Alignment {
     let (words1, words2) = (&line1.words, &line2.words);
     let (n1, n2) = (words1.len(), words2.len());
     let mut found = Vec::new();
@@ -526,7 +533,7 @@ pub fn align(line1: &Line, line2: &Line, table: &Paraphrases) -> Alignment {
         }
         for (j, b) in words2.iter().enumerate() {
             for (i, a) in words1.iter().enumerate() {
-                if a.hash != b.hash && share_a_synset(a, b) {
+                if a.hash != b.hash && synonyms.contains(a, b) {
                     found.push(Match::single(j, i, 2));
                 }
             }

@@ -15,7 +15,7 @@ use std::collections::HashSet;
 
 use rustc_hash::FxHashMap;
 
-use align::{Alignment, Line, Word};
+use align::{Alignment, Line, SynonymPairs, Word};
 use resources::{Paraphrases, Resources};
 
 const ALPHA: f64 = 0.85;
@@ -159,8 +159,9 @@ impl Meteor {
         &self,
         cand: &str,
         refs: &[String],
-        table: &Paraphrases,
         words: &FxHashMap<&str, Word>,
+        synonyms: &SynonymPairs,
+        table: &Paraphrases,
     ) -> Stats {
         let line = |s: &str| {
             let w = s.split_whitespace().filter_map(|w| words.get(w)).collect();
@@ -169,7 +170,7 @@ impl Meteor {
         let candidate = line(cand);
         let mut best: Option<(f64, Stats)> = None;
         for r in refs {
-            let s = Stats::from_alignment(&align::align(&candidate, &line(r), table));
+            let s = Stats::from_alignment(&align::align(&candidate, &line(r), synonyms, table));
             let score = s.score();
             if best.as_ref().is_none_or(|(b, _)| score > *b) {
                 best = Some((score, s));
@@ -195,8 +196,10 @@ impl Meteor {
             .iter()
             .map(|w| (*w, Word::new(w, &self.res, &table, &self.stemmer)))
             .collect();
-        align::keep_shared_synsets(words.values_mut());
-        crate::parallel::map(prepared, |(c, r)| self.best(c, r, &table, &words))
+        let synonyms = SynonymPairs::new(words.values_mut());
+        crate::parallel::map(prepared, |(c, r)| {
+            self.best(c, r, &words, &synonyms, &table)
+        })
     }
 
     /// The statistics of a tokenised candidate against its best reference.
