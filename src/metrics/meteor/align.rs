@@ -175,7 +175,7 @@ enum Op {
 }
 
 /// The paths of one search step, best first, with the words each has used: `stride` words of
-/// bits per path (the reference's words first, then the candidate's).
+/// bits per path (the reference's words first, then the candidate's), room for `BEAM` paths.
 struct Step {
     paths: Vec<Path>,
     used: Vec<u64>,
@@ -183,6 +183,14 @@ struct Step {
 }
 
 impl Step {
+    fn new(stride: usize) -> Step {
+        Step {
+            paths: Vec::with_capacity(BEAM),
+            used: vec![0; BEAM * stride],
+            stride,
+        }
+    }
+
     fn used(&self, k: usize, i: usize) -> bool {
         self.used[k * self.stride + i / 64] >> (i % 64) & 1 == 1
     }
@@ -203,8 +211,8 @@ impl Search<'_> {
             || (m.match_start..m.match_start + m.match_length).any(|i| step.used(k, self.n2 + i))
     }
 
-    /// The key `apply` would give, without building the path.
-    fn key_after(&self, p: &Path, op: Op) -> (i32, i32, i32) {
+    /// The path `op` makes of `p`, but for the words it uses and the matches it opened.
+    fn extended(&self, p: &Path, op: Op) -> Path {
         let mut q = *p;
         match op {
             Op::Keep => {}
@@ -214,62 +222,38 @@ impl Search<'_> {
                     q.distance += m.shift();
                 }
             }
-            Op::Close | Op::Skip(_) => {
-                q.chunks += p.last_match_end.is_some() as i32;
-                if let Op::Skip(d) = op {
-                    q.distance = d;
-                }
-            }
+            Op::Close => q.chunks += p.last_match_end.is_some() as i32,
             Op::Branch(m, distance) => {
                 q.take(&self.stage.matches[m as usize]);
                 q.distance = distance;
             }
+            Op::Skip(distance) => {
+                if p.last_match_end.is_some() {
+                    q.chunks += 1;
+                    q.last_match_end = None;
+                }
+                q.idx += 1;
+                q.distance = distance;
+            }
         }
-        q.key()
+        q
     }
 
     /// Builds the path `op` makes of path `k` of `from`, appending it to `to`.
     fn apply(&mut self, from: &Step, k: usize, op: Op, to: &mut Step) {
-        let mut p = from.paths[k];
-        let bits = to.used.len();
-        to.used
-            .extend_from_slice(&from.used[k * from.stride..(k + 1) * from.stride]);
-        match op {
-            Op::Keep => {}
-            Op::Advance => {
-                if let Some(m) = self.fixed[p.idx] {
-                    p.take(&m);
-                    p.distance += m.shift();
-                }
+        let mut p = self.extended(&from.paths[k], op);
+        let s = from.stride;
+        let slot = to.paths.len();
+        let row = &mut to.used[slot * s..(slot + 1) * s];
+        row.copy_from_slice(&from.used[k * s..(k + 1) * s]);
+        if let Op::Branch(m, _) = op {
+            let m = self.stage.matches[m as usize];
+            let words1 = (m.match_start..m.match_start + m.match_length).map(|i| self.n2 + i);
+            for j in (m.start..m.start + m.length).chain(words1) {
+                row[j / 64] |= 1 << (j % 64);
             }
-            Op::Close => {
-                if p.last_match_end.is_some() {
-                    p.chunks += 1;
-                }
-            }
-            Op::Branch(m, distance) => {
-                let m = self.stage.matches[m as usize];
-                let n2 = self.n2;
-                let set = |used: &mut [u64], i: usize| used[i / 64] |= 1 << (i % 64);
-                for j in m.start..m.start + m.length {
-                    set(&mut to.used[bits..], j);
-                }
-                for i in m.match_start..m.match_start + m.match_length {
-                    set(&mut to.used[bits..], n2 + i);
-                }
-                self.opened.push((m, p.opened));
-                p.opened = self.opened.len() as u32;
-                p.take(&m);
-                p.distance = distance;
-            }
-            Op::Skip(distance) => {
-                if p.last_match_end.is_some() {
-                    p.chunks += 1;
-                    p.last_match_end = None;
-                }
-                p.idx += 1;
-                p.distance = distance;
-            }
+            self.opened.push((m, p.opened));
+            p.opened = self.opened.len() as u32;
         }
         to.paths.push(p);
     }
@@ -303,19 +287,16 @@ fn resolve(stage: &Stage, fixed: &[Option<Match>], n1: usize) -> Vec<Option<Matc
         n2: n,
         opened: Vec::new(),
     };
-    let mut step = Step {
-        paths: vec![Path {
-            matches1: 0,
-            matches2: 0,
-            chunks: 0,
-            distance: 0,
-            idx: 0,
-            last_match_end: None,
-            opened: 0,
-        }],
-        used: vec![0; stride],
-        stride,
-    };
+    let mut step = Step::new(stride);
+    step.paths.push(Path {
+        matches1: 0,
+        matches2: 0,
+        chunks: 0,
+        distance: 0,
+        idx: 0,
+        last_match_end: None,
+        opened: 0,
+    });
     for m in fixed.iter().flatten() {
         for j in m.start..m.start + m.length {
             step.used[j / 64] |= 1 << (j % 64);
@@ -324,17 +305,19 @@ fn resolve(stage: &Stage, fixed: &[Option<Match>], n1: usize) -> Vec<Option<Matc
             step.used[(n + i) / 64] |= 1 << ((n + i) % 64);
         }
     }
-    let mut fresh = Step {
-        paths: Vec::with_capacity(BEAM),
-        used: Vec::with_capacity(BEAM * stride),
-        stride,
-    };
+    let mut fresh = Step::new(stride);
     let mut next: Vec<Extension> = Vec::new();
     for current in 0..=n {
         next.clear();
         for (k, path) in step.paths.iter().enumerate() {
-            let mut push =
-                |op: Op| next.push((search.key_after(path, op), next.len() as u32, k as u32, op));
+            let mut push = |op: Op| {
+                next.push((
+                    search.extended(path, op).key(),
+                    next.len() as u32,
+                    k as u32,
+                    op,
+                ))
+            };
             if current == n {
                 push(Op::Close);
                 continue;
@@ -360,7 +343,6 @@ fn resolve(stage: &Stage, fixed: &[Option<Match>], n1: usize) -> Vec<Option<Matc
         if next.is_empty() {
             // METEOR warns and carries on with the best path of the step.
             step.paths.truncate(1);
-            step.used.truncate(stride);
             continue;
         }
         // The extensions are made in rank order from a ranking that is already sorted, so
@@ -372,7 +354,6 @@ fn resolve(stage: &Stage, fixed: &[Option<Match>], n1: usize) -> Vec<Option<Matc
         }
         next.sort_unstable_by_key(|e| (e.0, e.1));
         fresh.paths.clear();
-        fresh.used.clear();
         for &(_, _, k, op) in &next {
             search.apply(&step, k as usize, op, &mut fresh);
         }

@@ -511,8 +511,18 @@ impl ParaphraseStore {
             let at = t.words.len() as u32;
             t.words
                 .extend((i + 4..i + 4 + pl + ql).map(|k| self.u16_at(k) as u32));
-            let range = t.phrases.entry(h).or_insert((t.entries.len() as u32, 0));
-            range.1 += 1;
+            let node = t.phrases.entry(h).or_default();
+            if node.count == 0 {
+                node.first = t.entries.len() as u32;
+                // A walk along a line goes on only while some phrase continues it.
+                let mut prefix = NGRAM_SEED;
+                for &w in &t.words[at as usize..at as usize + pl - 1] {
+                    prefix = ngram_step(prefix, w);
+                    t.phrases.entry(prefix).or_default().longer = true;
+                }
+            }
+            let node = t.phrases.entry(h).or_default();
+            node.count += 1;
             t.entries.push(Entry {
                 at,
                 phrase_len: pl as u32,
@@ -555,13 +565,22 @@ struct Entry {
     para_hash: u64,
 }
 
+/// The entries of the phrases with one n-gram hash (`count` of them from `first`, in file
+/// order), and whether a longer phrase starts with those words.
+#[derive(Debug, Clone, Copy, Default)]
+struct Node {
+    first: u32,
+    count: u32,
+    longer: bool,
+}
+
 /// A paraphrase table ready for matching: phrase → paraphrases, in file order.
 #[derive(Debug)]
 pub struct Paraphrases<'a> {
     vocab: &'a HashMap<String, u32>,
-    /// The entries (first, count) whose phrases have an n-gram hash ([`ngram_step`]), in file
-    /// order; phrases with the same hash are told apart by their words.
-    phrases: rustc_hash::FxHashMap<u64, (u32, u32)>,
+    /// The phrases by n-gram hash ([`ngram_step`]); phrases with the same hash are told
+    /// apart by their words.
+    phrases: rustc_hash::FxHashMap<u64, Node>,
     words: Vec<u32>,
     entries: Vec<Entry>,
     max_len: usize,
@@ -591,8 +610,10 @@ impl Paraphrases<'_> {
                     .iter()
                     .map(|x| x.unwrap_or(u32::MAX))
             };
-            let (first, count) = self.phrases.get(&h).copied().unwrap_or_default();
-            for e in first..first + count {
+            let Some(node) = self.phrases.get(&h) else {
+                break;
+            };
+            for e in node.first..node.first + node.count {
                 let entry = self.entries[e as usize];
                 let at = entry.at as usize;
                 if entry.phrase_len as usize == len + 1
@@ -600,6 +621,9 @@ impl Paraphrases<'_> {
                 {
                     found(len + 1, e as usize);
                 }
+            }
+            if !node.longer {
+                break;
             }
         }
     }
