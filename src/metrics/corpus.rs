@@ -105,21 +105,14 @@ impl Default for Options {
 }
 
 /// Tokenises candidates and references as the toolkit does: (candidates, references per item).
-/// The two batches are independent, so they are tokenised on two threads.
 pub fn tokenize(items: &[Item]) -> (Vec<String>, Vec<Vec<String>>) {
     let flat: Vec<&str> = items
         .iter()
         .flat_map(|i| i.references.iter().map(String::as_str))
         .collect();
     let cands: Vec<&str> = items.iter().map(|i| i.candidate.as_str()).collect();
-    let (cand_toks, ref_toks) = std::thread::scope(|s| {
-        let refs = s.spawn(|| ptb::tokenize_captions(&flat));
-        let cands = ptb::tokenize_captions(&cands);
-        (
-            cands,
-            refs.join().unwrap_or_else(|p| std::panic::resume_unwind(p)),
-        )
-    });
+    let ref_toks = ptb::tokenize_captions(&flat);
+    let cand_toks = ptb::tokenize_captions(&cands);
     let mut toks = ref_toks.into_iter();
     let refs = items
         .iter()

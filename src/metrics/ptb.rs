@@ -74,6 +74,8 @@ struct Lexer {
     /// Anchored whole-string matchers of each rule's trailing context.
     contexts: Vec<Option<regex::Regex>>,
     actions: Vec<Action>,
+    /// Lazy DFA caches of earlier calls, to reuse.
+    caches: std::sync::Mutex<Vec<Cache>>,
 }
 
 const LETTER_EXTRA: &str = r"\x{AD}\x{237}-\x{24F}\x{2C2}-\x{2C5}\x{2D2}-\x{2DF}\x{2E5}-\x{2FF}\x{300}-\x{36F}\x{370}-\x{37D}\x{384}\x{385}\x{3CF}\x{3F6}\x{3FC}-\x{3FF}\x{483}-\x{487}\x{4CF}\x{4F6}-\x{4FF}\x{510}-\x{525}\x{55A}-\x{55F}\x{591}-\x{5BD}\x{5BF}\x{5C1}\x{5C2}\x{5C4}\x{5C5}\x{5C7}\x{615}-\x{61A}\x{63B}-\x{63F}\x{64B}-\x{65E}\x{670}\x{6D6}-\x{6EF}\x{6FA}-\x{6FF}\x{70F}\x{711}\x{730}-\x{74F}\x{750}-\x{77F}\x{7A6}-\x{7B1}\x{7CA}-\x{7F5}\x{7FA}\x{900}-\x{903}\x{93C}\x{93E}-\x{94E}\x{951}-\x{955}\x{962}-\x{963}\x{981}-\x{983}\x{9BC}-\x{9C4}\x{9C7}\x{9C8}\x{9CB}-\x{9CD}\x{9D7}\x{9E2}\x{9E3}\x{A01}-\x{A03}\x{A3C}\x{A3E}-\x{A4F}\x{A81}-\x{A83}\x{ABC}-\x{ACF}\x{B82}\x{BBE}-\x{BC2}\x{BC6}-\x{BC8}\x{BCA}-\x{BCD}\x{C01}-\x{C03}\x{C3E}-\x{C56}\x{D3E}-\x{D44}\x{D46}-\x{D48}\x{E30}-\x{E3A}\x{E47}-\x{E4E}\x{EB1}-\x{EBC}\x{EC8}-\x{ECD}";
@@ -403,6 +405,7 @@ impl Lexer {
             ids,
             contexts,
             actions: rules.iter().map(|r| r.action).collect(),
+            caches: Default::default(),
         }
     }
 
@@ -545,12 +548,24 @@ fn without_soft_hyphens(tok: &str) -> String {
 
 /// Splits text into PTB tokens, as CoreNLP 3.4.1's `PTBTokenizer` with its default options.
 pub fn tokenize(text: &str) -> Vec<Token> {
+    tokenize_span(text, 0, text.len()).0
+}
+
+/// The tokens of `text` that start in `start..stop` (`start` being where a token starts), and
+/// where the last of them ends. Rules see the whole text after each token, so a span's tokens
+/// are those of the whole text.
+fn tokenize_span(text: &str, start: usize, stop: usize) -> (Vec<Token>, usize) {
     let lx = lexer();
-    let mut cache = lx.dfa.create_cache();
+    let mut cache = lx
+        .caches
+        .lock()
+        .ok()
+        .and_then(|mut c| c.pop())
+        .unwrap_or_else(|| lx.dfa.create_cache());
     let mut buf = Vec::new();
     let mut out = Vec::new();
-    let mut pos = 0;
-    while pos < text.len() {
+    let mut pos = start;
+    while pos < stop {
         let (rule, len) = lx.choose(&mut cache, text, pos, &mut buf);
         let action = lx.actions.get(rule).copied().unwrap_or(Action::Skip);
         let matched = &text[pos..pos + len];
@@ -639,7 +654,46 @@ pub fn tokenize(text: &str) -> Vec<Token> {
             pos += 1;
         }
     }
-    out
+    // The lazy DFA's states are built as text needs them: keep them for the next call.
+    if let Ok(mut caches) = lx.caches.lock() {
+        caches.push(cache);
+    }
+    (out, pos)
+}
+
+/// `tokenize` of lines joined by newlines, in spans of whole lines on all cores. A token starts
+/// at every line's start (the previous line ends with a newline token), unless a token spans
+/// the line break: then a span does not end where the next begins, and the text is tokenised
+/// in one go.
+fn tokenize_parallel(text: &str) -> Vec<Token> {
+    tokenize_in_parts(
+        text,
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
+    )
+}
+
+fn tokenize_in_parts(text: &str, parts: usize) -> Vec<Token> {
+    let mut bounds = vec![0];
+    for k in 1..parts {
+        let target = text.len() * k / parts;
+        let Some(nl) = text[target..].find('\n') else {
+            break;
+        };
+        let b = target + nl + 1;
+        if b > *bounds.last().unwrap_or(&0) && b < text.len() {
+            bounds.push(b);
+        }
+    }
+    bounds.push(text.len());
+    if bounds.len() <= 2 {
+        return tokenize(text);
+    }
+    let spans: Vec<(usize, usize)> = bounds.windows(2).map(|w| (w[0], w[1])).collect();
+    let parts = crate::parallel::map(&spans, |&(a, b)| tokenize_span(text, a, b));
+    if parts.iter().zip(&spans).any(|((_, end), (_, b))| end != b) {
+        return tokenize(text);
+    }
+    parts.into_iter().flat_map(|(t, _)| t).collect()
 }
 
 /// Whitespace as Python's `str.split()` sees it.
@@ -665,7 +719,7 @@ pub fn tokenize_captions<S: AsRef<str>>(captions: &[S]) -> Vec<String> {
         .collect::<Vec<_>>()
         .join("\n");
     let mut lines = vec![Vec::new()];
-    for t in tokenize(&joined) {
+    for t in tokenize_parallel(&joined) {
         match t {
             Token::Newline => lines.push(Vec::new()),
             Token::Word(w) => {
@@ -681,4 +735,34 @@ pub fn tokenize_captions<S: AsRef<str>>(captions: &[S]) -> Vec<String> {
     lines.truncate(captions.len());
     lines.resize(captions.len(), Vec::new());
     lines.into_iter().map(|l| l.join(" ")).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spans_on_several_cores_give_the_tokens_of_one_pass() {
+        // Lines that end where a rule looks into the next line (an acronym before a capital,
+        // an abbreviation before a digit), with empty lines between some of them.
+        let lines = [
+            "Walk past the U.S.",
+            "Then turn left at No.",
+            "5 and stop.",
+            "",
+            "Don't go (yet) -- wait near the \"red\" door; it's 3.5 m away.",
+            "Go to the A.",
+            "B. C. room",
+        ];
+        let text: String = (0..40)
+            .map(|i| lines[i % lines.len()])
+            .collect::<Vec<_>>()
+            .join("\n");
+        let whole = tokenize(&text);
+        for parts in [2, 3, 7, 13, 40] {
+            assert_eq!(tokenize_in_parts(&text, parts), whole, "{parts} parts");
+        }
+        let (head, end) = tokenize_span(&text, 0, 10);
+        assert!(end >= 10 && head.len() < whole.len());
+    }
 }
