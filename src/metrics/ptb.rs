@@ -14,6 +14,7 @@
 
 use std::sync::OnceLock;
 
+use regex_automata::hybrid::LazyStateID;
 use regex_automata::hybrid::dfa::{Cache, DFA};
 use regex_automata::util::syntax;
 use regex_automata::{Anchored, Input, MatchKind};
@@ -74,8 +75,8 @@ struct Lexer {
     /// Anchored whole-string matchers of each rule's trailing context.
     contexts: Vec<Option<regex::Regex>>,
     actions: Vec<Action>,
-    /// Lazy DFA caches of earlier calls, to reuse.
-    caches: std::sync::Mutex<Vec<Cache>>,
+    /// Scanners of earlier calls, to reuse.
+    scanners: std::sync::Mutex<Vec<Scanner>>,
 }
 
 const LETTER_EXTRA: &str = r"\x{AD}\x{237}-\x{24F}\x{2C2}-\x{2C5}\x{2D2}-\x{2DF}\x{2E5}-\x{2FF}\x{300}-\x{36F}\x{370}-\x{37D}\x{384}\x{385}\x{3CF}\x{3F6}\x{3FC}-\x{3FF}\x{483}-\x{487}\x{4CF}\x{4F6}-\x{4FF}\x{510}-\x{525}\x{55A}-\x{55F}\x{591}-\x{5BD}\x{5BF}\x{5C1}\x{5C2}\x{5C4}\x{5C5}\x{5C7}\x{615}-\x{61A}\x{63B}-\x{63F}\x{64B}-\x{65E}\x{670}\x{6D6}-\x{6EF}\x{6FA}-\x{6FF}\x{70F}\x{711}\x{730}-\x{74F}\x{750}-\x{77F}\x{7A6}-\x{7B1}\x{7CA}-\x{7F5}\x{7FA}\x{900}-\x{903}\x{93C}\x{93E}-\x{94E}\x{951}-\x{955}\x{962}-\x{963}\x{981}-\x{983}\x{9BC}-\x{9C4}\x{9C7}\x{9C8}\x{9CB}-\x{9CD}\x{9D7}\x{9E2}\x{9E3}\x{A01}-\x{A03}\x{A3C}\x{A3E}-\x{A4F}\x{A81}-\x{A83}\x{ABC}-\x{ACF}\x{B82}\x{BBE}-\x{BC2}\x{BC6}-\x{BC8}\x{BCA}-\x{BCD}\x{C01}-\x{C03}\x{C3E}-\x{C56}\x{D3E}-\x{D44}\x{D46}-\x{D48}\x{E30}-\x{E3A}\x{E47}-\x{E4E}\x{EB1}-\x{EBC}\x{EC8}-\x{ECD}";
@@ -405,67 +406,74 @@ impl Lexer {
             ids,
             contexts,
             actions: rules.iter().map(|r| r.action).collect(),
-            caches: Default::default(),
+            scanners: Default::default(),
         }
     }
 
-    /// Every (pattern id, end) of the patterns matching at `start`.
-    fn matches(&self, cache: &mut Cache, text: &str, start: usize, out: &mut Vec<(usize, usize)>) {
-        out.clear();
-        let bytes = text.as_bytes();
+    /// Runs the DFA from `start`, calling `found(state, end)` at every match, ends ascending.
+    fn walk(
+        &self,
+        scan: &mut Scanner,
+        text: &str,
+        start: usize,
+        mut found: impl FnMut(&mut Scanner, LazyStateID, usize),
+    ) {
         let input = Input::new(text).range(start..).anchored(Anchored::Yes);
-        let Ok(mut sid) = self.dfa.start_state_forward(cache, &input) else {
+        let Ok(mut sid) = self.dfa.start_state_forward(&mut scan.cache, &input) else {
             return;
         };
-        let record = |cache: &Cache, sid, end: usize, out: &mut Vec<(usize, usize)>| {
-            for i in 0..self.dfa.match_len(cache, sid) {
-                out.push((self.dfa.match_pattern(cache, sid, i).as_usize(), end));
-            }
-        };
-        for (at, &b) in bytes.iter().enumerate().skip(start) {
-            let Ok(next) = self.dfa.next_state(cache, sid, b) else {
+        for (at, &b) in text.as_bytes().iter().enumerate().skip(start) {
+            let Ok(next) = self.dfa.next_state(&mut scan.cache, sid, b) else {
                 return;
             };
             sid = next;
             if sid.is_tagged() {
                 if sid.is_match() {
-                    record(cache, sid, at, out);
+                    found(scan, sid, at);
                 } else if sid.is_dead() || sid.is_quit() {
                     return;
                 }
             }
         }
-        if let Ok(eoi) = self.dfa.next_eoi_state(cache, sid) {
+        if let Ok(eoi) = self.dfa.next_eoi_state(&mut scan.cache, sid) {
             if eoi.is_match() {
-                record(cache, eoi, bytes.len(), out);
+                found(scan, eoi, text.len());
             }
         }
     }
 
+    /// The earliest rule that a match state completes (a rule with a trailing context only
+    /// together with it), remembered per state.
+    fn best_rule(&self, scan: &mut Scanner, sid: LazyStateID) -> Option<usize> {
+        if scan.clears != scan.cache.clear_count() {
+            // State ids are reused after the cache is cleared.
+            scan.best.clear();
+            scan.clears = scan.cache.clear_count();
+        }
+        if let Some(&r) = scan.best.get(&sid) {
+            return r;
+        }
+        let rule = (0..self.dfa.match_len(&scan.cache, sid))
+            .map(|i| self.ids[self.dfa.match_pattern(&scan.cache, sid, i).as_usize()])
+            .filter(|&(rule, with_context)| with_context || self.contexts[rule].is_none())
+            .map(|(rule, _)| rule)
+            .min();
+        scan.best.insert(sid, rule);
+        rule
+    }
+
     /// The rule that applies at `start`: (rule, token length), by JFlex's longest-match rule.
-    fn choose(
-        &self,
-        cache: &mut Cache,
-        text: &str,
-        start: usize,
-        buf: &mut Vec<(usize, usize)>,
-    ) -> (usize, usize) {
-        self.matches(cache, text, start, buf);
-        // Longest total match (trailing context included), then earliest rule.
+    fn choose(&self, scan: &mut Scanner, text: &str, start: usize) -> (usize, usize) {
+        // Longest total match (trailing context included), then earliest rule: ends only grow
+        // along the walk, and one state holds every pattern that ends at its position.
         let mut best: Option<(usize, usize)> = None; // (rule, total end)
-        for &(pid, end) in buf.iter() {
-            let (rule, with_context) = self.ids[pid];
-            if self.contexts[rule].is_some() && !with_context {
-                continue;
-            }
-            let better = match best {
-                None => true,
-                Some((r, e)) => end > e || (end == e && rule < r),
-            };
-            if better && end > start {
+        self.walk(scan, text, start, |scan, sid, end| {
+            if end > start
+                && let Some(rule) = self.best_rule(scan, sid)
+            {
                 best = Some((rule, end));
             }
-        }
+        });
         let Some((rule, end)) = best else {
             // Nothing matches (cannot happen: the last rule takes any character but '\n', and
             // '\n' is a newline); consume one character.
@@ -476,14 +484,24 @@ impl Lexer {
             return (rule, end - start);
         };
         // The token is the longest match of the rule's own pattern that the context follows.
+        let own = self.ids.iter().position(|&id| id == (rule, false));
         let mut split = None;
-        for &(pid, e) in buf.iter() {
-            if self.ids[pid] == (rule, false) && e <= end && context.is_match(&text[e..end]) {
-                split = Some(split.map_or(e, |s: usize| s.max(e)));
+        self.walk(scan, text, start, |scan, sid, e| {
+            let has_own = (0..self.dfa.match_len(&scan.cache, sid))
+                .any(|i| Some(self.dfa.match_pattern(&scan.cache, sid, i).as_usize()) == own);
+            if has_own && e <= end && context.is_match(&text[e..end]) {
+                split = Some(e);
             }
-        }
+        });
         (rule, split.unwrap_or(end) - start)
     }
+}
+
+/// A lazy DFA cache, and the best rule of its match states.
+struct Scanner {
+    cache: Cache,
+    best: rustc_hash::FxHashMap<LazyStateID, Option<usize>>,
+    clears: usize,
 }
 
 fn lexer() -> &'static Lexer {
@@ -556,17 +574,20 @@ pub fn tokenize(text: &str) -> Vec<Token> {
 /// are those of the whole text.
 fn tokenize_span(text: &str, start: usize, stop: usize) -> (Vec<Token>, usize) {
     let lx = lexer();
-    let mut cache = lx
-        .caches
+    let mut scan = lx
+        .scanners
         .lock()
         .ok()
         .and_then(|mut c| c.pop())
-        .unwrap_or_else(|| lx.dfa.create_cache());
-    let mut buf = Vec::new();
+        .unwrap_or_else(|| Scanner {
+            cache: lx.dfa.create_cache(),
+            best: Default::default(),
+            clears: 0,
+        });
     let mut out = Vec::new();
     let mut pos = start;
     while pos < stop {
-        let (rule, len) = lx.choose(&mut cache, text, pos, &mut buf);
+        let (rule, len) = lx.choose(&mut scan, text, pos);
         let action = lx.actions.get(rule).copied().unwrap_or(Action::Skip);
         let matched = &text[pos..pos + len];
         let (token, consumed): (Option<String>, usize) = match action {
@@ -655,8 +676,8 @@ fn tokenize_span(text: &str, start: usize, stop: usize) -> (Vec<Token>, usize) {
         }
     }
     // The lazy DFA's states are built as text needs them: keep them for the next call.
-    if let Ok(mut caches) = lx.caches.lock() {
-        caches.push(cache);
+    if let Ok(mut scanners) = lx.scanners.lock() {
+        scanners.push(scan);
     }
     (out, pos)
 }
