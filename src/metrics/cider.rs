@@ -1,6 +1,6 @@
 //! CIDEr-D as the toolkit's `Cider` computes it (σ = 6, ×10, bigram-count length penalty).
 
-use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
+use rustc_hash::FxHashMap as HashMap;
 
 use super::ngrams::{Counts, N, NGram, Overlay, Vocab};
 use super::numpy::{self, py_pow};
@@ -14,8 +14,29 @@ const SIGMA: f64 = 6.0;
 #[derive(Debug, Clone, Default)]
 pub struct DocumentFrequency {
     pub(crate) vocab: Vocab,
-    df: HashMap<NGram, f64>,
+    /// Per n-gram: its document frequency and its weight for a term frequency of 1.
+    df: HashMap<NGram, (f64, Weight)>,
+    /// The weight of an n-gram in no document.
+    unseen: Weight,
     documents: usize,
+}
+
+/// An n-gram's inverse document frequency, `ln(documents) - ln(max(df, 1))`, and its square
+/// (the weight and squared weight of an n-gram seen once), computed once per n-gram.
+#[derive(Debug, Clone, Copy, Default)]
+struct Weight {
+    idf: f64,
+    idf_squared: f64,
+}
+
+impl Weight {
+    fn new(ref_len: f64, df: f64) -> Weight {
+        let idf = ref_len - df.max(1.0).ln();
+        Weight {
+            idf,
+            idf_squared: py_pow(idf, 2.0),
+        }
+    }
 }
 
 impl DocumentFrequency {
@@ -39,22 +60,30 @@ impl DocumentFrequency {
 
     /// Builds the table from reference sets already counted with `vocab`'s ids.
     pub(crate) fn from_counts(vocab: Vocab, documents: &[Vec<Counts>]) -> DocumentFrequency {
-        let mut df: HashMap<NGram, f64> = HashMap::default();
-        let mut seen: HashSet<NGram> = HashSet::default();
-        for refs in documents {
-            seen.clear();
-            for r in refs {
-                seen.extend(r.items.iter().map(|(g, _, _)| *g));
-            }
-            for g in &seen {
-                *df.entry(*g).or_insert(0.0) += 1.0;
+        // Per n-gram: document count, and the last document that counted it.
+        let mut counts: HashMap<NGram, (f64, usize)> = HashMap::default();
+        for (d, refs) in documents.iter().enumerate() {
+            for (g, _, _) in refs.iter().flat_map(|r| &r.items) {
+                let c = counts.entry(*g).or_insert((0.0, usize::MAX));
+                if c.1 != d {
+                    *c = (c.0 + 1.0, d);
+                }
             }
         }
+        let ref_len = (documents.len() as f64).ln();
         DocumentFrequency {
             vocab,
-            df,
+            df: counts
+                .into_iter()
+                .map(|(g, (n, _))| (g, (n, Weight::new(ref_len, n))))
+                .collect(),
+            unseen: Weight::new(ref_len, 0.0),
             documents: documents.len(),
         }
+    }
+
+    fn weight(&self, g: &NGram) -> Weight {
+        self.df.get(g).map_or(self.unseen, |(_, w)| *w)
     }
 
     /// Number of documents.
@@ -71,7 +100,7 @@ struct Vector {
     length: f64,
 }
 
-fn vectorise(c: &Counts, df: &DocumentFrequency, ref_len: f64) -> Vector {
+fn vectorise(c: &Counts, df: &DocumentFrequency) -> Vector {
     let mut v = Vector {
         weights: Vec::with_capacity(c.items.len()),
         norm: [0.0; N],
@@ -79,10 +108,14 @@ fn vectorise(c: &Counts, df: &DocumentFrequency, ref_len: f64) -> Vector {
     };
     let mut length = 0u64;
     for (g, n, tf) in &c.items {
-        let d = df.df.get(g).copied().unwrap_or(0.0).max(1.0).ln();
-        let w = *tf as f64 * (ref_len - d);
+        let idf = df.weight(g);
+        let w = *tf as f64 * idf.idf;
         v.weights.push(w);
-        v.norm[*n] += py_pow(w, 2.0);
+        v.norm[*n] += if *tf == 1 {
+            idf.idf_squared
+        } else {
+            py_pow(w, 2.0)
+        };
         if *n == 1 {
             length += *tf as u64;
         }
@@ -116,11 +149,10 @@ fn similarity((hc, h): (&Counts, &Vector), (rc, r): (&Counts, &Vector)) -> [f64;
 
 /// CIDEr-D of a candidate against its references, counted with the ids of `df`'s vocabulary.
 pub(crate) fn score(candidate: &Counts, references: &[&Counts], df: &DocumentFrequency) -> f64 {
-    let ref_len = (df.documents as f64).ln();
-    let h = vectorise(candidate, df, ref_len);
+    let h = vectorise(candidate, df);
     let mut total = [0.0f64; N];
     for r in references {
-        let s = similarity((candidate, &h), (r, &vectorise(r, df, ref_len)));
+        let s = similarity((candidate, &h), (r, &vectorise(r, df)));
         for n in 0..N {
             total[n] += s[n];
         }
@@ -151,8 +183,11 @@ mod tests {
         let df = DocumentFrequency::new(vec![vec!["a b a", "a c"], vec!["a"]]);
         let id = |w: &str| df.vocab.get(w).unwrap();
         assert_eq!(df.documents(), 2);
-        assert_eq!(df.df[&[id("a"), 0, 0, 0]], 2.0);
-        assert_eq!(df.df[&[id("a"), id("b"), 0, 0]], 1.0);
+        assert_eq!(df.df[&[id("a"), 0, 0, 0]].0, 2.0);
+        assert_eq!(df.df[&[id("a"), id("b"), 0, 0]].0, 1.0);
+        // In both documents: no weight; in one: ln 2.
+        assert_eq!(df.weight(&[id("a"), 0, 0, 0]).idf, 0.0);
+        assert_eq!(df.weight(&[id("b"), 0, 0, 0]).idf, 2f64.ln());
         assert!(!df.df.contains_key(&[id("b"), id("c"), 0, 0]));
     }
 
