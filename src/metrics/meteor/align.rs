@@ -98,14 +98,12 @@ struct Stage {
 impl Stage {
     fn new(found: Vec<Match>, n1: usize, n2: usize) -> Stage {
         let mut s = Stage {
-            matches: found,
+            matches: Vec::with_capacity(found.len()),
             from: vec![0; n2 + 1],
             coverage1: vec![0; n1],
             coverage2: vec![0; n2],
         };
-        // A stable sort keeps METEOR's order among the matches of one position.
-        s.matches.sort_by_key(|m| m.start);
-        for m in &s.matches {
+        for m in &found {
             s.from[m.start + 1] += 1;
             for k in 0..m.match_length {
                 s.coverage1[m.match_start + k] += 1;
@@ -116,6 +114,13 @@ impl Stage {
         }
         for j in 0..n2 {
             s.from[j + 1] += s.from[j];
+        }
+        // Grouped by position, each group in the order found (METEOR's order).
+        let mut next = s.from.clone();
+        s.matches.resize(found.len(), found.first().copied().unwrap_or(Match::single(0, 0, 0)));
+        for m in found {
+            s.matches[next[m.start]] = m;
+            next[m.start] += 1;
         }
         s
     }
