@@ -117,7 +117,10 @@ impl Stage {
         }
         // Grouped by position, each group in the order found (METEOR's order).
         let mut next = s.from.clone();
-        s.matches.resize(found.len(), found.first().copied().unwrap_or(Match::single(0, 0, 0)));
+        s.matches.resize(
+            found.len(),
+            found.first().copied().unwrap_or(Match::single(0, 0, 0)),
+        );
         for m in found {
             s.matches[next[m.start]] = m;
             next[m.start] += 1;
@@ -276,14 +279,48 @@ impl Search<'_> {
     }
 }
 
-/// A candidate path of the next step: (key, order of creation, parent, how). Ties keep the
-/// order of creation, as Java's stable sort does.
-type Extension = ((i32, i32, i32), u32, u32, Op);
-
 /// The beam search: each step ranks the paths (a stable sort, as Java's), extends the best
 /// `BEAM` of them, and builds only the extensions that can survive the next ranking. Returns
 /// the best alignment's matches by reference position.
+///
+/// A candidate path of the next step is ranked by its key, then by its order of creation (ties
+/// keep that order, as Java's stable sort does). Both are packed into one number, whose
+/// comparisons are much cheaper than a tuple's: into 64 bits when the lines are short enough
+/// for every field to fit, else into 128.
 fn resolve(stage: &Stage, fixed: &[Option<Match>], n1: usize) -> Vec<Option<Match>> {
+    let n2 = fixed.len();
+    let bits = |max: usize| usize::BITS - max.leading_zeros();
+    // Upper bounds of the fields: each match's shift enters a path's distance at most once.
+    let most_at_a_position = (0..n2).map(|j| stage.at(j).len()).max().unwrap_or(0);
+    let widths = [
+        bits(n1 + n2),
+        bits(2 * n2 + 2),
+        bits(stage.matches.iter().map(|m| m.shift() as usize).sum()),
+        bits(BEAM * (most_at_a_position + 1) + 1),
+    ];
+    if widths.iter().sum::<u32>() <= 64 {
+        let [_, c, d, o] = widths;
+        search(stage, fixed, n1, |(score, chunks, distance), order| {
+            let score = (score + (n1 + n2) as i32) as u64;
+            score << (c + d + o)
+                | (chunks as u64) << (d + o)
+                | (distance as u64) << o
+                | order as u64
+        })
+    } else {
+        search(stage, fixed, n1, |(score, chunks, distance), order| {
+            let field = |x: i32| ((x as u32) ^ 0x8000_0000) as u128;
+            field(score) << 96 | field(chunks) << 64 | field(distance) << 32 | order as u128
+        })
+    }
+}
+
+fn search<R: Ord + Copy>(
+    stage: &Stage,
+    fixed: &[Option<Match>],
+    n1: usize,
+    rank: impl Fn((i32, i32, i32), usize) -> R,
+) -> Vec<Option<Match>> {
     let n = fixed.len();
     let stride = (n + n1).div_ceil(64).max(1);
     let mut search = Search {
@@ -311,14 +348,14 @@ fn resolve(stage: &Stage, fixed: &[Option<Match>], n1: usize) -> Vec<Option<Matc
         }
     }
     let mut fresh = Step::new(stride);
-    let mut next: Vec<Extension> = Vec::new();
+    // The candidate paths of the next step: (rank, parent, how).
+    let mut next: Vec<(R, u32, Op)> = Vec::new();
     for current in 0..=n {
         next.clear();
         for (k, path) in step.paths.iter().enumerate() {
             let mut push = |op: Op| {
                 next.push((
-                    search.extended(path, op).key(),
-                    next.len() as u32,
+                    rank(search.extended(path, op).key(), next.len()),
                     k as u32,
                     op,
                 ))
@@ -354,12 +391,12 @@ fn resolve(stage: &Stage, fixed: &[Option<Match>], n1: usize) -> Vec<Option<Matc
         // Java's per-step re-sort of the survivors changes nothing and is skipped.
         let keep = if current == n { 1 } else { BEAM };
         if next.len() > keep {
-            next.select_nth_unstable_by_key(keep - 1, |e| (e.0, e.1));
+            next.select_nth_unstable_by_key(keep - 1, |e| e.0);
             next.truncate(keep);
         }
-        next.sort_unstable_by_key(|e| (e.0, e.1));
+        next.sort_unstable_by_key(|e| e.0);
         fresh.paths.clear();
-        for &(_, _, k, op) in &next {
+        for &(_, k, op) in &next {
             search.apply(&step, k as usize, op, &mut fresh);
         }
         std::mem::swap(&mut step, &mut fresh);
@@ -624,6 +661,41 @@ pub fn stemmer() -> Stemmer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn packed_ranks_order_paths_as_key_and_creation_order_do() {
+        // Two lines over a small vocabulary: many exact matches per position, so ranks tie
+        // often and the beam is full.
+        let line = |seed: usize, n: usize, v: usize| -> Vec<usize> {
+            (0..n)
+                .map(|i| (i * 7 + seed * 3 + i * i * seed) % v)
+                .collect()
+        };
+        let sizes = [(12, 15), (30, 25), (3, 40), (8, 8)];
+        for ((n1, n2), (seed, v)) in sizes
+            .into_iter()
+            .flat_map(|s| (0..8).map(move |k| (s, (k, 2 + k % 3))))
+        {
+            let (a, b) = (line(seed, n1, v), line(seed + 1, n2, v));
+            let mut found = Vec::new();
+            for (j, x) in b.iter().enumerate() {
+                for (i, y) in a.iter().enumerate() {
+                    if x == y {
+                        found.push(Match::single(j, i, 0));
+                    }
+                }
+            }
+            let stage = Stage::new(found, n1, n2);
+            let fixed = vec![None; n2];
+            let plain = search(&stage, &fixed, n1, |key, order| (key, order));
+            assert_eq!(resolve(&stage, &fixed, n1), plain);
+            let wide = search(&stage, &fixed, n1, |(s, c, d), o| {
+                let field = |x: i32| ((x as u32) ^ 0x8000_0000) as u128;
+                field(s) << 96 | field(c) << 64 | field(d) << 32 | o as u128
+            });
+            assert_eq!(wide, plain);
+        }
+    }
 
     #[test]
     fn java_string_hash() {
