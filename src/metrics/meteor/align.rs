@@ -387,6 +387,24 @@ fn search<R: Ord + Copy>(
             step.paths.truncate(1);
             continue;
         }
+        // A step where every path only passes over the word, with its key unchanged, keeps
+        // the ranking as it is: the paths just move on.
+        let unchanged = |&(_, k, op): &(R, u32, Op)| {
+            let p = &step.paths[k as usize];
+            match op {
+                Op::Keep => true,
+                Op::Skip(d) => d == p.distance && p.last_match_end.is_none(),
+                _ => false,
+            }
+        };
+        if current < n && next.len() == step.paths.len() && next.iter().all(unchanged) {
+            for (p, (_, _, op)) in step.paths.iter_mut().zip(&next) {
+                if let Op::Skip(_) = op {
+                    p.idx += 1;
+                }
+            }
+            continue;
+        }
         // The extensions are made in rank order from a ranking that is already sorted, so
         // Java's per-step re-sort of the survivors changes nothing and is skipped.
         let keep = if current == n { 1 } else { BEAM };
