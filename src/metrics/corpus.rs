@@ -156,16 +156,51 @@ impl Pending<'_> {
 
 fn evaluate_with(items: &[Item], opts: &Options, meteor: Pending<'_>) -> Report {
     let (cands, refs) = tokenize(items);
+    // METEOR needs only the tokens: it runs beside the other metrics.
+    let (meteor, mut report) = std::thread::scope(|s| {
+        let meteor = s.spawn(|| meteor.get().map(|m| m.corpus(&cands, &refs)));
+        let report = score_ngram_metrics(items, &cands, &refs);
+        (
+            meteor
+                .join()
+                .unwrap_or_else(|p| std::panic::resume_unwind(p)),
+            report,
+        )
+    });
+    report.meteor = match meteor {
+        Ok((corpus, scores)) => {
+            for (p, s) in report.per_item.iter_mut().zip(scores) {
+                p.meteor = Some(s);
+            }
+            Score::Value(corpus)
+        }
+        Err(why) => Score::Unavailable(why),
+    };
+    report.spice = match &opts.spice {
+        Ok(setup) => match spice::score(setup, &cands, &refs, opts.max_words) {
+            Ok((mean, scores)) => {
+                for (p, s) in report.per_item.iter_mut().zip(scores) {
+                    p.spice = s;
+                }
+                Score::Value(mean)
+            }
+            Err(why) => Score::Unavailable(why),
+        },
+        Err(why) => Score::Unavailable(why.clone()),
+    };
+    report
+}
+
+/// BLEU, ROUGE-L and CIDEr-D of tokenised items (METEOR and SPICE left unavailable).
+fn score_ngram_metrics(items: &[Item], cands: &[String], refs: &[Vec<String>]) -> Report {
     let mut vocab = Vocab::default();
     let cand_words: Vec<Vec<u32>> = cands.iter().map(|c| vocab.sentence(c)).collect();
     let ref_words: Vec<Vec<Vec<u32>>> = refs
         .iter()
         .map(|r| r.iter().map(|s| vocab.sentence(s)).collect())
         .collect();
-    let ref_counts: Vec<Vec<Counts>> = ref_words
-        .iter()
-        .map(|r| r.iter().map(|w| Counts::new(w)).collect())
-        .collect();
+    let ref_counts: Vec<Vec<Counts>> =
+        crate::parallel::map(&ref_words, |r| r.iter().map(|w| Counts::new(w)).collect());
     let df = cider::DocumentFrequency::from_counts(vocab, &ref_counts);
     let score_item = |i: usize| {
         let c = Counts::new(&cand_words[i]);
@@ -184,38 +219,17 @@ fn evaluate_with(items: &[Item], opts: &Options, meteor: Pending<'_>) -> Report 
     };
     let indices: Vec<usize> = (0..items.len()).collect();
     let scored = crate::parallel::map(&indices, |&i| score_item(i));
-    let (stats, mut per_item): (Vec<bleu::Stats>, Vec<ItemScores>) = scored.into_iter().unzip();
-    let meteor = match meteor.get() {
-        Ok(m) => {
-            let (corpus, items) = m.corpus(&cands, &refs);
-            for (p, s) in per_item.iter_mut().zip(items) {
-                p.meteor = Some(s);
-            }
-            Score::Value(corpus)
-        }
-        Err(why) => Score::Unavailable(why),
-    };
-    let spice = match &opts.spice {
-        Ok(setup) => match spice::score(setup, &cands, &refs, opts.max_words) {
-            Ok((mean, items)) => {
-                for (p, s) in per_item.iter_mut().zip(items) {
-                    p.spice = s;
-                }
-                Score::Value(mean)
-            }
-            Err(why) => Score::Unavailable(why),
-        },
-        Err(why) => Score::Unavailable(why.clone()),
-    };
+    let (stats, per_item): (Vec<bleu::Stats>, Vec<ItemScores>) = scored.into_iter().unzip();
     let rouge_l = numpy::mean(&per_item.iter().map(|s| s.rouge_l).collect::<Vec<_>>());
     let cider = numpy::mean(&per_item.iter().map(|s| s.cider).collect::<Vec<_>>());
     Report {
         items: items.len(),
         bleu: bleu::corpus(&stats),
-        meteor,
+        // Set by the caller.
+        meteor: Score::Unavailable(String::new()),
         rouge_l,
         cider,
-        spice,
+        spice: Score::Unavailable(String::new()),
         per_item,
     }
 }
