@@ -486,8 +486,9 @@ pub struct Line<'w> {
     /// Table entries whose phrase starts in the line: (start, phrase length, paraphrase),
     /// positions ascending, shortest phrases first.
     phrases: Vec<(usize, usize, usize)>,
-    /// Sorted hashes of the line's word-id n-grams, to rule out paraphrases that cannot occur.
-    ngrams: Vec<u64>,
+    /// A Bloom filter of the hashes of the line's word-id n-grams: most paraphrases cannot
+    /// occur in the line, and one bit says so (a set bit only means "look").
+    ngrams: Box<[u64; NGRAM_FILTER_WORDS]>,
     ids: Vec<Option<u32>>,
 }
 
@@ -496,18 +497,17 @@ impl<'w> Line<'w> {
     pub fn new(words: Vec<&'w Word>, table: &Paraphrases) -> Line<'w> {
         let ids: Vec<Option<u32>> = words.iter().map(|w| w.paraphrase_id).collect();
         let mut phrases = Vec::new();
-        let mut ngrams = Vec::new();
+        let mut ngrams = Box::new([0u64; NGRAM_FILTER_WORDS]);
         for start in 0..ids.len() {
             table.phrases_at(&ids, start, |len, idx| phrases.push((start, len, idx)));
             let mut h = NGRAM_SEED;
             for id in ids[start..].iter().take(table.max_paraphrase_len()) {
                 let Some(id) = id else { break };
                 h = ngram_step(h, *id);
-                ngrams.push(h);
+                let bit = (h >> 32) as usize % (64 * NGRAM_FILTER_WORDS);
+                ngrams[bit / 64] |= 1 << (bit % 64);
             }
         }
-        ngrams.sort_unstable();
-        ngrams.dedup();
         Line {
             words,
             phrases,
@@ -523,7 +523,8 @@ impl<'w> Line<'w> {
     /// Where `words` occur in the line, positions ascending (METEOR's order).
     fn occurrences<'a>(&'a self, words: &'a [u32], hash: u64) -> impl Iterator<Item = usize> + 'a {
         // Every position "holds" the empty phrase, as in METEOR's scan.
-        let possible = words.is_empty() || self.ngrams.binary_search(&hash).is_ok();
+        let bit = (hash >> 32) as usize % (64 * NGRAM_FILTER_WORDS);
+        let possible = words.is_empty() || self.ngrams[bit / 64] >> (bit % 64) & 1 == 1;
         let n = if possible { self.len() } else { 0 };
         (0..n).filter(move |&s| {
             words
@@ -533,6 +534,9 @@ impl<'w> Line<'w> {
         })
     }
 }
+
+/// Size of a line's n-gram filter, in 64-bit words.
+const NGRAM_FILTER_WORDS: usize = 32;
 
 /// The hash of a word-id sequence, built a word at a step (see [`Paraphrases`]).
 pub const NGRAM_SEED: u64 = 0x9E37_79B9_7F4A_7C15;
