@@ -452,30 +452,40 @@ impl Word {
 /// dozens of synsets, so comparing synset lists for every pair of words the aligner meets
 /// costs far more than listing the pairs once.
 #[derive(Debug, Default)]
-pub struct SynonymPairs(rustc_hash::FxHashSet<(u32, u32)>);
+pub struct SynonymPairs {
+    /// Per word (by [`Word::index`]): the words it shares a synset with, sorted.
+    partners: Vec<Vec<u32>>,
+}
 
 impl SynonymPairs {
     /// Numbers the words and finds the pairs that share a synset.
     pub fn new<'a>(words: impl Iterator<Item = &'a mut Word>) -> SynonymPairs {
         let mut by_synset: rustc_hash::FxHashMap<u32, Vec<u32>> = Default::default();
+        let mut n = 0;
         for (i, w) in words.enumerate() {
             w.index = i as u32;
+            n = i + 1;
             for s in &w.synsets {
                 by_synset.entry(*s).or_default().push(i as u32);
             }
         }
-        let mut pairs = rustc_hash::FxHashSet::default();
+        let mut partners = vec![Vec::new(); n];
         for words in by_synset.values().filter(|w| w.len() > 1) {
-            for (k, &a) in words.iter().enumerate() {
-                pairs.extend(words[k + 1..].iter().map(|&b| (a.min(b), a.max(b))));
+            for &a in words {
+                partners[a as usize].extend(words.iter().copied().filter(|&b| b != a));
             }
         }
-        SynonymPairs(pairs)
+        for p in &mut partners {
+            p.sort_unstable();
+            p.dedup();
+        }
+        SynonymPairs { partners }
     }
 
     fn contains(&self, a: &Word, b: &Word) -> bool {
-        self.0
-            .contains(&(a.index.min(b.index), a.index.max(b.index)))
+        self.partners
+            .get(a.index as usize)
+            .is_some_and(|p| !p.is_empty() && p.binary_search(&b.index).is_ok())
     }
 }
 
