@@ -89,6 +89,7 @@ fn values(r: &Report) -> [Score; 8] {
 }
 
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
+    std::thread::spawn(crate::metrics::ptb::warm_up);
     let refs = args
         .references
         .as_deref()

@@ -504,6 +504,12 @@ struct Scanner {
     clears: usize,
 }
 
+/// Builds the tokenizer's automaton now (it takes a moment), e.g. on a thread of its own
+/// while the input is read; the first tokenisation would do it otherwise.
+pub fn warm_up() {
+    lexer();
+}
+
 fn lexer() -> &'static Lexer {
     static LEXER: OnceLock<Lexer> = OnceLock::new();
     LEXER.get_or_init(Lexer::new)
