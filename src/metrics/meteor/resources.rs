@@ -78,10 +78,7 @@ impl Resources {
             .map(String::from)
             .collect();
         let prefixes = parse_prefixes(&jar_entry(&mut jar, "nonbreaking/english.prefixes")?);
-        let synonyms = Synonyms::parse(
-            &jar_entry(&mut jar, "synonym/english.exceptions")?,
-            jar_entry(&mut jar, "synonym/english.synsets")?,
-        );
+        let synonyms = Synonyms::load(&mut jar, &jar_path)?;
         let paraphrases = ParaphraseStore::load(&dir.join("data/paraphrase-en.gz"))?;
         Ok(Resources {
             function_words,
@@ -92,9 +89,24 @@ impl Resources {
     }
 }
 
-/// The line that starts at byte `at`, as `str::lines` gives it.
-fn line_at(text: &str, at: usize) -> &str {
-    text[at..].lines().next().unwrap_or("")
+impl Synonyms {
+    /// Loads the synonyms from the jar, the synsets through the on-disk cache when possible.
+    fn load(jar: &mut zip::ZipArchive<std::fs::File>, jar_path: &Path) -> Result<Synonyms, String> {
+        const SYNSETS: &str = "synonym/english.synsets";
+        let exceptions = jar_entry(jar, "synonym/english.exceptions")?;
+        // Named after the synsets file's size and CRC-32, as the jar lists them.
+        let cache = jar.by_name(SYNSETS).ok().map(|f| {
+            cache_dir().join(format!("synonyms-en-v1-{}-{:08x}.bin", f.size(), f.crc32()))
+        });
+        let build =
+            |jar: &mut zip::ZipArchive<std::fs::File>| Synonyms::build(&jar_entry(jar, SYNSETS)?);
+        let data = cached(cache.as_deref(), || build(jar))
+            .map_err(|e| format!("{}: {e}", jar_path.display()))?;
+        match Synonyms::new(&exceptions, data) {
+            Ok(s) => Ok(s),
+            Err(_) => Synonyms::new(&exceptions, Data::Owned(build(jar)?)),
+        }
+    }
 }
 
 fn tokens(line: &str) -> impl Iterator<Item = &str> {
@@ -104,22 +116,142 @@ fn tokens(line: &str) -> impl Iterator<Item = &str> {
 
 /// WordNet synsets of words and of their base forms.
 ///
-/// The synsets file (a line with a word, a line with its synset ids) is kept as text with an
-/// index from the hash of each word to its line: only the few thousand words of a corpus are
-/// ever looked up, so their ids are parsed on demand.
-#[derive(Debug, Default)]
+/// The synsets file (a line with a word, a line with its synset ids; 150,000 words) is turned
+/// once into a sorted table, cached beside the paraphrase table and memory-mapped: a corpus looks
+/// up only a few thousand words. The table: the number of words, then the offset of each entry
+/// (and of the end), then the entries, each a word's length (16 bits), its bytes, the number of
+/// its synsets (16 bits) and their ids (32 bits), all little-endian, words in byte order.
 pub struct Synonyms {
     word_to_bases: rustc_hash::FxHashMap<String, Vec<String>>,
-    synsets: String,
-    /// Word hash → offset of the word's line in `synsets`.
-    index: rustc_hash::FxHashMap<u64, u32>,
-    /// Entries whose word's hash another word already has (practically never).
-    collisions: Vec<(u64, u32)>,
+    data: Data,
+    words: usize,
 }
 
-fn word_hash(w: &str) -> u64 {
-    use std::hash::BuildHasher;
-    rustc_hash::FxBuildHasher.hash_one(w)
+const SYNONYMS_MAGIC: &[u8; 8] = b"VTISYN01";
+
+impl Synonyms {
+    /// Reads the exceptions file (base, then its irregular forms, line by line) and the
+    /// synsets table (see [`Synonyms::build`]).
+    fn new(exceptions: &str, data: Data) -> Result<Synonyms, String> {
+        let mut word_to_bases: rustc_hash::FxHashMap<String, Vec<String>> = Default::default();
+        let mut lines = exceptions.lines();
+        while let (Some(base), Some(forms)) = (lines.next(), lines.next()) {
+            for form in tokens(forms) {
+                word_to_bases
+                    .entry(form.to_string())
+                    .or_default()
+                    .push(base.to_string());
+            }
+        }
+        let bad = || "corrupt synonym cache".to_string();
+        if data.get(..8) != Some(&SYNONYMS_MAGIC[..]) || data.len() < 12 {
+            return Err(bad());
+        }
+        let s = Synonyms {
+            word_to_bases,
+            words: u32::from_le_bytes([data[8], data[9], data[10], data[11]]) as usize,
+            data,
+        };
+        let head = s.words.checked_mul(4).and_then(|x| x.checked_add(16));
+        if head.is_none_or(|h| h > s.data.len()) || s.offset(s.words) != s.data.len() {
+            return Err(bad());
+        }
+        // Every entry must lie inside the data, in order, and hold what it says it holds.
+        let mut last = 12 + 4 * (s.words + 1);
+        for i in 0..s.words {
+            let (at, next) = (s.offset(i), s.offset(i + 1));
+            if at < last || next < at + 4 || s.data.len() < next {
+                return Err(bad());
+            }
+            let wl = s.u16_at(at);
+            if at + 4 + wl > next || at + 4 + wl + 4 * s.u16_at(at + 2 + wl) != next {
+                return Err(bad());
+            }
+            last = next;
+        }
+        Ok(s)
+    }
+
+    /// Parses the exceptions and synsets files.
+    pub fn parse(exceptions: &str, synsets: &str) -> Result<Synonyms, String> {
+        Synonyms::new(exceptions, Data::Owned(Synonyms::build(synsets)?))
+    }
+
+    /// The synsets table of a synsets file (a word listed twice keeps its last entry).
+    pub fn build(synsets: &str) -> Result<Vec<u8>, String> {
+        let mut table: std::collections::BTreeMap<&str, Vec<u32>> = Default::default();
+        let mut lines = synsets.lines();
+        while let (Some(word), Some(ids)) = (lines.next(), lines.next()) {
+            table.insert(word, tokens(ids).filter_map(|t| t.parse().ok()).collect());
+        }
+        let head = 12 + 4 * (table.len() + 1);
+        let mut entries = Vec::new();
+        let mut offsets = Vec::with_capacity(table.len() + 1);
+        let offset = |len: usize| u32::try_from(head + len).map_err(|_| "synonym table too large");
+        for (word, ids) in &table {
+            let too_long = || format!("synonym entry too long: {word}");
+            offsets.push(offset(entries.len())?);
+            let wl = u16::try_from(word.len()).map_err(|_| too_long())?;
+            let n = u16::try_from(ids.len()).map_err(|_| too_long())?;
+            entries.extend_from_slice(&wl.to_le_bytes());
+            entries.extend_from_slice(word.as_bytes());
+            entries.extend_from_slice(&n.to_le_bytes());
+            for id in ids {
+                entries.extend_from_slice(&id.to_le_bytes());
+            }
+        }
+        offsets.push(offset(entries.len())?);
+        let mut out = Vec::with_capacity(head + entries.len());
+        out.extend_from_slice(SYNONYMS_MAGIC);
+        out.extend_from_slice(&(table.len() as u32).to_le_bytes());
+        for o in offsets {
+            out.extend_from_slice(&o.to_le_bytes());
+        }
+        out.extend_from_slice(&entries);
+        Ok(out)
+    }
+
+    fn u16_at(&self, at: usize) -> usize {
+        u16::from_le_bytes([self.data[at], self.data[at + 1]]) as usize
+    }
+
+    fn u32_at(&self, at: usize) -> u32 {
+        let d = &self.data;
+        u32::from_le_bytes([d[at], d[at + 1], d[at + 2], d[at + 3]])
+    }
+
+    fn offset(&self, i: usize) -> usize {
+        self.u32_at(12 + 4 * i) as usize
+    }
+
+    fn word(&self, i: usize) -> &[u8] {
+        let at = self.offset(i);
+        &self.data[at + 2..at + 2 + self.u16_at(at)]
+    }
+
+    /// The entry of `word`, if it has one.
+    fn find(&self, word: &str) -> Option<usize> {
+        let (mut lo, mut hi) = (0, self.words);
+        while lo < hi {
+            let mid = (lo + hi) / 2;
+            match self.word(mid).cmp(word.as_bytes()) {
+                std::cmp::Ordering::Less => lo = mid + 1,
+                std::cmp::Ordering::Greater => hi = mid,
+                std::cmp::Ordering::Equal => return Some(mid),
+            }
+        }
+        None
+    }
+
+    fn synsets(&self, word: &str) -> Vec<u32> {
+        let Some(i) = self.find(word) else {
+            return Vec::new();
+        };
+        let at = self.offset(i) + 2 + self.word(i).len();
+        (0..self.u16_at(at))
+            .map(|k| self.u32_at(at + 2 + 4 * k))
+            .collect()
+    }
 }
 
 const SUFFIXES: [&str; 20] = [
@@ -131,67 +263,6 @@ const ENDINGS: [&str; 20] = [
 ];
 
 impl Synonyms {
-    /// Reads the exceptions file (base, then its irregular forms, line by line) and indexes the
-    /// synsets file (word, then its synset ids).
-    pub fn parse(exceptions: &str, synsets: String) -> Synonyms {
-        let mut s = Synonyms::default();
-        let mut lines = exceptions.lines();
-        while let (Some(base), Some(forms)) = (lines.next(), lines.next()) {
-            for form in tokens(forms) {
-                s.word_to_bases
-                    .entry(form.to_string())
-                    .or_default()
-                    .push(base.to_string());
-            }
-        }
-        let mut at = 0;
-        let mut word_line = true;
-        for line in synsets.split_inclusive('\n') {
-            if word_line {
-                let word = line_at(line, 0);
-                let h = word_hash(word);
-                match s
-                    .index
-                    .get(&h)
-                    .map(|&o| line_at(&synsets, o as usize) == word)
-                {
-                    None | Some(true) => {
-                        // A word listed twice keeps its last entry.
-                        s.index.insert(h, at as u32);
-                    }
-                    Some(false) => s.collisions.push((h, at as u32)),
-                }
-            }
-            word_line = !word_line;
-            at += line.len();
-        }
-        s.synsets = synsets;
-        s
-    }
-
-    /// Where the entry of `word` starts, if it has one.
-    fn find(&self, word: &str) -> Option<usize> {
-        let h = word_hash(word);
-        let o = *self.index.get(&h)? as usize;
-        if line_at(&self.synsets, o) == word {
-            return Some(o);
-        }
-        self.collisions
-            .iter()
-            .rev()
-            .find(|(ch, co)| *ch == h && line_at(&self.synsets, *co as usize) == word)
-            .map(|(_, co)| *co as usize)
-    }
-
-    fn synsets(&self, word: &str) -> Vec<u32> {
-        let Some(o) = self.find(word) else {
-            return Vec::new();
-        };
-        let mut lines = self.synsets[o..].lines();
-        let ids = lines.nth(1).unwrap_or("");
-        tokens(ids).filter_map(|t| t.parse().ok()).collect()
-    }
-
     /// The synsets of a word and of its base forms (irregular forms, else WordNet's suffix
     /// rules), sorted and without repeats.
     pub fn all_synsets(&self, word: &str) -> Vec<u32> {
@@ -288,41 +359,64 @@ fn cache_path(source: &Path) -> Option<PathBuf> {
     let mut trailer = [0u8; 8];
     f.read_exact(&mut trailer).ok()?;
     let trailer: String = trailer.iter().map(|b| format!("{b:02x}")).collect();
-    let base = std::env::var_os("XDG_CACHE_HOME")
+    Some(cache_dir().join(format!("paraphrase-en-v3-{len}-{trailer}.bin")))
+}
+
+/// Where vti keeps the compact forms of METEOR's data: `$XDG_CACHE_HOME/vti`, else
+/// `~/.cache/vti`.
+fn cache_dir() -> PathBuf {
+    std::env::var_os("XDG_CACHE_HOME")
         .map(PathBuf::from)
         .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
-        .unwrap_or_else(std::env::temp_dir);
-    Some(
-        base.join("vti")
-            .join(format!("paraphrase-en-v3-{len}-{trailer}.bin")),
-    )
+        .unwrap_or_else(std::env::temp_dir)
+        .join("vti")
+}
+
+/// Maps the cache at `path`, or builds its bytes with `build` and caches them (in memory only,
+/// when the cache cannot be written).
+fn cached(
+    path: Option<&Path>,
+    build: impl FnOnce() -> Result<Vec<u8>, String>,
+) -> Result<Data, String> {
+    let map = |p: &Path| -> Option<Data> {
+        let file = std::fs::File::open(p).ok()?;
+        // SAFETY: caches are only ever replaced by renaming a new file over them, never
+        // written in place, so the mapped bytes do not change under us.
+        unsafe { memmap2::Mmap::map(&file) }.ok().map(Data::Mapped)
+    };
+    if let Some(data) = path.and_then(map) {
+        return Ok(data);
+    }
+    let image = build()?;
+    // A cache that cannot be written only costs time on the next run.
+    if let Some(p) = path
+        && write_cache(p, &image).is_ok()
+        && let Some(data) = map(p)
+    {
+        return Ok(data);
+    }
+    Ok(Data::Owned(image))
 }
 
 impl ParaphraseStore {
     /// Loads the table from `paraphrase-en.gz`, through the on-disk cache when possible.
     pub fn load(path: &Path) -> Result<ParaphraseStore, String> {
+        let at = |e: String| format!("{}: {e}", path.display());
+        let build = || {
+            let bytes = std::fs::read(path).map_err(|e| at(e.to_string()))?;
+            let mut text = Vec::new();
+            flate2::read::MultiGzDecoder::new(&bytes[..])
+                .read_to_end(&mut text)
+                .map_err(|e| at(e.to_string()))?;
+            let text = String::from_utf8(text).map_err(|_| at("not UTF-8 text".into()))?;
+            ParaphraseStore::build(&text).map_err(at)
+        };
         let cache = cache_path(path);
-        if let Some(store) = cache.as_deref().and_then(|c| ParaphraseStore::open(c).ok()) {
-            return Ok(store);
+        match ParaphraseStore::from_data(cached(cache.as_deref(), build)?) {
+            Ok(store) => Ok(store),
+            // A damaged cache: build the table again, in memory.
+            Err(_) => ParaphraseStore::from_data(Data::Owned(build()?)),
         }
-        let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let mut text = Vec::new();
-        flate2::read::MultiGzDecoder::new(&bytes[..])
-            .read_to_end(&mut text)
-            .map_err(|e| format!("{}: {e}", path.display()))?;
-        let text =
-            String::from_utf8(text).map_err(|_| format!("{}: not UTF-8 text", path.display()))?;
-        let image =
-            ParaphraseStore::build(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-        if let Some(c) = cache {
-            // A cache that cannot be written only costs time on the next run.
-            if write_cache(&c, &image).is_ok()
-                && let Ok(store) = ParaphraseStore::open(&c)
-            {
-                return Ok(store);
-            }
-        }
-        ParaphraseStore::from_data(Data::Owned(image))
     }
 
     /// Builds the store's bytes from the table's text: blocks of three lines (probability,
@@ -405,14 +499,6 @@ impl ParaphraseStore {
             out.extend_from_slice(&n.to_le_bytes());
         }
         Ok(out)
-    }
-
-    fn open(path: &Path) -> Result<ParaphraseStore, String> {
-        let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
-        // SAFETY: the cache is only ever replaced by renaming a new file over it, never written
-        // in place, so the mapped bytes do not change under us.
-        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| e.to_string())?;
-        ParaphraseStore::from_data(Data::Mapped(map))
     }
 
     fn from_data(data: Data) -> Result<ParaphraseStore, String> {
@@ -543,11 +629,16 @@ fn write_cache(path: &Path, image: &[u8]) -> std::io::Result<()> {
     let tmp = path.with_extension(format!("tmp{}", std::process::id()));
     std::fs::write(&tmp, image)?;
     std::fs::rename(&tmp, path)?;
-    // Caches of other versions of the table (or of older formats) are stale now.
+    // Caches of other versions of the same data (or of older formats) are stale now: they
+    // share the name up to the format version.
+    let kind = |n: &std::ffi::OsStr| {
+        let n = n.to_string_lossy();
+        n.find("-v").map(|i| n[..i].to_string())
+    };
     if let (Some(dir), Some(name)) = (path.parent(), path.file_name()) {
         for e in std::fs::read_dir(dir)?.flatten() {
             let other = e.file_name();
-            if other != name && other.to_string_lossy().starts_with("paraphrase-en-") {
+            if other != name && kind(&other).is_some() && kind(&other) == kind(name) {
                 let _ = std::fs::remove_file(e.path());
             }
         }
@@ -690,8 +781,8 @@ mod tests {
     #[test]
     fn synsets_come_from_the_word_its_irregular_base_or_a_suffix_rule() {
         let exceptions = "go\nwent gone\n";
-        let synsets = "go\n3 1\nwalk\n2 7\nstair\n9\nwalk\n2 5\n".to_string();
-        let s = Synonyms::parse(exceptions, synsets);
+        let synsets = "go\n3 1\nwalk\n2 7\nstair\n9\nwalk\n2 5\n";
+        let s = Synonyms::parse(exceptions, synsets).unwrap();
         assert_eq!(s.all_synsets("go"), [1, 3]);
         assert_eq!(s.all_synsets("went"), [1, 3]);
         // Listed twice: the last entry counts. "walked" and "stairs" reach their bases by rule.
@@ -699,6 +790,19 @@ mod tests {
         assert_eq!(s.all_synsets("walked"), [2, 5]);
         assert_eq!(s.all_synsets("stairs"), [9]);
         assert!(s.all_synsets("door").is_empty());
+    }
+
+    #[test]
+    fn a_damaged_synonym_table_is_refused() {
+        let image = Synonyms::build("go\n3 1\nwalk\n2 7\n").unwrap();
+        assert!(Synonyms::new("", Data::Owned(image.clone())).is_ok());
+        for cut in [4, 11, 16, image.len() - 1] {
+            let e = Synonyms::new("", Data::Owned(image[..cut].to_vec()));
+            assert!(e.is_err(), "cut at {cut}");
+        }
+        let mut bad = image.clone();
+        bad[12 + 4] = 0xff; // the second entry's offset
+        assert!(Synonyms::new("", Data::Owned(bad)).is_err());
     }
 
     #[test]
