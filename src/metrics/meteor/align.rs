@@ -138,12 +138,12 @@ impl Stage {
 /// words it used are bits kept beside it, so a path is a small copyable value.
 #[derive(Clone, Copy)]
 struct Path {
-    matches1: i32,
-    matches2: i32,
+    /// Weighted matches in both lines (METEOR keeps a total per line; only the sum ranks).
+    matched: i32,
     chunks: i32,
     distance: i32,
     idx: usize,
-    last_match_end: Option<usize>,
+    last_match_end: Option<u32>,
     /// 1 + the arena index of the newest match the path opened; 0 for none.
     opened: u32,
 }
@@ -151,18 +151,20 @@ struct Path {
 impl Path {
     /// Takes `m` into the running totals (everything but the distance).
     fn take(&mut self, m: &Match) {
-        self.matches1 += gain(m.match_length, m.module);
-        self.matches2 += gain(m.length, m.module);
-        if self.last_match_end.is_some_and(|e| e != m.match_start) {
+        self.matched += gain(m.match_length, m.module) + gain(m.length, m.module);
+        if self
+            .last_match_end
+            .is_some_and(|e| e as usize != m.match_start)
+        {
             self.chunks += 1;
         }
         self.idx = m.start + m.length;
-        self.last_match_end = Some(m.match_start + m.match_length);
+        self.last_match_end = Some((m.match_start + m.match_length) as u32);
     }
 
     /// The ranking key: more weighted matches, then fewer chunks, then less distance.
     fn key(&self) -> (i32, i32, i32) {
-        (-(self.matches1 + self.matches2), self.chunks, self.distance)
+        (-self.matched, self.chunks, self.distance)
     }
 }
 
@@ -331,8 +333,7 @@ fn search<R: Ord + Copy>(
     };
     let mut step = Step::new(stride);
     step.paths.push(Path {
-        matches1: 0,
-        matches2: 0,
+        matched: 0,
         chunks: 0,
         distance: 0,
         idx: 0,
