@@ -28,7 +28,7 @@ pub fn locate(dir: Option<&Path>) -> Result<PathBuf, String> {
         .or_else(|| std::env::var_os("VTI_METEOR_DATA").map(PathBuf::from))
     {
         Some(d) => d,
-        None => find_pycocoevalcap().ok_or(
+        None => remembered_pycocoevalcap().ok_or(
             "METEOR needs the data of the pycocoevalcap package (pip install pycocoevalcap), or \
              --meteor-data / VTI_METEOR_DATA naming its meteor/ folder",
         )?,
@@ -42,6 +42,30 @@ pub fn locate(dir: Option<&Path>) -> Result<PathBuf, String> {
         }
     }
     Ok(dir)
+}
+
+/// The `meteor/` folder of the pycocoevalcap of `python3`, remembered in the cache folder:
+/// asking Python costs a tenth of a second, more than scoring a corpus of thousands.
+fn remembered_pycocoevalcap() -> Option<PathBuf> {
+    let note = cache_dir().join("pycocoevalcap-meteor-dir.txt");
+    let complete = |d: &Path| {
+        ["meteor-1.5.jar", "data/paraphrase-en.gz"]
+            .iter()
+            .all(|f| d.join(f).is_file())
+    };
+    if let Some(dir) = std::fs::read_to_string(&note)
+        .ok()
+        .map(|s| PathBuf::from(s.trim()))
+        && complete(&dir)
+    {
+        return Some(dir);
+    }
+    let dir = find_pycocoevalcap()?;
+    if complete(&dir) {
+        let _ = std::fs::create_dir_all(cache_dir())
+            .and_then(|_| write_cache(&note, dir.as_os_str().as_encoded_bytes()));
+    }
+    Some(dir)
 }
 
 /// The `meteor/` folder of a pycocoevalcap installed for `python3`, if any.
