@@ -490,13 +490,24 @@ impl SynonymPairs {
     }
 }
 
+/// A phrase of a line that the paraphrase table has: where it is, and its paraphrase (its
+/// words in the line's list, and their n-gram hash).
+struct Phrase {
+    start: usize,
+    len: usize,
+    paraphrase: std::ops::Range<usize>,
+    hash: u64,
+}
+
 /// A normalised line ready for alignment: its words, and what the paraphrase matcher needs
 /// (computed once per line, though a candidate is aligned with each of its references).
 pub struct Line<'w> {
     words: Vec<&'w Word>,
-    /// Table entries whose phrase starts in the line: (start, phrase length, paraphrase),
-    /// positions ascending, shortest phrases first.
-    phrases: Vec<(usize, usize, usize)>,
+    /// Table entries whose phrase starts in the line, positions ascending, shortest phrases
+    /// first.
+    phrases: Vec<Phrase>,
+    /// The words of their paraphrases.
+    paraphrases: Vec<u32>,
     /// A Bloom filter of the hashes of the line's word-id n-grams: most paraphrases cannot
     /// occur in the line, and one bit says so (a set bit only means "look").
     ngrams: Box<[u64; NGRAM_FILTER_WORDS]>,
@@ -508,9 +519,18 @@ impl<'w> Line<'w> {
     pub fn new(words: Vec<&'w Word>, table: &Paraphrases) -> Line<'w> {
         let ids: Vec<Option<u32>> = words.iter().map(|w| w.paraphrase_id).collect();
         let mut phrases = Vec::new();
+        let mut paraphrases = Vec::new();
         let mut ngrams = Box::new([0u64; NGRAM_FILTER_WORDS]);
         for start in 0..ids.len() {
-            table.phrases_at(&ids, start, |len, idx| phrases.push((start, len, idx)));
+            table.phrases_at(&ids, start, |len, words| {
+                phrases.push(Phrase {
+                    start,
+                    len,
+                    paraphrase: paraphrases.len()..paraphrases.len() + words.len(),
+                    hash: words.iter().fold(NGRAM_SEED, |h, &w| ngram_step(h, w)),
+                });
+                paraphrases.extend_from_slice(words);
+            });
             let mut h = NGRAM_SEED;
             for id in ids[start..].iter().take(table.max_paraphrase_len()) {
                 let Some(id) = id else { break };
@@ -522,6 +542,7 @@ impl<'w> Line<'w> {
         Line {
             words,
             phrases,
+            paraphrases,
             ngrams,
             ids,
         }
@@ -558,12 +579,7 @@ pub fn ngram_step(h: u64, id: u32) -> u64 {
 }
 
 /// Aligns a normalised candidate (line 1) with a normalised reference (line 2).
-pub fn align(
-    line1: &Line,
-    line2: &Line,
-    synonyms: &SynonymPairs,
-    table: &Paraphrases,
-) -> Alignment {
+pub fn align(line1: &Line, line2: &Line, synonyms: &SynonymPairs) -> Alignment {
     let (words1, words2) = (&line1.words, &line2.words);
     let (n1, n2) = (words1.len(), words2.len());
     let mut found = Vec::new();
@@ -594,26 +610,26 @@ pub fn align(
                 }
             }
         }
-        for &(j, len, idx) in &line2.phrases {
-            let (words, hash) = table.paraphrase(idx);
-            for i in line1.occurrences(words, hash) {
+        for p in &line2.phrases {
+            let words = &line2.paraphrases[p.paraphrase.clone()];
+            for i in line1.occurrences(words, p.hash) {
                 found.push(Match {
-                    start: j,
-                    length: len,
+                    start: p.start,
+                    length: p.len,
                     match_start: i,
                     match_length: words.len(),
                     module: 3,
                 });
             }
         }
-        for &(i, len, idx) in &line1.phrases {
-            let (words, hash) = table.paraphrase(idx);
-            for j in line2.occurrences(words, hash) {
+        for p in &line1.phrases {
+            let words = &line1.paraphrases[p.paraphrase.clone()];
+            for j in line2.occurrences(words, p.hash) {
                 found.push(Match {
                     start: j,
                     length: words.len(),
-                    match_start: i,
-                    match_length: len,
+                    match_start: p.start,
+                    match_length: p.len,
                     module: 3,
                 });
             }

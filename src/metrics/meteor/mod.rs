@@ -170,7 +170,7 @@ impl Meteor {
         let candidate = line(cand);
         let mut best: Option<(f64, Stats)> = None;
         for r in refs {
-            let s = Stats::from_alignment(&align::align(&candidate, &line(r), synonyms, table));
+            let s = Stats::from_alignment(&align::align(&candidate, &line(r), synonyms));
             let score = s.score();
             if best.as_ref().is_none_or(|(b, _)| score > *b) {
                 best = Some((score, s));

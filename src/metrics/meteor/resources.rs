@@ -320,20 +320,28 @@ impl Synonyms {
 }
 
 /// The paraphrase table in compact form, as cached on disk (parsing the 272 MB text takes
-/// seconds, so it is done once, into `$XDG_CACHE_HOME/vti`, else `~/.cache/vti`).
+/// seconds, so it is done once, into `$XDG_CACHE_HOME/vti`, else `~/.cache/vti`) and
+/// memory-mapped: a corpus reads only the parts its phrases lead to, and nothing has to be
+/// built per corpus.
 ///
-/// Entries are grouped by their rarest word (the one in fewest entries): an entry can only
-/// match in a corpus that has all of its words, rarest included, so cutting the table down to a
-/// corpus visits only the groups of the corpus's words. Each entry is kept as little-endian
-/// 16-bit numbers: its index in the file (two numbers, low first), the lengths of its phrase and
-/// paraphrase, then their word ids (16 bits suffice for the English table's 43,139 words).
-/// The cache is memory-mapped, so only the groups a corpus needs are ever read.
+/// After a header (the counts below, the longest phrase and paraphrase) and the vocabulary come
+/// three parts, all little-endian:
+/// - slots, an open-addressing hash table: per slot the n-gram hash ([`ngram_step`]) of a
+///   phrase or of a proper prefix of one, and where its run starts (`u32::MAX`: empty);
+/// - runs of 32-bit numbers: per hash, the number of entries with that phrase (bit 31 set when
+///   a longer phrase starts with it), then where each entry starts, in file order;
+/// - entries of 16-bit numbers: the lengths of a phrase and its paraphrase, then their word ids
+///   (16 bits suffice for the English table's 43,139 words).
 pub struct ParaphraseStore {
     vocab: HashMap<String, u32>,
     data: Data,
-    /// Where each word's group starts, in 16-bit numbers from `entries`; one more than words.
-    groups: usize,
-    entries: usize,
+    max_phrase: usize,
+    max_paraphrase: usize,
+    slots: usize,
+    /// Byte positions of the three parts.
+    slots_at: usize,
+    runs_at: usize,
+    entries_at: usize,
 }
 
 /// The store's bytes: mapped from the cache, or built in memory when it cannot be written.
@@ -352,27 +360,47 @@ impl std::ops::Deref for Data {
     }
 }
 
+/// A run's first number: bit 31 says a longer phrase continues this one.
+const LONGER: u32 = 1 << 31;
+
+fn slot_of(hash: u64, slots: usize) -> usize {
+    (hash ^ (hash >> 29)) as usize & (slots - 1)
+}
+
 impl ParaphraseStore {
-    fn u16_at(&self, i: usize) -> u16 {
-        let o = self.entries + 2 * i;
-        u16::from_le_bytes([self.data[o], self.data[o + 1]])
+    fn u16_at(&self, i: usize) -> Option<u16> {
+        let o = self.entries_at + 2 * i;
+        self.data
+            .get(o..o + 2)
+            .map(|b| u16::from_le_bytes([b[0], b[1]]))
     }
 
-    fn group(&self, w: usize) -> std::ops::Range<usize> {
-        let at = |k: usize| {
-            let o = self.groups + 4 * k;
-            u32::from_le_bytes([
-                self.data[o],
-                self.data[o + 1],
-                self.data[o + 2],
-                self.data[o + 3],
-            ]) as usize
-        };
-        at(w)..at(w + 1)
+    fn u32_at(&self, pos: usize) -> Option<u32> {
+        self.data
+            .get(pos..pos + 4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    /// Where the run of `hash` starts (as an index of 32-bit numbers), if the table has it.
+    fn run(&self, hash: u64) -> Option<usize> {
+        let mut i = slot_of(hash, self.slots);
+        for _ in 0..self.slots {
+            let at = self.slots_at + 12 * i;
+            let b = self.data.get(at..at + 12)?;
+            let run = u32::from_le_bytes([b[8], b[9], b[10], b[11]]);
+            if run == u32::MAX {
+                return None;
+            }
+            if u64::from_le_bytes(b[..8].try_into().ok()?) == hash {
+                return Some(run as usize);
+            }
+            i = (i + 1) & (self.slots - 1);
+        }
+        None
     }
 }
 
-const CACHE_MAGIC: &[u8; 8] = b"VTIPARA3";
+const CACHE_MAGIC: &[u8; 8] = b"VTIPARA4";
 
 /// The cache file for a table. It is named after the gzip file's size and trailer (the CRC-32
 /// and length of the text), so every installed copy of the same table shares one cache.
@@ -383,7 +411,7 @@ fn cache_path(source: &Path) -> Option<PathBuf> {
     let mut trailer = [0u8; 8];
     f.read_exact(&mut trailer).ok()?;
     let trailer: String = trailer.iter().map(|b| format!("{b:02x}")).collect();
-    Some(cache_dir().join(format!("paraphrase-en-v3-{len}-{trailer}.bin")))
+    Some(cache_dir().join(format!("paraphrase-en-v4-{len}-{trailer}.bin")))
 }
 
 /// Where vti keeps the compact forms of METEOR's data: `$XDG_CACHE_HOME/vti`, else
@@ -448,8 +476,11 @@ impl ParaphraseStore {
     pub fn build<'a>(text: &'a str) -> Result<Vec<u8>, String> {
         let mut words: Vec<&str> = Vec::new();
         let mut vocab: HashMap<&str, u16> = HashMap::new();
-        // Entries in file order: (phrase, paraphrase) as word ids.
-        let mut list: Vec<(Vec<u16>, Vec<u16>)> = Vec::new();
+        let mut numbers: Vec<u16> = Vec::new();
+        // Per entry with a phrase (entries without one never match): where it starts, and the
+        // hash of its phrase.
+        let mut entries: Vec<(u32, u64)> = Vec::new();
+        let (mut max_phrase, mut max_paraphrase) = (0, 0);
         let mut lines = text.lines();
         while let (Some(_prob), Some(phrase), Some(para)) =
             (lines.next(), lines.next(), lines.next())
@@ -470,54 +501,82 @@ impl ParaphraseStore {
                     .collect()
             };
             let (p, q) = (ids(phrase)?, ids(para)?);
-            if p.len() > u16::MAX as usize || q.len() > u16::MAX as usize {
-                return Err("a phrase of more than 65,535 words".into());
+            let (pl, ql) = match (u16::try_from(p.len()), u16::try_from(q.len())) {
+                (Ok(pl), Ok(ql)) => (pl, ql),
+                _ => return Err("a phrase of more than 65,535 words".into()),
+            };
+            if p.is_empty() {
+                continue;
             }
-            list.push((p, q));
+            let start = u32::try_from(numbers.len()).map_err(|_| "paraphrase table too large")?;
+            let hash = p.iter().fold(NGRAM_SEED, |h, &w| ngram_step(h, w as u32));
+            entries.push((start, hash));
+            numbers.extend([pl, ql]);
+            numbers.extend(p.iter().chain(&q));
+            max_phrase = max_phrase.max(p.len());
+            max_paraphrase = max_paraphrase.max(q.len());
         }
-        if list.len() > u32::MAX as usize {
-            return Err("more than 2^32 entries".into());
-        }
-        let mut uses = vec![0u32; words.len()];
-        for (p, q) in &list {
-            for &w in p.iter().chain(q) {
-                uses[w as usize] += 1;
+        // Per hash of a phrase or prefix: (entries, whether longer phrases continue it).
+        let mut keys: rustc_hash::FxHashMap<u64, (u32, bool)> = Default::default();
+        for &(start, hash) in &entries {
+            keys.entry(hash).or_default().0 += 1;
+            let p =
+                &numbers[start as usize + 2..start as usize + 2 + numbers[start as usize] as usize];
+            let mut prefix = NGRAM_SEED;
+            for &w in &p[..p.len() - 1] {
+                prefix = ngram_step(prefix, w as u32);
+                keys.entry(prefix).or_default().1 = true;
             }
         }
-        // An entry's group: its rarest word (lowest id among equals). Entries without a phrase
-        // can never match and are left out.
-        let key = |(p, q): &(Vec<u16>, Vec<u16>)| {
-            p.iter()
-                .chain(q)
-                .min_by_key(|&&w| (uses[w as usize], w))
-                .copied()
-        };
-        let mut by_group: Vec<Vec<u32>> = vec![Vec::new(); words.len()];
-        for (i, e) in list.iter().enumerate() {
-            if let (false, Some(k)) = (e.0.is_empty(), key(e)) {
-                by_group[k as usize].push(i as u32);
+        // Runs in hash order, so that the same table always gives the same bytes.
+        let mut order: Vec<u64> = keys.keys().copied().collect();
+        order.sort_unstable();
+        let mut runs: Vec<u32> = Vec::with_capacity(order.len() + entries.len());
+        let mut run_of: rustc_hash::FxHashMap<u64, (u32, u32)> = Default::default();
+        for h in &order {
+            let (count, longer) = keys[h];
+            let at = u32::try_from(runs.len()).map_err(|_| "paraphrase table too large")?;
+            run_of.insert(*h, (at, 0));
+            runs.push(count | if longer { LONGER } else { 0 });
+            runs.extend(std::iter::repeat_n(0, count as usize));
+        }
+        for &(start, hash) in &entries {
+            if let Some((at, filled)) = run_of.get_mut(&hash) {
+                *filled += 1;
+                runs[(*at + *filled) as usize] = start;
             }
+        }
+        let slots = (order.len() * 10 / 7 + 1).next_power_of_two();
+        let mut table = vec![(0u64, u32::MAX); slots];
+        for h in &order {
+            let mut i = slot_of(*h, slots);
+            while table[i].1 != u32::MAX {
+                i = (i + 1) & (slots - 1);
+            }
+            table[i] = (*h, run_of[h].0);
         }
         let mut out = Vec::new();
         out.extend_from_slice(CACHE_MAGIC);
-        out.extend_from_slice(&(words.len() as u32).to_le_bytes());
+        for n in [
+            words.len(),
+            max_phrase,
+            max_paraphrase,
+            slots,
+            runs.len(),
+            numbers.len(),
+        ] {
+            out.extend_from_slice(&(n as u64).to_le_bytes());
+        }
         for w in &words {
             out.extend_from_slice(&(w.len() as u32).to_le_bytes());
             out.extend_from_slice(w.as_bytes());
         }
-        let mut numbers: Vec<u16> = Vec::new();
-        let mut starts: Vec<u32> = Vec::with_capacity(words.len() + 1);
-        for group in &by_group {
-            starts.push(u32::try_from(numbers.len()).map_err(|_| "paraphrase table too large")?);
-            for &i in group {
-                let (p, q) = &list[i as usize];
-                numbers.extend([i as u16, (i >> 16) as u16, p.len() as u16, q.len() as u16]);
-                numbers.extend(p.iter().chain(q));
-            }
+        for (h, run) in table {
+            out.extend_from_slice(&h.to_le_bytes());
+            out.extend_from_slice(&run.to_le_bytes());
         }
-        starts.push(u32::try_from(numbers.len()).map_err(|_| "paraphrase table too large")?);
-        for s in starts {
-            out.extend_from_slice(&s.to_le_bytes());
+        for r in runs {
+            out.extend_from_slice(&r.to_le_bytes());
         }
         for n in numbers {
             out.extend_from_slice(&n.to_le_bytes());
@@ -528,121 +587,69 @@ impl ParaphraseStore {
     fn from_data(data: Data) -> Result<ParaphraseStore, String> {
         let bad = || "corrupt paraphrase cache".to_string();
         let bytes = |pos: usize, n: usize| data.get(pos..pos + n).ok_or_else(bad);
-        let u32_at =
-            |pos: usize| bytes(pos, 4).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]));
+        let u64_at = |pos: usize| -> Result<usize, String> {
+            let b = bytes(pos, 8)?;
+            usize::try_from(u64::from_le_bytes(b.try_into().map_err(|_| bad())?)).map_err(|_| bad())
+        };
         if bytes(0, 8)? != CACHE_MAGIC {
             return Err(bad());
         }
-        let n = u32_at(8)? as usize;
-        let mut pos = 12;
+        let [n, max_phrase, max_paraphrase, slots, runs, numbers] =
+            [8, 16, 24, 32, 40, 48].map(u64_at);
+        let (n, slots, runs, numbers) = (n?, slots?, runs?, numbers?);
+        if !slots.is_power_of_two() {
+            return Err(bad());
+        }
+        let mut pos = 56;
         let mut vocab = HashMap::with_capacity(n);
         for i in 0..n {
-            let len = u32_at(pos)? as usize;
+            let len = u32::from_le_bytes(bytes(pos, 4)?.try_into().map_err(|_| bad())?) as usize;
             let w = std::str::from_utf8(bytes(pos + 4, len)?).map_err(|_| bad())?;
             vocab.insert(w.to_string(), i as u32);
             pos += 4 + len;
         }
-        let groups = pos;
-        let entries = groups + 4 * (n + 1);
-        let total = u32_at(groups + 4 * n)? as usize;
-        if data.len() != entries + 2 * total {
+        let slots_at = pos;
+        let runs_at = slots
+            .checked_mul(12)
+            .and_then(|s| s.checked_add(slots_at))
+            .ok_or_else(bad)?;
+        let entries_at = runs
+            .checked_mul(4)
+            .and_then(|r| r.checked_add(runs_at))
+            .ok_or_else(bad)?;
+        if numbers
+            .checked_mul(2)
+            .and_then(|e| e.checked_add(entries_at))
+            != Some(data.len())
+        {
             return Err(bad());
         }
-        let store = ParaphraseStore {
+        Ok(ParaphraseStore {
             vocab,
             data,
-            groups,
-            entries,
-        };
-        // Every group must lie inside the data and in order.
-        let mut last = 0;
-        for w in 0..n {
-            let g = store.group(w);
-            if g.start < last || g.end < g.start {
-                return Err(bad());
-            }
-            last = g.end;
-        }
-        Ok(store)
+            max_phrase: max_phrase?,
+            max_paraphrase: max_paraphrase?,
+            slots,
+            slots_at,
+            runs_at,
+            entries_at,
+        })
     }
 
-    /// The matching table, keeping only the entries all of whose words are in `corpus` (no
+    /// The table as a corpus sees it: only entries all of whose words are in `corpus` (no
     /// other entry can match in it), or all entries.
     pub fn table<'s>(&'s self, corpus: Option<&[&str]>) -> Paraphrases<'s> {
-        let n = self.vocab.len();
-        let wanted: Vec<bool> = match corpus {
-            Some(words) => {
-                let mut w = vec![false; n];
-                for id in words.iter().filter_map(|x| self.vocab.get(*x)) {
-                    w[*id as usize] = true;
-                }
-                w
+        let wanted = corpus.map(|words| {
+            let mut w = vec![false; self.vocab.len()];
+            for id in words.iter().filter_map(|x| self.vocab.get(*x)) {
+                w[*id as usize] = true;
             }
-            None => vec![true; n],
-        };
-        // Entries that survive, as (index in the file, position of its numbers).
-        let mut kept: Vec<(u32, usize)> = Vec::new();
-        for w in (0..n).filter(|&w| wanted[w]) {
-            let g = self.group(w);
-            let mut i = g.start;
-            while i + 4 <= g.end {
-                let idx = self.u16_at(i) as u32 | (self.u16_at(i + 1) as u32) << 16;
-                let len = self.u16_at(i + 2) as usize + self.u16_at(i + 3) as usize;
-                if i + 4 + len > g.end {
-                    break; // a damaged group
-                }
-                if (i + 4..i + 4 + len).all(|k| wanted[self.u16_at(k) as usize]) {
-                    kept.push((idx, i));
-                }
-                i += 4 + len;
-            }
+            w
+        });
+        Paraphrases {
+            store: self,
+            wanted,
         }
-        let hash = |ws: &mut dyn Iterator<Item = u32>| ws.fold(NGRAM_SEED, ngram_step);
-        let phrase_hash = |i: usize| {
-            let pl = self.u16_at(i + 2) as usize;
-            hash(&mut (i + 4..i + 4 + pl).map(|k| self.u16_at(k) as u32))
-        };
-        // Entries of a phrase (hash) next to each other, each phrase's in file order.
-        let mut kept: Vec<(u64, u32, usize)> = kept
-            .into_iter()
-            .map(|(idx, i)| (phrase_hash(i), idx, i))
-            .collect();
-        kept.sort_unstable();
-        let mut t = Paraphrases {
-            vocab: &self.vocab,
-            phrases: Default::default(),
-            words: Vec::new(),
-            entries: Vec::with_capacity(kept.len()),
-            max_len: 0,
-            max_paraphrase_len: 0,
-        };
-        for (h, _, i) in kept {
-            let (pl, ql) = (self.u16_at(i + 2) as usize, self.u16_at(i + 3) as usize);
-            let at = t.words.len() as u32;
-            t.words
-                .extend((i + 4..i + 4 + pl + ql).map(|k| self.u16_at(k) as u32));
-            let node = t.phrases.entry(h).or_default();
-            if node.count == 0 {
-                node.first = t.entries.len() as u32;
-                // A walk along a line goes on only while some phrase continues it.
-                let mut prefix = NGRAM_SEED;
-                for &w in &t.words[at as usize..at as usize + pl - 1] {
-                    prefix = ngram_step(prefix, w);
-                    t.phrases.entry(prefix).or_default().longer = true;
-                }
-            }
-            let node = t.phrases.entry(h).or_default();
-            node.count += 1;
-            t.entries.push(Entry {
-                at,
-                phrase_len: pl as u32,
-                para_len: ql as u32,
-                para_hash: hash(&mut t.words[at as usize + pl..].iter().copied()),
-            });
-            t.max_len = t.max_len.max(pl);
-            t.max_paraphrase_len = t.max_paraphrase_len.max(ql);
-        }
-        t
     }
 }
 
@@ -670,89 +677,75 @@ fn write_cache(path: &Path, image: &[u8]) -> std::io::Result<()> {
     Ok(())
 }
 
-/// One entry of a [`Paraphrases`] table: its phrase and paraphrase, one after the other in
-/// the table's word list from `at`.
-#[derive(Debug, Clone, Copy)]
-struct Entry {
-    at: u32,
-    phrase_len: u32,
-    para_len: u32,
-    para_hash: u64,
-}
-
-/// The entries of the phrases with one n-gram hash (`count` of them from `first`, in file
-/// order), and whether a longer phrase starts with those words.
-#[derive(Debug, Clone, Copy, Default)]
-struct Node {
-    first: u32,
-    count: u32,
-    longer: bool,
-}
-
 /// A paraphrase table ready for matching: phrase → paraphrases, in file order.
-#[derive(Debug)]
 pub struct Paraphrases<'a> {
-    vocab: &'a HashMap<String, u32>,
-    /// The phrases by n-gram hash ([`ngram_step`]); phrases with the same hash are told
-    /// apart by their words.
-    phrases: rustc_hash::FxHashMap<u64, Node>,
-    words: Vec<u32>,
-    entries: Vec<Entry>,
-    max_len: usize,
-    max_paraphrase_len: usize,
+    store: &'a ParaphraseStore,
+    /// The table's words that the corpus has (all of them when `None`).
+    wanted: Option<Vec<bool>>,
 }
 
 impl Paraphrases<'_> {
     /// A word's id in the table, or `None` (the table has never seen it).
     pub fn id(&self, w: &str) -> Option<u32> {
-        self.vocab.get(w).copied()
+        self.store.vocab.get(w).copied()
     }
 
-    /// Calls `found(phrase length, paraphrase index)` for the paraphrases of the phrases that
-    /// start at `start`, shortest phrases first, each phrase's in file order.
+    /// Calls `found(phrase length, paraphrase)` for the paraphrases of the phrases that start at
+    /// `start`, shortest phrases first, each phrase's in file order.
     pub fn phrases_at(
         &self,
         words: &[Option<u32>],
         start: usize,
-        mut found: impl FnMut(usize, usize),
+        mut found: impl FnMut(usize, &[u32]),
     ) {
+        let s = self.store;
+        let wanted = |w: u16| {
+            self.wanted
+                .as_ref()
+                .is_none_or(|v| v.get(w as usize) == Some(&true))
+        };
+        let mut paraphrase = Vec::new();
         let mut h = NGRAM_SEED;
-        for (len, w) in words[start..].iter().take(self.max_len).enumerate() {
+        for (len, w) in words[start..].iter().take(s.max_phrase).enumerate() {
             let Some(w) = w else { break };
             h = ngram_step(h, *w);
-            let phrase = || {
-                words[start..=start + len]
-                    .iter()
-                    .map(|x| x.unwrap_or(u32::MAX))
-            };
-            let Some(node) = self.phrases.get(&h) else {
-                break;
-            };
-            for e in node.first..node.first + node.count {
-                let entry = self.entries[e as usize];
-                let at = entry.at as usize;
-                if entry.phrase_len as usize == len + 1
-                    && self.words[at..at + len + 1].iter().copied().eq(phrase())
-                {
-                    found(len + 1, e as usize);
+            let Some(run) = s.run(h) else { break };
+            let head = s.u32_at(s.runs_at + 4 * run).unwrap_or(0);
+            for k in 1..=(head & !LONGER) as usize {
+                let Some(at) = s.u32_at(s.runs_at + 4 * (run + k)) else {
+                    break;
+                };
+                let at = at as usize;
+                let (Some(pl), Some(ql)) = (s.u16_at(at), s.u16_at(at + 1)) else {
+                    break;
+                };
+                let (pl, ql) = (pl as usize, ql as usize);
+                let same = pl == len + 1
+                    && (0..pl).all(|i| s.u16_at(at + 2 + i).map(u32::from) == words[start + i]);
+                if !same {
+                    continue;
+                }
+                paraphrase.clear();
+                let mut usable = true;
+                for i in 0..ql {
+                    match s.u16_at(at + 2 + pl + i) {
+                        Some(w) if wanted(w) => paraphrase.push(w as u32),
+                        _ => usable = false,
+                    }
+                }
+                if usable {
+                    found(pl, &paraphrase);
                 }
             }
-            if !node.longer {
+            if head & LONGER == 0 {
                 break;
             }
         }
     }
 
-    /// The words of a paraphrase, and their n-gram hash.
-    pub fn paraphrase(&self, idx: usize) -> (&[u32], u64) {
-        let e = self.entries[idx];
-        let at = (e.at + e.phrase_len) as usize;
-        (&self.words[at..at + e.para_len as usize], e.para_hash)
-    }
-
     /// The length of the longest paraphrase.
     pub fn max_paraphrase_len(&self) -> usize {
-        self.max_paraphrase_len
+        self.store.max_paraphrase
     }
 }
 
@@ -774,11 +767,18 @@ mod tests {
     fn found(t: &Paraphrases, line: &str) -> Vec<String> {
         let ids: Vec<Option<u32>> = line.split(' ').map(|w| t.id(w)).collect();
         let mut out = Vec::new();
-        t.phrases_at(&ids, 0, |len, idx| {
-            let words = t.paraphrase(idx).0;
+        t.phrases_at(&ids, 0, |len, words| {
             let text: Vec<&str> = words
                 .iter()
-                .map(|&i| t.vocab.iter().find(|(_, v)| **v == i).unwrap().0.as_str())
+                .map(|&i| {
+                    t.store
+                        .vocab
+                        .iter()
+                        .find(|(_, v)| **v == i)
+                        .unwrap()
+                        .0
+                        .as_str()
+                })
                 .collect();
             out.push(format!("{len}:{}", text.join(" ")));
         });
@@ -837,7 +837,7 @@ mod tests {
             assert!(e.is_err(), "cut at {cut}");
         }
         let mut other = image.clone();
-        other[..8].copy_from_slice(b"VTIPARA2");
+        other[..8].copy_from_slice(b"VTIPARA3");
         assert!(ParaphraseStore::from_data(Data::Owned(other)).is_err());
     }
 }
