@@ -57,6 +57,29 @@ struct Fields {
     reference: Option<Value>,
 }
 
+/// The fields of a JSON object, and only of an object (a derived struct would also take an
+/// array, field by field).
+struct Object(Fields);
+
+impl<'de> Deserialize<'de> for Object {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct Visit;
+        impl<'de> serde::de::Visitor<'de> for Visit {
+            type Value = Object;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a JSON object")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                map: A,
+            ) -> std::result::Result<Object, A::Error> {
+                Fields::deserialize(serde::de::value::MapAccessDeserializer::new(map)).map(Object)
+            }
+        }
+        d.deserialize_map(Visit)
+    }
+}
+
 impl Fields {
     /// The trajectory id: `trajectory_id`, `path_id`, or `source.trajectory_id`.
     fn trajectory_id(&self) -> Option<String> {
@@ -187,6 +210,15 @@ pub fn read_items(path: &Path, refs: Option<&HashMap<String, Vec<String>>>) -> R
     let not_object = |n| bad(path, n, "an item must be a JSON object".into());
     let invalid = |n, e: serde_json::Error| bad(path, n, format!("not valid JSON: {e}"));
     if text.trim_start().starts_with('[') {
+        // Straight into the fields when every element is an object; otherwise through values,
+        // which say which element is wrong.
+        if let Ok(list) = serde_json::from_str::<Vec<Object>>(&text) {
+            return list
+                .into_iter()
+                .enumerate()
+                .map(|(i, Object(f))| item(path, i + 1, f, refs))
+                .collect();
+        }
         let v: Value = serde_json::from_str(&text).map_err(|e| invalid(e.line(), e))?;
         let list = v.as_array().map(Vec::as_slice).unwrap_or_default();
         return list
@@ -288,6 +320,10 @@ mod tests {
                 "must be a list of strings",
             ),
             ("[1, 2", "not valid JSON"),
+            (
+                "[{\"prediction\": \"a\", \"references\": [\"b\"]}, [\"c\", [\"d\"]]]",
+                "2: an item must be a JSON object",
+            ),
             (
                 "{\"prediction\": 5, \"references\": [\"a\"]}\n",
                 "must be a string",
