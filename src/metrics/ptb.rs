@@ -749,9 +749,15 @@ pub fn tokenize_captions<S: AsRef<str>>(captions: &[S]) -> Vec<String> {
     for t in tokenize_parallel(&joined) {
         match t {
             Token::Newline => lines.push(Vec::new()),
-            Token::Word(w) => {
-                let w = w.to_lowercase();
-                if !PUNCTUATION.contains(&w.as_str()) {
+            Token::Word(mut w) => {
+                if w.is_ascii() {
+                    w.make_ascii_lowercase();
+                } else {
+                    w = w.to_lowercase();
+                }
+                // Every punctuation token starts with a symbol.
+                let word_like = w.starts_with(|c: char| c.is_alphanumeric());
+                if word_like || !PUNCTUATION.contains(&w.as_str()) {
                     if let Some(l) = lines.last_mut() {
                         l.push(w);
                     }
