@@ -11,9 +11,7 @@ pub mod align;
 pub mod normalize;
 pub mod resources;
 
-use std::collections::HashSet;
-
-use rustc_hash::FxHashMap;
+use rustc_hash::{FxHashMap, FxHashSet};
 
 use align::{Alignment, Line, SynonymPairs, Word};
 use resources::{Paraphrases, Resources};
@@ -182,7 +180,7 @@ impl Meteor {
     /// Statistics of prepared items against their best references, with the paraphrase table
     /// cut down to the words that occur in them.
     fn stats_of(&self, prepared: &[(String, Vec<String>)]) -> Vec<Stats> {
-        let distinct: HashSet<&str> = prepared
+        let distinct: FxHashSet<&str> = prepared
             .iter()
             .flat_map(|(c, r)| {
                 c.split_whitespace()
