@@ -81,7 +81,7 @@ fn bleu_rouge_cider_equal_the_toolkit_exactly() {
         assert_eq!(ours.rouge_l, f(&theirs["ROUGE-L"]), "{} ROUGE-L", ours.id);
         assert_eq!(ours.cider, f(&theirs["CIDEr"]), "{} CIDEr", ours.id);
     }
-    assert_eq!(report.items, 24);
+    assert_eq!(report.items, golden["per_item"].as_array().unwrap().len());
 }
 
 /// METEOR's data (an installed pycocoevalcap; `scripts/setup.sh` puts one in `.deps/`).

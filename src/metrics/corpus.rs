@@ -205,13 +205,13 @@ fn score_ngram_metrics(items: &[Item], cands: &[String], refs: &[Vec<String>]) -
     let score_item = |i: usize| {
         let c = Counts::new(&cand_words[i]);
         let rc: Vec<&Counts> = ref_counts[i].iter().collect();
-        let rw: Vec<&[u32]> = ref_words[i].iter().map(Vec::as_slice).collect();
+        let rw: Vec<&str> = refs[i].iter().map(String::as_str).collect();
         let s = bleu::stats(&c, &rc);
         let scores = ItemScores {
             id: items[i].id.clone(),
             bleu: bleu::sentence(&s),
             meteor: None,
-            rouge_l: rouge::sentence(&cand_words[i], &rw),
+            rouge_l: rouge::sentence(&cands[i], &rw),
             cider: cider::score(&c, &rc, &df),
             spice: None,
         };
@@ -260,7 +260,7 @@ pub fn score_sentence(
     let rc: Vec<&Counts> = rc.iter().collect();
     Sentence {
         bleu: bleu::sentence(&bleu::stats(&c, &rc)),
-        rouge_l: rouge::sentence(&cw, &rw.iter().map(Vec::as_slice).collect::<Vec<_>>()),
+        rouge_l: rouge::sentence(candidate, references),
         cider: cider::score(&c, &rc, df),
     }
 }

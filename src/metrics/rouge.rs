@@ -4,13 +4,6 @@ use super::numpy::py_pow;
 
 const BETA: f64 = 1.2;
 
-/// The toolkit splits on single spaces, so an empty sentence is one empty word.
-const EMPTY_WORD: u32 = u32::MAX;
-
-fn words(s: &[u32]) -> &[u32] {
-    if s.is_empty() { &[EMPTY_WORD] } else { s }
-}
-
 fn lcs(a: &[u32], b: &[u32]) -> usize {
     let (long, short) = if a.len() < b.len() { (b, a) } else { (a, b) };
     let mut prev = vec![0usize; short.len() + 1];
@@ -28,13 +21,24 @@ fn lcs(a: &[u32], b: &[u32]) -> usize {
     prev[short.len()]
 }
 
-/// ROUGE-L of a candidate against its references, all given as word ids.
-pub fn sentence(candidate: &[u32], references: &[&[u32]]) -> f64 {
+/// ROUGE-L of a tokenised candidate against tokenised references. Unlike the other metrics,
+/// the toolkit's ROUGE splits texts on single spaces (`split(" ")`): an empty text is one empty
+/// word, and a no-break space (inside some PTB tokens) separates nothing.
+pub fn sentence<'a>(candidate: &'a str, references: &[&'a str]) -> f64 {
+    let mut ids: rustc_hash::FxHashMap<&'a str, u32> = Default::default();
+    let mut words = |s: &'a str| -> Vec<u32> {
+        s.split(' ')
+            .map(|w| {
+                let next = ids.len() as u32;
+                *ids.entry(w).or_insert(next)
+            })
+            .collect()
+    };
     let c = words(candidate);
+    let refs: Vec<Vec<u32>> = references.iter().map(|r| words(r)).collect();
     let (mut p_max, mut r_max) = (0.0f64, 0.0f64);
-    for r in references {
-        let r = words(r);
-        let l = lcs(r, c) as f64;
+    for r in &refs {
+        let l = lcs(r, &c) as f64;
         p_max = p_max.max(l / c.len() as f64);
         r_max = r_max.max(l / r.len() as f64);
     }
@@ -53,15 +57,20 @@ mod tests {
     #[test]
     fn lcs_based_f_measure() {
         assert_eq!(lcs(&[1, 2, 3, 4], &[2, 4]), 2);
-        assert!((sentence(&[1, 2, 3], &[&[1, 2, 3]]) - 1.0).abs() < 1e-12);
-        assert_eq!(sentence(&[7, 8], &[&[1, 2]]), 0.0);
+        assert!((sentence("a b c", &["a b c"]) - 1.0).abs() < 1e-12);
+        assert_eq!(sentence("g h", &["a b"]), 0.0);
         // Precision from one reference (2/2), recall from another (1/2).
-        let v = sentence(&[1, 2], &[&[1, 2, 3, 4, 5, 6], &[1, 9]]);
+        let v = sentence("a b", &["a b c d e f", "a z"]);
         let (p, r) = (1.0, 0.5);
         let b2 = 1.2f64 * 1.2;
         assert!((v - (1.0 + b2) * p * r / (r + b2 * p)).abs() < 1e-12);
         // Like `"".split(" ")`, two empty sentences share their one (empty) word.
-        assert_eq!(sentence(&[], &[&[]]), 1.0);
-        assert_eq!(sentence(&[], &[&[1]]), 0.0);
+        assert_eq!(sentence("", &[""]), 1.0);
+        assert_eq!(sentence("", &["a"]), 0.0);
+        // A no-break space does not split: "5\u{a0}1/2" is one word, matching only itself.
+        assert_eq!(
+            sentence("walk 5\u{a0}1/2 m", &["walk 5 1/2 m"]),
+            sentence("a b c", &["a x y c"])
+        );
     }
 }
