@@ -52,6 +52,7 @@ fn gain(words: usize, module: usize) -> i32 {
         (words / 2) as i32
     }
 }
+
 /// Paths kept at each step.
 const BEAM: usize = 40;
 
@@ -96,14 +97,16 @@ struct Stage {
 }
 
 impl Stage {
-    fn new(found: Vec<Match>, n1: usize, n2: usize) -> Stage {
+    fn new(mut found: Vec<Match>, n1: usize, n2: usize) -> Stage {
+        // A stable sort keeps METEOR's order among the matches of one position.
+        found.sort_by_key(|m| m.start);
         let mut s = Stage {
-            matches: Vec::with_capacity(found.len()),
+            matches: found,
             from: vec![0; n2 + 1],
             coverage1: vec![0; n1],
             coverage2: vec![0; n2],
         };
-        for m in &found {
+        for m in &s.matches {
             s.from[m.start + 1] += 1;
             for k in 0..m.match_length {
                 s.coverage1[m.match_start + k] += 1;
@@ -114,16 +117,6 @@ impl Stage {
         }
         for j in 0..n2 {
             s.from[j + 1] += s.from[j];
-        }
-        // Grouped by position, each group in the order found (METEOR's order).
-        let mut next = s.from.clone();
-        s.matches.resize(
-            found.len(),
-            found.first().copied().unwrap_or(Match::single(0, 0, 0)),
-        );
-        for m in found {
-            s.matches[next[m.start]] = m;
-            next[m.start] += 1;
         }
         s
     }
