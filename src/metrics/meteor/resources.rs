@@ -646,10 +646,33 @@ impl ParaphraseStore {
             }
             w
         });
-        Paraphrases {
+        let mut t = Paraphrases {
             store: self,
             wanted,
+            singles: Default::default(),
+            single_words: Vec::new(),
+        };
+        // Single words are looked up once here rather than at each of their occurrences.
+        let ids: Vec<u32> = match &t.wanted {
+            Some(w) => (0..w.len() as u32).filter(|&i| w[i as usize]).collect(),
+            None => (0..self.vocab.len() as u32).collect(),
+        };
+        for id in ids {
+            let first = t.single_words.len();
+            let mut found = Vec::new();
+            let longer = t.look_up(&[id], ngram_step(NGRAM_SEED, id), |p| {
+                found.push(p.to_vec())
+            });
+            if let Some(longer) = longer {
+                let mut lens = Vec::with_capacity(found.len());
+                for p in found {
+                    lens.push(p.len() as u32);
+                    t.single_words.extend(p);
+                }
+                t.singles.insert(id, (first, lens, longer));
+            }
         }
+        t
     }
 }
 
@@ -682,6 +705,10 @@ pub struct Paraphrases<'a> {
     store: &'a ParaphraseStore,
     /// The table's words that the corpus has (all of them when `None`).
     wanted: Option<Vec<bool>>,
+    /// Per word that is a phrase or starts one: where its paraphrases' words start in
+    /// `single_words`, their lengths, and whether longer phrases start with the word.
+    singles: rustc_hash::FxHashMap<u32, (usize, Vec<u32>, bool)>,
+    single_words: Vec<u32>,
 }
 
 impl Paraphrases<'_> {
@@ -698,49 +725,75 @@ impl Paraphrases<'_> {
         start: usize,
         mut found: impl FnMut(usize, &[u32]),
     ) {
+        let Some(Some(first)) = words.get(start) else {
+            return;
+        };
+        let Some((at, lens, longer)) = self.singles.get(first) else {
+            return;
+        };
+        let mut at = *at;
+        for &len in lens {
+            found(1, &self.single_words[at..at + len as usize]);
+            at += len as usize;
+        }
+        if !longer {
+            return;
+        }
+        let mut h = ngram_step(NGRAM_SEED, *first);
+        let mut phrase = vec![*first];
+        for len in 2..=self.store.max_phrase {
+            let Some(Some(w)) = words.get(start + len - 1) else {
+                break;
+            };
+            h = ngram_step(h, *w);
+            phrase.push(*w);
+            match self.look_up(&phrase, h, |p| found(len, p)) {
+                Some(true) => {}
+                _ => break,
+            }
+        }
+    }
+
+    /// Calls `found(paraphrase)` for the usable paraphrases of `phrase` (whose n-gram hash is
+    /// `h`), in file order; whether longer phrases continue it, or `None` when the table has
+    /// neither the phrase nor a longer one that starts with it.
+    fn look_up(&self, phrase: &[u32], h: u64, mut found: impl FnMut(&[u32])) -> Option<bool> {
         let s = self.store;
         let wanted = |w: u16| {
             self.wanted
                 .as_ref()
                 .is_none_or(|v| v.get(w as usize) == Some(&true))
         };
+        let run = s.run(h)?;
+        let head = s.u32_at(s.runs_at + 4 * run).unwrap_or(0);
         let mut paraphrase = Vec::new();
-        let mut h = NGRAM_SEED;
-        for (len, w) in words[start..].iter().take(s.max_phrase).enumerate() {
-            let Some(w) = w else { break };
-            h = ngram_step(h, *w);
-            let Some(run) = s.run(h) else { break };
-            let head = s.u32_at(s.runs_at + 4 * run).unwrap_or(0);
-            for k in 1..=(head & !LONGER) as usize {
-                let Some(at) = s.u32_at(s.runs_at + 4 * (run + k)) else {
-                    break;
-                };
-                let at = at as usize;
-                let (Some(pl), Some(ql)) = (s.u16_at(at), s.u16_at(at + 1)) else {
-                    break;
-                };
-                let (pl, ql) = (pl as usize, ql as usize);
-                let same = pl == len + 1
-                    && (0..pl).all(|i| s.u16_at(at + 2 + i).map(u32::from) == words[start + i]);
-                if !same {
-                    continue;
-                }
-                paraphrase.clear();
-                let mut usable = true;
-                for i in 0..ql {
-                    match s.u16_at(at + 2 + pl + i) {
-                        Some(w) if wanted(w) => paraphrase.push(w as u32),
-                        _ => usable = false,
-                    }
-                }
-                if usable {
-                    found(pl, &paraphrase);
+        for k in 1..=(head & !LONGER) as usize {
+            let Some(at) = s.u32_at(s.runs_at + 4 * (run + k)) else {
+                break;
+            };
+            let at = at as usize;
+            let (Some(pl), Some(ql)) = (s.u16_at(at), s.u16_at(at + 1)) else {
+                break;
+            };
+            let (pl, ql) = (pl as usize, ql as usize);
+            let same = pl == phrase.len()
+                && (0..pl).all(|i| s.u16_at(at + 2 + i).map(u32::from) == Some(phrase[i]));
+            if !same {
+                continue;
+            }
+            paraphrase.clear();
+            let mut usable = true;
+            for i in 0..ql {
+                match s.u16_at(at + 2 + pl + i) {
+                    Some(w) if wanted(w) => paraphrase.push(w as u32),
+                    _ => usable = false,
                 }
             }
-            if head & LONGER == 0 {
-                break;
+            if usable {
+                found(&paraphrase);
             }
         }
+        Some(head & LONGER != 0)
     }
 
     /// The length of the longest paraphrase.
