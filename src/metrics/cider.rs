@@ -15,10 +15,19 @@ const SIGMA: f64 = 6.0;
 pub struct DocumentFrequency {
     pub(crate) vocab: Vocab,
     /// Per n-gram: its document frequency and its weight for a term frequency of 1.
-    df: HashMap<NGram, (f64, Weight)>,
+    df: HashMap<NGram, Entry>,
     /// The weight of an n-gram in no document.
     unseen: Weight,
     documents: usize,
+}
+
+/// What the table knows of an n-gram.
+#[derive(Debug, Clone, Copy, Default)]
+struct Entry {
+    documents: u32,
+    /// While counting: the last document that counted the n-gram.
+    last: u32,
+    weight: Weight,
 }
 
 /// An n-gram's inverse document frequency, `ln(documents) - ln(max(df, 1))`, and its square
@@ -60,30 +69,33 @@ impl DocumentFrequency {
 
     /// Builds the table from reference sets already counted with `vocab`'s ids.
     pub(crate) fn from_counts(vocab: Vocab, documents: &[Vec<Counts>]) -> DocumentFrequency {
-        // Per n-gram: document count, and the last document that counted it.
-        let mut counts: HashMap<NGram, (f64, usize)> = HashMap::default();
+        let occurrences: usize = documents.iter().flatten().map(|r| r.items.len()).sum();
+        let mut df: HashMap<NGram, Entry> = HashMap::default();
+        df.reserve(occurrences / 2);
         for (d, refs) in documents.iter().enumerate() {
+            let d = d as u32 + 1;
             for (g, _, _) in refs.iter().flat_map(|r| &r.items) {
-                let c = counts.entry(*g).or_insert((0.0, usize::MAX));
-                if c.1 != d {
-                    *c = (c.0 + 1.0, d);
+                let e = df.entry(*g).or_default();
+                if e.last != d {
+                    e.documents += 1;
+                    e.last = d;
                 }
             }
         }
         let ref_len = (documents.len() as f64).ln();
+        for e in df.values_mut() {
+            e.weight = Weight::new(ref_len, e.documents as f64);
+        }
         DocumentFrequency {
             vocab,
-            df: counts
-                .into_iter()
-                .map(|(g, (n, _))| (g, (n, Weight::new(ref_len, n))))
-                .collect(),
+            df,
             unseen: Weight::new(ref_len, 0.0),
             documents: documents.len(),
         }
     }
 
     fn weight(&self, g: &NGram) -> Weight {
-        self.df.get(g).map_or(self.unseen, |(_, w)| *w)
+        self.df.get(g).map_or(self.unseen, |e| e.weight)
     }
 
     /// Number of documents.
@@ -183,8 +195,8 @@ mod tests {
         let df = DocumentFrequency::new(vec![vec!["a b a", "a c"], vec!["a"]]);
         let id = |w: &str| df.vocab.get(w).unwrap();
         assert_eq!(df.documents(), 2);
-        assert_eq!(df.df[&[id("a"), 0, 0, 0]].0, 2.0);
-        assert_eq!(df.df[&[id("a"), id("b"), 0, 0]].0, 1.0);
+        assert_eq!(df.df[&[id("a"), 0, 0, 0]].documents, 2);
+        assert_eq!(df.df[&[id("a"), id("b"), 0, 0]].documents, 1);
         // In both documents: no weight; in one: ln 2.
         assert_eq!(df.weight(&[id("a"), 0, 0, 0]).idf, 0.0);
         assert_eq!(df.weight(&[id("b"), 0, 0, 0]).idf, 2f64.ln());
