@@ -201,25 +201,40 @@ fn score_ngram_metrics(items: &[Item], cands: &[String], refs: &[Vec<String>]) -
         .collect();
     let ref_counts: Vec<Vec<Counts>> =
         crate::parallel::map(&ref_words, |r| r.iter().map(|w| Counts::new(w)).collect());
-    let df = cider::DocumentFrequency::from_counts(vocab, &ref_counts);
-    let score_item = |i: usize| {
-        let c = Counts::new(&cand_words[i]);
-        let rc: Vec<&Counts> = ref_counts[i].iter().collect();
-        let rw: Vec<&str> = refs[i].iter().map(String::as_str).collect();
-        let s = bleu::stats(&c, &rc);
-        let scores = ItemScores {
-            id: items[i].id.clone(),
-            bleu: bleu::sentence(&s),
-            meteor: None,
-            rouge_l: rouge::sentence(&cands[i], &rw),
-            cider: cider::score(&c, &rc, &df),
-            spice: None,
-        };
-        (s, scores)
-    };
     let indices: Vec<usize> = (0..items.len()).collect();
-    let scored = crate::parallel::map(&indices, |&i| score_item(i));
-    let (stats, per_item): (Vec<bleu::Stats>, Vec<ItemScores>) = scored.into_iter().unzip();
+    // BLEU and ROUGE-L do not need CIDEr's document frequencies: they are scored while the
+    // table is built.
+    let (df, mut scored) = std::thread::scope(|s| {
+        let df = s.spawn(|| cider::DocumentFrequency::from_counts(vocab, &ref_counts));
+        let scored = crate::parallel::map(&indices, |&i| {
+            let c = Counts::new(&cand_words[i]);
+            let rc: Vec<&Counts> = ref_counts[i].iter().collect();
+            let rw: Vec<&str> = refs[i].iter().map(String::as_str).collect();
+            let s = bleu::stats(&c, &rc);
+            let scores = ItemScores {
+                id: items[i].id.clone(),
+                bleu: bleu::sentence(&s),
+                meteor: None,
+                rouge_l: rouge::sentence(&cands[i], &rw),
+                cider: 0.0,
+                spice: None,
+            };
+            (s, scores, c)
+        });
+        (
+            df.join().unwrap_or_else(|p| std::panic::resume_unwind(p)),
+            scored,
+        )
+    });
+    let cider_scores = crate::parallel::map(&indices, |&i| {
+        let rc: Vec<&Counts> = ref_counts[i].iter().collect();
+        cider::score(&scored[i].2, &rc, &df)
+    });
+    for ((_, scores, _), c) in scored.iter_mut().zip(cider_scores) {
+        scores.cider = c;
+    }
+    let (stats, per_item): (Vec<bleu::Stats>, Vec<ItemScores>) =
+        scored.into_iter().map(|(s, scores, _)| (s, scores)).unzip();
     let rouge_l = numpy::mean(&per_item.iter().map(|s| s.rouge_l).collect::<Vec<_>>());
     let cider = numpy::mean(&per_item.iter().map(|s| s.cider).collect::<Vec<_>>());
     Report {
