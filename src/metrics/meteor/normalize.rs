@@ -108,24 +108,48 @@ pub fn normalize(line: &str, prefixes: &HashMap<String, Prefix>) -> String {
     }
     let p = patterns();
     let mut w = format!(" {line} ");
-    w = p.sep_other.replace_all(&w, " $1 ").into_owned();
-    w = p.multi_dot.replace_all(&w, " DOTMULTI$1").into_owned();
+    // Each rewrite runs only where it can match: a rule needs its literal character, and the
+    // first one a character outside letters, digits, spaces and . ' ` , -.
+    let rewrite = |w: &mut String, re: &Regex, with: &str| {
+        if let std::borrow::Cow::Owned(s) = re.replace_all(w, with) {
+            *w = s;
+        }
+    };
+    let plain = |c: char| c.is_ascii_alphanumeric() || " .'`,-".contains(c);
+    if !w.chars().all(plain) {
+        rewrite(&mut w, &p.sep_other, " $1 ");
+    }
+    if w.contains("..") {
+        rewrite(&mut w, &p.multi_dot, " DOTMULTI$1");
+    }
     while w.contains("DOTMULTI.") {
-        w = p.multi_dot2.replace_all(&w, "DOTDOTMULTI $1").into_owned();
+        rewrite(&mut w, &p.multi_dot2, "DOTDOTMULTI $1");
         w = w.replace("DOTMULTI.", "DOTDOTMULTI");
     }
-    w = p.comma.replace_all(&w, "$1 , $2").into_owned();
-    w = p.comma2.replace_all(&w, "$1 , $2").into_owned();
-    w = p.comma3.replace_all(&w, "$1 , $2").into_owned();
-    w = p.quote.replace_all(&w, "'").into_owned();
-    w = p.quote2.replace_all(&w, " \" ").into_owned();
+    if w.contains(',') {
+        rewrite(&mut w, &p.comma, "$1 , $2");
+        rewrite(&mut w, &p.comma2, "$1 , $2");
+        rewrite(&mut w, &p.comma3, "$1 , $2");
+    }
+    if w.contains(['`', '\u{2018}', '\u{2019}']) {
+        rewrite(&mut w, &p.quote, "'");
+    }
+    if w.contains(['\u{201C}', '\u{201D}']) || w.contains("''") {
+        rewrite(&mut w, &p.quote2, " \" ");
+    }
     w = w.replace('\u{2013}', "-").replace("--", "-");
-    w = p.rm_dash.replace_all(&w, "$1 $2").into_owned();
-    w = p.cont[0].replace_all(&w, "$1 ' $2").into_owned();
-    w = p.cont[1].replace_all(&w, "$1 ' $2").into_owned();
-    w = p.cont[2].replace_all(&w, "$1 ' $2").into_owned();
-    w = p.cont[3].replace_all(&w, "$1 '$2").into_owned();
-    w = p.cont[4].replace_all(&w, "$1 '$2").into_owned();
+    if w.contains('-') {
+        rewrite(&mut w, &p.rm_dash, "$1 $2");
+    }
+    if w.contains('\'') {
+        rewrite(&mut w, &p.cont[0], "$1 ' $2");
+        rewrite(&mut w, &p.cont[1], "$1 ' $2");
+        rewrite(&mut w, &p.cont[2], "$1 ' $2");
+        rewrite(&mut w, &p.cont[3], "$1 '$2");
+    }
+    if w.contains("'s") {
+        rewrite(&mut w, &p.cont[4], "$1 '$2");
+    }
 
     let words: Vec<&str> = w
         .split([' ', '\t', '\n', '\r', '\x0C'])
