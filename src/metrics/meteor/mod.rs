@@ -190,10 +190,9 @@ impl Meteor {
         // Only entries made of these words can ever match.
         let corpus: Vec<&str> = distinct.iter().copied().collect();
         let table = self.res.paraphrases.table(Some(&corpus));
-        let mut words: FxHashMap<&str, Word> = distinct
-            .iter()
-            .map(|w| (*w, Word::new(w, &self.res, &table, &self.stemmer)))
-            .collect();
+        let looked_up =
+            crate::parallel::map(&corpus, |w| Word::new(w, &self.res, &table, &self.stemmer));
+        let mut words: FxHashMap<&str, Word> = corpus.iter().copied().zip(looked_up).collect();
         let synonyms = SynonymPairs::new(words.values_mut());
         crate::parallel::map(prepared, |(c, r)| {
             self.best(c, r, &words, &synonyms, &table)
