@@ -33,18 +33,22 @@ pub fn open_input(path: &Path) -> Result<Box<dyn BufRead>> {
 
 const VIDEO_EXTENSIONS: [&str; 6] = ["mp4", "mkv", "webm", "mov", "avi", "m4v"];
 
+/// The input files a command was given, or stdin (`-`) when none.
+pub fn or_stdin(inputs: Vec<PathBuf>) -> Vec<PathBuf> {
+    if inputs.is_empty() {
+        vec![PathBuf::from("-")]
+    } else {
+        inputs
+    }
+}
+
 /// Calls `f` on every record of `inputs` in order (stdin when empty), with the input's name and
 /// the record's line number. Stops at the first error.
 pub fn for_each_record<E: From<Error>>(
     inputs: &[PathBuf],
     mut f: impl FnMut(&Path, usize, Record) -> std::result::Result<(), E>,
 ) -> std::result::Result<(), E> {
-    let stdin = [PathBuf::from("-")];
-    let inputs = if inputs.is_empty() {
-        &stdin[..]
-    } else {
-        inputs
-    };
+    let inputs = &or_stdin(inputs.to_vec())[..];
     if inputs.iter().filter(|p| p.as_os_str() == "-").count() > 1 {
         return Err(Error::Parameter("standard input (-) can be read only once".into()).into());
     }

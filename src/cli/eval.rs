@@ -95,11 +95,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         .as_deref()
         .map(input::read_references)
         .transpose()?;
-    let inputs = if args.inputs.is_empty() {
-        vec![PathBuf::from("-")]
-    } else {
-        args.inputs
-    };
+    let inputs = crate::io::or_stdin(args.inputs);
     let mut items = Vec::new();
     for path in &inputs {
         items.extend(input::read_items(path, refs.as_ref())?);

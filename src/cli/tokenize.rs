@@ -27,11 +27,7 @@ pub(super) struct Args {
 }
 
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
-    let inputs = if args.inputs.is_empty() {
-        vec![PathBuf::from("-")]
-    } else {
-        args.inputs
-    };
+    let inputs = crate::io::or_stdin(args.inputs);
     let mut lines = Vec::new();
     for path in &inputs {
         for line in open_input(path)?.lines() {
