@@ -12,6 +12,7 @@
 //! All rules are matched at once by one lazy multi-pattern DFA that reports every pattern's
 //! matches (`MatchKind::All`) in a single pass over the text ahead.
 
+use std::borrow::Cow;
 use std::sync::OnceLock;
 
 use regex_automata::hybrid::LazyStateID;
@@ -542,10 +543,13 @@ fn quotes(tok: &str, probably_left: bool) -> String {
         .collect()
 }
 
-fn amp(tok: &str) -> String {
+fn amp(tok: &str) -> Cow<'_, str> {
+    if !tok.contains('&') {
+        return tok.into();
+    }
     let lower = tok.to_ascii_lowercase();
     if !lower.contains("&amp;") {
-        return tok.to_string();
+        return tok.into();
     }
     let mut out = String::new();
     let mut i = 0;
@@ -559,15 +563,15 @@ fn amp(tok: &str) -> String {
             i += c.len_utf8();
         }
     }
-    out
+    out.into()
 }
 
-fn without_soft_hyphens(tok: &str) -> String {
+fn without_soft_hyphens(tok: &str) -> Cow<'_, str> {
     if !tok.contains('\u{AD}') {
-        return tok.to_string();
+        return tok.into();
     }
     let s: String = tok.chars().filter(|c| *c != '\u{AD}').collect();
-    if s.is_empty() { "-".to_string() } else { s }
+    if s.is_empty() { "-".into() } else { s.into() }
 }
 
 /// Splits text into PTB tokens, as CoreNLP 3.4.1's `PTBTokenizer` with its default options.
@@ -579,6 +583,21 @@ pub fn tokenize(text: &str) -> Vec<Token> {
 /// where the last of them ends. Rules see the whole text after each token, so a span's tokens
 /// are those of the whole text.
 fn tokenize_span(text: &str, start: usize, stop: usize) -> (Vec<Token>, usize) {
+    let mut out = Vec::new();
+    let end = scan(text, start, stop, |t| {
+        out.push(t.map_or(Token::Newline, |w| Token::Word(w.into_owned())))
+    });
+    (out, end)
+}
+
+/// Calls `emit` with each token that starts in `start..stop` (`None` for a line break); returns
+/// where the last token ends.
+fn scan(
+    text: &str,
+    start: usize,
+    stop: usize,
+    mut emit: impl FnMut(Option<Cow<'_, str>>),
+) -> usize {
     let lx = lexer();
     let mut scan = lx
         .scanners
@@ -590,45 +609,45 @@ fn tokenize_span(text: &str, start: usize, stop: usize) -> (Vec<Token>, usize) {
             best: Default::default(),
             clears: 0,
         });
-    let mut out = Vec::new();
     let mut pos = start;
     while pos < stop {
         let (rule, len) = lx.choose(&mut scan, text, pos);
         let action = lx.actions.get(rule).copied().unwrap_or(Action::Skip);
         let matched = &text[pos..pos + len];
-        let (token, consumed): (Option<String>, usize) = match action {
-            Action::Keep => (Some(matched.to_string()), len),
+        let (token, consumed): (Option<Cow<'_, str>>, usize) = match action {
+            Action::Keep => (Some(matched.into()), len),
             Action::PushBack(n) => {
                 let keep = matched
                     .char_indices()
                     .rev()
                     .nth(n - 1)
                     .map_or(0, |(i, _)| i);
-                (Some(matched[..keep].to_string()), keep)
+                (Some(matched[..keep].into()), keep)
             }
             Action::AlsoRescanLast => {
                 let last = matched.char_indices().last().map_or(0, |(i, _)| i);
-                (Some(matched.to_string()), last)
+                (Some(matched.into()), last)
             }
             Action::Acronym => {
                 let last = matched.char_indices().last().map_or(0, |(i, _)| i);
                 if matched.chars().count() == 2 {
-                    (Some(matched[..last].to_string()), last)
+                    (Some(matched[..last].into()), last)
                 } else {
-                    (Some(matched.to_string()), last)
+                    (Some(matched.into()), last)
                 }
             }
-            Action::Fixed(s) => (Some(s.to_string()), len),
+            Action::Fixed(s) => (Some(s.into()), len),
             Action::Word => (Some(without_soft_hyphens(matched)), len),
             Action::Amp => (Some(amp(matched)), len),
-            Action::Quote(left) => (Some(quotes(matched, left)), len),
-            Action::NoBreak => (Some(matched.replace(' ', "\u{A0}")), len),
+            Action::Quote(left) => (Some(quotes(matched, left).into()), len),
+            Action::NoBreak => (Some(matched.replace(' ', "\u{A0}").into()), len),
             Action::Parens => (
                 Some(
                     matched
                         .replace(' ', "\u{A0}")
                         .replace('(', "-LRB-")
-                        .replace(')', "-RRB-"),
+                        .replace(')', "-RRB-")
+                        .into(),
                 ),
                 len,
             ),
@@ -642,7 +661,7 @@ fn tokenize_span(text: &str, start: usize, stop: usize) -> (Vec<Token>, usize) {
                         c => c.to_string(),
                     })
                     .collect();
-                (Some(s), len)
+                (Some(s.into()), len)
             }
             Action::Fraction => {
                 let s = match matched {
@@ -653,27 +672,23 @@ fn tokenize_span(text: &str, start: usize, stop: usize) -> (Vec<Token>, usize) {
                     "\u{2154}" => "2/3",
                     other => other,
                 };
-                (Some(s.to_string()), len)
+                (Some(s.into()), len)
             }
             Action::Hyphens => {
                 let n = matched.len();
                 (
-                    Some(if (3..=4).contains(&n) {
-                        "--".to_string()
-                    } else {
-                        matched.to_string()
-                    }),
+                    Some(if (3..=4).contains(&n) { "--" } else { matched }.into()),
                     len,
                 )
             }
             Action::Skip => (None, len),
             Action::Newline => {
-                out.push(Token::Newline);
+                emit(None);
                 (None, len)
             }
         };
         if let Some(t) = token {
-            out.push(Token::Word(t));
+            emit(Some(t));
         }
         // A rule that consumes nothing would loop; JFlex never produces such a match.
         pos += consumed.max(1).min(text.len() - pos);
@@ -685,21 +700,11 @@ fn tokenize_span(text: &str, start: usize, stop: usize) -> (Vec<Token>, usize) {
     if let Ok(mut scanners) = lx.scanners.lock() {
         scanners.push(scan);
     }
-    (out, pos)
+    pos
 }
 
-/// `tokenize` of lines joined by newlines, in spans of whole lines on all cores. A token starts
-/// at every line's start (the previous line ends with a newline token), unless a token spans
-/// the line break: then a span does not end where the next begins, and the text is tokenised
-/// in one go.
-fn tokenize_parallel(text: &str) -> Vec<Token> {
-    tokenize_in_parts(
-        text,
-        std::thread::available_parallelism().map_or(1, |n| n.get()),
-    )
-}
-
-fn tokenize_in_parts(text: &str, parts: usize) -> Vec<Token> {
+/// Splits `text` into spans of whole lines, one per core (or fewer).
+fn line_spans(text: &str, parts: usize) -> Vec<(usize, usize)> {
     let mut bounds = vec![0];
     for k in 1..parts {
         let target = text.len() * k / parts;
@@ -712,15 +717,41 @@ fn tokenize_in_parts(text: &str, parts: usize) -> Vec<Token> {
         }
     }
     bounds.push(text.len());
-    if bounds.len() <= 2 {
-        return tokenize(text);
+    bounds.windows(2).map(|w| (w[0], w[1])).collect()
+}
+
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Runs `each` over spans of whole lines on all cores and joins the results in order. A token
+/// starts at every line's start (the previous line ends with a newline token) unless a token
+/// spans the line break: then a span does not end where the next begins, and the text is
+/// processed in one go.
+fn in_line_spans<T>(
+    text: &str,
+    parts: usize,
+    each: impl Fn(usize, usize) -> (T, usize) + Sync,
+) -> Vec<T>
+where
+    T: Send,
+{
+    let spans = line_spans(text, parts);
+    if spans.len() > 1 {
+        let done = crate::parallel::map(&spans, |&(a, b)| each(a, b));
+        if done.iter().zip(&spans).all(|((_, end), (_, b))| end == b) {
+            return done.into_iter().map(|(t, _)| t).collect();
+        }
     }
-    let spans: Vec<(usize, usize)> = bounds.windows(2).map(|w| (w[0], w[1])).collect();
-    let parts = crate::parallel::map(&spans, |&(a, b)| tokenize_span(text, a, b));
-    if parts.iter().zip(&spans).any(|((_, end), (_, b))| end != b) {
-        return tokenize(text);
-    }
-    parts.into_iter().flat_map(|(t, _)| t).collect()
+    vec![each(0, text.len()).0]
+}
+
+#[cfg(test)]
+fn tokenize_in_parts(text: &str, parts: usize) -> Vec<Token> {
+    in_line_spans(text, parts, |a, b| tokenize_span(text, a, b))
+        .into_iter()
+        .flatten()
+        .collect()
 }
 
 /// Whitespace as Python's `str.split()` sees it.
@@ -730,44 +761,99 @@ fn is_py_space(c: char) -> bool {
 
 /// Collapses runs of whitespace to single spaces and trims, like `" ".join(s.split())`.
 pub fn normalise_whitespace(s: &str) -> String {
-    s.split(is_py_space)
-        .filter(|w| !w.is_empty())
-        .collect::<Vec<_>>()
-        .join(" ")
+    let mut out = String::with_capacity(s.len());
+    push_normalised(&mut out, s);
+    out
+}
+
+fn push_normalised(out: &mut String, s: &str) {
+    let mut first = true;
+    for w in s.split(is_py_space).filter(|w| !w.is_empty()) {
+        if !first {
+            out.push(' ');
+        }
+        out.push_str(w);
+        first = false;
+    }
+}
+
+/// A caption's kept tokens, lower-cased and joined by single spaces.
+#[derive(Default)]
+struct Line {
+    text: String,
+    tokens: usize,
+}
+
+impl Line {
+    fn push(&mut self, w: &str) {
+        if self.tokens > 0 {
+            self.text.push(' ');
+        }
+        self.text.push_str(w);
+        self.tokens += 1;
+    }
+
+    fn append(&mut self, o: Line) {
+        if self.tokens == 0 {
+            *self = o;
+        } else if o.tokens > 0 {
+            self.text.push(' ');
+            self.text.push_str(&o.text);
+            self.tokens += o.tokens;
+        }
+    }
 }
 
 /// The toolkit's tokenisation of a batch of captions: each caption's PTB tokens, lower-cased,
 /// without punctuation, joined by single spaces. The captions are tokenised together, as the
 /// toolkit does, because a few rules look past the end of a line.
 pub fn tokenize_captions<S: AsRef<str>>(captions: &[S]) -> Vec<String> {
-    let joined = captions
-        .iter()
-        .map(|c| normalise_whitespace(c.as_ref()))
-        .collect::<Vec<_>>()
-        .join("\n");
-    let mut lines = vec![Vec::new()];
-    for t in tokenize_parallel(&joined) {
-        match t {
-            Token::Newline => lines.push(Vec::new()),
-            Token::Word(mut w) => {
-                if w.is_ascii() {
-                    w.make_ascii_lowercase();
-                } else {
-                    w = w.to_lowercase();
-                }
-                // Every punctuation token starts with a symbol.
-                let word_like = w.starts_with(|c: char| c.is_alphanumeric());
-                if word_like || !PUNCTUATION.contains(&w.as_str()) {
-                    if let Some(l) = lines.last_mut() {
-                        l.push(w);
-                    }
+    let mut joined = String::with_capacity(captions.iter().map(|c| c.as_ref().len() + 1).sum());
+    for (i, c) in captions.iter().enumerate() {
+        if i > 0 {
+            joined.push('\n');
+        }
+        push_normalised(&mut joined, c.as_ref());
+    }
+    let spans = in_line_spans(&joined, cores(), |a, b| {
+        let mut lines = vec![Line::default()];
+        let mut lower = String::new();
+        let end = scan(&joined, a, b, |t| {
+            let Some(w) = t else {
+                lines.push(Line::default());
+                return;
+            };
+            lower.clear();
+            if w.is_ascii() {
+                lower.push_str(&w);
+                lower.make_ascii_lowercase();
+            } else {
+                lower.push_str(&w.to_lowercase());
+            }
+            // Every punctuation token starts with a symbol.
+            let word_like = lower.starts_with(|c: char| c.is_alphanumeric());
+            if word_like || !PUNCTUATION.contains(&lower.as_str()) {
+                if let Some(l) = lines.last_mut() {
+                    l.push(&lower);
                 }
             }
+        });
+        (lines, end)
+    });
+    let mut lines: Vec<Line> = Vec::with_capacity(captions.len());
+    for span in spans {
+        let mut span = span.into_iter();
+        // A span ends with a line break, or inside a line that the next span goes on with.
+        if let Some(last) = lines.last_mut()
+            && let Some(first) = span.next()
+        {
+            last.append(first);
         }
+        lines.extend(span);
     }
     lines.truncate(captions.len());
-    lines.resize(captions.len(), Vec::new());
-    lines.into_iter().map(|l| l.join(" ")).collect()
+    lines.resize_with(captions.len(), Line::default);
+    lines.into_iter().map(|l| l.text).collect()
 }
 
 #[cfg(test)]

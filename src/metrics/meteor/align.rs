@@ -514,16 +514,16 @@ impl<'w> Line<'w> {
         let mut phrases = Vec::new();
         let mut paraphrases = Vec::new();
         let mut ngrams = Box::new([0u64; NGRAM_FILTER_WORDS]);
-        for start in 0..ids.len() {
-            table.phrases_at(&ids, start, |len, words| {
-                phrases.push(Phrase {
-                    start,
-                    len,
-                    paraphrase: paraphrases.len()..paraphrases.len() + words.len(),
-                    hash: words.iter().fold(NGRAM_SEED, |h, &w| ngram_step(h, w)),
-                });
-                paraphrases.extend_from_slice(words);
+        table.phrases(&ids, |start, len, words| {
+            phrases.push(Phrase {
+                start,
+                len,
+                paraphrase: paraphrases.len()..paraphrases.len() + words.len(),
+                hash: words.iter().fold(NGRAM_SEED, |h, &w| ngram_step(h, w)),
             });
+            paraphrases.extend_from_slice(words);
+        });
+        for start in 0..ids.len() {
             let mut h = NGRAM_SEED;
             for id in ids[start..].iter().take(table.max_paraphrase_len()) {
                 let Some(id) = id else { break };

@@ -657,18 +657,16 @@ impl ParaphraseStore {
             Some(w) => (0..w.len() as u32).filter(|&i| w[i as usize]).collect(),
             None => (0..self.vocab.len() as u32).collect(),
         };
+        let mut buf = Vec::new();
         for id in ids {
             let first = t.single_words.len();
-            let mut found = Vec::new();
-            let longer = t.look_up(&[id], ngram_step(NGRAM_SEED, id), |p| {
-                found.push(p.to_vec())
+            let (mut lens, mut words) = (Vec::new(), Vec::new());
+            let longer = t.look_up(&[id], ngram_step(NGRAM_SEED, id), &mut buf, |p| {
+                lens.push(p.len() as u32);
+                words.extend_from_slice(p);
             });
             if let Some(longer) = longer {
-                let mut lens = Vec::with_capacity(found.len());
-                for p in found {
-                    lens.push(p.len() as u32);
-                    t.single_words.extend(p);
-                }
+                t.single_words.extend(words);
                 t.singles.insert(id, (first, lens, longer));
             }
         }
@@ -717,47 +715,52 @@ impl Paraphrases<'_> {
         self.store.vocab.get(w).copied()
     }
 
-    /// Calls `found(phrase length, paraphrase)` for the paraphrases of the phrases that start at
-    /// `start`, shortest phrases first, each phrase's in file order.
-    pub fn phrases_at(
-        &self,
-        words: &[Option<u32>],
-        start: usize,
-        mut found: impl FnMut(usize, &[u32]),
-    ) {
-        let Some(Some(first)) = words.get(start) else {
-            return;
-        };
-        let Some((at, lens, longer)) = self.singles.get(first) else {
-            return;
-        };
-        let mut at = *at;
-        for &len in lens {
-            found(1, &self.single_words[at..at + len as usize]);
-            at += len as usize;
-        }
-        if !longer {
-            return;
-        }
-        let mut h = ngram_step(NGRAM_SEED, *first);
-        let mut phrase = vec![*first];
-        for len in 2..=self.store.max_phrase {
-            let Some(Some(w)) = words.get(start + len - 1) else {
-                break;
+    /// Calls `found(start, phrase length, paraphrase)` for the paraphrases of the line's
+    /// phrases: starts ascending, shorter phrases first, each phrase's in file order.
+    pub fn phrases(&self, words: &[Option<u32>], mut found: impl FnMut(usize, usize, &[u32])) {
+        let (mut phrase, mut paraphrase) = (Vec::new(), Vec::new());
+        for start in 0..words.len() {
+            let Some(first) = words[start] else {
+                continue;
             };
-            h = ngram_step(h, *w);
-            phrase.push(*w);
-            match self.look_up(&phrase, h, |p| found(len, p)) {
-                Some(true) => {}
-                _ => break,
+            let Some((at, lens, longer)) = self.singles.get(&first) else {
+                continue;
+            };
+            let mut at = *at;
+            for &len in lens {
+                found(start, 1, &self.single_words[at..at + len as usize]);
+                at += len as usize;
+            }
+            if !longer {
+                continue;
+            }
+            let mut h = ngram_step(NGRAM_SEED, first);
+            phrase.clear();
+            phrase.push(first);
+            for len in 2..=self.store.max_phrase {
+                let Some(Some(w)) = words.get(start + len - 1) else {
+                    break;
+                };
+                h = ngram_step(h, *w);
+                phrase.push(*w);
+                let more = self.look_up(&phrase, h, &mut paraphrase, |p| found(start, len, p));
+                if more != Some(true) {
+                    break;
+                }
             }
         }
     }
 
     /// Calls `found(paraphrase)` for the usable paraphrases of `phrase` (whose n-gram hash is
-    /// `h`), in file order; whether longer phrases continue it, or `None` when the table has
-    /// neither the phrase nor a longer one that starts with it.
-    fn look_up(&self, phrase: &[u32], h: u64, mut found: impl FnMut(&[u32])) -> Option<bool> {
+    /// `h`), in file order, building each in `paraphrase`; whether longer phrases continue it,
+    /// or `None` when the table has neither the phrase nor a longer one that starts with it.
+    fn look_up(
+        &self,
+        phrase: &[u32],
+        h: u64,
+        paraphrase: &mut Vec<u32>,
+        mut found: impl FnMut(&[u32]),
+    ) -> Option<bool> {
         let s = self.store;
         let wanted = |w: u16| {
             self.wanted
@@ -766,7 +769,6 @@ impl Paraphrases<'_> {
         };
         let run = s.run(h)?;
         let head = s.u32_at(s.runs_at + 4 * run).unwrap_or(0);
-        let mut paraphrase = Vec::new();
         for k in 1..=(head & !LONGER) as usize {
             let Some(at) = s.u32_at(s.runs_at + 4 * (run + k)) else {
                 break;
@@ -790,7 +792,7 @@ impl Paraphrases<'_> {
                 }
             }
             if usable {
-                found(&paraphrase);
+                found(paraphrase);
             }
         }
         Some(head & LONGER != 0)
@@ -820,7 +822,10 @@ mod tests {
     fn found(t: &Paraphrases, line: &str) -> Vec<String> {
         let ids: Vec<Option<u32>> = line.split(' ').map(|w| t.id(w)).collect();
         let mut out = Vec::new();
-        t.phrases_at(&ids, 0, |len, words| {
+        t.phrases(&ids, |start, len, words| {
+            if start > 0 {
+                return;
+            }
             let text: Vec<&str> = words
                 .iter()
                 .map(|&i| {
