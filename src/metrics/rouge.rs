@@ -30,11 +30,11 @@ impl Lcs {
         }
     }
 
-    /// The LCS length of the sequence and `other`.
-    fn with(&self, other: &[u32]) -> usize {
+    /// The LCS length of the sequence and `other` (`None`: a word the sequence lacks).
+    fn with(&self, other: impl Iterator<Item = Option<u32>>) -> usize {
         let mut v = vec![!0u64; self.width];
-        for &w in other {
-            let Some(row) = self.positions.get(w as usize * self.width..) else {
+        for w in other {
+            let Some(row) = w.and_then(|w| self.positions.get(w as usize * self.width..)) else {
                 continue;
             };
             let mut carry = false;
@@ -55,7 +55,7 @@ impl Lcs {
 
 #[cfg(test)]
 fn lcs(a: &[u32], b: &[u32]) -> usize {
-    Lcs::new(a).with(b)
+    Lcs::new(a).with(b.iter().map(|&w| Some(w)))
 }
 
 /// ROUGE-L of a tokenised candidate against tokenised references. Unlike the other metrics,
@@ -63,22 +63,25 @@ fn lcs(a: &[u32], b: &[u32]) -> usize {
 /// word, and a no-break space (inside some PTB tokens) separates nothing.
 pub fn sentence<'a>(candidate: &'a str, references: &[&'a str]) -> f64 {
     let mut ids: rustc_hash::FxHashMap<&'a str, u32> = Default::default();
-    let mut words = |s: &'a str| -> Vec<u32> {
-        s.split(' ')
-            .map(|w| {
-                let next = ids.len() as u32;
-                *ids.entry(w).or_insert(next)
-            })
-            .collect()
-    };
-    let c = words(candidate);
-    let refs: Vec<Vec<u32>> = references.iter().map(|r| words(r)).collect();
+    let c: Vec<u32> = candidate
+        .split(' ')
+        .map(|w| {
+            let next = ids.len() as u32;
+            *ids.entry(w).or_insert(next)
+        })
+        .collect();
     let lcs = Lcs::new(&c);
     let (mut p_max, mut r_max) = (0.0f64, 0.0f64);
-    for r in &refs {
-        let l = lcs.with(r) as f64;
+    for r in references {
+        let mut len = 0;
+        // A word the candidate lacks matches nothing.
+        let words = r
+            .split(' ')
+            .inspect(|_| len += 1)
+            .map(|w| ids.get(w).copied());
+        let l = lcs.with(words) as f64;
         p_max = p_max.max(l / c.len() as f64);
-        r_max = r_max.max(l / r.len() as f64);
+        r_max = r_max.max(l / len as f64);
     }
     if p_max != 0.0 && r_max != 0.0 {
         let b2 = py_pow(BETA, 2.0);
