@@ -1,8 +1,6 @@
 //! BLEU-1…4 as the toolkit's `Bleu(4)` computes them ("closest" reference length).
 
-use rustc_hash::FxHashMap as HashMap;
-
-use super::ngrams::{Counts, N, NGram};
+use super::ngrams::{Counts, N};
 use super::numpy::py_pow;
 
 const TINY: f64 = 1e-15;
@@ -23,13 +21,6 @@ pub struct Stats {
 
 /// Statistics of a candidate against its references, all given as n-gram counts.
 pub fn stats(candidate: &Counts, references: &[&Counts]) -> Stats {
-    let mut maxcounts: HashMap<NGram, u32> = HashMap::default();
-    for r in references {
-        for (g, _, n) in &r.items {
-            let e = maxcounts.entry(*g).or_insert(0);
-            *e = (*e).max(*n);
-        }
-    }
     let testlen = candidate.len;
     let reflen = references
         .iter()
@@ -42,7 +33,9 @@ pub fn stats(candidate: &Counts, references: &[&Counts]) -> Stats {
     }
     let mut correct = [0; N];
     for (g, k, n) in &candidate.items {
-        correct[*k] += maxcounts.get(g).copied().unwrap_or(0).min(*n) as usize;
+        // Clipped by the most any one reference has.
+        let most = references.iter().map(|r| r.get(g)).max().unwrap_or(0);
+        correct[*k as usize] += most.min(*n) as usize;
     }
     Stats {
         testlen,

@@ -123,7 +123,7 @@ fn vectorise(c: &Counts, df: &DocumentFrequency) -> Vector {
         let idf = df.weight(g);
         let w = *tf as f64 * idf.idf;
         v.weights.push(w);
-        v.norm[*n] += if *tf == 1 {
+        v.norm[*n as usize] += if *tf == 1 {
             idf.idf_squared
         } else {
             py_pow(w, 2.0)
@@ -144,7 +144,7 @@ fn similarity((hc, h): (&Counts, &Vector), (rc, r): (&Counts, &Vector)) -> [f64;
     let mut val = [0.0f64; N];
     for ((g, n, _), wh) in hc.items.iter().zip(&h.weights) {
         let wr = rc.position(g).map_or(0.0, |i| r.weights[i]);
-        val[*n] += wh.min(wr) * wr;
+        val[*n as usize] += wh.min(wr) * wr;
     }
     let penalty = py_pow(
         std::f64::consts::E,

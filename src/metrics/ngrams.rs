@@ -77,33 +77,59 @@ impl<'v, 'w> Overlay<'v, 'w> {
 
 /// The n-gram counts of a sentence in first-occurrence order (unigrams first, then bigrams, …),
 /// the order the toolkit's dictionaries iterate in; floating-point sums depend on it.
+///
+/// A corpus holds thousands of these, so they are kept small: the index is an open-addressing
+/// table of positions in `items`, not a map of its own keys.
 #[derive(Debug, Clone, Default)]
 pub struct Counts {
     /// (n-gram, order - 1, count) in first-occurrence order.
-    pub items: Vec<(NGram, usize, u32)>,
-    index: HashMap<NGram, usize>,
+    pub items: Vec<(NGram, u32, u32)>,
+    /// Positions in `items` (`EMPTY`: a free slot); the length is a power of two.
+    slots: Vec<u32>,
     /// Number of words.
     pub len: usize,
+}
+
+const EMPTY: u32 = u32::MAX;
+
+fn slot_hash(g: &NGram) -> usize {
+    let mut h = 0u64;
+    for &x in g {
+        h = (h.rotate_left(5) ^ x as u64).wrapping_mul(0x517C_C1B7_2722_0A95);
+    }
+    (h ^ h >> 32) as usize
 }
 
 impl Counts {
     /// Counts the n-grams of a sentence given as word ids.
     pub fn new(words: &[u32]) -> Counts {
+        let most = (1..=N)
+            .map(|k| (words.len() + 1).saturating_sub(k))
+            .sum::<usize>();
         let mut c = Counts {
-            items: Vec::with_capacity(4 * words.len()),
-            index: HashMap::default(),
+            items: Vec::with_capacity(most),
+            // At most half full.
+            slots: vec![EMPTY; (2 * most).next_power_of_two().max(8)],
             len: words.len(),
         };
-        c.index.reserve(4 * words.len());
+        let mask = c.slots.len() - 1;
         for k in 1..=N {
             for w in words.windows(k) {
                 let mut g: NGram = [0; N];
                 g[..k].copy_from_slice(w);
-                match c.index.get(&g) {
-                    Some(&i) => c.items[i].2 += 1,
-                    None => {
-                        c.index.insert(g, c.items.len());
-                        c.items.push((g, k - 1, 1));
+                let mut i = slot_hash(&g) & mask;
+                loop {
+                    match c.slots[i] {
+                        EMPTY => {
+                            c.slots[i] = c.items.len() as u32;
+                            c.items.push((g, k as u32 - 1, 1));
+                            break;
+                        }
+                        at if c.items[at as usize].0 == g => {
+                            c.items[at as usize].2 += 1;
+                            break;
+                        }
+                        _ => i = (i + 1) & mask,
                     }
                 }
             }
@@ -113,11 +139,49 @@ impl Counts {
 
     /// Where an n-gram is in `items`.
     pub fn position(&self, g: &NGram) -> Option<usize> {
-        self.index.get(g).copied()
+        let mask = self.slots.len().checked_sub(1)?;
+        let mut i = slot_hash(g) & mask;
+        loop {
+            match self.slots[i] {
+                EMPTY => return None,
+                at if self.items[at as usize].0 == *g => return Some(at as usize),
+                _ => i = (i + 1) & mask,
+            }
+        }
     }
 
     /// The count of an n-gram (0 if absent).
     pub fn get(&self, g: &NGram) -> u32 {
-        self.index.get(g).map_or(0, |&i| self.items[i].2)
+        self.position(g).map_or(0, |i| self.items[i].2)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counts_keep_first_occurrence_order_and_find_every_ngram() {
+        let words = [1, 2, 1, 2, 3, 1, 2];
+        let c = Counts::new(&words);
+        let order: Vec<(NGram, u32, u32)> = c.items.iter().take(4).copied().collect();
+        assert_eq!(
+            order,
+            [
+                ([1, 0, 0, 0], 0, 3),
+                ([2, 0, 0, 0], 0, 3),
+                ([3, 0, 0, 0], 0, 1),
+                ([1, 2, 0, 0], 1, 3)
+            ]
+        );
+        assert_eq!(c.items.len(), 3 + 4 + 5 + 4);
+        for (g, _, n) in &c.items {
+            assert_eq!(c.get(g), *n);
+        }
+        assert_eq!(c.get(&[2, 1, 2, 3]), 1);
+        assert_eq!(c.get(&[3, 2, 0, 0]), 0);
+        assert_eq!(Counts::default().get(&[1, 0, 0, 0]), 0);
+        let empty = Counts::new(&[]);
+        assert!(empty.items.is_empty() && empty.get(&[1, 0, 0, 0]) == 0);
     }
 }
