@@ -71,7 +71,9 @@ impl DocumentFrequency {
     pub(crate) fn from_counts(vocab: Vocab, documents: &[Vec<Counts>]) -> DocumentFrequency {
         let occurrences: usize = documents.iter().flatten().map(|r| r.items.len()).sum();
         let mut df: HashMap<NGram, Entry> = HashMap::default();
-        df.reserve(occurrences / 2);
+        // Most reference n-grams recur across a corpus: a quarter of the occurrences is usually
+        // room enough, and the table grows if not.
+        df.reserve(occurrences / 4);
         for (d, refs) in documents.iter().enumerate() {
             let d = d as u32 + 1;
             for (g, _, _) in refs.iter().flat_map(|r| &r.items) {
