@@ -3,8 +3,13 @@
 # installs nothing and takes a second. Runs as root or through sudo.
 set -euo pipefail
 
-# System packages: a C toolchain for crates with C parts, and Python for the scripts/ harnesses.
-packages=(build-essential pkg-config ca-certificates curl python3 python3-venv)
+# System packages: a C toolchain for crates with C parts, Python for the scripts/ harnesses,
+# FFmpeg's and OpenCV's development files with clang for their bindings, and the ffmpeg
+# command, which tests use to make unusual videos.
+packages=(build-essential pkg-config ca-certificates curl python3 python3-venv
+  clang libclang-dev libopencv-dev ffmpeg
+  libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libswresample-dev
+  libavfilter-dev libavdevice-dev)
 
 as_root() {
   if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi

@@ -22,8 +22,11 @@ pub mod geometry;
 pub mod io;
 pub mod metrics;
 pub mod parallel;
+pub mod progress;
 pub mod record;
 pub mod speaker;
+pub mod synth;
+pub mod video;
 pub mod workdir;
 
 pub use error::{Error, Result};

@@ -29,7 +29,7 @@ use serde_json::{Map, Value};
 
 use crate::actions::{Action, ActionSpace};
 use crate::error::{Error, Result};
-use crate::geometry::Pose;
+use crate::geometry::{Camera, Pose};
 
 /// The record schema version this program writes and the newest it reads.
 pub const SCHEMA_VERSION: u64 = 1;
@@ -44,6 +44,9 @@ pub struct Record {
     /// Where the trajectory came from.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub source: Option<Source>,
+    /// The camera that filmed the trajectory, when it comes from a video.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<Camera>,
     /// Step sizes of the actions in `steps`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub action_space: Option<ActionSpace>,
@@ -83,6 +86,7 @@ impl Record {
             vti: SCHEMA_VERSION,
             id: id.into(),
             source: None,
+            camera: None,
             action_space: None,
             steps: Vec::new(),
             goal: None,

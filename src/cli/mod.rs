@@ -10,6 +10,7 @@ mod dataset;
 mod describe;
 mod eval;
 mod keyframes;
+mod synth;
 mod tokenize;
 
 const ABOUT: &str = "Turn a first-person walk through a building into a navigation instruction.";
@@ -60,6 +61,9 @@ enum Command {
     /// Score instructions against references (BLEU, METEOR, ROUGE-L, CIDEr, SPICE).
     #[command(long_about = eval::HELP, after_help = eval::EXAMPLES)]
     Eval(eval::Args),
+    /// Render a synthetic room tour to video, with its ground truth.
+    #[command(long_about = synth::HELP, after_help = synth::EXAMPLES)]
+    Synth(synth::Args),
     /// Show the tokens the metrics see (the toolkit's PTB tokenisation).
     #[command(long_about = tokenize::HELP, after_help = tokenize::EXAMPLES)]
     Tokenize(tokenize::Args),
@@ -72,6 +76,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Keyframes(args) => keyframes::run(args, &cli.workdir),
         Command::Describe(args) => describe::run(args, &cli.workdir),
         Command::Eval(args) => eval::run(args),
+        Command::Synth(args) => synth::run(args),
         Command::Tokenize(args) => tokenize::run(args),
     }
 }

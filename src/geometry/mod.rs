@@ -6,6 +6,11 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod camera;
+pub mod vo;
+
+pub use camera::Camera;
+
 /// A pose: position `t` = [x, y, z] and orientation `q` = [x, y, z, w] (local → world).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Pose {
@@ -23,6 +28,12 @@ impl Pose {
             t,
             q: [0.0, s, 0.0, c],
         }
+    }
+
+    /// A point in the pose's local frame, in world coordinates.
+    pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
+        let r = rotate(self.q, p);
+        [r[0] + self.t[0], r[1] + self.t[1], r[2] + self.t[2]]
     }
 
     /// The heading of the pose's forward axis projected on the floor plane.

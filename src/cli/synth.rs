@@ -1,0 +1,170 @@
+//! `vti synth`: a synthetic room tour on video, with its ground truth.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+
+use crate::actions::{Action, ActionSpace};
+use crate::geometry::Camera;
+use crate::geometry::camera::DEFAULT_HFOV_DEG;
+use crate::io::Output;
+use crate::synth::{Motion, Spec, Tour};
+use crate::video::Writer;
+
+pub(super) const HELP: &str = "\
+Renders a procedural indoor tour to a video: a chain of rooms and corridors with textured walls,
+floors and furniture, walked through in whole actions (forward 0.25 m, turns of 30 degrees, stop)
+along a planned route or the actions given. Beside VIDEO it writes VIDEO.gt.json, the ground
+truth: the camera, the true actions and every frame's time and camera pose (Habitat's frame:
+y up, the camera looking along -z). With --depth it also writes each frame's depth as a 16-bit
+PNG of millimetres in VIDEO.depth/ (000000.png, 000001.png, ...).
+
+The true trajectory is printed as a record (one JSON line), so that it can go straight through
+the pipeline: `vti synth tour.mp4 | vti keyframes | vti describe`. Everything is determined by
+--seed.";
+
+pub(super) const EXAMPLES: &str = "\
+Examples:
+  vti synth tour.mp4 > truth.jsonl
+  vti synth --seed 7 --rooms 5 --size 320x240 --depth small.mp4 | vti describe
+  vti synth --actions 1,1,1,2,2,1,1,3,1 --fps 15 walk.mkv";
+
+#[derive(Debug, clap::Args)]
+pub(super) struct Args {
+    /// The video to write (.mp4, .mkv, .mov, ...).
+    #[arg(value_name = "VIDEO")]
+    video: PathBuf,
+    /// Seeds the floor plan, route and furniture.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Rooms and corridors in the plan (at least 2).
+    #[arg(long, default_value_t = 4)]
+    rooms: usize,
+    /// Frame size WIDTHxHEIGHT (even numbers).
+    #[arg(long, default_value = "640x480", value_parser = parse_size)]
+    size: (u32, u32),
+    /// Frames per second.
+    #[arg(long, default_value_t = 30)]
+    fps: u32,
+    /// Horizontal field of view, degrees.
+    #[arg(long, value_name = "DEG", default_value_t = DEFAULT_HFOV_DEG)]
+    fov: f64,
+    /// Eye height above the floor, metres.
+    #[arg(long, value_name = "M", default_value_t = 1.5)]
+    eye_height: f64,
+    /// Walking speed, metres per second.
+    #[arg(long, value_name = "M/S", default_value_t = 0.6)]
+    speed: f64,
+    /// Turning speed, degrees per second.
+    #[arg(long, value_name = "DEG/S", default_value_t = 60.0)]
+    turn_speed: f64,
+    /// Degrees per turn step.
+    #[arg(long, value_name = "DEG", default_value_t = 30.0)]
+    turn_deg: f64,
+    /// Actions to walk instead of a planned route: ids 1 forward, 2 left, 3 right, 0 stop,
+    /// separated by commas.
+    #[arg(long, value_name = "IDS", value_parser = parse_actions)]
+    actions: Option<Vec<Action>>,
+    /// Also write each frame's depth (VIDEO.depth/).
+    #[arg(long)]
+    depth: bool,
+    /// Write the record to this file (atomically) instead of stdout.
+    #[arg(short, long, value_name = "FILE")]
+    output: Option<PathBuf>,
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let bad = || format!("size must be WIDTHxHEIGHT with even numbers, e.g. 640x480, not {s:?}");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h): (u32, u32) = (w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?);
+    if w < 16 || h < 16 || w % 2 == 1 || h % 2 == 1 || w > 7680 || h > 7680 {
+        return Err(bad());
+    }
+    Ok((w, h))
+}
+
+fn parse_actions(s: &str) -> Result<Vec<Action>, String> {
+    s.split(',')
+        .map(|a| {
+            a.trim()
+                .parse::<u8>()
+                .map_err(|_| format!("actions are ids 0-3 separated by commas, not {s:?}"))
+                .and_then(Action::try_from)
+        })
+        .collect()
+}
+
+/// `VIDEO` with `suffix` appended to its file name.
+fn beside(video: &Path, suffix: &str) -> PathBuf {
+    let name = video.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    video.with_file_name(format!("{name}{suffix}"))
+}
+
+pub(super) fn run(args: Args) -> anyhow::Result<()> {
+    let (w, h) = args.size;
+    let camera = Camera::from_hfov(w, h, args.fov).map_err(anyhow::Error::msg)?;
+    let tour = Tour::new(Spec {
+        seed: args.seed,
+        rooms: args.rooms,
+        camera,
+        eye_height: args.eye_height,
+        fps: args.fps,
+        space: ActionSpace {
+            forward_m: 0.25,
+            turn_deg: args.turn_deg,
+        },
+        motion: Motion {
+            speed_mps: args.speed,
+            turn_dps: args.turn_speed,
+            ..Motion::default()
+        },
+        actions: args.actions.clone(),
+    })
+    .map_err(anyhow::Error::msg)?;
+    if !tour.is_clear() {
+        eprintln!("vti: warning: the given actions walk into walls or furniture");
+    }
+    if let Some(dir) = args.video.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let name = |p: &Path| p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let depth_dir = beside(&args.video, ".depth");
+    // Depth frames go to a folder of their own that takes its name at the end.
+    let depth_partial = beside(&args.video, ".depth.partial");
+    if args.depth {
+        let _ = std::fs::remove_dir_all(&depth_partial);
+        std::fs::create_dir_all(&depth_partial)
+            .with_context(|| format!("cannot create {}", depth_partial.display()))?;
+    }
+    let mut writer = Writer::create(&args.video, w, h, args.fps)?;
+    let bar = crate::progress::bar(tour.frames.len() as u64, "rendering");
+    for k in 0..tour.frames.len() {
+        let view = tour.render(k);
+        writer.push(&view.rgb)?;
+        if args.depth {
+            let img = crate::synth::depth_image(&view.depth, w, h)
+                .context("depth map of the wrong size")?;
+            let path = depth_partial.join(format!("{k:06}.png"));
+            img.save(&path).with_context(|| format!("cannot write {}", path.display()))?;
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    writer.finish()?;
+    if args.depth {
+        let _ = std::fs::remove_dir_all(&depth_dir);
+        std::fs::rename(&depth_partial, &depth_dir)
+            .with_context(|| format!("cannot write {}", depth_dir.display()))?;
+    }
+    let video_name = name(&args.video);
+    let truth = tour.truth(&video_name, args.depth.then(|| name(&depth_dir)).as_deref());
+    let truth_path = beside(&args.video, ".gt.json");
+    let mut out = Output::create(Some(&truth_path))?;
+    out.line(&serde_json::to_string(&truth)?)?;
+    out.finish()?;
+    let id = args.video.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "tour".into());
+    let mut out = Output::create(args.output.as_deref())?;
+    out.record(&tour.record(&id, &args.video.to_string_lossy()))?;
+    out.finish()
+        .map_err(Into::into)
+}

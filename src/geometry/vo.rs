@@ -1,0 +1,542 @@
+//! Classical visual odometry on OpenCV: the camera's pose at every frame of a video.
+//!
+//! Corners found in a keyframe are followed from frame to frame with pyramidal Lucas–Kanade
+//! optical flow (checked backwards), and each frame's pose is estimated against the keyframe,
+//! not the previous frame, so that small errors do not pile up frame by frame:
+//!
+//! - **pure rotation** (the commonest motion in room tours: panning on the spot) is detected
+//!   first: when one rotation explains every track to within a pixel, that rotation is the
+//!   motion and the position stays;
+//! - **with depth** (an RGB-D camera, a depth model, or a synthetic tour's truth) the
+//!   keyframe's corners are lifted to 3-D and the pose comes from PnP with RANSAC, in metres;
+//! - **without depth** the essential matrix gives the rotation and the direction of travel, and
+//!   the distance comes from a prior: the camera is assumed to be `eye_height` above a floor it
+//!   can see, so the lowest triangulated points set the scale. When too few points are on the
+//!   floor, a walking-speed prior is used instead.
+//!
+//! A new keyframe is taken when too few corners survive, the view has shifted too far, or the
+//! camera has turned too much. World coordinates are Habitat's (y up, the camera looking along
+//! −z) with the first frame's camera at the origin; the first frame is assumed level.
+
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use opencv::core::{self, Mat, Point2f, Point3f, Size, TermCriteria, Vector};
+use opencv::prelude::*;
+
+use super::{Camera, Pose};
+
+/// Settings of the odometry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Options {
+    /// Most corners per keyframe.
+    pub max_corners: i32,
+    /// A new keyframe once fewer corners than this are left.
+    pub min_tracked: usize,
+    /// A new keyframe once the median corner has moved this fraction of the image width.
+    pub max_shift: f64,
+    /// A new keyframe once the camera has turned this far from the keyframe, degrees.
+    pub max_turn_deg: f64,
+    /// Without depth: the camera's assumed height above the floor, metres.
+    pub eye_height: f64,
+    /// Without depth, when the floor is not seen: the assumed walking speed, m/s.
+    pub walking_speed: f64,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            max_corners: 500,
+            min_tracked: 60,
+            max_shift: 0.08,
+            max_turn_deg: 20.0,
+            eye_height: 1.5,
+            walking_speed: 0.6,
+        }
+    }
+}
+
+/// How a frame's pose was found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// The first frame, or a keyframe.
+    Keyframe,
+    /// One rotation explained every track.
+    Rotation,
+    /// PnP on the keyframe's depth.
+    Pnp,
+    /// Essential matrix, scaled by the floor-height prior.
+    Floor,
+    /// Essential matrix, scaled by the walking-speed prior.
+    Speed,
+    /// Too little to go on: the previous pose was kept.
+    Kept,
+}
+
+/// One frame's estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// The camera's world pose (Habitat's camera frame: x right, y up, looking along −z).
+    pub pose: Pose,
+    /// Corners followed into this frame.
+    pub tracked: usize,
+    /// How the pose was found.
+    pub method: Method,
+}
+
+/// An odometry error (OpenCV's own, with context).
+#[derive(Debug, thiserror::Error)]
+#[error("visual odometry: {0}")]
+pub struct VoError(String);
+
+impl From<opencv::Error> for VoError {
+    fn from(e: opencv::Error) -> Self {
+        VoError(e.message)
+    }
+}
+
+/// A rigid motion in OpenCV's camera convention (x right, y down, z forward).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Motion {
+    r: Rotation3<f64>,
+    t: Vector3<f64>,
+}
+
+impl Motion {
+    fn identity() -> Motion {
+        Motion {
+            r: Rotation3::identity(),
+            t: Vector3::zeros(),
+        }
+    }
+
+    /// `self` after `o`: x ↦ self(o(x)).
+    fn then(&self, o: &Motion) -> Motion {
+        Motion {
+            r: self.r * o.r,
+            t: self.r * o.t + self.t,
+        }
+    }
+
+    fn inverse(&self) -> Motion {
+        let r = self.r.inverse();
+        Motion { r, t: -(r * self.t) }
+    }
+}
+
+/// OpenCV camera axes to Habitat's: y and z flip.
+fn flip() -> Rotation3<f64> {
+    Rotation3::from_matrix_unchecked(Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0))
+}
+
+/// The Habitat world pose of a camera whose OpenCV-frame world-from-camera motion is `m`
+/// (the OpenCV world being the first camera's frame).
+fn to_pose(m: &Motion) -> Pose {
+    let f = flip();
+    let r = f * m.r * f;
+    let t = f * m.t;
+    let q = UnitQuaternion::from_rotation_matrix(&r);
+    Pose {
+        t: [t.x, t.y, t.z],
+        q: [q.i, q.j, q.k, q.w],
+    }
+}
+
+struct Keyframe {
+    /// Corners where they were found.
+    points: Vec<Point2f>,
+    /// Their depth (OpenCV z, metres), where known.
+    depth: Vec<Option<f64>>,
+    /// World from keyframe camera.
+    world: Motion,
+    /// Time of the keyframe.
+    t: f64,
+}
+
+/// Visual odometry over a video, one frame at a time.
+pub struct Odometry {
+    camera: Camera,
+    opts: Options,
+    k: Mat,
+    keyframe: Option<Keyframe>,
+    /// The previous frame, and where each keyframe corner is in it (`None`: lost).
+    previous: Mat,
+    tracks: Vec<Option<Point2f>>,
+    last: Motion,
+}
+
+fn gray(rgb: &[u8], w: u32, h: u32) -> Result<Mat, VoError> {
+    if rgb.len() != 3 * w as usize * h as usize {
+        return Err(VoError(format!("a {w}x{h} frame of {} bytes", rgb.len())));
+    }
+    let mut m = Mat::new_rows_cols_with_default(h as i32, w as i32, core::CV_8UC1, core::Scalar::all(0.0))?;
+    let dst = m.data_bytes_mut()?;
+    for (d, p) in dst.iter_mut().zip(rgb.chunks_exact(3)) {
+        *d = ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32 + 128) >> 8) as u8;
+    }
+    Ok(m)
+}
+
+/// Unit-depth camera ray (OpenCV frame) through pixel point p.
+fn bearing(c: &Camera, p: Point2f) -> Vector3<f64> {
+    Vector3::new((p.x as f64 - c.cx) / c.fx, (p.y as f64 - c.cy) / c.fy, 1.0)
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mid = v.len() / 2;
+    v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    Some(v[mid])
+}
+
+/// The rotation that best maps bearings `a` onto bearings `b` (Kabsch).
+fn fit_rotation(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Rotation3<f64> {
+    let mut h = Matrix3::zeros();
+    for (x, y) in a.iter().zip(b) {
+        h += y.normalize() * x.normalize().transpose();
+    }
+    let svd = h.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return Rotation3::identity();
+    };
+    let d = (u * vt).determinant().signum();
+    let fix = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d));
+    Rotation3::from_matrix_unchecked(u * fix * vt)
+}
+
+fn mat3(m: &Mat) -> Result<Matrix3<f64>, VoError> {
+    let mut out = Matrix3::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            out[(i, j)] = *m.at_2d::<f64>(i as i32, j as i32)?;
+        }
+    }
+    Ok(out)
+}
+
+fn vec3(m: &Mat) -> Result<Vector3<f64>, VoError> {
+    Ok(Vector3::new(*m.at::<f64>(0)?, *m.at::<f64>(1)?, *m.at::<f64>(2)?))
+}
+
+impl Odometry {
+    /// Odometry for frames from `camera`.
+    pub fn new(camera: Camera, opts: Options) -> Result<Odometry, VoError> {
+        let k = Mat::from_slice_2d(&[
+            [camera.fx, 0.0, camera.cx],
+            [0.0, camera.fy, camera.cy],
+            [0.0, 0.0, 1.0],
+        ])?;
+        Ok(Odometry {
+            camera,
+            opts,
+            k,
+            keyframe: None,
+            previous: Mat::default(),
+            tracks: Vec::new(),
+            last: Motion::identity(),
+        })
+    }
+
+    /// Takes the next frame (RGB, the camera's size) at time `t` seconds, with its depth map in
+    /// metres if there is one (0 or non-finite: unknown).
+    pub fn push(&mut self, rgb: &[u8], depth: Option<&[f32]>, t: f64) -> Result<Estimate, VoError> {
+        let (w, h) = (self.camera.width, self.camera.height);
+        if let Some(d) = depth
+            && d.len() != (w * h) as usize
+        {
+            return Err(VoError(format!("a depth map of {} values for a {w}x{h} frame", d.len())));
+        }
+        let image = gray(rgb, w, h)?;
+        if self.keyframe.is_none() {
+            self.start_keyframe(&image, depth, Motion::identity(), t)?;
+            return Ok(self.estimate(Method::Keyframe));
+        }
+        self.follow(&image)?;
+        let (motion, method) = self.relative(t)?;
+        // `motion` takes keyframe coordinates to current ones; the camera's pose is the inverse.
+        let world = self.keyframe.as_ref().map_or(Motion::identity(), |k| k.world).then(&motion.inverse());
+        self.last = world;
+        let tracked = self.tracks.iter().flatten().count();
+        let shift = self.median_shift();
+        let turned = motion.r.angle().to_degrees();
+        let est = Estimate {
+            pose: to_pose(&world),
+            tracked,
+            method,
+        };
+        if tracked < self.opts.min_tracked
+            || shift > self.opts.max_shift * w as f64
+            || turned > self.opts.max_turn_deg
+        {
+            self.start_keyframe(&image, depth, world, t)?;
+        } else {
+            self.previous = image;
+        }
+        Ok(est)
+    }
+
+    fn estimate(&self, method: Method) -> Estimate {
+        Estimate {
+            pose: to_pose(&self.last),
+            tracked: self.tracks.iter().flatten().count(),
+            method,
+        }
+    }
+
+    fn start_keyframe(&mut self, image: &Mat, depth: Option<&[f32]>, world: Motion, t: f64) -> Result<(), VoError> {
+        let mut corners = Vector::<Point2f>::new();
+        let min_distance = (self.camera.width.max(self.camera.height) as f64 / 80.0).max(4.0);
+        opencv::imgproc::good_features_to_track(
+            image,
+            &mut corners,
+            self.opts.max_corners,
+            0.005,
+            min_distance,
+            &core::no_array(),
+            5,
+            false,
+            0.04,
+        )?;
+        let points: Vec<Point2f> = corners.to_vec();
+        let w = self.camera.width as usize;
+        let depth_at = |p: &Point2f| {
+            let d = depth?;
+            let (x, y) = (p.x.round() as usize, p.y.round() as usize);
+            let v = *d.get(y.min(self.camera.height as usize - 1) * w + x.min(w - 1))? as f64;
+            (v.is_finite() && v > 0.0).then_some(v)
+        };
+        let depth = points.iter().map(depth_at).collect();
+        self.tracks = points.iter().map(|&p| Some(p)).collect();
+        self.keyframe = Some(Keyframe {
+            points,
+            depth,
+            world,
+            t,
+        });
+        self.previous = image.clone();
+        self.last = world;
+        Ok(())
+    }
+
+    /// Moves every live track from the previous frame into `image`.
+    fn follow(&mut self, image: &Mat) -> Result<(), VoError> {
+        let live: Vec<usize> = (0..self.tracks.len()).filter(|&i| self.tracks[i].is_some()).collect();
+        if live.is_empty() {
+            return Ok(());
+        }
+        let from: Vector<Point2f> = live.iter().filter_map(|&i| self.tracks[i]).collect();
+        let lk = |a: &Mat, b: &Mat, pts: &Vector<Point2f>| -> Result<(Vector<Point2f>, Vector<u8>), VoError> {
+            let mut to = Vector::<Point2f>::new();
+            let mut status = Vector::<u8>::new();
+            let mut err = Vector::<f32>::new();
+            opencv::video::calc_optical_flow_pyr_lk(
+                a,
+                b,
+                pts,
+                &mut to,
+                &mut status,
+                &mut err,
+                Size::new(21, 21),
+                3,
+                TermCriteria::new(core::TermCriteria_COUNT + core::TermCriteria_EPS, 30, 0.01)?,
+                0,
+                1e-4,
+            )?;
+            Ok((to, status))
+        };
+        let (to, ok) = lk(&self.previous, image, &from)?;
+        let (back, ok_back) = lk(image, &self.previous, &to)?;
+        let (w, h) = (self.camera.width as f32, self.camera.height as f32);
+        for (k, &i) in live.iter().enumerate() {
+            let (p, q, r) = (from.get(k)?, to.get(k)?, back.get(k)?);
+            let inside = q.x >= 0.0 && q.y >= 0.0 && q.x < w && q.y < h;
+            let consistent = (p.x - r.x).hypot(p.y - r.y) < 1.0;
+            self.tracks[i] = (ok.get(k)? == 1 && ok_back.get(k)? == 1 && inside && consistent).then_some(q);
+        }
+        Ok(())
+    }
+
+    fn median_shift(&self) -> f64 {
+        let Some(kf) = &self.keyframe else { return 0.0 };
+        let d = kf
+            .points
+            .iter()
+            .zip(&self.tracks)
+            .filter_map(|(a, b)| b.map(|b| ((a.x - b.x) as f64).hypot((a.y - b.y) as f64)))
+            .collect();
+        median(d).unwrap_or(0.0)
+    }
+
+    /// The motion from the keyframe's camera to the current one (OpenCV convention:
+    /// x_current = R x_keyframe + t).
+    fn relative(&self, t: f64) -> Result<(Motion, Method), VoError> {
+        let Some(kf) = &self.keyframe else {
+            return Ok((Motion::identity(), Method::Kept));
+        };
+        let pairs: Vec<(usize, Point2f, Point2f)> = kf
+            .points
+            .iter()
+            .zip(&self.tracks)
+            .enumerate()
+            .filter_map(|(i, (&a, b))| b.map(|b| (i, a, b)))
+            .collect();
+        let kept = || (self.last.inverse().then(&kf.world), Method::Kept);
+        if pairs.len() < 8 {
+            return Ok(kept());
+        }
+        let c = &self.camera;
+        let a: Vec<Vector3<f64>> = pairs.iter().map(|p| bearing(c, p.1)).collect();
+        let b: Vec<Vector3<f64>> = pairs.iter().map(|p| bearing(c, p.2)).collect();
+        // Pure rotation: one rotation maps every corner where it went.
+        let r = fit_rotation(&a, &b);
+        let residual = median(
+            a.iter()
+                .zip(&pairs)
+                .map(|(x, p)| {
+                    let y = r * x;
+                    let (u, v) = (c.cx + c.fx * y.x / y.z, c.cy + c.fy * y.y / y.z);
+                    (u - p.2.x as f64).hypot(v - p.2.y as f64)
+                })
+                .collect(),
+        )
+        .unwrap_or(f64::INFINITY);
+        if residual < 0.75 * (c.width as f64 / 640.0).max(0.5) {
+            return Ok((Motion { r, t: Vector3::zeros() }, Method::Rotation));
+        }
+        // With depth: PnP on the keyframe's 3-D corners.
+        let with_depth: Vec<&(usize, Point2f, Point2f)> = pairs.iter().filter(|p| kf.depth[p.0].is_some()).collect();
+        if with_depth.len() >= 12 {
+            let object: Vector<Point3f> = with_depth
+                .iter()
+                .map(|p| {
+                    let d = kf.depth[p.0].unwrap_or(1.0);
+                    let x = bearing(c, p.1) * d;
+                    Point3f::new(x.x as f32, x.y as f32, x.z as f32)
+                })
+                .collect();
+            let image: Vector<Point2f> = with_depth.iter().map(|p| p.2).collect();
+            let (mut rvec, mut tvec, mut inliers) = (Mat::default(), Mat::default(), Mat::default());
+            let found = opencv::calib3d::solve_pnp_ransac(
+                &object,
+                &image,
+                &self.k,
+                &core::no_array(),
+                &mut rvec,
+                &mut tvec,
+                false,
+                200,
+                2.0,
+                0.999,
+                &mut inliers,
+                opencv::calib3d::SOLVEPNP_ITERATIVE,
+            )?;
+            if found && inliers.rows() >= 8 {
+                let mut rm = Mat::default();
+                opencv::calib3d::rodrigues(&rvec, &mut rm, &mut core::no_array())?;
+                let r = Rotation3::from_matrix_unchecked(mat3(&rm)?);
+                return Ok((Motion { r, t: vec3(&tvec)? }, Method::Pnp));
+            }
+        }
+        // Without depth: essential matrix, then a scale prior.
+        let p1: Vector<Point2f> = pairs.iter().map(|p| p.1).collect();
+        let p2: Vector<Point2f> = pairs.iter().map(|p| p.2).collect();
+        let mut mask = Mat::default();
+        let e = opencv::calib3d::find_essential_mat(&p1, &p2, &self.k, opencv::calib3d::RANSAC, 0.999, 1.0, 1000, &mut mask)?;
+        if e.rows() != 3 || e.cols() != 3 {
+            return Ok(kept());
+        }
+        let (mut rm, mut tm) = (Mat::default(), Mat::default());
+        let good = opencv::calib3d::recover_pose_estimated(&e, &p1, &p2, &self.k, &mut rm, &mut tm, &mut mask)?;
+        if good < 8 {
+            return Ok(kept());
+        }
+        let r = Rotation3::from_matrix_unchecked(mat3(&rm)?);
+        let dir = vec3(&tm)?;
+        let inlier: Vec<bool> = (0..pairs.len()).map(|i| mask.at::<u8>(i as i32).is_ok_and(|&m| m != 0)).collect();
+        let (scale, method) = match self.floor_scale(kf, &pairs, &inlier, &r, &dir) {
+            Some(s) => (s, Method::Floor),
+            None => (self.opts.walking_speed * (t - kf.t).max(0.0), Method::Speed),
+        };
+        Ok((Motion { r, t: dir * scale }, method))
+    }
+
+    /// Metres per unit of the essential matrix's translation, from the floor: triangulated
+    /// corners below the keyframe's camera are taken as the floor `eye_height` down.
+    fn floor_scale(
+        &self,
+        kf: &Keyframe,
+        pairs: &[(usize, Point2f, Point2f)],
+        inlier: &[bool],
+        r: &Rotation3<f64>,
+        dir: &Vector3<f64>,
+    ) -> Option<f64> {
+        let c = &self.camera;
+        // World down (OpenCV world y) in the keyframe's camera frame.
+        let down = kf.world.r.inverse() * Vector3::new(0.0, 1.0, 0.0);
+        let mut heights = Vec::new();
+        for ((_, p, q), &ok) in pairs.iter().zip(inlier) {
+            if !ok {
+                continue;
+            }
+            // Depth d along keyframe ray a with d·(R a) + t ∥ b: least squares in d.
+            let (a, b) = (bearing(c, *p), bearing(c, *q).normalize());
+            let ra = r * a;
+            // Remove the component along b: (I − b bᵀ)(d·ra + t) = 0.
+            let proj = |v: Vector3<f64>| v - b * b.dot(&v);
+            let (u, w) = (proj(ra), proj(*dir));
+            let den = u.dot(&u);
+            if den < 1e-12 {
+                continue;
+            }
+            let d = -u.dot(&w) / den;
+            if d <= 0.0 {
+                continue;
+            }
+            let x = a * d;
+            let hgt = x.dot(&down);
+            // Only corners well below the horizon can be on the floor.
+            if hgt > 0.0 && x.z > 0.0 && hgt / x.z > 0.15 {
+                heights.push(hgt);
+            }
+        }
+        if heights.len() < 15 {
+            return None;
+        }
+        // The floor is the lowest surface: a high quantile of the heights below the camera.
+        heights.sort_by(|a, b| a.total_cmp(b));
+        let floor = heights[heights.len() * 8 / 10];
+        (floor > 0.0).then(|| self.opts.eye_height / floor)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kabsch_recovers_a_rotation() {
+        let r = Rotation3::from_euler_angles(0.05, -0.3, 0.02);
+        let a: Vec<Vector3<f64>> = (0..20)
+            .map(|i| Vector3::new((i as f64 * 0.37).sin(), (i as f64 * 0.11).cos() * 0.5, 1.0))
+            .collect();
+        let b: Vec<Vector3<f64>> = a.iter().map(|x| r * x).collect();
+        let fit = fit_rotation(&a, &b);
+        assert!((fit.inverse() * r).angle() < 1e-9);
+    }
+
+    #[test]
+    fn opencv_motion_becomes_a_habitat_pose() {
+        // Turning right by 30° about OpenCV's y (down) axis is turning right in Habitat too.
+        let m = Motion {
+            r: Rotation3::from_axis_angle(&Vector3::y_axis(), 30f64.to_radians()),
+            t: Vector3::new(0.0, 0.0, 2.0),
+        };
+        let p = to_pose(&m);
+        // Habitat yaw is left-positive.
+        assert!((p.yaw().to_degrees() + 30.0).abs() < 1e-9, "{}", p.yaw().to_degrees());
+        // OpenCV z forward 2 m is Habitat −z.
+        assert!((p.t[2] + 2.0).abs() < 1e-12 && p.t[1].abs() < 1e-12);
+        let back = m.then(&m.inverse());
+        assert!(back.r.angle() < 1e-12 && back.t.norm() < 1e-12);
+    }
+}

@@ -1,0 +1,39 @@
+//! Video files through FFmpeg: decoding to upright RGB frames, and encoding (for synthetic
+//! tours).
+
+pub mod decode;
+pub mod encode;
+
+pub use decode::{Frame, Info, Reader, Sampling};
+pub use encode::Writer;
+
+use std::path::{Path, PathBuf};
+
+/// A video that cannot be read or written, and why.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {message}", path.display())]
+pub struct VideoError {
+    /// The video file.
+    pub path: PathBuf,
+    /// What went wrong.
+    pub message: String,
+}
+
+impl VideoError {
+    fn new(path: &Path, message: impl Into<String>) -> VideoError {
+        VideoError {
+            path: path.to_path_buf(),
+            message: message.into(),
+        }
+    }
+}
+
+/// Initialises FFmpeg once, quietly: its own log lines would interleave with ours on stderr,
+/// and every problem it reports reaches the caller as an error.
+fn ffmpeg_init() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let _ = ffmpeg_next::init();
+        ffmpeg_next::util::log::set_level(ffmpeg_next::util::log::Level::Fatal);
+    });
+}
