@@ -122,6 +122,50 @@ pub fn dead_reckon(start: Pose, actions: &[Action], space: ActionSpace) -> Vec<P
     poses
 }
 
+/// Quantises a camera path into actions: turns whenever the heading is more than half a turn
+/// step from the actions' heading, forward steps whenever the position is more than half a step
+/// ahead of the actions' position along that heading, and a final stop. Returns each action with
+/// the index of the pose at which it was emitted.
+///
+/// The actions' heading and position are integrated from the emitted actions themselves, so
+/// rounding never accumulates: after every pose the heading is within half a turn step of the
+/// path's, and the position within half a forward step along the heading. Motion the action
+/// space cannot express is dropped: sideways motion (a crab step or a drift), and walking
+/// backwards (the actions wait until the path is ahead of them again); a camera standing still
+/// emits nothing. Height is ignored, so stairs count by their floor-plane distance.
+pub fn from_poses(poses: &[Pose], space: ActionSpace) -> Vec<(Action, usize)> {
+    let mut out = Vec::new();
+    let Some(first) = poses.first() else {
+        return vec![(Action::Stop, 0)];
+    };
+    let mut yaw = first.yaw();
+    let mut at = [first.t[0], first.t[2]];
+    for (k, p) in poses.iter().enumerate() {
+        loop {
+            let e = crate::geometry::wrap_degrees((p.yaw() - yaw).to_degrees());
+            if e > space.turn_deg / 2.0 {
+                out.push((Action::Left, k));
+                yaw += space.turn_deg.to_radians();
+            } else if e < -space.turn_deg / 2.0 {
+                out.push((Action::Right, k));
+                yaw -= space.turn_deg.to_radians();
+            } else {
+                break;
+            }
+        }
+        let f = forward_xz(yaw);
+        while (p.t[0] - at[0]) * f[0] + (p.t[2] - at[1]) * f[1] > space.forward_m / 2.0 {
+            out.push((Action::Forward, k));
+            at = [
+                at[0] + space.forward_m * f[0],
+                at[1] + space.forward_m * f[1],
+            ];
+        }
+    }
+    out.push((Action::Stop, poses.len() - 1));
+    out
+}
+
 /// Re-expresses the turns of a trajectory with a different turn step.
 ///
 /// Each maximal run of consecutive turn steps is converted by its net angle. The angle that a run
@@ -234,6 +278,80 @@ mod tests {
             ids(&requantise_turns(&steps(&[2, 1, 3, 3, 0]), 30.0, 15.0)),
             [2, 2, 1, 3, 3, 3, 3, 0]
         );
+    }
+
+    #[test]
+    fn a_replayed_path_quantises_back_to_its_actions() {
+        let space = ActionSpace::PAPER;
+        let ids = [1, 1, 1, 2, 2, 1, 1, 3, 1, 1, 1, 1, 3, 3, 3, 1, 1, 2, 1];
+        let actions: Vec<Action> = ids.iter().map(|&a| Action::try_from(a).unwrap()).collect();
+        let start = Pose::from_yaw([1.0, 0.0, 2.0], 0.7);
+        // Poses along the way, ten per action, as a video would give.
+        let mut poses = Vec::new();
+        let at = dead_reckon(start, &actions, space);
+        for (i, a) in actions.iter().enumerate() {
+            for k in 0..10 {
+                let f = k as f64 / 10.0;
+                let p = at[i];
+                poses.push(match a {
+                    Action::Forward => {
+                        let d = forward_xz(p.yaw());
+                        Pose::from_yaw(
+                            [p.t[0] + f * 0.25 * d[0], 0.0, p.t[2] + f * 0.25 * d[1]],
+                            p.yaw(),
+                        )
+                    }
+                    _ => Pose::from_yaw(p.t, p.yaw() + f * space.rotation_deg(*a).to_radians()),
+                });
+            }
+        }
+        let end = dead_reckon(
+            start,
+            &[actions.clone(), vec![Action::Stop]].concat(),
+            space,
+        );
+        poses.push(*end.last().unwrap());
+        let got: Vec<Action> = from_poses(&poses, space)
+            .into_iter()
+            .map(|(a, _)| a)
+            .collect();
+        let mut want = actions.clone();
+        want.push(Action::Stop);
+        assert_eq!(got, want);
+    }
+
+    #[test]
+    fn sideways_backwards_and_still_motion_emit_nothing() {
+        let space = ActionSpace::PAPER;
+        let p = |x: f64, z: f64| Pose::from_yaw([x, 0.0, z], 0.0);
+        // Facing −z: x is sideways, +z is backwards.
+        let poses = [
+            p(0.0, 0.0),
+            p(0.0, 0.0),
+            p(1.0, 0.0),
+            p(1.0, 1.0),
+            p(1.0, 0.0),
+            p(1.0, -0.6),
+        ];
+        let got: Vec<Action> = from_poses(&poses, space)
+            .into_iter()
+            .map(|(a, _)| a)
+            .collect();
+        assert_eq!(got, [Action::Forward, Action::Forward, Action::Stop]);
+        // A slow turn from 0° to 100.5° in 1° frames: three left turns, emitted as it passes
+        // 15°, 45° and 75°.
+        let turn: Vec<Pose> = (0..=100)
+            .map(|d| {
+                let deg = if d == 0 { 0.0 } else { d as f64 + 0.5 };
+                Pose::from_yaw([0.0; 3], deg.to_radians())
+            })
+            .collect();
+        let got = from_poses(&turn, space);
+        assert_eq!(
+            got.iter().map(|x| x.1).collect::<Vec<_>>(),
+            [15, 45, 75, 100]
+        );
+        assert!(got[..3].iter().all(|x| x.0 == Action::Left));
     }
 
     #[test]

@@ -47,6 +47,12 @@ pub enum Error {
     /// A parameter value is out of range.
     #[error("invalid parameter: {0}")]
     Parameter(String),
+    /// A video cannot be read or written.
+    #[error(transparent)]
+    Video(#[from] crate::video::VideoError),
+    /// Visual odometry failed.
+    #[error(transparent)]
+    Odometry(#[from] crate::geometry::vo::VoError),
 }
 
 /// Shorthand for results with the library's error type.

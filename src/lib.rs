@@ -26,6 +26,7 @@ pub mod progress;
 pub mod record;
 pub mod speaker;
 pub mod synth;
+pub mod track;
 pub mod video;
 pub mod workdir;
 

@@ -12,6 +12,7 @@ mod eval;
 mod keyframes;
 mod synth;
 mod tokenize;
+mod track;
 
 const ABOUT: &str = "Turn a first-person walk through a building into a navigation instruction.";
 
@@ -61,6 +62,9 @@ enum Command {
     /// Score instructions against references (BLEU, METEOR, ROUGE-L, CIDEr, SPICE).
     #[command(long_about = eval::HELP, after_help = eval::EXAMPLES)]
     Eval(eval::Args),
+    /// Estimate camera motion in videos and turn it into pseudo-actions.
+    #[command(long_about = track::HELP, after_help = track::EXAMPLES)]
+    Track(track::Args),
     /// Render a synthetic room tour to video, with its ground truth.
     #[command(long_about = synth::HELP, after_help = synth::EXAMPLES)]
     Synth(synth::Args),
@@ -77,6 +81,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Describe(args) => describe::run(args, &cli.workdir),
         Command::Eval(args) => eval::run(args),
         Command::Synth(args) => synth::run(args),
+        Command::Track(args) => track::run(args),
         Command::Tokenize(args) => tokenize::run(args),
     }
 }

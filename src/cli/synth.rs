@@ -76,7 +76,10 @@ pub(super) struct Args {
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let bad = || format!("size must be WIDTHxHEIGHT with even numbers, e.g. 640x480, not {s:?}");
     let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
-    let (w, h): (u32, u32) = (w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?);
+    let (w, h): (u32, u32) = (
+        w.trim().parse().map_err(|_| bad())?,
+        h.trim().parse().map_err(|_| bad())?,
+    );
     if w < 16 || h < 16 || w % 2 == 1 || h % 2 == 1 || w > 7680 || h > 7680 {
         return Err(bad());
     }
@@ -96,7 +99,10 @@ fn parse_actions(s: &str) -> Result<Vec<Action>, String> {
 
 /// `VIDEO` with `suffix` appended to its file name.
 fn beside(video: &Path, suffix: &str) -> PathBuf {
-    let name = video.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = video
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     video.with_file_name(format!("{name}{suffix}"))
 }
 
@@ -127,7 +133,11 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     if let Some(dir) = args.video.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    let name = |p: &Path| p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = |p: &Path| {
+        p.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    };
     let depth_dir = beside(&args.video, ".depth");
     // Depth frames go to a folder of their own that takes its name at the end.
     let depth_partial = beside(&args.video, ".depth.partial");
@@ -145,7 +155,8 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             let img = crate::synth::depth_image(&view.depth, w, h)
                 .context("depth map of the wrong size")?;
             let path = depth_partial.join(format!("{k:06}.png"));
-            img.save(&path).with_context(|| format!("cannot write {}", path.display()))?;
+            img.save(&path)
+                .with_context(|| format!("cannot write {}", path.display()))?;
         }
         bar.inc(1);
     }
@@ -162,9 +173,12 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let mut out = Output::create(Some(&truth_path))?;
     out.line(&serde_json::to_string(&truth)?)?;
     out.finish()?;
-    let id = args.video.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "tour".into());
+    let id = args
+        .video
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "tour".into());
     let mut out = Output::create(args.output.as_deref())?;
     out.record(&tour.record(&id, &args.video.to_string_lossy()))?;
-    out.finish()
-        .map_err(Into::into)
+    out.finish().map_err(Into::into)
 }

@@ -118,7 +118,10 @@ impl Motion {
 
     fn inverse(&self) -> Motion {
         let r = self.r.inverse();
-        Motion { r, t: -(r * self.t) }
+        Motion {
+            r,
+            t: -(r * self.t),
+        }
     }
 }
 
@@ -160,14 +163,17 @@ pub struct Odometry {
     /// The previous frame, and where each keyframe corner is in it (`None`: lost).
     previous: Mat,
     tracks: Vec<Option<Point2f>>,
+    /// The previous frame's pose and time.
     last: Motion,
+    last_t: f64,
 }
 
 fn gray(rgb: &[u8], w: u32, h: u32) -> Result<Mat, VoError> {
     if rgb.len() != 3 * w as usize * h as usize {
         return Err(VoError(format!("a {w}x{h} frame of {} bytes", rgb.len())));
     }
-    let mut m = Mat::new_rows_cols_with_default(h as i32, w as i32, core::CV_8UC1, core::Scalar::all(0.0))?;
+    let mut m =
+        Mat::new_rows_cols_with_default(h as i32, w as i32, core::CV_8UC1, core::Scalar::all(0.0))?;
     let dst = m.data_bytes_mut()?;
     for (d, p) in dst.iter_mut().zip(rgb.chunks_exact(3)) {
         *d = ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32 + 128) >> 8) as u8;
@@ -178,6 +184,14 @@ fn gray(rgb: &[u8], w: u32, h: u32) -> Result<Mat, VoError> {
 /// Unit-depth camera ray (OpenCV frame) through pixel point p.
 fn bearing(c: &Camera, p: Point2f) -> Vector3<f64> {
     Vector3::new((p.x as f64 - c.cx) / c.fx, (p.y as f64 - c.cy) / c.fy, 1.0)
+}
+
+/// The angle of a rotation in degrees; safe for matrices a rounding error away from orthonormal.
+fn turn_deg(r: &Rotation3<f64>) -> f64 {
+    ((r.matrix().trace() - 1.0) / 2.0)
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
@@ -215,7 +229,11 @@ fn mat3(m: &Mat) -> Result<Matrix3<f64>, VoError> {
 }
 
 fn vec3(m: &Mat) -> Result<Vector3<f64>, VoError> {
-    Ok(Vector3::new(*m.at::<f64>(0)?, *m.at::<f64>(1)?, *m.at::<f64>(2)?))
+    Ok(Vector3::new(
+        *m.at::<f64>(0)?,
+        *m.at::<f64>(1)?,
+        *m.at::<f64>(2)?,
+    ))
 }
 
 impl Odometry {
@@ -234,6 +252,7 @@ impl Odometry {
             previous: Mat::default(),
             tracks: Vec::new(),
             last: Motion::identity(),
+            last_t: 0.0,
         })
     }
 
@@ -244,27 +263,46 @@ impl Odometry {
         if let Some(d) = depth
             && d.len() != (w * h) as usize
         {
-            return Err(VoError(format!("a depth map of {} values for a {w}x{h} frame", d.len())));
+            return Err(VoError(format!(
+                "a depth map of {} values for a {w}x{h} frame",
+                d.len()
+            )));
         }
         let image = gray(rgb, w, h)?;
         if self.keyframe.is_none() {
             self.start_keyframe(&image, depth, Motion::identity(), t)?;
+            self.last_t = t;
             return Ok(self.estimate(Method::Keyframe));
         }
         self.follow(&image)?;
-        let (motion, method) = self.relative(t)?;
+        let (mut motion, mut method) = self.relative(t)?;
+        if !self.plausible(&motion, t) {
+            // A degenerate fit (RANSAC on too few or badly spread corners): keep the last pose
+            // and start afresh from this frame.
+            motion = self
+                .keyframe
+                .as_ref()
+                .map_or(Motion::identity(), |k| self.last.inverse().then(&k.world));
+            method = Method::Kept;
+        }
         // `motion` takes keyframe coordinates to current ones; the camera's pose is the inverse.
-        let world = self.keyframe.as_ref().map_or(Motion::identity(), |k| k.world).then(&motion.inverse());
+        let world = self
+            .keyframe
+            .as_ref()
+            .map_or(Motion::identity(), |k| k.world)
+            .then(&motion.inverse());
         self.last = world;
+        self.last_t = t;
         let tracked = self.tracks.iter().flatten().count();
         let shift = self.median_shift();
-        let turned = motion.r.angle().to_degrees();
+        let turned = turn_deg(&motion.r);
         let est = Estimate {
             pose: to_pose(&world),
             tracked,
             method,
         };
         if tracked < self.opts.min_tracked
+            || method == Method::Kept
             || shift > self.opts.max_shift * w as f64
             || turned > self.opts.max_turn_deg
         {
@@ -275,6 +313,21 @@ impl Odometry {
         Ok(est)
     }
 
+    /// Whether the pose that keyframe-to-frame motion `m` gives is one a hand-held or walking
+    /// camera reaches from the previous frame's pose in the time between them.
+    fn plausible(&self, m: &Motion, t: f64) -> bool {
+        let Some(kf) = &self.keyframe else {
+            return true;
+        };
+        let world = kf.world.then(&m.inverse());
+        let step = self.last.inverse().then(&world);
+        let dt = (t - self.last_t).max(0.0);
+        world.t.iter().all(|x| x.is_finite())
+            && turn_deg(&world.r).is_finite()
+            && step.t.norm() <= 0.15 + 2.0 * dt
+            && turn_deg(&step.r) <= 5.0 + 150.0 * dt
+    }
+
     fn estimate(&self, method: Method) -> Estimate {
         Estimate {
             pose: to_pose(&self.last),
@@ -283,14 +336,21 @@ impl Odometry {
         }
     }
 
-    fn start_keyframe(&mut self, image: &Mat, depth: Option<&[f32]>, world: Motion, t: f64) -> Result<(), VoError> {
+    fn start_keyframe(
+        &mut self,
+        image: &Mat,
+        depth: Option<&[f32]>,
+        world: Motion,
+        t: f64,
+    ) -> Result<(), VoError> {
         let mut corners = Vector::<Point2f>::new();
         let min_distance = (self.camera.width.max(self.camera.height) as f64 / 80.0).max(4.0);
         opencv::imgproc::good_features_to_track(
             image,
             &mut corners,
             self.opts.max_corners,
-            0.005,
+            // Low: indoor walls are often plain, and weak corners there are still worth having.
+            0.001,
             min_distance,
             &core::no_array(),
             5,
@@ -298,12 +358,24 @@ impl Odometry {
             0.04,
         )?;
         let points: Vec<Point2f> = corners.to_vec();
-        let w = self.camera.width as usize;
+        let (w, h) = (self.camera.width as i64, self.camera.height as i64);
+        // A corner's depth, unless it sits on a depth edge (where the corner's 3-D point is
+        // ambiguous between the near and the far surface).
         let depth_at = |p: &Point2f| {
             let d = depth?;
-            let (x, y) = (p.x.round() as usize, p.y.round() as usize);
-            let v = *d.get(y.min(self.camera.height as usize - 1) * w + x.min(w - 1))? as f64;
-            (v.is_finite() && v > 0.0).then_some(v)
+            let (x, y) = (p.x.round() as i64, p.y.round() as i64);
+            let mut values = Vec::with_capacity(9);
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let (u, v) = ((x + dx).clamp(0, w - 1), (y + dy).clamp(0, h - 1));
+                    values.push(d[(v * w + u) as usize] as f64);
+                }
+            }
+            let (lo, hi) = values
+                .iter()
+                .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+            let centre = values[4];
+            (centre.is_finite() && lo > 0.0 && hi < 1.05 * lo).then_some(centre)
         };
         let depth = points.iter().map(depth_at).collect();
         self.tracks = points.iter().map(|&p| Some(p)).collect();
@@ -320,12 +392,17 @@ impl Odometry {
 
     /// Moves every live track from the previous frame into `image`.
     fn follow(&mut self, image: &Mat) -> Result<(), VoError> {
-        let live: Vec<usize> = (0..self.tracks.len()).filter(|&i| self.tracks[i].is_some()).collect();
+        let live: Vec<usize> = (0..self.tracks.len())
+            .filter(|&i| self.tracks[i].is_some())
+            .collect();
         if live.is_empty() {
             return Ok(());
         }
         let from: Vector<Point2f> = live.iter().filter_map(|&i| self.tracks[i]).collect();
-        let lk = |a: &Mat, b: &Mat, pts: &Vector<Point2f>| -> Result<(Vector<Point2f>, Vector<u8>), VoError> {
+        let lk = |a: &Mat,
+                  b: &Mat,
+                  pts: &Vector<Point2f>|
+         -> Result<(Vector<Point2f>, Vector<u8>), VoError> {
             let mut to = Vector::<Point2f>::new();
             let mut status = Vector::<u8>::new();
             let mut err = Vector::<f32>::new();
@@ -351,7 +428,8 @@ impl Odometry {
             let (p, q, r) = (from.get(k)?, to.get(k)?, back.get(k)?);
             let inside = q.x >= 0.0 && q.y >= 0.0 && q.x < w && q.y < h;
             let consistent = (p.x - r.x).hypot(p.y - r.y) < 1.0;
-            self.tracks[i] = (ok.get(k)? == 1 && ok_back.get(k)? == 1 && inside && consistent).then_some(q);
+            self.tracks[i] =
+                (ok.get(k)? == 1 && ok_back.get(k)? == 1 && inside && consistent).then_some(q);
         }
         Ok(())
     }
@@ -401,10 +479,17 @@ impl Odometry {
         )
         .unwrap_or(f64::INFINITY);
         if residual < 0.75 * (c.width as f64 / 640.0).max(0.5) {
-            return Ok((Motion { r, t: Vector3::zeros() }, Method::Rotation));
+            return Ok((
+                Motion {
+                    r,
+                    t: Vector3::zeros(),
+                },
+                Method::Rotation,
+            ));
         }
         // With depth: PnP on the keyframe's 3-D corners.
-        let with_depth: Vec<&(usize, Point2f, Point2f)> = pairs.iter().filter(|p| kf.depth[p.0].is_some()).collect();
+        let with_depth: Vec<&(usize, Point2f, Point2f)> =
+            pairs.iter().filter(|p| kf.depth[p.0].is_some()).collect();
         if with_depth.len() >= 12 {
             let object: Vector<Point3f> = with_depth
                 .iter()
@@ -415,7 +500,8 @@ impl Odometry {
                 })
                 .collect();
             let image: Vector<Point2f> = with_depth.iter().map(|p| p.2).collect();
-            let (mut rvec, mut tvec, mut inliers) = (Mat::default(), Mat::default(), Mat::default());
+            let (mut rvec, mut tvec, mut inliers) =
+                (Mat::default(), Mat::default(), Mat::default());
             let found = opencv::calib3d::solve_pnp_ransac(
                 &object,
                 &image,
@@ -428,7 +514,7 @@ impl Odometry {
                 2.0,
                 0.999,
                 &mut inliers,
-                opencv::calib3d::SOLVEPNP_ITERATIVE,
+                opencv::calib3d::SOLVEPNP_SQPNP,
             )?;
             if found && inliers.rows() >= 8 {
                 let mut rm = Mat::default();
@@ -441,18 +527,31 @@ impl Odometry {
         let p1: Vector<Point2f> = pairs.iter().map(|p| p.1).collect();
         let p2: Vector<Point2f> = pairs.iter().map(|p| p.2).collect();
         let mut mask = Mat::default();
-        let e = opencv::calib3d::find_essential_mat(&p1, &p2, &self.k, opencv::calib3d::RANSAC, 0.999, 1.0, 1000, &mut mask)?;
+        let e = opencv::calib3d::find_essential_mat(
+            &p1,
+            &p2,
+            &self.k,
+            opencv::calib3d::RANSAC,
+            0.999,
+            1.0,
+            1000,
+            &mut mask,
+        )?;
         if e.rows() != 3 || e.cols() != 3 {
             return Ok(kept());
         }
         let (mut rm, mut tm) = (Mat::default(), Mat::default());
-        let good = opencv::calib3d::recover_pose_estimated(&e, &p1, &p2, &self.k, &mut rm, &mut tm, &mut mask)?;
+        let good = opencv::calib3d::recover_pose_estimated(
+            &e, &p1, &p2, &self.k, &mut rm, &mut tm, &mut mask,
+        )?;
         if good < 8 {
             return Ok(kept());
         }
         let r = Rotation3::from_matrix_unchecked(mat3(&rm)?);
         let dir = vec3(&tm)?;
-        let inlier: Vec<bool> = (0..pairs.len()).map(|i| mask.at::<u8>(i as i32).is_ok_and(|&m| m != 0)).collect();
+        let inlier: Vec<bool> = (0..pairs.len())
+            .map(|i| mask.at::<u8>(i as i32).is_ok_and(|&m| m != 0))
+            .collect();
         let (scale, method) = match self.floor_scale(kf, &pairs, &inlier, &r, &dir) {
             Some(s) => (s, Method::Floor),
             None => (self.opts.walking_speed * (t - kf.t).max(0.0), Method::Speed),
@@ -533,10 +632,107 @@ mod tests {
         };
         let p = to_pose(&m);
         // Habitat yaw is left-positive.
-        assert!((p.yaw().to_degrees() + 30.0).abs() < 1e-9, "{}", p.yaw().to_degrees());
+        assert!(
+            (p.yaw().to_degrees() + 30.0).abs() < 1e-9,
+            "{}",
+            p.yaw().to_degrees()
+        );
         // OpenCV z forward 2 m is Habitat −z.
         assert!((p.t[2] + 2.0).abs() < 1e-12 && p.t[1].abs() < 1e-12);
         let back = m.then(&m.inverse());
         assert!(back.r.angle() < 1e-12 && back.t.norm() < 1e-12);
+    }
+}
+
+#[cfg(test)]
+mod synthetic {
+    use super::*;
+    use crate::actions::{Action, ActionSpace};
+    use crate::synth::{Motion as Walk, Spec, Tour};
+
+    fn tour(actions: &[u8], seed: u64) -> Tour {
+        Tour::new(Spec {
+            seed,
+            rooms: 2,
+            camera: Camera::from_hfov(320, 240, 70.0).unwrap(),
+            eye_height: 1.5,
+            fps: 10,
+            space: ActionSpace::PAPER,
+            motion: Walk::default(),
+            actions: Some(
+                actions
+                    .iter()
+                    .map(|&a| Action::try_from(a).unwrap())
+                    .collect(),
+            ),
+        })
+        .unwrap()
+    }
+
+    /// A frame's true camera pose relative to the first frame's, on the floor plane:
+    /// (x, z, yaw in degrees).
+    fn relative(t: &Tour, k: usize) -> (f64, f64, f64) {
+        let (g0, g) = (t.camera_pose(0), t.camera_pose(k));
+        let y0 = g0.yaw();
+        let (dx, dz) = (g.t[0] - g0.t[0], g.t[2] - g0.t[2]);
+        let (c, s) = (y0.cos(), y0.sin());
+        (
+            c * dx - s * dz,
+            s * dx + c * dz,
+            crate::geometry::wrap_degrees((g.yaw() - y0).to_degrees()),
+        )
+    }
+
+    #[test]
+    fn with_true_depth_the_path_follows_a_synthetic_tour() {
+        let t = Tour::new(Spec {
+            actions: None,
+            rooms: 3,
+            ..tour(&[1], 5).spec
+        })
+        .unwrap();
+        let mut vo = Odometry::new(t.spec.camera, Options::default()).unwrap();
+        let (mut worst_yaw, mut worst_pos, mut travelled) = (0.0f64, 0.0f64, 0.0);
+        for k in 0..t.frames.len() {
+            let v = t.render(k);
+            let e = vo.push(&v.rgb, Some(&v.depth), t.frames[k].t).unwrap();
+            let (x, z, yaw) = relative(&t, k);
+            if k > 0 {
+                let (px, pz, _) = relative(&t, k - 1);
+                travelled += (x - px).hypot(z - pz);
+            }
+            let dyaw = crate::geometry::wrap_degrees(e.pose.yaw().to_degrees() - yaw).abs();
+            worst_yaw = worst_yaw.max(dyaw);
+            worst_pos = worst_pos.max((e.pose.t[0] - x).hypot(e.pose.t[2] - z));
+        }
+        assert!(travelled > 3.0, "{travelled}");
+        assert!(worst_yaw < 5.0, "heading off by {worst_yaw:.1} degrees");
+        assert!(
+            worst_pos < 0.1 * travelled,
+            "position off by {worst_pos:.2} m of {travelled:.1} m"
+        );
+    }
+
+    #[test]
+    fn a_turn_on_the_spot_is_a_pure_rotation() {
+        let t = tour(&[2, 2, 2, 3], 3);
+        let mut vo = Odometry::new(t.spec.camera, Options::default()).unwrap();
+        let mut last = None;
+        for k in 0..t.frames.len() {
+            let v = t.render(k);
+            last = Some(vo.push(&v.rgb, None, t.frames[k].t).unwrap());
+        }
+        let e = last.unwrap();
+        // Three lefts and a right: 60° to the left, and no distance.
+        assert!(
+            (e.pose.yaw().to_degrees() - 60.0).abs() < 2.0,
+            "{}",
+            e.pose.yaw().to_degrees()
+        );
+        assert!(
+            e.pose.t.iter().map(|x| x * x).sum::<f64>().sqrt() < 0.05,
+            "{:?}",
+            e.pose.t
+        );
     }
 }

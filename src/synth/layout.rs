@@ -268,7 +268,12 @@ impl Layout {
                         .enumerate()
                         .filter(|(k, d)| (*k == i || *k + 1 == i) && d.axis == axis)
                         .filter(|(_, d)| (d.center[axis] - side).abs() < 1e-9)
-                        .map(|(_, d)| (d.center[other] - d.width / 2.0, d.center[other] + d.width / 2.0))
+                        .map(|(_, d)| {
+                            (
+                                d.center[other] - d.width / 2.0,
+                                d.center[other] + d.width / 2.0,
+                            )
+                        })
                         .collect();
                     cuts.sort_by(|a, b| a.0.total_cmp(&b.0));
                     let point = |s: f64| {
@@ -291,8 +296,11 @@ impl Layout {
                                 let at = rng.range(0.2, len - w - 0.2);
                                 let bottom = rng.range(1.0, 1.5);
                                 let h = rng.range(0.35, 0.7);
-                                if posters.iter().all(|(p, _): &([f64; 4], u32)| at > p[1] + 0.1 || at + w < p[0] - 0.1) {
-                                    posters.push(([at, at + w, bottom, bottom + h], rng.next_u32()));
+                                if posters.iter().all(|(p, _): &([f64; 4], u32)| {
+                                    at > p[1] + 0.1 || at + w < p[0] - 0.1
+                                }) {
+                                    posters
+                                        .push(([at, at + w, bottom, bottom + h], rng.next_u32()));
                                 }
                             }
                         }
@@ -321,7 +329,13 @@ impl Layout {
 
     /// Puts up to `per_room` pieces of furniture against the walls of each room, keeping
     /// clear of the doors and of every point in `keep_clear` (by `clearance` metres).
-    pub fn furnish(&mut self, rng: &mut Rng, per_room: usize, keep_clear: &[[f64; 2]], clearance: f64) {
+    pub fn furnish(
+        &mut self,
+        rng: &mut Rng,
+        per_room: usize,
+        keep_clear: &[[f64; 2]],
+        clearance: f64,
+    ) {
         let colors: [[f32; 3]; 5] = [
             [0.45, 0.30, 0.20],
             [0.30, 0.35, 0.55],
@@ -357,9 +371,10 @@ impl Layout {
                 };
                 if self.doors.iter().any(|door| near(door.center, 0.9))
                     || keep_clear.iter().any(|&p| near(p, clearance))
-                    || self.blocks.iter().any(|b| {
-                        (0..2).all(|k| b.min[k] < max[k] + 0.1 && min[k] < b.max[k] + 0.1)
-                    })
+                    || self
+                        .blocks
+                        .iter()
+                        .any(|b| (0..2).all(|k| b.min[k] < max[k] + 0.1 && min[k] < b.max[k] + 0.1))
                 {
                     continue;
                 }

@@ -67,14 +67,21 @@ impl Tour {
             return Err("walking and turning speeds must be positive".into());
         }
         if !(spec.eye_height > 0.1 && spec.eye_height < 2.4) {
-            return Err(format!("eye height {} m is outside 0.1-2.4 m", spec.eye_height));
+            return Err(format!(
+                "eye height {} m is outside 0.1-2.4 m",
+                spec.eye_height
+            ));
         }
         let mut rng = Rng::new(spec.seed);
         let mut layout = Layout::random(&mut rng, spec.rooms);
         let (start, actions) = match &spec.actions {
             Some(a) => {
                 let room = &layout.rooms[0];
-                let c = [(room.min[0] + room.max[0]) / 2.0, 0.0, (room.min[1] + room.max[1]) / 2.0];
+                let c = [
+                    (room.min[0] + room.max[0]) / 2.0,
+                    0.0,
+                    (room.min[1] + room.max[1]) / 2.0,
+                ];
                 let mut a = a.clone();
                 if a.last() != Some(&Action::Stop) {
                     a.push(Action::Stop);
@@ -112,7 +119,12 @@ impl Tour {
 
     /// Renders frame `k`.
     pub fn render(&self, k: usize) -> View {
-        render(&self.layout, &self.spec.camera, &self.frames[k].pose, self.spec.eye_height)
+        render(
+            &self.layout,
+            &self.spec.camera,
+            &self.frames[k].pose,
+            self.spec.eye_height,
+        )
     }
 
     /// The ground truth to write beside the video.

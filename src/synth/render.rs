@@ -80,7 +80,13 @@ fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {
 
 /// Where the ray from `o` along `d` (per unit depth) crosses segment a–b facing `normal`:
 /// (depth, distance along from a).
-fn cross_segment(o: [f64; 2], d: [f64; 2], a: [f64; 2], b: [f64; 2], normal: [f64; 2]) -> Option<(f64, f64)> {
+fn cross_segment(
+    o: [f64; 2],
+    d: [f64; 2],
+    a: [f64; 2],
+    b: [f64; 2],
+    normal: [f64; 2],
+) -> Option<(f64, f64)> {
     if d[0] * normal[0] + d[1] * normal[1] >= 0.0 {
         return None;
     }
@@ -151,7 +157,10 @@ fn shade_pixel(
             .iter()
             .find(|r| r.contains(p, -0.01))
             .map_or(plan.rooms[0].floor, |r| r.floor);
-        best = Some((s, texture(&floor, p[0], p[1], s / camera.fx, [0.0, 1.0, 0.0])));
+        best = Some((
+            s,
+            texture(&floor, p[0], p[1], s / camera.fx, [0.0, 1.0, 0.0]),
+        ));
         for b in &plan.blocks {
             let s = plane(b.height);
             let p = [eye[0] + s * d[0], eye[2] + s * d[1]];
@@ -159,13 +168,19 @@ fn shade_pixel(
                 && best.is_none_or(|(bs, _)| s < bs)
                 && (0..2).all(|k| p[k] >= b.min[k] && p[k] <= b.max[k])
             {
-                best = Some((s, texture(&b.material, p[0], p[1], s / camera.fx, [0.0, 1.0, 0.0])));
+                best = Some((
+                    s,
+                    texture(&b.material, p[0], p[1], s / camera.fx, [0.0, 1.0, 0.0]),
+                ));
             }
         }
     } else if dy > 0.0 {
         let s = plane(plan.height);
         let p = [eye[0] + s * d[0], eye[2] + s * d[1]];
-        best = Some((s, texture(&plan.ceiling, p[0], p[1], s / camera.fx, [0.0, -1.0, 0.0])));
+        best = Some((
+            s,
+            texture(&plan.ceiling, p[0], p[1], s / camera.fx, [0.0, -1.0, 0.0]),
+        ));
     }
     for hit in col {
         if best.is_some_and(|(bs, _)| bs <= hit.s) {
@@ -178,8 +193,17 @@ fn shade_pixel(
         let normal = [hit.normal[0], 0.0, hit.normal[1]];
         let color = if hit.face < plan.walls.len() {
             let wall = &plan.walls[hit.face];
-            match wall.posters.iter().find(|(r, _)| hit.along >= r[0] && hit.along <= r[1] && y >= r[2] && y <= r[3]) {
-                Some((r, seed)) => poster(*seed, (hit.along - r[0]) / (r[1] - r[0]), (y - r[2]) / (r[3] - r[2]), normal),
+            match wall
+                .posters
+                .iter()
+                .find(|(r, _)| hit.along >= r[0] && hit.along <= r[1] && y >= r[2] && y <= r[3])
+            {
+                Some((r, seed)) => poster(
+                    *seed,
+                    (hit.along - r[0]) / (r[1] - r[0]),
+                    (y - r[2]) / (r[3] - r[2]),
+                    normal,
+                ),
                 None => {
                     let mut c = texture(&wall.material, hit.along, y, hit.s / camera.fx, normal);
                     if y < 0.1 {
@@ -250,30 +274,58 @@ fn lines(x: f64, period: f64, width: f64, footprint: f64) -> f64 {
     (1.0 - (dist - width / 2.0) / blur).clamp(0.0, 1.0)
 }
 
+/// Scattered marks a few centimetres across (0 to 1), so that walls have corners to track.
+fn marks(x: f64, y: f64, seed: u32, footprint: f64) -> f64 {
+    let n = noise(x * 9.0, y * 9.0, seed ^ 0xAA);
+    let visible = (1.0 - (9.0 * footprint - 0.25) / 0.25).clamp(0.0, 1.0);
+    ((n - 0.78) / 0.06).clamp(0.0, 1.0) * visible
+}
+
 fn texture(m: &Material, x: f64, y: f64, footprint: f64, normal: [f64; 3]) -> [f64; 3] {
     let c = m.color.map(|v| v as f64);
     let seed = m.seed;
     let (tone, tint) = match m.pattern {
-        Pattern::Plaster => (0.78 + 0.45 * fbm(x, y, seed, 2.0, footprint), 0.0),
+        Pattern::Plaster => {
+            // Mottled paint with fine speckle, so that bare walls still have corners to track.
+            let mottle = fbm(x, y, seed, 2.5, footprint);
+            let speckle = fbm(x, y, seed ^ 0x55, 14.0, footprint);
+            (
+                0.62 + 0.55 * mottle + 0.35 * (speckle - 0.5) - 0.35 * marks(x, y, seed, footprint),
+                0.0,
+            )
+        }
         Pattern::Stripes(p) => {
             let band = ((x / p as f64).floor() as i64).rem_euclid(2) as f64;
             let soft = lines(x, p as f64, 0.004, footprint);
-            (0.82 + 0.12 * band + 0.3 * (fbm(x, y, seed, 3.0, footprint) - 0.5) - 0.15 * soft, 0.06 * band)
+            let tone =
+                0.82 + 0.12 * band + 0.3 * (fbm(x, y, seed, 3.0, footprint) - 0.5) - 0.15 * soft;
+            (tone - 0.3 * marks(x, y, seed, footprint), 0.06 * band)
         }
         Pattern::Planks(width, along_x) => {
             let (across, along) = if along_x { (y, x) } else { (x, y) };
             let board = (across / width as f64).floor() as i64;
             let shift = hash(board, 0, seed) * 3.0;
             let grain = fbm(along * 0.6 + shift, across * 12.0, seed, 1.0, footprint);
-            let seam = lines(across, width as f64, 0.006, footprint)
-                .max(lines(along + shift, 1.6, 0.006, footprint));
-            (0.7 + 0.35 * hash(board, 1, seed) + 0.4 * (grain - 0.5) - 0.45 * seam, 0.0)
+            let seam = lines(across, width as f64, 0.006, footprint).max(lines(
+                along + shift,
+                1.6,
+                0.006,
+                footprint,
+            ));
+            (
+                0.7 + 0.35 * hash(board, 1, seed) + 0.4 * (grain - 0.5) - 0.45 * seam,
+                0.0,
+            )
         }
         Pattern::Tiles(size) => {
             let s = size as f64;
             let (i, j) = ((x / s).floor() as i64, (y / s).floor() as i64);
             let grout = lines(x, s, 0.01, footprint).max(lines(y, s, 0.01, footprint));
-            (0.85 + 0.2 * hash(i, j, seed) + 0.25 * (fbm(x, y, seed, 4.0, footprint) - 0.5) - 0.5 * grout, 0.0)
+            (
+                0.85 + 0.2 * hash(i, j, seed) + 0.25 * (fbm(x, y, seed, 4.0, footprint) - 0.5)
+                    - 0.5 * grout,
+                0.0,
+            )
         }
         Pattern::Wood => {
             let g = fbm(x * 1.5, y * 9.0, seed, 1.0, footprint);
@@ -320,7 +372,12 @@ mod tests {
         let dy = (47.5 - camera.cy) / camera.fy;
         assert!((view.depth[47 * 64 + 32] as f64 - 1.5 / dy).abs() < 1e-4);
         // Turned left by 90°, facing −x from x = 2.
-        let view = render(&plan, &camera, &Pose::from_yaw([2.0, 0.0, 3.0], 90f64.to_radians()), 1.5);
+        let view = render(
+            &plan,
+            &camera,
+            &Pose::from_yaw([2.0, 0.0, 3.0], 90f64.to_radians()),
+            1.5,
+        );
         assert!((view.depth[24 * 64 + 32] - 2.0).abs() < 1e-5);
         assert_eq!(view.rgb.len(), 64 * 48 * 3);
         // Textured, not flat: many levels of green.

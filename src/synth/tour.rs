@@ -68,13 +68,21 @@ pub fn route_points(start: Pose, actions: &[Action], space: ActionSpace) -> Vec<
         .collect()
 }
 
-fn route_is_clear(plan: &Layout, (start, actions): &(Pose, Vec<Action>), space: ActionSpace, margin: f64) -> bool {
+fn route_is_clear(
+    plan: &Layout,
+    (start, actions): &(Pose, Vec<Action>),
+    space: ActionSpace,
+    margin: f64,
+) -> bool {
     let points = route_points(*start, actions, space);
     // Between two positions too, at a tenth of a step.
     points.windows(2).all(|w| {
         (0..=10).all(|k| {
             let f = k as f64 / 10.0;
-            let p = [w[0][0] + f * (w[1][0] - w[0][0]), w[0][1] + f * (w[1][1] - w[0][1])];
+            let p = [
+                w[0][0] + f * (w[1][0] - w[0][0]),
+                w[0][1] + f * (w[1][1] - w[0][1]),
+            ];
             plan.walkable(p, margin)
         })
     })
@@ -101,7 +109,11 @@ impl Walker {
         if diff > steps_per_turn / 2 {
             diff -= steps_per_turn;
         }
-        let a = if diff > 0 { Action::Left } else { Action::Right };
+        let a = if diff > 0 {
+            Action::Left
+        } else {
+            Action::Right
+        };
         for _ in 0..diff.abs() {
             self.actions.push(a);
         }
@@ -126,7 +138,10 @@ impl Walker {
         if d < self.space.forward_m / 2.0 {
             return;
         }
-        self.face(yaw_towards([self.pos[0], 0.0, self.pos[1]], [target[0], 0.0, target[1]]));
+        self.face(yaw_towards(
+            [self.pos[0], 0.0, self.pos[1]],
+            [target[0], 0.0, target[1]],
+        ));
         // The heading is rounded to a whole step: walk the distance's projection on it.
         let f = forward_xz(self.yaw());
         let along = (target[0] - self.pos[0]) * f[0] + (target[1] - self.pos[1]) * f[1];
@@ -179,7 +194,13 @@ fn try_route(plan: &Layout, rng: &mut Rng, space: ActionSpace) -> Option<(Pose, 
 
 /// The pose of the camera at each video frame while `actions` are carried out from `start`,
 /// at `fps` frames per second.
-pub fn animate(start: Pose, actions: &[Action], space: ActionSpace, motion: Motion, fps: f64) -> Vec<FramePose> {
+pub fn animate(
+    start: Pose,
+    actions: &[Action],
+    space: ActionSpace,
+    motion: Motion,
+    fps: f64,
+) -> Vec<FramePose> {
     let poses = dead_reckon(start, actions, space);
     // Each action's time span.
     let mut spans = Vec::with_capacity(actions.len());
@@ -211,7 +232,10 @@ pub fn animate(start: Pose, actions: &[Action], space: ActionSpace, motion: Moti
             Action::Forward => {
                 let d = forward_xz(from.yaw());
                 let s = f * space.forward_m;
-                Pose::from_yaw([from.t[0] + s * d[0], 0.0, from.t[2] + s * d[1]], from.yaw())
+                Pose::from_yaw(
+                    [from.t[0] + s * d[0], 0.0, from.t[2] + s * d[1]],
+                    from.yaw(),
+                )
             }
             Action::Left | Action::Right => {
                 let turn = space.rotation_deg(actions[step]).to_radians();
@@ -265,7 +289,10 @@ mod tests {
         assert!((end.t[2] - (-0.25 + 0.25 * f[1])).abs() < 1e-9);
         assert!((end.yaw().to_degrees() - 30.0).abs() < 1e-9);
         // Mid-turn, the heading is between.
-        let mid = frames.iter().find(|f| f.step == 1 && f.t > 0.5 + 0.25 / 0.6 + 0.2).unwrap();
+        let mid = frames
+            .iter()
+            .find(|f| f.step == 1 && f.t > 0.5 + 0.25 / 0.6 + 0.2)
+            .unwrap();
         let yaw = mid.pose.yaw().to_degrees();
         assert!(yaw > 0.0 && yaw < 30.0, "{yaw}");
         assert!(frames.windows(2).all(|w| w[0].step <= w[1].step));

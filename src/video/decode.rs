@@ -7,8 +7,8 @@
 
 use std::path::{Path, PathBuf};
 
-use ffmpeg_next as ffmpeg;
 use ffmpeg::{format, frame, media, software::scaling};
+use ffmpeg_next as ffmpeg;
 
 use super::{VideoError, ffmpeg_init};
 
@@ -112,7 +112,8 @@ impl Reader {
         if sampling.max_side == Some(0) {
             return Err(err("--max-side must be positive".into()));
         }
-        let input = format::input(path).map_err(|e| err(format!("not a video FFmpeg can read ({e})")))?;
+        let input =
+            format::input(path).map_err(|e| err(format!("not a video FFmpeg can read ({e})")))?;
         let stream = input
             .streams()
             .best(media::Type::Video)
@@ -140,14 +141,20 @@ impl Reader {
         if w == 0 || h == 0 {
             return Err(err("the video stream has no frame size".into()));
         }
-        let codec = decoder.codec().map_or("unknown".into(), |c| c.name().to_string());
+        let codec = decoder
+            .codec()
+            .map_or("unknown".into(), |c| c.name().to_string());
         let (uw, uh) = if rotation % 180 == 90 { (h, w) } else { (w, h) };
         // Scale the longer side down to max_side, keeping even sizes for the colour converter.
         let scale = sampling
             .max_side
             .map_or(1.0, |m| (m as f64 / w.max(h) as f64).min(1.0));
         let even = |x: u32| ((x as f64 * scale / 2.0).round() as u32 * 2).max(2);
-        let scaled = if scale < 1.0 { (even(w), even(h)) } else { (w, h) };
+        let scaled = if scale < 1.0 {
+            (even(w), even(h))
+        } else {
+            (w, h)
+        };
         Ok(Reader {
             path: path.to_path_buf(),
             input,
@@ -183,7 +190,11 @@ impl Reader {
     /// Size of the frames this reader yields (upright, scaled).
     pub fn frame_size(&self) -> (u32, u32) {
         let (w, h) = self.scaled;
-        if self.info.rotation % 180 == 90 { (h, w) } else { (w, h) }
+        if self.info.rotation % 180 == 90 {
+            (h, w)
+        } else {
+            (w, h)
+        }
     }
 
     fn error(&self, m: String) -> VideoError {
@@ -209,7 +220,12 @@ impl Reader {
                         Ok(()) => {}
                         // A damaged packet: skip it, as players do.
                         Err(ffmpeg::Error::InvalidData) => {}
-                        Err(e) => return Err(VideoError::new(&self.path, format!("decoding failed: {e}"))),
+                        Err(e) => {
+                            return Err(VideoError::new(
+                                &self.path,
+                                format!("decoding failed: {e}"),
+                            ));
+                        }
                     }
                     sent = true;
                     break;
@@ -294,7 +310,10 @@ impl Iterator for Reader {
             }
             let index = self.count;
             self.count += 1;
-            let stamp = self.decoded.timestamp().map(|ts| ts as f64 * self.time_base);
+            let stamp = self
+                .decoded
+                .timestamp()
+                .map(|ts| ts as f64 * self.time_base);
             let t_abs = match stamp {
                 Some(t) => t,
                 None => self.last_t + 1.0 / self.info.fps.unwrap_or(30.0),
@@ -355,10 +374,14 @@ mod tests {
         let m = |a: [i32; 9]| a.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>();
         let one = 1 << 16;
         assert_eq!(rotation_of(&m([one, 0, 0, 0, one, 0, 0, 0, 1 << 30])), 0);
-        // What `-metadata:s:v rotate=90` writes: [0, -1, 0; 1, 0, 0].
-        assert_eq!(rotation_of(&m([0, -one, 0, one, 0, 0, 0, 0, 1 << 30])), 90);
-        assert_eq!(rotation_of(&m([-one, 0, 0, 0, -one, 0, 0, 0, 1 << 30])), 180);
-        assert_eq!(rotation_of(&m([0, one, 0, -one, 0, 0, 0, 0, 1 << 30])), 270);
+        // What `ffmpeg -metadata:s:v rotate=90` writes, [0, -1; 1, 0]: FFmpeg itself shows
+        // such a video turned a quarter counter-clockwise, i.e. 270° clockwise.
+        assert_eq!(rotation_of(&m([0, -one, 0, one, 0, 0, 0, 0, 1 << 30])), 270);
+        assert_eq!(
+            rotation_of(&m([-one, 0, 0, 0, -one, 0, 0, 0, 1 << 30])),
+            180
+        );
+        assert_eq!(rotation_of(&m([0, one, 0, -one, 0, 0, 0, 0, 1 << 30])), 90);
         assert_eq!(rotation_of(&[0; 8]), 0);
     }
 }

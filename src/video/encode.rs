@@ -2,8 +2,8 @@
 
 use std::path::{Path, PathBuf};
 
-use ffmpeg_next as ffmpeg;
 use ffmpeg::{Rational, codec, encoder, format, frame, software::scaling};
+use ffmpeg_next as ffmpeg;
 
 use super::{VideoError, ffmpeg_init};
 
@@ -29,12 +29,17 @@ impl Writer {
         ffmpeg_init();
         let err = |m: String| VideoError::new(dest, m);
         if width == 0 || height == 0 || width % 2 == 1 || height % 2 == 1 {
-            return Err(err(format!("frame size {width}x{height} must be even and non-empty")));
+            return Err(err(format!(
+                "frame size {width}x{height} must be even and non-empty"
+            )));
         }
         if fps == 0 {
             return Err(err("frame rate must be positive".into()));
         }
-        let name = dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = dest
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let partial = dest.with_file_name(format!(".{name}.partial"));
         let format_name = dest
             .extension()
@@ -54,11 +59,16 @@ impl Writer {
                 (c, o)
             }
             None => (
-                encoder::find(codec::Id::MPEG4).ok_or_else(|| err("FFmpeg has neither an H.264 nor an MPEG-4 encoder".into()))?,
+                encoder::find(codec::Id::MPEG4).ok_or_else(|| {
+                    err("FFmpeg has neither an H.264 nor an MPEG-4 encoder".into())
+                })?,
                 ffmpeg::Dictionary::new(),
             ),
         };
-        let global_header = output.format().flags().contains(format::Flags::GLOBAL_HEADER);
+        let global_header = output
+            .format()
+            .flags()
+            .contains(format::Flags::GLOBAL_HEADER);
         let mut stream = output.add_stream(codec).map_err(|e| err(e.to_string()))?;
         let mut enc = codec::context::Context::new_with_codec(codec)
             .encoder()
@@ -113,7 +123,11 @@ impl Writer {
     pub fn push(&mut self, rgb: &[u8]) -> Result<(), VideoError> {
         let (w, h) = (self.rgb.width() as usize, self.rgb.height() as usize);
         if rgb.len() != 3 * w * h {
-            return Err(self.error(format!("frame of {} bytes, expected {}", rgb.len(), 3 * w * h)));
+            return Err(self.error(format!(
+                "frame of {} bytes, expected {}",
+                rgb.len(),
+                3 * w * h
+            )));
         }
         let stride = self.rgb.stride(0);
         let data = self.rgb.data_mut(0);

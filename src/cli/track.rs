@@ -1,0 +1,148 @@
+//! `vti track`: camera poses and pseudo-actions from videos.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use crate::actions::ActionSpace;
+use crate::geometry::camera::{DEFAULT_HFOV_DEG, parse_intrinsics};
+use crate::geometry::vo;
+use crate::io::Output;
+use crate::track::{self, Depth, Intrinsics};
+use crate::video::Sampling;
+
+pub(super) const HELP: &str = "\
+Estimates the camera's path through each video and turns it into the pseudo-actions of the
+navigation action space (forward 0.25 m, turn 30 degrees, stop), printing one record per video
+with `camera`, `action_space` and one step per action (the frame it was emitted at, its time
+and the camera pose there).
+
+Frames are decoded with FFmpeg (any container and codec it reads; rotation metadata honoured;
+variable frame rates timed by timestamps) and sampled at --fps, scaled to at most --max-side
+pixels. Poses come from classical visual odometry on OpenCV: corner tracking, a pure-rotation
+test (panning on the spot), PnP on depth when depth is given (--depth-dir), otherwise the
+essential matrix with a prior for distance: the camera is taken to be --eye-height above the
+floor it sees, or to walk at --walking-speed when the floor is not in view.
+
+Without --intrinsics the camera is assumed to have a 70 degree horizontal field of view (a
+phone's main camera). The first frame is assumed level.
+
+Actions are emitted so that the action path stays within half a turn step of the camera's
+heading and half a forward step of its position along that heading; sideways and backward
+motion cannot be expressed as actions and are dropped, and standing still emits nothing.";
+
+pub(super) const EXAMPLES: &str = "\
+Examples:
+  vti track tour.mp4 > tour.jsonl
+  vti track --fps 15 --intrinsics 525,525,319.5,239.5 rgbd.mkv --depth-dir rgbd.depth
+  vti synth --depth t.mp4 > truth.jsonl && vti track --depth-dir t.mp4.depth t.mp4";
+
+#[derive(Debug, clap::Args)]
+pub(super) struct Args {
+    /// Videos to track.
+    #[arg(value_name = "VIDEO", required = true)]
+    videos: Vec<PathBuf>,
+    /// Frames per second to sample (0: every frame).
+    #[arg(long, default_value_t = 10.0)]
+    fps: f64,
+    /// Longest frame side in pixels after scaling (0: full size).
+    #[arg(long, value_name = "PX", default_value_t = 640)]
+    max_side: u32,
+    /// Horizontal field of view, degrees [default: 70].
+    #[arg(long, value_name = "DEG", conflicts_with = "intrinsics")]
+    fov: Option<f64>,
+    /// Camera intrinsics fx,fy,cx,cy in pixels of the full-size upright video.
+    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics)]
+    intrinsics: Option<[f64; 4]>,
+    /// Folder of 16-bit PNG depth maps in millimetres, named by frame index (000042.png);
+    /// with several videos, VIDEO.depth beside each is used when this is `auto`.
+    #[arg(long, value_name = "DIR")]
+    depth_dir: Option<PathBuf>,
+    /// Without depth: the camera's height above the floor, metres.
+    #[arg(long, value_name = "M", default_value_t = 1.5)]
+    eye_height: f64,
+    /// Without depth and no floor in view: the walking speed, m/s.
+    #[arg(long, value_name = "M/S", default_value_t = 0.6)]
+    walking_speed: f64,
+    /// Degrees per turn step.
+    #[arg(long, value_name = "DEG", default_value_t = 30.0)]
+    turn_deg: f64,
+    /// Also write every sampled frame's pose to this file, one JSON line per frame
+    /// ({video, frame, t, pose, method}).
+    #[arg(long, value_name = "FILE")]
+    poses: Option<PathBuf>,
+    /// Write to this file (atomically) instead of stdout.
+    #[arg(short, long, value_name = "FILE")]
+    output: Option<PathBuf>,
+}
+
+pub(super) fn options(args: &Args, video: &std::path::Path) -> track::Options {
+    let depth = match &args.depth_dir {
+        Some(d) if d.as_os_str() == "auto" => {
+            let name = video
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            Depth::Folder(video.with_file_name(format!("{name}.depth")))
+        }
+        Some(d) => Depth::Folder(d.clone()),
+        None => Depth::None,
+    };
+    track::Options {
+        sampling: Sampling {
+            fps: (args.fps > 0.0).then_some(args.fps),
+            max_side: (args.max_side > 0).then_some(args.max_side),
+        },
+        intrinsics: match args.intrinsics {
+            Some(k) => Intrinsics::Explicit(k),
+            None => Intrinsics::Fov(args.fov.unwrap_or(DEFAULT_HFOV_DEG)),
+        },
+        depth,
+        odometry: vo::Options {
+            eye_height: args.eye_height,
+            walking_speed: args.walking_speed,
+            ..vo::Options::default()
+        },
+        space: ActionSpace {
+            forward_m: 0.25,
+            turn_deg: args.turn_deg,
+        },
+    }
+}
+
+pub(super) fn run(args: Args) -> anyhow::Result<()> {
+    let mut out = Output::create(args.output.as_deref())?;
+    let mut poses = args
+        .poses
+        .as_deref()
+        .map(|p| Output::create(Some(p)))
+        .transpose()?;
+    for video in &args.videos {
+        let id = video
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "video".into());
+        let opts = options(&args, video);
+        let duration = crate::video::Reader::open(video, opts.sampling)?
+            .info()
+            .duration
+            .unwrap_or(0.0);
+        let bar = crate::progress::bar((duration * 10.0).ceil() as u64, &format!("tracking {id}"));
+        let tracked = track::track(video, &id, &opts, |t| bar.set_position((t * 10.0) as u64))
+            .with_context(|| format!("cannot track {}", video.display()))?;
+        bar.finish_and_clear();
+        if let Some(p) = poses.as_mut() {
+            for f in &tracked.frames {
+                p.line(&serde_json::to_string(&serde_json::json!({
+                    "video": id, "frame": f.index, "t": f.t, "pose": f.pose,
+                    "method": format!("{:?}", f.method).to_lowercase(),
+                }))?)?;
+            }
+        }
+        out.record(&tracked.record)?;
+    }
+    if let Some(p) = poses {
+        p.finish()?;
+    }
+    out.finish().map_err(Into::into)
+}

@@ -1,0 +1,166 @@
+//! From a video to a trajectory record: decode, camera pose per frame (visual odometry, with
+//! depth when it is available), and pseudo-actions.
+
+use std::path::{Path, PathBuf};
+
+use crate::actions::{ActionSpace, from_poses};
+use crate::error::{Error, Result};
+use crate::geometry::vo::{self, Method, Odometry};
+use crate::geometry::{Camera, Pose, camera::DEFAULT_HFOV_DEG};
+use crate::record::{Record, Source, Step};
+use crate::video::{Reader, Sampling};
+
+/// Where the camera's intrinsics come from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Intrinsics {
+    /// A horizontal field of view in degrees (square pixels, centred principal point).
+    Fov(f64),
+    /// `[fx, fy, cx, cy]` in pixels of the video's upright frames at full size.
+    Explicit([f64; 4]),
+}
+
+impl Default for Intrinsics {
+    fn default() -> Self {
+        Intrinsics::Fov(DEFAULT_HFOV_DEG)
+    }
+}
+
+/// Where depth comes from.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum Depth {
+    /// No depth: distances come from the odometry's priors.
+    #[default]
+    None,
+    /// A folder of 16-bit PNG depth maps in millimetres named by frame index (`000042.png`),
+    /// as an RGB-D camera or `vti synth --depth` writes them.
+    Folder(PathBuf),
+}
+
+/// How to track a video.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Options {
+    /// Which frames, at what size.
+    pub sampling: Sampling,
+    /// The camera.
+    pub intrinsics: Intrinsics,
+    /// Depth.
+    pub depth: Depth,
+    /// Odometry settings.
+    pub odometry: vo::Options,
+    /// Step sizes of the pseudo-actions.
+    pub space: ActionSpace,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            sampling: Sampling {
+                fps: Some(10.0),
+                max_side: Some(640),
+            },
+            intrinsics: Intrinsics::default(),
+            depth: Depth::None,
+            odometry: vo::Options::default(),
+            space: ActionSpace::PAPER,
+        }
+    }
+}
+
+/// One tracked frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackedFrame {
+    /// Index among all decoded frames of the video.
+    pub index: u64,
+    /// Time in seconds.
+    pub t: f64,
+    /// The camera's world pose.
+    pub pose: Pose,
+    /// How it was estimated.
+    pub method: Method,
+}
+
+/// A tracked video.
+#[derive(Debug, Clone)]
+pub struct Tracked {
+    /// The trajectory: camera, action space and one step per pseudo-action.
+    pub record: Record,
+    /// Every sampled frame.
+    pub frames: Vec<TrackedFrame>,
+}
+
+fn read_depth(folder: &Path, index: u64, w: u32, h: u32) -> Result<Vec<f32>> {
+    let path = folder.join(format!("{index:06}.png"));
+    let img = image::open(&path)
+        .map_err(|e| {
+            Error::Parameter(format!("{}: cannot read a depth map ({e})", path.display()))
+        })?
+        .into_luma16();
+    let (dw, dh) = img.dimensions();
+    let mut out = Vec::with_capacity((w * h) as usize);
+    for y in 0..h {
+        for x in 0..w {
+            // Nearest sample: depth must not be blurred across edges.
+            let sx = ((x as f64 + 0.5) * dw as f64 / w as f64) as u32;
+            let sy = ((y as f64 + 0.5) * dh as f64 / h as f64) as u32;
+            let mm = img.get_pixel(sx.min(dw - 1), sy.min(dh - 1))[0];
+            out.push(mm as f32 / 1000.0);
+        }
+    }
+    Ok(out)
+}
+
+/// Tracks `video`, calling `progress(seconds of video done)` after each sampled frame.
+pub fn track(
+    video: &Path,
+    id: &str,
+    opts: &Options,
+    mut progress: impl FnMut(f64),
+) -> Result<Tracked> {
+    opts.space.validate().map_err(Error::Parameter)?;
+    let mut reader = Reader::open(video, opts.sampling)?;
+    let info = reader.info().clone();
+    let (w, h) = reader.frame_size();
+    let camera = match opts.intrinsics {
+        Intrinsics::Fov(f) => Camera::from_hfov(w, h, f),
+        Intrinsics::Explicit(k) => Camera::new(info.width, info.height, k).map(|c| c.resized(w, h)),
+    }
+    .map_err(Error::Parameter)?;
+    let mut odometry = Odometry::new(camera, opts.odometry)?;
+    let mut frames = Vec::new();
+    for frame in &mut reader {
+        let frame = frame?;
+        let depth = match &opts.depth {
+            Depth::None => None,
+            Depth::Folder(dir) => Some(read_depth(dir, frame.index, w, h)?),
+        };
+        let est = odometry.push(&frame.rgb, depth.as_deref(), frame.t)?;
+        frames.push(TrackedFrame {
+            index: frame.index,
+            t: frame.t,
+            pose: est.pose,
+            method: est.method,
+        });
+        progress(frame.t);
+    }
+    let poses: Vec<Pose> = frames.iter().map(|f| f.pose).collect();
+    let mut record = Record::new(id);
+    record.source = Some(Source {
+        kind: "video".into(),
+        path: Some(video.to_string_lossy().into_owned()),
+        ..Source::default()
+    });
+    record.camera = Some(camera);
+    record.action_space = Some(opts.space);
+    record.steps = from_poses(&poses, opts.space)
+        .into_iter()
+        .map(|(action, k)| {
+            let f = &frames[k];
+            let mut s = Step::new(action);
+            s.pose = Some(Pose::from_yaw(f.pose.t, f.pose.yaw()));
+            s.frame = Some(f.index);
+            s.t = Some(f.t);
+            s
+        })
+        .collect();
+    Ok(Tracked { record, frames })
+}
