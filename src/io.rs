@@ -33,6 +33,13 @@ pub fn open_input(path: &Path) -> Result<Box<dyn BufRead>> {
 
 const VIDEO_EXTENSIONS: [&str; 6] = ["mp4", "mkv", "webm", "mov", "avi", "m4v"];
 
+/// Whether a path names a video (by its extension).
+pub fn is_video(path: &Path) -> bool {
+    path.extension()
+        .map(|e| e.to_string_lossy().to_lowercase())
+        .is_some_and(|e| VIDEO_EXTENSIONS.contains(&e.as_str()))
+}
+
 /// The input files a command was given, or stdin (`-`) when none.
 pub fn or_stdin(inputs: Vec<PathBuf>) -> Vec<PathBuf> {
     if inputs.is_empty() {
@@ -53,13 +60,9 @@ pub fn for_each_record<E: From<Error>>(
         return Err(Error::Parameter("standard input (-) can be read only once".into()).into());
     }
     for path in inputs {
-        let ext = path.extension().map(|e| e.to_string_lossy().to_lowercase());
-        if ext
-            .as_deref()
-            .is_some_and(|e| VIDEO_EXTENSIONS.contains(&e))
-        {
+        if is_video(path) {
             return Err(Error::Parameter(format!(
-                "{}: reading videos is not implemented yet; give JSON Lines record files",
+                "{}: this command reads records, not videos (track it first: vti keyframes VIDEO)",
                 path.display()
             ))
             .into());

@@ -1,77 +1,14 @@
 //! Integration tests: the `vti` binary on inputs the tests write themselves.
 
+mod common;
+
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
+
+use common::{Run, vti};
 
 use serde_json::{Value, json};
-
-struct Run {
-    out: Output,
-    cmd: String,
-}
-
-impl Run {
-    fn stdout(&self) -> String {
-        String::from_utf8(self.out.stdout.clone()).expect("stdout is UTF-8")
-    }
-    fn stderr(&self) -> String {
-        String::from_utf8_lossy(&self.out.stderr).into_owned()
-    }
-    fn ok(self) -> Self {
-        assert!(
-            self.out.status.success(),
-            "`{}` failed:\n{}",
-            self.cmd,
-            self.stderr()
-        );
-        self
-    }
-    fn fails(self) -> Self {
-        assert!(
-            !self.out.status.success(),
-            "`{}` should have failed; stdout:\n{}",
-            self.cmd,
-            self.stdout()
-        );
-        let err = self.stderr();
-        assert_eq!(
-            err.trim_end().lines().count(),
-            1,
-            "error should be one line:\n{err}"
-        );
-        assert!(!err.contains("panicked"), "{err}");
-        self
-    }
-    fn records(&self) -> Vec<Value> {
-        self.stdout()
-            .lines()
-            .map(|l| serde_json::from_str(l).expect("stdout line is JSON"))
-            .collect()
-    }
-}
-
-fn vti(args: &[&str], stdin: &[u8], dir: &Path) -> Run {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_vti"))
-        .args(args)
-        .current_dir(dir)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("vti runs");
-    let mut input = child.stdin.take().unwrap();
-    let data = stdin.to_vec();
-    let writer = std::thread::spawn(move || {
-        let _ = input.write_all(&data);
-    });
-    let out = child.wait_with_output().unwrap();
-    writer.join().unwrap();
-    Run {
-        out,
-        cmd: format!("vti {}", args.join(" ")),
-    }
-}
 
 fn gzip(path: &Path, v: &Value) {
     let f = std::fs::File::create(path).unwrap();
@@ -297,13 +234,15 @@ fn malformed_input_is_a_one_line_error_naming_the_line() {
     let r = vti(&["describe"], b"\xff\xfe\n", dir.path()).fails();
     assert!(r.stderr().contains("not valid UTF-8"), "{}", r.stderr());
 
-    let r = vti(&["keyframes", "tour.mp4"], b"", dir.path()).fails();
+    let r = vti(&["describe", "tour.mp4"], b"", dir.path()).fails();
     assert!(
         r.stderr()
-            .contains("tour.mp4: reading videos is not implemented yet"),
+            .contains("tour.mp4: this command reads records, not videos"),
         "{}",
         r.stderr()
     );
+    let r = vti(&["keyframes", "tour.mp4"], b"", dir.path()).fails();
+    assert!(r.stderr().contains("tour.mp4"), "{}", r.stderr());
 
     let r = vti(&["keyframes", "missing.jsonl"], b"", dir.path()).fails();
     assert!(r.stderr().contains("missing.jsonl"), "{}", r.stderr());

@@ -76,6 +76,37 @@ pub(super) struct Args {
     /// Write to this file (atomically) instead of stdout.
     #[arg(short, long, value_name = "FILE")]
     output: Option<PathBuf>,
+    #[command(flatten)]
+    video: super::track::VideoArgs,
+}
+
+/// Saves the video frame of each keyframe as `ID/kfNN.png` under the work directory, and
+/// names it in the keyframe's `image`.
+fn write_keyframe_images(
+    record: &mut crate::record::Record,
+    video: &Path,
+    opts: &crate::track::Options,
+    workdir: &Path,
+) -> anyhow::Result<()> {
+    let mut wanted = std::collections::BTreeMap::new();
+    let steps = &record.steps;
+    for (n, kf) in record.keyframes.iter_mut().flatten().enumerate() {
+        let Some(frame) = steps
+            .get(kf.step.min(steps.len().saturating_sub(1)))
+            .and_then(|s| s.frame)
+        else {
+            continue;
+        };
+        let rel = format!("{}/kf{n:02}.png", record.id);
+        wanted.entry(frame).or_insert_with(|| workdir.join(&rel));
+        let at = wanted[&frame]
+            .strip_prefix(workdir)
+            .map_or(rel.clone(), |p| p.to_string_lossy().into_owned());
+        kf.extra.insert("image".into(), at.into());
+    }
+    crate::video::write_frames(video, opts.sampling, &wanted)
+        .with_context(|| format!("cannot write the keyframes of {}", video.display()))?;
+    Ok(())
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -107,14 +138,25 @@ pub(super) fn run(args: Args, workdir: &Path) -> anyhow::Result<()> {
     p.validate()?;
 
     let mut out = Output::create(args.output.as_deref())?;
-    for_each_record(
-        &args.inputs,
-        |path, line, mut record| -> anyhow::Result<()> {
+    let inputs = crate::io::or_stdin(args.inputs.clone());
+    // Videos are tracked first; record files go through as they are. Order is kept.
+    for group in inputs.chunk_by(|a, b| crate::io::is_video(a) == crate::io::is_video(b)) {
+        if !crate::io::is_video(&group[0]) {
+            for_each_record(group, |path, line, mut record| -> anyhow::Result<()> {
+                edtc::compress_record(&mut record, args.preset, &p, workdir)
+                    .with_context(|| super::at(path, line))?;
+                Ok(out.record(&record)?)
+            })?;
+            continue;
+        }
+        for video in group {
+            let mut record = args.video.track(video)?.record;
             edtc::compress_record(&mut record, args.preset, &p, workdir)
-                .with_context(|| super::at(path, line))?;
-            Ok(out.record(&record)?)
-        },
-    )?;
+                .with_context(|| format!("{}", video.display()))?;
+            write_keyframe_images(&mut record, video, &args.video.options(video), workdir)?;
+            out.record(&record)?;
+        }
+    }
     out.finish()?;
     Ok(())
 }

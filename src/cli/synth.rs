@@ -64,7 +64,7 @@ pub(super) struct Args {
     /// Actions to walk instead of a planned route: ids 1 forward, 2 left, 3 right, 0 stop,
     /// separated by commas.
     #[arg(long, value_name = "IDS", value_parser = parse_actions)]
-    actions: Option<Vec<Action>>,
+    actions: Option<ActionList>,
     /// Also write each frame's depth (VIDEO.depth/).
     #[arg(long)]
     depth: bool,
@@ -86,7 +86,11 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
     Ok((w, h))
 }
 
-fn parse_actions(s: &str) -> Result<Vec<Action>, String> {
+/// Actions given on the command line.
+#[derive(Debug, Clone)]
+struct ActionList(Vec<Action>);
+
+fn parse_actions(s: &str) -> Result<ActionList, String> {
     s.split(',')
         .map(|a| {
             a.trim()
@@ -94,7 +98,8 @@ fn parse_actions(s: &str) -> Result<Vec<Action>, String> {
                 .map_err(|_| format!("actions are ids 0-3 separated by commas, not {s:?}"))
                 .and_then(Action::try_from)
         })
-        .collect()
+        .collect::<Result<_, _>>()
+        .map(ActionList)
 }
 
 /// `VIDEO` with `suffix` appended to its file name.
@@ -124,7 +129,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             turn_dps: args.turn_speed,
             ..Motion::default()
         },
-        actions: args.actions.clone(),
+        actions: args.actions.clone().map(|a| a.0),
     })
     .map_err(anyhow::Error::msg)?;
     if !tour.is_clear() {

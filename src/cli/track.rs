@@ -42,6 +42,21 @@ pub(super) struct Args {
     /// Videos to track.
     #[arg(value_name = "VIDEO", required = true)]
     videos: Vec<PathBuf>,
+    #[command(flatten)]
+    video: VideoArgs,
+    /// Also write every sampled frame's pose to this file, one JSON line per frame
+    /// ({video, frame, t, pose, method}).
+    #[arg(long, value_name = "FILE")]
+    poses: Option<PathBuf>,
+    /// Write to this file (atomically) instead of stdout.
+    #[arg(short, long, value_name = "FILE")]
+    output: Option<PathBuf>,
+}
+
+/// How videos are read and tracked (shared by `track` and `keyframes`).
+#[derive(Debug, clap::Args)]
+#[command(next_help_heading = "Video input")]
+pub(super) struct VideoArgs {
     /// Frames per second to sample (0: every frame).
     #[arg(long, default_value_t = 10.0)]
     fps: f64,
@@ -55,7 +70,7 @@ pub(super) struct Args {
     #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics)]
     intrinsics: Option<[f64; 4]>,
     /// Folder of 16-bit PNG depth maps in millimetres, named by frame index (000042.png);
-    /// with several videos, VIDEO.depth beside each is used when this is `auto`.
+    /// `auto`: VIDEO.depth beside each video.
     #[arg(long, value_name = "DIR")]
     depth_dir: Option<PathBuf>,
     /// Without depth: the camera's height above the floor, metres.
@@ -64,49 +79,63 @@ pub(super) struct Args {
     /// Without depth and no floor in view: the walking speed, m/s.
     #[arg(long, value_name = "M/S", default_value_t = 0.6)]
     walking_speed: f64,
-    /// Degrees per turn step.
+    /// Degrees per turn step of the pseudo-actions.
     #[arg(long, value_name = "DEG", default_value_t = 30.0)]
     turn_deg: f64,
-    /// Also write every sampled frame's pose to this file, one JSON line per frame
-    /// ({video, frame, t, pose, method}).
-    #[arg(long, value_name = "FILE")]
-    poses: Option<PathBuf>,
-    /// Write to this file (atomically) instead of stdout.
-    #[arg(short, long, value_name = "FILE")]
-    output: Option<PathBuf>,
 }
 
-pub(super) fn options(args: &Args, video: &std::path::Path) -> track::Options {
-    let depth = match &args.depth_dir {
-        Some(d) if d.as_os_str() == "auto" => {
-            let name = video
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            Depth::Folder(video.with_file_name(format!("{name}.depth")))
+impl VideoArgs {
+    /// Tracking options for `video`.
+    pub(super) fn options(&self, video: &std::path::Path) -> track::Options {
+        let depth = match &self.depth_dir {
+            Some(d) if d.as_os_str() == "auto" => {
+                let name = video
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                Depth::Folder(video.with_file_name(format!("{name}.depth")))
+            }
+            Some(d) => Depth::Folder(d.clone()),
+            None => Depth::None,
+        };
+        track::Options {
+            sampling: Sampling {
+                fps: (self.fps > 0.0).then_some(self.fps),
+                max_side: (self.max_side > 0).then_some(self.max_side),
+            },
+            intrinsics: match self.intrinsics {
+                Some(k) => Intrinsics::Explicit(k),
+                None => Intrinsics::Fov(self.fov.unwrap_or(DEFAULT_HFOV_DEG)),
+            },
+            depth,
+            odometry: vo::Options {
+                eye_height: self.eye_height,
+                walking_speed: self.walking_speed,
+                ..vo::Options::default()
+            },
+            space: ActionSpace {
+                forward_m: 0.25,
+                turn_deg: self.turn_deg,
+            },
         }
-        Some(d) => Depth::Folder(d.clone()),
-        None => Depth::None,
-    };
-    track::Options {
-        sampling: Sampling {
-            fps: (args.fps > 0.0).then_some(args.fps),
-            max_side: (args.max_side > 0).then_some(args.max_side),
-        },
-        intrinsics: match args.intrinsics {
-            Some(k) => Intrinsics::Explicit(k),
-            None => Intrinsics::Fov(args.fov.unwrap_or(DEFAULT_HFOV_DEG)),
-        },
-        depth,
-        odometry: vo::Options {
-            eye_height: args.eye_height,
-            walking_speed: args.walking_speed,
-            ..vo::Options::default()
-        },
-        space: ActionSpace {
-            forward_m: 0.25,
-            turn_deg: args.turn_deg,
-        },
+    }
+
+    /// Tracks one video, with a progress bar.
+    pub(super) fn track(&self, video: &std::path::Path) -> anyhow::Result<track::Tracked> {
+        let id = video
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "video".into());
+        let opts = self.options(video);
+        let duration = crate::video::Reader::open(video, opts.sampling)?
+            .info()
+            .duration
+            .unwrap_or(0.0);
+        let bar = crate::progress::bar((duration * 10.0).ceil() as u64, &format!("tracking {id}"));
+        let tracked = track::track(video, &id, &opts, |t| bar.set_position((t * 10.0) as u64))
+            .with_context(|| format!("cannot track {}", video.display()))?;
+        bar.finish_and_clear();
+        Ok(tracked)
     }
 }
 
@@ -118,23 +147,11 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         .map(|p| Output::create(Some(p)))
         .transpose()?;
     for video in &args.videos {
-        let id = video
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "video".into());
-        let opts = options(&args, video);
-        let duration = crate::video::Reader::open(video, opts.sampling)?
-            .info()
-            .duration
-            .unwrap_or(0.0);
-        let bar = crate::progress::bar((duration * 10.0).ceil() as u64, &format!("tracking {id}"));
-        let tracked = track::track(video, &id, &opts, |t| bar.set_position((t * 10.0) as u64))
-            .with_context(|| format!("cannot track {}", video.display()))?;
-        bar.finish_and_clear();
+        let tracked = args.video.track(video)?;
         if let Some(p) = poses.as_mut() {
             for f in &tracked.frames {
                 p.line(&serde_json::to_string(&serde_json::json!({
-                    "video": id, "frame": f.index, "t": f.t, "pose": f.pose,
+                    "video": tracked.record.id, "frame": f.index, "t": f.t, "pose": f.pose,
                     "method": format!("{:?}", f.method).to_lowercase(),
                 }))?)?;
             }

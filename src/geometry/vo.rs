@@ -324,7 +324,7 @@ impl Odometry {
         let dt = (t - self.last_t).max(0.0);
         world.t.iter().all(|x| x.is_finite())
             && turn_deg(&world.r).is_finite()
-            && step.t.norm() <= 0.15 + 2.0 * dt
+            && step.t.norm() <= 0.15 + 1.2 * dt
             && turn_deg(&step.r) <= 5.0 + 150.0 * dt
     }
 
@@ -478,14 +478,13 @@ impl Odometry {
                 .collect(),
         )
         .unwrap_or(f64::INFINITY);
-        if residual < 0.75 * (c.width as f64 / 640.0).max(0.5) {
-            return Ok((
-                Motion {
-                    r,
-                    t: Vector3::zeros(),
-                },
-                Method::Rotation,
-            ));
+        let tolerance = 0.75 * (c.width as f64 / 640.0).max(1.0);
+        let rotation = Motion {
+            r,
+            t: Vector3::zeros(),
+        };
+        if residual < tolerance {
+            return Ok((rotation, Method::Rotation));
         }
         // With depth: PnP on the keyframe's 3-D corners.
         let with_depth: Vec<&(usize, Point2f, Point2f)> =
@@ -519,8 +518,27 @@ impl Odometry {
             if found && inliers.rows() >= 8 {
                 let mut rm = Mat::default();
                 opencv::calib3d::rodrigues(&rvec, &mut rm, &mut core::no_array())?;
-                let r = Rotation3::from_matrix_unchecked(mat3(&rm)?);
-                return Ok((Motion { r, t: vec3(&tvec)? }, Method::Pnp));
+                let m = Motion {
+                    r: Rotation3::from_matrix_unchecked(mat3(&rm)?),
+                    t: vec3(&tvec)?,
+                };
+                // Prefer the simpler motion unless the translation explains the corners
+                // clearly better: small parallax makes PnP trade rotation for translation.
+                let fit = median(
+                    with_depth
+                        .iter()
+                        .map(|p| {
+                            let x = m.r * (bearing(c, p.1) * kf.depth[p.0].unwrap_or(1.0)) + m.t;
+                            let (u, v) = (c.cx + c.fx * x.x / x.z, c.cy + c.fy * x.y / x.z);
+                            (u - p.2.x as f64).hypot(v - p.2.y as f64)
+                        })
+                        .collect(),
+                )
+                .unwrap_or(f64::INFINITY);
+                if residual <= 1.5 * fit + 0.5 * tolerance {
+                    return Ok((rotation, Method::Rotation));
+                }
+                return Ok((m, Method::Pnp));
             }
         }
         // Without depth: essential matrix, then a scale prior.

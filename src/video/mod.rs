@@ -37,3 +37,43 @@ fn ffmpeg_init() {
         ffmpeg_next::util::log::set_level(ffmpeg_next::util::log::Level::Fatal);
     });
 }
+
+/// Decodes `video` again with `sampling` and writes the frames whose indices `wanted` names to
+/// the PNG files it gives (each written whole, then moved into place).
+pub fn write_frames(
+    video: &Path,
+    sampling: Sampling,
+    wanted: &std::collections::BTreeMap<u64, PathBuf>,
+) -> Result<(), VideoError> {
+    let mut left = wanted.len();
+    if left == 0 {
+        return Ok(());
+    }
+    for frame in Reader::open(video, sampling)? {
+        let frame = frame?;
+        let Some(dest) = wanted.get(&frame.index) else {
+            continue;
+        };
+        let err = |m: String| VideoError::new(dest, m);
+        if let Some(dir) = dest.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
+        }
+        let img = image::RgbImage::from_raw(frame.width, frame.height, frame.rgb)
+            .ok_or_else(|| err("frame of the wrong size".into()))?;
+        let name = dest
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let partial = dest.with_file_name(format!(".{name}.partial.png"));
+        img.save(&partial).map_err(|e| err(e.to_string()))?;
+        std::fs::rename(&partial, dest).map_err(|e| err(e.to_string()))?;
+        left -= 1;
+        if left == 0 {
+            return Ok(());
+        }
+    }
+    Err(VideoError::new(
+        video,
+        format!("{left} keyframe(s) were not found on decoding again"),
+    ))
+}

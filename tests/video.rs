@@ -1,0 +1,245 @@
+//! Integration tests: synthetic tours through `vti synth`, `vti track` and `vti keyframes`,
+//! against the tours' exact ground truth, and malformed videos.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use common::vti;
+use serde_json::Value;
+
+/// The action ids of a record's steps.
+fn actions(record: &Value) -> Vec<u64> {
+    record["steps"]
+        .as_array()
+        .expect("steps")
+        .iter()
+        .map(|s| s["action"].as_u64().expect("action id"))
+        .collect()
+}
+
+/// Net turns (degrees, left positive) between forward runs, and the number of forward steps.
+fn turn_events(ids: &[u64], step: i64) -> (Vec<i64>, usize) {
+    let (mut events, mut turn, mut forward) = (Vec::new(), 0, 0);
+    for &a in ids {
+        match a {
+            2 => turn += step,
+            3 => turn -= step,
+            _ => {
+                if a == 1 {
+                    forward += 1;
+                }
+                if turn != 0 {
+                    events.push(turn);
+                    turn = 0;
+                }
+            }
+        }
+    }
+    (events, forward)
+}
+
+fn synth(dir: &Path, name: &str, extra: &[&str]) -> Value {
+    let mut args = vec!["synth", "--size", "320x240", "--fps", "10", "--depth", name];
+    args.extend_from_slice(extra);
+    let r = vti(&args, b"", dir).ok();
+    r.records().pop().expect("the true record")
+}
+
+#[test]
+fn a_tracked_synthetic_tour_gives_back_its_actions() {
+    let dir = tempfile::tempdir().unwrap();
+    for seed in ["3", "11"] {
+        let name = format!("tour{seed}.mp4");
+        let truth = synth(dir.path(), &name, &["--seed", seed, "--rooms", "3"]);
+        assert!(dir.path().join(format!("{name}.gt.json")).exists());
+        let gt: Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join(format!("{name}.gt.json"))).unwrap(),
+        )
+        .unwrap();
+        let frames = gt["frames"].as_array().unwrap().len();
+        assert_eq!(
+            std::fs::read_dir(dir.path().join(format!("{name}.depth")))
+                .unwrap()
+                .count(),
+            frames
+        );
+
+        let r = vti(&["track", "--depth-dir", "auto", &name], b"", dir.path()).ok();
+        let tracked = r.records().pop().unwrap();
+        assert_eq!(tracked["camera"]["width"], 320);
+        let (want, got) = (actions(&truth), actions(&tracked));
+        assert_eq!(got.last(), Some(&0), "ends with a stop");
+        let (want_turns, want_forward) = turn_events(&want, 30);
+        let (got_turns, got_forward) = turn_events(&got, 30);
+        // Every turn in the right direction, each within one turn step.
+        let big: Vec<i64> = want_turns
+            .iter()
+            .copied()
+            .filter(|t| t.abs() > 30)
+            .collect();
+        let found: Vec<i64> = got_turns.iter().copied().filter(|t| t.abs() > 30).collect();
+        assert_eq!(
+            big.len(),
+            found.len(),
+            "seed {seed}: turns {want_turns:?} vs {got_turns:?}"
+        );
+        for (w, g) in big.iter().zip(&found) {
+            assert_eq!(
+                w.signum(),
+                g.signum(),
+                "seed {seed}: {want_turns:?} vs {got_turns:?}"
+            );
+            assert!(
+                (w - g).abs() <= 30,
+                "seed {seed}: {want_turns:?} vs {got_turns:?}"
+            );
+        }
+        let ratio = got_forward as f64 / want_forward as f64;
+        assert!(
+            (0.85..=1.15).contains(&ratio),
+            "seed {seed}: {got_forward} vs {want_forward} forward steps"
+        );
+    }
+}
+
+#[test]
+fn keyframes_of_a_video_are_written_and_the_pipe_describes_it() {
+    let dir = tempfile::tempdir().unwrap();
+    synth(
+        dir.path(),
+        "walk.mkv",
+        &["--actions", "1,1,1,1,2,2,2,1,1,1,1,3,3,1,1"],
+    );
+    let r = vti(
+        &[
+            "--workdir",
+            "work",
+            "keyframes",
+            "--depth-dir",
+            "auto",
+            "walk.mkv",
+        ],
+        b"",
+        dir.path(),
+    )
+    .ok();
+    let record = r.records().pop().unwrap();
+    let kfs = record["keyframes"].as_array().unwrap();
+    assert!(kfs.len() >= 3, "{kfs:?}");
+    for k in kfs {
+        let image = k["image"].as_str().expect("keyframe image");
+        let png = image::open(dir.path().join("work").join(image)).expect("a readable PNG");
+        assert_eq!((png.width(), png.height()), (320, 240));
+    }
+    let described = vti(&["describe"], r.stdout().as_bytes(), dir.path())
+        .ok()
+        .stdout();
+    assert!(described.to_lowercase().contains("left"), "{described}");
+}
+
+#[test]
+fn rotated_videos_are_read_upright() {
+    let dir = tempfile::tempdir().unwrap();
+    synth(dir.path(), "flat.mp4", &["--actions", "2,2"]);
+    // What a phone writes for portrait video: the rotation as metadata.
+    let status = Command::new("ffmpeg")
+        .args([
+            "-v",
+            "error",
+            "-y",
+            "-i",
+            "flat.mp4",
+            "-c",
+            "copy",
+            "-metadata:s:v",
+            "rotate=90",
+            "turned.mp4",
+        ])
+        .current_dir(dir.path())
+        .status()
+        .expect("ffmpeg runs (scripts/setup.sh installs it)");
+    assert!(status.success());
+    let r = vti(&["track", "turned.mp4"], b"", dir.path()).ok();
+    let camera = &r.records()[0]["camera"];
+    assert_eq!(
+        (camera["width"].as_u64(), camera["height"].as_u64()),
+        (Some(240), Some(320))
+    );
+}
+
+#[test]
+fn bad_videos_are_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("empty.mp4"), b"").unwrap();
+    std::fs::write(d.join("text.mp4"), b"this is not a video\n").unwrap();
+    synth(d, "good.mp4", &["--actions", "1,1,1,1"]);
+    let whole = std::fs::read(d.join("good.mp4")).unwrap();
+    std::fs::write(d.join("cut.mp4"), &whole[..whole.len() / 3]).unwrap();
+    let status = Command::new("ffmpeg")
+        .args([
+            "-v",
+            "error",
+            "-y",
+            "-f",
+            "lavfi",
+            "-i",
+            "sine=duration=1",
+            "sound.mp4",
+        ])
+        .current_dir(d)
+        .status()
+        .expect("ffmpeg runs");
+    assert!(status.success());
+    for (file, says) in [
+        ("empty.mp4", "empty"),
+        ("text.mp4", "not a video"),
+        ("sound.mp4", "no video stream"),
+        ("missing.mp4", "missing.mp4"),
+    ] {
+        let r = vti(&["track", file], b"", d).fails();
+        assert!(r.stderr().contains(says), "{file}: {}", r.stderr());
+        let r = vti(&["keyframes", file], b"", d).fails();
+        assert!(r.stderr().contains(file), "{file}: {}", r.stderr());
+    }
+    // A truncated file: what is there is tracked, or a clear error; never a panic.
+    let r = vti(&["track", "cut.mp4"], b"", d);
+    assert!(!r.stderr().contains("panicked"), "{}", r.stderr());
+    // A depth folder that is not there.
+    let r = vti(&["track", "--depth-dir", "nowhere", "good.mp4"], b"", d).fails();
+    assert!(r.stderr().contains("nowhere"), "{}", r.stderr());
+    // A one-frame video is a trajectory of one stop.
+    let status = Command::new("ffmpeg")
+        .args([
+            "-v",
+            "error",
+            "-y",
+            "-i",
+            "good.mp4",
+            "-frames:v",
+            "1",
+            "one.mp4",
+        ])
+        .current_dir(d)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let r = vti(&["track", "one.mp4"], b"", d).ok();
+    assert_eq!(actions(&r.records()[0]), [0]);
+    for bad in [
+        &["synth", "--size", "31x20", "x.mp4"][..],
+        &["synth", "--rooms", "1", "x.mp4"],
+        &["synth", "--actions", "1,9", "x.mp4"],
+    ] {
+        // Argument errors are clap's (with a usage hint); a bad room count is ours.
+        let r = vti(bad, b"", d);
+        assert!(
+            !r.out.status.success() && !r.stderr().contains("panicked"),
+            "{}",
+            r.stderr()
+        );
+        assert!(!d.join("x.mp4").exists());
+    }
+}
