@@ -276,7 +276,7 @@ impl Odometry {
         }
         self.follow(&image)?;
         let (mut motion, mut method) = self.relative(t)?;
-        if !self.plausible(&motion, t) {
+        if !self.plausible(&motion, method, t) {
             // A degenerate fit (RANSAC on too few or badly spread corners): keep the last pose
             // and start afresh from this frame.
             motion = self
@@ -315,16 +315,22 @@ impl Odometry {
 
     /// Whether the pose that keyframe-to-frame motion `m` gives is one a hand-held or walking
     /// camera reaches from the previous frame's pose in the time between them.
-    fn plausible(&self, m: &Motion, t: f64) -> bool {
+    fn plausible(&self, m: &Motion, method: Method, t: f64) -> bool {
         let Some(kf) = &self.keyframe else {
             return true;
         };
         let world = kf.world.then(&m.inverse());
         let step = self.last.inverse().then(&world);
         let dt = (t - self.last_t).max(0.0);
+        // Without depth, translation is only measured once the view has shifted enough, so it
+        // arrives all at once: bound it by the time since the keyframe instead.
+        let travelled = match method {
+            Method::Floor | Method::Speed => m.t.norm() <= 0.15 + 1.2 * (t - kf.t).max(0.0),
+            _ => step.t.norm() <= 0.15 + 1.2 * dt,
+        };
         world.t.iter().all(|x| x.is_finite())
             && turn_deg(&world.r).is_finite()
-            && step.t.norm() <= 0.15 + 1.2 * dt
+            && travelled
             && turn_deg(&step.r) <= 5.0 + 150.0 * dt
     }
 
@@ -541,7 +547,12 @@ impl Odometry {
                 return Ok((m, Method::Pnp));
             }
         }
-        // Without depth: essential matrix, then a scale prior.
+        // Without depth: too little parallax for the essential matrix to be trusted yet; take
+        // the rotation for now (the distance since the keyframe is measured once it is).
+        if residual < 4.0 * tolerance {
+            return Ok((rotation, Method::Rotation));
+        }
+        // Essential matrix, then a scale prior.
         let p1: Vector<Point2f> = pairs.iter().map(|p| p.1).collect();
         let p2: Vector<Point2f> = pairs.iter().map(|p| p.2).collect();
         let mut mask = Mat::default();
@@ -619,9 +630,10 @@ impl Odometry {
         if heights.len() < 15 {
             return None;
         }
-        // The floor is the lowest surface: a high quantile of the heights below the camera.
+        // The floor is the lowest surface: a high quantile of the heights below the camera
+        // (walls and furniture below eye level give smaller ones).
         heights.sort_by(|a, b| a.total_cmp(b));
-        let floor = heights[heights.len() * 8 / 10];
+        let floor = heights[heights.len() * 95 / 100];
         (floor > 0.0).then(|| self.opts.eye_height / floor)
     }
 }
