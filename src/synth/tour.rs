@@ -4,7 +4,7 @@
 use super::layout::Layout;
 use super::rng::Rng;
 use crate::actions::{Action, ActionSpace, dead_reckon};
-use crate::geometry::{Pose, forward_xz, wrap_degrees, yaw_towards};
+use crate::geometry::{Pose, forward_xz, yaw_towards};
 
 /// How the camera carries out actions in time.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -246,11 +246,6 @@ pub fn animate(
         out.push(FramePose { t, pose, step });
     }
     out
-}
-
-/// The heading change from `a` to `b` in degrees, in (−180, 180].
-pub fn turn_between(a: &Pose, b: &Pose) -> f64 {
-    wrap_degrees((b.yaw() - a.yaw()).to_degrees())
 }
 
 #[cfg(test)]
