@@ -549,7 +549,9 @@ impl Odometry {
         }
         // Without depth: too little parallax for the essential matrix to be trusted yet; take
         // the rotation for now (the distance since the keyframe is measured once it is).
-        if residual < 4.0 * tolerance {
+
+        // Tracking errors grow with how far corners moved, so a fast turn needs more parallax.
+        if residual < (4.0 * tolerance).max(0.1 * self.median_shift()) {
             return Ok((rotation, Method::Rotation));
         }
         // Essential matrix, then a scale prior.
