@@ -129,10 +129,11 @@ pub fn dead_reckon(start: Pose, actions: &[Action], space: ActionSpace) -> Vec<P
 ///
 /// The actions' heading and position are integrated from the emitted actions themselves, so
 /// rounding never accumulates: after every pose the heading is within half a turn step of the
-/// path's, and the position within half a forward step along the heading. Motion the action
-/// space cannot express is dropped: sideways motion (a crab step or a drift), and walking
-/// backwards (the actions wait until the path is ahead of them again); a camera standing still
-/// emits nothing. Height is ignored, so stairs count by their floor-plane distance.
+/// path's, and the position within half a forward step along that heading. Motion the action
+/// space cannot express is dropped: sideways motion (a crab step or a drift) is forgotten as it
+/// happens, and walking backwards leaves the actions waiting until the path is ahead of them
+/// again; a camera standing still emits nothing. Height is ignored, so stairs count by their
+/// floor-plane distance.
 pub fn from_poses(poses: &[Pose], space: ActionSpace) -> Vec<(Action, usize)> {
     let mut out = Vec::new();
     let Some(first) = poses.first() else {
@@ -161,6 +162,11 @@ pub fn from_poses(poses: &[Pose], space: ActionSpace) -> Vec<(Action, usize)> {
                 at[1] + space.forward_m * f[1],
             ];
         }
+        // Sideways motion is dropped for good: were it kept, a later turn would project it
+        // onto the new heading and emit forward steps the camera never took.
+        let side = [-f[1], f[0]];
+        let off = (p.t[0] - at[0]) * side[0] + (p.t[2] - at[1]) * side[1];
+        at = [at[0] + off * side[0], at[1] + off * side[1]];
     }
     out.push((Action::Stop, poses.len() - 1));
     out
@@ -338,6 +344,11 @@ mod tests {
             .map(|(a, _)| a)
             .collect();
         assert_eq!(got, [Action::Forward, Action::Forward, Action::Stop]);
+        // A sideways drift, then a quarter turn to the right towards it: no step forward.
+        let turn_right = |x: f64| Pose::from_yaw([x, 0.0, 0.0], -90f64.to_radians());
+        let poses = [p(0.0, 0.0), p(0.4, 0.0), turn_right(0.4)];
+        let got: Vec<Action> = from_poses(&poses, space).into_iter().map(|(a, _)| a).collect();
+        assert_eq!(got, [Action::Right, Action::Right, Action::Right, Action::Stop]);
         // A slow turn from 0° to 100.5° in 1° frames: three left turns, emitted as it passes
         // 15°, 45° and 75°.
         let turn: Vec<Pose> = (0..=100)
