@@ -142,6 +142,11 @@ pub fn from_poses(poses: &[Pose], space: ActionSpace) -> Vec<(Action, usize)> {
     let mut yaw = first.yaw();
     let mut at = [first.t[0], first.t[2]];
     for (k, p) in poses.iter().enumerate() {
+        // A failed estimate (not finite, or kilometres away) says nothing about the walk.
+        let far = (p.t[0] - at[0]).hypot(p.t[2] - at[1]) > 1000.0;
+        if far || !p.t.iter().all(|x| x.is_finite()) || !p.yaw().is_finite() {
+            continue;
+        }
         loop {
             let e = crate::geometry::wrap_degrees((p.yaw() - yaw).to_degrees());
             if e > space.turn_deg / 2.0 {
@@ -347,8 +352,14 @@ mod tests {
         // A sideways drift, then a quarter turn to the right towards it: no step forward.
         let turn_right = |x: f64| Pose::from_yaw([x, 0.0, 0.0], -90f64.to_radians());
         let poses = [p(0.0, 0.0), p(0.4, 0.0), turn_right(0.4)];
-        let got: Vec<Action> = from_poses(&poses, space).into_iter().map(|(a, _)| a).collect();
-        assert_eq!(got, [Action::Right, Action::Right, Action::Right, Action::Stop]);
+        let got: Vec<Action> = from_poses(&poses, space)
+            .into_iter()
+            .map(|(a, _)| a)
+            .collect();
+        assert_eq!(
+            got,
+            [Action::Right, Action::Right, Action::Right, Action::Stop]
+        );
         // A slow turn from 0° to 100.5° in 1° frames: three left turns, emitted as it passes
         // 15°, 45° and 75°.
         let turn: Vec<Pose> = (0..=100)
@@ -363,6 +374,13 @@ mod tests {
             [15, 45, 75, 100]
         );
         assert!(got[..3].iter().all(|x| x.0 == Action::Left));
+        // Failed estimates are passed over.
+        let poses = [p(0.0, 0.0), p(f64::NAN, 0.0), p(0.0, -1e9), p(0.0, -0.3)];
+        let got: Vec<Action> = from_poses(&poses, space)
+            .into_iter()
+            .map(|(a, _)| a)
+            .collect();
+        assert_eq!(got, [Action::Forward, Action::Stop]);
     }
 
     #[test]

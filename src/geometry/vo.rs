@@ -111,7 +111,10 @@ impl Motion {
     /// `self` after `o`: x ↦ self(o(x)).
     fn then(&self, o: &Motion) -> Motion {
         Motion {
-            r: self.r * o.r,
+            // Re-orthonormalised: over a long video, rounding in the products (and in
+            // OpenCV's single-precision results) would otherwise grow until the inverse, taken
+            // as the transpose, is no longer one.
+            r: nearest_rotation(&(self.r * o.r).into_inner()),
             t: self.r * o.t + self.t,
         }
     }
@@ -123,6 +126,16 @@ impl Motion {
             t: -(r * self.t),
         }
     }
+}
+
+/// The rotation nearest to a 3×3 matrix (the identity if it has none).
+fn nearest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
+    let svd = m.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return Rotation3::identity();
+    };
+    let d = (u * vt).determinant().signum();
+    Rotation3::from_matrix_unchecked(u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt)
 }
 
 /// OpenCV camera axes to Habitat's: y and z flip.
@@ -209,13 +222,7 @@ fn fit_rotation(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Rotation3<f64> {
     for (x, y) in a.iter().zip(b) {
         h += y.normalize() * x.normalize().transpose();
     }
-    let svd = h.svd(true, true);
-    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
-        return Rotation3::identity();
-    };
-    let d = (u * vt).determinant().signum();
-    let fix = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d));
-    Rotation3::from_matrix_unchecked(u * fix * vt)
+    nearest_rotation(&h)
 }
 
 fn mat3(m: &Mat) -> Result<Matrix3<f64>, VoError> {
@@ -525,7 +532,7 @@ impl Odometry {
                 let mut rm = Mat::default();
                 opencv::calib3d::rodrigues(&rvec, &mut rm, &mut core::no_array())?;
                 let m = Motion {
-                    r: Rotation3::from_matrix_unchecked(mat3(&rm)?),
+                    r: nearest_rotation(&mat3(&rm)?),
                     t: vec3(&tvec)?,
                 };
                 // Prefer the simpler motion unless the translation explains the corners
@@ -578,7 +585,7 @@ impl Odometry {
         if good < 8 {
             return Ok(kept());
         }
-        let r = Rotation3::from_matrix_unchecked(mat3(&rm)?);
+        let r = nearest_rotation(&mat3(&rm)?);
         let dir = vec3(&tm)?;
         let inlier: Vec<bool> = (0..pairs.len())
             .map(|i| mask.at::<u8>(i as i32).is_ok_and(|&m| m != 0))
