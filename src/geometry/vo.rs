@@ -283,21 +283,19 @@ impl Odometry {
         }
         self.follow(&image)?;
         let (mut motion, mut method) = self.relative(t)?;
+        let kf_world = self
+            .keyframe
+            .as_ref()
+            .map_or(Motion::identity(), |k| k.world);
+        // `motion` takes keyframe coordinates to current ones; the camera's pose is the inverse.
+        let mut world = kf_world.then(&motion.inverse());
         if !self.plausible(&motion, method, t) {
             // A degenerate fit (RANSAC on too few or badly spread corners): keep the last pose
             // and start afresh from this frame.
-            motion = self
-                .keyframe
-                .as_ref()
-                .map_or(Motion::identity(), |k| self.last.inverse().then(&k.world));
+            world = self.last;
+            motion = world.inverse().then(&kf_world);
             method = Method::Kept;
         }
-        // `motion` takes keyframe coordinates to current ones; the camera's pose is the inverse.
-        let world = self
-            .keyframe
-            .as_ref()
-            .map_or(Motion::identity(), |k| k.world)
-            .then(&motion.inverse());
         self.last = world;
         self.last_t = t;
         let tracked = self.tracks.iter().flatten().count();
