@@ -111,6 +111,28 @@ fn beside(video: &Path, suffix: &str) -> PathBuf {
     video.with_file_name(format!("{name}{suffix}"))
 }
 
+/// Renders every frame of `tour` into `video`, and its depth into `depth` when given.
+fn render_all(tour: &Tour, video: &Path, depth: Option<&Path>) -> anyhow::Result<()> {
+    let (w, h) = (tour.spec.camera.width, tour.spec.camera.height);
+    let mut writer = Writer::create(video, w, h, tour.spec.fps)?;
+    let bar = crate::progress::bar(tour.frames.len() as u64, "rendering");
+    for k in 0..tour.frames.len() {
+        let view = tour.render(k);
+        writer.push(&view.rgb)?;
+        if let Some(dir) = depth {
+            let img = crate::synth::depth_image(&view.depth, w, h)
+                .context("depth map of the wrong size")?;
+            let path = dir.join(format!("{k:06}.png"));
+            img.save(&path)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    writer.finish()?;
+    Ok(())
+}
+
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let (w, h) = args.size;
     let camera = Camera::from_hfov(w, h, args.fov).map_err(anyhow::Error::msg)?;
@@ -151,22 +173,16 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         std::fs::create_dir_all(&depth_partial)
             .with_context(|| format!("cannot create {}", depth_partial.display()))?;
     }
-    let mut writer = Writer::create(&args.video, w, h, args.fps)?;
-    let bar = crate::progress::bar(tour.frames.len() as u64, "rendering");
-    for k in 0..tour.frames.len() {
-        let view = tour.render(k);
-        writer.push(&view.rgb)?;
-        if args.depth {
-            let img = crate::synth::depth_image(&view.depth, w, h)
-                .context("depth map of the wrong size")?;
-            let path = depth_partial.join(format!("{k:06}.png"));
-            img.save(&path)
-                .with_context(|| format!("cannot write {}", path.display()))?;
-        }
-        bar.inc(1);
+    let rendered = render_all(
+        &tour,
+        &args.video,
+        args.depth.then_some(depth_partial.as_path()),
+    );
+    if rendered.is_err() && args.depth {
+        // Nothing half-written is left behind.
+        let _ = std::fs::remove_dir_all(&depth_partial);
     }
-    bar.finish_and_clear();
-    writer.finish()?;
+    rendered?;
     if args.depth {
         let _ = std::fs::remove_dir_all(&depth_dir);
         std::fs::rename(&depth_partial, &depth_dir)
