@@ -40,6 +40,17 @@ fn turn_events(ids: &[u64], step: i64) -> (Vec<i64>, usize) {
     (events, forward)
 }
 
+/// Runs the `ffmpeg` command (scripts/setup.sh installs it) in `dir`.
+fn ffmpeg(dir: &Path, args: &[&str]) {
+    let status = Command::new("ffmpeg")
+        .args(["-v", "error", "-y"])
+        .args(args)
+        .current_dir(dir)
+        .status()
+        .expect("ffmpeg runs (scripts/setup.sh installs it)");
+    assert!(status.success(), "ffmpeg {args:?}");
+}
+
 fn synth(dir: &Path, name: &str, extra: &[&str]) -> Value {
     let mut args = vec!["synth", "--size", "320x240", "--fps", "10", "--depth", name];
     args.extend_from_slice(extra);
@@ -144,11 +155,9 @@ fn rotated_videos_are_read_upright() {
     let dir = tempfile::tempdir().unwrap();
     synth(dir.path(), "flat.mp4", &["--actions", "2,2"]);
     // What a phone writes for portrait video: the rotation as metadata.
-    let status = Command::new("ffmpeg")
-        .args([
-            "-v",
-            "error",
-            "-y",
+    ffmpeg(
+        dir.path(),
+        &[
             "-i",
             "flat.mp4",
             "-c",
@@ -156,11 +165,8 @@ fn rotated_videos_are_read_upright() {
             "-metadata:s:v",
             "rotate=90",
             "turned.mp4",
-        ])
-        .current_dir(dir.path())
-        .status()
-        .expect("ffmpeg runs (scripts/setup.sh installs it)");
-    assert!(status.success());
+        ],
+    );
     let r = vti(&["track", "turned.mp4"], b"", dir.path()).ok();
     let camera = &r.records()[0]["camera"];
     assert_eq!(
@@ -178,21 +184,7 @@ fn bad_videos_are_one_line_errors() {
     synth(d, "good.mp4", &["--actions", "1,1,1,1"]);
     let whole = std::fs::read(d.join("good.mp4")).unwrap();
     std::fs::write(d.join("cut.mp4"), &whole[..whole.len() / 3]).unwrap();
-    let status = Command::new("ffmpeg")
-        .args([
-            "-v",
-            "error",
-            "-y",
-            "-f",
-            "lavfi",
-            "-i",
-            "sine=duration=1",
-            "sound.mp4",
-        ])
-        .current_dir(d)
-        .status()
-        .expect("ffmpeg runs");
-    assert!(status.success());
+    ffmpeg(d, &["-f", "lavfi", "-i", "sine=duration=1", "sound.mp4"]);
     for (file, says) in [
         ("empty.mp4", "empty"),
         ("text.mp4", "not a video"),
@@ -211,21 +203,7 @@ fn bad_videos_are_one_line_errors() {
     let r = vti(&["track", "--depth-dir", "nowhere", "good.mp4"], b"", d).fails();
     assert!(r.stderr().contains("nowhere"), "{}", r.stderr());
     // A one-frame video is a trajectory of one stop.
-    let status = Command::new("ffmpeg")
-        .args([
-            "-v",
-            "error",
-            "-y",
-            "-i",
-            "good.mp4",
-            "-frames:v",
-            "1",
-            "one.mp4",
-        ])
-        .current_dir(d)
-        .status()
-        .unwrap();
-    assert!(status.success());
+    ffmpeg(d, &["-i", "good.mp4", "-frames:v", "1", "one.mp4"]);
     let r = vti(&["track", "one.mp4"], b"", d).ok();
     assert_eq!(actions(&r.records()[0]), [0]);
     for bad in [

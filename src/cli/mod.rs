@@ -86,6 +86,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
+/// `path` with `suffix` appended to its file name (`tour.mp4` → `tour.mp4.depth`).
+fn beside(path: &std::path::Path, suffix: &str) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    path.with_file_name(format!("{name}{suffix}"))
+}
+
 /// Context for an error about one record of an input.
 fn at(path: &std::path::Path, line: usize) -> String {
     format!("{}:{line}", path.display())

@@ -102,15 +102,6 @@ fn parse_actions(s: &str) -> Result<ActionList, String> {
         .map(ActionList)
 }
 
-/// `VIDEO` with `suffix` appended to its file name.
-fn beside(video: &Path, suffix: &str) -> PathBuf {
-    let name = video
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    video.with_file_name(format!("{name}{suffix}"))
-}
-
 /// Renders every frame of `tour` into `video`, and its depth into `depth` when given.
 fn render_all(tour: &Tour, video: &Path, depth: Option<&Path>) -> anyhow::Result<()> {
     let (w, h) = (tour.spec.camera.width, tour.spec.camera.height);
@@ -165,9 +156,9 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default()
     };
-    let depth_dir = beside(&args.video, ".depth");
+    let depth_dir = super::beside(&args.video, ".depth");
     // Depth frames go to a folder of their own that takes its name at the end.
-    let depth_partial = beside(&args.video, ".depth.partial");
+    let depth_partial = super::beside(&args.video, ".depth.partial");
     if args.depth {
         let _ = std::fs::remove_dir_all(&depth_partial);
         std::fs::create_dir_all(&depth_partial)
@@ -190,7 +181,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     }
     let video_name = name(&args.video);
     let truth = tour.truth(&video_name, args.depth.then(|| name(&depth_dir)).as_deref());
-    let truth_path = beside(&args.video, ".gt.json");
+    let truth_path = super::beside(&args.video, ".gt.json");
     let mut out = Output::create(Some(&truth_path))?;
     out.line(&serde_json::to_string(&truth)?)?;
     out.finish()?;

@@ -88,13 +88,7 @@ impl VideoArgs {
     /// Tracking options for `video`.
     pub(super) fn options(&self, video: &std::path::Path) -> track::Options {
         let depth = match &self.depth_dir {
-            Some(d) if d.as_os_str() == "auto" => {
-                let name = video
-                    .file_name()
-                    .map(|n| n.to_string_lossy().into_owned())
-                    .unwrap_or_default();
-                Depth::Folder(video.with_file_name(format!("{name}.depth")))
-            }
+            Some(d) if d.as_os_str() == "auto" => Depth::Folder(super::beside(video, ".depth")),
             Some(d) => Depth::Folder(d.clone()),
             None => Depth::None,
         };
