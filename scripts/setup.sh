@@ -44,4 +44,15 @@ if ! ls "$venv"/lib/python3*/site-packages/pycocoevalcap/meteor/data/paraphrase-
   python3 -m venv "$venv"
   "$venv/bin/pip" install --quiet --disable-pip-version-check --no-deps pycocoevalcap==1.2 >&2
 fi
+# ONNX Runtime for depth and pose models: the shared library from the onnxruntime wheel (vti
+# loads it at run time and finds it in .deps/lib), and the onnx package, with which
+# scripts/make_onnx_models.py writes the tiny test models.
+if [ ! -e "$root/.deps/lib/libonnxruntime.so" ] || ! "$venv/bin/python" -c "import onnx" 2>/dev/null; then
+  echo "setup: installing onnxruntime 1.31.1 (libonnxruntime) and onnx 1.23.2 into .deps" >&2
+  "$venv/bin/pip" install --quiet --disable-pip-version-check onnx==1.23.2 >&2
+  "$venv/bin/pip" install --quiet --disable-pip-version-check --no-deps --no-warn-conflicts onnxruntime==1.31.1 >&2
+  mkdir -p "$root/.deps/lib"
+  cp "$(ls "$venv"/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.1.* | head -1)" \
+    "$root/.deps/lib/libonnxruntime.so"
+fi
 echo "setup: ready ($(cargo --version))" >&2

@@ -53,6 +53,9 @@ pub enum Error {
     /// Visual odometry failed.
     #[error(transparent)]
     Odometry(#[from] crate::geometry::vo::VoError),
+    /// An ONNX model cannot be loaded or run.
+    #[error(transparent)]
+    Onnx(#[from] crate::onnx::OnnxError),
 }
 
 /// Shorthand for results with the library's error type.

@@ -15,12 +15,14 @@
 pub mod actions;
 pub mod cli;
 pub mod datasets;
+pub mod depth;
 pub mod edtc;
 pub mod error;
 pub mod features;
 pub mod geometry;
 pub mod io;
 pub mod metrics;
+pub mod onnx;
 pub mod parallel;
 pub mod progress;
 pub mod record;

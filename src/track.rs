@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::actions::{ActionSpace, from_poses};
+use crate::depth::{DepthModel, Kind};
 use crate::error::{Error, Result};
 use crate::geometry::vo::{self, Method, Odometry};
 use crate::geometry::{Camera, Pose, camera::DEFAULT_HFOV_DEG};
@@ -34,6 +35,8 @@ pub enum Depth {
     /// A folder of 16-bit PNG depth maps in millimetres named by frame index (`000042.png`),
     /// as an RGB-D camera or `vti synth --depth` writes them.
     Folder(PathBuf),
+    /// A monocular depth model in ONNX, of the given family (`None`: detected).
+    Model(PathBuf, Option<Kind>),
 }
 
 /// How to track a video.
@@ -126,12 +129,19 @@ pub fn track(
     }
     .map_err(Error::Parameter)?;
     let mut odometry = Odometry::new(camera, opts.odometry)?;
+    let mut model = match &opts.depth {
+        Depth::Model(path, kind) => {
+            Some(DepthModel::open(path, *kind, opts.odometry.eye_height, 0)?)
+        }
+        _ => None,
+    };
     let mut frames = Vec::new();
     for frame in &mut reader {
         let frame = frame?;
-        let depth = match &opts.depth {
-            Depth::None => None,
-            Depth::Folder(dir) => Some(read_depth(dir, frame.index, w, h)?),
+        let depth = match (&opts.depth, model.as_mut()) {
+            (Depth::Folder(dir), _) => Some(read_depth(dir, frame.index, w, h)?),
+            (_, Some(m)) => m.predict(&frame.rgb, &camera)?,
+            _ => None,
         };
         let est = odometry.push(&frame.rgb, depth.as_deref(), frame.t)?;
         frames.push(TrackedFrame {

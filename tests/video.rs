@@ -221,3 +221,41 @@ fn bad_videos_are_one_line_errors() {
         assert!(!d.join("x.mp4").exists());
     }
 }
+
+#[test]
+fn a_depth_model_feeds_the_odometry_and_bad_models_are_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    synth(d, "walk.mp4", &["--actions", "1,1,1,1,2"]);
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/onnx");
+    let model = |name: &str| models.join(name).to_string_lossy().into_owned();
+    // The tiny DA3 model's depth is wrong but metric: PnP uses it, which the per-frame methods show.
+    let da3 = model("da3_metric.onnx");
+    let r = vti(
+        &["track", "--depth-model", &da3, "--poses", "poses.jsonl", "walk.mp4"],
+        b"",
+        d,
+    )
+    .ok();
+    assert_eq!(r.records().len(), 1);
+    let methods = std::fs::read_to_string(d.join("poses.jsonl")).unwrap();
+    assert!(methods.contains("\"pnp\""), "{methods}");
+    vti(&["track", "--poses", "mono.jsonl", "walk.mp4"], b"", d).ok();
+    let mono = std::fs::read_to_string(d.join("mono.jsonl")).unwrap();
+    assert!(!mono.contains("\"pnp\""), "{mono}");
+    for (name, says) in [
+        ("wrong_shape.onnx", "not a float image"),
+        ("pose.onnx", "2 inputs"),
+        ("missing.onnx", "no such model file"),
+    ] {
+        let r = vti(&["track", "--depth-model", &model(name), "walk.mp4"], b"", d).fails();
+        assert!(r.stderr().contains(says), "{name}: {}", r.stderr());
+    }
+    let r = vti(
+        &["keyframes", "--depth-model", &model("wrong_shape.onnx"), "walk.mp4"],
+        b"",
+        d,
+    )
+    .fails();
+    assert!(r.stderr().contains("wrong_shape.onnx"), "{}", r.stderr());
+}

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use crate::actions::ActionSpace;
+use crate::depth::Kind;
 use crate::geometry::camera::{DEFAULT_HFOV_DEG, parse_intrinsics};
 use crate::geometry::vo;
 use crate::io::Output;
@@ -71,8 +72,15 @@ pub(super) struct VideoArgs {
     intrinsics: Option<[f64; 4]>,
     /// Folder of 16-bit PNG depth maps in millimetres, named by frame index (000042.png);
     /// `auto`: VIDEO.depth beside each video.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", conflicts_with = "depth_model")]
     depth_dir: Option<PathBuf>,
+    /// A monocular depth model in ONNX (Metric3D v2, Depth-Anything-V2 or Depth Anything 3
+    /// metric) run on every sampled frame.
+    #[arg(long, value_name = "MODEL.onnx")]
+    depth_model: Option<PathBuf>,
+    /// Which family --depth-model belongs to [default: from its output names or file name].
+    #[arg(long, value_name = "KIND", requires = "depth_model")]
+    depth_kind: Option<Kind>,
     /// Without depth: the camera's height above the floor, metres.
     #[arg(long, value_name = "M", default_value_t = 1.5)]
     eye_height: f64,
@@ -87,10 +95,11 @@ pub(super) struct VideoArgs {
 impl VideoArgs {
     /// Tracking options for `video`.
     pub(super) fn options(&self, video: &std::path::Path) -> track::Options {
-        let depth = match &self.depth_dir {
-            Some(d) if d.as_os_str() == "auto" => Depth::Folder(super::beside(video, ".depth")),
-            Some(d) => Depth::Folder(d.clone()),
-            None => Depth::None,
+        let depth = match (&self.depth_dir, &self.depth_model) {
+            (Some(d), _) if d.as_os_str() == "auto" => Depth::Folder(super::beside(video, ".depth")),
+            (Some(d), _) => Depth::Folder(d.clone()),
+            (None, Some(m)) => Depth::Model(m.clone(), self.depth_kind),
+            (None, None) => Depth::None,
         };
         track::Options {
             sampling: Sampling {

@@ -1,0 +1,212 @@
+//! ONNX Runtime: finding the shared library at run time and opening models.
+//!
+//! vti links nothing of ONNX Runtime at build time (`ort`'s `load-dynamic`), so the same binary
+//! runs where no ONNX Runtime exists as long as no model is asked for. The library is looked for,
+//! in order, at `$ORT_DYLIB_PATH`, beside the executable (and in `../lib` from it), where
+//! `scripts/setup.sh` put it in this checkout (`.deps/lib`), in the `onnxruntime` Python package
+//! of the usual site-packages folders, and finally on the system's library path.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use ort::session::Session;
+use ort::value::{Tensor, ValueType};
+
+/// The library's file name on this platform.
+const LIBRARY: &str = "libonnxruntime.so";
+
+/// An ONNX model cannot be loaded or run.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct OnnxError(pub String);
+
+fn site_packages_candidates() -> Vec<PathBuf> {
+    let mut roots = vec![PathBuf::from("/usr/lib"), PathBuf::from("/usr/local/lib")];
+    if let Some(home) = std::env::var_os("HOME") {
+        roots.push(Path::new(&home).join(".local/lib"));
+    }
+    let mut found = Vec::new();
+    for root in roots {
+        let Ok(entries) = std::fs::read_dir(&root) else {
+            continue;
+        };
+        let mut pythons: Vec<PathBuf> = entries
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("python3")))
+            .collect();
+        pythons.sort();
+        for py in pythons.iter().rev() {
+            for packages in ["site-packages", "dist-packages"] {
+                let capi = py.join(packages).join("onnxruntime/capi");
+                let Ok(files) = std::fs::read_dir(&capi) else {
+                    continue;
+                };
+                found.extend(files.flatten().map(|e| e.path()).filter(|p| {
+                    p.file_name()
+                        .is_some_and(|n| n.to_string_lossy().starts_with("libonnxruntime.so."))
+                }));
+            }
+        }
+    }
+    found
+}
+
+/// Where the ONNX Runtime library may be, most specific first.
+fn candidates() -> Vec<PathBuf> {
+    let mut c = Vec::new();
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH") {
+        c.push(PathBuf::from(p));
+        // An explicit choice is the only one tried: falling back would hide a mistake.
+        return c;
+    }
+    if let Some(dir) = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_path_buf)) {
+        c.push(dir.join(LIBRARY));
+        c.push(dir.join("../lib").join(LIBRARY));
+    }
+    c.push(Path::new(env!("CARGO_MANIFEST_DIR")).join(".deps/lib").join(LIBRARY));
+    c.retain(|p| p.exists());
+    c.extend(site_packages_candidates());
+    c.push(PathBuf::from(LIBRARY));
+    c
+}
+
+/// The process's ONNX Runtime environment, loaded on first use.
+fn environment() -> Result<&'static ort::environment::Environment, OnnxError> {
+    static ENV: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
+    ENV.get_or_init(|| {
+        let mut tried = Vec::new();
+        for path in candidates() {
+            match ort::init_from(&path) {
+                Ok(builder) => {
+                    return builder
+                        .with_name("vti")
+                        .build()
+                        .map_err(|e| format!("ONNX Runtime at {}: {e}", path.display()));
+                }
+                Err(e) => tried.push(e.to_string()),
+            }
+        }
+        Err(format!(
+            "cannot load ONNX Runtime ({}); run scripts/setup.sh or set ORT_DYLIB_PATH to libonnxruntime.so",
+            tried.join("; ")
+        ))
+    })
+    .as_ref()
+    .map_err(|e| OnnxError(e.clone()))
+}
+
+/// A model's input or output: its name and shape (−1 for a dimension fixed only at run time).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Port {
+    /// The tensor's name in the graph.
+    pub name: String,
+    /// The shape; empty when the port is not a float tensor.
+    pub shape: Vec<i64>,
+}
+
+/// An opened ONNX model.
+pub struct Model {
+    path: PathBuf,
+    session: Session,
+    /// The graph's inputs, in order.
+    pub inputs: Vec<Port>,
+    /// The graph's outputs, in order.
+    pub outputs: Vec<Port>,
+}
+
+impl std::fmt::Debug for Model {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Model")
+            .field("path", &self.path)
+            .field("inputs", &self.inputs)
+            .field("outputs", &self.outputs)
+            .finish()
+    }
+}
+
+fn ports<'a>(outlets: impl Iterator<Item = (&'a str, &'a ValueType)>) -> Vec<Port> {
+    outlets
+        .map(|(name, ty)| Port {
+            name: name.to_string(),
+            shape: match ty {
+                ValueType::Tensor {
+                    ty: ort::value::TensorElementType::Float32,
+                    shape,
+                    ..
+                } => shape.iter().copied().collect(),
+                _ => Vec::new(),
+            },
+        })
+        .collect()
+}
+
+impl Model {
+    /// Opens the model at `path`, running on `threads` CPU threads (0: ONNX Runtime's choice).
+    pub fn open(path: &Path, threads: usize) -> Result<Model, OnnxError> {
+        let fail = |what: String| OnnxError(format!("{}: {what}", path.display()));
+        if !path.is_file() {
+            return Err(fail("no such model file".into()));
+        }
+        let env = environment()?;
+        let mut builder = Session::builder(env).map_err(|e| fail(e.to_string()))?;
+        if threads > 0 {
+            builder = builder
+                .with_intra_threads(threads)
+                .map_err(|e| fail(e.to_string()))?;
+        }
+        let session = builder
+            .commit_from_file(path)
+            .map_err(|e| fail(format!("not a usable ONNX model ({e})")))?;
+        let inputs = ports(session.inputs().iter().map(|o| (o.name(), o.dtype())));
+        let outputs = ports(session.outputs().iter().map(|o| (o.name(), o.dtype())));
+        Ok(Model {
+            path: path.to_path_buf(),
+            session,
+            inputs,
+            outputs,
+        })
+    }
+
+    /// The model file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// A custom metadata value of the model (`metadata_props` in the ONNX file).
+    pub fn metadata(&self, key: &str) -> Option<String> {
+        self.session.metadata().ok()?.custom(key)
+    }
+
+    /// Runs the model on float inputs given as (name, shape, values) and returns every output
+    /// as (shape, values).
+    pub fn run(
+        &mut self,
+        inputs: Vec<(String, Vec<i64>, Vec<f32>)>,
+    ) -> Result<Vec<(Vec<i64>, Vec<f32>)>, OnnxError> {
+        let path = self.path.clone();
+        let fail = |what: String| OnnxError(format!("{}: {what}", path.display()));
+        let mut values = Vec::with_capacity(inputs.len());
+        for (name, shape, data) in inputs {
+            let t = Tensor::from_array((shape, data)).map_err(|e| fail(e.to_string()))?;
+            values.push((std::borrow::Cow::from(name), ort::session::SessionInputValue::from(t)));
+        }
+        let outputs = self
+            .session
+            .run(values)
+            .map_err(|e| fail(format!("inference failed ({e})")))?;
+        let mut out = Vec::with_capacity(outputs.len());
+        for (name, value) in outputs.iter() {
+            let (shape, data) = value
+                .try_extract_tensor::<f32>()
+                .map_err(|e| fail(format!("output {name} is not a float tensor ({e})")))?;
+            out.push((shape.iter().copied().collect(), data.to_vec()));
+        }
+        Ok(out)
+    }
+}
+
+/// Whether the ONNX Runtime library can be loaded here (for tools that report what they can do).
+pub fn available() -> bool {
+    environment().is_ok()
+}
