@@ -13,6 +13,7 @@ normalisation), the resizing of the output back to the frame, and the conversion
   da3_metric_dynamic.onnx       as da3_metric, any height and width, output at half resolution
   pose.onnx                     image0, image1 [1,3,H,W] -> pose [1,7]: always 0.25 m forward
                                 and 10 degrees left
+  pose_direction.onnx           as pose.onnx, but its translation is only a direction
   wrong_shape.onnx              a one-channel input: must be refused
 
 Usage: python scripts/make_onnx_models.py OUT_DIR   (needs the PyPI package `onnx`)
@@ -105,12 +106,13 @@ def da3_metric(path, dynamic):
     save(graph, path)
 
 
-def pose(path):
-    # Every frame pair: 0.25 m forward and 10 degrees to the left (about OpenCV's y axis, which
-    # points down). The output depends on the images through a zero-weighted sum, so that ONNX
-    # Runtime must be given both.
+def pose(path, direction):
+    # Every frame pair: 0.25 m forward (or, as a direction only, 3 units) and 10 degrees to the
+    # left (about OpenCV's y axis, which points down). The output depends on the images through
+    # a zero-weighted sum, so that ONNX Runtime must be given both.
     half = math.radians(-10.0) / 2
-    motion = [0.0, 0.0, 0.25, 0.0, math.sin(half), 0.0, math.cos(half)]
+    forward = 3.0 if direction else 0.25
+    motion = [0.0, 0.0, forward, 0.0, math.sin(half), 0.0, math.cos(half)]
     nodes = [
         helper.make_node("ReduceSum", ["image0"], ["s0"], keepdims=0),
         helper.make_node("ReduceSum", ["image1"], ["s1"], keepdims=0),
@@ -122,7 +124,7 @@ def pose(path):
         nodes, "pose", [image("image0", "height", "width"), image("image1", "height", "width")],
         [helper.make_tensor_value_info("pose", TensorProto.FLOAT, [1, 7])],
         [const("motion", motion, [1, 7]), const("zero", [0.0], [])])
-    save(graph, path, {"vti:translation": "metric"})
+    save(graph, path, {"vti:translation": "direction" if direction else "metric"})
 
 
 def wrong_shape(path):
@@ -143,7 +145,8 @@ def main():
     depth_anything_v2(os.path.join(out, "depth_anything_v2.onnx"))
     da3_metric(os.path.join(out, "da3_metric.onnx"), dynamic=False)
     da3_metric(os.path.join(out, "da3_metric_dynamic.onnx"), dynamic=True)
-    pose(os.path.join(out, "pose.onnx"))
+    pose(os.path.join(out, "pose.onnx"), direction=False)
+    pose(os.path.join(out, "pose_direction.onnx"), direction=True)
     wrong_shape(os.path.join(out, "wrong_shape.onnx"))
 
 

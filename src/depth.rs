@@ -26,10 +26,8 @@
 use std::path::Path;
 
 use crate::geometry::Camera;
-use crate::onnx::{Model, OnnxError};
+use crate::onnx::{IMAGENET_MEAN, IMAGENET_STD, Model, OnnxError, resample};
 
-const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
-const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 /// Depth beyond this is not trusted (Metric3D's own clamp), metres.
 const MAX_DEPTH: f32 = 300.0;
 
@@ -117,36 +115,6 @@ pub struct DepthModel {
     fixed: Option<(usize, usize)>,
     eye_height: f64,
     floor: Option<Affine>,
-}
-
-/// Bilinear resampling of a `sw`×`sh` plane (pixel centres at half-integers, edges clamped) from
-/// the rectangle `(x0, y0, cw, ch)` of the source into `dw`×`dh`.
-fn resample(
-    src: &[f32],
-    sw: usize,
-    sh: usize,
-    (x0, y0, cw, ch): (f64, f64, f64, f64),
-    dw: usize,
-    dh: usize,
-) -> Vec<f32> {
-    let mut out = Vec::with_capacity(dw * dh);
-    let sx = cw / dw as f64;
-    let sy = ch / dh as f64;
-    let at = |x: usize, y: usize| src[y * sw + x];
-    for j in 0..dh {
-        let y = (y0 + (j as f64 + 0.5) * sy - 0.5).clamp(0.0, (sh - 1) as f64);
-        let (ya, fy) = (y.floor() as usize, (y - y.floor()) as f32);
-        let yb = (ya + 1).min(sh - 1);
-        for i in 0..dw {
-            let x = (x0 + (i as f64 + 0.5) * sx - 0.5).clamp(0.0, (sw - 1) as f64);
-            let (xa, fx) = (x.floor() as usize, (x - x.floor()) as f32);
-            let xb = (xa + 1).min(sw - 1);
-            let top = at(xa, ya) * (1.0 - fx) + at(xb, ya) * fx;
-            let bottom = at(xa, yb) * (1.0 - fx) + at(xb, yb) * fx;
-            out.push(top * (1.0 - fy) + bottom * fy);
-        }
-    }
-    out
 }
 
 impl DepthModel {
@@ -284,7 +252,7 @@ impl DepthModel {
         let p = self.placement(w, h);
         let data = self.preprocess(rgb, w, h, &p);
         let shape = vec![1, 3, p.size.0 as i64, p.size.1 as i64];
-        let outputs = self.model.run(vec![(self.input.clone(), shape, data)])?;
+        let outputs = self.model.run(vec![(self.input.clone(), (shape, data))])?;
         let path = self.model.path().display().to_string();
         let (oshape, raw) = outputs
             .into_iter()
@@ -432,18 +400,6 @@ fn fit_floor(disparity: &[f32], camera: &Camera, eye_height: f64) -> Option<Affi
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn resampling_keeps_a_ramp_and_its_alignment() {
-        // A horizontal ramp x + 0.5 (the pixel centres) doubles in resolution exactly.
-        let src: Vec<f32> = (0..4).flat_map(|_| (0..8).map(|x| x as f32 + 0.5)).collect();
-        let out = resample(&src, 8, 4, (0.0, 0.0, 8.0, 4.0), 16, 2);
-        for (i, v) in out[..16].iter().enumerate() {
-            let x = (i as f32 + 0.5) / 2.0;
-            // Inside the outermost half pixels the value is the centre position, clamped at edges.
-            assert!((v - x.clamp(0.5, 7.5)).abs() < 1e-5, "{i}: {v}");
-        }
-    }
 
     fn floor_disparity(camera: &Camera, eye: f64, a: f64, b: f64, wall: f64) -> Vec<f32> {
         let (w, h) = (camera.width as usize, camera.height as usize);

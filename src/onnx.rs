@@ -12,6 +12,12 @@ use std::sync::OnceLock;
 use ort::session::Session;
 use ort::value::{Tensor, ValueType};
 
+/// The ImageNet mean and standard deviation of RGB in 0..1, with which most vision models
+/// normalise their input.
+pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+/// See [`IMAGENET_MEAN`].
+pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+
 /// The library's file name on this platform.
 const LIBRARY: &str = "libonnxruntime.so";
 
@@ -96,6 +102,9 @@ fn environment() -> Result<&'static ort::environment::Environment, OnnxError> {
     .map_err(|e| OnnxError(e.clone()))
 }
 
+/// A float tensor: its shape and its values in row-major order.
+pub type Array = (Vec<i64>, Vec<f32>);
+
 /// A model's input or output: its name and shape (−1 for a dimension fixed only at run time).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Port {
@@ -178,16 +187,12 @@ impl Model {
         self.session.metadata().ok()?.custom(key)
     }
 
-    /// Runs the model on float inputs given as (name, shape, values) and returns every output
-    /// as (shape, values).
-    pub fn run(
-        &mut self,
-        inputs: Vec<(String, Vec<i64>, Vec<f32>)>,
-    ) -> Result<Vec<(Vec<i64>, Vec<f32>)>, OnnxError> {
+    /// Runs the model on named float inputs and returns every output, in order.
+    pub fn run(&mut self, inputs: Vec<(String, Array)>) -> Result<Vec<Array>, OnnxError> {
         let path = self.path.clone();
         let fail = |what: String| OnnxError(format!("{}: {what}", path.display()));
         let mut values = Vec::with_capacity(inputs.len());
-        for (name, shape, data) in inputs {
+        for (name, (shape, data)) in inputs {
             let t = Tensor::from_array((shape, data)).map_err(|e| fail(e.to_string()))?;
             values.push((std::borrow::Cow::from(name), ort::session::SessionInputValue::from(t)));
         }
@@ -206,7 +211,50 @@ impl Model {
     }
 }
 
-/// Whether the ONNX Runtime library can be loaded here (for tools that report what they can do).
-pub fn available() -> bool {
-    environment().is_ok()
+
+/// Bilinear resampling of a `sw`×`sh` plane (pixel centres at half-integers, edges clamped) from
+/// the rectangle `(x0, y0, cw, ch)` of the source into `dw`×`dh`.
+pub fn resample(
+    src: &[f32],
+    sw: usize,
+    sh: usize,
+    (x0, y0, cw, ch): (f64, f64, f64, f64),
+    dw: usize,
+    dh: usize,
+) -> Vec<f32> {
+    let mut out = Vec::with_capacity(dw * dh);
+    let sx = cw / dw as f64;
+    let sy = ch / dh as f64;
+    let at = |x: usize, y: usize| src[y * sw + x];
+    for j in 0..dh {
+        let y = (y0 + (j as f64 + 0.5) * sy - 0.5).clamp(0.0, (sh - 1) as f64);
+        let (ya, fy) = (y.floor() as usize, (y - y.floor()) as f32);
+        let yb = (ya + 1).min(sh - 1);
+        for i in 0..dw {
+            let x = (x0 + (i as f64 + 0.5) * sx - 0.5).clamp(0.0, (sw - 1) as f64);
+            let (xa, fx) = (x.floor() as usize, (x - x.floor()) as f32);
+            let xb = (xa + 1).min(sw - 1);
+            let top = at(xa, ya) * (1.0 - fx) + at(xb, ya) * fx;
+            let bottom = at(xa, yb) * (1.0 - fx) + at(xb, yb) * fx;
+            out.push(top * (1.0 - fy) + bottom * fy);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn resampling_keeps_a_ramp_and_its_alignment() {
+        // A horizontal ramp x + 0.5 (the pixel centres) doubles in resolution exactly.
+        let src: Vec<f32> = (0..4).flat_map(|_| (0..8).map(|x| x as f32 + 0.5)).collect();
+        let out = resample(&src, 8, 4, (0.0, 0.0, 8.0, 4.0), 16, 2);
+        for (i, v) in out[..16].iter().enumerate() {
+            let x = (i as f32 + 0.5) / 2.0;
+            // Inside the outermost half pixels the value is the centre position, clamped at edges.
+            assert!((v - x.clamp(0.5, 7.5)).abs() < 1e-5, "{i}: {v}");
+        }
+    }
 }

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use crate::actions::{ActionSpace, from_poses};
 use crate::depth::{DepthModel, Kind};
 use crate::error::{Error, Result};
+use crate::geometry::learned::PoseModel;
 use crate::geometry::vo::{self, Method, Odometry};
 use crate::geometry::{Camera, Pose, camera::DEFAULT_HFOV_DEG};
 use crate::record::{Record, Source, Step};
@@ -50,6 +51,8 @@ pub struct Options {
     pub depth: Depth,
     /// Odometry settings.
     pub odometry: vo::Options,
+    /// A learned two-frame pose model in ONNX to use instead of the odometry (depth unused).
+    pub pose_model: Option<PathBuf>,
     /// Step sizes of the pseudo-actions.
     pub space: ActionSpace,
 }
@@ -64,6 +67,7 @@ impl Default for Options {
             intrinsics: Intrinsics::default(),
             depth: Depth::None,
             odometry: vo::Options::default(),
+            pose_model: None,
             space: ActionSpace::PAPER,
         }
     }
@@ -129,8 +133,12 @@ pub fn track(
     }
     .map_err(Error::Parameter)?;
     let mut odometry = Odometry::new(camera, opts.odometry)?;
-    let mut model = match &opts.depth {
-        Depth::Model(path, kind) => {
+    let mut learned = match &opts.pose_model {
+        Some(path) => Some(PoseModel::open(path, opts.odometry.walking_speed, 0)?),
+        None => None,
+    };
+    let mut model = match (&opts.depth, &learned) {
+        (Depth::Model(path, kind), None) => {
             Some(DepthModel::open(path, *kind, opts.odometry.eye_height, 0)?)
         }
         _ => None,
@@ -138,17 +146,22 @@ pub fn track(
     let mut frames = Vec::new();
     for frame in &mut reader {
         let frame = frame?;
-        let depth = match (&opts.depth, model.as_mut()) {
-            (Depth::Folder(dir), _) => Some(read_depth(dir, frame.index, w, h)?),
-            (_, Some(m)) => m.predict(&frame.rgb, &camera)?,
-            _ => None,
+        let (pose, method) = if let Some(pm) = learned.as_mut() {
+            (pm.push(&frame.rgb, &camera, frame.t)?, Method::Learned)
+        } else {
+            let depth = match (&opts.depth, model.as_mut()) {
+                (Depth::Folder(dir), _) => Some(read_depth(dir, frame.index, w, h)?),
+                (_, Some(m)) => m.predict(&frame.rgb, &camera)?,
+                _ => None,
+            };
+            let est = odometry.push(&frame.rgb, depth.as_deref(), frame.t)?;
+            (est.pose, est.method)
         };
-        let est = odometry.push(&frame.rgb, depth.as_deref(), frame.t)?;
         frames.push(TrackedFrame {
             index: frame.index,
             t: frame.t,
-            pose: est.pose,
-            method: est.method,
+            pose,
+            method,
         });
         progress(frame.t);
     }

@@ -251,6 +251,20 @@ fn a_depth_model_feeds_the_odometry_and_bad_models_are_one_line_errors() {
         let r = vti(&["track", "--depth-model", &model(name), "walk.mp4"], b"", d).fails();
         assert!(r.stderr().contains(says), "{name}: {}", r.stderr());
     }
+    // A learned pose model replaces the odometry: 10 degrees left per frame pair.
+    let pose = model("pose.onnx");
+    let r = vti(
+        &["track", "--pose-model", &pose, "--poses", "learned.jsonl", "walk.mp4"],
+        b"",
+        d,
+    )
+    .ok();
+    let frames = std::fs::read_to_string(d.join("learned.jsonl")).unwrap();
+    let n = frames.lines().count() as i64;
+    assert!(frames.lines().skip(1).all(|l| l.contains("\"learned\"")), "{frames}");
+    let (turns, _) = turn_events(&actions(&r.records()[0]), 30);
+    let turned: i64 = turns.iter().sum();
+    assert!((turned - 10 * (n - 1)).abs() <= 15, "{turned} vs {} ({turns:?})", 10 * (n - 1));
     let r = vti(
         &["keyframes", "--depth-model", &model("wrong_shape.onnx"), "walk.mp4"],
         b"",

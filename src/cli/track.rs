@@ -25,6 +25,13 @@ test (panning on the spot), PnP on depth when depth is given (--depth-dir), othe
 essential matrix with a prior for distance: the camera is taken to be --eye-height above the
 floor it sees, or to walk at --walking-speed when the floor is not in view.
 
+--depth-model runs Metric3D v2, Depth-Anything-V2 (relative: its scale is fitted to the floor
+below a camera --eye-height above it) or Depth Anything 3 metric in ONNX on every frame.
+--pose-model replaces the odometry with a learned two-frame pose model in ONNX: inputs the
+earlier and later frames [1,3,H,W] (ImageNet-normalised RGB), output the later camera's pose in
+the earlier camera's OpenCV axes as [1,7] (translation in metres, quaternion x,y,z,w) or
+[1,4,4]; the README gives the full contract.
+
 Without --intrinsics the camera is assumed to have a 70 degree horizontal field of view (a
 phone's main camera). The first frame is assumed level.
 
@@ -81,6 +88,10 @@ pub(super) struct VideoArgs {
     /// Which family --depth-model belongs to [default: from its output names or file name].
     #[arg(long, value_name = "KIND", requires = "depth_model")]
     depth_kind: Option<Kind>,
+    /// A learned two-frame pose model in ONNX to use instead of visual odometry (the contract
+    /// it must meet is in the documentation of vti::geometry::learned).
+    #[arg(long, value_name = "MODEL.onnx", conflicts_with_all = ["depth_dir", "depth_model"])]
+    pose_model: Option<PathBuf>,
     /// Without depth: the camera's height above the floor, metres.
     #[arg(long, value_name = "M", default_value_t = 1.5)]
     eye_height: f64,
@@ -116,6 +127,7 @@ impl VideoArgs {
                 walking_speed: self.walking_speed,
                 ..vo::Options::default()
             },
+            pose_model: self.pose_model.clone(),
             space: ActionSpace {
                 forward_m: 0.25,
                 turn_deg: self.turn_deg,

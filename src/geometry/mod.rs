@@ -7,6 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 pub mod camera;
+pub mod learned;
 pub mod vo;
 
 pub use camera::Camera;

@@ -69,6 +69,8 @@ pub enum Method {
     Speed,
     /// Too little to go on: the previous pose was kept.
     Kept,
+    /// A learned pose model (see [`super::learned`]).
+    Learned,
 }
 
 /// One frame's estimate.
@@ -95,13 +97,13 @@ impl From<opencv::Error> for VoError {
 
 /// A rigid motion in OpenCV's camera convention (x right, y down, z forward).
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Motion {
-    r: Rotation3<f64>,
-    t: Vector3<f64>,
+pub(crate) struct Motion {
+    pub(crate) r: Rotation3<f64>,
+    pub(crate) t: Vector3<f64>,
 }
 
 impl Motion {
-    fn identity() -> Motion {
+    pub(crate) fn identity() -> Motion {
         Motion {
             r: Rotation3::identity(),
             t: Vector3::zeros(),
@@ -109,7 +111,7 @@ impl Motion {
     }
 
     /// `self` after `o`: x ↦ self(o(x)).
-    fn then(&self, o: &Motion) -> Motion {
+    pub(crate) fn then(&self, o: &Motion) -> Motion {
         Motion {
             // Re-orthonormalised: over a long video, rounding in the products (and in
             // OpenCV's single-precision results) would otherwise grow until the inverse, taken
@@ -129,7 +131,7 @@ impl Motion {
 }
 
 /// The rotation nearest to a 3×3 matrix (the identity if it has none).
-fn nearest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
+pub(crate) fn nearest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
     let svd = m.svd(true, true);
     let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
         return Rotation3::identity();
@@ -145,7 +147,7 @@ fn flip() -> Rotation3<f64> {
 
 /// The Habitat world pose of a camera whose OpenCV-frame world-from-camera motion is `m`
 /// (the OpenCV world being the first camera's frame).
-fn to_pose(m: &Motion) -> Pose {
+pub(crate) fn to_pose(m: &Motion) -> Pose {
     let f = flip();
     let r = f * m.r * f;
     let t = f * m.t;

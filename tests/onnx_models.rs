@@ -1,10 +1,11 @@
-//! Depth models through ONNX Runtime, with the tiny models of `tests/fixtures/onnx` (written by
-//! `scripts/make_onnx_models.py`), which compute known functions of their input.
+//! Depth and pose models through ONNX Runtime, with the tiny models of `tests/fixtures/onnx`
+//! (written by `scripts/make_onnx_models.py`), which compute known functions of their input.
 
 use std::path::PathBuf;
 
 use vti::depth::{DepthModel, Kind};
 use vti::geometry::Camera;
+use vti::geometry::learned::PoseModel;
 
 fn model(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/onnx").join(name)
@@ -140,4 +141,28 @@ fn wrong_or_missing_models_are_refused_with_a_reason() {
     let e = err(anon.clone(), None);
     assert!(e.contains("--depth-kind"), "{e}");
     assert!(DepthModel::open(&anon, Some(Kind::DepthAnything3Metric), 1.5, 1).is_ok());
+}
+
+#[test]
+fn a_pose_model_is_chained_frame_to_frame_in_metres_or_by_the_speed_prior() {
+    let camera = Camera::from_hfov(64, 48, 70.0).unwrap();
+    let frame = ramp(64, 48, true);
+    for (name, step) in [("pose.onnx", 0.25), ("pose_direction.onnx", 0.6 * 0.5)] {
+        let mut m = PoseModel::open(&model(name), 0.6, 1).unwrap();
+        let mut poses = Vec::new();
+        for k in 0..4 {
+            poses.push(m.push(&frame, &camera, k as f64 * 0.5).unwrap());
+        }
+        // Each pair: `step` metres straight ahead, then 10 degrees to the left.
+        let (mut x, mut z, mut yaw) = (0.0f64, 0.0f64, 0.0f64);
+        for (k, p) in poses.iter().enumerate() {
+            assert!((p.yaw().to_degrees() - 10.0 * k as f64).abs() < 1e-4, "{name} {k}: {p:?}");
+            assert!((p.t[0] - x).abs() < 1e-5 && (p.t[2] - z).abs() < 1e-5, "{name} {k}: {p:?}");
+            x -= step * yaw.sin();
+            z -= step * yaw.cos();
+            yaw += 10f64.to_radians();
+        }
+    }
+    let e = PoseModel::open(&model("metric3d.onnx"), 0.6, 1).unwrap_err().to_string();
+    assert!(e.contains("two images"), "{e}");
 }
