@@ -6,7 +6,8 @@
 # Renders the tour (once, into target/bench-track/), then tracks it at the default sampling
 # (10 fps, frames at most 640 px) without depth and with the true depth, and prints for each:
 # the real-time factor (video seconds per second of wall time, decode + pose + actions), peak
-# memory, and how the recovered actions compare with the true ones.
+# memory, and how the recovered actions compare with the true ones. Leaves every frame's pose in
+# target/bench-track/{mono,depth}.poses.jsonl for scripts/bench_colmap.sh.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/env.sh
@@ -25,7 +26,9 @@ duration=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['fram
 for mode in mono depth; do
   extra=()
   [ "$mode" = depth ] && extra=(--depth-dir auto)
-  /usr/bin/time -f "%e %M" -o "$dir/time.txt" "$vti" track "${extra[@]}" "$video" > "$dir/$mode.jsonl"
+  /usr/bin/time -f "%e %M" -o "$dir/time.txt" "$vti" track "${extra[@]}" \
+    --poses "$dir/$mode.poses.jsonl" "$video" > "$dir/$mode.jsonl"
+  cp "$dir/time.txt" "$dir/$mode.time.txt"
   read -r wall rss < "$dir/time.txt"
   python3 - "$video.truth.jsonl" "$dir/$mode.jsonl" "$mode" "$duration" "$wall" "$rss" <<'PY'
 import json, sys
