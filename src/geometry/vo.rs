@@ -67,6 +67,9 @@ pub enum Method {
     Floor,
     /// Essential matrix, scaled by the walking-speed prior.
     Speed,
+    /// Too few corners: the turn since the previous frame came from the shift of the whole
+    /// image (phase correlation), the position was kept.
+    Shift,
     /// Too little to go on: the previous pose was kept.
     Kept,
     /// A learned pose model (see [`super::learned`]).
@@ -291,12 +294,17 @@ impl Odometry {
             .map_or(Motion::identity(), |k| k.world);
         // `motion` takes keyframe coordinates to current ones; the camera's pose is the inverse.
         let mut world = kf_world.then(&motion.inverse());
-        if !self.plausible(&motion, method, t) {
-            // A degenerate fit (RANSAC on too few or badly spread corners): keep the last pose
-            // and start afresh from this frame.
-            world = self.last;
-            motion = world.inverse().then(&kf_world);
+        if method == Method::Kept || !self.plausible(&motion, method, t) {
+            // Too few corners, or a degenerate fit (RANSAC on too few or badly spread ones):
+            // turn by the whole image's shift if it has one (a plain wall in a turn), keep the
+            // position, and start afresh from this frame.
             method = Method::Kept;
+            world = self.last;
+            if let Some(r) = self.image_turn(&image)? {
+                method = Method::Shift;
+                world = self.last.then(&Motion { r, t: Vector3::zeros() }.inverse());
+            }
+            motion = world.inverse().then(&kf_world);
         }
         self.last = world;
         self.last_t = t;
@@ -309,7 +317,7 @@ impl Odometry {
             method,
         };
         if tracked < self.opts.min_tracked
-            || method == Method::Kept
+            || matches!(method, Method::Kept | Method::Shift)
             || shift > self.opts.max_shift * w as f64
             || turned > self.opts.max_turn_deg
         {
@@ -447,6 +455,23 @@ impl Odometry {
         Ok(())
     }
 
+    /// The rotation from the previous frame to `image` (OpenCV convention) if the whole image
+    /// moved sideways: a turn about the vertical axis by the angle the shift subtends.
+    fn image_turn(&self, image: &Mat) -> Result<Option<Rotation3<f64>>, VoError> {
+        let (mut a, mut b, mut window) = (Mat::default(), Mat::default(), Mat::default());
+        self.previous.convert_to(&mut a, core::CV_32F, 1.0, 0.0)?;
+        image.convert_to(&mut b, core::CV_32F, 1.0, 0.0)?;
+        opencv::imgproc::create_hanning_window(&mut window, a.size()?, core::CV_32F)?;
+        let mut response = 0.0;
+        let d = opencv::imgproc::phase_correlate(&a, &b, &window, Some(&mut response))?;
+        // A weak peak is no shift at all (a blank view, or a view that changed).
+        if !(response >= 0.05 && d.x.is_finite()) || d.x.abs() > 0.3 * self.camera.width as f64 {
+            return Ok(None);
+        }
+        let angle = (d.x / self.camera.fx).atan();
+        Ok(Some(Rotation3::from_axis_angle(&Vector3::y_axis(), angle)))
+    }
+
     fn median_shift(&self) -> f64 {
         let Some(kf) = &self.keyframe else { return 0.0 };
         let d = kf
@@ -478,9 +503,10 @@ impl Odometry {
         let c = &self.camera;
         let a: Vec<Vector3<f64>> = pairs.iter().map(|p| bearing(c, p.1)).collect();
         let b: Vec<Vector3<f64>> = pairs.iter().map(|p| bearing(c, p.2)).collect();
-        // Pure rotation: one rotation maps every corner where it went.
-        let r = fit_rotation(&a, &b);
-        let residual = median(
+        // Pure rotation: one rotation maps every corner where it went. Fitted twice, the second
+        // time without the corners the first fit left far off (tracks that slipped), which
+        // would otherwise tilt the rotation and pass for parallax.
+        let reprojection = |r: &Rotation3<f64>| -> Vec<f64> {
             a.iter()
                 .zip(&pairs)
                 .map(|(x, p)| {
@@ -488,9 +514,19 @@ impl Odometry {
                     let (u, v) = (c.cx + c.fx * y.x / y.z, c.cy + c.fy * y.y / y.z);
                     (u - p.2.x as f64).hypot(v - p.2.y as f64)
                 })
-                .collect(),
-        )
-        .unwrap_or(f64::INFINITY);
+                .collect()
+        };
+        let first = fit_rotation(&a, &b);
+        let errors = reprojection(&first);
+        let cut = 3.0 * median(errors.clone()).unwrap_or(f64::INFINITY);
+        let keep: Vec<usize> = (0..a.len()).filter(|&i| errors[i] <= cut).collect();
+        let r = if keep.len() >= 8 {
+            let pick = |v: &[Vector3<f64>]| keep.iter().map(|&i| v[i]).collect::<Vec<_>>();
+            fit_rotation(&pick(&a), &pick(&b))
+        } else {
+            first
+        };
+        let residual = median(reprojection(&r)).unwrap_or(f64::INFINITY);
         let tolerance = 0.75 * (c.width as f64 / 640.0).max(1.0);
         let rotation = Motion {
             r,
@@ -561,7 +597,12 @@ impl Odometry {
         if residual < (4.0 * tolerance).max(0.1 * self.median_shift()) {
             return Ok((rotation, Method::Rotation));
         }
-        // Essential matrix, then a scale prior.
+        // Essential matrix, then a scale prior. Its five-point RANSAC on a handful of corners
+        // (a plain wall filling the view) can return any rotation: with too few, let the
+        // caller fall back on the whole image's shift.
+        if pairs.len() < 30 {
+            return Ok(kept());
+        }
         let p1: Vector<Point2f> = pairs.iter().map(|p| p.1).collect();
         let p2: Vector<Point2f> = pairs.iter().map(|p| p.2).collect();
         let mut mask = Mat::default();
@@ -750,6 +791,30 @@ mod synthetic {
             worst_pos < 0.1 * travelled,
             "position off by {worst_pos:.2} m of {travelled:.1} m"
         );
+    }
+
+    #[test]
+    fn the_whole_image_shift_gives_the_turn_between_frames() {
+        let t = tour(&[2, 3, 3], 4);
+        let mut vo = Odometry::new(t.spec.camera, Options::default()).unwrap();
+        let (mut checked, mut worst) = (0, 0.0f64);
+        for k in 0..t.frames.len() {
+            let v = t.render(k);
+            let image = gray(&v.rgb, 320, 240).unwrap();
+            if k > 0 {
+                let turned = relative(&t, k).2 - relative(&t, k - 1).2;
+                if let Some(r) = vo.image_turn(&image).unwrap() {
+                    // As a camera pose: the inverse of the frame-to-frame motion.
+                    let pose = to_pose(&Motion { r, t: Vector3::zeros() }.inverse());
+                    let got = pose.yaw().to_degrees();
+                    worst = worst.max((got - turned).abs());
+                    checked += 1;
+                }
+            }
+            vo.previous = image;
+        }
+        assert!(checked + 2 >= t.frames.len(), "{checked} of {} frames", t.frames.len());
+        assert!(worst < 1.0, "off by {worst:.2} degrees");
     }
 
     #[test]
