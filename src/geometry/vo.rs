@@ -184,6 +184,8 @@ pub struct Odometry {
     /// The previous frame's pose and time.
     last: Motion,
     last_t: f64,
+    /// Seconds since the keyframe in which the view changed (for the walking-speed prior).
+    moving: f64,
 }
 
 fn gray(rgb: &[u8], w: u32, h: u32) -> Result<Mat, VoError> {
@@ -265,6 +267,7 @@ impl Odometry {
             tracks: Vec::new(),
             last: Motion::identity(),
             last_t: 0.0,
+            moving: 0.0,
         })
     }
 
@@ -286,7 +289,7 @@ impl Odometry {
             self.last_t = t;
             return Ok(self.estimate(Method::Keyframe));
         }
-        self.follow(&image)?;
+        self.follow(&image, t)?;
         let (mut motion, mut method) = self.relative(t)?;
         let kf_world = self
             .keyframe
@@ -407,12 +410,13 @@ impl Odometry {
             t,
         });
         self.previous = image.clone();
+        self.moving = 0.0;
         self.last = world;
         Ok(())
     }
 
     /// Moves every live track from the previous frame into `image`.
-    fn follow(&mut self, image: &Mat) -> Result<(), VoError> {
+    fn follow(&mut self, image: &Mat, t: f64) -> Result<(), VoError> {
         let live: Vec<usize> = (0..self.tracks.len())
             .filter(|&i| self.tracks[i].is_some())
             .collect();
@@ -445,12 +449,20 @@ impl Odometry {
         let (to, ok) = lk(&self.previous, image, &from)?;
         let (back, ok_back) = lk(image, &self.previous, &to)?;
         let (w, h) = (self.camera.width as f32, self.camera.height as f32);
+        let mut moved = Vec::with_capacity(live.len());
         for (k, &i) in live.iter().enumerate() {
             let (p, q, r) = (from.get(k)?, to.get(k)?, back.get(k)?);
             let inside = q.x >= 0.0 && q.y >= 0.0 && q.x < w && q.y < h;
             let consistent = (p.x - r.x).hypot(p.y - r.y) < 1.0;
             self.tracks[i] =
                 (ok.get(k)? == 1 && ok_back.get(k)? == 1 && inside && consistent).then_some(q);
+            if self.tracks[i].is_some() {
+                moved.push(((q.x - p.x) as f64).hypot((q.y - p.y) as f64));
+            }
+        }
+        // A view that did not change is a camera that stood still.
+        if median(moved).unwrap_or(0.0) > 0.3 * (w as f64 / 640.0).max(1.0) {
+            self.moving += (t - self.last_t).max(0.0);
         }
         Ok(())
     }
@@ -503,9 +515,10 @@ impl Odometry {
         let c = &self.camera;
         let a: Vec<Vector3<f64>> = pairs.iter().map(|p| bearing(c, p.1)).collect();
         let b: Vec<Vector3<f64>> = pairs.iter().map(|p| bearing(c, p.2)).collect();
-        // Pure rotation: one rotation maps every corner where it went. Fitted twice, the second
-        // time without the corners the first fit left far off (tracks that slipped), which
-        // would otherwise tilt the rotation and pass for parallax.
+        // Pure rotation: one rotation maps every corner where it went. Found by consensus
+        // (rotations through two corners at a time, the one most corners agree with, refitted
+        // on those), since some tracks slip or stick in a fast turn and would drag a
+        // least-squares fit towards no turn at all.
         let reprojection = |r: &Rotation3<f64>| -> Vec<f64> {
             a.iter()
                 .zip(&pairs)
@@ -516,15 +529,23 @@ impl Odometry {
                 })
                 .collect()
         };
-        let first = fit_rotation(&a, &b);
-        let errors = reprojection(&first);
-        let cut = 3.0 * median(errors.clone()).unwrap_or(f64::INFINITY);
-        let keep: Vec<usize> = (0..a.len()).filter(|&i| errors[i] <= cut).collect();
+        let agree = 2.0 * (c.width as f64 / 640.0).max(1.0);
+        let half = a.len() / 2;
+        let mut best = (fit_rotation(&a, &b), 0);
+        for i in (0..half).step_by((half / 40).max(1)) {
+            let r = fit_rotation(&[a[i], a[i + half]], &[b[i], b[i + half]]);
+            let n = reprojection(&r).iter().filter(|&&e| e < agree).count();
+            if n > best.1 {
+                best = (r, n);
+            }
+        }
+        let errors = reprojection(&best.0);
+        let keep: Vec<usize> = (0..a.len()).filter(|&i| errors[i] < agree).collect();
         let r = if keep.len() >= 8 {
             let pick = |v: &[Vector3<f64>]| keep.iter().map(|&i| v[i]).collect::<Vec<_>>();
             fit_rotation(&pick(&a), &pick(&b))
         } else {
-            first
+            best.0
         };
         let residual = median(reprojection(&r)).unwrap_or(f64::INFINITY);
         let tolerance = 0.75 * (c.width as f64 / 640.0).max(1.0);
@@ -631,15 +652,42 @@ impl Odometry {
         let inlier: Vec<bool> = (0..pairs.len())
             .map(|i| mask.at::<u8>(i as i32).is_ok_and(|&m| m != 0))
             .collect();
-        let (scale, method) = match self.floor_scale(kf, &pairs, &inlier, &r, &dir) {
+        let longest = 0.15 + 1.2 * (t - kf.t).max(0.0);
+        let (scale, method) = match self.floor_scale(kf, &pairs, &inlier, &r, &dir, longest) {
             Some(s) => (s, Method::Floor),
-            None => (self.opts.walking_speed * (t - kf.t).max(0.0), Method::Speed),
+            None => {
+                // No floor to check the translation against: take it only if the epipolar
+                // geometry explains the corners clearly better than the rotation alone does
+                // (fast turns leave tracking errors that the essential matrix fits as well).
+                let e = mat3(&e)?;
+                let sampson = median(
+                    a.iter()
+                        .zip(&b)
+                        .map(|(x, y)| {
+                            let (x, y) = (x / x.z, y / y.z);
+                            let (ex, ety) = (e * x, e.transpose() * y);
+                            let num = y.dot(&ex);
+                            let den = ex.x.powi(2) + ex.y.powi(2) + ety.x.powi(2) + ety.y.powi(2);
+                            c.fx * num.abs() / den.sqrt().max(1e-12)
+                        })
+                        .collect(),
+                )
+                .unwrap_or(0.0);
+                if residual < 3.0 * sampson + tolerance {
+                    return Ok((rotation, Method::Rotation));
+                }
+                (self.opts.walking_speed * self.moving, Method::Speed)
+            }
         };
         Ok((Motion { r, t: dir * scale }, method))
     }
 
-    /// Metres per unit of the essential matrix's translation, from the floor: triangulated
-    /// corners below the keyframe's camera are taken as the floor `eye_height` down.
+    /// Metres per unit of the essential matrix's translation, from the floor: corners below
+    /// the horizon are put on a floor `eye_height` below the keyframe's camera, and the distance
+    /// (up to `longest` metres) that carries most of them to where they were tracked to within
+    /// a pixel or two is the one taken (zero when no distance does clearly better than none).
+    /// Pixels, not triangulated heights, are compared, so that a short baseline (a walk that
+    /// has just begun) does not make the floor seem near.
     fn floor_scale(
         &self,
         kf: &Keyframe,
@@ -647,44 +695,55 @@ impl Odometry {
         inlier: &[bool],
         r: &Rotation3<f64>,
         dir: &Vector3<f64>,
+        longest: f64,
     ) -> Option<f64> {
         let c = &self.camera;
         // World down (OpenCV world y) in the keyframe's camera frame.
         let down = kf.world.r.inverse() * Vector3::new(0.0, 1.0, 0.0);
-        let mut heights = Vec::new();
-        for ((_, p, q), &ok) in pairs.iter().zip(inlier) {
-            if !ok {
-                continue;
-            }
-            // Depth d along keyframe ray a with d·(R a) + t ∥ b: least squares in d.
-            let (a, b) = (bearing(c, *p), bearing(c, *q).normalize());
-            let ra = r * a;
-            // Remove the component along b: (I − b bᵀ)(d·ra + t) = 0.
-            let proj = |v: Vector3<f64>| v - b * b.dot(&v);
-            let (u, w) = (proj(ra), proj(*dir));
-            let den = u.dot(&u);
-            if den < 1e-12 {
-                continue;
-            }
-            let d = -u.dot(&w) / den;
-            if d <= 0.0 {
-                continue;
-            }
-            let x = a * d;
-            let hgt = x.dot(&down);
-            // Only corners well below the horizon can be on the floor.
-            if hgt > 0.0 && x.z > 0.0 && hgt / x.z > 0.15 {
-                heights.push(hgt);
-            }
-        }
-        if heights.len() < 15 {
+        // (the corner on the floor, rotated into the current camera; where it was tracked to)
+        let floor: Vec<(Vector3<f64>, Point2f)> = pairs
+            .iter()
+            .zip(inlier)
+            .filter(|(_, ok)| **ok)
+            .filter_map(|((_, p, q), _)| {
+                let a = bearing(c, *p);
+                // Only corners well below the horizon can be on the floor.
+                let below = a.dot(&down);
+                (below > 0.15 * a.z).then(|| (r * (a * (self.opts.eye_height / below)), *q))
+            })
+            .collect();
+        if floor.len() < 15 {
             return None;
         }
-        // The floor is the lowest surface: a high quantile of the heights below the camera
-        // (walls and furniture below eye level give smaller ones).
-        heights.sort_by(|a, b| a.total_cmp(b));
-        let floor = heights[heights.len() * 95 / 100];
-        (floor > 0.0).then(|| self.opts.eye_height / floor)
+        let tolerance = 1.5 * (c.width as f64 / 640.0).max(1.0);
+        let on_floor = |s: f64| {
+            floor
+                .iter()
+                .filter(|(x, q)| {
+                    let y = x + dir * s;
+                    y.z > 0.0
+                        && (c.cx + c.fx * y.x / y.z - q.x as f64)
+                            .hypot(c.cy + c.fy * y.y / y.z - q.y as f64)
+                            < tolerance
+                })
+                .count()
+        };
+        let steps = 300;
+        let (best, count) = (0..=steps)
+            .map(|i| {
+                let s = longest * i as f64 / steps as f64;
+                (s, on_floor(s))
+            })
+            .fold((0.0, 0), |b, x| if x.1 > b.1 { x } else { b });
+        // A floor needs corners on it; when standing still explains them about as well as
+        // any distance, the camera only turned.
+        let need = 15.max(floor.len() / 5);
+        let still = on_floor(0.0);
+        if count > still + 5.max(floor.len() / 10) && count >= need {
+            Some(best)
+        } else {
+            (still >= need).then_some(0.0)
+        }
     }
 }
 
