@@ -77,41 +77,34 @@ fn a_tracked_synthetic_tour_gives_back_its_actions() {
             frames
         );
 
-        let r = vti(&["track", "--depth-dir", "auto", &name], b"", dir.path()).ok();
-        let tracked = r.records().pop().unwrap();
-        assert_eq!(tracked["camera"]["width"], 320);
-        let (want, got) = (actions(&truth), actions(&tracked));
-        assert_eq!(got.last(), Some(&0), "ends with a stop");
-        let (want_turns, want_forward) = turn_events(&want, 30);
-        let (got_turns, got_forward) = turn_events(&got, 30);
-        // Every turn in the right direction, each within one turn step.
-        let big: Vec<i64> = want_turns
-            .iter()
-            .copied()
-            .filter(|t| t.abs() > 30)
-            .collect();
-        let found: Vec<i64> = got_turns.iter().copied().filter(|t| t.abs() > 30).collect();
-        assert_eq!(
-            big.len(),
-            found.len(),
-            "seed {seed}: turns {want_turns:?} vs {got_turns:?}"
-        );
-        for (w, g) in big.iter().zip(&found) {
-            assert_eq!(
-                w.signum(),
-                g.signum(),
-                "seed {seed}: {want_turns:?} vs {got_turns:?}"
-            );
+        // With the true depth, and without depth using the eye-height and walking-speed priors.
+        for depth in [true, false] {
+            let mut args = vec!["track", name.as_str()];
+            if depth {
+                args.extend(["--depth-dir", "auto"]);
+            }
+            let r = vti(&args, b"", dir.path()).ok();
+            let tracked = r.records().pop().unwrap();
+            assert_eq!(tracked["camera"]["width"], 320);
+            let (want, got) = (actions(&truth), actions(&tracked));
+            assert_eq!(got.last(), Some(&0), "ends with a stop");
+            let (want_turns, want_forward) = turn_events(&want, 30);
+            let (got_turns, got_forward) = turn_events(&got, 30);
+            let case = format!("seed {seed}, depth {depth}: turns {want_turns:?} vs {got_turns:?}");
+            // Every turn in the right direction, each within one turn step.
+            let big: Vec<i64> = want_turns.iter().copied().filter(|t| t.abs() > 30).collect();
+            let found: Vec<i64> = got_turns.iter().copied().filter(|t| t.abs() > 30).collect();
+            assert_eq!(big.len(), found.len(), "{case}");
+            for (w, g) in big.iter().zip(&found) {
+                assert_eq!(w.signum(), g.signum(), "{case}");
+                assert!((w - g).abs() <= 30, "{case}");
+            }
+            let ratio = got_forward as f64 / want_forward as f64;
             assert!(
-                (w - g).abs() <= 30,
-                "seed {seed}: {want_turns:?} vs {got_turns:?}"
+                (0.85..=1.15).contains(&ratio),
+                "{case}: {got_forward} vs {want_forward} forward steps"
             );
         }
-        let ratio = got_forward as f64 / want_forward as f64;
-        assert!(
-            (0.85..=1.15).contains(&ratio),
-            "seed {seed}: {got_forward} vs {want_forward} forward steps"
-        );
     }
 }
 
