@@ -15,7 +15,6 @@
 pub mod actions;
 pub mod cli;
 pub mod datasets;
-pub mod depth;
 pub mod edtc;
 pub mod error;
 pub mod features;

@@ -39,7 +39,10 @@ fn site_packages_candidates() -> Vec<PathBuf> {
         let mut pythons: Vec<PathBuf> = entries
             .flatten()
             .map(|e| e.path())
-            .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("python3")))
+            .filter(|p| {
+                p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("python3"))
+            })
             .collect();
         pythons.sort();
         for py in pythons.iter().rev() {
@@ -66,11 +69,18 @@ fn candidates() -> Vec<PathBuf> {
         // An explicit choice is the only one tried: falling back would hide a mistake.
         return c;
     }
-    if let Some(dir) = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_path_buf)) {
+    if let Some(dir) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(Path::to_path_buf))
+    {
         c.push(dir.join(LIBRARY));
         c.push(dir.join("../lib").join(LIBRARY));
     }
-    c.push(Path::new(env!("CARGO_MANIFEST_DIR")).join(".deps/lib").join(LIBRARY));
+    c.push(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join(".deps/lib")
+            .join(LIBRARY),
+    );
     c.retain(|p| p.exists());
     c.extend(site_packages_candidates());
     c.push(PathBuf::from(LIBRARY));
@@ -194,7 +204,10 @@ impl Model {
         let mut values = Vec::with_capacity(inputs.len());
         for (name, (shape, data)) in inputs {
             let t = Tensor::from_array((shape, data)).map_err(|e| fail(e.to_string()))?;
-            values.push((std::borrow::Cow::from(name), ort::session::SessionInputValue::from(t)));
+            values.push((
+                std::borrow::Cow::from(name),
+                ort::session::SessionInputValue::from(t),
+            ));
         }
         let outputs = self
             .session
@@ -210,7 +223,6 @@ impl Model {
         Ok(out)
     }
 }
-
 
 /// Bilinear resampling of a `sw`×`sh` plane (pixel centres at half-integers, edges clamped) from
 /// the rectangle `(x0, y0, cw, ch)` of the source into `dw`×`dh`.
@@ -249,7 +261,9 @@ mod tests {
     #[test]
     fn resampling_keeps_a_ramp_and_its_alignment() {
         // A horizontal ramp x + 0.5 (the pixel centres) doubles in resolution exactly.
-        let src: Vec<f32> = (0..4).flat_map(|_| (0..8).map(|x| x as f32 + 0.5)).collect();
+        let src: Vec<f32> = (0..4)
+            .flat_map(|_| (0..8).map(|x| x as f32 + 0.5))
+            .collect();
         let out = resample(&src, 8, 4, (0.0, 0.0, 8.0, 4.0), 16, 2);
         for (i, v) in out[..16].iter().enumerate() {
             let x = (i as f32 + 0.5) / 2.0;

@@ -4,8 +4,8 @@
 use std::path::{Path, PathBuf};
 
 use crate::actions::{ActionSpace, from_poses};
-use crate::depth::{DepthModel, Kind};
 use crate::error::{Error, Result};
+use crate::geometry::depth::{DepthModel, Kind};
 use crate::geometry::learned::PoseModel;
 use crate::geometry::vo::{self, Method, Odometry};
 use crate::geometry::{Camera, Pose, camera::DEFAULT_HFOV_DEG};

@@ -3,12 +3,14 @@
 
 use std::path::PathBuf;
 
-use vti::depth::{DepthModel, Kind};
 use vti::geometry::Camera;
+use vti::geometry::depth::{DepthModel, Kind};
 use vti::geometry::learned::PoseModel;
 
 fn model(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/onnx").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/onnx")
+        .join(name)
 }
 
 fn open(name: &str) -> DepthModel {
@@ -74,7 +76,11 @@ fn depth_anything_3_metric_scales_by_the_focal_length_at_any_input_size() {
         let rgb = ramp(w, h, true);
         let depth = m.predict(&rgb, &camera).unwrap().unwrap();
         // Fixed 336x504 (stretched); dynamic: the aspect kept, 378x504.
-        let (ih, iw) = if name.contains("dynamic") { (378.0, 504.0) } else { (336.0, 504.0) };
+        let (ih, iw) = if name.contains("dynamic") {
+            (378.0, 504.0)
+        } else {
+            (336.0, 504.0)
+        };
         let focal = (camera.fx * iw / w as f64 + camera.fy * ih / h as f64) / 2.0;
         let err = worst(&depth, &rgb, w, h, |g| 10.0 * g / 255.0 * focal / 300.0);
         // The dynamic model answers at half resolution: a little more blur at the edges.
@@ -92,7 +98,11 @@ fn depth_anything_v2_disparity_gets_its_scale_from_the_floor() {
     // 1.5 m below the camera and a wall 8 m away.
     let depth_of_row = |y: u32| {
         let below = y as f64 + 0.5 - camera.cy;
-        if below > 0.0 { (1.5 * camera.fy / below).min(8.0) } else { 8.0 }
+        if below > 0.0 {
+            (1.5 * camera.fy / below).min(8.0)
+        } else {
+            8.0
+        }
     };
     let mut rgb = Vec::new();
     for y in 0..h {
@@ -101,7 +111,10 @@ fn depth_anything_v2_disparity_gets_its_scale_from_the_floor() {
             rgb.extend([(255.0 * d).round() as u8, 0, 0]);
         }
     }
-    let depth = m.predict(&rgb, &camera).unwrap().expect("the floor is in view");
+    let depth = m
+        .predict(&rgb, &camera)
+        .unwrap()
+        .expect("the floor is in view");
     let mut errors = Vec::new();
     for y in (4..h - 4).filter(|&y| (depth_of_row(y) - depth_of_row(y + 3)).abs() < 0.2) {
         let z = depth[(y * w + w / 2) as usize] as f64;
@@ -121,10 +134,16 @@ fn depth_anything_v2_disparity_gets_its_scale_from_the_floor() {
 #[test]
 fn wrong_or_missing_models_are_refused_with_a_reason() {
     let err = |p: PathBuf, kind: Option<Kind>| {
-        DepthModel::open(&p, kind, 1.5, 1).err().map(|e| e.to_string()).unwrap_or_default()
+        DepthModel::open(&p, kind, 1.5, 1)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default()
     };
     let e = err(model("wrong_shape.onnx"), None);
-    assert!(e.contains("[1, 1, 64, 64]") && e.contains("[1, 3, height, width]"), "{e}");
+    assert!(
+        e.contains("[1, 1, 64, 64]") && e.contains("[1, 3, height, width]"),
+        "{e}"
+    );
     let e = err(model("no_such.onnx"), None);
     assert!(e.contains("no such model file"), "{e}");
     let dir = tempfile::tempdir().unwrap();
@@ -156,13 +175,21 @@ fn a_pose_model_is_chained_frame_to_frame_in_metres_or_by_the_speed_prior() {
         // Each pair: `step` metres straight ahead, then 10 degrees to the left.
         let (mut x, mut z, mut yaw) = (0.0f64, 0.0f64, 0.0f64);
         for (k, p) in poses.iter().enumerate() {
-            assert!((p.yaw().to_degrees() - 10.0 * k as f64).abs() < 1e-4, "{name} {k}: {p:?}");
-            assert!((p.t[0] - x).abs() < 1e-5 && (p.t[2] - z).abs() < 1e-5, "{name} {k}: {p:?}");
+            assert!(
+                (p.yaw().to_degrees() - 10.0 * k as f64).abs() < 1e-4,
+                "{name} {k}: {p:?}"
+            );
+            assert!(
+                (p.t[0] - x).abs() < 1e-5 && (p.t[2] - z).abs() < 1e-5,
+                "{name} {k}: {p:?}"
+            );
             x -= step * yaw.sin();
             z -= step * yaw.cos();
             yaw += 10f64.to_radians();
         }
     }
-    let e = PoseModel::open(&model("metric3d.onnx"), 0.6, 1).unwrap_err().to_string();
+    let e = PoseModel::open(&model("metric3d.onnx"), 0.6, 1)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("two images"), "{e}");
 }

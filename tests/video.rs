@@ -92,7 +92,11 @@ fn a_tracked_synthetic_tour_gives_back_its_actions() {
             let (got_turns, got_forward) = turn_events(&got, 30);
             let case = format!("seed {seed}, depth {depth}: turns {want_turns:?} vs {got_turns:?}");
             // Every turn in the right direction, each within one turn step.
-            let big: Vec<i64> = want_turns.iter().copied().filter(|t| t.abs() > 30).collect();
+            let big: Vec<i64> = want_turns
+                .iter()
+                .copied()
+                .filter(|t| t.abs() > 30)
+                .collect();
             let found: Vec<i64> = got_turns.iter().copied().filter(|t| t.abs() > 30).collect();
             assert_eq!(big.len(), found.len(), "{case}");
             for (w, g) in big.iter().zip(&found) {
@@ -225,7 +229,14 @@ fn a_depth_model_feeds_the_odometry_and_bad_models_are_one_line_errors() {
     // The tiny DA3 model's depth is wrong but metric: PnP uses it, which the per-frame methods show.
     let da3 = model("da3_metric.onnx");
     let r = vti(
-        &["track", "--depth-model", &da3, "--poses", "poses.jsonl", "walk.mp4"],
+        &[
+            "track",
+            "--depth-model",
+            &da3,
+            "--poses",
+            "poses.jsonl",
+            "walk.mp4",
+        ],
         b"",
         d,
     )
@@ -241,25 +252,49 @@ fn a_depth_model_feeds_the_odometry_and_bad_models_are_one_line_errors() {
         ("pose.onnx", "2 inputs"),
         ("missing.onnx", "no such model file"),
     ] {
-        let r = vti(&["track", "--depth-model", &model(name), "walk.mp4"], b"", d).fails();
+        let r = vti(
+            &["track", "--depth-model", &model(name), "walk.mp4"],
+            b"",
+            d,
+        )
+        .fails();
         assert!(r.stderr().contains(says), "{name}: {}", r.stderr());
     }
     // A learned pose model replaces the odometry: 10 degrees left per frame pair.
     let pose = model("pose.onnx");
     let r = vti(
-        &["track", "--pose-model", &pose, "--poses", "learned.jsonl", "walk.mp4"],
+        &[
+            "track",
+            "--pose-model",
+            &pose,
+            "--poses",
+            "learned.jsonl",
+            "walk.mp4",
+        ],
         b"",
         d,
     )
     .ok();
     let frames = std::fs::read_to_string(d.join("learned.jsonl")).unwrap();
     let n = frames.lines().count() as i64;
-    assert!(frames.lines().skip(1).all(|l| l.contains("\"learned\"")), "{frames}");
+    assert!(
+        frames.lines().skip(1).all(|l| l.contains("\"learned\"")),
+        "{frames}"
+    );
     let (turns, _) = turn_events(&actions(&r.records()[0]), 30);
     let turned: i64 = turns.iter().sum();
-    assert!((turned - 10 * (n - 1)).abs() <= 15, "{turned} vs {} ({turns:?})", 10 * (n - 1));
+    assert!(
+        (turned - 10 * (n - 1)).abs() <= 15,
+        "{turned} vs {} ({turns:?})",
+        10 * (n - 1)
+    );
     let r = vti(
-        &["keyframes", "--depth-model", &model("wrong_shape.onnx"), "walk.mp4"],
+        &[
+            "keyframes",
+            "--depth-model",
+            &model("wrong_shape.onnx"),
+            "walk.mp4",
+        ],
         b"",
         d,
     )

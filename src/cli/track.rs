@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use crate::actions::ActionSpace;
-use crate::depth::Kind;
 use crate::geometry::camera::{DEFAULT_HFOV_DEG, parse_intrinsics};
+use crate::geometry::depth::Kind;
 use crate::geometry::vo;
 use crate::io::Output;
 use crate::track::{self, Depth, Intrinsics};
@@ -107,7 +107,9 @@ impl VideoArgs {
     /// Tracking options for `video`.
     pub(super) fn options(&self, video: &std::path::Path) -> track::Options {
         let depth = match (&self.depth_dir, &self.depth_model) {
-            (Some(d), _) if d.as_os_str() == "auto" => Depth::Folder(super::beside(video, ".depth")),
+            (Some(d), _) if d.as_os_str() == "auto" => {
+                Depth::Folder(super::beside(video, ".depth"))
+            }
             (Some(d), _) => Depth::Folder(d.clone()),
             (None, Some(m)) => Depth::Model(m.clone(), self.depth_kind),
             (None, None) => Depth::None,

@@ -59,14 +59,25 @@ impl PoseModel {
             })
         };
         let (Some(a), Some(b)) = (image(0), image(1)) else {
-            let shapes: Vec<_> = model.inputs.iter().map(|p| format!("{} {:?}", p.name, p.shape)).collect();
+            let shapes: Vec<_> = model
+                .inputs
+                .iter()
+                .map(|p| format!("{} {:?}", p.name, p.shape))
+                .collect();
             return Err(fail(format!(
                 "a pose model takes two images [1, 3, H, W] first; this one takes {}",
-                if shapes.is_empty() { "nothing".into() } else { shapes.join(", ") }
+                if shapes.is_empty() {
+                    "nothing".into()
+                } else {
+                    shapes.join(", ")
+                }
             )));
         };
         if a.shape != b.shape {
-            return Err(fail(format!("its two images differ in shape ({:?}, {:?})", a.shape, b.shape)));
+            return Err(fail(format!(
+                "its two images differ in shape ({:?}, {:?})",
+                a.shape, b.shape
+            )));
         }
         let intrinsics = match model.inputs.get(2) {
             None => None,
@@ -80,12 +91,20 @@ impl PoseModel {
                 )));
             }
         };
-        match model.outputs.first().map(|o| o.shape.iter().product::<i64>().abs()) {
+        match model
+            .outputs
+            .first()
+            .map(|o| o.shape.iter().product::<i64>().abs())
+        {
             Some(7 | 16) => {}
             // Dynamic dimensions make the product negative or odd: checked when it runs.
             Some(_) if model.outputs[0].shape.contains(&-1) => {}
             _ => {
-                let shapes: Vec<_> = model.outputs.iter().map(|p| format!("{} {:?}", p.name, p.shape)).collect();
+                let shapes: Vec<_> = model
+                    .outputs
+                    .iter()
+                    .map(|p| format!("{} {:?}", p.name, p.shape))
+                    .collect();
                 return Err(fail(format!(
                     "a pose model's first output is a pose [1, 7] or [1, 4, 4]; this one gives {}",
                     shapes.join(", ")
@@ -111,7 +130,8 @@ impl PoseModel {
                 )));
             }
         };
-        let fixed = (a.shape[2] > 0 && a.shape[3] > 0).then(|| (a.shape[2] as usize, a.shape[3] as usize));
+        let fixed =
+            (a.shape[2] > 0 && a.shape[3] > 0).then(|| (a.shape[2] as usize, a.shape[3] as usize));
         Ok(PoseModel {
             inputs: [a.name.clone(), b.name.clone()],
             intrinsics,
@@ -130,13 +150,15 @@ impl PoseModel {
         for c in 0..3 {
             let plane: Vec<f32> = rgb.iter().skip(c).step_by(3).map(|&v| v as f32).collect();
             let full = (0.0, 0.0, w as f64, h as f64);
-            out.extend(resample(&plane, w as usize, h as usize, full, iw, ih).into_iter().map(
-                |v| match self.normalise {
-                    Normalise::ImageNet => (v / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c],
-                    Normalise::Unit => v / 255.0,
-                    Normalise::Raw => v,
-                },
-            ));
+            out.extend(
+                resample(&plane, w as usize, h as usize, full, iw, ih)
+                    .into_iter()
+                    .map(|v| match self.normalise {
+                        Normalise::ImageNet => (v / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c],
+                        Normalise::Unit => v / 255.0,
+                        Normalise::Raw => v,
+                    }),
+            );
         }
         out
     }
@@ -156,7 +178,12 @@ impl PoseModel {
         ];
         if let Some((name, shape)) = &self.intrinsics {
             let (sx, sy) = (size.1 as f64 / w as f64, size.0 as f64 / h as f64);
-            let k = [camera.fx * sx, camera.fy * sy, camera.cx * sx, camera.cy * sy];
+            let k = [
+                camera.fx * sx,
+                camera.fy * sy,
+                camera.cx * sx,
+                camera.cy * sy,
+            ];
             inputs.push((name.clone(), (shape.clone(), k.map(|v| v as f32).to_vec())));
         }
         let path = self.model.path().display().to_string();
@@ -176,7 +203,9 @@ impl PoseModel {
                 t: Vector3::new(v[0], v[1], v[2]),
             },
             16 => Motion {
-                r: nearest_rotation(&Matrix3::new(v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10])),
+                r: nearest_rotation(&Matrix3::new(
+                    v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10],
+                )),
                 t: Vector3::new(v[3], v[7], v[11]),
             },
             _ => {

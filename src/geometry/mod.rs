@@ -1,4 +1,7 @@
-//! Poses on the floor plane, in the Habitat convention that R2R-CE and RxR-CE use.
+//! Geometry: poses on the floor plane, camera intrinsics (`camera`), depth models (`depth`),
+//! visual odometry (`vo`) and learned pose models (`learned`).
+//!
+//! Poses follow the Habitat convention that R2R-CE and RxR-CE use.
 //!
 //! The world is y-up; an agent (or camera) with identity rotation looks along its local −z axis, so
 //! a positive rotation about +y turns it to the left. Headings (yaw) are in radians, 0 when facing
@@ -7,6 +10,7 @@
 use serde::{Deserialize, Serialize};
 
 pub mod camera;
+pub mod depth;
 pub mod learned;
 pub mod vo;
 

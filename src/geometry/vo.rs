@@ -5,14 +5,17 @@
 //! not the previous frame, so that small errors do not pile up frame by frame:
 //!
 //! - **pure rotation** (the commonest motion in room tours: panning on the spot) is detected
-//!   first: when one rotation explains every track to within a pixel, that rotation is the
-//!   motion and the position stays;
+//!   first: when one rotation, found by consensus over pairs of corners, explains the tracks to
+//!   within a pixel, that rotation is the motion and the position stays;
 //! - **with depth** (an RGB-D camera, a depth model, or a synthetic tour's truth) the
 //!   keyframe's corners are lifted to 3-D and the pose comes from PnP with RANSAC, in metres;
 //! - **without depth** the essential matrix gives the rotation and the direction of travel, and
-//!   the distance comes from a prior: the camera is assumed to be `eye_height` above a floor it
-//!   can see, so the lowest triangulated points set the scale. When too few points are on the
-//!   floor, a walking-speed prior is used instead.
+//!   the distance comes from a prior: the camera is assumed to be `eye_height` above a level
+//!   floor, so corners below the horizon are placed on it and the distance that carries most of
+//!   them to where they were tracked is taken. When no floor is seen, a walking-speed prior is
+//!   used for the time in which the view kept changing;
+//! - **too few corners** (a plain wall in a turn): the turn since the previous frame comes from
+//!   the shift of the whole image (phase correlation).
 //!
 //! A new keyframe is taken when too few corners survive, the view has shifted too far, or the
 //! camera has turned too much. World coordinates are Habitat's (y up, the camera looking along
@@ -305,7 +308,13 @@ impl Odometry {
             world = self.last;
             if let Some(r) = self.image_turn(&image)? {
                 method = Method::Shift;
-                world = self.last.then(&Motion { r, t: Vector3::zeros() }.inverse());
+                world = self.last.then(
+                    &Motion {
+                        r,
+                        t: Vector3::zeros(),
+                    }
+                    .inverse(),
+                );
             }
             motion = world.inverse().then(&kf_world);
         }
@@ -864,7 +873,13 @@ mod synthetic {
                 let turned = relative(&t, k).2 - relative(&t, k - 1).2;
                 if let Some(r) = vo.image_turn(&image).unwrap() {
                     // As a camera pose: the inverse of the frame-to-frame motion.
-                    let pose = to_pose(&Motion { r, t: Vector3::zeros() }.inverse());
+                    let pose = to_pose(
+                        &Motion {
+                            r,
+                            t: Vector3::zeros(),
+                        }
+                        .inverse(),
+                    );
                     let got = pose.yaw().to_degrees();
                     worst = worst.max((got - turned).abs());
                     checked += 1;
@@ -872,7 +887,11 @@ mod synthetic {
             }
             vo.previous = image;
         }
-        assert!(checked + 2 >= t.frames.len(), "{checked} of {} frames", t.frames.len());
+        assert!(
+            checked + 2 >= t.frames.len(),
+            "{checked} of {} frames",
+            t.frames.len()
+        );
         assert!(worst < 1.0, "off by {worst:.2} degrees");
     }
 

@@ -70,11 +70,20 @@ impl Kind {
         if model.outputs.iter().any(|o| o.name == "pred_depth") {
             return Some(Kind::Metric3d);
         }
-        let path = model.path().to_string_lossy().to_lowercase().replace(['_', ' '], "-");
+        let path = model
+            .path()
+            .to_string_lossy()
+            .to_lowercase()
+            .replace(['_', ' '], "-");
         let has = |words: &[&str]| words.iter().any(|w| path.contains(w));
         if has(&["metric3d"]) {
             Some(Kind::Metric3d)
-        } else if has(&["da3", "depth-anything-3", "depthanything3", "depth-anything-v3"]) {
+        } else if has(&[
+            "da3",
+            "depth-anything-3",
+            "depthanything3",
+            "depth-anything-v3",
+        ]) {
             Some(Kind::DepthAnything3Metric)
         } else if has(&["da2", "dav2", "depth-anything-v2", "depthanythingv2"])
             || model.outputs.iter().any(|o| o.name == "predicted_depth")
@@ -168,7 +177,9 @@ impl DepthModel {
             }
         };
         if !(eye_height.is_finite() && eye_height > 0.0) {
-            return Err(fail(format!("eye height {eye_height} is not a positive length")));
+            return Err(fail(format!(
+                "eye height {eye_height} is not a positive length"
+            )));
         }
         Ok(DepthModel {
             input: input.name.clone(),
@@ -217,7 +228,14 @@ impl DepthModel {
         let mut input = Vec::with_capacity(3 * ih * iw);
         for c in 0..3 {
             let plane: Vec<f32> = rgb.iter().skip(c).step_by(3).map(|&v| v as f32).collect();
-            let inner = resample(&plane, w, h, (0.0, 0.0, w as f64, h as f64), p.width, p.height);
+            let inner = resample(
+                &plane,
+                w,
+                h,
+                (0.0, 0.0, w as f64, h as f64),
+                p.width,
+                p.height,
+            );
             let value = |v: f32| match self.kind {
                 Kind::Metric3d => v,
                 _ => (v / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c],
@@ -281,7 +299,11 @@ impl DepthModel {
             map.iter()
                 .map(|&v| {
                     let z = v * scale as f32;
-                    if z.is_finite() && z > 0.0 { z.min(MAX_DEPTH) } else { 0.0 }
+                    if z.is_finite() && z > 0.0 {
+                        z.min(MAX_DEPTH)
+                    } else {
+                        0.0
+                    }
                 })
                 .collect::<Vec<f32>>()
         };
@@ -296,7 +318,11 @@ impl DepthModel {
                     map.iter()
                         .map(|&d| {
                             let z = a / (d as f64 - b);
-                            if z.is_finite() && z > 0.0 { (z as f32).min(MAX_DEPTH) } else { 0.0 }
+                            if z.is_finite() && z > 0.0 {
+                                (z as f32).min(MAX_DEPTH)
+                            } else {
+                                0.0
+                            }
                         })
                         .collect()
                 })
@@ -308,7 +334,9 @@ impl DepthModel {
 /// The least-squares line y = a x + b through `points`.
 fn least_squares(points: &[(f64, f64)]) -> Option<(f64, f64)> {
     let n = points.len() as f64;
-    let (mx, my) = points.iter().fold((0.0, 0.0), |(a, b), p| (a + p.0 / n, b + p.1 / n));
+    let (mx, my) = points
+        .iter()
+        .fold((0.0, 0.0), |(a, b), p| (a + p.0 / n, b + p.1 / n));
     let (sxx, sxy) = points.iter().fold((0.0, 0.0), |(a, b), p| {
         (a + (p.0 - mx).powi(2), b + (p.0 - mx) * (p.1 - my))
     });
@@ -345,7 +373,9 @@ fn fit_floor(disparity: &[f32], camera: &Camera, eye_height: f64) -> Option<Affi
     }
     let (lo, hi) = rows
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(p.1), hi.max(p.1))
+        });
     let tolerance = 0.01 * (hi - lo) + 1e-6;
     let residual = |(a, b): (f64, f64), p: &(f64, f64)| (p.1 - a * p.0 - b).abs();
     // Rows on the line, and how much the line's disparity changes over them: a line that
@@ -381,7 +411,11 @@ fn fit_floor(disparity: &[f32], camera: &Camera, eye_height: f64) -> Option<Affi
     let (mut line, _) = best?;
     let mut kept = Vec::new();
     for _ in 0..2 {
-        kept = rows.iter().copied().filter(|r| residual(line, r) <= tolerance).collect();
+        kept = rows
+            .iter()
+            .copied()
+            .filter(|r| residual(line, r) <= tolerance)
+            .collect();
         if kept.len() < min_rows {
             return None;
         }
@@ -391,9 +425,15 @@ fn fit_floor(disparity: &[f32], camera: &Camera, eye_height: f64) -> Option<Affi
     let n = kept.len() as f64;
     // The floor must get nearer down the image, and the line must explain it: the spread of
     // the rows about it small against the disparity's change over the floor.
-    let span = a * (kept.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max)
-        - kept.iter().map(|p| p.0).fold(f64::INFINITY, f64::min));
-    let spread = (kept.iter().map(|p| residual((a, b), p).powi(2)).sum::<f64>() / n).sqrt();
+    let span = a
+        * (kept.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max)
+            - kept.iter().map(|p| p.0).fold(f64::INFINITY, f64::min));
+    let spread = (kept
+        .iter()
+        .map(|p| residual((a, b), p).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
     (a > 0.0 && spread < 0.05 * span).then_some(Affine { a, b })
 }
 
@@ -406,7 +446,11 @@ mod tests {
         let mut d = vec![0.0f32; w * h];
         for y in 0..h {
             let below = y as f64 + 0.5 - camera.cy;
-            let z = if below > 0.0 { (eye * camera.fy / below).min(wall) } else { wall };
+            let z = if below > 0.0 {
+                (eye * camera.fy / below).min(wall)
+            } else {
+                wall
+            };
             for x in 0..w {
                 d[y * w + x] = (a / z + b) as f32;
             }
@@ -419,7 +463,10 @@ mod tests {
         let camera = Camera::from_hfov(320, 240, 70.0).unwrap();
         let d = floor_disparity(&camera, 1.4, 3.0, 0.2, 4.0);
         let fit = fit_floor(&d, &camera, 1.4).unwrap();
-        assert!((fit.a - 3.0).abs() < 1e-3 && (fit.b - 0.2).abs() < 1e-3, "{fit:?}");
+        assert!(
+            (fit.a - 3.0).abs() < 1e-3 && (fit.b - 0.2).abs() < 1e-3,
+            "{fit:?}"
+        );
         // The eye height sets the scale: a camera assumed twice as high sees a floor twice as far.
         let fit2 = fit_floor(&d, &camera, 2.8).unwrap();
         assert!((fit2.a - 6.0).abs() < 1e-2, "{fit2:?}");
@@ -436,7 +483,10 @@ mod tests {
             }
         }
         let fit = fit_floor(&d, &camera, 1.5).unwrap();
-        assert!((fit.a - 2.0).abs() < 0.02 && (fit.b - 0.1).abs() < 0.01, "{fit:?}");
+        assert!(
+            (fit.a - 2.0).abs() < 0.02 && (fit.b - 0.1).abs() < 0.01,
+            "{fit:?}"
+        );
         // Facing a wall: disparity constant down the image, no floor to fit.
         let wall = vec![0.5f32; 320 * 240];
         assert_eq!(fit_floor(&wall, &camera, 1.5), None);
@@ -445,7 +495,10 @@ mod tests {
     #[test]
     fn depth_anything_sizes_keep_the_aspect_in_whole_patches() {
         assert_eq!(Kind::DepthAnythingV2.default_size(640, 480), (518, 686));
-        assert_eq!(Kind::DepthAnything3Metric.default_size(640, 480), (378, 504));
+        assert_eq!(
+            Kind::DepthAnything3Metric.default_size(640, 480),
+            (378, 504)
+        );
         assert_eq!(Kind::Metric3d.default_size(640, 480), (616, 1064));
     }
 }
