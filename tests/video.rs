@@ -199,6 +199,26 @@ fn bad_videos_are_one_line_errors() {
     // A depth folder that is not there.
     let r = vti(&["track", "--depth-dir", "nowhere", "good.mp4"], b"", d).fails();
     assert!(r.stderr().contains("nowhere"), "{}", r.stderr());
+    // A very large frame: scaled down by default, refused at full size.
+    let size = "size=8192x4608:rate=5:duration=0.4";
+    ffmpeg(
+        d,
+        &[
+            "-f",
+            "lavfi",
+            "-i",
+            &format!("testsrc={size}"),
+            "-c:v",
+            "libx264",
+            "-preset",
+            "ultrafast",
+            "big.mp4",
+        ],
+    );
+    let r = vti(&["track", "--max-side", "0", "big.mp4"], b"", d).fails();
+    assert!(r.stderr().contains("too large"), "{}", r.stderr());
+    let r = vti(&["track", "big.mp4"], b"", d).ok();
+    assert_eq!(r.records()[0]["camera"]["width"], 640);
     // A one-frame video is a trajectory of one stop.
     ffmpeg(d, &["-i", "good.mp4", "-frames:v", "1", "one.mp4"]);
     let r = vti(&["track", "one.mp4"], b"", d).ok();

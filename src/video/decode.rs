@@ -12,6 +12,10 @@ use ffmpeg_next as ffmpeg;
 
 use super::{VideoError, ffmpeg_init};
 
+/// The most pixels a sampled frame may have: 8K video (33 megapixels) at full size, and no
+/// more, since every stage after decoding holds a few copies of each frame.
+const MAX_PIXELS: u64 = 36_000_000;
+
 /// What to take from a video.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sampling {
@@ -155,6 +159,15 @@ impl Reader {
         } else {
             (w, h)
         };
+        if scaled.0 as u64 * scaled.1 as u64 > MAX_PIXELS {
+            return Err(err(format!(
+                "frames of {}x{} are too large to work on (more than {} megapixels); \
+                 sample them smaller with --max-side",
+                scaled.0,
+                scaled.1,
+                MAX_PIXELS / 1_000_000
+            )));
+        }
         Ok(Reader {
             path: path.to_path_buf(),
             input,
