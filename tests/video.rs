@@ -321,3 +321,30 @@ fn a_depth_model_feeds_the_odometry_and_bad_models_are_one_line_errors() {
     .fails();
     assert!(r.stderr().contains("wrong_shape.onnx"), "{}", r.stderr());
 }
+
+#[test]
+fn the_bundled_tour_gives_keyframes_on_disk_and_its_true_turns() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let video = root.join("examples/tour/tour.mp4");
+    let video = video.to_str().unwrap();
+    let r = vti(&["--workdir", "work", "keyframes", video], b"", dir.path()).ok();
+    let record = r.records().pop().unwrap();
+    let kfs = record["keyframes"].as_array().unwrap();
+    assert!(!kfs.is_empty());
+    for k in kfs {
+        let image = k["image"].as_str().expect("keyframe image");
+        assert!(dir.path().join("work").join(image).is_file(), "{image}");
+    }
+    let truth: Value = serde_json::from_str(
+        std::fs::read_to_string(root.join("examples/tour/truth.jsonl"))
+            .unwrap()
+            .lines()
+            .next()
+            .unwrap(),
+    )
+    .unwrap();
+    let (want, _) = turn_events(&actions(&truth), 30);
+    let (got, _) = turn_events(&actions(&record), 30);
+    assert_eq!(got, want);
+}
