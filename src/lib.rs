@@ -29,6 +29,7 @@ pub mod speaker;
 pub mod synth;
 pub mod track;
 pub mod video;
+pub mod vtp;
 pub mod workdir;
 
 pub use error::{Error, Result};
