@@ -5,9 +5,11 @@
 //! - [`project`]: world points into a keyframe's view, and the occlusion test on its depth;
 //! - [`smooth`]: the 2-D smoothing presets of the projected route;
 //! - [`ribbon`]: the route's centreline in the view;
+//! - [`prompt`]: which cues a keyframe gets;
 //! - [`draw`]: overlays and masks.
 
 pub mod draw;
 pub mod project;
+pub mod prompt;
 pub mod ribbon;
 pub mod smooth;
