@@ -96,24 +96,7 @@ pub struct Tracked {
 }
 
 fn read_depth(folder: &Path, index: u64, w: u32, h: u32) -> Result<Vec<f32>> {
-    let path = folder.join(format!("{index:06}.png"));
-    let img = image::open(&path)
-        .map_err(|e| {
-            Error::Parameter(format!("{}: cannot read a depth map ({e})", path.display()))
-        })?
-        .into_luma16();
-    let (dw, dh) = img.dimensions();
-    let mut out = Vec::with_capacity((w * h) as usize);
-    for y in 0..h {
-        for x in 0..w {
-            // Nearest sample: depth must not be blurred across edges.
-            let sx = ((x as f64 + 0.5) * dw as f64 / w as f64) as u32;
-            let sy = ((y as f64 + 0.5) * dh as f64 / h as f64) as u32;
-            let mm = img.get_pixel(sx.min(dw - 1), sy.min(dh - 1))[0];
-            out.push(mm as f32 / 1000.0);
-        }
-    }
-    Ok(out)
+    crate::geometry::depth::read_millimetres(&folder.join(format!("{index:06}.png")), w, h)
 }
 
 /// Tracks `video`, calling `progress(seconds of video done)` after each sampled frame.

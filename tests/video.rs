@@ -348,3 +348,71 @@ fn the_bundled_tour_gives_keyframes_on_disk_and_its_true_turns() {
     let (got, _) = turn_events(&actions(&record), 30);
     assert_eq!(got, want);
 }
+
+#[test]
+fn rendered_keyframes_have_masks_that_match_their_overlays() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    synth(
+        d,
+        "walk.mp4",
+        &[
+            "--actions",
+            "1,1,1,1,1,1,1,1,1,1,1,1,1,1,2,2,2,1,1,1,1,1,1,1,1,1,1,1,1",
+        ],
+    );
+    let kf = vti(
+        &[
+            "--workdir",
+            "w",
+            "keyframes",
+            "--depth-dir",
+            "auto",
+            "walk.mp4",
+        ],
+        b"",
+        d,
+    )
+    .ok();
+    let r = vti(&["--workdir", "w", "render"], kf.stdout().as_bytes(), d).ok();
+    let record = r.records().pop().unwrap();
+    let events = record["events"].as_array().unwrap();
+    let kfs = record["keyframes"].as_array().unwrap();
+    let mut arrows = 0;
+    for (k, kf) in kfs.iter().enumerate() {
+        let read = |field: &str| {
+            let rel = kf[field]
+                .as_str()
+                .unwrap_or_else(|| panic!("keyframe {k} has no {field}"));
+            image::open(d.join("w").join(rel))
+                .expect("a PNG")
+                .into_rgb8()
+        };
+        let (frame, overlay, mask) = (read("image"), read("overlay"), read("mask"));
+        assert_eq!(mask.dimensions(), frame.dimensions());
+        assert!(mask.pixels().flat_map(|p| p.0).all(|v| v == 0 || v == 255));
+        // Where the mask is set, the overlay differs from the frame.
+        let (mut set, mut changed) = (0, 0);
+        for ((m, o), f) in mask.pixels().zip(overlay.pixels()).zip(frame.pixels()) {
+            if m.0.iter().any(|&v| v != 0) {
+                set += 1;
+                changed += (o != f) as usize;
+            }
+        }
+        assert!(
+            changed as f64 >= 0.9 * set as f64,
+            "keyframe {k}: {changed} of {set}"
+        );
+        // The keyframe that starts the turn on the spot gets the arrow and no ribbon.
+        let starts = kf["event"].as_u64().map_or(0, |e| e + 1) as usize;
+        if events.get(starts).is_some_and(|e| e["kind"] == "left") && k + 1 < kfs.len() {
+            arrows += 1;
+            assert!(mask.pixels().any(|p| p[1] == 255) && mask.pixels().all(|p| p[0] == 0));
+        }
+    }
+    assert_eq!(arrows, 1);
+    // A record without keyframes is a one-line error.
+    let plain = vti(&["track", "walk.mp4"], b"", d).ok();
+    let r = vti(&["--workdir", "w", "render"], plain.stdout().as_bytes(), d).fails();
+    assert!(r.stderr().contains("no keyframes"), "{}", r.stderr());
+}

@@ -106,6 +106,25 @@ fn write_keyframe_images(
     }
     crate::video::write_frames(video, opts.sampling, &wanted)
         .with_context(|| format!("cannot write the keyframes of {}", video.display()))?;
+    // With a depth folder, each keyframe's depth map goes beside its image (for the occlusion
+    // tests of `vti render`).
+    if let crate::track::Depth::Folder(dir) = &opts.depth {
+        for kf in record.keyframes.iter_mut().flatten() {
+            let Some(frame) = steps.get(kf.step).and_then(|s| s.frame) else {
+                continue;
+            };
+            let Some(image) = kf.extra.get("image").and_then(|v| v.as_str()) else {
+                continue;
+            };
+            let rel = format!("{}.depth.png", image.strip_suffix(".png").unwrap_or(image));
+            let (from, to) = (dir.join(format!("{frame:06}.png")), workdir.join(&rel));
+            let partial = to.with_extension("partial");
+            std::fs::copy(&from, &partial)
+                .and_then(|_| std::fs::rename(&partial, &to))
+                .with_context(|| format!("cannot copy the depth map {}", from.display()))?;
+            kf.extra.insert("depth".into(), rel.into());
+        }
+    }
     Ok(())
 }
 

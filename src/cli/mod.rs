@@ -10,6 +10,7 @@ mod dataset;
 mod describe;
 mod eval;
 mod keyframes;
+mod render;
 mod synth;
 mod tokenize;
 mod track;
@@ -56,6 +57,9 @@ enum Command {
     /// Compress each trajectory into navigation events and keyframes (EDTC).
     #[command(long_about = keyframes::HELP, after_help = keyframes::EXAMPLES)]
     Keyframes(keyframes::Args),
+    /// Draw the visual trajectory prompts (ribbon, arrow, marker) on every keyframe.
+    #[command(long_about = render::HELP, after_help = render::EXAMPLES)]
+    Render(render::Args),
     /// Write an instruction for each trajectory.
     #[command(long_about = describe::HELP, after_help = describe::EXAMPLES)]
     Describe(describe::Args),
@@ -78,6 +82,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Dataset(cmd) => dataset::run(cmd),
         Command::Keyframes(args) => keyframes::run(args, &cli.workdir),
+        Command::Render(args) => render::run(args, &cli.workdir),
         Command::Describe(args) => describe::run(args, &cli.workdir),
         Command::Eval(args) => eval::run(args),
         Command::Synth(args) => synth::run(args),

@@ -31,6 +31,26 @@ use crate::onnx::{IMAGENET_MEAN, IMAGENET_STD, Model, OnnxError, resample};
 /// Depth beyond this is not trusted (Metric3D's own clamp), metres.
 const MAX_DEPTH: f32 = 300.0;
 
+/// A 16-bit PNG depth map in millimetres (0: unknown), in metres, sampled at `w`×`h` by the
+/// nearest pixel (depth must not be blurred across edges).
+pub fn read_millimetres(path: &Path, w: u32, h: u32) -> crate::Result<Vec<f32>> {
+    let img = image::open(path)
+        .map_err(|e| {
+            crate::Error::Parameter(format!("{}: cannot read a depth map ({e})", path.display()))
+        })?
+        .into_luma16();
+    let (dw, dh) = img.dimensions();
+    let mut out = Vec::with_capacity((w * h) as usize);
+    for y in 0..h {
+        for x in 0..w {
+            let sx = (((x as f64 + 0.5) * dw as f64 / w as f64) as u32).min(dw - 1);
+            let sy = (((y as f64 + 0.5) * dh as f64 / h as f64) as u32).min(dh - 1);
+            out.push(img.get_pixel(sx, sy)[0] as f32 / 1000.0);
+        }
+    }
+    Ok(out)
+}
+
 /// A family of depth model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Kind {

@@ -2,8 +2,9 @@
 //!
 //! - the event that starts at the keyframe decides: a pure rotation gets the rotation arrow
 //!   labelled with its net angle (nothing when it nets to zero); any other event gets the path
-//!   ribbon over its own steps and the next event's; when none of that route is visible, the
-//!   arrow if the event turns, else a short stub;
+//!   ribbon over its own steps and the next event's (up to three events ahead when that much is
+//!   all out of view); when none of that route is visible, the arrow if the event turns, else a
+//!   short stub;
 //! - the last keyframe starts no event and gets no ribbon;
 //! - the endpoint marker is added on the four keyframes before the last, when the goal is in
 //!   view and not hidden by more than 0.35 m behind the nearest surface around it.
@@ -13,6 +14,9 @@ use super::project::{depth_at, project};
 use super::ribbon::{Preset, centreline};
 use crate::geometry::{Camera, Pose};
 use crate::record::{EventKind, Record};
+
+/// The most events of look-ahead the ribbon takes to find a visible route.
+const MAX_AHEAD: usize = 3;
 
 /// The goal may be this far behind the surface the depth map sees around it, metres.
 const GOAL_SLACK_M: f64 = 0.35;
@@ -60,11 +64,16 @@ pub fn cues(record: &Record, k: usize, view: &View, below: FloorBelow, preset: P
         if turns_only {
             out.extend(arrow);
         } else {
-            let route = route(record, starting, below);
-            match centreline(view.camera, &view.pose, view.depth, &route, preset) {
-                Some(line) => out.push(Cue::Ribbon(line)),
-                None => out.push(arrow.unwrap_or(Cue::Stub)),
-            }
+            // One event of look-ahead, as the authors draw; more when that part of the route is
+            // all below the view, as in a landscape video whose floor starts metres ahead.
+            let line = (1..=MAX_AHEAD).find_map(|ahead| {
+                let route = route(record, starting, ahead, below);
+                centreline(view.camera, &view.pose, view.depth, &route, preset)
+            });
+            out.push(match line {
+                Some(line) => Cue::Ribbon(line),
+                None => arrow.unwrap_or(Cue::Stub),
+            });
         }
     }
     let near_end = k + 5 >= n && k + 1 < n;
@@ -74,12 +83,12 @@ pub fn cues(record: &Record, k: usize, view: &View, below: FloorBelow, preset: P
     out
 }
 
-/// The floor points of event `e` and the next one, from under the camera at the event's start;
-/// points that did not move (turns) are left out.
-fn route(record: &Record, e: usize, below: FloorBelow) -> Vec<[f64; 3]> {
+/// The floor points of event `e` and the `ahead` events after it, from under the camera at the
+/// event's start; points that did not move (turns) are left out.
+fn route(record: &Record, e: usize, ahead: usize, below: FloorBelow) -> Vec<[f64; 3]> {
     let events = record.events.as_deref().unwrap_or_default();
     let steps = &record.steps;
-    let last = events.get(e + 1).unwrap_or(&events[e]).end_step;
+    let last = events[(e + ahead).min(events.len() - 1)].end_step;
     let mut points: Vec<[f64; 3]> = Vec::new();
     for step in &steps[events[e].start_step..=(last + 1).min(steps.len() - 1)] {
         let Some(pose) = &step.pose else { continue };

@@ -23,7 +23,8 @@ pub const OCCLUSION_M: f64 = 0.20;
 
 /// The ribbon's centreline for a camera at `pose`, from the route's floor points in world
 /// coordinates (the first one under the camera): the bottom-centre connector, then the visible
-/// part of the route, smoothed. `None` when fewer than two route points are visible.
+/// part of the route (entering through the bottom edge when it starts below the view),
+/// smoothed. `None` when fewer than two route points are visible.
 pub fn centreline(
     camera: &Camera,
     pose: &Pose,
@@ -31,11 +32,29 @@ pub fn centreline(
     route: &[[f64; 3]],
     preset: Preset,
 ) -> Option<Vec<Point>> {
-    let seen: Vec<Point> = route
+    let projected: Vec<Point> = route
         .iter()
         .filter_map(|p| project(camera, pose, [p[0], p[1] + LIFT_M, p[2]]))
-        .filter(|p| visible(camera, depth, p, OCCLUSION_M))
         .collect();
+    // The floor just ahead is often below a landscape view: the route enters the image through
+    // its bottom edge, where the part below the image meets the first visible point.
+    let h = camera.height as f64;
+    let first = projected
+        .iter()
+        .position(|p| visible(camera, depth, p, OCCLUSION_M))?;
+    let mut seen: Vec<Point> = Vec::new();
+    if first > 0 {
+        let (a, b) = (projected[first - 1], projected[first]);
+        if a[1] >= h - 2.0 && b[1] < a[1] {
+            let t = (a[1] - (h - 2.0)) / (a[1] - b[1]);
+            seen.push([a[0] + (b[0] - a[0]) * t, h - 2.0, a[2] + (b[2] - a[2]) * t]);
+        }
+    }
+    seen.extend(
+        projected[first..]
+            .iter()
+            .filter(|p| visible(camera, depth, p, OCCLUSION_M)),
+    );
     if seen.len() < 2 {
         return None;
     }
@@ -79,6 +98,25 @@ mod tests {
         // Further along is higher in the image, never above the horizon.
         assert!(line.windows(2).all(|w| w[1][1] <= w[0][1] + 1e-9));
         assert!(line.iter().all(|p| p[1] > c.cy));
+    }
+
+    #[test]
+    fn a_route_that_starts_below_a_landscape_view_enters_through_its_bottom_edge() {
+        // 70° landscape at 1.5 m: the floor is in view from 2.86 m on.
+        let c = Camera::from_hfov(320, 240, 70.0).unwrap();
+        let pose = Pose::from_yaw([0.0, 1.5, 0.0], 0.0);
+        let route: Vec<[f64; 3]> = (0..14)
+            .map(|i| [0.25 * i as f64 / 2.0, 0.0, -0.25 * i as f64])
+            .collect();
+        let line = centreline(&c, &pose, None, &route, Preset::Authors).unwrap();
+        let entry = line
+            .iter()
+            .find(|p| (p[1] - 238.0).abs() < 1e-9 && p[0] != 160.0)
+            .expect("an entry point");
+        // The route bears right, so it enters right of the centre.
+        assert!(entry[0] > 160.0, "{entry:?}");
+        // Too short to reach the view: nothing.
+        assert!(centreline(&c, &pose, None, &route[..8], Preset::Authors).is_none());
     }
 
     #[test]
