@@ -416,3 +416,47 @@ fn rendered_keyframes_have_masks_that_match_their_overlays() {
     let r = vti(&["--workdir", "w", "render"], plain.stdout().as_bytes(), d).fails();
     assert!(r.stderr().contains("no keyframes"), "{}", r.stderr());
 }
+
+#[test]
+fn vti_video_prints_one_instruction_per_video_and_keeps_files_only_when_asked() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    synth(d, "a.mp4", &["--actions", "1,1,1,1,2,2,2,1,1,1,1"]);
+    synth(
+        d,
+        "b.mp4",
+        &["--actions", "1,1,1,1,3,3,3,1,1,1,1", "--seed", "5"],
+    );
+    let r = vti(&["video", "a.mp4", "b.mp4"], b"", d).ok();
+    let lines: Vec<String> = r.stdout().lines().map(String::from).collect();
+    assert_eq!(lines.len(), 2, "{lines:?}");
+    assert!(lines[0].to_lowercase().contains("left"), "{lines:?}");
+    assert!(lines[1].to_lowercase().contains("right"), "{lines:?}");
+    // The same instruction as the pipe of stages.
+    let kf = vti(&["--workdir", "w", "keyframes", "a.mp4"], b"", d).ok();
+    let rendered = vti(&["--workdir", "w", "render"], kf.stdout().as_bytes(), d).ok();
+    let piped = vti(
+        &["--workdir", "w", "describe"],
+        rendered.stdout().as_bytes(),
+        d,
+    )
+    .ok();
+    assert_eq!(piped.stdout().trim_end(), lines[0]);
+    let r = vti(
+        &["video", "--keep", "kept", "--format", "jsonl", "a.mp4"],
+        b"",
+        d,
+    )
+    .ok();
+    let record = r.records().pop().unwrap();
+    for kf in record["keyframes"].as_array().unwrap() {
+        for field in ["image", "mask", "overlay"] {
+            assert!(
+                d.join("kept").join(kf[field].as_str().unwrap()).is_file(),
+                "{field}"
+            );
+        }
+    }
+    let r = vti(&["video", "missing.mp4"], b"", d).fails();
+    assert!(r.stderr().contains("missing.mp4"), "{}", r.stderr());
+}

@@ -82,7 +82,7 @@ pub(super) struct Args {
 
 /// Saves the video frame of each keyframe as `ID/kfNN.png` under the work directory, and
 /// names it in the keyframe's `image`.
-fn write_keyframe_images(
+pub(super) fn write_keyframe_images(
     record: &mut crate::record::Record,
     video: &Path,
     opts: &crate::track::Options,

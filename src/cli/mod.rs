@@ -14,6 +14,7 @@ mod render;
 mod synth;
 mod tokenize;
 mod track;
+mod video;
 
 const ABOUT: &str = "Turn a first-person walk through a building into a navigation instruction.";
 
@@ -51,6 +52,9 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// From videos to instructions in one go: track, keyframes, prompts, speaker.
+    #[command(long_about = video::HELP, after_help = video::EXAMPLES)]
+    Video(video::Args),
     /// Import public navigation datasets as records.
     #[command(subcommand, after_help = dataset::IMPORT_EXAMPLES)]
     Dataset(dataset::Command),
@@ -80,6 +84,7 @@ enum Command {
 /// Runs the parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Video(args) => video::run(args),
         Command::Dataset(cmd) => dataset::run(cmd),
         Command::Keyframes(args) => keyframes::run(args, &cli.workdir),
         Command::Render(args) => render::run(args, &cli.workdir),
