@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Speed of the visual trajectory prompts and of the one-shot `vti video`.
+#
+# Usage: scripts/bench_render.sh [SEED]
+#
+# Keyframes a 640x480 synthetic tour with its true depth (rendered by scripts/bench_track.sh into
+# target/bench-track/ if it is not there yet), then times `vti render` on them (milliseconds per
+# keyframe: reading the frame and depth, cues, drawing, writing overlay and mask), and
+# `vti video` end to end on the bundled tour.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+source scripts/env.sh
+cargo build --release --locked --quiet
+vti="$PWD/target/release/vti"
+seed="${1:-1}"
+dir="target/bench-track"
+video="$dir/tour-$seed-4.mp4"
+[ -e "$video.gt.json" ] || bash scripts/bench_track.sh "$seed" 4 > /dev/null
+work="$dir/render-work"
+rm -rf "$work"
+"$vti" --workdir "$work" keyframes --depth-dir auto "$video" > "$dir/keyframes.jsonl"
+n=$(python3 -c "import json,sys; print(len(json.loads(open(sys.argv[1]).readline())['keyframes']))" "$dir/keyframes.jsonl")
+best=""
+for _ in 1 2 3 4 5; do
+  start=$(date +%s.%N)
+  "$vti" --workdir "$work" render "$dir/keyframes.jsonl" > /dev/null
+  end=$(date +%s.%N)
+  t=$(python3 -c "print(($end - $start) * 1000 / $n)")
+  best=$(python3 -c "print(min(float('$t'), float('${best:-1e9}')))")
+done
+printf 'render: %d keyframes of 640x480, %.1f ms per keyframe (best of 5)\n' "$n" "$best"
+best=""
+for _ in 1 2 3; do
+  /usr/bin/time -f "%e %M" -o "$dir/time.txt" "$vti" video examples/tour/tour.mp4 > /dev/null
+  read -r wall rss < "$dir/time.txt"
+  best=$(python3 -c "print(min(float('$wall'), float('${best:-1e9}')))")
+done
+dur=$(python3 -c "import json; print(json.load(open('examples/tour/tour.mp4.gt.json'))['frames'][-1]['t'])")
+printf 'video: examples/tour/tour.mp4 (%.1f s, 320x240) in %.2f s end to end (best of 3), peak memory %d MiB\n' \
+  "$dur" "$best" "$((rss / 1024))"
