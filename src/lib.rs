@@ -4,7 +4,9 @@
 //! [`record::Record`]s, the JSON Lines records that flow between subcommands:
 //!
 //! - [`datasets`]: R2R-CE / RxR-CE episodes to records.
+//! - [`track`]: videos to camera paths and pseudo-actions.
 //! - [`edtc`]: event-driven trajectory compression to keyframes.
+//! - [`vtp`]: visual trajectory prompts drawn on keyframes.
 //! - [`speaker`]: instructions from the events.
 //! - [`metrics`]: BLEU, METEOR, ROUGE-L, CIDEr-D and SPICE as the coco-caption toolkit computes them.
 //!
