@@ -84,7 +84,9 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
     let mut written = Vec::with_capacity(keyframes.len());
     for (k, kf) in keyframes.iter().enumerate() {
         let Some(image) = kf.extra.get("image").and_then(|v| v.as_str()) else {
-            return Err(unusable(format!("keyframe {k} has no image")));
+            return Err(unusable(format!(
+                "keyframe {k} has no image (vti keyframes VIDEO writes them)"
+            )));
         };
         let pose = record
             .steps
