@@ -280,6 +280,24 @@ fn a_depth_model_feeds_the_odometry_and_bad_models_are_one_line_errors() {
         .fails();
         assert!(r.stderr().contains(says), "{name}: {}", r.stderr());
     }
+    // Keyframes get the model's depth too, for the occlusion tests of `vti render`.
+    let r = vti(
+        &[
+            "--workdir",
+            "w",
+            "keyframes",
+            "--depth-model",
+            &da3,
+            "walk.mp4",
+        ],
+        b"",
+        d,
+    )
+    .ok();
+    for kf in r.records()[0]["keyframes"].as_array().unwrap() {
+        let depth = image::open(d.join("w").join(kf["depth"].as_str().expect("depth"))).unwrap();
+        assert_eq!((depth.width(), depth.height()), (320, 240));
+    }
     // A learned pose model replaces the odometry: 10 degrees left per frame pair.
     let pose = model("pose.onnx");
     let r = vti(

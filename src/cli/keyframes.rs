@@ -125,6 +125,47 @@ pub(super) fn write_keyframe_images(
             kf.extra.insert("depth".into(), rel.into());
         }
     }
+    // With a depth model, it is run again on the keyframes (tracking keeps no depth maps).
+    if let crate::track::Depth::Model(path, kind) = &opts.depth {
+        let camera = record.camera.context("a tracked record has a camera")?;
+        let mut model =
+            crate::geometry::depth::DepthModel::open(path, *kind, opts.odometry.eye_height, 0)?;
+        for kf in record.keyframes.iter_mut().flatten() {
+            let Some(image) = kf
+                .extra
+                .get("image")
+                .and_then(|v| v.as_str())
+                .map(String::from)
+            else {
+                continue;
+            };
+            let frame = image::open(workdir.join(&image))
+                .with_context(|| format!("cannot read {image}"))?
+                .into_rgb8();
+            let Some(depth) = model.predict(frame.as_raw(), &camera)? else {
+                continue;
+            };
+            let mm: Vec<u16> = depth
+                .iter()
+                .map(|&d| (d * 1000.0).round().clamp(0.0, 65535.0) as u16)
+                .collect();
+            let rel = format!("{}.depth.png", image.strip_suffix(".png").unwrap_or(&image));
+            let png = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(
+                camera.width,
+                camera.height,
+                mm,
+            )
+            .context("a depth map of the frame's size")?;
+            let (to, partial) = (
+                workdir.join(&rel),
+                workdir.join(format!("{rel}.partial.png")),
+            );
+            png.save(&partial)
+                .and_then(|_| std::fs::rename(&partial, &to).map_err(Into::into))
+                .with_context(|| format!("cannot write {}", to.display()))?;
+            kf.extra.insert("depth".into(), rel.into());
+        }
+    }
     Ok(())
 }
 
