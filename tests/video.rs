@@ -478,3 +478,86 @@ fn vti_video_prints_one_instruction_per_video_and_keeps_files_only_when_asked() 
     let r = vti(&["video", "missing.mp4"], b"", d).fails();
     assert!(r.stderr().contains("missing.mp4"), "{}", r.stderr());
 }
+
+#[test]
+fn ribbons_from_tracked_poses_fall_on_the_ribbons_of_the_true_poses() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // Portrait views with a 90° field, as the authors render: the floor is in view close ahead.
+    let args = [
+        "synth", "--size", "256x384", "--fov", "90", "--fps", "10", "--depth",
+    ];
+    vti(
+        &[&args[..], &["--seed", "3", "--rooms", "3", "t.mp4"]].concat(),
+        b"",
+        d,
+    )
+    .ok();
+    let tracked = vti(
+        &[
+            "--workdir",
+            "w",
+            "keyframes",
+            "--fov",
+            "90",
+            "--depth-dir",
+            "auto",
+            "t.mp4",
+        ],
+        b"",
+        d,
+    )
+    .ok();
+    let mut record: Value = serde_json::from_str(tracked.stdout().trim()).unwrap();
+    let est = vti(
+        &["--workdir", "w", "render"],
+        tracked.stdout().as_bytes(),
+        d,
+    )
+    .ok();
+    let est: Value = serde_json::from_str(est.stdout().trim()).unwrap();
+    // The same keyframes with the true camera pose at every step's frame.
+    let gt: Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("t.mp4.gt.json")).unwrap()).unwrap();
+    for step in record["steps"].as_array_mut().unwrap() {
+        let frame = step["frame"].as_u64().unwrap() as usize;
+        step["pose"] = gt["frames"][frame]["pose"].clone();
+    }
+    let copy = std::fs::read_dir(d.join("w/t")).unwrap();
+    std::fs::create_dir_all(d.join("w2/t")).unwrap();
+    for f in copy.flatten() {
+        std::fs::copy(f.path(), d.join("w2/t").join(f.file_name())).unwrap();
+    }
+    let truth = vti(
+        &["--workdir", "w2", "render"],
+        format!("{record}\n").as_bytes(),
+        d,
+    )
+    .ok();
+    let truth: Value = serde_json::from_str(truth.stdout().trim()).unwrap();
+    let red = |root: &str, kf: &Value| -> Vec<bool> {
+        let mask = image::open(d.join(root).join(kf["mask"].as_str().unwrap()))
+            .unwrap()
+            .into_rgb8();
+        mask.pixels().map(|p| p[0] != 0).collect()
+    };
+    let mut ious = Vec::new();
+    for (a, b) in est["keyframes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(truth["keyframes"].as_array().unwrap())
+    {
+        let (x, y) = (red("w", a), red("w2", b));
+        let (both, either) = x.iter().zip(&y).fold((0, 0), |(i, u), (p, q)| {
+            (i + (*p && *q) as usize, u + (*p || *q) as usize)
+        });
+        // Compare where the truth draws a real ribbon (more than a stub's worth of pixels).
+        if y.iter().filter(|&&v| v).count() > 1500 {
+            ious.push(both as f64 / either as f64);
+        }
+    }
+    assert!(ious.len() >= 2, "{ious:?}");
+    let mean = ious.iter().sum::<f64>() / ious.len() as f64;
+    assert!(mean > 0.6, "mean IoU {mean:.2} over {ious:?}");
+}
