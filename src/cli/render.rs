@@ -20,7 +20,9 @@ of the view and joined to the bottom of the image. Where the keyframe has a dept
 a route hidden entirely gets the arrow if the event turns, else a short stub. The four keyframes
 before the last also get a flag on the goal when it is in view. The last keyframe gets nothing.
 
-Videos and synthetic tours carry camera poses: the floor is --eye-height below them.";
+--eye-height is the camera's height above the floor: tracked videos carry camera poses, with the
+floor that far below them; synthetic tours and datasets carry the agent's pose on the floor, with
+the camera that far above it (VLN-CE's camera is 1.25 m up).";
 
 pub(super) const EXAMPLES: &str = "\
 Examples:
@@ -35,7 +37,7 @@ pub(super) struct Args {
     /// How the ribbon is smoothed: as the authors' renderer (authors) or as the paper says (paper).
     #[arg(long, value_enum, default_value = "authors")]
     preset: Preset,
-    /// The camera's height above the floor for records with camera poses, metres.
+    /// The camera's height above the floor, metres.
     #[arg(long, value_name = "M", default_value_t = 1.5)]
     eye_height: f64,
     /// Write to this file (atomically) instead of stdout.

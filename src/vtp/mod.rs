@@ -59,6 +59,19 @@ fn save_png(img: &image::RgbImage, path: &Path) -> Result<()> {
     std::fs::rename(&partial, path).map_err(|e| Error::io(path, e))
 }
 
+/// `record` with its step poses as camera poses: tracked videos have them already; synthetic
+/// tours and datasets give the agent's pose on the floor, which the camera is `eye_height` above.
+fn with_camera_poses(record: &Record, eye_height: f64) -> Record {
+    let mut r = record.clone();
+    if r.source.as_ref().is_some_and(|s| s.kind == "video") {
+        return r;
+    }
+    for pose in r.steps.iter_mut().filter_map(|s| s.pose.as_mut()) {
+        pose.t[1] += eye_height;
+    }
+    r
+}
+
 /// Draws the prompts on every keyframe of `record` that has an image (`keyframes[].image`;
 /// `keyframes[].depth`, a 16-bit millimetre PNG, enables the occlusion tests), writing
 /// `kfNN.mask.png` and `kfNN.overlay.png` beside the image and naming them in the keyframe's
@@ -75,12 +88,8 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
         .keyframes
         .clone()
         .ok_or_else(|| unusable("has no keyframes; run vti keyframes first".into()))?;
-    // Videos and synthetic tours carry camera poses; datasets carry the agent's, on the floor.
-    let camera_poses = record
-        .source
-        .as_ref()
-        .is_some_and(|s| s.kind == "video" || s.kind == "synth");
-    let below = prompt::FloorBelow(if camera_poses { opts.eye_height } else { 0.0 });
+    let view_record = with_camera_poses(record, opts.eye_height);
+    let below = prompt::FloorBelow(opts.eye_height);
     let mut written = Vec::with_capacity(keyframes.len());
     for (k, kf) in keyframes.iter().enumerate() {
         let Some(image) = kf.extra.get("image").and_then(|v| v.as_str()) else {
@@ -88,7 +97,7 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
                 "keyframe {k} has no image (vti keyframes VIDEO writes them)"
             )));
         };
-        let pose = record
+        let pose = view_record
             .steps
             .get(kf.step)
             .and_then(|s| s.pose)
@@ -106,7 +115,7 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
             pose,
             depth: depth.as_deref(),
         };
-        let cues = prompt::cues(record, k, &view, below, opts.preset);
+        let cues = prompt::cues(&view_record, k, &view, below, opts.preset);
         let (overlay, mask) =
             draw::draw(frame.as_raw(), w, h, &cues).map_err(|e| unusable(e.to_string()))?;
         let stem = image.strip_suffix(".png").unwrap_or(image).to_string();
@@ -124,4 +133,28 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::actions::Action;
+    use crate::geometry::Pose;
+    use crate::record::{Source, Step};
+
+    #[test]
+    fn agent_poses_are_raised_to_the_camera_and_video_poses_kept() {
+        let mut r = Record::new("x");
+        let mut s = Step::new(Action::Forward);
+        s.pose = Some(Pose::from_yaw([1.0, 0.0, 2.0], 0.0));
+        r.steps.push(s);
+        for (kind, y) in [("synth", 1.5), ("r2r-ce", 1.5), ("video", 0.0)] {
+            r.source = Some(Source {
+                kind: kind.into(),
+                ..Source::default()
+            });
+            let c = with_camera_poses(&r, 1.5);
+            assert_eq!(c.steps[0].pose.unwrap().t, [1.0, y, 2.0], "{kind}");
+        }
+    }
 }
