@@ -224,6 +224,25 @@ impl Model {
     }
 }
 
+/// Channel `c` of an interleaved RGB frame of `w`×`h`, resampled to `dw`×`dh`, values 0..255.
+pub fn channel(rgb: &[u8], c: usize, w: u32, h: u32, dw: usize, dh: usize) -> Vec<f32> {
+    let plane: Vec<f32> = rgb.iter().skip(c).step_by(3).map(|&v| v as f32).collect();
+    let full = (0.0, 0.0, w as f64, h as f64);
+    resample(&plane, w as usize, h as usize, full, dw, dh)
+}
+
+/// Names and shapes of ports, for error messages (`nothing` when there are none).
+pub fn describe(ports: &[Port]) -> String {
+    if ports.is_empty() {
+        return "nothing".into();
+    }
+    let each: Vec<String> = ports
+        .iter()
+        .map(|p| format!("{} {:?}", p.name, p.shape))
+        .collect();
+    each.join(", ")
+}
+
 /// Bilinear resampling of a `sw`×`sh` plane (pixel centres at half-integers, edges clamped) from
 /// the rectangle `(x0, y0, cw, ch)` of the source into `dw`×`dh`.
 pub fn resample(

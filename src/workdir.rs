@@ -17,3 +17,24 @@ pub fn resolve(workdir: &Path, path: &str) -> PathBuf {
         workdir.join(p)
     }
 }
+
+/// Saves an image as PNG at `path` atomically (written beside it under a hidden name, then
+/// renamed), creating the folder; a failed write leaves nothing at `path`.
+pub fn save_png(img: &image::DynamicImage, path: &Path) -> std::io::Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let partial = path.with_file_name(format!(".{name}.partial.png"));
+    let written = img
+        .save_with_format(&partial, image::ImageFormat::Png)
+        .map_err(std::io::Error::other)
+        .and_then(|_| std::fs::rename(&partial, path));
+    if written.is_err() {
+        let _ = std::fs::remove_file(&partial);
+    }
+    written
+}

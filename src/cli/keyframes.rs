@@ -156,12 +156,8 @@ pub(super) fn write_keyframe_images(
                 mm,
             )
             .context("a depth map of the frame's size")?;
-            let (to, partial) = (
-                workdir.join(&rel),
-                workdir.join(format!("{rel}.partial.png")),
-            );
-            png.save(&partial)
-                .and_then(|_| std::fs::rename(&partial, &to).map_err(Into::into))
+            let to = workdir.join(&rel);
+            crate::workdir::save_png(&png.into(), &to)
                 .with_context(|| format!("cannot write {}", to.display()))?;
             kf.extra.insert("depth".into(), rel.into());
         }

@@ -58,6 +58,9 @@ enum Command {
     /// Import public navigation datasets as records.
     #[command(subcommand, after_help = dataset::IMPORT_EXAMPLES)]
     Dataset(dataset::Command),
+    /// Estimate camera motion in videos and turn it into pseudo-actions.
+    #[command(long_about = track::HELP, after_help = track::EXAMPLES)]
+    Track(track::Args),
     /// Compress each trajectory into navigation events and keyframes (EDTC).
     #[command(long_about = keyframes::HELP, after_help = keyframes::EXAMPLES)]
     Keyframes(keyframes::Args),
@@ -70,9 +73,6 @@ enum Command {
     /// Score instructions against references (BLEU, METEOR, ROUGE-L, CIDEr, SPICE).
     #[command(long_about = eval::HELP, after_help = eval::EXAMPLES)]
     Eval(eval::Args),
-    /// Estimate camera motion in videos and turn it into pseudo-actions.
-    #[command(long_about = track::HELP, after_help = track::EXAMPLES)]
-    Track(track::Args),
     /// Render a synthetic room tour to video, with its ground truth.
     #[command(long_about = synth::HELP, after_help = synth::EXAMPLES)]
     Synth(synth::Args),

@@ -26,7 +26,7 @@
 use std::path::Path;
 
 use crate::geometry::Camera;
-use crate::onnx::{IMAGENET_MEAN, IMAGENET_STD, Model, OnnxError, resample};
+use crate::onnx::{IMAGENET_MEAN, IMAGENET_STD, Model, OnnxError, channel, resample};
 
 /// Depth beyond this is not trusted (Metric3D's own clamp), metres.
 const MAX_DEPTH: f32 = 300.0;
@@ -243,19 +243,10 @@ impl DepthModel {
 
     /// The model's input tensor (planar, channel-major) for an RGB frame.
     fn preprocess(&self, rgb: &[u8], w: u32, h: u32, p: &Placement) -> Vec<f32> {
-        let (w, h) = (w as usize, h as usize);
         let (ih, iw) = p.size;
         let mut input = Vec::with_capacity(3 * ih * iw);
         for c in 0..3 {
-            let plane: Vec<f32> = rgb.iter().skip(c).step_by(3).map(|&v| v as f32).collect();
-            let inner = resample(
-                &plane,
-                w,
-                h,
-                (0.0, 0.0, w as f64, h as f64),
-                p.width,
-                p.height,
-            );
+            let inner = channel(rgb, c, w, h, p.width, p.height);
             let value = |v: f32| match self.kind {
                 Kind::Metric3d => v,
                 _ => (v / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c],

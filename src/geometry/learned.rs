@@ -23,7 +23,7 @@ use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
 use super::vo::{Motion, nearest_rotation, to_pose};
 use super::{Camera, Pose};
-use crate::onnx::{IMAGENET_MEAN, IMAGENET_STD, Model, OnnxError, resample};
+use crate::onnx::{IMAGENET_MEAN, IMAGENET_STD, Model, OnnxError, channel, describe};
 
 /// How a pose model wants its pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -59,18 +59,9 @@ impl PoseModel {
             })
         };
         let (Some(a), Some(b)) = (image(0), image(1)) else {
-            let shapes: Vec<_> = model
-                .inputs
-                .iter()
-                .map(|p| format!("{} {:?}", p.name, p.shape))
-                .collect();
             return Err(fail(format!(
                 "a pose model takes two images [1, 3, H, W] first; this one takes {}",
-                if shapes.is_empty() {
-                    "nothing".into()
-                } else {
-                    shapes.join(", ")
-                }
+                describe(&model.inputs)
             )));
         };
         if a.shape != b.shape {
@@ -100,14 +91,9 @@ impl PoseModel {
             // Dynamic dimensions make the product negative or odd: checked when it runs.
             Some(_) if model.outputs[0].shape.contains(&-1) => {}
             _ => {
-                let shapes: Vec<_> = model
-                    .outputs
-                    .iter()
-                    .map(|p| format!("{} {:?}", p.name, p.shape))
-                    .collect();
                 return Err(fail(format!(
                     "a pose model's first output is a pose [1, 7] or [1, 4, 4]; this one gives {}",
-                    shapes.join(", ")
+                    describe(&model.outputs)
                 )));
             }
         }
@@ -148,10 +134,8 @@ impl PoseModel {
     fn tensor(&self, rgb: &[u8], w: u32, h: u32, (ih, iw): (usize, usize)) -> Vec<f32> {
         let mut out = Vec::with_capacity(3 * ih * iw);
         for c in 0..3 {
-            let plane: Vec<f32> = rgb.iter().skip(c).step_by(3).map(|&v| v as f32).collect();
-            let full = (0.0, 0.0, w as f64, h as f64);
             out.extend(
-                resample(&plane, w as usize, h as usize, full, iw, ih)
+                channel(rgb, c, w, h, iw, ih)
                     .into_iter()
                     .map(|v| match self.normalise {
                         Normalise::ImageNet => (v / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c],

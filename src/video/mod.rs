@@ -55,18 +55,9 @@ pub fn write_frames(
             continue;
         };
         let err = |m: String| VideoError::new(dest, m);
-        if let Some(dir) = dest.parent() {
-            std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
-        }
         let img = image::RgbImage::from_raw(frame.width, frame.height, frame.rgb)
             .ok_or_else(|| err("frame of the wrong size".into()))?;
-        let name = dest
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let partial = dest.with_file_name(format!(".{name}.partial.png"));
-        img.save(&partial).map_err(|e| err(e.to_string()))?;
-        std::fs::rename(&partial, dest).map_err(|e| err(e.to_string()))?;
+        crate::workdir::save_png(&img.into(), dest).map_err(|e| err(e.to_string()))?;
         left -= 1;
         if left == 0 {
             return Ok(());

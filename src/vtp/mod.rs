@@ -48,17 +48,6 @@ fn read_rgb(path: &Path) -> Result<image::RgbImage> {
         .map_err(|e| Error::Parameter(format!("{}: cannot read an image ({e})", path.display())))
 }
 
-fn save_png(img: &image::RgbImage, path: &Path) -> Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let partial = path.with_file_name(format!(".{name}.partial.png"));
-    img.save(&partial)
-        .map_err(|e| Error::Parameter(format!("{}: cannot write ({e})", path.display())))?;
-    std::fs::rename(&partial, path).map_err(|e| Error::io(path, e))
-}
-
 /// `record` with its step poses as camera poses: tracked videos have them already; synthetic
 /// tours and datasets give the agent's pose on the floor, which the camera is `eye_height` above.
 fn with_camera_poses(record: &Record, eye_height: f64) -> Record {
@@ -123,7 +112,8 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
             let rel = format!("{stem}.{suffix}.png");
             let img = image::RgbImage::from_raw(w, h, data)
                 .ok_or_else(|| unusable("drawing gave an image of the wrong size".into()))?;
-            save_png(&img, &workdir::resolve(work, &rel))?;
+            let to = workdir::resolve(work, &rel);
+            workdir::save_png(&img.into(), &to).map_err(|e| Error::io(&to, e))?;
             written.push((k, suffix, rel));
         }
     }
