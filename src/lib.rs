@@ -6,7 +6,7 @@
 //! - [`datasets`]: R2R-CE / RxR-CE episodes to records.
 //! - [`track`]: videos to camera paths and pseudo-actions.
 //! - [`edtc`]: event-driven trajectory compression to keyframes.
-//! - [`vtp`]: visual trajectory prompts drawn on keyframes.
+//! - [`vtp`]: visual trajectory prompts drawn on keyframes ([`views`]: simulator frames on disk).
 //! - [`speaker`]: instructions from the events.
 //! - [`metrics`]: BLEU, METEOR, ROUGE-L, CIDEr-D and SPICE as the coco-caption toolkit computes them.
 //!
@@ -31,6 +31,7 @@ pub mod speaker;
 pub mod synth;
 pub mod track;
 pub mod video;
+pub mod views;
 pub mod vtp;
 pub mod workdir;
 

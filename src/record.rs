@@ -47,6 +47,10 @@ pub struct Record {
     /// The camera that filmed the trajectory, when it comes from a video.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<Camera>,
+    /// The camera's height above the floor, metres, when known: a synthetic tour's eye height,
+    /// or the height a tracked video's scale was fixed with.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_height: Option<f64>,
     /// Step sizes of the actions in `steps`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub action_space: Option<ActionSpace>,
@@ -87,6 +91,7 @@ impl Record {
             id: id.into(),
             source: None,
             camera: None,
+            camera_height: None,
             action_space: None,
             steps: Vec::new(),
             goal: None,

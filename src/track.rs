@@ -156,6 +156,7 @@ pub fn track(
         ..Source::default()
     });
     record.camera = Some(camera);
+    record.camera_height = Some(opts.odometry.eye_height);
     record.action_space = Some(opts.space);
     record.steps = from_poses(&poses, opts.space)
         .into_iter()

@@ -17,7 +17,9 @@ floors and furniture, walked through in whole actions (forward 0.25 m, turns of 
 along a planned route or the actions given. Beside VIDEO it writes VIDEO.gt.json, the ground
 truth: the camera, the true actions and every frame's time and camera pose (Habitat's frame:
 y up, the camera looking along -z). With --depth it also writes each frame's depth as a 16-bit
-PNG of millimetres in VIDEO.depth/ (000000.png, 000001.png, ...).
+PNG of millimetres in VIDEO.depth/ (000000.png, 000001.png, ...). With --views DIR it also
+renders the view after every action as a simulator would (centre, 90 degrees left and right,
+and the centre's depth) in the layout `vti render --views DIR` reads (see `vti render --help`).
 
 The true trajectory is printed as a record (one JSON line), so that it can go straight through
 the pipeline: `vti synth tour.mp4 | vti keyframes | vti describe`. Everything is determined by
@@ -27,7 +29,8 @@ pub(super) const EXAMPLES: &str = "\
 Examples:
   vti synth tour.mp4 > truth.jsonl
   vti synth --seed 7 --rooms 5 --size 320x240 --depth small.mp4 | vti describe
-  vti synth --actions 1,1,1,2,2,1,1,3,1 --fps 15 walk.mkv";
+  vti synth --actions 1,1,1,2,2,1,1,3,1 --fps 15 walk.mkv
+  vti synth --size 256x384 --fov 90 --views views t.mp4 | vti keyframes | vti render --views views";
 
 #[derive(Debug, clap::Args)]
 pub(super) struct Args {
@@ -68,6 +71,10 @@ pub(super) struct Args {
     /// Also write each frame's depth (VIDEO.depth/).
     #[arg(long)]
     depth: bool,
+    /// Also write every step's views as a simulator would, for `vti render --views DIR`: centre,
+    /// left, right and depth in DIR/ID/.
+    #[arg(long, value_name = "DIR")]
+    views: Option<PathBuf>,
     /// Write the record to this file (atomically) instead of stdout.
     #[arg(short, long, value_name = "FILE")]
     output: Option<PathBuf>,
@@ -100,6 +107,45 @@ fn parse_actions(s: &str) -> Result<ActionList, String> {
         })
         .collect::<Result<_, _>>()
         .map(ActionList)
+}
+
+/// Writes the views of every step of `tour` into `dir`/`id` (replacing what was there), in the
+/// layout of [`crate::views`].
+fn write_views(tour: &Tour, dir: &Path, id: &str) -> anyhow::Result<()> {
+    let folder = crate::views::folder(dir, id)?;
+    let partial = dir.join(format!(".{id}.partial"));
+    let _ = std::fs::remove_dir_all(&partial);
+    let (w, h) = (tour.spec.camera.width, tour.spec.camera.height);
+    let bar = crate::progress::bar(tour.actions.len() as u64, "rendering views");
+    let written = (|| -> anyhow::Result<()> {
+        for step in 0..tour.actions.len() {
+            let at = crate::views::step_views(&partial, step);
+            let [centre, left, right] = tour.step_views(step).context("a step of the tour")?;
+            for (view, path) in [
+                (&centre, &at.centre),
+                (&left, &at.left),
+                (&right, &at.right),
+            ] {
+                let img = image::RgbImage::from_raw(w, h, view.rgb.clone())
+                    .context("a view of the wrong size")?;
+                crate::workdir::save_png(&img.into(), path)
+                    .with_context(|| format!("cannot write {}", path.display()))?;
+            }
+            let depth = crate::synth::depth_image(&centre.depth, w, h)
+                .context("a depth map of the wrong size")?;
+            crate::workdir::save_png(&depth.into(), &at.depth)
+                .with_context(|| format!("cannot write {}", at.depth.display()))?;
+            bar.inc(1);
+        }
+        let _ = std::fs::remove_dir_all(&folder);
+        std::fs::rename(&partial, &folder)
+            .with_context(|| format!("cannot write {}", folder.display()))
+    })();
+    bar.finish_and_clear();
+    if written.is_err() {
+        let _ = std::fs::remove_dir_all(&partial);
+    }
+    written
 }
 
 /// Renders every frame of `tour` into `video`, and its depth into `depth` when given.
@@ -190,6 +236,9 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "tour".into());
+    if let Some(dir) = &args.views {
+        write_views(&tour, dir, &id)?;
+    }
     let mut out = Output::create(args.output.as_deref())?;
     out.record(&tour.record(&id, &args.video.to_string_lossy()))?;
     out.finish().map_err(Into::into)

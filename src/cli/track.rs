@@ -137,11 +137,6 @@ impl VideoArgs {
         }
     }
 
-    /// The assumed height of the camera above the floor, metres.
-    pub(super) fn eye_height(&self) -> f64 {
-        self.eye_height
-    }
-
     /// Tracks one video, with a progress bar.
     pub(super) fn track(&self, video: &std::path::Path) -> anyhow::Result<track::Tracked> {
         let id = video

@@ -91,7 +91,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     };
     let opts = vtp::Options {
         preset: args.prompts,
-        eye_height: args.video.eye_height(),
+        ..vtp::Options::default()
     };
     let mut out = Output::create(args.output.as_deref())?;
     for video in &args.videos {

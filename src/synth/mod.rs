@@ -127,6 +127,22 @@ impl Tour {
         )
     }
 
+    /// Renders the views after `step` actions as a simulator hands them over: the centre view and
+    /// the views turned 90° to the left and to the right (see [`crate::views`]).
+    pub fn step_views(&self, step: usize) -> Option<[View; 3]> {
+        let poses = dead_reckon(self.start, &self.actions, self.spec.space);
+        let pose = poses.get(step)?;
+        let turned = |deg: f64| Pose::from_yaw(pose.t, pose.yaw() + deg.to_radians());
+        Some([0.0, 90.0, -90.0].map(|deg| {
+            render(
+                &self.layout,
+                &self.spec.camera,
+                &turned(deg),
+                self.spec.eye_height,
+            )
+        }))
+    }
+
     /// The ground truth to write beside the video.
     pub fn truth(&self, video: &str, depth_dir: Option<&str>) -> Truth {
         Truth {
@@ -160,6 +176,7 @@ impl Tour {
             ..Source::default()
         });
         r.camera = Some(self.spec.camera);
+        r.camera_height = Some(self.spec.eye_height);
         r.action_space = Some(self.spec.space);
         r.steps = self
             .actions

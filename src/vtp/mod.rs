@@ -17,27 +17,38 @@ pub mod smooth;
 use std::path::Path;
 
 use crate::error::{Error, Result};
+use crate::geometry::Camera;
 use crate::geometry::depth::read_millimetres;
 use crate::record::Record;
 use crate::workdir;
 
 pub use ribbon::Preset;
 
+/// The camera height used when neither the options nor the record give one: Habitat's default
+/// sensor height, which VLN-CE keeps.
+pub const DEFAULT_CAMERA_HEIGHT_M: f64 = 1.25;
+
+/// The field of view assumed for simulator views, degrees: Habitat's default, which VLN-CE and
+/// the authors' renders keep.
+pub const SIMULATOR_HFOV_DEG: f64 = 90.0;
+
 /// How records are rendered.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Options {
     /// Smoothing of the ribbon.
     pub preset: Preset,
-    /// For records whose step poses are camera poses (videos, synthetic tours): the camera's
-    /// height above the floor, metres.
-    pub eye_height: f64,
+    /// The camera's height above the floor, metres, overriding the record's `camera_height`.
+    pub eye_height: Option<f64>,
+    /// Horizontal field of view, degrees, of records that have no camera (simulator views).
+    pub hfov_deg: f64,
 }
 
 impl Default for Options {
     fn default() -> Self {
         Options {
             preset: Preset::Authors,
-            eye_height: 1.5,
+            eye_height: None,
+            hfov_deg: SIMULATOR_HFOV_DEG,
         }
     }
 }
@@ -61,40 +72,63 @@ fn with_camera_poses(record: &Record, eye_height: f64) -> Record {
     r
 }
 
+/// Rows of `parts` (images of one height, given by their widths) side by side.
+fn side_by_side(parts: &[(&[u8], u32)], h: u32) -> Vec<u8> {
+    let mut out = Vec::with_capacity(parts.iter().map(|p| p.0.len()).sum());
+    for y in 0..h as usize {
+        for (data, w) in parts {
+            let row = 3 * *w as usize;
+            out.extend_from_slice(&data[y * row..(y + 1) * row]);
+        }
+    }
+    out
+}
+
 /// Draws the prompts on every keyframe of `record` that has an image (`keyframes[].image`;
 /// `keyframes[].depth`, a 16-bit millimetre PNG, enables the occlusion tests), writing
-/// `kfNN.mask.png` and `kfNN.overlay.png` beside the image and naming them in the keyframe's
-/// `mask` and `overlay`.
+/// `ID/kfNN.mask.png` and `ID/kfNN.overlay.png` under the work directory and naming them in the
+/// keyframe's `mask` and `overlay`. A keyframe with side views (`left` and `right`) gets the
+/// panorama layout: left, centre and right side by side, the prompts on the centre only.
 pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result<()> {
     let unusable = |message: String| Error::Unusable {
         id: record.id.clone(),
         message,
     };
-    let camera = record.camera.ok_or_else(|| {
-        unusable("has no camera; track a video or synthesise a tour first".into())
-    })?;
     let keyframes = record
         .keyframes
         .clone()
         .ok_or_else(|| unusable("has no keyframes; run vti keyframes first".into()))?;
-    let view_record = with_camera_poses(record, opts.eye_height);
-    let below = prompt::FloorBelow(opts.eye_height);
+    crate::views::folder(work, &record.id)?;
+    let eye_height = opts
+        .eye_height
+        .or(record.camera_height)
+        .unwrap_or(DEFAULT_CAMERA_HEIGHT_M);
+    let view_record = with_camera_poses(record, eye_height);
+    let below = prompt::FloorBelow(eye_height);
+    let image_of = |k: usize, key: &str| -> Result<Option<image::RgbImage>> {
+        match keyframes[k].extra.get(key).and_then(|v| v.as_str()) {
+            Some(p) => read_rgb(&workdir::resolve(work, p)).map(Some),
+            None => Ok(None),
+        }
+    };
     let mut written = Vec::with_capacity(keyframes.len());
     for (k, kf) in keyframes.iter().enumerate() {
-        let Some(image) = kf.extra.get("image").and_then(|v| v.as_str()) else {
-            return Err(unusable(format!(
-                "keyframe {k} has no image (vti keyframes VIDEO writes them)"
-            )));
-        };
+        let frame = image_of(k, "image")?.ok_or_else(|| {
+            unusable(format!(
+                "keyframe {k} has no image (vti keyframes VIDEO writes them; \
+                 vti render --views DIR takes a simulator's)"
+            ))
+        })?;
         let pose = view_record
             .steps
             .get(kf.step)
             .and_then(|s| s.pose)
             .ok_or_else(|| unusable(format!("keyframe {k}'s step has no pose")))?;
-        let path = workdir::resolve(work, image);
-        let frame = read_rgb(&path)?;
         let (w, h) = frame.dimensions();
-        let view_camera = camera.resized(w, h);
+        let view_camera = match &record.camera {
+            Some(c) => c.resized(w, h),
+            None => Camera::from_hfov(w, h, opts.hfov_deg).map_err(Error::Parameter)?,
+        };
         let depth = match kf.extra.get("depth").and_then(|v| v.as_str()) {
             Some(d) => Some(read_millimetres(&workdir::resolve(work, d), w, h)?),
             None => None,
@@ -105,12 +139,23 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
             depth: depth.as_deref(),
         };
         let cues = prompt::cues(&view_record, k, &view, below, opts.preset);
-        let (overlay, mask) =
+        let (mut overlay, mut mask) =
             draw::draw(frame.as_raw(), w, h, &cues).map_err(|e| unusable(e.to_string()))?;
-        let stem = image.strip_suffix(".png").unwrap_or(image).to_string();
+        let mut width = w;
+        if let (Some(left), Some(right)) = (image_of(k, "left")?, image_of(k, "right")?) {
+            if left.dimensions() != (w, h) || right.dimensions() != (w, h) {
+                return Err(unusable(format!(
+                    "keyframe {k}'s side views are not the size of its image ({w}x{h})"
+                )));
+            }
+            let blank = vec![0u8; mask.len()];
+            overlay = side_by_side(&[(left.as_raw(), w), (&overlay, w), (right.as_raw(), w)], h);
+            mask = side_by_side(&[(&blank, w), (&mask, w), (&blank, w)], h);
+            width = 3 * w;
+        }
         for (suffix, data) in [("overlay", overlay), ("mask", mask)] {
-            let rel = format!("{stem}.{suffix}.png");
-            let img = image::RgbImage::from_raw(w, h, data)
+            let rel = format!("{}/kf{k:02}.{suffix}.png", record.id);
+            let img = image::RgbImage::from_raw(width, h, data)
                 .ok_or_else(|| unusable("drawing gave an image of the wrong size".into()))?;
             let to = workdir::resolve(work, &rel);
             workdir::save_png(&img.into(), &to).map_err(|e| Error::io(&to, e))?;

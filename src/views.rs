@@ -1,0 +1,177 @@
+//! Views of simulator episodes on disk: the directory layout in which a simulator (Habitat, or
+//! `vti synth --views`) hands `vti render` the frames and depth of a trajectory's steps.
+//!
+//! ```text
+//! VIEWS/<record id>/0000.png         the view after 0 actions (the start), any size
+//! VIEWS/<record id>/0000.depth.png   its z-depth, 16-bit PNG of millimetres (0: unknown); optional
+//! VIEWS/<record id>/0000.left.png    the views turned 90° left and right, the centre's size;
+//! VIEWS/<record id>/0000.right.png   optional, both or neither
+//! VIEWS/<record id>/0007.png         the view after 7 actions, and so on
+//! ```
+//!
+//! Only the steps that are keyframes are needed; a simulator may as well write every step. Step
+//! numbers have at least four digits (`0012`, `12345`).
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::record::Record;
+
+/// The files of one step's views.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepViews {
+    /// The centre (ego-centric) view.
+    pub centre: PathBuf,
+    /// Its depth map.
+    pub depth: PathBuf,
+    /// The view 90° to the left.
+    pub left: PathBuf,
+    /// The view 90° to the right.
+    pub right: PathBuf,
+}
+
+/// The folder of record `id`'s views; ids that would leave `dir` are refused.
+pub fn folder(dir: &Path, id: &str) -> Result<PathBuf> {
+    let plain = Path::new(id).components().count() == 1
+        && !matches!(id, "" | "." | "..")
+        && !id.contains(['/', '\\']);
+    if !plain {
+        return Err(Error::Parameter(format!(
+            "record id {id:?} cannot name a folder of views"
+        )));
+    }
+    Ok(dir.join(id))
+}
+
+/// Where the views after `step` actions lie in `folder`.
+pub fn step_views(folder: &Path, step: usize) -> StepViews {
+    let at = |suffix: &str| folder.join(format!("{step:04}{suffix}.png"));
+    StepViews {
+        centre: at(""),
+        depth: at(".depth"),
+        left: at(".left"),
+        right: at(".right"),
+    }
+}
+
+/// Names each keyframe's views from `dir` in the keyframe (`image`, and `depth`, `left`, `right`
+/// where those files exist, as absolute paths), for keyframes that have no image yet. A missing
+/// centre view, or a left view without a right one, is an error.
+pub fn attach(record: &mut Record, dir: &Path) -> Result<()> {
+    let dir = std::path::absolute(dir).map_err(|e| Error::io(dir, e))?;
+    let folder = folder(&dir, &record.id)?;
+    let id = record.id.clone();
+    for (k, kf) in record.keyframes.iter_mut().flatten().enumerate() {
+        if kf.extra.contains_key("image") {
+            continue;
+        }
+        let views = step_views(&folder, kf.step);
+        if !views.centre.is_file() {
+            return Err(Error::Unusable {
+                id,
+                message: format!(
+                    "keyframe {k} has no view: {} is missing",
+                    views.centre.display()
+                ),
+            });
+        }
+        let (left, right) = (views.left.is_file(), views.right.is_file());
+        if left != right {
+            let missing = if left { &views.right } else { &views.left };
+            return Err(Error::Unusable {
+                id,
+                message: format!(
+                    "keyframe {k} has one side view: {} is missing",
+                    missing.display()
+                ),
+            });
+        }
+        let path = |p: &Path| serde_json::Value::from(p.to_string_lossy().into_owned());
+        kf.extra.insert("image".into(), path(&views.centre));
+        if views.depth.is_file() {
+            kf.extra.insert("depth".into(), path(&views.depth));
+        }
+        if left {
+            kf.extra.insert("left".into(), path(&views.left));
+            kf.extra.insert("right".into(), path(&views.right));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::Keyframe;
+
+    fn touch(p: &Path) {
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, b"x").unwrap();
+    }
+
+    fn record(steps: &[usize]) -> Record {
+        let mut r = Record::new("ep1");
+        r.keyframes = Some(
+            steps
+                .iter()
+                .map(|&step| Keyframe {
+                    step,
+                    event: None,
+                    extra: Default::default(),
+                })
+                .collect(),
+        );
+        r
+    }
+
+    #[test]
+    fn keyframes_get_the_views_of_their_steps() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("ep1");
+        for name in [
+            "0000.png",
+            "0000.left.png",
+            "0000.right.png",
+            "0012.png",
+            "0012.depth.png",
+        ] {
+            touch(&f.join(name));
+        }
+        let mut r = record(&[0, 12]);
+        attach(&mut r, dir.path()).unwrap();
+        let kfs = r.keyframes.unwrap();
+        let get = |k: usize, key: &str| {
+            kfs[k]
+                .extra
+                .get(key)
+                .and_then(|v| v.as_str())
+                .map(String::from)
+        };
+        assert!(get(0, "image").unwrap().ends_with("ep1/0000.png"));
+        assert!(get(0, "left").unwrap().ends_with("0000.left.png"));
+        assert_eq!(get(0, "depth"), None);
+        assert!(get(1, "depth").unwrap().ends_with("0012.depth.png"));
+        assert_eq!(get(1, "right"), None);
+    }
+
+    #[test]
+    fn missing_views_and_unsafe_ids_are_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        touch(&dir.path().join("ep1/0000.png"));
+        touch(&dir.path().join("ep1/0000.left.png"));
+        let err = attach(&mut record(&[0]), dir.path())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("0000.right.png is missing"), "{err}");
+        let err = attach(&mut record(&[3]), dir.path())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("keyframe 0 has no view") && err.contains("0003.png"),
+            "{err}"
+        );
+        for id in ["../x", "a/b", "..", ""] {
+            assert!(folder(dir.path(), id).is_err(), "{id}");
+        }
+    }
+}
