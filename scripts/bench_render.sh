@@ -5,7 +5,8 @@
 #
 # Keyframes a 640x480 synthetic tour with its true depth (rendered by scripts/bench_track.sh into
 # target/bench-track/ if it is not there yet), then times `vti render` on them (milliseconds per
-# keyframe: reading the frame and depth, cues, drawing, writing overlay and mask), and
+# keyframe: reading the frame and depth, cues, drawing, writing overlay and mask); then the same
+# for the panorama layout on simulator-style views (256x384 per view, 768x384 out); and
 # `vti video` end to end on the bundled tour.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,16 +20,29 @@ video="$dir/tour-$seed-4.mp4"
 work="$dir/render-work"
 rm -rf "$work"
 "$vti" --workdir "$work" keyframes --depth-dir auto "$video" > "$dir/keyframes.jsonl"
-n=$(python3 -c "import json,sys; print(len(json.loads(open(sys.argv[1]).readline())['keyframes']))" "$dir/keyframes.jsonl")
-best=""
-for _ in 1 2 3 4 5; do
-  start=$(date +%s.%N)
-  "$vti" --workdir "$work" render "$dir/keyframes.jsonl" > /dev/null
-  end=$(date +%s.%N)
-  t=$(python3 -c "print(($end - $start) * 1000 / $n)")
-  best=$(python3 -c "print(min(float('$t'), float('${best:-1e9}')))")
-done
+# Best of five runs of `vti render ARGS... RECORDS`, in milliseconds per keyframe of RECORDS.
+per_keyframe() {
+  local records="${@: -1}" n best="" start end t
+  n=$(python3 -c "import json,sys; print(len(json.loads(open(sys.argv[1]).readline())['keyframes']))" "$records")
+  for _ in 1 2 3 4 5; do
+    start=$(date +%s.%N)
+    "$vti" "$@" > /dev/null
+    end=$(date +%s.%N)
+    t=$(python3 -c "print(($end - $start) * 1000 / $n)")
+    best=$(python3 -c "print(min(float('$t'), float('${best:-1e9}')))")
+  done
+  echo "$n $best"
+}
+read -r n best < <(per_keyframe --workdir "$work" render "$dir/keyframes.jsonl")
 printf 'render: %d keyframes of 640x480, %.1f ms per keyframe (best of 5)\n' "$n" "$best"
+sim="$dir/views-$seed"
+if [ ! -e "$sim/views.jsonl" ]; then
+  rm -rf "$sim" && mkdir -p "$sim"
+  "$vti" synth --seed "$seed" --size 256x384 --fov 90 --fps 2 --views "$sim/views" "$sim/t.mp4" \
+    | "$vti" keyframes --preset reference > "$sim/views.jsonl"
+fi
+read -r n best < <(per_keyframe --workdir "$work" render --views "$sim/views" "$sim/views.jsonl")
+printf 'render: %d panorama keyframes (3 x 256x384 views with depth), %.1f ms per keyframe (best of 5)\n' "$n" "$best"
 best=""
 for _ in 1 2 3; do
   /usr/bin/time -f "%e %M" -o "$dir/time.txt" "$vti" video examples/tour/tour.mp4 > /dev/null

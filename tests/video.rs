@@ -460,19 +460,35 @@ fn vti_video_prints_one_instruction_per_video_and_keeps_files_only_when_asked() 
     )
     .ok();
     assert_eq!(piped.stdout().trim_end(), lines[0]);
+    // Videos of the same name get records (and folders) of their own.
+    std::fs::create_dir_all(d.join("other")).unwrap();
+    std::fs::copy(d.join("b.mp4"), d.join("other/a.mp4")).unwrap();
     let r = vti(
-        &["video", "--keep", "kept", "--format", "jsonl", "a.mp4"],
+        &[
+            "video",
+            "--keep",
+            "kept",
+            "--format",
+            "jsonl",
+            "a.mp4",
+            "other/a.mp4",
+        ],
         b"",
         d,
     )
     .ok();
-    let record = r.records().pop().unwrap();
-    for kf in record["keyframes"].as_array().unwrap() {
-        for field in ["image", "mask", "overlay"] {
-            assert!(
-                d.join("kept").join(kf[field].as_str().unwrap()).is_file(),
-                "{field}"
-            );
+    let records = r.records();
+    assert_eq!(records[0]["id"], "a");
+    assert_eq!(records[1]["id"], "a-2");
+    assert_eq!(records[1]["instruction"].as_str().unwrap(), lines[1]);
+    for record in &records {
+        for kf in record["keyframes"].as_array().unwrap() {
+            for field in ["image", "mask", "overlay"] {
+                let path = kf[field].as_str().unwrap();
+                let id = record["id"].as_str().unwrap();
+                assert!(path.starts_with(&format!("{id}/")), "{path}");
+                assert!(d.join("kept").join(path).is_file(), "{field}");
+            }
         }
     }
     let r = vti(&["video", "missing.mp4"], b"", d).fails();

@@ -196,6 +196,7 @@ pub(super) fn run(args: Args, workdir: &Path) -> anyhow::Result<()> {
     let mut out = Output::create(args.output.as_deref())?;
     let inputs = crate::io::or_stdin(args.inputs.clone());
     // Videos are tracked first; record files go through as they are. Order is kept.
+    let mut ids = super::track::VideoIds::default();
     for group in inputs.chunk_by(|a, b| crate::io::is_video(a) == crate::io::is_video(b)) {
         if !crate::io::is_video(&group[0]) {
             for_each_record(group, |path, line, mut record| -> anyhow::Result<()> {
@@ -206,7 +207,7 @@ pub(super) fn run(args: Args, workdir: &Path) -> anyhow::Result<()> {
             continue;
         }
         for video in group {
-            let mut record = args.video.track(video)?.record;
+            let mut record = args.video.track(video, &ids.next(video))?.record;
             edtc::compress_record(&mut record, args.preset, &p, workdir)
                 .with_context(|| format!("{}", video.display()))?;
             write_keyframe_images(&mut record, video, &args.video.options(video), workdir)?;

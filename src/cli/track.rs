@@ -137,22 +137,48 @@ impl VideoArgs {
         }
     }
 
-    /// Tracks one video, with a progress bar.
-    pub(super) fn track(&self, video: &std::path::Path) -> anyhow::Result<track::Tracked> {
-        let id = video
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "video".into());
+    /// Tracks one video into a record named `id`, with a progress bar.
+    pub(super) fn track(
+        &self,
+        video: &std::path::Path,
+        id: &str,
+    ) -> anyhow::Result<track::Tracked> {
         let opts = self.options(video);
         let duration = crate::video::Reader::open(video, opts.sampling)?
             .info()
             .duration
             .unwrap_or(0.0);
         let bar = crate::progress::bar((duration * 10.0).ceil() as u64, &format!("tracking {id}"));
-        let tracked = track::track(video, &id, &opts, |t| bar.set_position((t * 10.0) as u64))
+        let tracked = track::track(video, id, &opts, |t| bar.set_position((t * 10.0) as u64))
             .with_context(|| format!("cannot track {}", video.display()))?;
         bar.finish_and_clear();
         Ok(tracked)
+    }
+}
+
+/// Record ids for the videos of one run: the file stem, made unique with `-2`, `-3`, … so that
+/// `a/tour.mp4 b/tour.mp4` do not share a folder in the work directory.
+#[derive(Debug, Default)]
+pub(super) struct VideoIds(std::collections::HashSet<String>);
+
+impl VideoIds {
+    pub(super) fn next(&mut self, video: &std::path::Path) -> String {
+        let stem = video
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "video".into());
+        let id = (1..)
+            .map(|n| {
+                if n == 1 {
+                    stem.clone()
+                } else {
+                    format!("{stem}-{n}")
+                }
+            })
+            .find(|id| !self.0.contains(id))
+            .unwrap_or(stem);
+        self.0.insert(id.clone());
+        id
     }
 }
 
@@ -163,8 +189,9 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         .as_deref()
         .map(|p| Output::create(Some(p)))
         .transpose()?;
+    let mut ids = VideoIds::default();
     for video in &args.videos {
-        let tracked = args.video.track(video)?;
+        let tracked = args.video.track(video, &ids.next(video))?;
         if let Some(p) = poses.as_mut() {
             for f in &tracked.frames {
                 p.line(&serde_json::to_string(&serde_json::json!({

@@ -94,8 +94,9 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         ..vtp::Options::default()
     };
     let mut out = Output::create(args.output.as_deref())?;
+    let mut ids = super::track::VideoIds::default();
     for video in &args.videos {
-        let mut record = args.video.track(video)?.record;
+        let mut record = args.video.track(video, &ids.next(video))?.record;
         describe(&mut record, video, &args, &opts, &speaker, &work)
             .with_context(|| format!("{}", video.display()))?;
         match args.format {
