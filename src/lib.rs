@@ -8,6 +8,7 @@
 //! - [`edtc`]: event-driven trajectory compression to keyframes.
 //! - [`vtp`]: visual trajectory prompts drawn on keyframes ([`views`]: simulator frames on disk).
 //! - [`speaker`]: instructions from the events.
+//! - [`vlm`]: the instruction model, Qwen3-VL with VTMod, on candle.
 //! - [`metrics`]: BLEU, METEOR, ROUGE-L, CIDEr-D and SPICE as the coco-caption toolkit computes them.
 //!
 //! The [`cli`] module holds the command-line front end; nothing else prints.
@@ -32,6 +33,7 @@ pub mod synth;
 pub mod track;
 pub mod video;
 pub mod views;
+pub mod vlm;
 pub mod vtp;
 pub mod workdir;
 

@@ -1,0 +1,46 @@
+//! The instruction model: Qwen3-VL (vision tower and Qwen3 text decoder) with the VTMod adapter,
+//! on candle, loading Hugging Face checkpoints by tensor name.
+//!
+//! - [`config`]: `config.json`;
+//! - [`nn`]: the layers, in differentiable ops only so that the model can be trained;
+//! - [`vision`]: the vision tower with its DeepStack taps and a hook after every block;
+//! - [`text`]: the text decoder with interleaved multimodal RoPE and a KV cache;
+//! - [`model`]: both joined: image tokens, position ids, logits.
+
+pub mod config;
+pub mod model;
+pub mod nn;
+pub mod text;
+pub mod vision;
+
+use std::path::PathBuf;
+
+pub use config::Config;
+pub use model::{Image, Qwen3Vl};
+
+/// Errors of the instruction model.
+#[derive(Debug, thiserror::Error)]
+pub enum VlmError {
+    /// `config.json` is missing, malformed or inconsistent.
+    #[error("{}: {message}", path.display())]
+    Config {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// The checkpoint's tensors are missing or do not fit the configuration.
+    #[error("{}: {message}", dir.display())]
+    Weights {
+        /// The checkpoint folder.
+        dir: PathBuf,
+        /// Which tensor, and how.
+        message: String,
+    },
+    /// The inputs do not fit the model or its limits.
+    #[error("{0}")]
+    Input(String),
+    /// A tensor operation failed.
+    #[error("tensor operation failed: {0}")]
+    Tensor(#[from] candle_core::Error),
+}

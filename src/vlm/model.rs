@@ -1,0 +1,228 @@
+//! Qwen3-VL whole: the vision tower's tokens put in place of the image placeholders, the
+//! multimodal position ids (`get_rope_index`), and the text decoder's logits.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Result as CResult, Tensor};
+use candle_nn::VarBuilder;
+
+use super::config::Config;
+use super::text::{DeepStack, Position, TextModel};
+use super::vision::{Grid, VisionModel, VisionOutput};
+use super::VlmError;
+
+/// One image as the vision tower takes it.
+#[derive(Debug, Clone)]
+pub struct Image {
+    /// (patches, channels·frames·patch²), in merge-window order.
+    pub pixel_values: Tensor,
+    /// Frames, rows and columns of patches.
+    pub grid: Grid,
+}
+
+/// The tensors a checkpoint folder holds: every `*.safetensors` file in it.
+fn safetensors_files(dir: &Path) -> Result<Vec<PathBuf>, VlmError> {
+    let weights = |message: String| VlmError::Weights {
+        dir: dir.into(),
+        message,
+    };
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| weights(e.to_string()))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(weights("no *.safetensors files".into()));
+    }
+    Ok(files)
+}
+
+/// Qwen3-VL for conditional generation.
+pub struct Qwen3Vl {
+    /// The vision tower.
+    pub vision: VisionModel,
+    /// The text decoder.
+    pub text: TextModel,
+    config: Config,
+    /// How far the multimodal position ids run ahead of (or behind) the token count; decoding
+    /// continues from there.
+    rope_delta: i64,
+    device: Device,
+}
+
+impl Qwen3Vl {
+    /// Loads the checkpoint in `dir` (`config.json` and safetensors) in `dtype` on `device`.
+    pub fn load(dir: &Path, dtype: DType, device: &Device) -> Result<Qwen3Vl, VlmError> {
+        let config = Config::from_file(&dir.join("config.json"))?;
+        let files = safetensors_files(dir)?;
+        // SAFETY: the files are memory-mapped read-only; vti does not write to them while the
+        // model is alive, and candle copies what it needs into its own tensors.
+        let vb = unsafe { VarBuilder::from_mmaped_safetensors(&files, dtype, device) }.map_err(|e| {
+            VlmError::Weights {
+                dir: dir.into(),
+                message: e.to_string(),
+            }
+        })?;
+        Self::from_var_builder(vb, config).map_err(|e| VlmError::Weights {
+            dir: dir.into(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Builds the model from tensors named as in the Hugging Face checkpoint.
+    pub fn from_var_builder(vb: VarBuilder, config: Config) -> CResult<Qwen3Vl> {
+        let vision = VisionModel::load(vb.pp("model.visual"), &config.vision_config)?;
+        let head = (!config.tied()).then(|| vb.pp("lm_head"));
+        let text = TextModel::load(vb.pp("model.language_model"), head, &config.text_config)?;
+        Ok(Qwen3Vl {
+            vision,
+            text,
+            config,
+            rope_delta: 0,
+            device: vb.device().clone(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Image tokens one image gives the text decoder.
+    pub fn tokens_of(&self, grid: Grid) -> usize {
+        let m = self.config.vision_config.spatial_merge_size;
+        grid[0] * grid[1] * grid[2] / (m * m)
+    }
+
+    /// The three position ids of every token of `ids`, and the delta at which decoding goes on:
+    /// text advances all three axes together; each image's tokens take (t, row, column) of its
+    /// merged grid offset by the running position, after which text resumes past the largest.
+    pub fn positions(&self, ids: &[u32], grids: &[Grid]) -> Result<(Vec<Position>, i64), VlmError> {
+        let m = self.config.vision_config.spatial_merge_size;
+        let mut out = Vec::with_capacity(ids.len());
+        let mut next: i64 = 0;
+        let mut images = grids.iter();
+        let mut i = 0;
+        while i < ids.len() {
+            if ids[i] != self.config.image_token_id {
+                out.push([next; 3]);
+                next += 1;
+                i += 1;
+                continue;
+            }
+            let &[t, h, w] = images.next().ok_or_else(|| {
+                VlmError::Input("the prompt has more image placeholders than images".into())
+            })?;
+            let (h, w) = (h / m, w / m);
+            let n = t * h * w;
+            if ids[i..].len() < n || ids[i..i + n].iter().any(|&x| x != self.config.image_token_id) {
+                return Err(VlmError::Input(format!(
+                    "an image of {h}x{w} tokens needs {n} placeholders in a row at token {i}"
+                )));
+            }
+            for ti in 0..t {
+                for r in 0..h {
+                    for c in 0..w {
+                        out.push([next + ti as i64, next + r as i64, next + c as i64]);
+                    }
+                }
+            }
+            next += (t.max(h).max(w)) as i64;
+            i += n;
+        }
+        if images.next().is_some() {
+            return Err(VlmError::Input(
+                "there are more images than image placeholders in the prompt".into(),
+            ));
+        }
+        Ok((out, next - ids.len() as i64))
+    }
+
+    /// Runs the vision tower on `images`; `after_block` as in [`VisionModel::forward`].
+    pub fn encode_images(
+        &self,
+        images: &[Image],
+        after_block: &mut dyn FnMut(usize, Tensor) -> CResult<Tensor>,
+    ) -> Result<Option<VisionOutput>, VlmError> {
+        if images.is_empty() {
+            return Ok(None);
+        }
+        let pixels: Vec<&Tensor> = images.iter().map(|i| &i.pixel_values).collect();
+        let grids: Vec<Grid> = images.iter().map(|i| i.grid).collect();
+        let expect = super::vision::patch_count(&grids);
+        let pixels = Tensor::cat(&pixels, 0)?;
+        let values = self.config.vision_config.patch_values();
+        if pixels.dims2()? != (expect, values) {
+            return Err(VlmError::Input(format!(
+                "pixel values of shape {:?} do not fit the grids ({expect} patches of {values} values)",
+                pixels.dims()
+            )));
+        }
+        Ok(Some(self.vision.forward(&pixels, &grids, after_block)?))
+    }
+
+    /// Reads the prompt `ids` with its `images` from an empty cache and returns the logits of
+    /// every token (tokens, vocab) when `all`, else of the last one (1, vocab).
+    pub fn prefill(
+        &mut self,
+        ids: &[u32],
+        images: &[Image],
+        after_block: &mut dyn FnMut(usize, Tensor) -> CResult<Tensor>,
+        all: bool,
+    ) -> Result<Tensor, VlmError> {
+        if ids.is_empty() {
+            return Err(VlmError::Input("the prompt is empty".into()));
+        }
+        let vocab = self.config.text_config.vocab_size;
+        if let Some(bad) = ids.iter().find(|&&t| t as usize >= vocab) {
+            return Err(VlmError::Input(format!(
+                "token {bad} is outside the vocabulary of {vocab}"
+            )));
+        }
+        self.text.clear_cache();
+        let grids: Vec<Grid> = images.iter().map(|i| i.grid).collect();
+        let (positions, delta) = self.positions(ids, &grids)?;
+        let device = self.device();
+        let ids_t = Tensor::new(ids, &device)?;
+        let mut embeds = self.text.embed(&ids_t)?;
+        let vision = self.encode_images(images, after_block)?;
+        let image_at: Vec<u32> = (0..ids.len() as u32)
+            .filter(|&i| ids[i as usize] == self.config.image_token_id)
+            .collect();
+        let deepstack_at = Tensor::new(image_at.as_slice(), &device)?;
+        if let Some(v) = &vision {
+            // Put the image tokens in place of the placeholders' embeddings.
+            let old = embeds.index_select(&deepstack_at, 0)?;
+            let new = v.merged.to_dtype(embeds.dtype())?;
+            embeds = embeds.index_add(&deepstack_at, &(new - old)?, 0)?;
+        }
+        let ds = vision.as_ref().map(|v| DeepStack {
+            positions: &deepstack_at,
+            features: &v.deepstack,
+        });
+        let hidden = self.text.forward(&embeds, &positions, ds.as_ref())?;
+        self.rope_delta = delta;
+        let hidden = if all {
+            hidden
+        } else {
+            hidden.narrow(0, ids.len() - 1, 1)?
+        };
+        Ok(self.text.logits(&hidden)?)
+    }
+
+    /// Feeds one more token after a prefill and returns its logits (1, vocab).
+    pub fn step(&mut self, token: u32) -> Result<Tensor, VlmError> {
+        let p = self.text.cached() as i64 + self.rope_delta;
+        let ids = Tensor::new(&[token], &self.device())?;
+        let embeds = self.text.embed(&ids)?;
+        let hidden = self.text.forward(&embeds, &[[p; 3]], None)?;
+        Ok(self.text.logits(&hidden)?)
+    }
+
+    /// Where the model's tensors are.
+    pub fn device(&self) -> Device {
+        self.device.clone()
+    }
+}

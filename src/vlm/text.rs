@@ -1,0 +1,251 @@
+//! The Qwen3 text decoder of Qwen3-VL: grouped-query attention with per-head q/k RMSNorm,
+//! interleaved multimodal RoPE, a SwiGLU MLP, DeepStack additions after the first layers, and a
+//! KV cache for generation.
+
+use candle_core::{DType, Device, Module, Result, Tensor};
+use candle_nn::{Embedding, VarBuilder};
+
+use super::config::TextConfig;
+use super::nn::{Linear, RmsNorm, apply_rotary, attention, linear};
+
+/// Positions of tokens on the three rotary axes (time, height, width).
+pub type Position = [i64; 3];
+
+/// cos and sin of the interleaved multimodal rotary angles, (tokens, head_dim), in f32.
+///
+/// Frequency `i` of `head_dim / 2` follows the height id when `i % 3 == 1` and
+/// `i < 3 · section[1]`, the width id when `i % 3 == 2` and `i < 3 · section[2]`, else the time id.
+pub fn mrope(
+    positions: &[Position],
+    head_dim: usize,
+    theta: f64,
+    section: &[usize],
+    device: &Device,
+) -> Result<(Tensor, Tensor)> {
+    let half = head_dim / 2;
+    let axis: Vec<usize> = (0..half)
+        .map(|i| match i % 3 {
+            1 if i < 3 * section[1] => 1,
+            2 if i < 3 * section[2] => 2,
+            _ => 0,
+        })
+        .collect();
+    let inv: Vec<f64> = (0..half)
+        .map(|i| 1.0 / theta.powf((2 * i) as f64 / head_dim as f64))
+        .collect();
+    let (mut cos, mut sin) = (Vec::new(), Vec::new());
+    for p in positions {
+        let angles: Vec<f64> = (0..half).map(|i| p[axis[i]] as f64 * inv[i]).collect();
+        for _ in 0..2 {
+            cos.extend(angles.iter().map(|a| a.cos() as f32));
+            sin.extend(angles.iter().map(|a| a.sin() as f32));
+        }
+    }
+    let n = positions.len();
+    Ok((
+        Tensor::from_vec(cos, (n, head_dim), device)?,
+        Tensor::from_vec(sin, (n, head_dim), device)?,
+    ))
+}
+
+struct Attention {
+    q_proj: Linear,
+    k_proj: Linear,
+    v_proj: Linear,
+    o_proj: Linear,
+    q_norm: RmsNorm,
+    k_norm: RmsNorm,
+    heads: usize,
+    kv_heads: usize,
+    head_dim: usize,
+    cache: Option<(Tensor, Tensor)>,
+}
+
+impl Attention {
+    fn load(vb: VarBuilder, c: &TextConfig) -> Result<Attention> {
+        let (h, hd) = (c.hidden_size, c.head_dim());
+        let (heads, kv) = (c.num_attention_heads, c.num_kv_heads());
+        Ok(Attention {
+            q_proj: linear(vb.pp("q_proj"), h, heads * hd, c.attention_bias)?,
+            k_proj: linear(vb.pp("k_proj"), h, kv * hd, c.attention_bias)?,
+            v_proj: linear(vb.pp("v_proj"), h, kv * hd, c.attention_bias)?,
+            o_proj: linear(vb.pp("o_proj"), heads * hd, h, c.attention_bias)?,
+            q_norm: RmsNorm::load(vb.pp("q_norm"), hd, c.rms_norm_eps)?,
+            k_norm: RmsNorm::load(vb.pp("k_norm"), hd, c.rms_norm_eps)?,
+            heads,
+            kv_heads: kv,
+            head_dim: hd,
+            cache: None,
+        })
+    }
+
+    /// `x` is (tokens, hidden); cos/sin (tokens, head_dim); mask (tokens, cached + tokens).
+    fn forward(&mut self, x: &Tensor, cos: &Tensor, sin: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
+        let (n, _) = x.dims2()?;
+        let hd = self.head_dim;
+        let heads = |t: Tensor, count: usize| t.reshape((n, count, hd));
+        let (cos, sin) = (cos.unsqueeze(1)?, sin.unsqueeze(1)?);
+        let (cos, sin) = (cos.to_dtype(x.dtype())?, sin.to_dtype(x.dtype())?);
+        let q = self.q_norm.forward(&heads(self.q_proj.forward(x)?, self.heads)?)?;
+        let k = self.k_norm.forward(&heads(self.k_proj.forward(x)?, self.kv_heads)?)?;
+        let v = heads(self.v_proj.forward(x)?, self.kv_heads)?;
+        let q = apply_rotary(&q, &cos, &sin)?.transpose(0, 1)?.contiguous()?;
+        let k = apply_rotary(&k, &cos, &sin)?.transpose(0, 1)?.contiguous()?;
+        let v = v.transpose(0, 1)?.contiguous()?;
+        let (k, v) = match &self.cache {
+            Some((ck, cv)) => (Tensor::cat(&[ck, &k], 1)?, Tensor::cat(&[cv, &v], 1)?),
+            None => (k, v),
+        };
+        self.cache = Some((k.clone(), v.clone()));
+        // Each key/value head serves heads / kv_heads query heads.
+        let groups = self.heads / self.kv_heads;
+        let expand = |t: &Tensor| -> Result<Tensor> {
+            let (kvh, len, d) = t.dims3()?;
+            t.unsqueeze(1)?
+                .broadcast_as((kvh, groups, len, d))?
+                .reshape((kvh * groups, len, d))
+        };
+        let o = attention(&q, &expand(&k)?, &expand(&v)?, mask)?;
+        self.o_proj
+            .forward(&o.transpose(0, 1)?.reshape((n, self.heads * hd))?)
+    }
+}
+
+struct Layer {
+    attn: Attention,
+    gate: Linear,
+    up: Linear,
+    down: Linear,
+    input_norm: RmsNorm,
+    post_norm: RmsNorm,
+}
+
+impl Layer {
+    fn load(vb: VarBuilder, c: &TextConfig) -> Result<Layer> {
+        let (h, i) = (c.hidden_size, c.intermediate_size);
+        Ok(Layer {
+            attn: Attention::load(vb.pp("self_attn"), c)?,
+            gate: linear(vb.pp("mlp.gate_proj"), h, i, false)?,
+            up: linear(vb.pp("mlp.up_proj"), h, i, false)?,
+            down: linear(vb.pp("mlp.down_proj"), i, h, false)?,
+            input_norm: RmsNorm::load(vb.pp("input_layernorm"), h, c.rms_norm_eps)?,
+            post_norm: RmsNorm::load(vb.pp("post_attention_layernorm"), h, c.rms_norm_eps)?,
+        })
+    }
+
+    fn forward(&mut self, x: &Tensor, cos: &Tensor, sin: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
+        let a = self.attn.forward(&self.input_norm.forward(x)?, cos, sin, mask)?;
+        let x = (x + a)?;
+        let h = self.post_norm.forward(&x)?;
+        let m = self
+            .down
+            .forward(&(self.gate.forward(&h)?.silu()? * self.up.forward(&h)?)?)?;
+        x + m
+    }
+}
+
+/// Visual features the decoder adds to the hidden states of image tokens after its first
+/// layers (DeepStack).
+pub struct DeepStack<'a> {
+    /// Indexes of the image tokens among the tokens of this call.
+    pub positions: &'a Tensor,
+    /// One (image tokens, hidden) tensor per layer, from layer 0 on.
+    pub features: &'a [Tensor],
+}
+
+/// The text decoder (`model.language_model`) and `lm_head`.
+pub struct TextModel {
+    embed: Embedding,
+    layers: Vec<Layer>,
+    norm: RmsNorm,
+    lm_head: Linear,
+    config: TextConfig,
+    cached: usize,
+}
+
+impl TextModel {
+    /// Loads the decoder from `vb` (at `model.language_model`) and the head from `head`
+    /// (`lm_head`), or ties the head to the embedding.
+    pub fn load(vb: VarBuilder, head: Option<VarBuilder>, config: &TextConfig) -> Result<TextModel> {
+        let c = config;
+        let table = vb.get((c.vocab_size, c.hidden_size), "embed_tokens.weight")?;
+        let lm_head = match head {
+            Some(h) => Linear::new(h.get((c.vocab_size, c.hidden_size), "weight")?, None),
+            None => Linear::new(table.clone(), None),
+        };
+        Ok(TextModel {
+            embed: Embedding::new(table, c.hidden_size),
+            layers: (0..c.num_hidden_layers)
+                .map(|i| Layer::load(vb.pp(format!("layers.{i}")), c))
+                .collect::<Result<_>>()?,
+            norm: RmsNorm::load(vb.pp("norm"), c.hidden_size, c.rms_norm_eps)?,
+            lm_head,
+            config: c.clone(),
+            cached: 0,
+        })
+    }
+
+    /// The embeddings of `ids` (tokens,) : (tokens, hidden).
+    pub fn embed(&self, ids: &Tensor) -> Result<Tensor> {
+        self.embed.forward(ids)
+    }
+
+    /// Tokens in the KV cache.
+    pub fn cached(&self) -> usize {
+        self.cached
+    }
+
+    /// Empties the KV cache.
+    pub fn clear_cache(&mut self) {
+        for l in &mut self.layers {
+            l.attn.cache = None;
+        }
+        self.cached = 0;
+    }
+
+    /// Runs `embeds` (tokens, hidden) at `positions` after what the cache holds, and returns the
+    /// final hidden states (tokens, hidden), normalised.
+    pub fn forward(
+        &mut self,
+        embeds: &Tensor,
+        positions: &[Position],
+        deepstack: Option<&DeepStack>,
+    ) -> Result<Tensor> {
+        let n = embeds.dim(0)?;
+        let device = embeds.device();
+        let (cos, sin) = mrope(
+            positions,
+            self.config.head_dim(),
+            self.config.rope_theta(),
+            &self.config.mrope_section(),
+            device,
+        )?;
+        let past = self.cached;
+        let mask = if n > 1 {
+            let m: Vec<f32> = (0..n)
+                .flat_map(|i| {
+                    (0..past + n).map(move |j| if j > past + i { f32::NEG_INFINITY } else { 0.0 })
+                })
+                .collect();
+            Some(Tensor::from_vec(m, (n, past + n), device)?)
+        } else {
+            None
+        };
+        let mut x = embeds.clone();
+        for (i, layer) in self.layers.iter_mut().enumerate() {
+            x = layer.forward(&x, &cos, &sin, mask.as_ref())?;
+            if let Some(ds) = deepstack
+                && let Some(f) = ds.features.get(i)
+            {
+                x = x.index_add(ds.positions, &f.to_dtype(x.dtype())?, 0)?;
+            }
+        }
+        self.cached += n;
+        self.norm.forward(&x)
+    }
+
+    /// Logits of hidden states (tokens, hidden), in f32.
+    pub fn logits(&self, hidden: &Tensor) -> Result<Tensor> {
+        self.lm_head.forward(hidden)?.to_dtype(DType::F32)
+    }
+}
