@@ -24,7 +24,16 @@ fn model() -> Qwen3Vl {
 
 fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
     assert_eq!(a.dims(), b.dims());
-    (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap()
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
 }
 
 fn assert_close(name: &str, got: &Tensor, want: &Tensor) {
@@ -38,7 +47,10 @@ fn ints(t: &Tensor) -> Vec<i64> {
 
 /// The case's token ids and images.
 fn inputs(c: &HashMap<String, Tensor>, case: &str) -> (Vec<u32>, Vec<Image>) {
-    let ids = ints(&c[&format!("{case}.input_ids")]).into_iter().map(|t| t as u32).collect();
+    let ids = ints(&c[&format!("{case}.input_ids")])
+        .into_iter()
+        .map(|t| t as u32)
+        .collect();
     let grids = ints(&c[&format!("{case}.grid_thw")]);
     let pixels = &c[&format!("{case}.pixel_values")];
     let mut start = 0;
@@ -59,30 +71,62 @@ fn inputs(c: &HashMap<String, Tensor>, case: &str) -> (Vec<u32>, Vec<Image>) {
 }
 
 fn argmax(logits: &Tensor) -> u32 {
-    logits.flatten_all().unwrap().argmax(0).unwrap().to_scalar::<u32>().unwrap()
+    logits
+        .flatten_all()
+        .unwrap()
+        .argmax(0)
+        .unwrap()
+        .to_scalar::<u32>()
+        .unwrap()
 }
 
 fn check_case(m: &mut Qwen3Vl, c: &HashMap<String, Tensor>, case: &str) {
     let (ids, images) = inputs(c, case);
-    let out = m.encode_images(&images, &mut |_, x| Ok(x)).unwrap().unwrap();
-    assert_close(&format!("{case} embedding"), &out.embedded, &c[&format!("{case}.vision.embed")]);
-    assert_close(&format!("{case} merged"), &out.merged, &c[&format!("{case}.vision.merged")]);
+    let out = m
+        .encode_images(&images, &mut |_, x| Ok(x))
+        .unwrap()
+        .unwrap();
+    assert_close(
+        &format!("{case} embedding"),
+        &out.embedded,
+        &c[&format!("{case}.vision.embed")],
+    );
+    assert_close(
+        &format!("{case} merged"),
+        &out.merged,
+        &c[&format!("{case}.vision.merged")],
+    );
     assert_eq!(out.deepstack.len(), 2);
     for (k, d) in out.deepstack.iter().enumerate() {
-        assert_close(&format!("{case} deepstack {k}"), d, &c[&format!("{case}.vision.deepstack.{k}")]);
+        assert_close(
+            &format!("{case} deepstack {k}"),
+            d,
+            &c[&format!("{case}.vision.deepstack.{k}")],
+        );
     }
     let grids: Vec<_> = images.iter().map(|i| i.grid).collect();
     let (positions, delta) = m.positions(&ids, &grids).unwrap();
     let want = ints(&c[&format!("{case}.position_ids")]);
     let n = ids.len();
     for (i, p) in positions.iter().enumerate() {
-        assert_eq!(*p, [want[i], want[n + i], want[2 * n + i]], "{case} position {i}");
+        assert_eq!(
+            *p,
+            [want[i], want[n + i], want[2 * n + i]],
+            "{case} position {i}"
+        );
     }
     assert_eq!(delta, ints(&c[&format!("{case}.rope_delta")])[0]);
     let logits = m.prefill(&ids, &images, &mut |_, x| Ok(x), true).unwrap();
-    assert_close(&format!("{case} logits"), &logits, &c[&format!("{case}.logits")]);
+    assert_close(
+        &format!("{case} logits"),
+        &logits,
+        &c[&format!("{case}.logits")],
+    );
     // Greedy decoding from the last prompt token gives the reference's tokens.
-    let want: Vec<u32> = ints(&c[&format!("{case}.generated")]).into_iter().map(|t| t as u32).collect();
+    let want: Vec<u32> = ints(&c[&format!("{case}.generated")])
+        .into_iter()
+        .map(|t| t as u32)
+        .collect();
     let mut token = argmax(&m.prefill(&ids, &images, &mut |_, x| Ok(x), false).unwrap());
     let mut got = vec![token];
     while got.len() < want.len() {
@@ -107,12 +151,160 @@ fn prompts_that_do_not_fit_their_images_are_errors() {
     let c = cases();
     let mut m = model();
     let (mut ids, images) = inputs(&c, "multi");
-    let err = m.prefill(&ids, &images[..2], &mut |_, x| Ok(x), false).unwrap_err();
-    assert!(matches!(err, VlmError::Input(_)) && err.to_string().contains("more image placeholders"), "{err}");
+    let err = m
+        .prefill(&ids, &images[..2], &mut |_, x| Ok(x), false)
+        .unwrap_err();
+    assert!(
+        matches!(err, VlmError::Input(_)) && err.to_string().contains("more image placeholders"),
+        "{err}"
+    );
     let first = ids.iter().position(|&t| t == 1000).unwrap();
     ids.remove(first);
-    let err = m.prefill(&ids, &images, &mut |_, x| Ok(x), false).unwrap_err().to_string();
+    let err = m
+        .prefill(&ids, &images, &mut |_, x| Ok(x), false)
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("placeholders"), "{err}");
-    let err = m.prefill(&[5000], &[], &mut |_, x| Ok(x), false).unwrap_err().to_string();
-    assert!(err.contains("token 5000 is outside the vocabulary"), "{err}");
+    let err = m
+        .prefill(&[5000], &[], &mut |_, x| Ok(x), false)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("token 5000 is outside the vocabulary"),
+        "{err}"
+    );
+}
+
+/// The VTP encoder and modulator against a PyTorch module built to the authors' spec, loaded from
+/// `.pt` files, hooked after block 1 of the tiny tower (the authors' block 7 of 27).
+#[test]
+fn vtmod_matches_the_reference_module() {
+    use vti::vlm::vtmod::{Order, VpEncoder, VtMod};
+    let c = cases();
+    let mut m = model();
+    let dir = fixtures().join("vtmod");
+    let vt = VtMod::load(&dir, 32, 4, DType::F32, &Device::Cpu).unwrap();
+    assert_eq!(vt.adapters.iter().map(|a| a.0).collect::<Vec<_>>(), [1]);
+    assert_eq!(vt.order, Order::Reference);
+    let (ids, images) = inputs(&c, "multi");
+    let grids: Vec<_> = images.iter().map(|i| i.grid).collect();
+    let masks: Vec<Tensor> = (0..3)
+        .map(|i| c[&format!("vtmod.masks.{i}")].clone())
+        .collect();
+    let features = vt.features(&masks, &grids, 2).unwrap();
+    assert_close("vtmod features", &features, &c["vtmod.features"]);
+    let out = m
+        .encode_images(&images, &mut vt.hook(&features))
+        .unwrap()
+        .unwrap();
+    assert_close("vtmod merged", &out.merged, &c["vtmod.vision.merged"]);
+    for k in 0..2 {
+        assert_close(
+            "vtmod deepstack",
+            &out.deepstack[k],
+            &c[&format!("vtmod.vision.deepstack.{k}")],
+        );
+    }
+    let logits = m
+        .prefill(&ids, &images, &mut vt.hook(&features), true)
+        .unwrap();
+    assert_close("vtmod logits", &logits, &c["vtmod.logits"]);
+    let want: Vec<u32> = ints(&c["vtmod.generated"])
+        .into_iter()
+        .map(|t| t as u32)
+        .collect();
+    let mut token = argmax(
+        &m.prefill(&ids, &images, &mut vt.hook(&features), false)
+            .unwrap(),
+    );
+    let mut got = vec![token];
+    while got.len() < want.len() {
+        token = argmax(&m.step(token).unwrap());
+        got.push(token);
+    }
+    assert_eq!(got, want, "vtmod greedy tokens");
+    // The authors save bf16 weights; those load too and give nearly the same features.
+    let vb =
+        candle_nn::VarBuilder::from_pth(dir.join("vp_encoder.bf16.pt"), DType::F32, &Device::Cpu)
+            .unwrap();
+    let bf16 = VpEncoder::load(vb)
+        .unwrap()
+        .forward(&masks[0], grids[0])
+        .unwrap();
+    let f32_ = vt.encoder.forward(&masks[0], grids[0]).unwrap();
+    let d = max_diff(&bf16, &f32_);
+    assert!(d > 0.0 && d < 0.05, "bf16 weights: {d}");
+}
+
+/// The aligned order gives each token its own patch's feature: a permutation of the reference
+/// order within each 2×2 window.
+#[test]
+fn the_aligned_order_puts_each_patch_feature_on_its_token() {
+    use vti::vlm::vtmod::{Order, VtMod};
+    let c = cases();
+    let mut vt = VtMod::load(&fixtures().join("vtmod"), 32, 4, DType::F32, &Device::Cpu).unwrap();
+    let mask = c["vtmod.masks.0"].clone();
+    let reference = vt.features(&[mask.clone()], &[[1, 6, 8]], 2).unwrap();
+    vt.order = Order::Aligned;
+    let aligned = vt.features(&[mask], &[[1, 6, 8]], 2).unwrap();
+    let row = |t: &Tensor, i: usize| t.get(i).unwrap();
+    // Token 2 is patch (1, 0): raster row 8; token 4 is patch (0, 2): raster row 2.
+    assert_eq!(max_diff(&row(&aligned, 2), &row(&reference, 8)), 0.0);
+    assert_eq!(max_diff(&row(&aligned, 4), &row(&reference, 2)), 0.0);
+    assert_eq!(max_diff(&row(&aligned, 0), &row(&reference, 0)), 0.0);
+    assert!(max_diff(&aligned, &reference) > 0.0);
+}
+
+#[test]
+fn broken_checkpoints_name_the_tensor_or_the_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = fixtures().join("model");
+    let weights =
+        candle_core::safetensors::load(src.join("model.safetensors"), &Device::Cpu).unwrap();
+    let config = std::fs::read_to_string(src.join("config.json")).unwrap();
+    let try_load = |tensors: &HashMap<String, Tensor>, config: &str| -> String {
+        let d = dir.path();
+        std::fs::write(d.join("config.json"), config).unwrap();
+        candle_core::safetensors::save(tensors, d.join("model.safetensors")).unwrap();
+        match Qwen3Vl::load(d, DType::F32, &Device::Cpu) {
+            Ok(_) => String::new(),
+            Err(e) => e.to_string(),
+        }
+    };
+    assert_eq!(try_load(&weights, &config), "", "the copy loads");
+    let mut missing = weights.clone();
+    missing.remove("model.visual.blocks.2.attn.qkv.weight");
+    let err = try_load(&missing, &config);
+    assert!(
+        err.contains("model.visual.blocks.2.attn.qkv.weight"),
+        "{err}"
+    );
+    let mut wrong = weights.clone();
+    wrong.insert(
+        "model.language_model.norm.weight".into(),
+        Tensor::ones(63, DType::F32, &Device::Cpu).unwrap(),
+    );
+    let err = try_load(&wrong, &config);
+    assert!(
+        err.contains("model.language_model.norm.weight") && err.contains("shape"),
+        "{err}"
+    );
+    let err = try_load(
+        &weights,
+        &config.replace("\"num_hidden_layers\": 3", "\"num_hidden_layers\": 4"),
+    );
+    assert!(err.contains("model.language_model.layers.3"), "{err}");
+    let err = try_load(
+        &weights,
+        &config.replace(
+            "\"mrope_section\": [\n        4,",
+            "\"mrope_section\": [\n        5,",
+        ),
+    );
+    assert!(
+        err.contains("config.json") && err.contains("mrope_section"),
+        "{err}"
+    );
+    let err = try_load(&weights, "{");
+    assert!(err.contains("config.json"), "{err}");
 }

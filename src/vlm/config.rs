@@ -363,11 +363,27 @@ mod tests {
     fn inconsistent_configs_name_the_field() {
         for (from, to, field) in [
             ("[24, 20, 20]", "[24, 20, 10]", "mrope_section"),
-            (r#""num_key_value_heads": 8"#, r#""num_key_value_heads": 5"#, "num_key_value_heads"),
-            (r#""num_position_embeddings": 2304"#, r#""num_position_embeddings": 2300"#, "num_position_embeddings"),
+            (
+                r#""num_key_value_heads": 8"#,
+                r#""num_key_value_heads": 5"#,
+                "num_key_value_heads",
+            ),
+            (
+                r#""num_position_embeddings": 2304"#,
+                r#""num_position_embeddings": 2300"#,
+                "num_position_embeddings",
+            ),
             ("[8, 16, 24]", "[8, 16, 27]", "deepstack_visual_indexes"),
-            (r#""out_hidden_size": 4096"#, r#""out_hidden_size": 2048"#, "out_hidden_size"),
-            (r#""hidden_act": "silu""#, r#""hidden_act": "relu""#, "hidden_act"),
+            (
+                r#""out_hidden_size": 4096"#,
+                r#""out_hidden_size": 2048"#,
+                "out_hidden_size",
+            ),
+            (
+                r#""hidden_act": "silu""#,
+                r#""hidden_act": "relu""#,
+                "hidden_act",
+            ),
         ] {
             let c: Config = serde_json::from_str(&HUB_8B.replace(from, to)).unwrap();
             let err = c.validate().unwrap_err();
@@ -377,6 +393,9 @@ mod tests {
         let path = dir.path().join("config.json");
         std::fs::write(&path, HUB_8B.replace(r#""depth": 27,"#, "")).unwrap();
         let err = Config::from_file(&path).unwrap_err().to_string();
-        assert!(err.contains("config.json") && err.contains("depth"), "{err}");
+        assert!(
+            err.contains("config.json") && err.contains("depth"),
+            "{err}"
+        );
     }
 }

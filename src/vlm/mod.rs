@@ -5,13 +5,15 @@
 //! - [`nn`]: the layers, in differentiable ops only so that the model can be trained;
 //! - [`vision`]: the vision tower with its DeepStack taps and a hook after every block;
 //! - [`text`]: the text decoder with interleaved multimodal RoPE and a KV cache;
-//! - [`model`]: both joined: image tokens, position ids, logits.
+//! - [`model`]: both joined: image tokens, position ids, logits;
+//! - [`vtmod`]: the VTP encoder and the gated modulator.
 
 pub mod config;
 pub mod model;
 pub mod nn;
 pub mod text;
 pub mod vision;
+pub mod vtmod;
 
 use std::path::PathBuf;
 

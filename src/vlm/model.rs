@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 use candle_core::{DType, Device, Result as CResult, Tensor};
 use candle_nn::VarBuilder;
 
+use super::VlmError;
 use super::config::Config;
 use super::text::{DeepStack, Position, TextModel};
 use super::vision::{Grid, VisionModel, VisionOutput};
-use super::VlmError;
 
 /// One image as the vision tower takes it.
 #[derive(Debug, Clone)]
@@ -59,12 +59,13 @@ impl Qwen3Vl {
         let files = safetensors_files(dir)?;
         // SAFETY: the files are memory-mapped read-only; vti does not write to them while the
         // model is alive, and candle copies what it needs into its own tensors.
-        let vb = unsafe { VarBuilder::from_mmaped_safetensors(&files, dtype, device) }.map_err(|e| {
-            VlmError::Weights {
-                dir: dir.into(),
-                message: e.to_string(),
-            }
-        })?;
+        let vb =
+            unsafe { VarBuilder::from_mmaped_safetensors(&files, dtype, device) }.map_err(|e| {
+                VlmError::Weights {
+                    dir: dir.into(),
+                    message: e.to_string(),
+                }
+            })?;
         Self::from_var_builder(vb, config).map_err(|e| VlmError::Weights {
             dir: dir.into(),
             message: e.to_string(),
@@ -117,7 +118,11 @@ impl Qwen3Vl {
             })?;
             let (h, w) = (h / m, w / m);
             let n = t * h * w;
-            if ids[i..].len() < n || ids[i..i + n].iter().any(|&x| x != self.config.image_token_id) {
+            if ids[i..].len() < n
+                || ids[i..i + n]
+                    .iter()
+                    .any(|&x| x != self.config.image_token_id)
+            {
                 return Err(VlmError::Input(format!(
                     "an image of {h}x{w} tokens needs {n} placeholders in a row at token {i}"
                 )));

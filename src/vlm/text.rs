@@ -80,17 +80,31 @@ impl Attention {
     }
 
     /// `x` is (tokens, hidden); cos/sin (tokens, head_dim); mask (tokens, cached + tokens).
-    fn forward(&mut self, x: &Tensor, cos: &Tensor, sin: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
+    fn forward(
+        &mut self,
+        x: &Tensor,
+        cos: &Tensor,
+        sin: &Tensor,
+        mask: Option<&Tensor>,
+    ) -> Result<Tensor> {
         let (n, _) = x.dims2()?;
         let hd = self.head_dim;
         let heads = |t: Tensor, count: usize| t.reshape((n, count, hd));
         let (cos, sin) = (cos.unsqueeze(1)?, sin.unsqueeze(1)?);
         let (cos, sin) = (cos.to_dtype(x.dtype())?, sin.to_dtype(x.dtype())?);
-        let q = self.q_norm.forward(&heads(self.q_proj.forward(x)?, self.heads)?)?;
-        let k = self.k_norm.forward(&heads(self.k_proj.forward(x)?, self.kv_heads)?)?;
+        let q = self
+            .q_norm
+            .forward(&heads(self.q_proj.forward(x)?, self.heads)?)?;
+        let k = self
+            .k_norm
+            .forward(&heads(self.k_proj.forward(x)?, self.kv_heads)?)?;
         let v = heads(self.v_proj.forward(x)?, self.kv_heads)?;
-        let q = apply_rotary(&q, &cos, &sin)?.transpose(0, 1)?.contiguous()?;
-        let k = apply_rotary(&k, &cos, &sin)?.transpose(0, 1)?.contiguous()?;
+        let q = apply_rotary(&q, &cos, &sin)?
+            .transpose(0, 1)?
+            .contiguous()?;
+        let k = apply_rotary(&k, &cos, &sin)?
+            .transpose(0, 1)?
+            .contiguous()?;
         let v = v.transpose(0, 1)?.contiguous()?;
         let (k, v) = match &self.cache {
             Some((ck, cv)) => (Tensor::cat(&[ck, &k], 1)?, Tensor::cat(&[cv, &v], 1)?),
@@ -133,8 +147,16 @@ impl Layer {
         })
     }
 
-    fn forward(&mut self, x: &Tensor, cos: &Tensor, sin: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
-        let a = self.attn.forward(&self.input_norm.forward(x)?, cos, sin, mask)?;
+    fn forward(
+        &mut self,
+        x: &Tensor,
+        cos: &Tensor,
+        sin: &Tensor,
+        mask: Option<&Tensor>,
+    ) -> Result<Tensor> {
+        let a = self
+            .attn
+            .forward(&self.input_norm.forward(x)?, cos, sin, mask)?;
         let x = (x + a)?;
         let h = self.post_norm.forward(&x)?;
         let m = self
@@ -166,7 +188,11 @@ pub struct TextModel {
 impl TextModel {
     /// Loads the decoder from `vb` (at `model.language_model`) and the head from `head`
     /// (`lm_head`), or ties the head to the embedding.
-    pub fn load(vb: VarBuilder, head: Option<VarBuilder>, config: &TextConfig) -> Result<TextModel> {
+    pub fn load(
+        vb: VarBuilder,
+        head: Option<VarBuilder>,
+        config: &TextConfig,
+    ) -> Result<TextModel> {
         let c = config;
         let table = vb.get((c.vocab_size, c.hidden_size), "embed_tokens.weight")?;
         let lm_head = match head {

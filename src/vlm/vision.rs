@@ -70,7 +70,13 @@ impl Block {
     }
 
     /// `x` is (tokens, hidden); attention runs within each of `segments` (start, length).
-    fn forward(&self, x: &Tensor, cos: &Tensor, sin: &Tensor, segments: &[(usize, usize)]) -> Result<Tensor> {
+    fn forward(
+        &self,
+        x: &Tensor,
+        cos: &Tensor,
+        sin: &Tensor,
+        segments: &[(usize, usize)],
+    ) -> Result<Tensor> {
         let (n, hidden) = x.dims2()?;
         let hd = hidden / self.heads;
         let qkv = self
@@ -160,14 +166,23 @@ impl VisionModel {
     pub fn load(vb: VarBuilder, config: &VisionConfig) -> Result<VisionModel> {
         let c = config;
         let w = vb.get(
-            (c.hidden_size, c.in_channels, c.temporal_patch_size, c.patch_size, c.patch_size),
+            (
+                c.hidden_size,
+                c.in_channels,
+                c.temporal_patch_size,
+                c.patch_size,
+                c.patch_size,
+            ),
             "patch_embed.proj.weight",
         )?;
         Ok(VisionModel {
             // The Conv3d's kernel equals its stride: a matrix product over each patch's values.
             patch_weight: w.reshape((c.hidden_size, c.patch_values()))?,
             patch_bias: vb.get(c.hidden_size, "patch_embed.proj.bias")?,
-            pos_embed: vb.get((c.num_position_embeddings, c.hidden_size), "pos_embed.weight")?,
+            pos_embed: vb.get(
+                (c.num_position_embeddings, c.hidden_size),
+                "pos_embed.weight",
+            )?,
             blocks: (0..c.depth)
                 .map(|i| Block::load(vb.pp(format!("blocks.{i}")), c))
                 .collect::<Result<_>>()?,
@@ -299,7 +314,12 @@ impl VisionModel {
         for (i, block) in self.blocks.iter().enumerate() {
             x = block.forward(&x, &cos, &sin, &segments)?;
             x = after_block(i, x)?;
-            if let Some(k) = self.config.deepstack_visual_indexes.iter().position(|&j| j == i) {
+            if let Some(k) = self
+                .config
+                .deepstack_visual_indexes
+                .iter()
+                .position(|&j| j == i)
+            {
                 deepstack.push(self.deepstack[k].forward(&x)?);
             }
         }
@@ -324,7 +344,19 @@ mod tests {
     #[test]
     fn merge_windows_list_their_patches_row_by_row() {
         let order = window_order(4, 6, 2);
-        assert_eq!(&order[..8], &[(0, 0), (0, 1), (1, 0), (1, 1), (0, 2), (0, 3), (1, 2), (1, 3)]);
+        assert_eq!(
+            &order[..8],
+            &[
+                (0, 0),
+                (0, 1),
+                (1, 0),
+                (1, 1),
+                (0, 2),
+                (0, 3),
+                (1, 2),
+                (1, 3)
+            ]
+        );
         assert_eq!(order[12], (2, 0));
         assert_eq!(order.len(), 24);
     }

@@ -1,0 +1,309 @@
+//! VTMod, VTInstructor's adapter: a small CNN encodes each keyframe's 3-channel trajectory-prompt
+//! mask onto the vision tower's patch grid, and a gated modulator adds the result to the tower's
+//! hidden states after one block: h' = h + g ⊙ LayerNorm(W·v + b).
+//!
+//! The released weights were trained with the mask features in raster order added to tokens in
+//! merge-window order ([`Order::Reference`]); [`Order::Aligned`] gives each token its own patch's
+//! feature instead, for models trained that way.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+
+use candle_core::{D, DType, Device, Module, Result as CResult, Tensor};
+use candle_nn::{Conv2d, Conv2dConfig, VarBuilder};
+
+use super::VlmError;
+use super::nn::{LayerNorm, Linear, linear};
+use super::vision::{Grid, window_order};
+
+/// Channels of the encoder's stages, and of its output.
+const STAGES: [usize; 3] = [64, 128, 256];
+/// Width of the mask features.
+pub const FEATURE_DIM: usize = 384;
+const GROUPS: usize = 8;
+
+/// How mask features meet the vision tower's tokens.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Order {
+    /// As the authors' code: the j-th raster feature on the j-th token (what the released
+    /// weights expect).
+    #[default]
+    Reference,
+    /// Each token gets the feature of its own patch.
+    Aligned,
+}
+
+/// GroupNorm in differentiable ops.
+struct GroupNorm {
+    weight: Tensor,
+    bias: Tensor,
+    groups: usize,
+}
+
+impl GroupNorm {
+    fn forward(&self, x: &Tensor) -> CResult<Tensor> {
+        let (b, c, h, w) = x.dims4()?;
+        let dtype = x.dtype();
+        let g = x
+            .to_dtype(DType::F32)?
+            .reshape((b, self.groups, (c / self.groups) * h * w))?;
+        let centred = g.broadcast_sub(&g.mean_keepdim(D::Minus1)?)?;
+        let var = centred.sqr()?.mean_keepdim(D::Minus1)?;
+        let y = centred
+            .broadcast_div(&(var + 1e-5)?.sqrt()?)?
+            .reshape((b, c, h, w))?;
+        let scale = self.weight.to_dtype(DType::F32)?.reshape((1, c, 1, 1))?;
+        let shift = self.bias.to_dtype(DType::F32)?.reshape((1, c, 1, 1))?;
+        y.broadcast_mul(&scale)?
+            .broadcast_add(&shift)?
+            .to_dtype(dtype)
+    }
+}
+
+/// Rows averaging the bins of adaptive average pooling from `from` to `to` cells: bin k spans
+/// [⌊k·from/to⌋, ⌈(k+1)·from/to⌉).
+fn pooling(from: usize, to: usize, device: &Device) -> CResult<Tensor> {
+    let mut m = vec![0f32; to * from];
+    for k in 0..to {
+        let lo = k * from / to;
+        let hi = ((k + 1) * from).div_ceil(to);
+        for j in lo..hi {
+            m[k * from + j] = 1.0 / (hi - lo) as f32;
+        }
+    }
+    Tensor::from_vec(m, (to, from), device)
+}
+
+/// The VTP encoder (`vp_encoder.pt`, keys `features.*`).
+pub struct VpEncoder {
+    convs: Vec<Conv2d>,
+    norms: Vec<GroupNorm>,
+    head: Conv2d,
+}
+
+impl VpEncoder {
+    /// Loads the encoder from `vb` (the state dict's root).
+    pub fn load(vb: VarBuilder) -> CResult<VpEncoder> {
+        let vb = vb.pp("features");
+        let cfg = Conv2dConfig {
+            padding: 1,
+            stride: 2,
+            ..Default::default()
+        };
+        let (mut convs, mut norms, mut c) = (Vec::new(), Vec::new(), 3);
+        for (i, &d) in STAGES.iter().enumerate() {
+            convs.push(candle_nn::conv2d(c, d, 3, cfg, vb.pp(3 * i))?);
+            let n = vb.pp(3 * i + 1);
+            norms.push(GroupNorm {
+                weight: n.get(d, "weight")?,
+                bias: n.get(d, "bias")?,
+                groups: GROUPS.min(d),
+            });
+            c = d;
+        }
+        let head = candle_nn::conv2d(c, FEATURE_DIM, 1, Conv2dConfig::default(), vb.pp(9))?;
+        Ok(VpEncoder { convs, norms, head })
+    }
+
+    /// Features of one image's mask (3, H, W), values in [0, 1], pooled to its patch grid and
+    /// flattened row by row: (frames·rows·columns, 384).
+    pub fn forward(&self, mask: &Tensor, grid: Grid) -> CResult<Tensor> {
+        let [t, h, w] = grid;
+        let dtype = self.head.weight().dtype();
+        let mut x = mask.to_dtype(dtype)?.unsqueeze(0)?;
+        for (conv, norm) in self.convs.iter().zip(&self.norms) {
+            x = norm.forward(&conv.forward(&x)?)?.gelu_erf()?;
+        }
+        let x = self.head.forward(&x)?.squeeze(0)?;
+        let (_, fh, fw) = x.dims3()?;
+        let device = x.device();
+        let ph = pooling(fh, h, device)?.to_dtype(dtype)?;
+        let pw = pooling(fw, w, device)?.to_dtype(dtype)?;
+        let pooled = ph.broadcast_matmul(&x)?.broadcast_matmul(&pw.t()?)?;
+        let rows = pooled.flatten_from(1)?.t()?.contiguous()?;
+        Tensor::cat(&vec![&rows; t], 0)
+    }
+}
+
+/// One gated modulator (`vp_adapters.pt`, keys `N.vp_proj.*`, `N.norm_vp.*`, `N.gate`).
+pub struct Adapter {
+    proj: Linear,
+    norm: LayerNorm,
+    gate: Tensor,
+}
+
+impl Adapter {
+    /// Loads the adapter of a tower of width `hidden` from `vb` (at its block number).
+    pub fn load(vb: VarBuilder, hidden: usize) -> CResult<Adapter> {
+        Ok(Adapter {
+            proj: linear(vb.pp("vp_proj"), FEATURE_DIM, hidden, true)?,
+            norm: LayerNorm::load(vb.pp("norm_vp"), hidden, 1e-5)?,
+            gate: vb.get(hidden, "gate")?,
+        })
+    }
+
+    /// `h + gate ⊙ LayerNorm(W·v + b)` for hidden states `h` and features `v` of equal length.
+    pub fn forward(&self, h: &Tensor, v: &Tensor) -> CResult<Tensor> {
+        let m = self
+            .norm
+            .forward(&self.proj.forward(&v.to_dtype(h.dtype())?)?)?;
+        h + m.broadcast_mul(&self.gate.to_dtype(h.dtype())?)?
+    }
+}
+
+/// The whole adapter: the encoder and a modulator after each of some blocks.
+pub struct VtMod {
+    /// The encoder.
+    pub encoder: VpEncoder,
+    /// (block, modulator), by block.
+    pub adapters: Vec<(usize, Adapter)>,
+    /// How features meet tokens.
+    pub order: Order,
+}
+
+/// Names in a `.pt` state dict.
+fn pt_names(path: &Path) -> Result<BTreeSet<String>, VlmError> {
+    let infos = candle_core::pickle::read_pth_tensor_info(path, false, None).map_err(|e| {
+        VlmError::Weights {
+            dir: path.into(),
+            message: format!("cannot read the PyTorch file ({e})"),
+        }
+    })?;
+    Ok(infos.into_iter().map(|i| i.name).collect())
+}
+
+impl VtMod {
+    /// Loads `vp_encoder.pt` and `vp_adapters.pt` from `dir` for a tower of width `hidden` and
+    /// `depth` blocks. Keys must match exactly, as the authors load them.
+    pub fn load(
+        dir: &Path,
+        hidden: usize,
+        depth: usize,
+        dtype: DType,
+        device: &Device,
+    ) -> Result<VtMod, VlmError> {
+        let (enc_path, ad_path) = (dir.join("vp_encoder.pt"), dir.join("vp_adapters.pt"));
+        let weights = |path: &Path, message: String| VlmError::Weights {
+            dir: path.into(),
+            message,
+        };
+        let mut expected: BTreeSet<String> = BTreeSet::new();
+        for i in [0, 3, 6] {
+            for p in ["weight", "bias"] {
+                expected.insert(format!("features.{i}.{p}"));
+                expected.insert(format!("features.{}.{p}", i + 1));
+            }
+        }
+        expected.insert("features.9.weight".into());
+        expected.insert("features.9.bias".into());
+        let found = pt_names(&enc_path)?;
+        if let Some(extra) = found.difference(&expected).next() {
+            return Err(weights(&enc_path, format!("unexpected tensor {extra}")));
+        }
+        let vb = VarBuilder::from_pth(&enc_path, dtype, device)
+            .map_err(|e| weights(&enc_path, e.to_string()))?;
+        let encoder = VpEncoder::load(vb).map_err(|e| weights(&enc_path, e.to_string()))?;
+
+        let names = pt_names(&ad_path)?;
+        let mut blocks = BTreeSet::new();
+        for name in &names {
+            let block = name
+                .split('.')
+                .next()
+                .and_then(|b| b.parse::<usize>().ok())
+                .filter(|&b| b < depth)
+                .ok_or_else(|| weights(&ad_path, format!("unexpected tensor {name}")))?;
+            blocks.insert(block);
+        }
+        if blocks.is_empty() {
+            return Err(weights(&ad_path, "holds no adapter".into()));
+        }
+        for &b in &blocks {
+            for n in [
+                "vp_proj.weight",
+                "vp_proj.bias",
+                "norm_vp.weight",
+                "norm_vp.bias",
+                "gate",
+            ] {
+                expected.insert(format!("{b}.{n}"));
+            }
+        }
+        if let Some(extra) = names.iter().find(|n| !expected.contains(*n)) {
+            return Err(weights(&ad_path, format!("unexpected tensor {extra}")));
+        }
+        let vb = VarBuilder::from_pth(&ad_path, dtype, device)
+            .map_err(|e| weights(&ad_path, e.to_string()))?;
+        let adapters = blocks
+            .into_iter()
+            .map(|b| Adapter::load(vb.pp(b), hidden).map(|a| (b, a)))
+            .collect::<CResult<Vec<_>>>()
+            .map_err(|e| weights(&ad_path, e.to_string()))?;
+        Ok(VtMod {
+            encoder,
+            adapters,
+            order: Order::Reference,
+        })
+    }
+
+    /// The features of every image's mask, concatenated in the images' order and arranged for
+    /// the tower's tokens by `self.order`: (patches, 384).
+    pub fn features(
+        &self,
+        masks: &[Tensor],
+        grids: &[Grid],
+        merge: usize,
+    ) -> Result<Tensor, VlmError> {
+        if masks.len() != grids.len() {
+            return Err(VlmError::Input(format!(
+                "{} masks for {} images",
+                masks.len(),
+                grids.len()
+            )));
+        }
+        let mut parts = Vec::with_capacity(masks.len());
+        for (i, (mask, &grid)) in masks.iter().zip(grids).enumerate() {
+            let dims = mask.dims();
+            if dims.len() != 3 || dims[0] != 3 {
+                return Err(VlmError::Input(format!(
+                    "mask {i} has shape {dims:?}, not (3, height, width)"
+                )));
+            }
+            if dims[1] < 8 || dims[2] < 8 {
+                return Err(VlmError::Input(format!(
+                    "mask {i} of {dims:?} is smaller than 8x8"
+                )));
+            }
+            let f = self.encoder.forward(mask, grid)?;
+            let f = match self.order {
+                Order::Reference => f,
+                Order::Aligned => {
+                    let [t, h, w] = grid;
+                    let frame: Vec<u32> = window_order(h, w, merge)
+                        .into_iter()
+                        .map(|(r, c)| (r * w + c) as u32)
+                        .collect();
+                    let idx: Vec<u32> = (0..t as u32)
+                        .flat_map(|k| frame.iter().map(move |&j| j + k * (h * w) as u32))
+                        .collect();
+                    let n = idx.len();
+                    f.index_select(&Tensor::from_vec(idx, n, f.device())?, 0)?
+                }
+            };
+            parts.push(f);
+        }
+        Ok(Tensor::cat(&parts, 0)?)
+    }
+
+    /// The hook for [`super::vision::VisionModel::forward`] that adds `features` after the
+    /// adapted blocks.
+    pub fn hook<'a>(
+        &'a self,
+        features: &'a Tensor,
+    ) -> impl FnMut(usize, Tensor) -> CResult<Tensor> + 'a {
+        move |block, h| match self.adapters.iter().find(|(b, _)| *b == block) {
+            Some((_, a)) => a.forward(&h, features),
+            None => Ok(h),
+        }
+    }
+}
