@@ -3,14 +3,19 @@
 Qwen3VLForConditionalGeneration from `transformers` (f32, eager attention), laid out as a Hugging
 Face checkpoint, with inputs and the reference's intermediate results.
 
-Usage: scripts/make_qwen3vl_fixtures.py OUT_DIR     (vti keeps them in tests/fixtures/qwen3vl)
+Usage: scripts/make_qwen3vl_fixtures.py OUT_DIR [R2R_CE_DIR]
+       (vti keeps them in tests/fixtures/qwen3vl; the R2R-CE train split's instructions, by
+       default from ../shared/data/r2r-ce, train the tiny tokenizer)
 
 Needs torch and transformers (>= 4.57.1), which CI does not: the fixtures are committed. Install
 them in a virtual environment of their own, e.g. `python3 -m venv /tmp/tv && /tmp/tv/bin/pip
 install torch transformers safetensors`.
 
 OUT_DIR/model/       config.json (in the Hub's layout: rope_scaling and rope_theta in text_config,
-                     as the released Qwen3-VL checkpoints have it) and model.safetensors
+                     as the released Qwen3-VL checkpoints have it), model.safetensors,
+                     preprocessor_config.json (8-pixel patches, 1024 to 6000 pixels) and
+                     tokenizer.json (a byte-level BPE of 1000 tokens trained on R2R-CE
+                     instructions, then Qwen's special tokens at the ids of the config)
 OUT_DIR/vtmod/       vp_encoder.pt and vp_adapters.pt (f32 state dicts; the authors save bf16,
                      vp_encoder.bf16.pt is that too), built to the spec of the authors' VTMod
 OUT_DIR/cases.safetensors
@@ -26,6 +31,10 @@ OUT_DIR/cases.safetensors
       vtmod.masks.I [3, H, W]     one per image, 0 or 1
       vtmod.features [P, 384]     the encoder's pooled, raster-flattened features
       vtmod.vision.merged, vtmod.vision.deepstack.K, vtmod.logits, vtmod.generated
+    multi.image.I [H, W, 3] (u8)  the images before processing
+    resize.image [75, 100, 3] (u8), resize.pixel_values, resize.grid_thw: an image that
+                                  transformers' own (PIL) processor resizes to 64x80
+    text.N (i64)                  the tokenizer's ids of sentence N of tokenizer_cases.json
 """
 
 import json
@@ -207,6 +216,50 @@ def run_case(model, prefix, pieces, images, tensors, adapter=None, vp=None):
     return grids
 
 
+SPECIAL = ["<|image_pad|>", "<|video_pad|>", "<|vision_start|>", "<|vision_end|>", "<|im_end|>", "<|im_start|>", "<|endoftext|>"]
+SENTENCES = [
+    "Walk past the sofa and stop at the top of the stairs.",
+    "<|im_start|>user\nDescribe the route.<|vision_start|><|image_pad|><|image_pad|><|vision_end|>[Action 1: turn left for 30 degrees]<|im_end|>\n<|im_start|>assistant\n",
+    "  Exit   the bedroom,\tturn RIGHT; wait by the 2nd door (near the plant)!  ",
+    "Gehe geradeaus über den Flur — und warte dort. 走到门口",
+]
+
+
+def write_tokenizer(out, tensors):
+    """A byte-level BPE with Qwen2's pre-tokenizer pattern, trained on R2R-CE instructions, and
+    Qwen's special tokens after its 1000 tokens (so <|image_pad|> is 1000, as in the config)."""
+    import gzip
+
+    from tokenizers import Regex, Tokenizer, decoders, models, pre_tokenizers, trainers
+
+    data = sys.argv[2] if len(sys.argv) > 2 else os.path.join(os.path.dirname(__file__), "../../shared/data/r2r-ce")
+    episodes = json.load(gzip.open(os.path.join(data, "train.json.gz")))["episodes"]
+    corpus = [e["instruction"]["instruction_text"] for e in episodes[:3000]]
+    qwen_split = (
+        r"(?i:'s|'t|'re|'ve|'m|'ll|'d)|[^\r\n\p{L}\p{N}]?\p{L}+|\p{N}| ?[^\s\p{L}\p{N}]+[\r\n]*|\s*[\r\n]+|\s+(?!\S)|\s+"
+    )
+    tok = Tokenizer(models.BPE())
+    tok.pre_tokenizer = pre_tokenizers.Sequence(
+        [
+            pre_tokenizers.Split(Regex(qwen_split), behavior="isolated", invert=False),
+            pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=False),
+        ]
+    )
+    tok.decoder = decoders.ByteLevel()
+    trainer = trainers.BpeTrainer(
+        vocab_size=1000, initial_alphabet=pre_tokenizers.ByteLevel.alphabet(), show_progress=False
+    )
+    tok.train_from_iterator(corpus, trainer)
+    assert tok.get_vocab_size() == 1000, tok.get_vocab_size()
+    tok.add_special_tokens(SPECIAL)
+    assert tok.token_to_id("<|image_pad|>") == IMAGE and tok.token_to_id("<|im_end|>") == EOS
+    tok.save(f"{out}/model/tokenizer.json")
+    with open(f"{out}/tokenizer_cases.json", "w") as f:
+        json.dump(SENTENCES, f, indent=1, ensure_ascii=False)
+    for i, s in enumerate(SENTENCES):
+        tensors[f"text.{i}"] = torch.tensor(tok.encode(s).ids, dtype=torch.int64)
+
+
 def main():
     out = sys.argv[1]
     os.makedirs(f"{out}/model", exist_ok=True)
@@ -260,6 +313,35 @@ def main():
     torch.save({k: v.clone() for k, v in encoder.state_dict().items()}, f"{out}/vtmod/vp_encoder.pt")
     torch.save({k: v.clone() for k, v in adapters.state_dict().items()}, f"{out}/vtmod/vp_adapters.pt")
     torch.save({k: v.to(torch.bfloat16).clone() for k, v in encoder.state_dict().items()}, f"{out}/vtmod/vp_encoder.bf16.pt")
+
+    for i, img in enumerate(multi):
+        tensors[f"multi.image.{i}"] = torch.from_numpy(img)
+    preprocessor = {
+        "patch_size": PATCH,
+        "temporal_patch_size": TEMPORAL,
+        "merge_size": MERGE,
+        "size": {"shortest_edge": 1024, "longest_edge": 6000},
+        "image_mean": [0.5, 0.5, 0.5],
+        "image_std": [0.5, 0.5, 0.5],
+        "image_processor_type": "Qwen2VLImageProcessor",
+    }
+    with open(f"{out}/model/preprocessor_config.json", "w") as f:
+        json.dump(preprocessor, f, indent=2)
+    from transformers.models.qwen2_vl.image_processing_pil_qwen2_vl import Qwen2VLImageProcessorPil
+
+    proc = Qwen2VLImageProcessorPil(
+        patch_size=PATCH, temporal_patch_size=TEMPORAL, merge_size=MERGE,
+        size=preprocessor["size"], image_mean=[0.5] * 3, image_std=[0.5] * 3,
+    )
+    big = rng.integers(0, 256, (75, 100, 3), dtype=np.uint8)
+    big[20:50, 30:70] = [250, 30, 30]  # a block with sharp edges, so resampling shows
+    from PIL import Image as PILImage
+
+    r = proc(images=[PILImage.fromarray(big)], return_tensors="pt")
+    tensors["resize.image"] = torch.from_numpy(big)
+    tensors["resize.pixel_values"] = r["pixel_values"].float()
+    tensors["resize.grid_thw"] = r["image_grid_thw"]
+    write_tokenizer(out, tensors)
 
     save_file({k: v.contiguous() for k, v in tensors.items()}, f"{out}/cases.safetensors")
     for k, v in sorted(tensors.items()):

@@ -56,6 +56,9 @@ pub enum Error {
     /// An ONNX model cannot be loaded or run.
     #[error(transparent)]
     Onnx(#[from] crate::onnx::OnnxError),
+    /// The instruction model cannot be loaded or run.
+    #[error(transparent)]
+    Vlm(#[from] crate::vlm::VlmError),
 }
 
 /// Shorthand for results with the library's error type.

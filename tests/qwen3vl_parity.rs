@@ -308,3 +308,106 @@ fn broken_checkpoints_name_the_tensor_or_the_field() {
     let err = try_load(&weights, "{");
     assert!(err.contains("config.json"), "{err}");
 }
+
+fn rgb(t: &Tensor) -> image::RgbImage {
+    let (h, w, _) = t.dims3().unwrap();
+    image::RgbImage::from_raw(
+        w as u32,
+        h as u32,
+        t.flatten_all().unwrap().to_vec1::<u8>().unwrap(),
+    )
+    .unwrap()
+}
+
+#[test]
+fn images_are_processed_as_the_reference_processor_does() {
+    use vti::vlm::processor::ImageProcessor;
+    let c = cases();
+    let m = model();
+    let p = ImageProcessor::for_checkpoint(&fixtures().join("model"), &m.config().vision_config)
+        .unwrap();
+    assert_eq!((p.min_pixels, p.max_pixels), (1024, 6000));
+    // Sizes within the limits are kept: the patches are exactly the reference's.
+    let (_, images) = inputs(&c, "multi");
+    for (i, want) in images.iter().enumerate() {
+        let got = p
+            .process(&rgb(&c[&format!("multi.image.{i}")]), &Device::Cpu)
+            .unwrap();
+        assert_eq!(got.grid, want.grid);
+        assert_eq!(
+            max_diff(&got.pixel_values, &want.pixel_values),
+            0.0,
+            "image {i}"
+        );
+    }
+    // Too many pixels: resized to the same grid as transformers' PIL processor, with values
+    // that differ only by the two bicubic implementations' rounding.
+    let got = p.process(&rgb(&c["resize.image"]), &Device::Cpu).unwrap();
+    let grid = ints(&c["resize.grid_thw"]);
+    assert_eq!(got.grid.map(|g| g as i64).to_vec(), grid);
+    let want = &c["resize.pixel_values"];
+    let mean = (&got.pixel_values - want)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .mean_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!(mean < 0.02, "mean difference {mean}");
+    // A wrong processor file names itself.
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("preprocessor_config.json"),
+        r#"{"patch_size": 14}"#,
+    )
+    .unwrap();
+    let err = ImageProcessor::for_checkpoint(dir.path(), &m.config().vision_config)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("preprocessor_config.json") && err.contains("14"),
+        "{err}"
+    );
+}
+
+#[test]
+fn the_tokenizer_gives_the_reference_ids() {
+    use vti::vlm::prompt::Tokenizer;
+    let c = cases();
+    let m = model();
+    let tok = Tokenizer::for_checkpoint(&fixtures().join("model"), m.config()).unwrap();
+    let sentences: Vec<String> = serde_json::from_str(
+        &std::fs::read_to_string(fixtures().join("tokenizer_cases.json")).unwrap(),
+    )
+    .unwrap();
+    for (i, s) in sentences.iter().enumerate() {
+        let want: Vec<u32> = ints(&c[&format!("text.{i}")])
+            .into_iter()
+            .map(|t| t as u32)
+            .collect();
+        assert_eq!(tok.encode(s).unwrap(), want, "sentence {i}");
+    }
+    assert_eq!(tok.stop, [1004, 1006]);
+    assert_eq!(
+        tok.decode(&tok.encode(&sentences[2]).unwrap()).unwrap(),
+        "Exit the bedroom, turn RIGHT; wait by the 2nd door (near the plant)!"
+    );
+    // A tokenizer whose special tokens disagree with config.json is refused.
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(
+        fixtures().join("model/tokenizer.json"),
+        dir.path().join("tokenizer.json"),
+    )
+    .unwrap();
+    let mut config = m.config().clone();
+    config.image_token_id = 999;
+    let err = Tokenizer::for_checkpoint(dir.path(), &config)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("<|image_pad|> is token 1000") && err.contains("999"),
+        "{err}"
+    );
+}

@@ -15,6 +15,7 @@ mod synth;
 mod tokenize;
 mod track;
 mod video;
+mod vlm;
 
 const ABOUT: &str = "Turn a first-person walk through a building into a navigation instruction.";
 

@@ -1,8 +1,10 @@
 //! Speakers: whatever turns a compressed trajectory into an instruction.
 //!
-//! For now the built-in speaker ([`builtin`]), which needs no model weights.
+//! The built-in speaker ([`builtin`]), which needs no model weights, and the instruction model
+//! ([`vlm`]).
 
 pub mod builtin;
+pub mod vlm;
 pub mod words;
 
 pub use builtin::{BuiltinSpeaker, Style};

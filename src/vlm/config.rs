@@ -104,6 +104,9 @@ pub struct TextConfig {
     /// See [`Config::tie_word_embeddings`].
     #[serde(default)]
     pub tie_word_embeddings: Option<bool>,
+    /// The longest sequence of positions the model was made for.
+    #[serde(default)]
+    pub max_position_embeddings: Option<usize>,
 }
 
 fn rms_eps() -> f64 {

@@ -3,14 +3,20 @@
 //!
 //! - [`config`]: `config.json`;
 //! - [`nn`]: the layers, in differentiable ops only so that the model can be trained;
+//! - [`processor`]: images to patches;
+//! - [`prompt`]: the tokenizer and the chat prompt;
+//! - [`generate`]: greedy and sampled decoding;
 //! - [`vision`]: the vision tower with its DeepStack taps and a hook after every block;
 //! - [`text`]: the text decoder with interleaved multimodal RoPE and a KV cache;
 //! - [`model`]: both joined: image tokens, position ids, logits;
 //! - [`vtmod`]: the VTP encoder and the gated modulator.
 
 pub mod config;
+pub mod generate;
 pub mod model;
 pub mod nn;
+pub mod processor;
+pub mod prompt;
 pub mod text;
 pub mod vision;
 pub mod vtmod;

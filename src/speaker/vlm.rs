@@ -1,0 +1,320 @@
+//! The instruction model as a speaker: Qwen3-VL, with VTMod when the checkpoint has it, reads
+//! a record's keyframes (overlays or clean frames) and their trajectory-prompt masks in the
+//! paper's interleaved layout, and writes the instruction.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Tensor};
+use image::RgbImage;
+
+use crate::error::{Error, Result};
+use crate::record::{Record, SpeakerInfo};
+use crate::vlm::generate::{Sampling, generate};
+use crate::vlm::processor::ImageProcessor;
+use crate::vlm::prompt::{Tokenizer, interleave};
+use crate::vlm::vtmod::{Order, VtMod};
+use crate::vlm::{Image, Qwen3Vl, VlmError};
+use crate::workdir;
+
+/// The project's instruction-writer prompt for R2R-style instructions.
+pub const R2R_PROMPT: &str = "You are writing one navigation instruction in the style of the R2R \
+dataset. The images are keyframes of a single walk through a building, in the order they were \
+seen; between two keyframes, the bracketed action says how the walker moved. Guides to the motion \
+are drawn on the frames (a path on the floor, an arrow for a turn on the spot, a flag at the \
+goal): follow them to understand the route, but never refer to them. Write 25 to 40 words for \
+the whole walk. Name two or three things a person would notice on the way, say so when the route \
+goes up or down stairs, and end with exactly where to stop, next to something visible. Answer \
+with the instruction alone.";
+
+/// The project's instruction-writer prompt for RxR-style narrations.
+pub const RXR_PROMPT: &str = "You are narrating a route in English in the style of the RxR \
+dataset. The images are keyframes of a single walk through a building, in the order they were \
+seen; between two keyframes, the bracketed action says how the walker moved. Guides to the motion \
+are drawn on the frames (a path on the floor, an arrow for a turn on the spot, a flag at the \
+goal): follow them to understand the route, but never refer to them. Narrate the walk step by \
+step in about 35 to 60 words, in the order things happen: say which way to face and turn (a \
+slight left, a sharp right), what to pass through or walk along, and which distinctive things \
+mark the way. Finish at a concrete place to wait. Avoid repeating the same sentence pattern. \
+Answer with the narration alone.";
+
+/// Which frames the vision tower sees.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Frames {
+    /// The frames with the prompts drawn on them (`keyframes[].overlay`), as the authors train.
+    #[default]
+    Overlay,
+    /// The frames as filmed (`keyframes[].image`, with the side views for panoramas).
+    Clean,
+}
+
+/// Whether the masks go through VTMod.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum UseVtmod {
+    /// When the checkpoint has `vp_encoder.pt` and `vp_adapters.pt`.
+    #[default]
+    Auto,
+    /// Always (an error without the weights).
+    On,
+    /// Never: the model sees the frames only.
+    Off,
+}
+
+/// How the speaker runs.
+#[derive(Debug, Clone)]
+pub struct VlmOptions {
+    /// Weights' precision.
+    pub dtype: DType,
+    /// Where the model runs.
+    pub device: Device,
+    /// Whether masks go through VTMod.
+    pub vtmod: UseVtmod,
+    /// How mask features meet the tokens.
+    pub order: Order,
+    /// Which frames are shown.
+    pub frames: Frames,
+    /// Decoding.
+    pub sampling: Sampling,
+}
+
+impl Default for VlmOptions {
+    fn default() -> Self {
+        VlmOptions {
+            dtype: DType::F32,
+            device: Device::Cpu,
+            vtmod: UseVtmod::Auto,
+            order: Order::Reference,
+            frames: Frames::Overlay,
+            sampling: Sampling::default(),
+        }
+    }
+}
+
+/// A loaded checkpoint ready to describe records.
+pub struct VlmSpeaker {
+    model: Qwen3Vl,
+    vtmod: Option<VtMod>,
+    processor: ImageProcessor,
+    tokenizer: Tokenizer,
+    opts: VlmOptions,
+    name: String,
+}
+
+fn read_rgb(path: &Path) -> Result<RgbImage> {
+    image::open(path)
+        .map(|i| i.into_rgb8())
+        .map_err(|e| Error::Parameter(format!("{}: cannot read an image ({e})", path.display())))
+}
+
+/// Side by side, as the panorama layout of `vti render`.
+fn panorama(parts: [&RgbImage; 3]) -> RgbImage {
+    let (w, h) = parts[1].dimensions();
+    let mut out = RgbImage::new(3 * w, h);
+    for (k, p) in parts.iter().enumerate() {
+        image::imageops::replace(&mut out, *p, (k as u32 * w) as i64, 0);
+    }
+    out
+}
+
+impl VlmSpeaker {
+    /// Loads the checkpoint in `dir`: Qwen3-VL's `config.json`, safetensors, tokenizer and
+    /// processor, and VTMod's `.pt` files when asked for or present.
+    pub fn load(dir: &Path, opts: VlmOptions) -> Result<VlmSpeaker> {
+        let model = Qwen3Vl::load(dir, opts.dtype, &opts.device)?;
+        let tokenizer = Tokenizer::for_checkpoint(dir, model.config())?;
+        let processor = ImageProcessor::for_checkpoint(dir, &model.config().vision_config)?;
+        let has_vtmod = dir.join("vp_encoder.pt").is_file();
+        let vtmod = match (opts.vtmod, has_vtmod) {
+            (UseVtmod::Off, _) | (UseVtmod::Auto, false) => None,
+            (UseVtmod::On | UseVtmod::Auto, _) => {
+                let v = &model.config().vision_config;
+                let mut vt = VtMod::load(dir, v.hidden_size, v.depth, opts.dtype, &opts.device)?;
+                vt.order = opts.order;
+                Some(vt)
+            }
+        };
+        let name = dir
+            .canonicalize()
+            .unwrap_or_else(|_| PathBuf::from(dir))
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Ok(VlmSpeaker {
+            model,
+            vtmod,
+            processor,
+            tokenizer,
+            opts,
+            name,
+        })
+    }
+
+    /// Whether VTMod is in use.
+    pub fn has_vtmod(&self) -> bool {
+        self.vtmod.is_some()
+    }
+
+    /// The frame and mask of keyframe `k`.
+    fn keyframe(
+        &self,
+        record: &Record,
+        k: usize,
+        work: &Path,
+    ) -> Result<(RgbImage, Option<Tensor>)> {
+        let kf = &record.keyframes.as_deref().unwrap_or_default()[k];
+        let unusable = |message: String| Error::Unusable {
+            id: record.id.clone(),
+            message,
+        };
+        let path = |key: &str| {
+            kf.extra
+                .get(key)
+                .and_then(|v| v.as_str())
+                .map(|p| workdir::resolve(work, p))
+        };
+        let frame = match self.opts.frames {
+            Frames::Overlay => read_rgb(&path("overlay").ok_or_else(|| {
+                unusable(format!(
+                    "keyframe {k} has no overlay (run vti render, or use --frames clean)"
+                ))
+            })?)?,
+            Frames::Clean => {
+                let centre = read_rgb(&path("image").ok_or_else(|| {
+                    unusable(format!("keyframe {k} has no image (run vti keyframes on a video, or vti render --views)"))
+                })?)?;
+                match (path("left"), path("right")) {
+                    (Some(l), Some(r)) => panorama([&read_rgb(&l)?, &centre, &read_rgb(&r)?]),
+                    _ => centre,
+                }
+            }
+        };
+        let mask = match path("mask") {
+            Some(m) if self.vtmod.is_some() => {
+                let img = read_rgb(&m)?;
+                if img.dimensions() != frame.dimensions() {
+                    return Err(unusable(format!(
+                        "keyframe {k}'s mask is {:?} but its frame {:?}",
+                        img.dimensions(),
+                        frame.dimensions()
+                    )));
+                }
+                let (w, h) = img.dimensions();
+                let mut v = vec![0f32; 3 * (w * h) as usize];
+                for (i, p) in img.pixels().enumerate() {
+                    for c in 0..3 {
+                        v[c * (w * h) as usize + i] = f32::from(p[c] > 127);
+                    }
+                }
+                Some(
+                    Tensor::from_vec(v, (3, h as usize, w as usize), &self.opts.device)
+                        .map_err(VlmError::from)?,
+                )
+            }
+            _ => None,
+        };
+        Ok((frame, mask))
+    }
+
+    /// The instruction for `record` (with keyframes from `vti render`) under `prompt`.
+    pub fn describe(&mut self, record: &Record, prompt: &str, work: &Path) -> Result<String> {
+        let keyframes = record.keyframes.as_deref().unwrap_or_default();
+        if keyframes.is_empty() {
+            return Err(Error::Unusable {
+                id: record.id.clone(),
+                message: "has no keyframes; run vti keyframes and vti render first".into(),
+            });
+        }
+        let events = record.events.as_deref().unwrap_or_default();
+        let mut images: Vec<Image> = Vec::with_capacity(keyframes.len());
+        let mut masks = Vec::with_capacity(keyframes.len());
+        let mut actions = Vec::new();
+        for (k, kf) in keyframes.iter().enumerate() {
+            let (frame, mask) = self.keyframe(record, k, work)?;
+            let image = self.processor.process(&frame, &self.opts.device)?;
+            if self.vtmod.is_some() {
+                // A keyframe without a mask gets an empty one, as the authors do.
+                let (w, h) = frame.dimensions();
+                masks.push(match mask {
+                    Some(m) => m,
+                    None => {
+                        Tensor::zeros((3, h as usize, w as usize), DType::F32, &self.opts.device)
+                            .map_err(VlmError::from)?
+                    }
+                });
+            }
+            if k > 0 {
+                let text = kf
+                    .event
+                    .and_then(|e| events.get(e))
+                    .map(|e| e.text.clone())
+                    .unwrap_or_default();
+                actions.push(text);
+            }
+            images.push(image);
+        }
+        let tokens: Vec<usize> = images
+            .iter()
+            .map(|i| self.model.tokens_of(i.grid))
+            .collect();
+        let ids = self
+            .tokenizer
+            .chat(&interleave(prompt, &actions, &tokens))?;
+        let merge = self.model.config().vision_config.spatial_merge_size;
+        let features = match &self.vtmod {
+            Some(vt) => {
+                let grids: Vec<_> = images.iter().map(|i| i.grid).collect();
+                Some(vt.features(&masks, &grids, merge)?)
+            }
+            None => None,
+        };
+        let stop = self.tokenizer.stop.clone();
+        let sampling = self.opts.sampling;
+        let out = match (&self.vtmod, &features) {
+            (Some(vt), Some(f)) => generate(
+                &mut self.model,
+                &ids,
+                &images,
+                &mut vt.hook(f),
+                &sampling,
+                &stop,
+            )?,
+            _ => generate(
+                &mut self.model,
+                &ids,
+                &images,
+                &mut |_, x| Ok(x),
+                &sampling,
+                &stop,
+            )?,
+        };
+        Ok(self.tokenizer.decode(&out)?)
+    }
+
+    /// Fills `instruction` and `speaker` of `record`.
+    pub fn describe_record(
+        &mut self,
+        record: &mut Record,
+        prompt: &str,
+        style: &str,
+        work: &Path,
+    ) -> Result<()> {
+        let text = self.describe(record, prompt, work)?;
+        record.instruction = Some(text);
+        let mut extra = serde_json::Map::new();
+        extra.insert("vtmod".into(), self.vtmod.is_some().into());
+        extra.insert(
+            "frames".into(),
+            match self.opts.frames {
+                Frames::Overlay => "overlay",
+                Frames::Clean => "clean",
+            }
+            .into(),
+        );
+        record.speaker = Some(SpeakerInfo {
+            kind: "vlm".into(),
+            version: self.name.clone(),
+            style: Some(style.into()),
+            extra,
+        });
+        Ok(())
+    }
+}

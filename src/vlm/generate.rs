@@ -1,0 +1,147 @@
+//! Decoding: greedy, or seeded sampling with temperature and nucleus (top-p) truncation.
+
+use candle_core::{Result as CResult, Tensor};
+
+use super::VlmError;
+use super::model::{Image, Qwen3Vl};
+use crate::synth::Rng;
+
+/// How tokens are chosen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sampling {
+    /// 0 or less: greedy; else logits are divided by it before sampling.
+    pub temperature: f64,
+    /// Sample only from the most likely tokens whose probabilities add up to this.
+    pub top_p: f64,
+    /// Seeds the sampler.
+    pub seed: u64,
+    /// The most tokens generated.
+    pub max_new_tokens: usize,
+}
+
+impl Default for Sampling {
+    fn default() -> Self {
+        Sampling {
+            temperature: 0.0,
+            top_p: 0.9,
+            seed: 0,
+            max_new_tokens: 150,
+        }
+    }
+}
+
+/// Picks the next token from `logits` (vocab,).
+fn choose(logits: &[f32], s: &Sampling, rng: &mut Rng) -> u32 {
+    let argmax = || {
+        logits
+            .iter()
+            .enumerate()
+            .fold(
+                (0, f32::NEG_INFINITY),
+                |b, (i, &v)| if v > b.1 { (i, v) } else { b },
+            )
+            .0 as u32
+    };
+    if s.temperature <= 0.0 {
+        return argmax();
+    }
+    let max = logits.iter().cloned().fold(f32::NEG_INFINITY, f32::max) as f64;
+    let mut p: Vec<(u32, f64)> = logits
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| (i as u32, ((v as f64 - max) / s.temperature).exp()))
+        .collect();
+    p.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    let total: f64 = p.iter().map(|x| x.1).sum();
+    // The nucleus: the most likely tokens up to the one that brings the mass to top_p.
+    let (mut mass, mut keep) = (0.0, 0);
+    for (_, q) in &p {
+        keep += 1;
+        mass += q / total;
+        if mass >= s.top_p {
+            break;
+        }
+    }
+    let kept = &p[..keep];
+    let sum: f64 = kept.iter().map(|x| x.1).sum();
+    let mut u = rng.unit() * sum;
+    for &(id, q) in kept {
+        if u < q {
+            return id;
+        }
+        u -= q;
+    }
+    kept[kept.len() - 1].0
+}
+
+/// Generates an answer to `ids` with `images`: up to `max_new_tokens` tokens, ending before the
+/// first of `stop`. `after_block` hooks the vision tower (VTMod).
+pub fn generate(
+    model: &mut Qwen3Vl,
+    ids: &[u32],
+    images: &[Image],
+    after_block: &mut dyn FnMut(usize, Tensor) -> CResult<Tensor>,
+    sampling: &Sampling,
+    stop: &[u32],
+) -> Result<Vec<u32>, VlmError> {
+    let limit = model.config().text_config.max_position_embeddings;
+    let grids: Vec<_> = images.iter().map(|i| i.grid).collect();
+    let (_, delta) = model.positions(ids, &grids)?;
+    let last = ids.len() as i64 + delta + sampling.max_new_tokens as i64;
+    if let Some(limit) = limit
+        && last > limit as i64
+    {
+        return Err(VlmError::Input(format!(
+            "the prompt ({} tokens, positions up to {}) and {} new tokens exceed the model's \
+             max_position_embeddings of {limit}",
+            ids.len(),
+            ids.len() as i64 + delta,
+            sampling.max_new_tokens
+        )));
+    }
+    let mut rng = Rng::new(sampling.seed);
+    let mut logits = model.prefill(ids, images, after_block, false)?;
+    let mut out = Vec::new();
+    while out.len() < sampling.max_new_tokens {
+        let row: Vec<f32> = logits.flatten_all()?.to_vec1()?;
+        let token = choose(&row, sampling, &mut rng);
+        if stop.contains(&token) {
+            break;
+        }
+        out.push(token);
+        if out.len() == sampling.max_new_tokens {
+            break;
+        }
+        logits = model.step(token)?;
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn greedy_takes_the_best_and_sampling_stays_in_the_nucleus() {
+        let logits = [0.0f32, 3.0, 2.9, -5.0];
+        let greedy = Sampling::default();
+        assert_eq!(choose(&logits, &greedy, &mut Rng::new(1)), 1);
+        let s = Sampling {
+            temperature: 1.0,
+            top_p: 0.9,
+            ..greedy
+        };
+        let mut rng = Rng::new(7);
+        let picks: Vec<u32> = (0..400).map(|_| choose(&logits, &s, &mut rng)).collect();
+        // Tokens 1 and 2 hold about 0.95 of the mass together, so 0 and 3 are cut.
+        assert!(picks.iter().all(|&t| t == 1 || t == 2));
+        assert!(picks.contains(&1) && picks.contains(&2));
+        let again: Vec<u32> = {
+            let mut rng = Rng::new(7);
+            (0..400).map(|_| choose(&logits, &s, &mut rng)).collect()
+        };
+        assert_eq!(picks, again, "the same seed gives the same tokens");
+        let narrow = Sampling { top_p: 0.1, ..s };
+        assert!((0..50).all(|_| choose(&logits, &narrow, &mut rng) == 1));
+    }
+}

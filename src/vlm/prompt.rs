@@ -1,0 +1,136 @@
+//! The checkpoint's tokenizer (`tokenizer.json`) and the chat prompt: Qwen3-VL's template with
+//! a single user turn and no system turn, the paper's interleaved layout inside it.
+
+use std::path::Path;
+
+use super::VlmError;
+use super::config::Config;
+
+/// One piece of the user turn.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Part {
+    /// Text, as it is.
+    Text(String),
+    /// An image that gives this many tokens to the text decoder.
+    Image(usize),
+}
+
+/// The paper's layout: the instruction-writer prompt, frame 0, then `[Action i: …]` and frame i
+/// for each event (`tokens[i]` is frame i's token count).
+pub fn interleave(prompt: &str, actions: &[String], tokens: &[usize]) -> Vec<Part> {
+    let mut parts = vec![Part::Text(prompt.to_string())];
+    for (i, &n) in tokens.iter().enumerate() {
+        if i > 0
+            && let Some(a) = actions.get(i - 1)
+        {
+            parts.push(Part::Text(format!("[Action {i}: {a}]")));
+        }
+        parts.push(Part::Image(n));
+    }
+    parts
+}
+
+/// A tokenizer with the special tokens the prompt needs.
+pub struct Tokenizer {
+    inner: tokenizers::Tokenizer,
+    /// Ids that end an answer (`<|im_end|>`, `<|endoftext|>`).
+    pub stop: Vec<u32>,
+}
+
+impl Tokenizer {
+    /// Reads `tokenizer.json` in `dir` and checks that its special tokens have the ids `config`
+    /// gives them.
+    pub fn for_checkpoint(dir: &Path, config: &Config) -> Result<Tokenizer, VlmError> {
+        let path = dir.join("tokenizer.json");
+        let bad = |message: String| VlmError::Config {
+            path: path.clone(),
+            message,
+        };
+        let inner = tokenizers::Tokenizer::from_file(&path).map_err(|e| bad(e.to_string()))?;
+        let id = |name: &str| {
+            inner
+                .token_to_id(name)
+                .ok_or_else(|| bad(format!("has no {name} token")))
+        };
+        for (name, want) in [
+            ("<|image_pad|>", config.image_token_id),
+            ("<|vision_start|>", config.vision_start_token_id),
+            ("<|vision_end|>", config.vision_end_token_id),
+        ] {
+            let got = id(name)?;
+            if got != want {
+                return Err(bad(format!(
+                    "{name} is token {got}, but config.json says {want}"
+                )));
+            }
+        }
+        id("<|im_start|>")?;
+        let mut stop = vec![id("<|im_end|>")?];
+        stop.extend(inner.token_to_id("<|endoftext|>"));
+        Ok(Tokenizer { inner, stop })
+    }
+
+    /// The ids of `text`, special tokens written in it included.
+    pub fn encode(&self, text: &str) -> Result<Vec<u32>, VlmError> {
+        self.inner
+            .encode(text, false)
+            .map(|e| e.get_ids().to_vec())
+            .map_err(|e| VlmError::Input(format!("cannot tokenise the prompt: {e}")))
+    }
+
+    /// The text of `ids` without special tokens, its whitespace runs made single spaces.
+    pub fn decode(&self, ids: &[u32]) -> Result<String, VlmError> {
+        let text = self
+            .inner
+            .decode(ids, true)
+            .map_err(|e| VlmError::Input(format!("cannot decode the answer: {e}")))?;
+        Ok(text.split_whitespace().collect::<Vec<_>>().join(" "))
+    }
+
+    /// The ids of a whole chat prompt: one user turn made of `parts`, then the assistant's turn
+    /// opened for generation.
+    pub fn chat(&self, parts: &[Part]) -> Result<Vec<u32>, VlmError> {
+        self.encode(&render_chat(parts))
+    }
+}
+
+/// The text of the chat prompt, with each image's placeholder repeated for its tokens.
+pub fn render_chat(parts: &[Part]) -> String {
+    let mut s = String::from("<|im_start|>user\n");
+    for p in parts {
+        match p {
+            Part::Text(t) => s.push_str(t),
+            Part::Image(n) => {
+                s.push_str("<|vision_start|>");
+                s.push_str(&"<|image_pad|>".repeat(*n));
+                s.push_str("<|vision_end|>");
+            }
+        }
+    }
+    s.push_str("<|im_end|>\n<|im_start|>assistant\n");
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_and_actions_interleave_after_the_prompt() {
+        let parts = interleave(
+            "Write it.",
+            &[
+                "go forward for 2m".into(),
+                "turn left for 90 degrees".into(),
+            ],
+            &[2, 1, 1],
+        );
+        assert_eq!(
+            render_chat(&parts),
+            "<|im_start|>user\nWrite it.<|vision_start|><|image_pad|><|image_pad|><|vision_end|>\
+             [Action 1: go forward for 2m]<|vision_start|><|image_pad|><|vision_end|>\
+             [Action 2: turn left for 90 degrees]<|vision_start|><|image_pad|><|vision_end|>\
+             <|im_end|>\n<|im_start|>assistant\n"
+        );
+    }
+}
