@@ -89,6 +89,16 @@ impl Default for VlmOptions {
     }
 }
 
+/// The model's inputs for one record.
+pub struct Prepared {
+    /// The chat prompt's token ids.
+    pub ids: Vec<u32>,
+    /// The keyframes, processed.
+    pub images: Vec<Image>,
+    /// VTMod's mask features, when it is in use.
+    pub features: Option<Tensor>,
+}
+
 /// A loaded checkpoint ready to describe records.
 pub struct VlmSpeaker {
     model: Qwen3Vl,
@@ -214,8 +224,8 @@ impl VlmSpeaker {
         Ok((frame, mask))
     }
 
-    /// The instruction for `record` (with keyframes from `vti render`) under `prompt`.
-    pub fn describe(&mut self, record: &Record, prompt: &str, work: &Path) -> Result<String> {
+    /// What the model is given for `record` (with keyframes from `vti render`) under `prompt`.
+    pub fn prepare(&self, record: &Record, prompt: &str, work: &Path) -> Result<Prepared> {
         let keyframes = record.keyframes.as_deref().unwrap_or_default();
         if keyframes.is_empty() {
             return Err(Error::Unusable {
@@ -229,7 +239,7 @@ impl VlmSpeaker {
         let mut actions = Vec::new();
         for (k, kf) in keyframes.iter().enumerate() {
             let (frame, mask) = self.keyframe(record, k, work)?;
-            let image = self.processor.process(&frame, &self.opts.device)?;
+            images.push(self.processor.process(&frame, &self.opts.device)?);
             if self.vtmod.is_some() {
                 // A keyframe without a mask gets an empty one, as the authors do.
                 let (w, h) = frame.dimensions();
@@ -249,7 +259,6 @@ impl VlmSpeaker {
                     .unwrap_or_default();
                 actions.push(text);
             }
-            images.push(image);
         }
         let tokens: Vec<usize> = images
             .iter()
@@ -258,29 +267,39 @@ impl VlmSpeaker {
         let ids = self
             .tokenizer
             .chat(&interleave(prompt, &actions, &tokens))?;
-        let merge = self.model.config().vision_config.spatial_merge_size;
         let features = match &self.vtmod {
             Some(vt) => {
                 let grids: Vec<_> = images.iter().map(|i| i.grid).collect();
+                let merge = self.model.config().vision_config.spatial_merge_size;
                 Some(vt.features(&masks, &grids, merge)?)
             }
             None => None,
         };
+        Ok(Prepared {
+            ids,
+            images,
+            features,
+        })
+    }
+
+    /// The instruction for `record` (with keyframes from `vti render`) under `prompt`.
+    pub fn describe(&mut self, record: &Record, prompt: &str, work: &Path) -> Result<String> {
+        let p = self.prepare(record, prompt, work)?;
         let stop = self.tokenizer.stop.clone();
         let sampling = self.opts.sampling;
-        let out = match (&self.vtmod, &features) {
+        let out = match (&self.vtmod, &p.features) {
             (Some(vt), Some(f)) => generate(
                 &mut self.model,
-                &ids,
-                &images,
+                &p.ids,
+                &p.images,
                 &mut vt.hook(f),
                 &sampling,
                 &stop,
             )?,
             _ => generate(
                 &mut self.model,
-                &ids,
-                &images,
+                &p.ids,
+                &p.images,
                 &mut |_, x| Ok(x),
                 &sampling,
                 &stop,
