@@ -286,3 +286,42 @@ fn the_model_is_given_the_chosen_frames_and_masks() {
     let total = |t: &candle_core::Tensor| t.sum_all().unwrap().to_scalar::<f32>().unwrap();
     assert!((total(&f) - total(&g)).abs() < 1e-2 * total(&f).abs().max(1.0));
 }
+
+#[test]
+fn vti_video_takes_the_model_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    vti(
+        &[
+            "synth",
+            "--size",
+            "160x120",
+            "--fps",
+            "5",
+            "--actions",
+            "1,1,1,1,2,2,2,1,1",
+            "t.mp4",
+        ],
+        b"",
+        d,
+    )
+    .ok();
+    let model = fixtures().join("model");
+    let args = [
+        "video",
+        "--speaker",
+        "vlm",
+        "--model",
+        model.to_str().unwrap(),
+        "--max-new-tokens",
+        "6",
+        "--format",
+        "jsonl",
+        "t.mp4",
+    ];
+    let r = vti(&args, b"", d).ok().records().remove(0);
+    assert_eq!(r["speaker"]["kind"], "vlm");
+    assert!(!r["instruction"].as_str().unwrap().is_empty());
+    let again = vti(&args, b"", d).ok().records().remove(0);
+    assert_eq!(again["instruction"], r["instruction"]);
+}

@@ -55,14 +55,6 @@ enum Format {
     Jsonl,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum SpeakerArg {
-    /// Deterministic template speaker; no model needed.
-    Builtin,
-    /// A Qwen3-VL checkpoint (--model), with VTMod when it has one.
-    Vlm,
-}
-
 #[derive(Debug, clap::Args)]
 pub(super) struct Args {
     /// Record files (JSON Lines, optionally gzipped); `-` or nothing reads stdin.
@@ -70,7 +62,7 @@ pub(super) struct Args {
     inputs: Vec<PathBuf>,
     /// Which speaker writes the instructions.
     #[arg(long, value_enum, default_value = "builtin")]
-    speaker: SpeakerArg,
+    speaker: super::vlm::SpeakerArg,
     /// Instruction style.
     #[arg(long, value_enum, default_value = "auto")]
     style: StyleArg,
@@ -97,8 +89,8 @@ fn style_for(arg: StyleArg, record: &Record) -> Style {
 
 pub(super) fn run(args: Args, workdir: &Path) -> anyhow::Result<()> {
     let mut vlm = match args.speaker {
-        SpeakerArg::Builtin => None,
-        SpeakerArg::Vlm => Some(args.vlm.load()?),
+        super::vlm::SpeakerArg::Builtin => None,
+        super::vlm::SpeakerArg::Vlm => Some(args.vlm.load()?),
     };
     let mut out = Output::create(args.output.as_deref())?;
     for_each_record(

@@ -15,12 +15,16 @@ and pseudo-actions), EDTC keyframes, the visual trajectory prompts on every keyf
 speaker. The same as `vti keyframes VIDEO | vti render | vti describe`, without the pipes.
 
 Keyframe images, depth maps, masks and overlays go to a temporary directory that is removed at
-the end, unless --keep names a directory to keep them in (the records' paths are relative to it).";
+the end, unless --keep names a directory to keep them in (the records' paths are relative to it).
+
+The speaker is the built-in one unless --speaker vlm names a Qwen3-VL checkpoint with --model
+(see `vti describe --help`).";
 
 pub(super) const EXAMPLES: &str = "\
 Examples:
   vti video tour.mp4 > instruction.txt
-  vti video --keep work --format jsonl tours/*.mp4 > described.jsonl";
+  vti video --keep work --format jsonl tours/*.mp4 > described.jsonl
+  vti video --speaker vlm --model VTInstructor-8b --device cuda tour.mp4";
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum Format {
@@ -52,6 +56,9 @@ pub(super) struct Args {
     /// Instruction style.
     #[arg(long, value_enum, default_value = "r2r")]
     style: StyleArg,
+    /// Which speaker writes the instructions.
+    #[arg(long, value_enum, default_value = "builtin")]
+    speaker: super::vlm::SpeakerArg,
     /// Output format.
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
@@ -63,6 +70,8 @@ pub(super) struct Args {
     output: Option<PathBuf>,
     #[command(flatten)]
     video: super::track::VideoArgs,
+    #[command(flatten)]
+    vlm: super::vlm::VlmArgs,
 }
 
 /// A directory removed when dropped.
@@ -83,11 +92,13 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         }
     };
     std::fs::create_dir_all(&work).map_err(|e| crate::Error::io(&work, e))?;
-    let speaker = BuiltinSpeaker {
-        style: match args.style {
-            StyleArg::R2r => Style::R2r,
-            StyleArg::Rxr => Style::Rxr,
-        },
+    let style = match args.style {
+        StyleArg::R2r => Style::R2r,
+        StyleArg::Rxr => Style::Rxr,
+    };
+    let mut vlm = match args.speaker {
+        super::vlm::SpeakerArg::Builtin => None,
+        super::vlm::SpeakerArg::Vlm => Some(args.vlm.load()?),
     };
     let opts = vtp::Options {
         preset: args.prompts,
@@ -97,7 +108,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let mut ids = super::track::VideoIds::default();
     for video in &args.videos {
         let mut record = args.video.track(video, &ids.next(video))?.record;
-        describe(&mut record, video, &args, &opts, &speaker, &work)
+        describe(&mut record, video, &args, &opts, style, vlm.as_mut(), &work)
             .with_context(|| format!("{}", video.display()))?;
         match args.format {
             Format::Text => out.line(record.instruction.as_deref().unwrap_or_default())?,
@@ -113,12 +124,20 @@ fn describe(
     video: &Path,
     args: &Args,
     opts: &vtp::Options,
-    speaker: &BuiltinSpeaker,
+    style: Style,
+    vlm: Option<&mut super::vlm::Vlm>,
     work: &Path,
 ) -> anyhow::Result<()> {
     edtc::compress_record(record, args.edtc, &args.edtc.params(), work)?;
     super::keyframes::write_keyframe_images(record, video, &args.video.options(video), work)?;
     vtp::render_record(record, work, opts)?;
-    speaker::describe_record(record, speaker, work)?;
+    match vlm {
+        None => speaker::describe_record(record, &BuiltinSpeaker { style }, work)?,
+        Some(v) => {
+            let prompt = v.prompt(style.name()).to_string();
+            v.speaker
+                .describe_record(record, &prompt, style.name(), work)?;
+        }
+    }
     Ok(())
 }

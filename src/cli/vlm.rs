@@ -8,6 +8,15 @@ use crate::speaker::vlm::{Frames, R2R_PROMPT, RXR_PROMPT, UseVtmod, VlmOptions, 
 use crate::vlm::generate::Sampling;
 use crate::vlm::vtmod::Order;
 
+/// Which speaker writes the instructions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(super) enum SpeakerArg {
+    /// Deterministic template speaker; no model needed.
+    Builtin,
+    /// A Qwen3-VL checkpoint (--model), with VTMod when it has one.
+    Vlm,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub(super) enum DTypeArg {
     /// 32-bit floats (CPU default).
