@@ -411,3 +411,54 @@ fn the_tokenizer_gives_the_reference_ids() {
         "{err}"
     );
 }
+
+/// Every weight gets a gradient through the whole model (vision tower, DeepStack, decoder), so
+/// the same code can be trained: no op on the way lacks a backward pass.
+#[test]
+fn gradients_reach_every_weight() {
+    let c = cases();
+    let config = vti::vlm::Config::from_file(&fixtures().join("model/config.json")).unwrap();
+    let mut map = candle_nn::VarMap::new();
+    let vb = candle_nn::VarBuilder::from_varmap(&map, DType::F32, &Device::Cpu);
+    let mut m = Qwen3Vl::from_var_builder(vb, config).unwrap();
+    map.load(fixtures().join("model/model.safetensors"))
+        .unwrap();
+    let (ids, images) = inputs(&c, "multi");
+    let logits = m.prefill(&ids, &images, &mut |_, x| Ok(x), true).unwrap();
+    assert_close("trainable logits", &logits, &c["multi.logits"]);
+    let loss = logits.sqr().unwrap().mean_all().unwrap();
+    let grads = loss.backward().unwrap();
+    let data = map.data().lock().unwrap();
+    assert_eq!(data.len(), 105);
+    for (name, var) in data.iter() {
+        let g = grads
+            .get(var.as_tensor())
+            .unwrap_or_else(|| panic!("{name} has no gradient"));
+        let norm = g
+            .sqr()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(norm > 0.0, "{name} has a zero gradient");
+    }
+}
+
+#[test]
+fn prompts_beyond_the_position_limit_are_refused() {
+    use vti::vlm::generate::{Sampling, generate};
+    let mut m = model();
+    let ids = vec![7u32; 4000];
+    let err = generate(
+        &mut m,
+        &ids,
+        &[],
+        &mut |_, x| Ok(x),
+        &Sampling::default(),
+        &[],
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("max_position_embeddings of 4096"), "{err}");
+}
