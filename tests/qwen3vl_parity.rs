@@ -462,3 +462,33 @@ fn prompts_beyond_the_position_limit_are_refused() {
     .to_string();
     assert!(err.contains("max_position_embeddings of 4096"), "{err}");
 }
+
+/// bfloat16 weights and activations, as on a GPU: the same model to bf16's precision.
+#[test]
+fn bf16_follows_f32() {
+    let c = cases();
+    let mut m = Qwen3Vl::load(&fixtures().join("model"), DType::BF16, &Device::Cpu).unwrap();
+    let (ids, images) = inputs(&c, "single");
+    let logits = m.prefill(&ids, &images, &mut |_, x| Ok(x), true).unwrap();
+    assert_eq!(logits.dtype(), DType::F32);
+    let want = &c["single.logits"];
+    let mean = (&logits - want)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .mean_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    let scale = want
+        .abs()
+        .unwrap()
+        .mean_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!(
+        mean > 0.0 && mean < 0.05 * scale,
+        "mean difference {mean} for logits of mean size {scale}"
+    );
+}
