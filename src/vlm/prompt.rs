@@ -65,6 +65,7 @@ impl Tokenizer {
             }
         }
         id("<|im_start|>")?;
+        check_chat_template(dir)?;
         let mut stop = vec![id("<|im_end|>")?];
         stop.extend(inner.token_to_id("<|endoftext|>"));
         Ok(Tokenizer { inner, stop })
@@ -92,6 +93,43 @@ impl Tokenizer {
     pub fn chat(&self, parts: &[Part]) -> Result<Vec<u32>, VlmError> {
         self.encode(&render_chat(parts))
     }
+}
+
+/// vti writes Qwen's ChatML prompt itself; a checkpoint whose chat template is something else
+/// is refused rather than prompted wrongly.
+fn check_chat_template(dir: &Path) -> Result<(), VlmError> {
+    let json_template = |name: &str, key: &str| -> Option<String> {
+        let text = std::fs::read_to_string(dir.join(name)).ok()?;
+        let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+        v.get(key).map(|t| t.to_string())
+    };
+    let found = [
+        (
+            "chat_template.jinja",
+            std::fs::read_to_string(dir.join("chat_template.jinja")).ok(),
+        ),
+        (
+            "chat_template.json",
+            json_template("chat_template.json", "chat_template"),
+        ),
+        (
+            "tokenizer_config.json",
+            json_template("tokenizer_config.json", "chat_template"),
+        ),
+    ];
+    for (name, template) in found {
+        if let Some(t) = template
+            && !(t.contains("<|im_start|>") && t.contains("<|vision_start|>"))
+        {
+            return Err(VlmError::Config {
+                path: dir.join(name),
+                message: "the chat template is not Qwen3-VL's (vti writes <|im_start|> turns with \
+                          <|vision_start|> images)"
+                    .into(),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// The text of the chat prompt, with each image's placeholder repeated for its tokens.
