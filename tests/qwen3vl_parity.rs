@@ -492,3 +492,53 @@ fn bf16_follows_f32() {
         "mean difference {mean} for logits of mean size {scale}"
     );
 }
+
+/// Checkpoints as the Hub has them for the bigger models (several shards) and for the 2B and 4B
+/// ones (the head tied to the embedding, no `lm_head.weight`).
+#[test]
+fn sharded_and_tied_checkpoints_load() {
+    let c = cases();
+    let (ids, images) = inputs(&c, "single");
+    let src = fixtures().join("model");
+    let weights =
+        candle_core::safetensors::load(src.join("model.safetensors"), &Device::Cpu).unwrap();
+    let config = std::fs::read_to_string(src.join("config.json")).unwrap();
+    let logits = |dir: &Path| {
+        let mut m = Qwen3Vl::load(dir, DType::F32, &Device::Cpu).unwrap();
+        m.prefill(&ids, &images, &mut |_, x| Ok(x), true).unwrap()
+    };
+    let sharded = tempfile::tempdir().unwrap();
+    std::fs::write(sharded.path().join("config.json"), &config).unwrap();
+    let (a, b): (HashMap<_, _>, HashMap<_, _>) = weights
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .partition(|(k, _)| k.contains("visual"));
+    candle_core::safetensors::save(&a, sharded.path().join("model-00001-of-00002.safetensors"))
+        .unwrap();
+    candle_core::safetensors::save(&b, sharded.path().join("model-00002-of-00002.safetensors"))
+        .unwrap();
+    assert_close("sharded", &logits(sharded.path()), &c["single.logits"]);
+
+    // Tied: the head is the embedding, the same as an untied head that copies it.
+    let tied = tempfile::tempdir().unwrap();
+    let copy = tempfile::tempdir().unwrap();
+    let embed = weights["model.language_model.embed_tokens.weight"].clone();
+    let mut without = weights.clone();
+    without.remove("lm_head.weight");
+    std::fs::write(
+        tied.path().join("config.json"),
+        config.replace(
+            "\"tie_word_embeddings\": false",
+            "\"tie_word_embeddings\": true",
+        ),
+    )
+    .unwrap();
+    candle_core::safetensors::save(&without, tied.path().join("model.safetensors")).unwrap();
+    let mut with_copy = weights.clone();
+    with_copy.insert("lm_head.weight".into(), embed);
+    std::fs::write(copy.path().join("config.json"), &config).unwrap();
+    candle_core::safetensors::save(&with_copy, copy.path().join("model.safetensors")).unwrap();
+    let (t, u) = (logits(tied.path()), logits(copy.path()));
+    assert_eq!(max_diff(&t, &u), 0.0);
+    assert!(max_diff(&t, &c["single.logits"]) > 0.01);
+}

@@ -106,6 +106,34 @@ fn the_model_reads_the_rendered_keyframes_and_its_options_matter() {
     };
     assert_eq!(sampled("3"), sampled("3"));
     assert_ne!(sampled("3"), sampled("4"));
+    // Several trajectories in one run: each is described as it would be alone.
+    let two = format!(
+        "{}\n{}\n",
+        records.trim_end(),
+        records.trim_end().replace("\"id\":\"t\"", "\"id\":\"t2\"")
+    );
+    let args = [
+        "--workdir",
+        "w",
+        "describe",
+        "--speaker",
+        "vlm",
+        "--model",
+        ckpt,
+        "--max-new-tokens",
+        "12",
+        "--temperature",
+        "1",
+        "--seed",
+        "3",
+    ];
+    let both: Vec<String> = vti(&args, two.as_bytes(), d)
+        .ok()
+        .stdout()
+        .lines()
+        .map(String::from)
+        .collect();
+    assert_eq!(both, [sampled("3"), sampled("3")]);
     // A prompt from a file replaces vti's.
     std::fs::write(d.join("p.txt"), "Describe the walk.\n").unwrap();
     assert_ne!(
