@@ -89,6 +89,7 @@ fn the_model_reads_the_rendered_keyframes_and_its_options_matter() {
         text(&base)
     );
     let variants = [
+        vec!["--max-pixels", "1024"],
         vec!["--vtmod", "off"],
         vec!["--style", "rxr"],
         vec!["--temperature", "1", "--seed", "3"],
@@ -190,6 +191,7 @@ fn bad_model_arguments_are_one_line_errors() {
     assert!(run(&["--model", "nowhere"]).contains("nowhere"));
     let c = ckpt.to_str().unwrap();
     assert!(run(&["--model", c, "--top-p", "0"]).contains("--top-p"));
+    assert!(run(&["--model", c, "--max-pixels", "100"]).contains("--max-pixels"));
     assert!(run(&["--model", c, "--prompt-file", "missing.txt"]).contains("missing.txt"));
     #[cfg(not(feature = "cuda"))]
     assert!(run(&["--model", c, "--device", "cuda"]).contains("CUDA"));

@@ -68,6 +68,10 @@ pub(super) struct VlmArgs {
     /// The most tokens of an instruction.
     #[arg(long, value_name = "N", default_value_t = 150)]
     max_new_tokens: usize,
+    /// Resize frames to at most this many pixels (default: the checkpoint's limit, 4096x4096 for
+    /// Qwen3-VL). The authors' panoramas have 294912 (768x384).
+    #[arg(long, value_name = "N")]
+    max_pixels: Option<usize>,
 }
 
 /// A loaded model with the prompt to give it.
@@ -99,6 +103,9 @@ impl VlmArgs {
         }
         if self.max_new_tokens == 0 {
             anyhow::bail!("--max-new-tokens must be at least 1");
+        }
+        if self.max_pixels.is_some_and(|n| n < 1024) {
+            anyhow::bail!("--max-pixels must be at least 1024 (32x32)");
         }
         let device = match self.device {
             DeviceArg::Cpu => candle_core::Device::Cpu,
@@ -136,6 +143,7 @@ impl VlmArgs {
                 seed: self.seed,
                 max_new_tokens: self.max_new_tokens,
             },
+            max_pixels: self.max_pixels,
         };
         let bar = crate::progress::spinner(&format!("loading {}", dir.display()));
         let speaker = VlmSpeaker::load(dir, opts);

@@ -74,6 +74,8 @@ pub struct VlmOptions {
     pub frames: Frames,
     /// Decoding.
     pub sampling: Sampling,
+    /// The most pixels of an image after resizing, instead of the checkpoint's limit.
+    pub max_pixels: Option<usize>,
 }
 
 impl Default for VlmOptions {
@@ -85,6 +87,7 @@ impl Default for VlmOptions {
             order: Order::Reference,
             frames: Frames::Overlay,
             sampling: Sampling::default(),
+            max_pixels: None,
         }
     }
 }
@@ -131,7 +134,11 @@ impl VlmSpeaker {
     pub fn load(dir: &Path, opts: VlmOptions) -> Result<VlmSpeaker> {
         let model = Qwen3Vl::load(dir, opts.dtype, &opts.device)?;
         let tokenizer = Tokenizer::for_checkpoint(dir, model.config())?;
-        let processor = ImageProcessor::for_checkpoint(dir, &model.config().vision_config)?;
+        let mut processor = ImageProcessor::for_checkpoint(dir, &model.config().vision_config)?;
+        if let Some(max) = opts.max_pixels {
+            processor.max_pixels = max;
+            processor.min_pixels = processor.min_pixels.min(max);
+        }
         let has_vtmod = dir.join("vp_encoder.pt").is_file();
         let vtmod = match (opts.vtmod, has_vtmod) {
             (UseVtmod::Off, _) | (UseVtmod::Auto, false) => None,
