@@ -29,6 +29,31 @@ pub fn window_order(rows: usize, cols: usize, merge: usize) -> Vec<(usize, usize
     out
 }
 
+/// The most attention scores held at once (64 MiB in f32): a large frame's heads are attended a
+/// few at a time, so that a 1080p keyframe does not need gigabytes per block.
+const SCORE_BUDGET: usize = 1 << 24;
+
+/// Attention of (heads, len, d) queries, keys and values, over as many heads at a time as keep
+/// the scores within `budget` values.
+fn attend_in_chunks(q: &Tensor, k: &Tensor, v: &Tensor, budget: usize) -> Result<Tensor> {
+    let (heads, len, _) = q.dims3()?;
+    let step = (budget / (len * len).max(1)).clamp(1, heads);
+    if step == heads {
+        return attention(q, k, v, None);
+    }
+    let mut outs = Vec::with_capacity(heads.div_ceil(step));
+    for h in (0..heads).step_by(step) {
+        let n = step.min(heads - h);
+        outs.push(attention(
+            &q.narrow(0, h, n)?,
+            &k.narrow(0, h, n)?,
+            &v.narrow(0, h, n)?,
+            None,
+        )?);
+    }
+    Tensor::cat(&outs, 0)
+}
+
 struct Mlp {
     fc1: Linear,
     fc2: Linear,
@@ -94,7 +119,7 @@ impl Block {
         let mut outs = Vec::with_capacity(segments.len());
         for &(start, len) in segments {
             let part = |t: &Tensor| t.narrow(0, start, len)?.transpose(0, 1)?.contiguous();
-            let o = attention(&part(&q)?, &part(&k)?, &part(&v)?, None)?;
+            let o = attend_in_chunks(&part(&q)?, &part(&k)?, &part(&v)?, SCORE_BUDGET)?;
             outs.push(o.transpose(0, 1)?.reshape((len, hidden))?);
         }
         let attn = self.proj.forward(&Tensor::cat(&outs, 0)?)?;
@@ -340,6 +365,26 @@ pub fn patch_count(grids: &[Grid]) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn heads_attended_in_chunks_give_the_same_result() {
+        let dev = Device::Cpu;
+        let t = |seed: f64| Tensor::randn(seed as f32, 1.0, (6, 40, 8), &dev).unwrap();
+        let (q, k, v) = (t(0.0), t(0.5), t(-0.5));
+        let whole = attend_in_chunks(&q, &k, &v, usize::MAX).unwrap();
+        for budget in [1, 3200, 5000] {
+            let parts = attend_in_chunks(&q, &k, &v, budget).unwrap();
+            let d = (&whole - &parts)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(d < 1e-6, "budget {budget}: {d}");
+        }
+    }
 
     #[test]
     fn merge_windows_list_their_patches_row_by_row() {
