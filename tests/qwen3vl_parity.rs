@@ -542,3 +542,30 @@ fn sharded_and_tied_checkpoints_load() {
     assert_eq!(max_diff(&t, &u), 0.0);
     assert!(max_diff(&t, &c["single.logits"]) > 0.01);
 }
+
+/// On a GPU (a build with `--features cuda`, run by scripts/gpu_check.sh): the same results as
+/// the reference in f32, and bf16 close to them.
+#[cfg(feature = "cuda")]
+#[test]
+fn cuda_matches_the_reference() {
+    let c = cases();
+    let device = Device::new_cuda(0).unwrap();
+    for (dtype, tolerance) in [(DType::F32, 1e-3f32), (DType::BF16, 0.25)] {
+        let mut m = Qwen3Vl::load(&fixtures().join("model"), dtype, &device).unwrap();
+        let (ids, images) = inputs(&c, "multi");
+        let images: Vec<Image> = images
+            .into_iter()
+            .map(|i| Image {
+                pixel_values: i.pixel_values.to_device(&device).unwrap(),
+                grid: i.grid,
+            })
+            .collect();
+        let logits = m
+            .prefill(&ids, &images, &mut |_, x| Ok(x), true)
+            .unwrap()
+            .to_device(&Device::Cpu)
+            .unwrap();
+        let d = max_diff(&logits, &c["multi.logits"]);
+        assert!(d < tolerance, "{dtype:?}: max difference {d}");
+    }
+}

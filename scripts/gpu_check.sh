@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# The checks that need an NVIDIA GPU, as one short run on a lent device machine: build with
+# --features cuda, run the Qwen3-VL parity tests on the GPU (tests/qwen3vl_parity.rs, including
+# cuda_matches_the_reference), then the instruction-model benchmark on the GPU.
+#
+# Usage: scripts/gpu_check.sh
+# Needs cargo, nvcc and the build's system libraries (scripts/setup.sh installs the latter where
+# there is network); CUDA_COMPUTE_CAP defaults to 90 (H100/H200).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export CUDA_COMPUTE_CAP="${CUDA_COMPUTE_CAP:-90}"
+if [ -x "$HOME/.cargo/bin/cargo" ]; then export PATH="$HOME/.cargo/bin:$PATH"; fi
+cargo test --release --locked --features cuda --test qwen3vl_parity
+bash scripts/bench_vlm.sh --device cuda --dtype bf16
