@@ -2,9 +2,10 @@
 //! `vti synth --views`) hands `vti render` the frames and depth of a trajectory's steps.
 //!
 //! ```text
-//! VIEWS/<record id>/0000.png         the view after 0 actions (the start), any size
+//! VIEWS/<record id>/0000.png         the view after 0 actions (the start), any size (or .jpg)
 //! VIEWS/<record id>/0000.depth.png   its z-depth, 16-bit PNG of millimetres (0: unknown); optional
-//! VIEWS/<record id>/0000.left.png    the views turned 90° left and right, the centre's size;
+//! VIEWS/<record id>/0000.left.png    the views turned 90° left and right, the centre's size
+//!                                    (or .jpg);
 //! VIEWS/<record id>/0000.right.png   optional, both or neither
 //! VIEWS/<record id>/0007.png         the view after 7 actions, and so on
 //! ```
@@ -43,7 +44,18 @@ pub fn folder(dir: &Path, id: &str) -> Result<PathBuf> {
     Ok(dir.join(id))
 }
 
-/// Where the views after `step` actions lie in `folder`.
+/// `path`, or the same name with `.jpg` for `.png` where only that exists (simulators often
+/// save colour views as JPEG; depth has to be a 16-bit PNG).
+fn png_or_jpg(path: PathBuf) -> PathBuf {
+    let jpg = path.with_extension("jpg");
+    if !path.is_file() && jpg.is_file() {
+        jpg
+    } else {
+        path
+    }
+}
+
+/// Where the views after `step` actions lie in `folder` (PNG names; see [`attach`] for JPEG).
 pub fn step_views(folder: &Path, step: usize) -> StepViews {
     let at = |suffix: &str| folder.join(format!("{step:04}{suffix}.png"));
     StepViews {
@@ -65,7 +77,10 @@ pub fn attach(record: &mut Record, dir: &Path) -> Result<()> {
         if kf.extra.contains_key("image") {
             continue;
         }
-        let views = step_views(&folder, kf.step);
+        let mut views = step_views(&folder, kf.step);
+        for p in [&mut views.centre, &mut views.left, &mut views.right] {
+            *p = png_or_jpg(std::mem::take(p));
+        }
         if !views.centre.is_file() {
             return Err(Error::Unusable {
                 id,
@@ -130,9 +145,9 @@ mod tests {
         let f = dir.path().join("ep1");
         for name in [
             "0000.png",
-            "0000.left.png",
+            "0000.left.jpg",
             "0000.right.png",
-            "0012.png",
+            "0012.jpg",
             "0012.depth.png",
         ] {
             touch(&f.join(name));
@@ -148,7 +163,8 @@ mod tests {
                 .map(String::from)
         };
         assert!(get(0, "image").unwrap().ends_with("ep1/0000.png"));
-        assert!(get(0, "left").unwrap().ends_with("0000.left.png"));
+        assert!(get(0, "left").unwrap().ends_with("0000.left.jpg"));
+        assert!(get(1, "image").unwrap().ends_with("ep1/0012.jpg"));
         assert_eq!(get(0, "depth"), None);
         assert!(get(1, "depth").unwrap().ends_with("0012.depth.png"));
         assert_eq!(get(1, "right"), None);

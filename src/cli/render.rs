@@ -23,7 +23,7 @@ before the last also get a flag on the goal when it is in view. The last keyfram
 
 Keyframes come with their images from `vti keyframes VIDEO`. Simulator episodes (records from
 `vti dataset import`, or `vti synth`) take theirs from a folder with --views, laid out as
-  DIR/ID/0000.png          the view after 0 actions (the start), any size
+  DIR/ID/0000.png          the view after 0 actions (the start), any size (.jpg too)
   DIR/ID/0000.depth.png    its z-depth, 16-bit PNG of millimetres (optional)
   DIR/ID/0000.left.png     the views turned 90 degrees left and right (optional, both or
   DIR/ID/0000.right.png    neither), which give the panorama layout: left | centre | right,

@@ -98,6 +98,7 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
         .keyframes
         .clone()
         .ok_or_else(|| unusable("has no keyframes; run vti keyframes first".into()))?;
+    // Outputs go to ID/ in the work directory: refuse ids that would write elsewhere.
     crate::views::folder(work, &record.id)?;
     let eye_height = opts
         .eye_height
