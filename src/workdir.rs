@@ -18,6 +18,13 @@ pub fn resolve(workdir: &Path, path: &str) -> PathBuf {
     }
 }
 
+/// Reads an image file as 8-bit RGB.
+pub fn read_rgb(path: &Path) -> crate::Result<image::RgbImage> {
+    image::open(path).map(|i| i.into_rgb8()).map_err(|e| {
+        crate::Error::Parameter(format!("{}: cannot read an image ({e})", path.display()))
+    })
+}
+
 /// Saves an image as PNG at `path` atomically (written beside it under a hidden name, then
 /// renamed), creating the folder; a failed write leaves nothing at `path`.
 pub fn save_png(img: &image::DynamicImage, path: &Path) -> std::io::Result<()> {

@@ -45,12 +45,31 @@ fn ints(t: &Tensor) -> Vec<i64> {
     t.flatten_all().unwrap().to_vec1::<i64>().unwrap()
 }
 
+/// Token ids stored as i64.
+fn token_ids(t: &Tensor) -> Vec<u32> {
+    ints(t).into_iter().map(|t| t as u32).collect()
+}
+
+/// `n` greedy tokens after the prompt, the vision tower hooked by `after_block`.
+fn greedy(
+    m: &mut Qwen3Vl,
+    ids: &[u32],
+    images: &[Image],
+    after_block: &mut dyn FnMut(usize, Tensor) -> candle_core::Result<Tensor>,
+    n: usize,
+) -> Vec<u32> {
+    let mut token = argmax(&m.prefill(ids, images, after_block, false).unwrap());
+    let mut got = vec![token];
+    while got.len() < n {
+        token = argmax(&m.step(token).unwrap());
+        got.push(token);
+    }
+    got
+}
+
 /// The case's token ids and images.
 fn inputs(c: &HashMap<String, Tensor>, case: &str) -> (Vec<u32>, Vec<Image>) {
-    let ids = ints(&c[&format!("{case}.input_ids")])
-        .into_iter()
-        .map(|t| t as u32)
-        .collect();
+    let ids = token_ids(&c[&format!("{case}.input_ids")]);
     let grids = ints(&c[&format!("{case}.grid_thw")]);
     let pixels = &c[&format!("{case}.pixel_values")];
     let mut start = 0;
@@ -123,16 +142,8 @@ fn check_case(m: &mut Qwen3Vl, c: &HashMap<String, Tensor>, case: &str) {
         &c[&format!("{case}.logits")],
     );
     // Greedy decoding from the last prompt token gives the reference's tokens.
-    let want: Vec<u32> = ints(&c[&format!("{case}.generated")])
-        .into_iter()
-        .map(|t| t as u32)
-        .collect();
-    let mut token = argmax(&m.prefill(&ids, &images, &mut |_, x| Ok(x), false).unwrap());
-    let mut got = vec![token];
-    while got.len() < want.len() {
-        token = argmax(&m.step(token).unwrap());
-        got.push(token);
-    }
+    let want = token_ids(&c[&format!("{case}.generated")]);
+    let got = greedy(m, &ids, &images, &mut |_, x| Ok(x), want.len());
     assert_eq!(got, want, "{case} greedy tokens");
 }
 
@@ -209,19 +220,8 @@ fn vtmod_matches_the_reference_module() {
         .prefill(&ids, &images, &mut vt.hook(&features), true)
         .unwrap();
     assert_close("vtmod logits", &logits, &c["vtmod.logits"]);
-    let want: Vec<u32> = ints(&c["vtmod.generated"])
-        .into_iter()
-        .map(|t| t as u32)
-        .collect();
-    let mut token = argmax(
-        &m.prefill(&ids, &images, &mut vt.hook(&features), false)
-            .unwrap(),
-    );
-    let mut got = vec![token];
-    while got.len() < want.len() {
-        token = argmax(&m.step(token).unwrap());
-        got.push(token);
-    }
+    let want = token_ids(&c["vtmod.generated"]);
+    let got = greedy(&mut m, &ids, &images, &mut vt.hook(&features), want.len());
     assert_eq!(got, want, "vtmod greedy tokens");
     // The authors save bf16 weights; those load too and give nearly the same features.
     let vb =
@@ -382,10 +382,7 @@ fn the_tokenizer_gives_the_reference_ids() {
     )
     .unwrap();
     for (i, s) in sentences.iter().enumerate() {
-        let want: Vec<u32> = ints(&c[&format!("text.{i}")])
-            .into_iter()
-            .map(|t| t as u32)
-            .collect();
+        let want = token_ids(&c[&format!("text.{i}")]);
         assert_eq!(tok.encode(s).unwrap(), want, "sentence {i}");
     }
     assert_eq!(tok.stop, [1004, 1006]);

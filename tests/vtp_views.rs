@@ -208,9 +208,9 @@ fn behind_the_partition(dir: &Path) -> Value {
     };
     assert!(tour.is_clear());
     let folder = dir.join("views/partition");
-    for step in 0..tour.actions.len() {
+    for (step, pose) in tour.step_poses().iter().enumerate() {
         let views = vti::views::step_views(&folder, step);
-        let [centre, left, right] = tour.step_views(step).unwrap();
+        let [centre, left, right] = tour.views_at(pose);
         for (v, path) in [
             (centre.clone(), views.centre),
             (left, views.left),

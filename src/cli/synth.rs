@@ -118,9 +118,9 @@ fn write_views(tour: &Tour, dir: &Path, id: &str) -> anyhow::Result<()> {
     let (w, h) = (tour.spec.camera.width, tour.spec.camera.height);
     let bar = crate::progress::bar(tour.actions.len() as u64, "rendering views");
     let written = (|| -> anyhow::Result<()> {
-        for step in 0..tour.actions.len() {
+        for (step, pose) in tour.step_poses().iter().enumerate() {
             let at = crate::views::step_views(&partial, step);
-            let [centre, left, right] = tour.step_views(step).context("a step of the tour")?;
+            let [centre, left, right] = tour.views_at(pose);
             for (view, path) in [
                 (&centre, &at.centre),
                 (&left, &at.left),

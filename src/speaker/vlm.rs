@@ -14,7 +14,8 @@ use crate::vlm::processor::ImageProcessor;
 use crate::vlm::prompt::{Tokenizer, interleave};
 use crate::vlm::vtmod::{Order, VtMod};
 use crate::vlm::{Image, Qwen3Vl, VlmError};
-use crate::workdir;
+use crate::vtp::panorama;
+use crate::workdir::{self, read_rgb};
 
 /// The project's instruction-writer prompt for R2R-style instructions.
 pub const R2R_PROMPT: &str = "You are writing one navigation instruction in the style of the R2R \
@@ -110,22 +111,6 @@ pub struct VlmSpeaker {
     tokenizer: Tokenizer,
     opts: VlmOptions,
     name: String,
-}
-
-fn read_rgb(path: &Path) -> Result<RgbImage> {
-    image::open(path)
-        .map(|i| i.into_rgb8())
-        .map_err(|e| Error::Parameter(format!("{}: cannot read an image ({e})", path.display())))
-}
-
-/// Side by side, as the panorama layout of `vti render`.
-fn panorama(parts: [&RgbImage; 3]) -> RgbImage {
-    let (w, h) = parts[1].dimensions();
-    let mut out = RgbImage::new(3 * w, h);
-    for (k, p) in parts.iter().enumerate() {
-        image::imageops::replace(&mut out, *p, (k as u32 * w) as i64, 0);
-    }
-    out
 }
 
 impl VlmSpeaker {

@@ -127,20 +127,23 @@ impl Tour {
         )
     }
 
-    /// Renders the views after `step` actions as a simulator hands them over: the centre view and
-    /// the views turned 90° to the left and to the right (see [`crate::views`]).
-    pub fn step_views(&self, step: usize) -> Option<[View; 3]> {
-        let poses = dead_reckon(self.start, &self.actions, self.spec.space);
-        let pose = poses.get(step)?;
+    /// The agent's pose before each action.
+    pub fn step_poses(&self) -> Vec<Pose> {
+        dead_reckon(self.start, &self.actions, self.spec.space)
+    }
+
+    /// Renders the views from the agent's `pose` as a simulator hands them over: the centre view
+    /// and the views turned 90° to the left and to the right (see [`crate::views`]).
+    pub fn views_at(&self, pose: &Pose) -> [View; 3] {
         let turned = |deg: f64| Pose::from_yaw(pose.t, pose.yaw() + deg.to_radians());
-        Some([0.0, 90.0, -90.0].map(|deg| {
+        [0.0, 90.0, -90.0].map(|deg| {
             render(
                 &self.layout,
                 &self.spec.camera,
                 &turned(deg),
                 self.spec.eye_height,
             )
-        }))
+        })
     }
 
     /// The ground truth to write beside the video.
@@ -168,7 +171,7 @@ impl Tour {
     /// The true trajectory as a record: one step per action with the agent's pose before it
     /// and the first video frame of the action.
     pub fn record(&self, id: &str, video: &str) -> Record {
-        let poses = dead_reckon(self.start, &self.actions, self.spec.space);
+        let poses = self.step_poses();
         let mut r = Record::new(id);
         r.source = Some(Source {
             kind: "synth".into(),

@@ -16,6 +16,8 @@ pub mod smooth;
 
 use std::path::Path;
 
+use image::RgbImage;
+
 use crate::error::{Error, Result};
 use crate::geometry::Camera;
 use crate::geometry::depth::read_millimetres;
@@ -53,12 +55,6 @@ impl Default for Options {
     }
 }
 
-fn read_rgb(path: &Path) -> Result<image::RgbImage> {
-    image::open(path)
-        .map(|i| i.into_rgb8())
-        .map_err(|e| Error::Parameter(format!("{}: cannot read an image ({e})", path.display())))
-}
-
 /// `record` with its step poses as camera poses: tracked videos have them already; synthetic
 /// tours and datasets give the agent's pose on the floor, which the camera is `eye_height` above.
 fn with_camera_poses(record: &Record, eye_height: f64) -> Record {
@@ -72,14 +68,12 @@ fn with_camera_poses(record: &Record, eye_height: f64) -> Record {
     r
 }
 
-/// Rows of `parts` (images of one height, given by their widths) side by side.
-fn side_by_side(parts: &[(&[u8], u32)], h: u32) -> Vec<u8> {
-    let mut out = Vec::with_capacity(parts.iter().map(|p| p.0.len()).sum());
-    for y in 0..h as usize {
-        for (data, w) in parts {
-            let row = 3 * *w as usize;
-            out.extend_from_slice(&data[y * row..(y + 1) * row]);
-        }
+/// The panorama layout: left, centre and right views (of the centre's size) side by side.
+pub fn panorama(parts: [&RgbImage; 3]) -> RgbImage {
+    let (w, h) = parts[1].dimensions();
+    let mut out = RgbImage::new(3 * w, h);
+    for (k, p) in parts.iter().enumerate() {
+        image::imageops::replace(&mut out, *p, (k as u32 * w) as i64, 0);
     }
     out
 }
@@ -108,7 +102,7 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
     let below = prompt::FloorBelow(eye_height);
     let image_of = |k: usize, key: &str| -> Result<Option<image::RgbImage>> {
         match keyframes[k].extra.get(key).and_then(|v| v.as_str()) {
-            Some(p) => read_rgb(&workdir::resolve(work, p)).map(Some),
+            Some(p) => workdir::read_rgb(&workdir::resolve(work, p)).map(Some),
             None => Ok(None),
         }
     };
@@ -140,24 +134,25 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
             depth: depth.as_deref(),
         };
         let cues = prompt::cues(&view_record, k, &view, below, opts.preset);
-        let (mut overlay, mut mask) =
+        let (overlay, mask) =
             draw::draw(frame.as_raw(), w, h, &cues).map_err(|e| unusable(e.to_string()))?;
-        let mut width = w;
+        let image = |data| {
+            RgbImage::from_raw(w, h, data)
+                .ok_or_else(|| unusable("drawing gave an image of the wrong size".into()))
+        };
+        let (mut overlay, mut mask) = (image(overlay)?, image(mask)?);
         if let (Some(left), Some(right)) = (image_of(k, "left")?, image_of(k, "right")?) {
             if left.dimensions() != (w, h) || right.dimensions() != (w, h) {
                 return Err(unusable(format!(
                     "keyframe {k}'s side views are not the size of its image ({w}x{h})"
                 )));
             }
-            let blank = vec![0u8; mask.len()];
-            overlay = side_by_side(&[(left.as_raw(), w), (&overlay, w), (right.as_raw(), w)], h);
-            mask = side_by_side(&[(&blank, w), (&mask, w), (&blank, w)], h);
-            width = 3 * w;
+            let blank = RgbImage::new(w, h);
+            overlay = panorama([&left, &overlay, &right]);
+            mask = panorama([&blank, &mask, &blank]);
         }
-        for (suffix, data) in [("overlay", overlay), ("mask", mask)] {
+        for (suffix, img) in [("overlay", overlay), ("mask", mask)] {
             let rel = format!("{}/kf{k:02}.{suffix}.png", record.id);
-            let img = image::RgbImage::from_raw(width, h, data)
-                .ok_or_else(|| unusable("drawing gave an image of the wrong size".into()))?;
             let to = workdir::resolve(work, &rel);
             workdir::save_png(&img.into(), &to).map_err(|e| Error::io(&to, e))?;
             written.push((k, suffix, rel));
