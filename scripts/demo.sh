@@ -4,7 +4,9 @@
 # R2R-CE-style episodes with ground-truth actions; one instruction per trajectory on stdout.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-source scripts/env.sh
+# The README's command, so it sets the machine up (scripts/setup.sh) before building.
+bash scripts/setup.sh
+source scripts/setup/env.sh
 cargo build --release --locked --quiet
 vti=target/release/vti
 echo "demo: vti video examples/tour/tour.mp4" >&2

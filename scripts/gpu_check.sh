@@ -11,4 +11,4 @@ cd "$(dirname "$0")/.."
 export CUDA_COMPUTE_CAP="${CUDA_COMPUTE_CAP:-90}"
 if [ -x "$HOME/.cargo/bin/cargo" ]; then export PATH="$HOME/.cargo/bin:$PATH"; fi
 cargo test --release --locked --features cuda --test qwen3vl_parity
-bash scripts/bench_vlm.sh --device cuda --dtype bf16
+bash scripts/bench/bench_vlm.sh --device cuda --dtype bf16

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Installs what vti needs to build and test on Debian 12 (bookworm). Idempotent: a second run
-# installs nothing and takes a second. Runs as root or through sudo.
+# Installs what vti needs to build and test on Debian 12 (bookworm), and fills vti's per-user
+# data directory (scripts/setup/data_dir.sh). Idempotent: a second run installs nothing and takes
+# a second. Runs as root or through sudo. The only script that installs anything.
 set -euo pipefail
 
 # System packages: a C toolchain for crates with C parts, Python for the scripts/ harnesses,
@@ -46,7 +47,7 @@ if ! ls "$venv"/lib/python3*/site-packages/pycocoevalcap/meteor/data/paraphrase-
 fi
 # ONNX Runtime for depth and pose models: the shared library from the onnxruntime wheel (vti
 # loads it at run time and finds it in .deps/lib), and the onnx package, with which
-# scripts/make_onnx_models.py writes the tiny test models.
+# scripts/fixtures/make_onnx_models.py writes the tiny test models.
 if [ ! -e "$root/.deps/lib/libonnxruntime.so" ] || ! "$venv/bin/python" -c "import onnx" 2>/dev/null; then
   echo "setup: installing onnxruntime 1.31.1 (libonnxruntime) and onnx 1.23.2 into .deps" >&2
   "$venv/bin/pip" install --quiet --disable-pip-version-check onnx==1.23.2 >&2
@@ -55,4 +56,9 @@ if [ ! -e "$root/.deps/lib/libonnxruntime.so" ] || ! "$venv/bin/python" -c "impo
   cp "$(ls "$venv"/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.1.* | head -1)" \
     "$root/.deps/lib/libonnxruntime.so"
 fi
+# vti's per-user data directory: copies of METEOR's data and of libonnxruntime.so, so that an
+# installed vti (cargo install) works without this checkout.
+source "$root/scripts/setup/data_dir.sh"
+install_data_dir "$venv" "$root/.deps/lib/libonnxruntime.so"
 echo "setup: ready ($(cargo --version))" >&2
+echo "setup: vti's data directory is $(vti_data_dir)" >&2

@@ -7,7 +7,6 @@
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{Pose, forward_xz};
-use crate::record::Step;
 
 /// One atomic action.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -188,27 +187,28 @@ pub fn from_poses(poses: &[Pose], space: ActionSpace) -> Vec<(Action, usize)> {
 /// the −15° surplus is carried on. A run whose converted angle is zero disappears, and the forward
 /// runs on either side of it join up.
 ///
-/// Forward and stop steps are copied unchanged. A converted turn step keeps the pose (and any other
-/// per-step data) of the original step at the same relative position within its run.
-pub fn requantise_turns(steps: &[Step], from_deg: f64, to_deg: f64) -> Vec<Step> {
-    let mut out = Vec::with_capacity(steps.len());
+/// Forward and stop steps are copied unchanged. Each converted step comes with the index of the
+/// original step whose pose (and other per-step data) it keeps: for a turn, the original step at
+/// the same relative position within its run.
+pub fn requantise_turns(actions: &[Action], from_deg: f64, to_deg: f64) -> Vec<(Action, usize)> {
+    let mut out = Vec::with_capacity(actions.len());
     let mut carry = 0.0; // original heading minus converted heading, degrees
     let mut i = 0;
-    while i < steps.len() {
-        if !steps[i].action.is_turn() {
-            out.push(steps[i].clone());
+    while i < actions.len() {
+        if !actions[i].is_turn() {
+            out.push((actions[i], i));
             i += 1;
             continue;
         }
         let start = i;
-        while i < steps.len() && steps[i].action.is_turn() {
+        while i < actions.len() && actions[i].is_turn() {
             i += 1;
         }
-        let run = &steps[start..i];
-        let net: f64 = run
+        let run = start..i;
+        let net: f64 = actions[run.clone()]
             .iter()
-            .map(|s| {
-                if s.action == Action::Left {
+            .map(|&a| {
+                if a == Action::Left {
                     from_deg
                 } else {
                     -from_deg
@@ -221,9 +221,7 @@ pub fn requantise_turns(steps: &[Step], from_deg: f64, to_deg: f64) -> Vec<Step>
         let k = n.unsigned_abs() as usize;
         let action = if n > 0 { Action::Left } else { Action::Right };
         for j in 0..k {
-            let mut s = run[j * run.len() / k].clone();
-            s.action = action;
-            out.push(s);
+            out.push((action, run.start + j * run.len() / k));
         }
     }
     out
@@ -249,14 +247,12 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    fn steps(ids: &[u8]) -> Vec<Step> {
-        ids.iter()
-            .map(|&a| Step::new(Action::try_from(a).unwrap()))
-            .collect()
+    fn steps(ids: &[u8]) -> Vec<Action> {
+        ids.iter().map(|&a| Action::try_from(a).unwrap()).collect()
     }
 
-    fn ids(steps: &[Step]) -> Vec<u8> {
-        steps.iter().map(|s| s.action.into()).collect()
+    fn ids(steps: &[(Action, usize)]) -> Vec<u8> {
+        steps.iter().map(|&(a, _)| a.into()).collect()
     }
 
     #[test]
@@ -395,13 +391,14 @@ mod tests {
         #[test]
         fn heading_error_stays_within_half_a_step(ids in proptest::collection::vec(1u8..4, 0..120)) {
             let original = steps(&ids);
-            let converted = requantise_turns(&original, 15.0, 30.0);
+            let converted: Vec<Action> =
+                requantise_turns(&original, 15.0, 30.0).into_iter().map(|(a, _)| a).collect();
             // Compare headings at every forward step: they must agree within 15°.
-            let headings = |s: &[Step], step: f64| {
+            let headings = |s: &[Action], step: f64| {
                 let mut h = 0.0;
                 let mut at_forward = Vec::new();
                 for x in s {
-                    match x.action {
+                    match x {
                         Action::Left => h += step,
                         Action::Right => h -= step,
                         Action::Forward => at_forward.push(h),

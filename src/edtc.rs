@@ -31,16 +31,18 @@ use crate::error::{Error, Result};
 use crate::features;
 use crate::geometry::wrap_degrees;
 use crate::record::{EdtcInfo, Event, EventKind, Keyframe, Part, Record};
+use crate::stage::{Context, Stage};
 use crate::workdir;
 
-/// A named set of EDTC parameters.
+/// A named set of EDTC parameters: the method's two readings ([`crate::preset::Preset`]), and
+/// the authors' variant for RxR-CE.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Preset {
     /// The paper (§3.3): split above 4 m, combos of up to 6, DPC to 32 frames.
-    #[default]
     Paper,
     /// The authors' code for R2R-CE, which the released checkpoint expects: split above 6 m,
     /// combos of up to 5, truncation to the first 32 frames.
+    #[default]
     Reference,
     /// The authors' code for RxR-CE: no split, small forward up to 0.75 m, combos of up to 5,
     /// truncation to 32 frames.
@@ -87,6 +89,44 @@ impl Preset {
                 ..paper
             },
         }
+    }
+}
+
+impl From<crate::preset::Preset> for Preset {
+    fn from(p: crate::preset::Preset) -> Self {
+        match p {
+            crate::preset::Preset::Paper => Preset::Paper,
+            crate::preset::Preset::Reference => Preset::Reference,
+        }
+    }
+}
+
+/// The EDTC stage: fills `events`, `keyframes` and `edtc` from a record's actions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Compress {
+    /// The preset the parameters started from (written into the record).
+    pub preset: Preset,
+    /// The parameters.
+    pub params: Params,
+}
+
+impl Compress {
+    /// The preset's own parameters.
+    pub fn new(preset: Preset) -> Compress {
+        Compress {
+            preset,
+            params: preset.params(),
+        }
+    }
+}
+
+impl Stage for Compress {
+    fn name(&self) -> &'static str {
+        "keyframes"
+    }
+
+    fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
+        compress_record(record, self.preset, &self.params, cx.workdir)
     }
 }
 
@@ -310,16 +350,13 @@ pub fn compress(
         }
     }
     let events: Vec<Event> = groups.iter().map(|g| make_event(g, space)).collect();
-    let mut keyframes = vec![Keyframe {
-        step: 0,
-        event: None,
-        extra: Default::default(),
-    }];
-    keyframes.extend(events.iter().enumerate().map(|(i, e)| Keyframe {
-        step: e.end_step + 1,
-        event: Some(i),
-        extra: Default::default(),
-    }));
+    let mut keyframes = vec![Keyframe::new(0, None)];
+    keyframes.extend(
+        events
+            .iter()
+            .enumerate()
+            .map(|(i, e)| Keyframe::new(e.end_step + 1, Some(i))),
+    );
     let params = serde_json::to_value(p).unwrap_or_default();
     let info = EdtcInfo {
         preset: preset.to_string(),

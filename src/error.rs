@@ -47,18 +47,35 @@ pub enum Error {
     /// A parameter value is out of range.
     #[error("invalid parameter: {0}")]
     Parameter(String),
+    /// The command was asked for something it does not do (e.g. a video where records are read).
+    #[error("{0}")]
+    Usage(String),
+    /// An image file cannot be read.
+    #[error("{}: cannot read an image ({message})", path.display())]
+    Image {
+        /// The image file.
+        path: PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A record or video failed, and the run was to stop at the first failure.
+    #[error("{0}")]
+    Failed(Box<crate::stage::Failure>),
     /// A video cannot be read or written.
     #[error(transparent)]
     Video(#[from] crate::video::VideoError),
     /// Visual odometry failed.
     #[error(transparent)]
-    Odometry(#[from] crate::geometry::vo::VoError),
+    Odometry(#[from] crate::perception::vo::VoError),
     /// An ONNX model cannot be loaded or run.
     #[error(transparent)]
-    Onnx(#[from] crate::onnx::OnnxError),
+    Onnx(#[from] crate::perception::onnx::OnnxError),
     /// The instruction model cannot be loaded or run.
     #[error(transparent)]
     Vlm(#[from] crate::vlm::VlmError),
+    /// A metric cannot be computed (METEOR's data, SPICE).
+    #[error(transparent)]
+    Metrics(#[from] crate::metrics::MetricsError),
 }
 
 /// Shorthand for results with the library's error type.

@@ -10,7 +10,7 @@ use std::path::Path;
 
 use image::imageops::{self, FilterType};
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 
 /// Side of the descriptor's thumbnail.
 pub const SIDE: u32 = 16;
@@ -34,14 +34,7 @@ pub fn appearance(img: &image::DynamicImage) -> Vec<f32> {
 
 /// The descriptor of an image file (PNG or JPEG).
 pub fn appearance_of_file(path: &Path) -> Result<Vec<f32>> {
-    let img = image::open(path).map_err(|e| match e {
-        image::ImageError::IoError(io) => Error::io(path, io),
-        other => Error::Dataset {
-            path: path.to_path_buf(),
-            message: format!("cannot read image: {other}"),
-        },
-    })?;
-    Ok(appearance(&img))
+    Ok(appearance(&crate::workdir::read_image(path)?))
 }
 
 #[cfg(test)]
@@ -84,7 +77,7 @@ mod tests {
         std::fs::write(&p, b"hello").unwrap();
         let e = appearance_of_file(&p).unwrap_err().to_string();
         assert!(
-            e.contains("not-an-image.png") && e.contains("cannot read image"),
+            e.contains("not-an-image.png") && e.contains("cannot read an image"),
             "{e}"
         );
     }

@@ -10,7 +10,8 @@ use std::io::{self, BufRead, BufReader, BufWriter, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::record::{Record, RecordReader, to_line};
+use crate::record::{Record, to_line};
+use crate::workdir::Pending;
 
 /// Opens an input for reading; `-` is stdin.
 pub fn open_input(path: &Path) -> Result<Box<dyn BufRead>> {
@@ -31,7 +32,8 @@ pub fn open_input(path: &Path) -> Result<Box<dyn BufRead>> {
     })
 }
 
-const VIDEO_EXTENSIONS: [&str; 6] = ["mp4", "mkv", "webm", "mov", "avi", "m4v"];
+/// The file endings taken for videos.
+pub const VIDEO_EXTENSIONS: [&str; 6] = ["mp4", "mkv", "webm", "mov", "avi", "m4v"];
 
 /// Whether a path names a video (by its extension).
 pub fn is_video(path: &Path) -> bool {
@@ -49,35 +51,6 @@ pub fn or_stdin(inputs: Vec<PathBuf>) -> Vec<PathBuf> {
     }
 }
 
-/// Calls `f` on every record of `inputs` in order (stdin when empty), with the input's name and
-/// the record's line number. Stops at the first error.
-pub fn for_each_record<E: From<Error>>(
-    inputs: &[PathBuf],
-    mut f: impl FnMut(&Path, usize, Record) -> std::result::Result<(), E>,
-) -> std::result::Result<(), E> {
-    let inputs = &or_stdin(inputs.to_vec())[..];
-    if inputs.iter().filter(|p| p.as_os_str() == "-").count() > 1 {
-        return Err(Error::Parameter("standard input (-) can be read only once".into()).into());
-    }
-    for path in inputs {
-        if is_video(path) {
-            return Err(Error::Parameter(format!(
-                "{}: this command reads records, not videos (track it first: vti keyframes VIDEO)",
-                path.display()
-            ))
-            .into());
-        }
-        if path.as_os_str() == "-" && io::stdin().is_terminal() {
-            eprintln!("vti: reading records from standard input (end with Ctrl-D)");
-        }
-        let mut reader = RecordReader::new(open_input(path)?, path);
-        while let Some((line, record)) = reader.next_record()? {
-            f(path, line, record)?;
-        }
-    }
-    Ok(())
-}
-
 /// Where a stage writes its output.
 pub struct Output {
     sink: Sink,
@@ -88,8 +61,7 @@ enum Sink {
     Stdout(BufWriter<io::Stdout>),
     File {
         writer: Option<BufWriter<File>>,
-        tmp: PathBuf,
-        dest: PathBuf,
+        pending: Option<Pending>,
     },
 }
 
@@ -100,20 +72,12 @@ impl Output {
             None => Ok(Output::stdout()),
             Some(p) if p == Path::new("-") => Ok(Output::stdout()),
             Some(dest) => {
-                let name = dest.file_name().ok_or_else(|| {
-                    Error::Parameter(format!("{} is not a file name", dest.display()))
-                })?;
-                let tmp = dest.with_file_name(format!(
-                    ".{}.{}.tmp",
-                    name.to_string_lossy(),
-                    std::process::id()
-                ));
-                let file = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+                let pending = Pending::new(dest).map_err(|e| Error::io(dest, e))?;
+                let file = File::create(pending.path()).map_err(|e| Error::io(dest, e))?;
                 Ok(Output {
                     sink: Sink::File {
                         writer: Some(BufWriter::new(file)),
-                        tmp,
-                        dest: dest.to_path_buf(),
+                        pending: Some(pending),
                     },
                     line_buffered: false,
                 })
@@ -136,16 +100,10 @@ impl Output {
             Sink::Stdout(w) => (w, Path::new("-")),
             Sink::File {
                 writer: Some(w),
-                tmp,
-                ..
-            } => (w, tmp.as_path()),
-            Sink::File {
-                writer: None, dest, ..
-            } => {
-                return Err(Error::io(
-                    dest.as_path(),
-                    io::Error::other("output already finished"),
-                ));
+                pending: Some(p),
+            } => (w, p.dest()),
+            Sink::File { .. } => {
+                return Err(Error::io("-", io::Error::other("output already finished")));
             }
         };
         w.write_all(text.as_bytes())
@@ -166,30 +124,18 @@ impl Output {
     pub fn finish(mut self) -> Result<()> {
         match &mut self.sink {
             Sink::Stdout(w) => w.flush().map_err(|e| Error::io("-", e)),
-            Sink::File { writer, tmp, dest } => {
-                let w = writer.take().ok_or_else(|| {
-                    Error::io(dest.as_path(), io::Error::other("output already finished"))
-                })?;
+            Sink::File { writer, pending } => {
+                let (Some(w), Some(pending)) = (writer.take(), pending.take()) else {
+                    return Err(Error::io("-", io::Error::other("output already finished")));
+                };
+                let dest = pending.dest().to_path_buf();
                 let file = w
                     .into_inner()
-                    .map_err(|e| Error::io(tmp.as_path(), e.into_error()))?;
-                file.sync_all().map_err(|e| Error::io(tmp.as_path(), e))?;
-                std::fs::rename(&tmp, &dest).map_err(|e| Error::io(dest.as_path(), e))
+                    .map_err(|e| Error::io(&dest, e.into_error()))?;
+                file.sync_all().map_err(|e| Error::io(&dest, e))?;
+                // Unfinished outputs (an error happened) are discarded by `Pending`'s drop.
+                pending.commit().map_err(|e| Error::io(&dest, e))
             }
-        }
-    }
-}
-
-impl Drop for Output {
-    fn drop(&mut self) {
-        if let Sink::File {
-            writer: Some(_),
-            tmp,
-            ..
-        } = &self.sink
-        {
-            // Not finished: an error happened, so the partial output is discarded.
-            let _ = std::fs::remove_file(tmp);
         }
     }
 }
@@ -211,6 +157,7 @@ pub fn is_broken_pipe(err: &(dyn std::error::Error + 'static)) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::io::Read;
 
     #[test]
     fn file_output_appears_only_when_finished() {
@@ -241,13 +188,9 @@ mod tests {
             flate2::write::GzEncoder::new(File::create(&p).unwrap(), flate2::Compression::fast());
         enc.write_all(b"{\"vti\":1,\"id\":\"z\"}\n").unwrap();
         enc.finish().unwrap();
-        let mut ids = Vec::new();
-        for_each_record(&[p], |_, line, r| -> Result<()> {
-            ids.push((line, r.id));
-            Ok(())
-        })
-        .unwrap();
-        assert_eq!(ids, [(1, "z".to_string())]);
+        let mut text = String::new();
+        open_input(&p).unwrap().read_to_string(&mut text).unwrap();
+        assert_eq!(text, "{\"vti\":1,\"id\":\"z\"}\n");
     }
 
     #[test]

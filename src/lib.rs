@@ -1,17 +1,46 @@
 //! vti: from a first-person walk through a building to a navigation instruction.
 //!
-//! The library behind the `vti` command. Each pipeline stage is a module that works on
-//! [`record::Record`]s, the JSON Lines records that flow between subcommands:
+//! # Architecture
 //!
-//! - [`datasets`]: R2R-CE / RxR-CE episodes to records.
-//! - [`track`]: videos to camera paths and pseudo-actions.
-//! - [`edtc`]: event-driven trajectory compression to keyframes.
-//! - [`vtp`]: visual trajectory prompts drawn on keyframes ([`views`]: simulator frames on disk).
-//! - [`speaker`]: instructions from the events.
-//! - [`vlm`]: the instruction model, Qwen3-VL with VTMod, on candle.
-//! - [`metrics`]: BLEU, METEOR, ROUGE-L, CIDEr-D and SPICE as the coco-caption toolkit computes them.
+//! The method is a chain of **stages**, each a library value implementing [`stage::Stage`]: it
+//! is configured once and applied to one [`record::Record`] at a time, filling its own fields and
+//! keeping all others. Records are the JSON Lines lines that flow between subcommands; binary
+//! artefacts (frames, depth maps, overlays, masks) are files in the work directory
+//! ([`workdir`]), named in the record by relative paths.
 //!
-//! The [`cli`] module holds the command-line front end; nothing else prints.
+//! ```text
+//!  video ──track──▶ steps (camera poses, pseudo-actions)          track.rs, perception/
+//!  dataset ─import─▶ steps (agent poses, GT actions), references   datasets/
+//!  synth ──────────▶ video + truth, steps                          synth/
+//!        ──keyframes (EDTC)──▶ events, keyframes                   edtc.rs
+//!        ──keyframe images──▶ keyframes[].image, .depth            keyframe_images.rs
+//!        ──views──▶ keyframes[].image, .depth, .left, .right        views.rs (simulator frames)
+//!        ──render (VTP)──▶ keyframes[].overlay, .mask              vtp/
+//!        ──describe──▶ instruction, speaker                        speaker/ (builtin, vlm/)
+//!        ──eval──▶ BLEU, METEOR, ROUGE-L, CIDEr-D, SPICE           metrics/
+//! ```
+//!
+//! | stage | type | where |
+//! |---|---|---|
+//! | track a video | [`track::Track`] | `src/track.rs`, odometry and models in `src/perception/` |
+//! | import R2R-CE / RxR-CE | [`datasets::vlnce::import`] (a source of records) | `src/datasets/vlnce.rs` |
+//! | synthetic tour | [`synth::Synthesize`] | `src/synth/` |
+//! | EDTC | [`edtc::Compress`] | `src/edtc.rs` |
+//! | keyframe images | [`keyframe_images::KeyframeImages`] | `src/keyframe_images.rs` |
+//! | simulator views | [`views::AttachViews`] | `src/views.rs` |
+//! | prompts | [`vtp::Render`] | `src/vtp/` |
+//! | instructions | [`speaker::Describe`] with a [`speaker::Speaker`] | `src/speaker/`, the model in `src/vlm/` |
+//!
+//! The [`stage::Runner`] reads inputs in order (record files, or videos as seed records),
+//! applies a [`stage::Pipeline`] to each, and reports a record that fails without stopping the
+//! others. `vti video` is the same stages in one process as `vti keyframes | vti render |
+//! vti describe`, with the same results. Both readings of the method, `paper` and `reference`,
+//! are parameters of the stages ([`preset`]).
+//!
+//! Dependencies point one way: the command line ([`cli`], which alone looks at flags,
+//! environment variables and the per-user data directory, and alone prints) → stages → records,
+//! [`geometry`], [`video`]. The library takes paths and reports progress through
+//! [`stage::Progress`].
 
 #![deny(missing_docs)]
 
@@ -23,12 +52,15 @@ pub mod error;
 pub mod features;
 pub mod geometry;
 pub mod io;
+pub mod keyframe_images;
 pub mod metrics;
-pub mod onnx;
 pub mod parallel;
-pub mod progress;
+pub mod perception;
+pub mod preset;
 pub mod record;
+pub mod rng;
 pub mod speaker;
+pub mod stage;
 pub mod synth;
 pub mod track;
 pub mod video;

@@ -1,9 +1,9 @@
 //! The pipe record: one trajectory per JSON Lines line, growing as it passes through the stages.
 //!
 //! ```json
-//! {"vti": 1, "id": "val_seen-ep1",
+//! {"vti": 2, "id": "val_seen-ep1",
 //!  "source": {"kind": "r2r-ce", "split": "val_seen", "episode_id": 1, "trajectory_id": 37},
-//!  "action_space": {"forward_m": 0.25, "turn_deg": 15.0},
+//!  "action_space": {"forward_m": 0.25, "turn_deg": 15.0}, "step_poses": "agent",
 //!  "steps": [{"action": 2, "pose": {"t": [5.58, -1.63, 2.82], "q": [0, 0.97, 0, -0.26]}}, …],
 //!  "events": [{"kind": "left", "count": 12, "start_step": 0, "end_step": 11, …}],
 //!  "keyframes": [{"step": 0}, {"step": 12, "event": 0}, …],
@@ -13,9 +13,12 @@
 //!
 //! Invariants and conventions:
 //! - `vti` is the schema version. A record without it is not a vti record; one with a version
-//!   newer than [`SCHEMA_VERSION`] is refused rather than half-understood.
+//!   newer than [`SCHEMA_VERSION`] is refused rather than half-understood. Version 1 records
+//!   (before `step_poses`) are read and upgraded: their pose convention is what vti 1 assumed,
+//!   camera poses for videos and agent poses for everything else.
 //! - `steps[i].action` is the i-th action and `steps[i].pose` the pose at which it starts
-//!   (see [`crate::geometry`] for the frame convention). "Frame k" is the state after k actions,
+//!   (see [`crate::geometry`] for the frame convention); `step_poses` says whether those are the
+//!   camera's poses (tracked videos) or the agent's on the floor (datasets, synthetic tours). "Frame k" is the state after k actions,
 //!   so a keyframe's `step` is the number of actions executed before it (0 = the start).
 //! - Each stage fills its own fields (`keyframes` owns `events`, `keyframes`, `edtc`; `describe`
 //!   owns `instruction`, `speaker`) and keeps every other field, including fields it does not know:
@@ -32,7 +35,7 @@ use crate::error::{Error, Result};
 use crate::geometry::{Camera, Pose};
 
 /// The record schema version this program writes and the newest it reads.
-pub const SCHEMA_VERSION: u64 = 1;
+pub const SCHEMA_VERSION: u64 = 2;
 
 /// One trajectory.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -54,6 +57,9 @@ pub struct Record {
     /// Step sizes of the actions in `steps`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub action_space: Option<ActionSpace>,
+    /// Whose poses `steps[].pose` are: the camera's or the agent's on the floor.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step_poses: Option<PoseOf>,
     /// The action sequence, with per-step data.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub steps: Vec<Step>,
@@ -93,6 +99,7 @@ impl Record {
             camera: None,
             camera_height: None,
             action_space: None,
+            step_poses: None,
             steps: Vec::new(),
             goal: None,
             events: None,
@@ -105,17 +112,81 @@ impl Record {
         }
     }
 
+    /// The seed of a video's record: its id and its source, before tracking.
+    pub fn for_video(id: &str, video: &Path) -> Record {
+        let mut r = Record::new(id);
+        r.source = Some(Source::new(SourceKind::Video, Some(video)));
+        r
+    }
+
     /// The actions of `steps`.
     pub fn actions(&self) -> Vec<Action> {
         self.steps.iter().map(|s| s.action).collect()
     }
 }
 
+/// Whose poses a record's steps carry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PoseOf {
+    /// The camera's (tracked videos): the view is taken from the pose itself.
+    Camera,
+    /// The agent's, on the floor (datasets, synthetic tours): the camera is its height above.
+    Agent,
+}
+
+/// What kind of source a trajectory came from.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(from = "String", into = "String")]
+pub enum SourceKind {
+    /// An R2R-CE episode.
+    R2rCe,
+    /// An RxR-CE episode.
+    RxrCe,
+    /// A video, tracked.
+    Video,
+    /// A synthetic tour (`vti synth`).
+    Synth,
+    /// Something this vti does not know, kept as it was spelt.
+    Other(String),
+}
+
+impl SourceKind {
+    /// The kind as records spell it.
+    pub fn as_str(&self) -> &str {
+        match self {
+            SourceKind::R2rCe => "r2r-ce",
+            SourceKind::RxrCe => "rxr-ce",
+            SourceKind::Video => "video",
+            SourceKind::Synth => "synth",
+            SourceKind::Other(s) => s,
+        }
+    }
+}
+
+impl From<String> for SourceKind {
+    fn from(s: String) -> Self {
+        match s.as_str() {
+            "r2r-ce" => SourceKind::R2rCe,
+            "rxr-ce" => SourceKind::RxrCe,
+            "video" => SourceKind::Video,
+            "synth" => SourceKind::Synth,
+            _ => SourceKind::Other(s),
+        }
+    }
+}
+
+impl From<SourceKind> for String {
+    fn from(k: SourceKind) -> Self {
+        k.as_str().to_string()
+    }
+}
+
 /// Provenance of a trajectory.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Source {
-    /// `r2r-ce`, `rxr-ce`, `video`, `synth`, …
-    pub kind: String,
+    /// Where it came from.
+    pub kind: SourceKind,
     /// Input file, for file-based sources.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub path: Option<String>,
@@ -140,6 +211,23 @@ pub struct Source {
     /// Unknown fields, kept.
     #[serde(flatten)]
     pub extra: Map<String, Value>,
+}
+
+impl Source {
+    /// A source of `kind`, read from `path` when it is a file.
+    pub fn new(kind: SourceKind, path: Option<&Path>) -> Source {
+        Source {
+            kind,
+            path: path.map(|p| p.to_string_lossy().into_owned()),
+            split: None,
+            episode_id: None,
+            episode_ids: None,
+            trajectory_id: None,
+            scene_id: None,
+            actions_from: None,
+            extra: Map::new(),
+        }
+    }
 }
 
 /// One action and what is known at the moment it starts.
@@ -261,9 +349,45 @@ pub struct Keyframe {
     /// The event that ends here (`None` for the start frame).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub event: Option<usize>,
-    /// Unknown fields (and those later stages add: image, depth, mask, overlay), kept.
+    /// The view at this keyframe (`vti keyframes VIDEO`, or a simulator's through
+    /// `vti render --views`). Paths are relative to the work directory, or absolute.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image: Option<String>,
+    /// Its z-depth, a 16-bit PNG of millimetres, for the occlusion tests.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth: Option<String>,
+    /// The view turned 90° left, for the panorama layout (with `right`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub left: Option<String>,
+    /// The view turned 90° right.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub right: Option<String>,
+    /// The frame with the prompts drawn on it, for people (`vti render`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub overlay: Option<String>,
+    /// The prompts as a 3-channel binary mask, for the model (`vti render`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mask: Option<String>,
+    /// Unknown fields, kept.
     #[serde(flatten)]
     pub extra: Map<String, Value>,
+}
+
+impl Keyframe {
+    /// A keyframe at `step`, closing `event`, with no artefacts yet.
+    pub fn new(step: usize, event: Option<usize>) -> Keyframe {
+        Keyframe {
+            step,
+            event,
+            image: None,
+            depth: None,
+            left: None,
+            right: None,
+            overlay: None,
+            mask: None,
+            extra: Map::new(),
+        }
+    }
 }
 
 /// How EDTC produced the events of a record.
@@ -365,6 +489,7 @@ impl<R: BufRead> Iterator for RecordReader<R> {
 
 /// Parses one JSON line into a record, checking the schema version first so that a record from a
 /// newer vti gets a message about versions rather than about some field it does not understand.
+/// Older records are upgraded to [`SCHEMA_VERSION`].
 pub fn parse_record(line: &str) -> std::result::Result<Record, String> {
     let value: Value = serde_json::from_str(line).map_err(|e| format!("not valid JSON: {e}"))?;
     let Value::Object(map) = &value else {
@@ -386,7 +511,18 @@ pub fn parse_record(line: &str) -> std::result::Result<Record, String> {
             ));
         }
     }
-    serde_json::from_value(value).map_err(|e| format!("invalid record: {e}"))
+    let mut record: Record =
+        serde_json::from_value(value).map_err(|e| format!("invalid record: {e}"))?;
+    if record.vti < 2 && record.step_poses.is_none() && record.steps.iter().any(|s| s.pose.is_some())
+    {
+        let video = record
+            .source
+            .as_ref()
+            .is_some_and(|s| s.kind == SourceKind::Video);
+        record.step_poses = Some(if video { PoseOf::Camera } else { PoseOf::Agent });
+    }
+    record.vti = SCHEMA_VERSION;
+    Ok(record)
 }
 
 /// Serialises a record as one JSON line (without the newline).
@@ -402,14 +538,41 @@ mod tests {
 
     #[test]
     fn unknown_fields_survive_a_round_trip_at_every_level() {
-        let line = r#"{"vti":1,"id":"a","mine":{"x":[1,2]},"source":{"kind":"video","camera_model":"gopro"},"steps":[{"action":1,"depth":"d.png"},{"action":0}],"keyframes":[{"step":0,"overlay":"o.png"}],"z":0.1}"#;
+        let line = r#"{"vti":2,"id":"a","mine":{"x":[1,2]},"source":{"kind":"video","camera_model":"gopro"},"steps":[{"action":1,"depth":"d.png"},{"action":0}],"keyframes":[{"step":0,"overlay":"o.png","glow":1}],"z":0.1}"#;
         let r = parse_record(line).unwrap();
         assert_eq!(r.extra["mine"], serde_json::json!({"x": [1, 2]}));
         assert_eq!(r.source.as_ref().unwrap().extra["camera_model"], "gopro");
         assert_eq!(r.steps[0].extra["depth"], "d.png");
+        let kf = &r.keyframes.as_ref().unwrap()[0];
+        assert_eq!(kf.overlay.as_deref(), Some("o.png"));
+        assert_eq!(kf.extra["glow"], 1);
         let back: Value = serde_json::from_str(&to_line(&r)).unwrap();
         let orig: Value = serde_json::from_str(line).unwrap();
         assert_eq!(back, orig);
+    }
+
+    #[test]
+    fn version_1_records_are_read_and_upgraded() {
+        let pose = r#"{"t":[1,0,2],"q":[0,0,0,1]}"#;
+        let video = format!(
+            r#"{{"vti":1,"id":"v","source":{{"kind":"video","path":"a.mp4"}},"steps":[{{"action":0,"pose":{pose}}}],"keyframes":[{{"step":0,"image":"v/kf00.png","mask":"v/kf00.mask.png"}}]}}"#
+        );
+        let r = parse_record(&video).unwrap();
+        assert_eq!((r.vti, r.step_poses), (SCHEMA_VERSION, Some(PoseOf::Camera)));
+        assert_eq!(r.source.as_ref().unwrap().kind, SourceKind::Video);
+        let kf = &r.keyframes.as_ref().unwrap()[0];
+        assert_eq!(kf.image.as_deref(), Some("v/kf00.png"));
+        assert_eq!(kf.mask.as_deref(), Some("v/kf00.mask.png"));
+        assert!(kf.extra.is_empty());
+        let dataset = format!(
+            r#"{{"vti":1,"id":"d","source":{{"kind":"r2r-ce"}},"steps":[{{"action":0,"pose":{pose}}}]}}"#
+        );
+        assert_eq!(parse_record(&dataset).unwrap().step_poses, Some(PoseOf::Agent));
+        let unknown = r#"{"vti":1,"id":"u","source":{"kind":"lidar"}}"#;
+        let r = parse_record(unknown).unwrap();
+        assert_eq!(r.source.as_ref().unwrap().kind, SourceKind::Other("lidar".into()));
+        assert!(to_line(&r).contains(r#""kind":"lidar""#));
+        assert_eq!(r.step_poses, None, "no poses, no convention");
     }
 
     #[test]
@@ -429,7 +592,7 @@ mod tests {
                 .contains("no \"vti\"")
         );
         assert!(
-            parse_record(r#"{"vti":2,"id":"a"}"#)
+            parse_record(r#"{"vti":3,"id":"a"}"#)
                 .unwrap_err()
                 .contains("newer")
         );

@@ -5,11 +5,12 @@ use std::path::{Path, PathBuf};
 
 use crate::actions::{ActionSpace, from_poses};
 use crate::error::{Error, Result};
-use crate::geometry::depth::{DepthModel, Kind};
-use crate::geometry::learned::PoseModel;
-use crate::geometry::vo::{self, Method, Odometry};
+use crate::perception::depth::{DepthModel, Kind};
+use crate::perception::learned::PoseModel;
+use crate::perception::vo::{self, Method, Odometry};
 use crate::geometry::{Camera, Pose, camera::DEFAULT_HFOV_DEG};
-use crate::record::{Record, Source, Step};
+use crate::record::{PoseOf, Record, Source, SourceKind, Step};
+use crate::stage::{Context, Progress, Stage};
 use crate::video::{Reader, Sampling};
 
 /// Where the camera's intrinsics come from.
@@ -36,8 +37,21 @@ pub enum Depth {
     /// A folder of 16-bit PNG depth maps in millimetres named by frame index (`000042.png`),
     /// as an RGB-D camera or `vti synth --depth` writes them.
     Folder(PathBuf),
+    /// Such a folder beside each video, named after it (`tour.mp4.depth/`).
+    BesideVideo,
     /// A monocular depth model in ONNX, of the given family (`None`: detected).
     Model(PathBuf, Option<Kind>),
+}
+
+impl Depth {
+    /// The folder of depth maps of `video`, for depth from a folder.
+    pub fn folder(&self, video: &Path) -> Option<PathBuf> {
+        match self {
+            Depth::Folder(dir) => Some(dir.clone()),
+            Depth::BesideVideo => Some(crate::workdir::beside(video, ".depth")),
+            Depth::None | Depth::Model(..) => None,
+        }
+    }
 }
 
 /// How to track a video.
@@ -95,20 +109,60 @@ pub struct Tracked {
     pub frames: Vec<TrackedFrame>,
 }
 
-fn read_depth(folder: &Path, index: u64, w: u32, h: u32) -> Result<Vec<f32>> {
-    crate::geometry::depth::read_millimetres(&folder.join(format!("{index:06}.png")), w, h)
+/// The stage that tracks a video: applied to a video's seed record ([`Record::for_video`]), it
+/// fills the camera, the action space and one step per pseudo-action.
+pub struct Track {
+    /// How.
+    pub opts: Options,
+    /// Called with every tracked video's record and all its sampled frames (`vti track --poses`).
+    #[allow(clippy::type_complexity)]
+    pub on_frames: Option<Box<dyn FnMut(&Record, &[TrackedFrame]) -> Result<()>>>,
 }
 
-/// Tracks `video`, calling `progress(seconds of video done)` after each sampled frame.
-pub fn track(
-    video: &Path,
-    id: &str,
-    opts: &Options,
-    mut progress: impl FnMut(f64),
-) -> Result<Tracked> {
+impl Track {
+    /// Tracking with `opts`.
+    pub fn new(opts: Options) -> Track {
+        Track {
+            opts,
+            on_frames: None,
+        }
+    }
+}
+
+impl Stage for Track {
+    fn name(&self) -> &'static str {
+        "track"
+    }
+
+    fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
+        let video = record
+            .source
+            .as_ref()
+            .filter(|s| s.kind == SourceKind::Video)
+            .and_then(|s| s.path.as_deref())
+            .map(PathBuf::from)
+            .ok_or_else(|| Error::Unusable {
+                id: record.id.clone(),
+                message: "is not a video to track (source.kind video with a path)".into(),
+            })?;
+        let tracked = track(&video, &record.id, &self.opts, cx.progress)?;
+        if let Some(f) = self.on_frames.as_mut() {
+            f(&tracked.record, &tracked.frames)?;
+        }
+        *record = tracked.record;
+        Ok(())
+    }
+}
+
+/// Tracks `video` into a record named `id`, reporting progress in tenths of a second of video.
+pub fn track(video: &Path, id: &str, opts: &Options, progress: &dyn Progress) -> Result<Tracked> {
     opts.space.validate().map_err(Error::Parameter)?;
     let mut reader = Reader::open(video, opts.sampling)?;
     let info = reader.info().clone();
+    progress.start(
+        &format!("tracking {id}"),
+        (info.duration.unwrap_or(0.0) * 10.0).ceil() as u64,
+    );
     let (w, h) = reader.frame_size();
     let camera = match opts.intrinsics {
         Intrinsics::Fov(f) => Camera::from_hfov(w, h, f),
@@ -126,16 +180,21 @@ pub fn track(
         }
         _ => None,
     };
+    let depth_folder = opts.depth.folder(video);
     let mut frames = Vec::new();
     for frame in &mut reader {
         let frame = frame?;
         let (pose, method) = if let Some(pm) = learned.as_mut() {
             (pm.push(&frame.rgb, &camera, frame.t)?, Method::Learned)
         } else {
-            let depth = match (&opts.depth, model.as_mut()) {
-                (Depth::Folder(dir), _) => Some(read_depth(dir, frame.index, w, h)?),
-                (_, Some(m)) => m.predict(&frame.rgb, &camera)?,
-                _ => None,
+            let depth = match (&depth_folder, model.as_mut()) {
+                (Some(dir), _) => Some(crate::workdir::read_depth(
+                    &dir.join(format!("{:06}.png", frame.index)),
+                    w,
+                    h,
+                )?),
+                (None, Some(m)) => m.predict(&frame.rgb, &camera)?,
+                (None, None) => None,
             };
             let est = odometry.push(&frame.rgb, depth.as_deref(), frame.t)?;
             (est.pose, est.method)
@@ -146,18 +205,16 @@ pub fn track(
             pose,
             method,
         });
-        progress(frame.t);
+        progress.set((frame.t * 10.0) as u64);
     }
+    progress.finish();
     let poses: Vec<Pose> = frames.iter().map(|f| f.pose).collect();
     let mut record = Record::new(id);
-    record.source = Some(Source {
-        kind: "video".into(),
-        path: Some(video.to_string_lossy().into_owned()),
-        ..Source::default()
-    });
+    record.source = Some(Source::new(SourceKind::Video, Some(video)));
     record.camera = Some(camera);
     record.camera_height = Some(opts.odometry.eye_height);
     record.action_space = Some(opts.space);
+    record.step_poses = Some(PoseOf::Camera);
     record.steps = from_poses(&poses, opts.space)
         .into_iter()
         .map(|(action, k)| {

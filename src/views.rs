@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 use crate::record::Record;
+use crate::stage::{Context, Stage};
 
 /// The files of one step's views.
 #[derive(Debug, Clone, PartialEq)]
@@ -37,9 +38,10 @@ pub fn folder(dir: &Path, id: &str) -> Result<PathBuf> {
         && !matches!(id, "" | "." | "..")
         && !id.contains(['/', '\\']);
     if !plain {
-        return Err(Error::Parameter(format!(
-            "record id {id:?} cannot name a folder of views"
-        )));
+        return Err(Error::Unusable {
+            id: id.to_string(),
+            message: "has an id that cannot name a folder (it is empty or has a path in it)".into(),
+        });
     }
     Ok(dir.join(id))
 }
@@ -66,15 +68,37 @@ pub fn step_views(folder: &Path, step: usize) -> StepViews {
     }
 }
 
-/// Names each keyframe's views from `dir` in the keyframe (`image`, and `depth`, `left`, `right`
-/// where those files exist, as absolute paths), for keyframes that have no image yet. A missing
+/// The stage that takes keyframe images from a folder of simulator views.
+pub struct AttachViews {
+    dir: PathBuf,
+}
+
+impl AttachViews {
+    /// Views from `dir` (kept as an absolute path, since records name the files absolutely).
+    pub fn new(dir: &Path) -> Result<AttachViews> {
+        let dir = std::path::absolute(dir).map_err(|e| Error::io(dir, e))?;
+        Ok(AttachViews { dir })
+    }
+}
+
+impl Stage for AttachViews {
+    fn name(&self) -> &'static str {
+        "views"
+    }
+
+    fn apply(&mut self, record: &mut Record, _: &Context) -> Result<()> {
+        attach(record, &self.dir)
+    }
+}
+
+/// Names each keyframe's views from `dir` (absolute) in the keyframe (`image`, and `depth`,
+/// `left`, `right` where those files exist), for keyframes that have no image yet. A missing
 /// centre view, or a left view without a right one, is an error.
-pub fn attach(record: &mut Record, dir: &Path) -> Result<()> {
-    let dir = std::path::absolute(dir).map_err(|e| Error::io(dir, e))?;
-    let folder = folder(&dir, &record.id)?;
+fn attach(record: &mut Record, dir: &Path) -> Result<()> {
+    let folder = folder(dir, &record.id)?;
     let id = record.id.clone();
     for (k, kf) in record.keyframes.iter_mut().flatten().enumerate() {
-        if kf.extra.contains_key("image") {
+        if kf.image.is_some() {
             continue;
         }
         let mut views = step_views(&folder, kf.step);
@@ -101,14 +125,14 @@ pub fn attach(record: &mut Record, dir: &Path) -> Result<()> {
                 ),
             });
         }
-        let path = |p: &Path| serde_json::Value::from(p.to_string_lossy().into_owned());
-        kf.extra.insert("image".into(), path(&views.centre));
+        let path = |p: &Path| Some(p.to_string_lossy().into_owned());
+        kf.image = path(&views.centre);
         if views.depth.is_file() {
-            kf.extra.insert("depth".into(), path(&views.depth));
+            kf.depth = path(&views.depth);
         }
         if left {
-            kf.extra.insert("left".into(), path(&views.left));
-            kf.extra.insert("right".into(), path(&views.right));
+            kf.left = path(&views.left);
+            kf.right = path(&views.right);
         }
     }
     Ok(())
@@ -129,11 +153,7 @@ mod tests {
         r.keyframes = Some(
             steps
                 .iter()
-                .map(|&step| Keyframe {
-                    step,
-                    event: None,
-                    extra: Default::default(),
-                })
+                .map(|&step| Keyframe::new(step, None))
                 .collect(),
         );
         r
@@ -156,11 +176,13 @@ mod tests {
         attach(&mut r, dir.path()).unwrap();
         let kfs = r.keyframes.unwrap();
         let get = |k: usize, key: &str| {
-            kfs[k]
-                .extra
-                .get(key)
-                .and_then(|v| v.as_str())
-                .map(String::from)
+            let kf = &kfs[k];
+            match key {
+                "image" => kf.image.clone(),
+                "depth" => kf.depth.clone(),
+                "left" => kf.left.clone(),
+                _ => kf.right.clone(),
+            }
         };
         assert!(get(0, "image").unwrap().ends_with("ep1/0000.png"));
         assert!(get(0, "left").unwrap().ends_with("0000.left.jpg"));

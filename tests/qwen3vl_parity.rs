@@ -1,5 +1,5 @@
 //! Parity of vti's Qwen3-VL with the reference implementation: a tiny random checkpoint and the
-//! reference's intermediate results, written by scripts/make_qwen3vl_fixtures.py with
+//! reference's intermediate results, written by scripts/fixtures/make_qwen3vl_fixtures.py with
 //! `transformers` (f32, eager attention).
 
 use std::collections::HashMap;
@@ -245,7 +245,7 @@ fn the_aligned_order_puts_each_patch_feature_on_its_token() {
     let mut vt = VtMod::load(&fixtures().join("vtmod"), 32, 4, DType::F32, &Device::Cpu).unwrap();
     let mask = c["vtmod.masks.0"].clone();
     let reference = vt.features(&[mask.clone()], &[[1, 6, 8]], 2).unwrap();
-    vt.order = Order::Aligned;
+    vt.order = Order::Paper;
     let aligned = vt.features(&[mask], &[[1, 6, 8]], 2).unwrap();
     let row = |t: &Tensor, i: usize| t.get(i).unwrap();
     // Token 2 is patch (1, 0): raster row 8; token 4 is patch (0, 2): raster row 2.

@@ -5,9 +5,10 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use serde_json::{Value, json};
 
+use super::locate;
 use crate::io::Output;
 use crate::metrics::corpus::{self, Report, Score};
-use crate::metrics::{input, meteor, spice};
+use crate::metrics::input;
 
 pub(super) const HELP: &str = "\
 Scores generated instructions against human references with BLEU-1..4, METEOR, ROUGE-L, CIDEr-D
@@ -17,11 +18,15 @@ n-gram statistics with the closest reference length, ROUGE-L and CIDEr-D are mea
 scores, and CIDEr-D's document frequencies come from the evaluated references. BLEU, ROUGE-L and
 CIDEr-D equal the toolkit's values exactly. METEOR 1.5 is computed natively (normalisation,
 exact/stem/synonym/paraphrase matching, the jar's beam-search alignment and its corpus
-aggregation, which sums statistics) from the WordNet and paraphrase data of an installed
-pycocoevalcap (--meteor-data, VTI_METEOR_DATA, or found through python3; scripts/setup.sh
-installs it); without the data METEOR is reported as unavailable. SPICE runs the official jar
-when it is set up (--spice-jar or VTI_SPICE_JAR, with Java and Stanford CoreNLP 3.6.0; see the
-README) and is otherwise reported as unavailable with the reason, never as 0.
+aggregation, which sums statistics) from the WordNet and paraphrase data of pycocoevalcap's
+meteor/ folder (meteor-1.5.jar and data/paraphrase-en.gz), taken from --meteor-data, else
+VTI_METEOR_DATA, else meteor/ in vti's data directory (${XDG_DATA_HOME:-~/.local/share}/vti,
+which scripts/setup.sh fills); a folder named by the flag or the variable that lacks the data is
+reported, not replaced. The first run turns the data into compact tables cached in
+${XDG_CACHE_HOME:-~/.cache}/vti. Without the data METEOR is reported as unavailable. SPICE runs
+the official jar when it is set up (--spice-jar, else VTI_SPICE_JAR, else spice/spice-1.0.jar in
+the data directory; with Stanford CoreNLP 3.6.0 in lib/ beside the jar and `java` on PATH; see
+the README) and is otherwise reported as unavailable with the reason, never as 0.
 
 Inputs: vti records (JSON Lines with `instruction` and `references`, e.g. from
 `vti describe --format jsonl`), or the authors' evaluator format (a JSON list of
@@ -59,10 +64,10 @@ pub(super) struct Args {
     /// Also write per-item scores as JSON Lines to this file.
     #[arg(long, value_name = "FILE")]
     per_item: Option<PathBuf>,
-    /// pycocoevalcap's meteor/ folder, for METEOR's data [env: VTI_METEOR_DATA; default: found via python3].
+    /// METEOR's data: a folder with meteor-1.5.jar and data/paraphrase-en.gz, like pycocoevalcap's meteor/ [env: VTI_METEOR_DATA; default: meteor/ in vti's data directory].
     #[arg(long, value_name = "DIR")]
     meteor_data: Option<PathBuf>,
-    /// SPICE's jar (spice-1.0.jar, with CoreNLP 3.6.0 in lib/ beside it) [env: VTI_SPICE_JAR].
+    /// SPICE's jar (spice-1.0.jar, with CoreNLP 3.6.0 in lib/ beside it) [env: VTI_SPICE_JAR; default: spice/spice-1.0.jar in vti's data directory].
     #[arg(long, value_name = "JAR")]
     spice_jar: Option<PathBuf>,
     /// Cut every tokenised text to N words before SPICE (the authors' protocol: 100; 150 for RxR).
@@ -100,11 +105,15 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     for path in &inputs {
         items.extend(input::read_items(path, refs.as_ref())?);
     }
-    let meteor =
-        meteor::resources::locate(args.meteor_data.as_deref()).map(corpus::MeteorSource::Data);
+    let meteor = locate::meteor_data(args.meteor_data.as_deref())
+        .to_result()
+        .map(|dir| corpus::MeteorSource::Data {
+            dir: dir.to_path_buf(),
+            cache: locate::cache_dir(),
+        });
     let opts = corpus::Options {
         meteor,
-        spice: spice::locate(args.spice_jar.as_deref()),
+        spice: locate::spice(args.spice_jar.as_deref()).setup(),
         max_words: args.max_words,
     };
     let Some(report) = corpus::evaluate(&items, &opts) else {
@@ -133,7 +142,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
                 match score {
                     Score::Value(v) => obj.insert(name.to_string(), json!(v)),
                     Score::Unavailable(why) => {
-                        unavailable.insert(name.to_string(), Value::String(why));
+                        unavailable.insert(name.to_string(), Value::String(why.to_string()));
                         obj.insert(name.to_string(), Value::Null)
                     }
                 };

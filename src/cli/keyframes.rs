@@ -1,11 +1,13 @@
-//! `vti keyframes`: EDTC on records that carry actions.
+//! `vti keyframes`: EDTC on records that carry actions, and on videos (tracked first).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::Context;
+use crate::edtc::{self, Cap, Compress};
+use crate::keyframe_images::KeyframeImages;
+use crate::stage::{Pipeline, Stage};
+use crate::track::Track;
 
-use crate::edtc::{self, Cap, Preset};
-use crate::io::{Output, for_each_record};
+use super::args::VideoArgs;
 
 pub(super) const HELP: &str = "\
 Compresses each record's action sequence into navigation events and keyframes with event-driven
@@ -13,11 +15,15 @@ trajectory compression (EDTC): run-length segments, a split of over-long walks, 
 steps, and a cap on the number of frames. Writes the record with `events`, `keyframes` (the start
 frame, then the frame after each event) and `edtc` (the parameters used) filled in.
 
+Videos among the inputs are tracked first (see `vti track --help`), and each keyframe's frame is
+saved as ID/kfNN.png in the work directory (with --depth-dir or --depth-model, its depth as
+ID/kfNN.depth.png), named in keyframes[].image and keyframes[].depth.
+
 Presets:
+  reference      the authors' code for R2R-CE, as the released checkpoint expects: split above
+                 6 m, combos of up to 5, keep the first 32 frames (the default)
   paper          split walks above 4 m, combos of up to 6 small steps, and dynamic
                  priority-based compression (DPC) down to 32 frames
-  reference      the authors' code for R2R-CE, as the released checkpoint expects: split above
-                 6 m, combos of up to 5, keep the first 32 frames
   reference-rxr  the authors' code for RxR-CE: no split, small walks up to 0.75 m, combos of 5,
                  keep the first 32 frames
 
@@ -33,19 +39,20 @@ Examples:
   vti keyframes episodes.jsonl > keyframes.jsonl
   vti dataset import r2r-ce --episodes val_seen.json.gz \\
     --gt val_seen_gt.json.gz | vti keyframes --preset reference
-  vti keyframes --preset paper --max-frames 16 --split-m off episodes.jsonl";
+  vti keyframes --preset paper --max-frames 16 --split-m off episodes.jsonl
+  vti --workdir w keyframes --depth-dir auto tour.mp4 | vti --workdir w render";
 
 #[derive(Debug, clap::Args)]
 pub(super) struct Args {
-    /// Record files (JSON Lines, optionally gzipped); `-` or nothing reads stdin.
+    /// Record files (JSON Lines, optionally gzipped) or videos; `-` or nothing reads stdin.
     #[arg(value_name = "INPUT")]
     inputs: Vec<PathBuf>,
     /// Parameter preset; the flags below override single values.
-    #[arg(long, value_enum, default_value = "paper")]
-    preset: Preset,
+    #[arg(long, value_enum, default_value = "reference")]
+    preset: edtc::Preset,
     /// Split walks longer than this many metres in two (`off`: never) [paper 4, reference 6].
     #[arg(long, value_name = "M|off", value_parser = parse_split)]
-    split_m: Option<SplitArg>,
+    split_m: Option<Split>,
     /// A walk of at most this many metres is a small step [0.5; reference-rxr 0.75].
     #[arg(long, value_name = "M")]
     small_forward_m: Option<f64>,
@@ -77,143 +84,74 @@ pub(super) struct Args {
     #[arg(short, long, value_name = "FILE")]
     output: Option<PathBuf>,
     #[command(flatten)]
-    video: super::track::VideoArgs,
+    video: VideoArgs,
 }
 
-/// Saves the video frame of each keyframe as `ID/kfNN.png` under the work directory, and
-/// names it in the keyframe's `image`.
-pub(super) fn write_keyframe_images(
-    record: &mut crate::record::Record,
-    video: &Path,
-    opts: &crate::track::Options,
-    workdir: &Path,
-) -> anyhow::Result<()> {
-    let mut wanted = std::collections::BTreeMap::new();
-    let steps = &record.steps;
-    for (n, kf) in record.keyframes.iter_mut().flatten().enumerate() {
-        let Some(frame) = steps
-            .get(kf.step.min(steps.len().saturating_sub(1)))
-            .and_then(|s| s.frame)
-        else {
-            continue;
-        };
-        let rel = format!("{}/kf{n:02}.png", record.id);
-        wanted.entry(frame).or_insert_with(|| workdir.join(&rel));
-        let at = wanted[&frame]
-            .strip_prefix(workdir)
-            .map_or(rel.clone(), |p| p.to_string_lossy().into_owned());
-        kf.extra.insert("image".into(), at.into());
-    }
-    crate::video::write_frames(video, opts.sampling, &wanted)
-        .with_context(|| format!("cannot write the keyframes of {}", video.display()))?;
-    // With a depth folder, each keyframe's depth map goes beside its image (for the occlusion
-    // tests of `vti render`).
-    if let crate::track::Depth::Folder(dir) = &opts.depth {
-        for kf in record.keyframes.iter_mut().flatten() {
-            let Some(frame) = steps.get(kf.step).and_then(|s| s.frame) else {
-                continue;
-            };
-            let Some(image) = kf.extra.get("image").and_then(|v| v.as_str()) else {
-                continue;
-            };
-            let rel = format!("{}.depth.png", image.strip_suffix(".png").unwrap_or(image));
-            let (from, to) = (dir.join(format!("{frame:06}.png")), workdir.join(&rel));
-            let partial = to.with_extension("partial");
-            std::fs::copy(&from, &partial)
-                .and_then(|_| std::fs::rename(&partial, &to))
-                .with_context(|| format!("cannot copy the depth map {}", from.display()))?;
-            kf.extra.insert("depth".into(), rel.into());
+impl Args {
+    /// The EDTC stage: the preset's parameters with the flags' overrides.
+    fn compress(&self) -> crate::Result<Compress> {
+        let mut p = self.preset.params();
+        if let Some(Split(v)) = self.split_m {
+            p.split_m = v;
         }
+        p.small_forward_m = self.small_forward_m.unwrap_or(p.small_forward_m);
+        p.small_turn_deg = self.small_turn_deg.unwrap_or(p.small_turn_deg);
+        p.max_parts = self.max_parts.unwrap_or(p.max_parts);
+        p.max_frames = self.max_frames.unwrap_or(p.max_frames);
+        p.cap = self.cap.unwrap_or(p.cap);
+        p.lambda_vis = self.lambda_vis.unwrap_or(p.lambda_vis);
+        p.lambda_geo = self.lambda_geo.unwrap_or(p.lambda_geo);
+        p.geo_unit_m = self.geo_unit_m.unwrap_or(p.geo_unit_m);
+        p.geo_unit_deg = self.geo_unit_deg.unwrap_or(p.geo_unit_deg);
+        p.validate()?;
+        Ok(Compress {
+            preset: self.preset,
+            params: p,
+        })
     }
-    // With a depth model, it is run again on the keyframes (tracking keeps no depth maps).
-    if let crate::track::Depth::Model(path, kind) = &opts.depth {
-        let camera = record.camera.context("a tracked record has a camera")?;
-        let mut model =
-            crate::geometry::depth::DepthModel::open(path, *kind, opts.odometry.eye_height, 0)?;
-        for kf in record.keyframes.iter_mut().flatten() {
-            let Some(image) = kf
-                .extra
-                .get("image")
-                .and_then(|v| v.as_str())
-                .map(String::from)
-            else {
-                continue;
-            };
-            let frame = image::open(workdir.join(&image))
-                .with_context(|| format!("cannot read {image}"))?
-                .into_rgb8();
-            let Some(depth) = model.predict(frame.as_raw(), &camera)? else {
-                continue;
-            };
-            let mm: Vec<u16> = depth
-                .iter()
-                .map(|&d| (d * 1000.0).round().clamp(0.0, 65535.0) as u16)
-                .collect();
-            let rel = format!("{}.depth.png", image.strip_suffix(".png").unwrap_or(&image));
-            let png = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(
-                camera.width,
-                camera.height,
-                mm,
-            )
-            .context("a depth map of the frame's size")?;
-            let to = workdir.join(&rel);
-            crate::workdir::save_png(&png.into(), &to)
-                .with_context(|| format!("cannot write {}", to.display()))?;
-            kf.extra.insert("depth".into(), rel.into());
-        }
-    }
-    Ok(())
 }
 
-#[derive(Debug, Clone, Copy)]
-struct SplitArg(Option<f64>);
+/// `--split-m`: metres, or `off`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Split(Option<f64>);
 
-fn parse_split(s: &str) -> Result<SplitArg, String> {
+fn parse_split(s: &str) -> Result<Split, String> {
     if s.eq_ignore_ascii_case("off") {
-        return Ok(SplitArg(None));
+        return Ok(Split(None));
     }
     s.parse::<f64>()
-        .map(|v| SplitArg(Some(v)))
+        .map(|v| Split(Some(v)))
         .map_err(|_| format!("expected metres or `off`, got `{s}`"))
 }
 
-pub(super) fn run(args: Args, workdir: &Path) -> anyhow::Result<()> {
-    let mut p = args.preset.params();
-    if let Some(SplitArg(v)) = args.split_m {
-        p.split_m = v;
-    }
-    p.small_forward_m = args.small_forward_m.unwrap_or(p.small_forward_m);
-    p.small_turn_deg = args.small_turn_deg.unwrap_or(p.small_turn_deg);
-    p.max_parts = args.max_parts.unwrap_or(p.max_parts);
-    p.max_frames = args.max_frames.unwrap_or(p.max_frames);
-    p.cap = args.cap.unwrap_or(p.cap);
-    p.lambda_vis = args.lambda_vis.unwrap_or(p.lambda_vis);
-    p.lambda_geo = args.lambda_geo.unwrap_or(p.lambda_geo);
-    p.geo_unit_m = args.geo_unit_m.unwrap_or(p.geo_unit_m);
-    p.geo_unit_deg = args.geo_unit_deg.unwrap_or(p.geo_unit_deg);
-    p.validate()?;
+pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
+    let compress = args.compress()?;
+    let opts = args.video.options();
+    let video_stages: Vec<Box<dyn Stage>> = vec![
+        Box::new(Track::new(opts.clone())),
+        Box::new(compress),
+        Box::new(KeyframeImages { opts }),
+    ];
+    let mut pipeline = Pipeline::records(vec![Box::new(compress)]).and_videos(video_stages);
+    super::run_pipeline(
+        g,
+        &g.workdir(),
+        &args.inputs,
+        &mut pipeline,
+        args.output.as_deref(),
+        &|out, r| out.record(r),
+    )
+}
 
-    let mut out = Output::create(args.output.as_deref())?;
-    let inputs = crate::io::or_stdin(args.inputs.clone());
-    // Videos are tracked first; record files go through as they are. Order is kept.
-    let mut ids = super::track::VideoIds::default();
-    for group in inputs.chunk_by(|a, b| crate::io::is_video(a) == crate::io::is_video(b)) {
-        if !crate::io::is_video(&group[0]) {
-            for_each_record(group, |path, line, mut record| -> anyhow::Result<()> {
-                edtc::compress_record(&mut record, args.preset, &p, workdir)
-                    .with_context(|| super::at(path, line))?;
-                Ok(out.record(&record)?)
-            })?;
-            continue;
-        }
-        for video in group {
-            let mut record = args.video.track(video, &ids.next(video))?.record;
-            edtc::compress_record(&mut record, args.preset, &p, workdir)
-                .with_context(|| format!("{}", video.display()))?;
-            write_keyframe_images(&mut record, video, &args.video.options(video), workdir)?;
-            out.record(&record)?;
-        }
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn split_takes_metres_or_off() {
+        assert_eq!(parse_split("off"), Ok(Split(None)));
+        assert_eq!(parse_split("OFF"), Ok(Split(None)));
+        assert_eq!(parse_split("4.5"), Ok(Split(Some(4.5))));
+        assert!(parse_split("far").is_err());
     }
-    out.finish()?;
-    Ok(())
 }

@@ -1,21 +1,31 @@
-//! The `vti` command line: argument definitions and glue, one file per subcommand.
+//! The `vti` command line: one file per subcommand that parses its arguments, resolves them into
+//! stage options and runs them. Subcommand files share only [`args`] (argument groups), [`locate`]
+//! (finding data at the edge) and what this file holds: the runner's glue and progress bars.
 
-use std::path::PathBuf;
+use std::cell::RefCell;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
 
 use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
+use crate::io::Output;
+use crate::record::Record;
+use crate::stage::{Context, Failure, Pipeline, Progress, Runner};
 use crate::workdir;
 
+mod args;
 mod dataset;
 mod describe;
+mod doctor;
 mod eval;
 mod keyframes;
+mod locate;
 mod render;
 mod synth;
 mod tokenize;
 mod track;
 mod video;
-mod vlm;
 
 const ABOUT: &str = "Turn a first-person walk through a building into a navigation instruction.";
 
@@ -24,7 +34,11 @@ Turn a first-person walk through a building into a navigation instruction.
 
 vti implements VTInstructor (MM '26) as Unix-style stages that pass JSON Lines records, one
 trajectory per line, from stdin or files to stdout. Each stage fills its own fields and keeps
-all others. Logs and errors go to stderr; stdout carries only data.";
+all others. Logs and errors go to stderr; stdout carries only data.
+
+A record or video that cannot be processed is reported on stderr with its id and the reason and
+left out of the output; the others go on, and the exit status is 1 at the end, with a summary
+(--fail-fast stops at the first instead). A malformed input line stops the run at once.";
 
 const EXAMPLES: &str = "\
 Examples:
@@ -37,6 +51,9 @@ Examples:
     --gt val_seen_gt.json.gz --group trajectory --turn-deg 30 \\
     | vti keyframes | vti describe --format jsonl
 
+  # What this vti can use, and where it found it:
+  vti doctor
+
 Run 'vti <command> --help' for each command's options and examples.";
 
 /// The `vti` command line.
@@ -46,9 +63,14 @@ pub struct Cli {
     #[command(subcommand)]
     command: Command,
 
-    /// Directory for stage artefacts (frames, masks, overlays); paths in records are relative to it.
-    #[arg(long, global = true, value_name = "DIR", default_value = workdir::DEFAULT)]
-    workdir: PathBuf,
+    /// Directory for stage artefacts (frames, masks, overlays); paths in records are relative to
+    /// it [default: vti-work; for `vti video`, a temporary one removed at the end].
+    #[arg(long, global = true, value_name = "DIR")]
+    workdir: Option<PathBuf>,
+
+    /// Stop at the first record or video that fails, instead of reporting it and going on.
+    #[arg(long, global = true)]
+    fail_fast: bool,
 }
 
 #[derive(Debug, Subcommand)]
@@ -80,33 +102,149 @@ enum Command {
     /// Show the tokens the metrics see (the toolkit's PTB tokenisation).
     #[command(long_about = tokenize::HELP, after_help = tokenize::EXAMPLES)]
     Tokenize(tokenize::Args),
+    /// Say what this vti can use (FFmpeg, OpenCV, ONNX Runtime, METEOR data, SPICE, CUDA) and
+    /// where it found it.
+    #[command(long_about = doctor::HELP)]
+    Doctor(doctor::Args),
+}
+
+/// How a subcommand runs: the global options.
+pub(super) struct Globals {
+    workdir: Option<PathBuf>,
+    fail_fast: bool,
+}
+
+impl Globals {
+    /// The work directory: --workdir, else `vti-work`.
+    fn workdir(&self) -> PathBuf {
+        self.workdir
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(workdir::DEFAULT))
+    }
 }
 
 /// Runs the parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
+    crate::perception::onnx::set_library_candidates(locate::onnx_runtime().candidates);
+    let g = Globals {
+        workdir: cli.workdir,
+        fail_fast: cli.fail_fast,
+    };
     match cli.command {
-        Command::Video(args) => video::run(args),
+        Command::Video(args) => video::run(args, &g),
         Command::Dataset(cmd) => dataset::run(cmd),
-        Command::Keyframes(args) => keyframes::run(args, &cli.workdir),
-        Command::Render(args) => render::run(args, &cli.workdir),
-        Command::Describe(args) => describe::run(args, &cli.workdir),
+        Command::Keyframes(args) => keyframes::run(args, &g),
+        Command::Render(args) => render::run(args, &g),
+        Command::Describe(args) => describe::run(args, &g),
         Command::Eval(args) => eval::run(args),
         Command::Synth(args) => synth::run(args),
-        Command::Track(args) => track::run(args),
+        Command::Track(args) => track::run(args, &g),
         Command::Tokenize(args) => tokenize::run(args),
+        Command::Doctor(args) => doctor::run(args),
     }
 }
 
-/// `path` with `suffix` appended to its file name (`tour.mp4` → `tour.mp4.depth`).
-fn beside(path: &std::path::Path, suffix: &str) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    path.with_file_name(format!("{name}{suffix}"))
+/// Runs `pipeline` over `inputs` with the work directory `work`, writing each finished record
+/// with `write` to `output` (stdout when `None`), reporting failures on stderr. The records that
+/// did not fail are written whole; then an error says how many failed.
+pub(super) fn run_pipeline(
+    g: &Globals,
+    work: &Path,
+    inputs: &[PathBuf],
+    pipeline: &mut Pipeline,
+    output: Option<&Path>,
+    write: &dyn Fn(&mut Output, &Record) -> crate::Result<()>,
+) -> anyhow::Result<()> {
+    let mut out = Output::create(output)?;
+    if inputs.is_empty() || inputs.iter().any(|p| p.as_os_str() == "-") {
+        if std::io::stdin().is_terminal() {
+            eprintln!("vti: reading records from standard input (end with Ctrl-D)");
+        }
+    }
+    let mut report = |f: &Failure| eprintln!("vti: {f}");
+    let mut runner = Runner::new(&mut report);
+    runner.fail_fast = g.fail_fast;
+    let bars = Bars::default();
+    let cx = Context::new(work, &bars);
+    let summary = runner.run(inputs, pipeline, &cx, &mut |r| write(&mut out, r))?;
+    out.finish()?;
+    if summary.failed > 0 {
+        // A run of one item has said all there is to say in that item's line.
+        if summary.total == 1 {
+            return Err(Reported.into());
+        }
+        let what = if inputs.iter().any(|p| crate::io::is_video(p)) {
+            "inputs"
+        } else {
+            "records"
+        };
+        anyhow::bail!("{} of {} {what} failed", summary.failed, summary.total);
+    }
+    Ok(())
 }
 
-/// Context for an error about one record of an input.
-fn at(path: &std::path::Path, line: usize) -> String {
-    format!("{}:{line}", path.display())
+/// A failure that has been reported on stderr already: the run ends with exit status 1 and no
+/// further message.
+#[derive(Debug)]
+pub struct Reported;
+
+impl std::fmt::Display for Reported {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("failed (reported above)")
+    }
+}
+
+impl std::error::Error for Reported {}
+
+/// Progress bars on stderr, drawn only when a person is watching.
+#[derive(Default)]
+pub(super) struct Bars(RefCell<Option<ProgressBar>>);
+
+impl Bars {
+    /// A spinner that ticks until dropped.
+    pub(super) fn spinner(label: &str) -> Bars {
+        let bars = Bars::default();
+        bars.start(label, 0);
+        bars
+    }
+}
+
+impl Progress for Bars {
+    fn start(&self, label: &str, total: u64) {
+        let bar = if total == 0 {
+            let bar = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr());
+            bar.enable_steady_tick(std::time::Duration::from_millis(200));
+            bar
+        } else {
+            let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
+            if let Ok(style) = ProgressStyle::with_template(
+                "{msg} {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}]",
+            ) {
+                bar.set_style(style);
+            }
+            bar
+        };
+        bar.set_message(label.to_string());
+        if let Some(old) = self.0.replace(Some(bar)) {
+            old.finish_and_clear();
+        }
+    }
+
+    fn set(&self, done: u64) {
+        if let Some(bar) = self.0.borrow().as_ref() {
+            bar.set_position(done);
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = self.0.take() {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+impl Drop for Bars {
+    fn drop(&mut self) {
+        self.finish();
+    }
 }

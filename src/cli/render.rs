@@ -1,11 +1,11 @@
 //! `vti render`: visual trajectory prompts on every keyframe.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::Context;
-
-use crate::io::{Output, for_each_record};
-use crate::vtp::{self, Preset};
+use crate::preset::Preset;
+use crate::stage::{Pipeline, Stage};
+use crate::views::AttachViews;
+use crate::vtp::{self, Render};
 
 pub(super) const HELP: &str = "\
 Draws the visual trajectory prompts on each keyframe of each record and prints the record with
@@ -20,6 +20,9 @@ of the view and joined to the bottom of the image. Where the keyframe has a dept
 (keyframes[].depth, which `vti keyframes --depth-dir` writes), the route behind walls is left out;
 a route hidden entirely gets the arrow if the event turns, else a short stub. The four keyframes
 before the last also get a flag on the goal when it is in view. The last keyframe gets nothing.
+--preset reference smooths the ribbon as the authors' renderer does (2 px densification and
+rounded corners); paper as the paper says (Chaikin corner cutting, two Gaussian passes, and the
+occlusion test again).
 
 Keyframes come with their images from `vti keyframes VIDEO`. Simulator episodes (records from
 `vti dataset import`, or `vti synth`) take theirs from a folder with --views, laid out as
@@ -47,8 +50,8 @@ pub(super) struct Args {
     /// Record files (JSON Lines, optionally gzipped); `-` or nothing reads stdin.
     #[arg(value_name = "INPUT")]
     inputs: Vec<PathBuf>,
-    /// How the ribbon is smoothed: as the authors' renderer (authors) or as the paper says (paper).
-    #[arg(long, value_enum, default_value = "authors")]
+    /// How the ribbon is smoothed (`authors` is another name for `reference`).
+    #[arg(long, value_enum, default_value = "reference")]
     preset: Preset,
     /// Keyframes without images take their views from this folder (see the layout above).
     #[arg(long, value_name = "DIR")]
@@ -57,37 +60,36 @@ pub(super) struct Args {
     #[arg(long, value_name = "M")]
     eye_height: Option<f64>,
     /// Horizontal field of view of records without a camera, degrees.
-    #[arg(long, value_name = "DEG", default_value_t = vtp::SIMULATOR_HFOV_DEG)]
+    #[arg(long, value_name = "DEG", alias = "fov", default_value_t = vtp::SIMULATOR_HFOV_DEG)]
     hfov: f64,
     /// Write to this file (atomically) instead of stdout.
     #[arg(short, long, value_name = "FILE")]
     output: Option<PathBuf>,
 }
 
-pub(super) fn run(args: Args, workdir: &Path) -> anyhow::Result<()> {
+pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
     if let Some(h) = args.eye_height
         && !(h.is_finite() && h > 0.0)
     {
         anyhow::bail!("--eye-height must be a positive number of metres, not {h}");
     }
-    let opts = vtp::Options {
-        preset: args.preset,
-        eye_height: args.eye_height,
-        hfov_deg: args.hfov,
-    };
-    let mut out = Output::create(args.output.as_deref())?;
-    for_each_record(
-        &args.inputs,
-        |path, line, mut record| -> anyhow::Result<()> {
-            if let Some(dir) = &args.views {
-                crate::views::attach(&mut record, dir).with_context(|| super::at(path, line))?;
-            }
-            vtp::render_record(&mut record, workdir, &opts)
-                .with_context(|| super::at(path, line))?;
-            out.record(&record)?;
-            Ok(())
+    let mut stages: Vec<Box<dyn Stage>> = Vec::new();
+    if let Some(dir) = args.views {
+        stages.push(Box::new(AttachViews::new(&dir)?));
+    }
+    stages.push(Box::new(Render {
+        opts: vtp::Options {
+            preset: args.preset,
+            eye_height: args.eye_height,
+            hfov_deg: args.hfov,
         },
-    )?;
-    out.finish()?;
-    Ok(())
+    }));
+    super::run_pipeline(
+        g,
+        &g.workdir(),
+        &args.inputs,
+        &mut Pipeline::records(stages),
+        args.output.as_deref(),
+        &|out, r| out.record(r),
+    )
 }

@@ -2,14 +2,16 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
-
+use crate::Error;
 use crate::actions::{Action, ActionSpace};
 use crate::geometry::Camera;
 use crate::geometry::camera::DEFAULT_HFOV_DEG;
 use crate::io::Output;
-use crate::synth::{Motion, Spec, Tour};
-use crate::video::Writer;
+use crate::record::{Record, Source, SourceKind};
+use crate::stage::{Context, Stage};
+use crate::synth::{Motion, Spec, Synthesize, Tour};
+
+use super::args::stem;
 
 pub(super) const HELP: &str = "\
 Renders a procedural indoor tour to a video: a chain of rooms and corridors with textured walls,
@@ -30,7 +32,7 @@ Examples:
   vti synth tour.mp4 > truth.jsonl
   vti synth --seed 7 --rooms 5 --size 320x240 --depth small.mp4 | vti describe
   vti synth --actions 1,1,1,2,2,1,1,3,1 --fps 15 walk.mkv
-  vti synth --size 256x384 --fov 90 --views views t.mp4 | vti keyframes | vti render --views views";
+  vti synth --size 256x384 --hfov 90 --views views t.mp4 | vti keyframes | vti render --views views";
 
 #[derive(Debug, clap::Args)]
 pub(super) struct Args {
@@ -50,14 +52,14 @@ pub(super) struct Args {
     #[arg(long, default_value_t = 30)]
     fps: u32,
     /// Horizontal field of view, degrees.
-    #[arg(long, value_name = "DEG", default_value_t = DEFAULT_HFOV_DEG)]
-    fov: f64,
+    #[arg(long, value_name = "DEG", alias = "fov", default_value_t = DEFAULT_HFOV_DEG)]
+    hfov: f64,
     /// Eye height above the floor, metres.
     #[arg(long, value_name = "M", default_value_t = 1.5)]
     eye_height: f64,
     /// Walking speed, metres per second.
-    #[arg(long, value_name = "M/S", default_value_t = 0.6)]
-    speed: f64,
+    #[arg(long, value_name = "M/S", alias = "speed", default_value_t = 0.6)]
+    walking_speed: f64,
     /// Turning speed, degrees per second.
     #[arg(long, value_name = "DEG/S", default_value_t = 60.0)]
     turn_speed: f64,
@@ -109,70 +111,9 @@ fn parse_actions(s: &str) -> Result<ActionList, String> {
         .map(ActionList)
 }
 
-/// Writes the views of every step of `tour` into `dir`/`id` (replacing what was there), in the
-/// layout of [`crate::views`].
-fn write_views(tour: &Tour, dir: &Path, id: &str) -> anyhow::Result<()> {
-    let folder = crate::views::folder(dir, id)?;
-    let partial = dir.join(format!(".{id}.partial"));
-    let _ = std::fs::remove_dir_all(&partial);
-    let (w, h) = (tour.spec.camera.width, tour.spec.camera.height);
-    let bar = crate::progress::bar(tour.actions.len() as u64, "rendering views");
-    let written = (|| -> anyhow::Result<()> {
-        for (step, pose) in tour.step_poses().iter().enumerate() {
-            let at = crate::views::step_views(&partial, step);
-            let [centre, left, right] = tour.views_at(pose);
-            for (view, path) in [
-                (&centre, &at.centre),
-                (&left, &at.left),
-                (&right, &at.right),
-            ] {
-                let img = image::RgbImage::from_raw(w, h, view.rgb.clone())
-                    .context("a view of the wrong size")?;
-                crate::workdir::save_png(&img.into(), path)
-                    .with_context(|| format!("cannot write {}", path.display()))?;
-            }
-            let depth = crate::synth::depth_image(&centre.depth, w, h)
-                .context("a depth map of the wrong size")?;
-            crate::workdir::save_png(&depth.into(), &at.depth)
-                .with_context(|| format!("cannot write {}", at.depth.display()))?;
-            bar.inc(1);
-        }
-        let _ = std::fs::remove_dir_all(&folder);
-        std::fs::rename(&partial, &folder)
-            .with_context(|| format!("cannot write {}", folder.display()))
-    })();
-    bar.finish_and_clear();
-    if written.is_err() {
-        let _ = std::fs::remove_dir_all(&partial);
-    }
-    written
-}
-
-/// Renders every frame of `tour` into `video`, and its depth into `depth` when given.
-fn render_all(tour: &Tour, video: &Path, depth: Option<&Path>) -> anyhow::Result<()> {
-    let (w, h) = (tour.spec.camera.width, tour.spec.camera.height);
-    let mut writer = Writer::create(video, w, h, tour.spec.fps)?;
-    let bar = crate::progress::bar(tour.frames.len() as u64, "rendering");
-    for k in 0..tour.frames.len() {
-        let view = tour.render(k);
-        writer.push(&view.rgb)?;
-        if let Some(dir) = depth {
-            let img = crate::synth::depth_image(&view.depth, w, h)
-                .context("depth map of the wrong size")?;
-            let path = dir.join(format!("{k:06}.png"));
-            img.save(&path)
-                .with_context(|| format!("cannot write {}", path.display()))?;
-        }
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
-    writer.finish()?;
-    Ok(())
-}
-
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let (w, h) = args.size;
-    let camera = Camera::from_hfov(w, h, args.fov).map_err(anyhow::Error::msg)?;
+    let camera = Camera::from_hfov(w, h, args.hfov).map_err(Error::Parameter)?;
     let tour = Tour::new(Spec {
         seed: args.seed,
         rooms: args.rooms,
@@ -184,62 +125,27 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             turn_deg: args.turn_deg,
         },
         motion: Motion {
-            speed_mps: args.speed,
+            speed_mps: args.walking_speed,
             turn_dps: args.turn_speed,
             ..Motion::default()
         },
         actions: args.actions.clone().map(|a| a.0),
     })
-    .map_err(anyhow::Error::msg)?;
+    .map_err(Error::Parameter)?;
     if !tour.is_clear() {
         eprintln!("vti: warning: the given actions walk into walls or furniture");
     }
-    if let Some(dir) = args.video.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
-    let name = |p: &Path| {
-        p.file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default()
+    let mut record = Record::new(stem(&args.video, "tour"));
+    record.source = Some(Source::new(SourceKind::Synth, Some(&args.video)));
+    let mut stage = Synthesize {
+        tour,
+        depth: args.depth,
+        views: args.views.clone(),
     };
-    let depth_dir = super::beside(&args.video, ".depth");
-    // Depth frames go to a folder of their own that takes its name at the end.
-    let depth_partial = super::beside(&args.video, ".depth.partial");
-    if args.depth {
-        let _ = std::fs::remove_dir_all(&depth_partial);
-        std::fs::create_dir_all(&depth_partial)
-            .with_context(|| format!("cannot create {}", depth_partial.display()))?;
-    }
-    let rendered = render_all(
-        &tour,
-        &args.video,
-        args.depth.then_some(depth_partial.as_path()),
-    );
-    if rendered.is_err() && args.depth {
-        // Nothing half-written is left behind.
-        let _ = std::fs::remove_dir_all(&depth_partial);
-    }
-    rendered?;
-    if args.depth {
-        let _ = std::fs::remove_dir_all(&depth_dir);
-        std::fs::rename(&depth_partial, &depth_dir)
-            .with_context(|| format!("cannot write {}", depth_dir.display()))?;
-    }
-    let video_name = name(&args.video);
-    let truth = tour.truth(&video_name, args.depth.then(|| name(&depth_dir)).as_deref());
-    let truth_path = super::beside(&args.video, ".gt.json");
-    let mut out = Output::create(Some(&truth_path))?;
-    out.line(&serde_json::to_string(&truth)?)?;
-    out.finish()?;
-    let id = args
-        .video
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "tour".into());
-    if let Some(dir) = &args.views {
-        write_views(&tour, dir, &id)?;
-    }
+    let bars = super::Bars::default();
+    stage.apply(&mut record, &Context::new(Path::new("."), &bars))?;
+    drop(bars);
     let mut out = Output::create(args.output.as_deref())?;
-    out.record(&tour.record(&id, &args.video.to_string_lossy()))?;
+    out.record(&record)?;
     out.finish().map_err(Into::into)
 }

@@ -1,21 +1,28 @@
 //! `vti video`: from videos to instructions in one process.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::Context;
+use crate::edtc::{self, Compress};
+use crate::keyframe_images::KeyframeImages;
+use crate::preset::Preset;
+use crate::speaker::{BuiltinSpeaker, Describe, Speaker};
+use crate::stage::Pipeline;
+use crate::track::Track;
+use crate::vtp::{self, Render};
 
-use crate::edtc::{self, Preset};
-use crate::io::Output;
-use crate::speaker::{self, BuiltinSpeaker, Style};
-use crate::vtp;
+use super::args::{Format, SpeakerArg, StyleArg, VideoArgs, VlmArgs};
 
 pub(super) const HELP: &str = "\
 Runs the whole method on each video and prints one instruction per video: tracking (camera path
 and pseudo-actions), EDTC keyframes, the visual trajectory prompts on every keyframe, and the
-speaker. The same as `vti keyframes VIDEO | vti render | vti describe`, without the pipes.
+speaker. The same stages as `vti keyframes VIDEO | vti render | vti describe`, in one process,
+with the same results.
 
-Keyframe images, depth maps, masks and overlays go to a temporary directory that is removed at
-the end, unless --keep names a directory to keep them in (the records' paths are relative to it).
+--preset sets every stage's reading of the method (EDTC, prompt drawing, VTMod's token order;
+see `vti keyframes --help`); --edtc, --prompts and --token-order override it for one stage.
+
+Keyframe images, depth maps, masks and overlays go to the work directory when --workdir names
+one (the records' paths are relative to it), else to a temporary directory removed at the end.
 
 The speaker is the built-in one unless --speaker vlm names a Qwen3-VL checkpoint with --model
 (see `vti describe --help`).";
@@ -23,55 +30,40 @@ The speaker is the built-in one unless --speaker vlm names a Qwen3-VL checkpoint
 pub(super) const EXAMPLES: &str = "\
 Examples:
   vti video tour.mp4 > instruction.txt
-  vti video --keep work --format jsonl tours/*.mp4 > described.jsonl
+  vti --workdir work video --format jsonl tours/*.mp4 > described.jsonl
+  vti video --preset paper tour.mp4
   vti video --speaker vlm --model VTInstructor-8b --device cuda tour.mp4";
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum Format {
-    /// The instruction only, one line per video.
-    Text,
-    /// The whole record as JSON Lines.
-    Jsonl,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum StyleArg {
-    /// Concise, 15-45 words.
-    R2r,
-    /// Step by step, 50-120 words.
-    Rxr,
-}
 
 #[derive(Debug, clap::Args)]
 pub(super) struct Args {
     /// Videos to describe.
     #[arg(value_name = "VIDEO", required = true)]
     videos: Vec<PathBuf>,
-    /// EDTC parameter preset.
-    #[arg(long, value_enum, default_value = "paper")]
-    edtc: Preset,
-    /// How the ribbon is smoothed.
-    #[arg(long, value_enum, default_value = "authors")]
-    prompts: vtp::Preset,
+    /// The reading of the method every stage follows.
+    #[arg(long, value_enum, default_value = "reference")]
+    preset: Preset,
+    /// EDTC's preset, instead of --preset's.
+    #[arg(long, value_enum, value_name = "PRESET")]
+    edtc: Option<edtc::Preset>,
+    /// How the prompts are drawn, instead of --preset's.
+    #[arg(long, value_enum, value_name = "PRESET")]
+    prompts: Option<Preset>,
     /// Instruction style.
-    #[arg(long, value_enum, default_value = "r2r")]
+    #[arg(long, value_enum, default_value = "auto")]
     style: StyleArg,
     /// Which speaker writes the instructions.
     #[arg(long, value_enum, default_value = "builtin")]
-    speaker: super::vlm::SpeakerArg,
+    speaker: SpeakerArg,
     /// Output format.
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
-    /// Keep keyframes, depth maps, masks and overlays in this directory.
-    #[arg(long, value_name = "DIR")]
-    keep: Option<PathBuf>,
     /// Write to this file (atomically) instead of stdout.
     #[arg(short, long, value_name = "FILE")]
     output: Option<PathBuf>,
     #[command(flatten)]
-    video: super::track::VideoArgs,
+    video: VideoArgs,
     #[command(flatten)]
-    vlm: super::vlm::VlmArgs,
+    vlm: VlmArgs,
 }
 
 /// A directory removed when dropped.
@@ -83,8 +75,8 @@ impl Drop for Scratch {
     }
 }
 
-pub(super) fn run(args: Args) -> anyhow::Result<()> {
-    let (work, _scratch) = match &args.keep {
+pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
+    let (work, _scratch) = match &g.workdir {
         Some(dir) => (dir.clone(), None),
         None => {
             let dir = std::env::temp_dir().join(format!("vti-video-{}", std::process::id()));
@@ -92,52 +84,38 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         }
     };
     std::fs::create_dir_all(&work).map_err(|e| crate::Error::io(&work, e))?;
-    let style = match args.style {
-        StyleArg::R2r => Style::R2r,
-        StyleArg::Rxr => Style::Rxr,
+    let speaker: Box<dyn Speaker> = match args.speaker {
+        SpeakerArg::Builtin => Box::new(BuiltinSpeaker),
+        SpeakerArg::Vlm => Box::new(args.vlm.load(args.preset)?),
     };
-    let mut vlm = match args.speaker {
-        super::vlm::SpeakerArg::Builtin => None,
-        super::vlm::SpeakerArg::Vlm => Some(args.vlm.load()?),
-    };
-    let opts = vtp::Options {
-        preset: args.prompts,
-        ..vtp::Options::default()
-    };
-    let mut out = Output::create(args.output.as_deref())?;
-    let mut ids = super::track::VideoIds::default();
-    for video in &args.videos {
-        let mut record = args.video.track(video, &ids.next(video))?.record;
-        describe(&mut record, video, &args, &opts, style, vlm.as_mut(), &work)
-            .with_context(|| format!("{}", video.display()))?;
-        match args.format {
-            Format::Text => out.line(record.instruction.as_deref().unwrap_or_default())?,
-            Format::Jsonl => out.record(&record)?,
-        }
-    }
-    out.finish()?;
-    Ok(())
-}
-
-fn describe(
-    record: &mut crate::record::Record,
-    video: &Path,
-    args: &Args,
-    opts: &vtp::Options,
-    style: Style,
-    vlm: Option<&mut super::vlm::Vlm>,
-    work: &Path,
-) -> anyhow::Result<()> {
-    edtc::compress_record(record, args.edtc, &args.edtc.params(), work)?;
-    super::keyframes::write_keyframe_images(record, video, &args.video.options(video), work)?;
-    vtp::render_record(record, work, opts)?;
-    match vlm {
-        None => speaker::describe_record(record, &BuiltinSpeaker { style }, work)?,
-        Some(v) => {
-            let prompt = v.prompt(style.name()).to_string();
-            v.speaker
-                .describe_record(record, &prompt, style.name(), work)?;
-        }
-    }
-    Ok(())
+    let opts = args.video.options();
+    let edtc = args.edtc.unwrap_or(edtc::Preset::from(args.preset));
+    let mut pipeline = Pipeline::videos(vec![
+        Box::new(Track::new(opts.clone())),
+        Box::new(Compress::new(edtc)),
+        Box::new(KeyframeImages { opts }),
+        Box::new(Render {
+            opts: vtp::Options {
+                preset: args.prompts.unwrap_or(args.preset),
+                ..vtp::Options::default()
+            },
+        }),
+        Box::new(Describe {
+            speaker,
+            style: args.style.style(),
+            compress: None,
+        }),
+    ]);
+    let format = args.format;
+    super::run_pipeline(
+        g,
+        &work,
+        &args.videos,
+        &mut pipeline,
+        args.output.as_deref(),
+        &|out, r| match format {
+            Format::Text => out.line(r.instruction.as_deref().unwrap_or_default()),
+            Format::Jsonl => out.record(r),
+        },
+    )
 }

@@ -28,7 +28,7 @@ use serde_json::Value;
 use crate::actions::{Action, ActionSpace, dead_reckon, requantise_turns};
 use crate::error::{Error, Result};
 use crate::geometry::{Pose, forward_xz, wrap_degrees, yaw_towards};
-use crate::record::{Goal, Record, Source, Step};
+use crate::record::{Goal, PoseOf, Record, Source, SourceKind, Step};
 
 /// Which VLN-CE dataset a file belongs to; it decides the native turn step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -221,7 +221,14 @@ pub fn import(
         };
         let steps = match opts.turn_deg {
             Some(to) if (to - native.turn_deg).abs() > 1e-9 => {
-                requantise_turns(&steps, native.turn_deg, to)
+                let actions: Vec<Action> = steps.iter().map(|s| s.action).collect();
+                requantise_turns(&actions, native.turn_deg, to)
+                    .into_iter()
+                    .map(|(action, k)| Step {
+                        action,
+                        ..steps[k].clone()
+                    })
+                    .collect()
             }
             _ => steps,
         };
@@ -235,20 +242,21 @@ pub fn import(
     let actions_from = if gt.is_some() { "gt" } else { "reference_path" };
     let base = |ep: &RawEpisode, steps: Vec<Step>| {
         let mut r = Record::new("");
-        let mut src = Source {
-            kind: opts.dataset.name().to_string(),
-            path: Some(episodes_path.display().to_string()),
-            split: Some(split.clone()),
-            trajectory_id: ep.trajectory_id.clone(),
-            scene_id: ep.scene_id.clone(),
-            actions_from: Some(actions_from.to_string()),
-            ..Source::default()
+        let kind = match opts.dataset {
+            Dataset::R2rCe => SourceKind::R2rCe,
+            Dataset::RxrCe => SourceKind::RxrCe,
         };
+        let mut src = Source::new(kind, Some(episodes_path));
+        src.split = Some(split.clone());
+        src.trajectory_id = ep.trajectory_id.clone();
+        src.scene_id = ep.scene_id.clone();
+        src.actions_from = Some(actions_from.to_string());
         if let Some(d) = ep.info.as_ref().and_then(|i| i.geodesic_distance) {
             src.extra.insert("geodesic_distance".into(), d.into());
         }
         r.source = Some(src);
         r.action_space = Some(space);
+        r.step_poses = Some(PoseOf::Agent);
         r.steps = steps;
         r.goal = ep.goals.first().map(|g| Goal {
             position: g.position,
@@ -590,6 +598,6 @@ mod tests {
         let ids: Vec<u8> = recs[0].actions().into_iter().map(u8::from).collect();
         assert_eq!(ids.iter().filter(|a| **a == 1).count(), 4);
         assert_eq!(ids.iter().filter(|a| **a == 2 || **a == 3).count(), 6);
-        assert_eq!(recs[0].source.as_ref().unwrap().kind, "rxr-ce");
+        assert_eq!(recs[0].source.as_ref().unwrap().kind, SourceKind::RxrCe);
     }
 }

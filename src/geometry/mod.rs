@@ -1,5 +1,5 @@
-//! Geometry: poses on the floor plane, camera intrinsics (`camera`), depth models (`depth`),
-//! visual odometry (`vo`) and learned pose models (`learned`).
+//! Geometry, math only: poses and headings, and camera intrinsics (`camera`). What estimates
+//! them from images (odometry, depth and pose models) is [`crate::perception`].
 //!
 //! Poses follow the Habitat convention that R2R-CE and RxR-CE use.
 //!
@@ -10,9 +10,6 @@
 use serde::{Deserialize, Serialize};
 
 pub mod camera;
-pub mod depth;
-pub mod learned;
-pub mod vo;
 
 pub use camera::Camera;
 

@@ -7,6 +7,7 @@
 
 use serde::Serialize;
 
+use super::MetricsError;
 use super::ngrams::{Counts, Overlay, Vocab};
 use super::{bleu, cider, meteor, numpy, ptb, rouge, spice};
 
@@ -21,13 +22,13 @@ pub struct Item {
     pub references: Vec<String>,
 }
 
-/// A corpus-level score, or why there is none.
-#[derive(Debug, Clone, PartialEq)]
+/// A corpus-level score, or why there is none (never a 0 in its place).
+#[derive(Debug, Clone)]
 pub enum Score {
     /// The value.
     Value(f64),
     /// Not computed, with the reason.
-    Unavailable(String),
+    Unavailable(MetricsError),
 }
 
 impl Score {
@@ -58,7 +59,7 @@ pub struct ItemScores {
 }
 
 /// Corpus scores.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Report {
     /// Number of items.
     pub items: usize,
@@ -78,8 +79,15 @@ pub struct Report {
 
 /// Where METEOR comes from.
 pub enum MeteorSource {
-    /// pycocoevalcap's `meteor/` folder; loaded while the other metrics are computed.
-    Data(std::path::PathBuf),
+    /// METEOR's data folder (pycocoevalcap's `meteor/`), loaded while the other metrics are
+    /// computed.
+    Data {
+        /// The data folder.
+        dir: std::path::PathBuf,
+        /// The folder for the compact forms of its tables (see
+        /// [`meteor::Meteor::load_with_cache`]); `None` builds them in memory.
+        cache: Option<std::path::PathBuf>,
+    },
     /// A scorer loaded before (to reuse it across evaluations).
     Loaded(std::sync::Arc<meteor::Meteor>),
 }
@@ -87,9 +95,9 @@ pub enum MeteorSource {
 /// How to evaluate beyond the defaults.
 pub struct Options {
     /// METEOR's data or a loaded scorer, or why METEOR cannot run.
-    pub meteor: Result<MeteorSource, String>,
+    pub meteor: Result<MeteorSource, MetricsError>,
     /// SPICE's jar and Java, or why SPICE cannot run.
-    pub spice: Result<spice::Setup, String>,
+    pub spice: Result<spice::Setup, MetricsError>,
     /// Cut texts to this many words before SPICE (the authors' protocol: 100, 150 for RxR).
     pub max_words: Option<usize>,
 }
@@ -97,8 +105,8 @@ pub struct Options {
 impl Default for Options {
     fn default() -> Self {
         Options {
-            meteor: Err("METEOR was not requested".into()),
-            spice: Err("SPICE was not requested".into()),
+            meteor: Err(MetricsError::NotRequested("METEOR")),
+            spice: Err(MetricsError::NotRequested("SPICE")),
             max_words: None,
         }
     }
@@ -129,9 +137,9 @@ pub fn evaluate(items: &[Item], opts: &Options) -> Option<Report> {
     std::thread::scope(|scope| {
         // METEOR's data take a while to load: do it alongside the other metrics.
         let meteor = match &opts.meteor {
-            Ok(MeteorSource::Data(dir)) => {
-                Pending::Loading(scope.spawn(|| meteor::Meteor::load(dir).map(std::sync::Arc::new)))
-            }
+            Ok(MeteorSource::Data { dir, cache }) => Pending::Loading(scope.spawn(|| {
+                meteor::Meteor::load_with_cache(dir, cache.as_deref()).map(std::sync::Arc::new)
+            })),
             Ok(MeteorSource::Loaded(m)) => Pending::Ready(Ok(m.clone())),
             Err(why) => Pending::Ready(Err(why.clone())),
         };
@@ -141,12 +149,15 @@ pub fn evaluate(items: &[Item], opts: &Options) -> Option<Report> {
 
 /// METEOR's scorer, or why there is none, possibly still being loaded.
 enum Pending<'s> {
-    Ready(Result<std::sync::Arc<meteor::Meteor>, String>),
-    Loading(std::thread::ScopedJoinHandle<'s, Result<std::sync::Arc<meteor::Meteor>, String>>),
+    Ready(Loaded),
+    Loading(std::thread::ScopedJoinHandle<'s, Loaded>),
 }
 
+/// A loaded METEOR scorer, or why there is none.
+type Loaded = Result<std::sync::Arc<meteor::Meteor>, MetricsError>;
+
 impl Pending<'_> {
-    fn get(self) -> Result<std::sync::Arc<meteor::Meteor>, String> {
+    fn get(self) -> Loaded {
         match self {
             Pending::Ready(r) => r,
             Pending::Loading(h) => h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)),
@@ -241,10 +252,10 @@ fn score_ngram_metrics(items: &[Item], cands: &[String], refs: &[Vec<String>]) -
         items: items.len(),
         bleu: bleu::corpus(&stats),
         // Set by the caller.
-        meteor: Score::Unavailable(String::new()),
+        meteor: Score::Unavailable(MetricsError::NotRequested("METEOR")),
         rouge_l,
         cider,
-        spice: Score::Unavailable(String::new()),
+        spice: Score::Unavailable(MetricsError::NotRequested("SPICE")),
         per_item,
     }
 }

@@ -5,10 +5,15 @@
 //! floating-point operations in the same order, so their values are equal, not merely close;
 //! [`meteor`] is a port of the METEOR 1.5 jar; [`spice`] drives the SPICE jar when it is set up.
 //! [`corpus::evaluate`] puts them together.
+//!
+//! The library looks for nothing: METEOR's data folder, the cache folder for its compact tables,
+//! the SPICE jar and Java are paths the caller gives (the command line finds them, see
+//! `cli::locate`). What goes wrong is a [`MetricsError`].
 
 pub mod bleu;
 pub mod cider;
 pub mod corpus;
+pub mod error;
 pub mod input;
 pub mod meteor;
 pub mod ngrams;
@@ -16,3 +21,5 @@ pub mod numpy;
 pub mod ptb;
 pub mod rouge;
 pub mod spice;
+
+pub use error::{MetricsError, TableError};

@@ -1,17 +1,18 @@
 //! SPICE through the official jar (SPICE 1.0, as bundled with pycocoevalcap).
 //!
 //! SPICE parses sentences into scene graphs with Stanford CoreNLP 3.6.0, which cannot be
-//! reproduced natively. When Java, the SPICE jar and CoreNLP's two jars (in `lib/` beside the
-//! SPICE jar, where pycocoevalcap's `get_stanford_models` puts them on a machine with internet)
-//! are present, vti runs the jar exactly as the toolkit does (`-subset -silent`, an 8 GB heap)
-//! on the PTB-tokenised texts. Otherwise SPICE is reported as unavailable with the reason, never
-//! as 0.
+//! reproduced natively. Given Java and the SPICE jar, with CoreNLP's two jars in `lib/` beside
+//! it (where pycocoevalcap's `get_stanford_models` puts them on a machine with internet), vti
+//! runs the jar exactly as the toolkit does (`-subset -silent`, an 8 GB heap) on the
+//! PTB-tokenised texts. Otherwise SPICE is reported as unavailable with the reason, never as 0.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::Arc;
 
 use serde_json::{Value, json};
 
+use super::MetricsError;
 use super::numpy;
 
 /// The CoreNLP jars SPICE needs, relative to the SPICE jar's directory.
@@ -29,35 +30,39 @@ pub struct Setup {
     pub java: PathBuf,
 }
 
-fn on_path(name: &str) -> Option<PathBuf> {
-    std::env::var_os("PATH")
-        .into_iter()
-        .flat_map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
-        .map(|d| d.join(name))
-        .find(|p| p.is_file())
-}
-
-/// Finds SPICE: the jar given (or `$VTI_SPICE_JAR`), its CoreNLP jars, and `java` on `PATH`.
-/// The error is the reason SPICE is unavailable.
-pub fn locate(jar: Option<&Path>) -> Result<Setup, String> {
-    let jar = jar
-        .map(Path::to_path_buf)
-        .or_else(|| std::env::var_os("VTI_SPICE_JAR").map(PathBuf::from))
-        .ok_or("no SPICE jar given (--spice-jar or VTI_SPICE_JAR; see README)")?;
+/// Checks a SPICE jar: it is there, and so are the CoreNLP jars beside it ([`CORENLP_JARS`]).
+pub fn check_jar(jar: &Path) -> Result<(), MetricsError> {
     if !jar.is_file() {
-        return Err(format!("SPICE jar {} not found", jar.display()));
+        return Err(MetricsError::SpiceJarMissing(jar.to_path_buf()));
     }
     let dir = jar.parent().unwrap_or(Path::new("."));
-    for j in CORENLP_JARS {
-        if !dir.join(j).is_file() {
-            return Err(format!(
-                "SPICE needs Stanford CoreNLP 3.6.0: {} is missing",
-                dir.join(j).display()
-            ));
-        }
+    match CORENLP_JARS
+        .iter()
+        .map(|j| dir.join(j))
+        .find(|p| !p.is_file())
+    {
+        Some(missing) => Err(MetricsError::CoreNlpMissing(missing)),
+        None => Ok(()),
     }
-    let java = on_path("java").ok_or("SPICE needs Java, and `java` is not on PATH")?;
-    Ok(Setup { jar, java })
+}
+
+impl Setup {
+    /// SPICE's jar (checked with [`check_jar`]) and the Java executable to run it with.
+    pub fn new(jar: PathBuf, java: PathBuf) -> Result<Setup, MetricsError> {
+        check_jar(&jar)?;
+        if !java.is_file() {
+            return Err(MetricsError::JavaMissing(java));
+        }
+        Ok(Setup { jar, java })
+    }
+}
+
+fn files(action: &'static str, path: &Path, e: std::io::Error) -> MetricsError {
+    MetricsError::SpiceFiles {
+        action,
+        path: path.to_path_buf(),
+        source: Arc::new(e),
+    }
 }
 
 fn truncate(s: &str, max_words: Option<usize>) -> String {
@@ -75,12 +80,12 @@ pub fn score(
     candidates: &[String],
     references: &[Vec<String>],
     max_words: Option<usize>,
-) -> Result<(f64, Vec<Option<f64>>), String> {
+) -> Result<(f64, Vec<Option<f64>>), MetricsError> {
     static RUNS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
     let n = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let unique = format!("vti-spice-{}-{n}", std::process::id());
     let dir = std::env::temp_dir().join(unique);
-    std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    std::fs::create_dir_all(&dir).map_err(|e| files("create", &dir, e))?;
     let result = run(setup, &dir, candidates, references, max_words);
     let _ = std::fs::remove_dir_all(&dir);
     result
@@ -92,7 +97,7 @@ fn run(
     candidates: &[String],
     references: &[Vec<String>],
     max_words: Option<usize>,
-) -> Result<(f64, Vec<Option<f64>>), String> {
+) -> Result<(f64, Vec<Option<f64>>), MetricsError> {
     let input: Vec<Value> = candidates
         .iter()
         .zip(references)
@@ -110,8 +115,7 @@ fn run(
         dir.join("output.json"),
         dir.join("cache"),
     );
-    std::fs::write(&inp, Value::Array(input).to_string())
-        .map_err(|e| format!("cannot write SPICE input: {e}"))?;
+    std::fs::write(&inp, Value::Array(input).to_string()).map_err(|e| files("write", &inp, e))?;
     let run = Command::new(&setup.java)
         .arg("-jar")
         .arg("-Xmx8G")
@@ -124,7 +128,10 @@ fn run(
         .args(["-subset", "-silent"])
         .current_dir(setup.jar.parent().unwrap_or(Path::new(".")))
         .output()
-        .map_err(|e| format!("cannot run {}: {e}", setup.java.display()))?;
+        .map_err(|e| MetricsError::SpiceStart {
+            java: setup.java.clone(),
+            source: Arc::new(e),
+        })?;
     if !run.status.success() {
         let err = String::from_utf8_lossy(&run.stderr);
         let last = err
@@ -132,11 +139,14 @@ fn run(
             .rev()
             .find(|l| !l.trim().is_empty())
             .unwrap_or("no message");
-        return Err(format!("the SPICE jar failed ({}): {last}", run.status));
+        return Err(MetricsError::SpiceFailed {
+            status: run.status,
+            message: last.to_string(),
+        });
     }
-    let text = std::fs::read_to_string(&out).map_err(|e| format!("SPICE wrote no output: {e}"))?;
+    let text = std::fs::read_to_string(&out).map_err(|e| files("read", &out, e))?;
     let results: Value =
-        serde_json::from_str(&text).map_err(|e| format!("SPICE output is not JSON: {e}"))?;
+        serde_json::from_str(&text).map_err(|e| MetricsError::SpiceOutput(Arc::new(e)))?;
     let mut items = vec![None; candidates.len()];
     for r in results.as_array().map(Vec::as_slice).unwrap_or_default() {
         let id = r["image_id"].as_u64().map(|i| i as usize);
@@ -149,7 +159,7 @@ fn run(
     }
     let scored: Vec<f64> = items.iter().flatten().copied().collect();
     if scored.is_empty() {
-        return Err("SPICE scored no item".into());
+        return Err(MetricsError::SpiceScoredNothing);
     }
     Ok((numpy::mean(&scored), items))
 }
@@ -160,13 +170,28 @@ mod tests {
 
     #[test]
     fn missing_pieces_are_reasons() {
-        let e = locate(Some(Path::new("/nonexistent/spice-1.0.jar"))).unwrap_err();
-        assert!(e.contains("not found"), "{e}");
+        let java = PathBuf::from("/nonexistent/java");
+        let e = Setup::new("/nonexistent/spice-1.0.jar".into(), java.clone()).unwrap_err();
+        assert!(e.to_string().contains("not found"), "{e}");
         let dir = tempfile::tempdir().unwrap();
         let jar = dir.path().join("spice-1.0.jar");
         std::fs::write(&jar, b"").unwrap();
-        let e = locate(Some(&jar)).unwrap_err();
-        assert!(e.contains("stanford-corenlp-3.6.0.jar is missing"), "{e}");
+        let e = Setup::new(jar.clone(), java.clone()).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("stanford-corenlp-3.6.0.jar is missing"),
+            "{e}"
+        );
+        for j in CORENLP_JARS {
+            std::fs::create_dir_all(dir.path().join("lib")).unwrap();
+            std::fs::write(dir.path().join(j), b"").unwrap();
+        }
+        assert!(check_jar(&jar).is_ok());
+        let e = Setup::new(jar, java).unwrap_err();
+        assert!(
+            e.to_string().contains("/nonexistent/java is not a file"),
+            "{e}"
+        );
     }
 
     #[cfg(unix)]

@@ -16,37 +16,22 @@
 
 use crate::actions::ActionSpace;
 use crate::geometry::wrap_degrees;
-use crate::record::{Event, EventKind};
+use crate::error::{Error, Result};
+use crate::record::{Event, EventKind, Record, SpeakerInfo};
+use crate::stage::Context;
+
+use super::{Speaker, Style};
 
 use super::words::{about_metres, degrees, metres};
 
 /// Version of the built-in speaker's wording; bump it when the output changes.
 pub const VERSION: &str = "1";
 
-/// Instruction style.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Style {
-    /// R2R: concise, 15–45 words.
-    R2r,
-    /// RxR: step by step, 50–120 words.
-    Rxr,
-}
-
-impl Style {
-    /// The style's name in records.
-    pub fn name(self) -> &'static str {
-        match self {
-            Style::R2r => "r2r",
-            Style::Rxr => "rxr",
-        }
-    }
-
-    /// Allowed word counts (inclusive) and the preferred length.
-    pub fn words(self) -> (usize, usize, usize) {
-        match self {
-            Style::R2r => (15, 45, 28),
-            Style::Rxr => (50, 120, 75),
-        }
+/// Allowed word counts (inclusive) and the preferred length of a style.
+fn words(style: Style) -> (usize, usize, usize) {
+    match style {
+        Style::R2r => (15, 45, 28),
+        Style::Rxr => (50, 120, 75),
     }
 }
 
@@ -230,21 +215,57 @@ fn side(a: f64) -> &'static str {
     }
 }
 
-/// The built-in speaker.
-#[derive(Debug, Clone, Copy)]
-pub struct BuiltinSpeaker {
-    /// Which style to write in.
-    pub style: Style,
-}
+/// The built-in speaker: writes from the events alone, needs no model weights.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct BuiltinSpeaker;
 
 impl BuiltinSpeaker {
     /// Writes the instruction for a route given as events.
-    pub fn describe(&self, events: &[Event], space: ActionSpace) -> String {
+    pub fn describe_events(&self, events: &[Event], space: ActionSpace, style: Style) -> String {
+        Writer { style }.describe(events, space)
+    }
+
+    /// Writes the instruction for a route given as moves.
+    pub fn describe_moves(&self, route: &[Move], style: Style) -> String {
+        Writer { style }.describe_moves(route)
+    }
+}
+
+impl Speaker for BuiltinSpeaker {
+    fn describe(&mut self, record: &Record, style: Style, _: &Context) -> Result<String> {
+        let space = record.action_space.ok_or_else(|| Error::Unusable {
+            id: record.id.clone(),
+            message: "has events but no action_space (step sizes are needed to describe them)"
+                .into(),
+        })?;
+        let events = record.events.as_deref().unwrap_or_default();
+        Ok(self.describe_events(events, space, style))
+    }
+
+    fn info(&self, style: Style) -> SpeakerInfo {
+        SpeakerInfo {
+            kind: "builtin".into(),
+            version: VERSION.into(),
+            style: Some(style.name().into()),
+            extra: Default::default(),
+        }
+    }
+}
+
+/// The wording of one style.
+#[derive(Debug, Clone, Copy)]
+struct Writer {
+    style: Style,
+}
+
+impl Writer {
+    /// Writes the instruction for a route given as events.
+    fn describe(&self, events: &[Event], space: ActionSpace) -> String {
         self.describe_moves(&moves(events, space))
     }
 
     /// Writes the instruction for a route given as moves.
-    pub fn describe_moves(&self, route: &[Move]) -> String {
+    fn describe_moves(&self, route: &[Move]) -> String {
         let route = simplify(route.to_vec(), NEGLIGIBLE_TURN_DEG, 0.0);
         if route.is_empty() {
             return match self.style {
@@ -253,7 +274,7 @@ impl BuiltinSpeaker {
             }
             .to_string();
         }
-        let (min, max, target) = self.style.words();
+        let (min, max, target) = words(self.style);
         for &(min_turn, min_walk) in &LEVELS {
             let simple = simplify(route.clone(), min_turn, min_walk);
             let best = (0..3)
@@ -519,11 +540,11 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    fn r2r() -> BuiltinSpeaker {
-        BuiltinSpeaker { style: Style::R2r }
+    fn r2r() -> Writer {
+        Writer { style: Style::R2r }
     }
-    fn rxr() -> BuiltinSpeaker {
-        BuiltinSpeaker { style: Style::Rxr }
+    fn rxr() -> Writer {
+        Writer { style: Style::Rxr }
     }
 
     #[test]
@@ -659,9 +680,9 @@ mod tests {
             route.push(Turn(if i % 2 == 0 { 170.0 } else { -170.0 }));
         }
         for style in [Style::R2r, Style::Rxr] {
-            let t = BuiltinSpeaker { style }.describe_moves(&route);
+            let t = Writer { style }.describe_moves(&route);
             assert!(
-                word_count(&t) <= style.words().1,
+                word_count(&t) <= words(style).1,
                 "{} words: {t}",
                 word_count(&t)
             );
@@ -711,8 +732,8 @@ mod tests {
         fn word_limits_hold_and_nothing_is_invented(route in route()) {
             let moving = !simplify(route.clone(), NEGLIGIBLE_TURN_DEG, 0.0).is_empty();
             for style in [Style::R2r, Style::Rxr] {
-                let t = BuiltinSpeaker { style }.describe_moves(&route);
-                let (min, max, _) = style.words();
+                let t = Writer { style }.describe_moves(&route);
+                let (min, max, _) = words(style);
                 let n = word_count(&t);
                 prop_assert!(n <= max, "{} words > {}: {}", n, max, t);
                 if moving {
@@ -720,7 +741,7 @@ mod tests {
                 }
                 check_vocabulary(&t)?;
                 // Deterministic.
-                prop_assert_eq!(&t, &BuiltinSpeaker { style }.describe_moves(&route));
+                prop_assert_eq!(&t, &Writer { style }.describe_moves(&route));
             }
         }
     }

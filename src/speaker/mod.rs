@@ -1,44 +1,88 @@
 //! Speakers: whatever turns a compressed trajectory into an instruction.
 //!
-//! The built-in speaker ([`builtin`]), which needs no model weights, and the instruction model
-//! ([`vlm`]).
+//! Every speaker implements [`Speaker`]: the built-in one ([`builtin`]), which writes from the
+//! events alone and needs no model weights, and the instruction model ([`vlm`]), which reads the
+//! keyframes `vti render` prepared. The [`Describe`] stage applies any of them to records.
 
 pub mod builtin;
 pub mod vlm;
 pub mod words;
 
-pub use builtin::{BuiltinSpeaker, Style};
+pub use builtin::BuiltinSpeaker;
 
 use crate::edtc;
 use crate::error::{Error, Result};
-use crate::record::{Record, SpeakerInfo};
+use crate::record::{Record, SourceKind, SpeakerInfo};
+use crate::stage::{Context, Stage};
 
-/// Fills `instruction` and `speaker` of a record with the built-in speaker's output. A record
-/// that has not been through `vti keyframes` is compressed first with the default preset.
-pub fn describe_record(
-    record: &mut Record,
-    speaker: &BuiltinSpeaker,
-    workdir: &std::path::Path,
-) -> Result<()> {
-    if record.events.is_none() {
-        edtc::compress_record(
-            record,
-            edtc::Preset::default(),
-            &edtc::Preset::default().params(),
-            workdir,
-        )?;
+/// Instruction style.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Style {
+    /// R2R: concise, 15–45 words.
+    R2r,
+    /// RxR: step by step, 50–120 words.
+    Rxr,
+}
+
+impl Style {
+    /// The style's name in records.
+    pub fn name(self) -> &'static str {
+        match self {
+            Style::R2r => "r2r",
+            Style::Rxr => "rxr",
+        }
     }
-    let space = record.action_space.ok_or_else(|| Error::Unusable {
-        id: record.id.clone(),
-        message: "has events but no action_space (step sizes are needed to describe them)".into(),
-    })?;
-    let events = record.events.as_deref().unwrap_or_default();
-    record.instruction = Some(speaker.describe(events, space));
-    record.speaker = Some(SpeakerInfo {
-        kind: "builtin".into(),
-        version: builtin::VERSION.into(),
-        style: Some(speaker.style.name().into()),
-        extra: Default::default(),
-    });
-    Ok(())
+
+    /// The style a record's dataset calls for: rxr for RxR-CE, r2r for everything else.
+    pub fn for_record(record: &Record) -> Style {
+        match record.source.as_ref().map(|s| &s.kind) {
+            Some(SourceKind::RxrCe) => Style::Rxr,
+            _ => Style::R2r,
+        }
+    }
+}
+
+/// Something that writes an instruction for a trajectory.
+pub trait Speaker {
+    /// The instruction for `record` in `style`. The record has been through EDTC (it has
+    /// `events` and `keyframes`); artefacts it names are resolved against the work directory.
+    fn describe(&mut self, record: &Record, style: Style, cx: &Context) -> Result<String>;
+
+    /// Who wrote it, for the record's `speaker` field.
+    fn info(&self, style: Style) -> SpeakerInfo;
+}
+
+/// The stage that fills `instruction` and `speaker` of each record.
+pub struct Describe {
+    /// Who writes.
+    pub speaker: Box<dyn Speaker>,
+    /// The style; `None` picks it per record ([`Style::for_record`]).
+    pub style: Option<Style>,
+    /// Records without events are compressed with this first, whatever the speaker; `None`
+    /// refuses them.
+    pub compress: Option<edtc::Compress>,
+}
+
+impl Stage for Describe {
+    fn name(&self) -> &'static str {
+        "describe"
+    }
+
+    fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
+        if record.events.is_none() {
+            match &mut self.compress {
+                Some(c) => c.apply(record, cx)?,
+                None => {
+                    return Err(Error::Unusable {
+                        id: record.id.clone(),
+                        message: "has no events; run vti keyframes first".into(),
+                    });
+                }
+            }
+        }
+        let style = self.style.unwrap_or_else(|| Style::for_record(record));
+        record.instruction = Some(self.speaker.describe(record, style, cx)?);
+        record.speaker = Some(self.speaker.info(style));
+        Ok(())
+    }
 }

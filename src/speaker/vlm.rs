@@ -7,8 +7,10 @@ use std::path::{Path, PathBuf};
 use candle_core::{DType, Device, Tensor};
 use image::RgbImage;
 
+use super::{Speaker, Style};
 use crate::error::{Error, Result};
 use crate::record::{Record, SpeakerInfo};
+use crate::stage::Context;
 use crate::vlm::generate::{Sampling, generate};
 use crate::vlm::processor::ImageProcessor;
 use crate::vlm::prompt::{Tokenizer, interleave};
@@ -77,6 +79,8 @@ pub struct VlmOptions {
     pub sampling: Sampling,
     /// The most pixels of an image after resizing, instead of the checkpoint's limit.
     pub max_pixels: Option<usize>,
+    /// The instruction-writer prompt for every style, instead of vti's own for each.
+    pub prompt: Option<String>,
 }
 
 impl Default for VlmOptions {
@@ -89,6 +93,7 @@ impl Default for VlmOptions {
             frames: Frames::Overlay,
             sampling: Sampling::default(),
             max_pixels: None,
+            prompt: None,
         }
     }
 }
@@ -167,29 +172,24 @@ impl VlmSpeaker {
             id: record.id.clone(),
             message,
         };
-        let path = |key: &str| {
-            kf.extra
-                .get(key)
-                .and_then(|v| v.as_str())
-                .map(|p| workdir::resolve(work, p))
-        };
+        let path = |p: &Option<String>| p.as_deref().map(|p| workdir::resolve(work, p));
         let frame = match self.opts.frames {
-            Frames::Overlay => read_rgb(&path("overlay").ok_or_else(|| {
+            Frames::Overlay => read_rgb(&path(&kf.overlay).ok_or_else(|| {
                 unusable(format!(
                     "keyframe {k} has no overlay (run vti render, or use --frames clean)"
                 ))
             })?)?,
             Frames::Clean => {
-                let centre = read_rgb(&path("image").ok_or_else(|| {
+                let centre = read_rgb(&path(&kf.image).ok_or_else(|| {
                     unusable(format!("keyframe {k} has no image (run vti keyframes on a video, or vti render --views)"))
                 })?)?;
-                match (path("left"), path("right")) {
+                match (path(&kf.left), path(&kf.right)) {
                     (Some(l), Some(r)) => panorama([&read_rgb(&l)?, &centre, &read_rgb(&r)?]),
                     _ => centre,
                 }
             }
         };
-        let mask = match path("mask") {
+        let mask = match path(&kf.mask) {
             Some(m) if self.vtmod.is_some() => {
                 let img = read_rgb(&m)?;
                 if img.dimensions() != frame.dimensions() {
@@ -275,7 +275,7 @@ impl VlmSpeaker {
     }
 
     /// The instruction for `record` (with keyframes from `vti render`) under `prompt`.
-    pub fn describe(&mut self, record: &Record, prompt: &str, work: &Path) -> Result<String> {
+    pub fn instruction(&mut self, record: &Record, prompt: &str, work: &Path) -> Result<String> {
         let p = self.prepare(record, prompt, work)?;
         let stop = self.tokenizer.stop.clone();
         let sampling = self.opts.sampling;
@@ -300,16 +300,26 @@ impl VlmSpeaker {
         Ok(self.tokenizer.decode(&out)?)
     }
 
-    /// Fills `instruction` and `speaker` of `record`.
-    pub fn describe_record(
-        &mut self,
-        record: &mut Record,
-        prompt: &str,
-        style: &str,
-        work: &Path,
-    ) -> Result<()> {
-        let text = self.describe(record, prompt, work)?;
-        record.instruction = Some(text);
+    /// The prompt for `style`: the one given in the options, else vti's own.
+    pub fn prompt(&self, style: Style) -> &str {
+        match (&self.opts.prompt, style) {
+            (Some(p), _) => p,
+            (None, Style::R2r) => R2R_PROMPT,
+            (None, Style::Rxr) => RXR_PROMPT,
+        }
+    }
+}
+
+impl Speaker for VlmSpeaker {
+    fn describe(&mut self, record: &Record, style: Style, cx: &Context) -> Result<String> {
+        cx.progress.start(&format!("describing {}", record.id), 0);
+        let prompt = self.prompt(style).to_string();
+        let text = self.instruction(record, &prompt, cx.workdir);
+        cx.progress.finish();
+        text
+    }
+
+    fn info(&self, style: Style) -> SpeakerInfo {
         let mut extra = serde_json::Map::new();
         extra.insert("vtmod".into(), self.vtmod.is_some().into());
         extra.insert(
@@ -320,12 +330,11 @@ impl VlmSpeaker {
             }
             .into(),
         );
-        record.speaker = Some(SpeakerInfo {
+        SpeakerInfo {
             kind: "vlm".into(),
             version: self.name.clone(),
-            style: Some(style.into()),
+            style: Some(style.name().into()),
             extra,
-        });
-        Ok(())
+        }
     }
 }

@@ -4,7 +4,7 @@
 //! Coordinates are Habitat's world frame (y up, floor at y = 0); points on the floor plane are
 //! written [x, z].
 
-use super::rng::Rng;
+use crate::rng::Rng;
 
 /// The look of a surface: a base colour and a pattern.
 #[derive(Debug, Clone, Copy, PartialEq)]

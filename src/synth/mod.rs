@@ -4,21 +4,24 @@
 //! They let every later stage be tested against the truth: the recovered pseudo-actions
 //! against the actions the tour was made from, estimated depth and poses against the renderer's.
 
+pub mod files;
 pub mod layout;
 pub mod render;
-pub mod rng;
 pub mod tour;
 
 pub use layout::Layout;
 pub use render::{View, render};
-pub use rng::Rng;
+pub use files::Synthesize;
 pub use tour::{FramePose, Motion, animate, plan_route};
+
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 use crate::actions::{Action, ActionSpace, dead_reckon};
 use crate::geometry::{Camera, Pose};
-use crate::record::{Record, Source, Step};
+use crate::record::{PoseOf, Record, Source, SourceKind, Step};
+use crate::rng::Rng;
 
 /// What tour to make.
 #[derive(Debug, Clone, PartialEq)]
@@ -173,14 +176,11 @@ impl Tour {
     pub fn record(&self, id: &str, video: &str) -> Record {
         let poses = self.step_poses();
         let mut r = Record::new(id);
-        r.source = Some(Source {
-            kind: "synth".into(),
-            path: Some(video.to_string()),
-            ..Source::default()
-        });
+        r.source = Some(Source::new(SourceKind::Synth, Some(Path::new(video))));
         r.camera = Some(self.spec.camera);
         r.camera_height = Some(self.spec.eye_height);
         r.action_space = Some(self.spec.space);
+        r.step_poses = Some(PoseOf::Agent);
         r.steps = self
             .actions
             .iter()
@@ -237,16 +237,3 @@ pub struct TruthFrame {
     pub step: usize,
 }
 
-/// A depth map as a 16-bit image of millimetres (0: unknown, which the renderer never leaves),
-/// or `None` if `depth` does not have `width` × `height` values.
-pub fn depth_image(
-    depth: &[f32],
-    width: u32,
-    height: u32,
-) -> Option<image::ImageBuffer<image::Luma<u16>, Vec<u16>>> {
-    let mm: Vec<u16> = depth
-        .iter()
-        .map(|&d| (d as f64 * 1000.0).round().clamp(0.0, 65535.0) as u16)
-        .collect();
-    image::ImageBuffer::from_raw(width, height, mm)
-}

@@ -351,7 +351,7 @@ fn poster(seed: u32, u: f64, v: f64, normal: [f64; 3]) -> [f64; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::rng::Rng;
+    use crate::rng::Rng;
 
     #[test]
     fn depth_is_exact_on_walls_and_floor() {

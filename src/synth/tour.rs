@@ -2,7 +2,7 @@
 //! continuous camera motion that carries it out on video.
 
 use super::layout::Layout;
-use super::rng::Rng;
+use crate::rng::Rng;
 use crate::actions::{Action, ActionSpace, dead_reckon};
 use crate::geometry::{Pose, forward_xz, yaw_towards};
 

@@ -2,6 +2,8 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::workdir::Pending;
+
 use ffmpeg::{Rational, codec, encoder, format, frame, software::scaling};
 use ffmpeg_next as ffmpeg;
 
@@ -18,7 +20,7 @@ pub struct Writer {
     encoder_time_base: Rational,
     stream_time_base: Rational,
     next_pts: i64,
-    partial: PathBuf,
+    pending: Option<Pending>,
     dest: PathBuf,
 }
 
@@ -36,11 +38,7 @@ impl Writer {
         if fps == 0 {
             return Err(err("frame rate must be positive".into()));
         }
-        let name = dest
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let partial = dest.with_file_name(format!(".{name}.partial"));
+        let pending = Pending::new(dest).map_err(|e| err(e.to_string()))?;
         let format_name = dest
             .extension()
             .and_then(|e| e.to_str())
@@ -49,7 +47,7 @@ impl Writer {
                 other => other.to_string(),
             })
             .unwrap_or_else(|| "mp4".into());
-        let mut output = format::output_as(&partial, &format_name)
+        let mut output = format::output_as(pending.path(), &format_name)
             .map_err(|e| err(format!("cannot write a {format_name} file: {e}")))?;
         let (codec, options) = match encoder::find(codec::Id::H264) {
             Some(c) => {
@@ -114,7 +112,7 @@ impl Writer {
             encoder_time_base: time_base,
             stream_time_base,
             next_pts: 0,
-            partial,
+            pending: Some(pending),
             dest: dest.to_path_buf(),
         })
     }
@@ -170,14 +168,9 @@ impl Writer {
         self.output
             .write_trailer()
             .map_err(|e| self.error(format!("cannot finish the file: {e}")))?;
-        std::fs::rename(&self.partial, &self.dest).map_err(|e| self.error(e.to_string()))?;
+        if let Some(p) = self.pending.take() {
+            p.commit().map_err(|e| self.error(e.to_string()))?;
+        }
         Ok(())
-    }
-}
-
-impl Drop for Writer {
-    fn drop(&mut self) {
-        // Unfinished (an error, or never finished): leave nothing behind.
-        let _ = std::fs::remove_file(&self.partial);
     }
 }

@@ -38,6 +38,16 @@ fn ffmpeg_init() {
     });
 }
 
+/// The FFmpeg libraries in use, e.g. `libavformat 59.27.100, libavcodec 59.37.100`.
+pub fn ffmpeg_version() -> String {
+    let v = |n: u32| format!("{}.{}.{}", n >> 16, (n >> 8) & 0xff, n & 0xff);
+    format!(
+        "libavformat {}, libavcodec {}",
+        v(ffmpeg_next::format::version()),
+        v(ffmpeg_next::codec::version())
+    )
+}
+
 /// Decodes `video` again with `sampling` and writes the frames whose indices `wanted` names to
 /// the PNG files it gives (each written whole, then moved into place).
 pub fn write_frames(

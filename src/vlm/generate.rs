@@ -4,7 +4,7 @@ use candle_core::{Result as CResult, Tensor};
 
 use super::VlmError;
 use super::model::{Image, Qwen3Vl};
-use crate::synth::Rng;
+use crate::rng::Rng;
 
 /// How tokens are chosen.
 #[derive(Debug, Clone, Copy, PartialEq)]

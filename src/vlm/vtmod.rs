@@ -3,7 +3,7 @@
 //! hidden states after one block: h' = h + g ⊙ LayerNorm(W·v + b).
 //!
 //! The released weights were trained with the mask features in raster order added to tokens in
-//! merge-window order ([`Order::Reference`]); [`Order::Aligned`] gives each token its own patch's
+//! merge-window order ([`Order::Reference`]); [`Order::Paper`] gives each token its own patch's
 //! feature instead, for models trained that way.
 
 use std::collections::BTreeSet;
@@ -29,8 +29,18 @@ pub enum Order {
     /// weights expect).
     #[default]
     Reference,
-    /// Each token gets the feature of its own patch.
-    Aligned,
+    /// Each token gets the feature of its own patch, as the paper describes the method.
+    #[value(alias = "aligned")]
+    Paper,
+}
+
+impl From<crate::preset::Preset> for Order {
+    fn from(p: crate::preset::Preset) -> Self {
+        match p {
+            crate::preset::Preset::Paper => Order::Paper,
+            crate::preset::Preset::Reference => Order::Reference,
+        }
+    }
 }
 
 /// GroupNorm in differentiable ops.
@@ -277,7 +287,7 @@ impl VtMod {
             let f = self.encoder.forward(mask, grid)?;
             let f = match self.order {
                 Order::Reference => f,
-                Order::Aligned => {
+                Order::Paper => {
                     let [t, h, w] = grid;
                     let frame: Vec<u32> = window_order(h, w, merge)
                         .into_iter()

@@ -82,6 +82,21 @@ fn polyline(points: &[[f64; 2]]) -> Vector<Vector<Point>> {
     Vector::from_iter([line])
 }
 
+/// The view drawn on: its size in pixels, and the scale from a 256-pixel-wide view to it.
+#[derive(Debug, Clone, Copy)]
+struct View {
+    w: i32,
+    h: i32,
+    scale: f64,
+}
+
+impl View {
+    /// `x` pixels of a 256-pixel-wide view in this view's pixels (at least one).
+    fn px(self, x: f64) -> i32 {
+        ((x * self.scale).round() as i32).max(1)
+    }
+}
+
 /// Draws `cues` on an RGB frame of `w`×`h`: returns the overlay (RGB) and the mask (RGB, each
 /// channel 0 or 255).
 pub fn draw(frame: &[u8], w: u32, h: u32, cues: &[Cue]) -> Result<(Vec<u8>, Vec<u8>), DrawError> {
@@ -91,203 +106,253 @@ pub fn draw(frame: &[u8], w: u32, h: u32, cues: &[Cue]) -> Result<(Vec<u8>, Vec<
             frame.len()
         )));
     }
-    let (wi, hi) = (w as i32, h as i32);
-    let scale = w as f64 / 256.0;
-    let px = |x: f64| ((x * scale).round() as i32).max(1);
+    let view = View {
+        w: w as i32,
+        h: h as i32,
+        scale: w as f64 / 256.0,
+    };
     let mut overlay = frame.to_vec();
     let mut masks = [
-        blank(wi, hi, core::CV_8UC1)?,
-        blank(wi, hi, core::CV_8UC1)?,
-        blank(wi, hi, core::CV_8UC1)?,
+        blank(view.w, view.h, core::CV_8UC1)?,
+        blank(view.w, view.h, core::CV_8UC1)?,
+        blank(view.w, view.h, core::CV_8UC1)?,
     ];
-    let white = Scalar::all(255.0);
     for cue in cues {
-        let mut layer = blank(wi, hi, core::CV_8UC3)?;
+        let mut layer = blank(view.w, view.h, core::CV_8UC3)?;
         match cue {
             Cue::Ribbon(line) => {
-                let xy: Vec<[f64; 2]> = line.iter().map(|p| [p[0], p[1]]).collect();
-                imgproc::polylines(
-                    &mut layer,
-                    &polyline(&xy),
-                    false,
-                    rgb(SILVER),
-                    px(24.0),
-                    LINE_AA,
-                    0,
-                )?;
-                // The core runs from near blue to far green along the route.
-                let mut cum = vec![0.0];
-                for s in xy.windows(2) {
-                    cum.push(cum[cum.len() - 1] + (s[1][0] - s[0][0]).hypot(s[1][1] - s[0][1]));
-                }
-                let total = cum[cum.len() - 1].max(1e-9);
-                for (i, s) in xy.windows(2).enumerate() {
-                    let t = cum[i] / total;
-                    let f = ((t - 0.35) / 0.65).clamp(0.0, 1.0);
-                    let c = [0, 1, 2].map(|k| (NEAR[k] + (FAR[k] - NEAR[k]) * f).round());
-                    let (a, b) = (
-                        Point::new(s[0][0] as i32, s[0][1] as i32),
-                        Point::new(s[1][0] as i32, s[1][1] as i32),
-                    );
-                    imgproc::line(&mut layer, a, b, rgb(c), px(20.0), LINE_AA, 0)?;
-                }
-                imgproc::polylines(
-                    &mut masks[0],
-                    &polyline(&xy),
-                    false,
-                    white,
-                    px(24.0),
-                    LINE_8,
-                    0,
-                )?;
+                ribbon(&mut layer, &mut masks[0], view, line)?;
                 composite(&mut overlay, &layer, 0.55)?;
             }
             Cue::Stub => {
-                let (a, b) = (
-                    Point::new(wi / 2, hi - 2),
-                    Point::new(wi / 2, hi - 2 - px(32.0)),
-                );
-                imgproc::line(&mut layer, a, b, rgb(SILVER), px(24.0), LINE_AA, 0)?;
-                imgproc::line(&mut layer, a, b, rgb(NEAR), px(20.0), LINE_AA, 0)?;
-                imgproc::line(&mut masks[0], a, b, white, px(24.0), LINE_8, 0)?;
+                stub(&mut layer, &mut masks[0], view)?;
                 composite(&mut overlay, &layer, 0.55)?;
             }
             Cue::Arrow { left, degrees } => {
-                let (cx, cy, half) = (wi / 2, hi - px(52.0), px(34.0));
-                let (tail, tip) = if *left {
-                    (cx + half, cx - half)
-                } else {
-                    (cx - half, cx + half)
-                };
-                let head = if *left { -px(16.0) } else { px(16.0) };
-                let tri: Vector<Point> = Vector::from_iter([
-                    Point::new(tip + head, cy),
-                    Point::new(tip, cy - px(11.0)),
-                    Point::new(tip, cy + px(11.0)),
-                ]);
-                let (a, b) = (Point::new(tail, cy), Point::new(tip, cy));
-                let (edge, fill) = (rgb(ARROW_EDGE), rgb(ARROW_FILL));
-                imgproc::line(&mut layer, a, b, edge, px(7.0), LINE_AA, 0)?;
-                imgproc::line(&mut layer, a, b, fill, px(3.0), LINE_AA, 0)?;
-                imgproc::fill_convex_poly(&mut layer, &tri, fill, LINE_AA, 0)?;
-                let outline: Vector<Vector<Point>> = Vector::from_iter([tri.clone()]);
-                imgproc::polylines(&mut layer, &outline, true, edge, px(2.0), LINE_AA, 0)?;
-                imgproc::line(&mut masks[1], a, b, white, px(7.0), LINE_8, 0)?;
-                imgproc::fill_convex_poly(&mut masks[1], &tri, white, LINE_8, 0)?;
+                let centre = arrow(&mut layer, &mut masks[1], view, *left)?;
                 composite(&mut overlay, &layer, 0.80)?;
                 // The label goes on the picture only: the mask carries the arrow's shape.
-                let text = format!("{} {degrees} degrees", if *left { "left" } else { "right" });
-                let mut picture = Mat::new_rows_cols_with_data(hi, wi * 3, &overlay)?
-                    .reshape(3, hi)?
-                    .try_clone()?;
-                let at = Point::new(
-                    (cx - px(86.0)).max(px(8.0)),
-                    (cy + px(34.0)).min(hi - px(8.0)),
-                );
-                let size = 0.68 * scale;
-                imgproc::put_text(
-                    &mut picture,
-                    &text,
-                    at,
-                    imgproc::FONT_HERSHEY_SIMPLEX,
-                    size,
-                    white,
-                    px(4.0),
-                    LINE_AA,
-                    false,
-                )?;
-                imgproc::put_text(
-                    &mut picture,
-                    &text,
-                    at,
-                    imgproc::FONT_HERSHEY_SIMPLEX,
-                    size,
-                    rgb(ARROW_EDGE),
-                    px(2.0),
-                    LINE_AA,
-                    false,
-                )?;
-                overlay.copy_from_slice(picture.data_bytes()?);
+                arrow_label(&mut overlay, view, centre, *left, *degrees)?;
             }
-            Cue::Marker([u, v]) => {
-                let (x, y) = (*u as i32, *v as i32);
-                let top = y - px(42.0);
-                let pole_x = x + px(5.0);
-                let flag: Vector<Point> = Vector::from_iter([
-                    Point::new(pole_x + px(1.0), top + px(2.0)),
-                    Point::new(pole_x + px(28.0), top + px(11.0)),
-                    Point::new(pole_x + px(1.0), top + px(26.0)),
-                ]);
-                let (foot, head) = (Point::new(pole_x, y + px(8.0)), Point::new(pole_x, top));
-                imgproc::circle(
-                    &mut layer,
-                    Point::new(x, y),
-                    px(12.0),
-                    white,
-                    -1,
-                    LINE_AA,
-                    0,
-                )?;
-                imgproc::circle(
-                    &mut layer,
-                    Point::new(x, y),
-                    px(9.0),
-                    rgb(NEAR),
-                    -1,
-                    LINE_AA,
-                    0,
-                )?;
-                imgproc::line(
-                    &mut layer,
-                    foot,
-                    head,
-                    Scalar::all(240.0),
-                    px(5.0),
-                    LINE_AA,
-                    0,
-                )?;
-                imgproc::line(
-                    &mut layer,
-                    foot,
-                    head,
-                    Scalar::all(120.0),
-                    px(2.0),
-                    LINE_AA,
-                    0,
-                )?;
-                imgproc::fill_convex_poly(&mut layer, &flag, rgb([225.0, 28.0, 28.0]), LINE_AA, 0)?;
-                let outline: Vector<Vector<Point>> = Vector::from_iter([flag.clone()]);
-                imgproc::polylines(
-                    &mut layer,
-                    &outline,
-                    true,
-                    rgb([255.0, 240.0, 240.0]),
-                    px(2.0),
-                    LINE_AA,
-                    0,
-                )?;
-                imgproc::circle(
-                    &mut masks[2],
-                    Point::new(x, y),
-                    px(12.0),
-                    white,
-                    -1,
-                    LINE_8,
-                    0,
-                )?;
-                imgproc::line(&mut masks[2], foot, head, white, px(5.0), LINE_8, 0)?;
-                imgproc::fill_convex_poly(&mut masks[2], &flag, white, LINE_8, 0)?;
+            Cue::Marker(at) => {
+                marker(&mut layer, &mut masks[2], view, *at)?;
                 composite(&mut overlay, &layer, 0.55)?;
             }
         }
     }
-    let mut mask = vec![0u8; overlay.len()];
+    let mask = interleave(&masks, overlay.len())?;
+    Ok((overlay, mask))
+}
+
+/// The route's ribbon: a silver band with a near-blue to far-green core on `layer`, the band on
+/// `mask`.
+fn ribbon(
+    layer: &mut Mat,
+    mask: &mut Mat,
+    view: View,
+    line: &[smooth::Point],
+) -> Result<(), DrawError> {
+    let xy: Vec<[f64; 2]> = line.iter().map(|p| [p[0], p[1]]).collect();
+    imgproc::polylines(
+        layer,
+        &polyline(&xy),
+        false,
+        rgb(SILVER),
+        view.px(24.0),
+        LINE_AA,
+        0,
+    )?;
+    // The core runs from near blue to far green along the route.
+    let mut cum = vec![0.0];
+    for s in xy.windows(2) {
+        cum.push(cum[cum.len() - 1] + (s[1][0] - s[0][0]).hypot(s[1][1] - s[0][1]));
+    }
+    let total = cum[cum.len() - 1].max(1e-9);
+    for (i, s) in xy.windows(2).enumerate() {
+        let t = cum[i] / total;
+        let f = ((t - 0.35) / 0.65).clamp(0.0, 1.0);
+        let c = [0, 1, 2].map(|k| (NEAR[k] + (FAR[k] - NEAR[k]) * f).round());
+        let (a, b) = (
+            Point::new(s[0][0] as i32, s[0][1] as i32),
+            Point::new(s[1][0] as i32, s[1][1] as i32),
+        );
+        imgproc::line(layer, a, b, rgb(c), view.px(20.0), LINE_AA, 0)?;
+    }
+    imgproc::polylines(
+        mask,
+        &polyline(&xy),
+        false,
+        Scalar::all(255.0),
+        view.px(24.0),
+        LINE_8,
+        0,
+    )?;
+    Ok(())
+}
+
+/// The stub: a short straight ribbon up from the bottom centre on `layer`, its band on `mask`.
+fn stub(layer: &mut Mat, mask: &mut Mat, view: View) -> Result<(), DrawError> {
+    let (a, b) = (
+        Point::new(view.w / 2, view.h - 2),
+        Point::new(view.w / 2, view.h - 2 - view.px(32.0)),
+    );
+    imgproc::line(layer, a, b, rgb(SILVER), view.px(24.0), LINE_AA, 0)?;
+    imgproc::line(layer, a, b, rgb(NEAR), view.px(20.0), LINE_AA, 0)?;
+    imgproc::line(mask, a, b, Scalar::all(255.0), view.px(24.0), LINE_8, 0)?;
+    Ok(())
+}
+
+/// The rotation arrow, pointing left or right, on `layer` and its shape on `mask`; returns its
+/// centre (the label is placed by it).
+fn arrow(layer: &mut Mat, mask: &mut Mat, view: View, left: bool) -> Result<Point, DrawError> {
+    let (cx, cy, half) = (view.w / 2, view.h - view.px(52.0), view.px(34.0));
+    let (tail, tip) = if left {
+        (cx + half, cx - half)
+    } else {
+        (cx - half, cx + half)
+    };
+    let head = if left { -view.px(16.0) } else { view.px(16.0) };
+    let tri: Vector<Point> = Vector::from_iter([
+        Point::new(tip + head, cy),
+        Point::new(tip, cy - view.px(11.0)),
+        Point::new(tip, cy + view.px(11.0)),
+    ]);
+    let (a, b) = (Point::new(tail, cy), Point::new(tip, cy));
+    let (edge, fill) = (rgb(ARROW_EDGE), rgb(ARROW_FILL));
+    let white = Scalar::all(255.0);
+    imgproc::line(layer, a, b, edge, view.px(7.0), LINE_AA, 0)?;
+    imgproc::line(layer, a, b, fill, view.px(3.0), LINE_AA, 0)?;
+    imgproc::fill_convex_poly(layer, &tri, fill, LINE_AA, 0)?;
+    let outline: Vector<Vector<Point>> = Vector::from_iter([tri.clone()]);
+    imgproc::polylines(layer, &outline, true, edge, view.px(2.0), LINE_AA, 0)?;
+    imgproc::line(mask, a, b, white, view.px(7.0), LINE_8, 0)?;
+    imgproc::fill_convex_poly(mask, &tri, white, LINE_8, 0)?;
+    Ok(Point::new(cx, cy))
+}
+
+/// The arrow's label ("left 60 degrees"), written straight onto the composited `overlay` below
+/// the arrow centred at `centre`.
+fn arrow_label(
+    overlay: &mut [u8],
+    view: View,
+    centre: Point,
+    left: bool,
+    degrees: u32,
+) -> Result<(), DrawError> {
+    let (wi, hi, cx, cy) = (view.w, view.h, centre.x, centre.y);
+    let text = format!("{} {degrees} degrees", if left { "left" } else { "right" });
+    let mut picture = Mat::new_rows_cols_with_data(hi, wi * 3, overlay)?
+        .reshape(3, hi)?
+        .try_clone()?;
+    let at = Point::new(
+        (cx - view.px(86.0)).max(view.px(8.0)),
+        (cy + view.px(34.0)).min(hi - view.px(8.0)),
+    );
+    let size = 0.68 * view.scale;
+    imgproc::put_text(
+        &mut picture,
+        &text,
+        at,
+        imgproc::FONT_HERSHEY_SIMPLEX,
+        size,
+        Scalar::all(255.0),
+        view.px(4.0),
+        LINE_AA,
+        false,
+    )?;
+    imgproc::put_text(
+        &mut picture,
+        &text,
+        at,
+        imgproc::FONT_HERSHEY_SIMPLEX,
+        size,
+        rgb(ARROW_EDGE),
+        view.px(2.0),
+        LINE_AA,
+        false,
+    )?;
+    overlay.copy_from_slice(picture.data_bytes()?);
+    Ok(())
+}
+
+/// The goal marker at pixel `[u, v]`: a disc with a red flag on a pole above it, on `layer`,
+/// and its shape on `mask`.
+fn marker(layer: &mut Mat, mask: &mut Mat, view: View, [u, v]: [f64; 2]) -> Result<(), DrawError> {
+    let (x, y) = (u as i32, v as i32);
+    let top = y - view.px(42.0);
+    let pole_x = x + view.px(5.0);
+    let flag: Vector<Point> = Vector::from_iter([
+        Point::new(pole_x + view.px(1.0), top + view.px(2.0)),
+        Point::new(pole_x + view.px(28.0), top + view.px(11.0)),
+        Point::new(pole_x + view.px(1.0), top + view.px(26.0)),
+    ]);
+    let (foot, head) = (
+        Point::new(pole_x, y + view.px(8.0)),
+        Point::new(pole_x, top),
+    );
+    let white = Scalar::all(255.0);
+    imgproc::circle(
+        layer,
+        Point::new(x, y),
+        view.px(12.0),
+        white,
+        -1,
+        LINE_AA,
+        0,
+    )?;
+    imgproc::circle(
+        layer,
+        Point::new(x, y),
+        view.px(9.0),
+        rgb(NEAR),
+        -1,
+        LINE_AA,
+        0,
+    )?;
+    imgproc::line(
+        layer,
+        foot,
+        head,
+        Scalar::all(240.0),
+        view.px(5.0),
+        LINE_AA,
+        0,
+    )?;
+    imgproc::line(
+        layer,
+        foot,
+        head,
+        Scalar::all(120.0),
+        view.px(2.0),
+        LINE_AA,
+        0,
+    )?;
+    imgproc::fill_convex_poly(layer, &flag, rgb([225.0, 28.0, 28.0]), LINE_AA, 0)?;
+    let outline: Vector<Vector<Point>> = Vector::from_iter([flag.clone()]);
+    imgproc::polylines(
+        layer,
+        &outline,
+        true,
+        rgb([255.0, 240.0, 240.0]),
+        view.px(2.0),
+        LINE_AA,
+        0,
+    )?;
+    imgproc::circle(mask, Point::new(x, y), view.px(12.0), white, -1, LINE_8, 0)?;
+    imgproc::line(mask, foot, head, white, view.px(5.0), LINE_8, 0)?;
+    imgproc::fill_convex_poly(mask, &flag, white, LINE_8, 0)?;
+    Ok(())
+}
+
+/// The three one-channel masks as one RGB mask of `len` bytes, each value 0 or 255.
+fn interleave(masks: &[Mat; 3], len: usize) -> Result<Vec<u8>, DrawError> {
+    let mut mask = vec![0u8; len];
     for (c, m) in masks.iter().enumerate() {
         for (i, &v) in m.data_bytes()?.iter().enumerate() {
             mask[3 * i + c] = if v > 127 { 255 } else { 0 };
         }
     }
-    Ok((overlay, mask))
+    Ok(mask)
 }
 
 #[cfg(test)]
@@ -345,5 +410,94 @@ mod tests {
             let widest = (0..w as usize).max_by_key(|&x| count[x]).unwrap();
             assert_eq!(widest < 128, left, "head at column {widest}");
         }
+    }
+}
+
+// TEMPORARY (removed before hand-back): the refactored `draw` against the original, byte for byte.
+#[cfg(test)]
+#[path = "/tmp/mywork/draw.orig.rs"]
+#[allow(dead_code)]
+mod orig;
+
+#[cfg(test)]
+mod same_as_before {
+    use super::*;
+
+    fn to_orig(c: &Cue) -> orig::Cue {
+        match c {
+            Cue::Ribbon(l) => orig::Cue::Ribbon(l.clone()),
+            Cue::Stub => orig::Cue::Stub,
+            Cue::Arrow { left, degrees } => orig::Cue::Arrow {
+                left: *left,
+                degrees: *degrees,
+            },
+            Cue::Marker(p) => orig::Cue::Marker(*p),
+        }
+    }
+
+    #[test]
+    fn byte_identical_to_the_original() {
+        let mut s = 0x1234_5678_9abc_def0u64;
+        let mut rnd = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut n = 0;
+        for &(w, h) in &[(256u32, 384u32), (320, 240), (640, 480), (100, 150), (513, 77), (8, 8)] {
+            for trial in 0..25 {
+                let frame: Vec<u8> = (0..3 * w * h).map(|_| (rnd() * 256.0) as u8).collect();
+                let mut cues = Vec::new();
+                let k = 1 + (rnd() * 6.0) as usize;
+                for _ in 0..k {
+                    let c = match (rnd() * 4.0) as u32 {
+                        0 => {
+                            let m = (rnd() * 8.0) as usize;
+                            Cue::Ribbon(
+                                (0..m)
+                                    .map(|i| {
+                                        [
+                                            rnd() * 1.4 * w as f64 - 0.2 * w as f64,
+                                            rnd() * 1.4 * h as f64 - 0.2 * h as f64,
+                                            i as f64,
+                                        ]
+                                    })
+                                    .collect(),
+                            )
+                        }
+                        1 => Cue::Stub,
+                        2 => Cue::Arrow {
+                            left: rnd() < 0.5,
+                            degrees: (rnd() * 360.0) as u32,
+                        },
+                        _ => Cue::Marker([
+                            rnd() * 1.2 * w as f64 - 0.1 * w as f64,
+                            rnd() * 1.2 * h as f64 - 0.1 * h as f64,
+                        ]),
+                    };
+                    cues.push(c);
+                }
+                if trial == 0 {
+                    cues = vec![
+                        Cue::Ribbon(vec![[128.0, 382.0, 1.0], [128.0, 300.0, 2.0], [150.0, 250.0, 3.0]]),
+                        Cue::Stub,
+                        Cue::Arrow { left: true, degrees: 60 },
+                        Cue::Arrow { left: false, degrees: 90 },
+                        Cue::Marker([70.0, 170.0]),
+                    ];
+                }
+                let old: Vec<orig::Cue> = cues.iter().map(to_orig).collect();
+                let got = draw(&frame, w, h, &cues).map_err(|e| e.to_string());
+                let want = orig::draw(&frame, w, h, &old).map_err(|e| e.to_string());
+                assert!(got == want, "{w}x{h} trial {trial}: {cues:?}");
+                n += 1;
+            }
+        }
+        // A frame of the wrong size fails the same way.
+        let got = draw(&[0u8; 5], 4, 4, &[Cue::Stub]).map_err(|e| e.to_string());
+        let want = orig::draw(&[0u8; 5], 4, 4, &[orig::Cue::Stub]).map_err(|e| e.to_string());
+        assert!(got == want);
+        eprintln!("{n} cue sets identical");
     }
 }

@@ -20,11 +20,10 @@ use image::RgbImage;
 
 use crate::error::{Error, Result};
 use crate::geometry::Camera;
-use crate::geometry::depth::read_millimetres;
-use crate::record::Record;
+use crate::preset::Preset;
+use crate::record::{PoseOf, Record};
+use crate::stage::{Context, Stage};
 use crate::workdir;
-
-pub use ribbon::Preset;
 
 /// The camera height used when neither the options nor the record give one: Habitat's default
 /// sensor height, which VLN-CE keeps.
@@ -48,10 +47,26 @@ pub struct Options {
 impl Default for Options {
     fn default() -> Self {
         Options {
-            preset: Preset::Authors,
+            preset: Preset::Reference,
             eye_height: None,
             hfov_deg: SIMULATOR_HFOV_DEG,
         }
+    }
+}
+
+/// The stage that draws the prompts on every keyframe ([`render_record`]).
+pub struct Render {
+    /// How.
+    pub opts: Options,
+}
+
+impl Stage for Render {
+    fn name(&self) -> &'static str {
+        "render"
+    }
+
+    fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
+        render_record(record, cx.workdir, &self.opts)
     }
 }
 
@@ -59,7 +74,7 @@ impl Default for Options {
 /// tours and datasets give the agent's pose on the floor, which the camera is `eye_height` above.
 fn with_camera_poses(record: &Record, eye_height: f64) -> Record {
     let mut r = record.clone();
-    if r.source.as_ref().is_some_and(|s| s.kind == "video") {
+    if r.step_poses == Some(PoseOf::Camera) {
         return r;
     }
     for pose in r.steps.iter_mut().filter_map(|s| s.pose.as_mut()) {
@@ -100,15 +115,15 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
         .unwrap_or(DEFAULT_CAMERA_HEIGHT_M);
     let view_record = with_camera_poses(record, eye_height);
     let below = prompt::FloorBelow(eye_height);
-    let image_of = |k: usize, key: &str| -> Result<Option<image::RgbImage>> {
-        match keyframes[k].extra.get(key).and_then(|v| v.as_str()) {
+    let read = |p: &Option<String>| -> Result<Option<image::RgbImage>> {
+        match p {
             Some(p) => workdir::read_rgb(&workdir::resolve(work, p)).map(Some),
             None => Ok(None),
         }
     };
     let mut written = Vec::with_capacity(keyframes.len());
     for (k, kf) in keyframes.iter().enumerate() {
-        let frame = image_of(k, "image")?.ok_or_else(|| {
+        let frame = read(&kf.image)?.ok_or_else(|| {
             unusable(format!(
                 "keyframe {k} has no image (vti keyframes VIDEO writes them; \
                  vti render --views DIR takes a simulator's)"
@@ -124,8 +139,8 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
             Some(c) => c.resized(w, h),
             None => Camera::from_hfov(w, h, opts.hfov_deg).map_err(Error::Parameter)?,
         };
-        let depth = match kf.extra.get("depth").and_then(|v| v.as_str()) {
-            Some(d) => Some(read_millimetres(&workdir::resolve(work, d), w, h)?),
+        let depth = match &kf.depth {
+            Some(d) => Some(workdir::read_depth(&workdir::resolve(work, d), w, h)?),
             None => None,
         };
         let view = prompt::View {
@@ -141,7 +156,7 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
                 .ok_or_else(|| unusable("drawing gave an image of the wrong size".into()))
         };
         let (mut overlay, mut mask) = (image(overlay)?, image(mask)?);
-        if let (Some(left), Some(right)) = (image_of(k, "left")?, image_of(k, "right")?) {
+        if let (Some(left), Some(right)) = (read(&kf.left)?, read(&kf.right)?) {
             if left.dimensions() != (w, h) || right.dimensions() != (w, h) {
                 return Err(unusable(format!(
                     "keyframe {k}'s side views are not the size of its image ({w}x{h})"
@@ -151,16 +166,18 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
             overlay = panorama([&left, &overlay, &right]);
             mask = panorama([&blank, &mask, &blank]);
         }
-        for (suffix, img) in [("overlay", overlay), ("mask", mask)] {
+        let save = |suffix: &str, img: RgbImage| -> Result<String> {
             let rel = format!("{}/kf{k:02}.{suffix}.png", record.id);
             let to = workdir::resolve(work, &rel);
             workdir::save_png(&img.into(), &to).map_err(|e| Error::io(&to, e))?;
-            written.push((k, suffix, rel));
-        }
+            Ok(rel)
+        };
+        written.push((save("overlay", overlay)?, save("mask", mask)?));
     }
     if let Some(kfs) = record.keyframes.as_mut() {
-        for (k, suffix, rel) in written {
-            kfs[k].extra.insert(suffix.into(), rel.into());
+        for (kf, (overlay, mask)) in kfs.iter_mut().zip(written) {
+            kf.overlay = Some(overlay);
+            kf.mask = Some(mask);
         }
     }
     Ok(())
@@ -171,21 +188,18 @@ mod tests {
     use super::*;
     use crate::actions::Action;
     use crate::geometry::Pose;
-    use crate::record::{Source, Step};
+    use crate::record::Step;
 
     #[test]
-    fn agent_poses_are_raised_to_the_camera_and_video_poses_kept() {
+    fn agent_poses_are_raised_to_the_camera_and_camera_poses_kept() {
         let mut r = Record::new("x");
         let mut s = Step::new(Action::Forward);
         s.pose = Some(Pose::from_yaw([1.0, 0.0, 2.0], 0.0));
         r.steps.push(s);
-        for (kind, y) in [("synth", 1.5), ("r2r-ce", 1.5), ("video", 0.0)] {
-            r.source = Some(Source {
-                kind: kind.into(),
-                ..Source::default()
-            });
+        for (of, y) in [(PoseOf::Agent, 1.5), (PoseOf::Camera, 0.0)] {
+            r.step_poses = Some(of);
             let c = with_camera_poses(&r, 1.5);
-            assert_eq!(c.steps[0].pose.unwrap().t, [1.0, y, 2.0], "{kind}");
+            assert_eq!(c.steps[0].pose.unwrap().t, [1.0, y, 2.0], "{of:?}");
         }
     }
 }

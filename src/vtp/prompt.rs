@@ -190,7 +190,7 @@ mod tests {
         let kfs = r.keyframes.as_ref().unwrap();
         let below = FloorBelow(1.25);
         let all: Vec<Vec<Cue>> = (0..kfs.len())
-            .map(|k| cues(&r, k, &view_at(&r, k, &camera), below, Preset::Authors))
+            .map(|k| cues(&r, k, &view_at(&r, k, &camera), below, Preset::Reference))
             .collect();
         assert!(
             matches!(all[0].first(), Some(Cue::Ribbon(_))),

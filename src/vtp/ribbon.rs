@@ -3,18 +3,7 @@
 use super::project::{project, visible};
 use super::smooth::{self, Point};
 use crate::geometry::{Camera, Pose};
-
-/// How the projected route is smoothed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
-pub enum Preset {
-    /// As the authors' released renderer: densified at 2 px, corners of 10° or more rounded
-    /// with quadratic Béziers.
-    #[default]
-    Authors,
-    /// As the paper describes: densified, Chaikin corner cutting, two rounds of Gaussian
-    /// smoothing, then the occlusion test again on the smoothed points.
-    Paper,
-}
+pub use crate::preset::Preset;
 
 /// Route points are lifted this far above the floor so that the ribbon is not lost in it.
 const LIFT_M: f64 = 0.02;
@@ -59,7 +48,11 @@ pub fn centreline(
         return None;
     }
     let path = match preset {
-        Preset::Authors => smooth::round_corners(&smooth::densify(&seen, 2.0), 10.0),
+        // As the authors' released renderer: densified at 2 px, corners of 10° or more rounded
+        // with quadratic Béziers.
+        Preset::Reference => smooth::round_corners(&smooth::densify(&seen, 2.0), 10.0),
+        // As the paper describes: densified, Chaikin corner cutting, two rounds of Gaussian
+        // smoothing, then the occlusion test again on the smoothed points.
         Preset::Paper => {
             let cut = smooth::densify(&smooth::chaikin(&seen, 2), 2.0);
             let once = smooth::gaussian(&cut, 3.0);
@@ -92,7 +85,7 @@ mod tests {
         let c = camera();
         let pose = Pose::from_yaw([0.0, 1.25, 0.0], 0.0);
         let route: Vec<[f64; 3]> = (0..12).map(|i| [0.0, 0.0, -0.25 * i as f64]).collect();
-        let line = centreline(&c, &pose, None, &route, Preset::Authors).unwrap();
+        let line = centreline(&c, &pose, None, &route, Preset::Reference).unwrap();
         assert_eq!(line[0][..2], [128.0, 382.0]);
         assert!(line.iter().all(|p| (p[0] - 128.0).abs() < 1e-6), "{line:?}");
         // Further along is higher in the image, never above the horizon.
@@ -108,7 +101,7 @@ mod tests {
         let route: Vec<[f64; 3]> = (0..14)
             .map(|i| [0.25 * i as f64 / 2.0, 0.0, -0.25 * i as f64])
             .collect();
-        let line = centreline(&c, &pose, None, &route, Preset::Authors).unwrap();
+        let line = centreline(&c, &pose, None, &route, Preset::Reference).unwrap();
         let entry = line
             .iter()
             .find(|p| (p[1] - 238.0).abs() < 1e-9 && p[0] != 160.0)
@@ -116,7 +109,7 @@ mod tests {
         // The route bears right, so it enters right of the centre.
         assert!(entry[0] > 160.0, "{entry:?}");
         // Too short to reach the view: nothing.
-        assert!(centreline(&c, &pose, None, &route[..8], Preset::Authors).is_none());
+        assert!(centreline(&c, &pose, None, &route[..8], Preset::Reference).is_none());
     }
 
     #[test]
@@ -137,7 +130,7 @@ mod tests {
                 depth[(y * c.width + x) as usize] = floor.min(2.0) as f32;
             }
         }
-        let line = centreline(&c, &pose, Some(&depth), &route, Preset::Authors).unwrap();
+        let line = centreline(&c, &pose, Some(&depth), &route, Preset::Reference).unwrap();
         let wall_row = c.cy + 1.25 * c.fy / 2.0;
         let furthest = line.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
         // Up to the wall's foot (within the 0.2 m slack), and no further.
@@ -146,7 +139,7 @@ mod tests {
             furthest >= slack_row - 1.0 && furthest <= wall_row + 20.0,
             "{furthest}"
         );
-        for preset in [Preset::Authors, Preset::Paper] {
+        for preset in [Preset::Reference, Preset::Paper] {
             let line = centreline(&c, &pose, Some(&depth), &route, preset).unwrap();
             assert!(
                 line.iter().all(|p| p[2] <= 2.2 + 1e-9 || p[1] > 380.0),
@@ -155,6 +148,6 @@ mod tests {
         }
         // Facing the wall from 0.1 m: nothing of the route is visible.
         let close = vec![0.1f32; depth.len()];
-        assert!(centreline(&c, &pose, Some(&close), &route, Preset::Authors).is_none());
+        assert!(centreline(&c, &pose, Some(&close), &route, Preset::Reference).is_none());
     }
 }

@@ -10,6 +10,7 @@
 //! - A quirk of the original adds the distance of a newly opened match to the path it branched
 //!   from, not to the new path.
 
+use super::hash::{NGRAM_SEED, ngram_step};
 use super::resources::{Paraphrases, Resources};
 
 use rust_stemmers::{Algorithm, Stemmer};
@@ -562,14 +563,6 @@ impl<'w> Line<'w> {
 
 /// Size of a line's n-gram filter, in 64-bit words.
 const NGRAM_FILTER_WORDS: usize = 32;
-
-/// The hash of a word-id sequence, built a word at a step (see [`Paraphrases`]).
-pub const NGRAM_SEED: u64 = 0x9E37_79B9_7F4A_7C15;
-
-/// Extends an n-gram hash by one word id.
-pub fn ngram_step(h: u64, id: u32) -> u64 {
-    (h.rotate_left(5) ^ id as u64).wrapping_mul(0x517C_C1B7_2722_0A95)
-}
 
 /// Aligns a normalised candidate (line 1) with a normalised reference (line 2).
 pub fn align(line1: &Line, line2: &Line, synonyms: &SynonymPairs) -> Alignment {

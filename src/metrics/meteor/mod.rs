@@ -5,16 +5,25 @@
 //! Each candidate is aligned with each of its references and keeps the statistics of the best
 //! one; the item score is computed from those statistics, and the corpus score from their sums
 //! (not a mean of item scores), as the jar's `EVAL` does. The synonym and paraphrase data are
-//! read from an installed pycocoevalcap ([`resources`]).
+//! read from a folder the caller names (pycocoevalcap's `meteor/`, or vti's data directory; see
+//! [`resources`]).
+//!
+//! Dependencies point one way: `align` uses `resources`, which uses `normalize`; both use
+//! `hash`.
 
 pub mod align;
+pub mod hash;
 pub mod normalize;
 pub mod resources;
+
+use std::path::Path;
 
 use rustc_hash::{FxHashMap, FxHashSet};
 
 use align::{Alignment, Line, SynonymPairs, Word};
 use resources::{Paraphrases, Resources};
+
+use super::MetricsError;
 
 const ALPHA: f64 = 0.85;
 const BETA: f64 = 0.2;
@@ -135,10 +144,18 @@ pub struct Meteor {
 }
 
 impl Meteor {
-    /// Loads the resources from pycocoevalcap's `meteor/` folder.
-    pub fn load(dir: &std::path::Path) -> Result<Meteor, String> {
+    /// Loads METEOR's data from the folder `dir` (pycocoevalcap's `meteor/`), building its
+    /// compact tables in memory (seconds: see [`Meteor::load_with_cache`]).
+    pub fn load(dir: &Path) -> Result<Meteor, MetricsError> {
+        Meteor::load_with_cache(dir, None)
+    }
+
+    /// Loads METEOR's data from the folder `dir`, keeping the compact forms of its tables in
+    /// the folder `cache` so that later loads map them instead of building them; `None` builds
+    /// them in memory.
+    pub fn load_with_cache(dir: &Path, cache: Option<&Path>) -> Result<Meteor, MetricsError> {
         Ok(Meteor {
-            res: Resources::load(dir)?,
+            res: Resources::load_with_cache(dir, cache)?,
             stemmer: align::stemmer(),
         })
     }

@@ -1,13 +1,21 @@
-//! METEOR's English data, read from an installed pycocoevalcap: the function-word list, the
-//! non-breaking prefixes and the WordNet synonym files inside `meteor-1.5.jar`, and the
-//! paraphrase table `data/paraphrase-en.gz` beside it (LGPL data; vti ships none of it).
+//! METEOR's English data: the function-word list, the non-breaking prefixes and the WordNet
+//! synonym files inside `meteor-1.5.jar`, and the paraphrase table `data/paraphrase-en.gz`
+//! beside it (LGPL data from pycocoevalcap's `meteor/` folder; vti ships none of it).
+//!
+//! The caller says where the data are, and where their compact forms may be cached: the library
+//! looks nowhere by itself (the command line does, see `vti eval --help`).
 
 use std::collections::{HashMap, HashSet};
 use std::io::Read;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
-use super::align::{NGRAM_SEED, ngram_step};
+use super::hash::{NGRAM_SEED, ngram_step};
 use super::normalize::{Prefix, parse_prefixes};
+use crate::metrics::error::{MetricsError, TableError};
+
+/// The files a METEOR data folder holds, relative to it.
+pub const FILES: [&str; 2] = ["meteor-1.5.jar", "data/paraphrase-en.gz"];
 
 /// The English resources the matcher and scorer need.
 pub struct Resources {
@@ -21,89 +29,73 @@ pub struct Resources {
     pub paraphrases: ParaphraseStore,
 }
 
-/// Where METEOR's data can be found, or why it cannot.
-pub fn locate(dir: Option<&Path>) -> Result<PathBuf, String> {
-    let dir = match dir
-        .map(Path::to_path_buf)
-        .or_else(|| std::env::var_os("VTI_METEOR_DATA").map(PathBuf::from))
-    {
-        Some(d) => d,
-        None => remembered_pycocoevalcap().ok_or(
-            "METEOR needs the data of the pycocoevalcap package (pip install pycocoevalcap), or \
-             --meteor-data / VTI_METEOR_DATA naming its meteor/ folder",
-        )?,
+/// Checks that `dir` holds METEOR's data ([`FILES`]); the error names the first file missing.
+pub fn check(dir: &Path) -> Result<(), MetricsError> {
+    match FILES.iter().map(|f| dir.join(f)).find(|p| !p.is_file()) {
+        Some(missing) => Err(MetricsError::MeteorDataIncomplete(missing)),
+        None => Ok(()),
+    }
+}
+
+/// The folder given, if it holds METEOR's data; `None` is refused.
+///
+/// Kept for callers of the version that also looked for the data (in `VTI_METEOR_DATA` and
+/// through `python3`); the library no longer looks anywhere.
+#[deprecated(note = "the library no longer looks for METEOR's data: use `resources::check`")]
+pub fn locate(dir: Option<&Path>) -> Result<PathBuf, MetricsError> {
+    let dir = dir.ok_or_else(|| {
+        MetricsError::NotFound(
+            "no METEOR data folder given (the library no longer reads VTI_METEOR_DATA)".into(),
+        )
+    })?;
+    check(dir)?;
+    Ok(dir.to_path_buf())
+}
+
+fn jar_entry(
+    jar: &mut zip::ZipArchive<std::fs::File>,
+    jar_path: &Path,
+    entry: &'static str,
+) -> Result<String, MetricsError> {
+    let damaged = |source: zip::result::ZipError| MetricsError::JarEntry {
+        path: jar_path.to_path_buf(),
+        entry,
+        source: Arc::new(source),
     };
-    for f in ["meteor-1.5.jar", "data/paraphrase-en.gz"] {
-        if !dir.join(f).is_file() {
-            return Err(format!(
-                "METEOR data incomplete: {} is missing",
-                dir.join(f).display()
-            ));
-        }
-    }
-    Ok(dir)
-}
-
-/// The `meteor/` folder of the pycocoevalcap of `python3`, remembered in the cache folder:
-/// asking Python costs a tenth of a second, more than scoring a corpus of thousands.
-fn remembered_pycocoevalcap() -> Option<PathBuf> {
-    let note = cache_dir().join("pycocoevalcap-meteor-dir.txt");
-    let complete = |d: &Path| {
-        ["meteor-1.5.jar", "data/paraphrase-en.gz"]
-            .iter()
-            .all(|f| d.join(f).is_file())
-    };
-    if let Some(dir) = std::fs::read_to_string(&note)
-        .ok()
-        .map(|s| PathBuf::from(s.trim()))
-        && complete(&dir)
-    {
-        return Some(dir);
-    }
-    let dir = find_pycocoevalcap()?;
-    if complete(&dir) {
-        let _ = std::fs::create_dir_all(cache_dir())
-            .and_then(|_| write_cache(&note, dir.as_os_str().as_encoded_bytes()));
-    }
-    Some(dir)
-}
-
-/// The `meteor/` folder of a pycocoevalcap installed for `python3`, if any.
-fn find_pycocoevalcap() -> Option<PathBuf> {
-    let out = std::process::Command::new("python3")
-        .args(["-c", "import importlib.util as u, os; s = u.find_spec('pycocoevalcap'); print(os.path.join(list(s.submodule_search_locations)[0], 'meteor'))"])
-        .stderr(std::process::Stdio::null())
-        .output()
-        .ok()?;
-    let p = PathBuf::from(String::from_utf8(out.stdout).ok()?.trim());
-    (out.status.success() && p.is_dir()).then_some(p)
-}
-
-fn jar_entry(jar: &mut zip::ZipArchive<std::fs::File>, name: &str) -> Result<String, String> {
-    let mut f = jar
-        .by_name(name)
-        .map_err(|e| format!("meteor-1.5.jar has no {name}: {e}"))?;
+    let mut f = jar.by_name(entry).map_err(damaged)?;
     let mut s = String::new();
-    f.read_to_string(&mut s)
-        .map_err(|e| format!("cannot read {name} from meteor-1.5.jar: {e}"))?;
+    f.read_to_string(&mut s).map_err(|e| damaged(e.into()))?;
     Ok(s)
 }
 
 impl Resources {
-    /// Loads everything from the `meteor/` folder of pycocoevalcap.
-    pub fn load(dir: &Path) -> Result<Resources, String> {
-        let jar_path = dir.join("meteor-1.5.jar");
-        let file =
-            std::fs::File::open(&jar_path).map_err(|e| format!("{}: {e}", jar_path.display()))?;
-        let mut jar = zip::ZipArchive::new(file)
-            .map_err(|e| format!("{}: not a jar: {e}", jar_path.display()))?;
-        let function_words = jar_entry(&mut jar, "function/english.words")?
+    /// Loads everything from METEOR's data folder `dir` (pycocoevalcap's `meteor/`), building
+    /// the compact tables in memory (seconds: see [`Resources::load_with_cache`]).
+    pub fn load(dir: &Path) -> Result<Resources, MetricsError> {
+        Resources::load_with_cache(dir, None)
+    }
+
+    /// Loads everything from METEOR's data folder `dir`, keeping the compact forms of its
+    /// tables in the folder `cache` (created if need be) and memory-mapping them on later
+    /// loads. With `None`, or when the cache cannot be written, they are built in memory.
+    pub fn load_with_cache(dir: &Path, cache: Option<&Path>) -> Result<Resources, MetricsError> {
+        let jar_path = dir.join(FILES[0]);
+        let file = std::fs::File::open(&jar_path).map_err(|e| MetricsError::read(&jar_path, e))?;
+        let mut jar = zip::ZipArchive::new(file).map_err(|e| MetricsError::NotAJar {
+            path: jar_path.clone(),
+            source: Arc::new(e),
+        })?;
+        let function_words = jar_entry(&mut jar, &jar_path, "function/english.words")?
             .lines()
             .map(String::from)
             .collect();
-        let prefixes = parse_prefixes(&jar_entry(&mut jar, "nonbreaking/english.prefixes")?);
-        let synonyms = Synonyms::load(&mut jar, &jar_path)?;
-        let paraphrases = ParaphraseStore::load(&dir.join("data/paraphrase-en.gz"))?;
+        let prefixes = parse_prefixes(&jar_entry(
+            &mut jar,
+            &jar_path,
+            "nonbreaking/english.prefixes",
+        )?);
+        let synonyms = Synonyms::load(&mut jar, &jar_path, cache)?;
+        let paraphrases = ParaphraseStore::load(&dir.join(FILES[1]), cache)?;
         Ok(Resources {
             function_words,
             prefixes,
@@ -114,21 +106,29 @@ impl Resources {
 }
 
 impl Synonyms {
-    /// Loads the synonyms from the jar, the synsets through the on-disk cache when possible.
-    fn load(jar: &mut zip::ZipArchive<std::fs::File>, jar_path: &Path) -> Result<Synonyms, String> {
+    /// Loads the synonyms from the jar, the synsets through the cache folder when one is given.
+    fn load(
+        jar: &mut zip::ZipArchive<std::fs::File>,
+        jar_path: &Path,
+        cache: Option<&Path>,
+    ) -> Result<Synonyms, MetricsError> {
         const SYNSETS: &str = "synonym/english.synsets";
-        let exceptions = jar_entry(jar, "synonym/english.exceptions")?;
+        let exceptions = jar_entry(jar, jar_path, "synonym/english.exceptions")?;
         // Named after the synsets file's size and CRC-32, as the jar lists them.
-        let cache = jar.by_name(SYNSETS).ok().map(|f| {
-            cache_dir().join(format!("synonyms-en-v1-{}-{:08x}.bin", f.size(), f.crc32()))
+        let cache_file = cache.and_then(|c| {
+            let f = jar.by_name(SYNSETS).ok()?;
+            Some(c.join(format!("synonyms-en-v1-{}-{:08x}.bin", f.size(), f.crc32())))
         });
-        let build =
-            |jar: &mut zip::ZipArchive<std::fs::File>| Synonyms::build(&jar_entry(jar, SYNSETS)?);
-        let data = cached(cache.as_deref(), || build(jar))
-            .map_err(|e| format!("{}: {e}", jar_path.display()))?;
+        let build = |jar: &mut zip::ZipArchive<std::fs::File>| {
+            Synonyms::build(&jar_entry(jar, jar_path, SYNSETS)?)
+                .map_err(|e| MetricsError::table(jar_path, e))
+        };
+        let data = cached(cache_file.as_deref(), || build(jar))?;
         match Synonyms::new(&exceptions, data) {
             Ok(s) => Ok(s),
-            Err(_) => Synonyms::new(&exceptions, Data::Owned(build(jar)?)),
+            // A damaged cache: build the table again, in memory.
+            Err(_) => Synonyms::new(&exceptions, Data::Owned(build(jar)?))
+                .map_err(|e| MetricsError::table(jar_path, e)),
         }
     }
 }
@@ -156,7 +156,7 @@ const SYNONYMS_MAGIC: &[u8; 8] = b"VTISYN01";
 impl Synonyms {
     /// Reads the exceptions file (base, then its irregular forms, line by line) and the
     /// synsets table (see [`Synonyms::build`]).
-    fn new(exceptions: &str, data: Data) -> Result<Synonyms, String> {
+    fn new(exceptions: &str, data: Data) -> Result<Synonyms, TableError> {
         let mut word_to_bases: rustc_hash::FxHashMap<String, Vec<String>> = Default::default();
         let mut lines = exceptions.lines();
         while let (Some(base), Some(forms)) = (lines.next(), lines.next()) {
@@ -167,7 +167,7 @@ impl Synonyms {
                     .push(base.to_string());
             }
         }
-        let bad = || "corrupt synonym cache".to_string();
+        let bad = || TableError::Corrupt("synonym cache");
         if data.get(..8) != Some(&SYNONYMS_MAGIC[..]) || data.len() < 12 {
             return Err(bad());
         }
@@ -197,12 +197,12 @@ impl Synonyms {
     }
 
     /// Parses the exceptions and synsets files.
-    pub fn parse(exceptions: &str, synsets: &str) -> Result<Synonyms, String> {
+    pub fn parse(exceptions: &str, synsets: &str) -> Result<Synonyms, TableError> {
         Synonyms::new(exceptions, Data::Owned(Synonyms::build(synsets)?))
     }
 
     /// The synsets table of a synsets file (a word listed twice keeps its last entry).
-    pub fn build(synsets: &str) -> Result<Vec<u8>, String> {
+    pub fn build(synsets: &str) -> Result<Vec<u8>, TableError> {
         let mut table: std::collections::BTreeMap<&str, Vec<u32>> = Default::default();
         let mut lines = synsets.lines();
         while let (Some(word), Some(ids)) = (lines.next(), lines.next()) {
@@ -211,9 +211,12 @@ impl Synonyms {
         let head = 12 + 4 * (table.len() + 1);
         let mut entries = Vec::new();
         let mut offsets = Vec::with_capacity(table.len() + 1);
-        let offset = |len: usize| u32::try_from(head + len).map_err(|_| "synonym table too large");
+        let offset = |len: usize| {
+            u32::try_from(head + len)
+                .map_err(|_| TableError::TooLarge("synonym table too large".into()))
+        };
         for (word, ids) in &table {
-            let too_long = || format!("synonym entry too long: {word}");
+            let too_long = || TableError::TooLarge(format!("synonym entry too long: {word}"));
             offsets.push(offset(entries.len())?);
             let wl = u16::try_from(word.len()).map_err(|_| too_long())?;
             let n = u16::try_from(ids.len()).map_err(|_| too_long())?;
@@ -320,9 +323,9 @@ impl Synonyms {
 }
 
 /// The paraphrase table in compact form, as cached on disk (parsing the 272 MB text takes
-/// seconds, so it is done once, into `$XDG_CACHE_HOME/vti`, else `~/.cache/vti`) and
-/// memory-mapped: a corpus reads only the parts its phrases lead to, and nothing has to be
-/// built per corpus.
+/// seconds, so it is done once, into the cache folder the caller gives; `vti` uses
+/// `$XDG_CACHE_HOME/vti`, else `~/.cache/vti`) and memory-mapped: a corpus reads only the parts
+/// its phrases lead to, and nothing has to be built per corpus.
 ///
 /// After a header (the counts below, the longest phrase and paraphrase) and the vocabulary come
 /// three parts, all little-endian:
@@ -402,34 +405,25 @@ impl ParaphraseStore {
 
 const CACHE_MAGIC: &[u8; 8] = b"VTIPARA4";
 
-/// The cache file for a table. It is named after the gzip file's size and trailer (the CRC-32
-/// and length of the text), so every installed copy of the same table shares one cache.
-fn cache_path(source: &Path) -> Option<PathBuf> {
+/// The cache file for a table, in the folder `cache`. It is named after the gzip file's size
+/// and trailer (the CRC-32 and length of the text), so every installed copy of the same table
+/// shares one cache.
+fn cache_path(source: &Path, cache: &Path) -> Option<PathBuf> {
     use std::io::{Seek, SeekFrom};
     let mut f = std::fs::File::open(source).ok()?;
     let len = f.seek(SeekFrom::End(-8)).ok()? + 8;
     let mut trailer = [0u8; 8];
     f.read_exact(&mut trailer).ok()?;
     let trailer: String = trailer.iter().map(|b| format!("{b:02x}")).collect();
-    Some(cache_dir().join(format!("paraphrase-en-v4-{len}-{trailer}.bin")))
-}
-
-/// Where vti keeps the compact forms of METEOR's data: `$XDG_CACHE_HOME/vti`, else
-/// `~/.cache/vti`.
-fn cache_dir() -> PathBuf {
-    std::env::var_os("XDG_CACHE_HOME")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
-        .unwrap_or_else(std::env::temp_dir)
-        .join("vti")
+    Some(cache.join(format!("paraphrase-en-v4-{len}-{trailer}.bin")))
 }
 
 /// Maps the cache at `path`, or builds its bytes with `build` and caches them (in memory only,
-/// when the cache cannot be written).
+/// when there is no cache or it cannot be written).
 fn cached(
     path: Option<&Path>,
-    build: impl FnOnce() -> Result<Vec<u8>, String>,
-) -> Result<Data, String> {
+    build: impl FnOnce() -> Result<Vec<u8>, MetricsError>,
+) -> Result<Data, MetricsError> {
     let map = |p: &Path| -> Option<Data> {
         let file = std::fs::File::open(p).ok()?;
         // SAFETY: caches are only ever replaced by renaming a new file over them, never
@@ -451,29 +445,31 @@ fn cached(
 }
 
 impl ParaphraseStore {
-    /// Loads the table from `paraphrase-en.gz`, through the on-disk cache when possible.
-    pub fn load(path: &Path) -> Result<ParaphraseStore, String> {
-        let at = |e: String| format!("{}: {e}", path.display());
+    /// Loads the table from `paraphrase-en.gz`, through a cache in the folder `cache` when one
+    /// is given (see [`Resources::load_with_cache`]).
+    pub fn load(path: &Path, cache: Option<&Path>) -> Result<ParaphraseStore, MetricsError> {
         let build = || {
-            let bytes = std::fs::read(path).map_err(|e| at(e.to_string()))?;
+            let bytes = std::fs::read(path).map_err(|e| MetricsError::read(path, e))?;
             let mut text = Vec::new();
             flate2::read::MultiGzDecoder::new(&bytes[..])
                 .read_to_end(&mut text)
-                .map_err(|e| at(e.to_string()))?;
-            let text = String::from_utf8(text).map_err(|_| at("not UTF-8 text".into()))?;
-            ParaphraseStore::build(&text).map_err(at)
+                .map_err(|e| MetricsError::read(path, e))?;
+            let text = String::from_utf8(text)
+                .map_err(|_| MetricsError::table(path, TableError::NotUtf8))?;
+            ParaphraseStore::build(&text).map_err(|e| MetricsError::table(path, e))
         };
-        let cache = cache_path(path);
-        match ParaphraseStore::from_data(cached(cache.as_deref(), build)?) {
+        let cache_file = cache.and_then(|c| cache_path(path, c));
+        match ParaphraseStore::from_data(cached(cache_file.as_deref(), build)?) {
             Ok(store) => Ok(store),
             // A damaged cache: build the table again, in memory.
-            Err(_) => ParaphraseStore::from_data(Data::Owned(build()?)),
+            Err(_) => ParaphraseStore::from_data(Data::Owned(build()?))
+                .map_err(|e| MetricsError::table(path, e)),
         }
     }
 
     /// Builds the store's bytes from the table's text: blocks of three lines (probability,
     /// phrase, paraphrase).
-    pub fn build<'a>(text: &'a str) -> Result<Vec<u8>, String> {
+    pub fn build<'a>(text: &'a str) -> Result<Vec<u8>, TableError> {
         let mut words: Vec<&str> = Vec::new();
         let mut vocab: HashMap<&str, u16> = HashMap::new();
         let mut numbers: Vec<u16> = Vec::new();
@@ -481,18 +477,22 @@ impl ParaphraseStore {
         // hash of its phrase.
         let mut entries: Vec<(u32, u64)> = Vec::new();
         let (mut max_phrase, mut max_paraphrase) = (0, 0);
+        let too_large = || TableError::TooLarge("paraphrase table too large".into());
         let mut lines = text.lines();
         while let (Some(_prob), Some(phrase), Some(para)) =
             (lines.next(), lines.next(), lines.next())
         {
-            let mut ids = |line: &'a str| -> Result<Vec<u16>, String> {
+            let mut ids = |line: &'a str| -> Result<Vec<u16>, TableError> {
                 tokens(line)
                     .map(|w| match vocab.get(w) {
                         Some(&i) => Ok(i),
                         None => {
-                            let i = u16::try_from(words.len()).map_err(
-                                |_| "more than 65,536 distinct words in the paraphrase table",
-                            )?;
+                            let i = u16::try_from(words.len()).map_err(|_| {
+                                TableError::TooLarge(
+                                    "more than 65,536 distinct words in the paraphrase table"
+                                        .into(),
+                                )
+                            })?;
                             words.push(w);
                             vocab.insert(w, i);
                             Ok(i)
@@ -503,12 +503,16 @@ impl ParaphraseStore {
             let (p, q) = (ids(phrase)?, ids(para)?);
             let (pl, ql) = match (u16::try_from(p.len()), u16::try_from(q.len())) {
                 (Ok(pl), Ok(ql)) => (pl, ql),
-                _ => return Err("a phrase of more than 65,535 words".into()),
+                _ => {
+                    return Err(TableError::TooLarge(
+                        "a phrase of more than 65,535 words".into(),
+                    ));
+                }
             };
             if p.is_empty() {
                 continue;
             }
-            let start = u32::try_from(numbers.len()).map_err(|_| "paraphrase table too large")?;
+            let start = u32::try_from(numbers.len()).map_err(|_| too_large())?;
             let hash = p.iter().fold(NGRAM_SEED, |h, &w| ngram_step(h, w as u32));
             entries.push((start, hash));
             numbers.extend([pl, ql]);
@@ -535,7 +539,7 @@ impl ParaphraseStore {
         let mut run_of: rustc_hash::FxHashMap<u64, (u32, u32)> = Default::default();
         for h in &order {
             let (count, longer) = keys[h];
-            let at = u32::try_from(runs.len()).map_err(|_| "paraphrase table too large")?;
+            let at = u32::try_from(runs.len()).map_err(|_| too_large())?;
             run_of.insert(*h, (at, 0));
             runs.push(count | if longer { LONGER } else { 0 });
             runs.extend(std::iter::repeat_n(0, count as usize));
@@ -584,10 +588,10 @@ impl ParaphraseStore {
         Ok(out)
     }
 
-    fn from_data(data: Data) -> Result<ParaphraseStore, String> {
-        let bad = || "corrupt paraphrase cache".to_string();
+    fn from_data(data: Data) -> Result<ParaphraseStore, TableError> {
+        let bad = || TableError::Corrupt("paraphrase cache");
         let bytes = |pos: usize, n: usize| data.get(pos..pos + n).ok_or_else(bad);
-        let u64_at = |pos: usize| -> Result<usize, String> {
+        let u64_at = |pos: usize| -> Result<usize, TableError> {
             let b = bytes(pos, 8)?;
             usize::try_from(u64::from_le_bytes(b.try_into().map_err(|_| bad())?)).map_err(|_| bad())
         };

@@ -1,0 +1,273 @@
+//! Argument groups that several subcommands share, and how each resolves into library options.
+//! The same quantity has the same flag name in every command.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+
+use crate::actions::ActionSpace;
+use crate::geometry::camera::{DEFAULT_HFOV_DEG, parse_intrinsics};
+use crate::perception::depth::Kind;
+use crate::perception::vo;
+use crate::preset::Preset;
+use crate::speaker::Style;
+use crate::speaker::vlm::{Frames, UseVtmod, VlmOptions, VlmSpeaker};
+use crate::track::{self, Depth, Intrinsics};
+use crate::video::Sampling;
+use crate::vlm::generate::Sampling as Decoding;
+use crate::vlm::vtmod::Order;
+
+/// What a final stage prints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(super) enum Format {
+    /// The instruction only, one line per record.
+    Text,
+    /// The whole record as JSON Lines.
+    Jsonl,
+}
+
+/// The instruction style, or the one each record's dataset calls for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(super) enum StyleArg {
+    /// rxr for records from rxr-ce, r2r for all others.
+    Auto,
+    /// Concise, 15-45 words.
+    R2r,
+    /// Step by step, 50-120 words.
+    Rxr,
+}
+
+impl StyleArg {
+    /// The fixed style, or `None` to pick it per record.
+    pub(super) fn style(self) -> Option<Style> {
+        match self {
+            StyleArg::Auto => None,
+            StyleArg::R2r => Some(Style::R2r),
+            StyleArg::Rxr => Some(Style::Rxr),
+        }
+    }
+}
+
+/// Which speaker writes the instructions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(super) enum SpeakerArg {
+    /// Deterministic template speaker; no model needed.
+    Builtin,
+    /// A Qwen3-VL checkpoint (--model), with VTMod when it has one.
+    Vlm,
+}
+
+/// How videos are read and tracked (`track`, `keyframes`, `video`).
+#[derive(Debug, clap::Args)]
+#[command(next_help_heading = "Video input")]
+pub(super) struct VideoArgs {
+    /// Frames per second to sample (0: every frame).
+    #[arg(long, default_value_t = 10.0)]
+    fps: f64,
+    /// Longest frame side in pixels after scaling (0: full size).
+    #[arg(long, value_name = "PX", default_value_t = 640)]
+    max_side: u32,
+    /// Horizontal field of view, degrees [default: 70].
+    #[arg(long, value_name = "DEG", alias = "fov", conflicts_with = "intrinsics")]
+    hfov: Option<f64>,
+    /// Camera intrinsics fx,fy,cx,cy in pixels of the full-size upright video.
+    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics)]
+    intrinsics: Option<[f64; 4]>,
+    /// Folder of 16-bit PNG depth maps in millimetres, named by frame index (000042.png);
+    /// `auto`: VIDEO.depth beside each video.
+    #[arg(long, value_name = "DIR", conflicts_with = "depth_model")]
+    depth_dir: Option<PathBuf>,
+    /// A monocular depth model in ONNX (Metric3D v2, Depth-Anything-V2 or Depth Anything 3
+    /// metric) run on every sampled frame.
+    #[arg(long, value_name = "MODEL.onnx")]
+    depth_model: Option<PathBuf>,
+    /// Which family --depth-model belongs to [default: from its output names or file name].
+    #[arg(long, value_name = "KIND", requires = "depth_model")]
+    depth_kind: Option<Kind>,
+    /// A learned two-frame pose model in ONNX to use instead of visual odometry (the contract
+    /// it must meet is in the documentation of vti::perception::learned).
+    #[arg(long, value_name = "MODEL.onnx", conflicts_with_all = ["depth_dir", "depth_model"])]
+    pose_model: Option<PathBuf>,
+    /// Without depth: the camera's height above the floor, metres.
+    #[arg(long, value_name = "M", default_value_t = 1.5)]
+    eye_height: f64,
+    /// Without depth and no floor in view: the walking speed, m/s.
+    #[arg(long, value_name = "M/S", default_value_t = 0.6)]
+    walking_speed: f64,
+    /// Degrees per turn step of the pseudo-actions.
+    #[arg(long, value_name = "DEG", default_value_t = 30.0)]
+    turn_deg: f64,
+}
+
+impl VideoArgs {
+    /// Tracking options.
+    pub(super) fn options(&self) -> track::Options {
+        let depth = match (&self.depth_dir, &self.depth_model) {
+            (Some(d), _) if d.as_os_str() == "auto" => Depth::BesideVideo,
+            (Some(d), _) => Depth::Folder(d.clone()),
+            (None, Some(m)) => Depth::Model(m.clone(), self.depth_kind),
+            (None, None) => Depth::None,
+        };
+        track::Options {
+            sampling: Sampling {
+                fps: (self.fps > 0.0).then_some(self.fps),
+                max_side: (self.max_side > 0).then_some(self.max_side),
+            },
+            intrinsics: match self.intrinsics {
+                Some(k) => Intrinsics::Explicit(k),
+                None => Intrinsics::Fov(self.hfov.unwrap_or(DEFAULT_HFOV_DEG)),
+            },
+            depth,
+            odometry: vo::Options {
+                eye_height: self.eye_height,
+                walking_speed: self.walking_speed,
+                ..vo::Options::default()
+            },
+            pose_model: self.pose_model.clone(),
+            space: ActionSpace {
+                forward_m: 0.25,
+                turn_deg: self.turn_deg,
+            },
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(super) enum DTypeArg {
+    /// 32-bit floats (CPU default).
+    F32,
+    /// bfloat16 (CUDA default; half the memory).
+    Bf16,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(super) enum DeviceArg {
+    /// The CPU.
+    Cpu,
+    /// The first CUDA GPU (a build with `--features cuda`).
+    Cuda,
+}
+
+/// The instruction model's options (`describe`, `video`).
+#[derive(Debug, Clone, clap::Args)]
+#[command(next_help_heading = "Instruction model (--speaker vlm)")]
+pub(super) struct VlmArgs {
+    /// The checkpoint folder.
+    #[arg(long, value_name = "DIR")]
+    model: Option<PathBuf>,
+    /// Where the model runs.
+    #[arg(long, value_enum, default_value = "cpu")]
+    device: DeviceArg,
+    /// Weights' precision [cpu: f32, cuda: bf16].
+    #[arg(long, value_enum)]
+    dtype: Option<DTypeArg>,
+    /// Whether the masks go through VTMod.
+    #[arg(long, value_enum, default_value = "auto")]
+    vtmod: UseVtmod,
+    /// How VTMod's mask features meet the vision tokens [default: --preset's].
+    #[arg(long, value_enum)]
+    token_order: Option<Order>,
+    /// Which frames the model sees.
+    #[arg(long, value_enum, default_value = "overlay")]
+    frames: Frames,
+    /// The instruction-writer prompt, from a file, instead of vti's for the style.
+    #[arg(long, value_name = "FILE")]
+    prompt_file: Option<PathBuf>,
+    /// Sampling temperature; 0 decodes greedily.
+    #[arg(long, value_name = "T", default_value_t = 0.0)]
+    temperature: f64,
+    /// Nucleus sampling mass.
+    #[arg(long, value_name = "P", default_value_t = 0.9)]
+    top_p: f64,
+    /// Seeds the sampler.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The most tokens of an instruction.
+    #[arg(long, value_name = "N", default_value_t = 150)]
+    max_new_tokens: usize,
+    /// Resize frames to at most this many pixels (default: the checkpoint's limit, 4096x4096 for
+    /// Qwen3-VL). The authors' panoramas have 294912 (768x384).
+    #[arg(long, value_name = "N")]
+    max_pixels: Option<usize>,
+}
+
+impl VlmArgs {
+    /// Loads the model named by --model, with VTMod's token order from `preset` unless
+    /// --token-order says otherwise.
+    pub(super) fn load(&self, preset: Preset) -> anyhow::Result<VlmSpeaker> {
+        let dir = self
+            .model
+            .as_ref()
+            .context("--speaker vlm needs --model DIR, a Qwen3-VL checkpoint folder")?;
+        if !(self.top_p > 0.0 && self.top_p <= 1.0) || !self.temperature.is_finite() {
+            anyhow::bail!("--top-p must be in (0, 1] and --temperature a number");
+        }
+        if self.max_new_tokens == 0 {
+            anyhow::bail!("--max-new-tokens must be at least 1");
+        }
+        if self.max_pixels.is_some_and(|n| n < 1024) {
+            anyhow::bail!("--max-pixels must be at least 1024 (32x32)");
+        }
+        let device = match self.device {
+            DeviceArg::Cpu => candle_core::Device::Cpu,
+            DeviceArg::Cuda => candle_core::Device::new_cuda(0).context(
+                "cannot use CUDA (vti must be built with --features cuda, on a machine with a GPU)",
+            )?,
+        };
+        let dtype = match self.dtype.unwrap_or(match self.device {
+            DeviceArg::Cpu => DTypeArg::F32,
+            DeviceArg::Cuda => DTypeArg::Bf16,
+        }) {
+            DTypeArg::F32 => candle_core::DType::F32,
+            DTypeArg::Bf16 => candle_core::DType::BF16,
+        };
+        let prompt = match &self.prompt_file {
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("cannot read the prompt {}", p.display()))?;
+                if text.trim().is_empty() {
+                    anyhow::bail!("the prompt {} is empty", p.display());
+                }
+                Some(text.trim_end().to_string())
+            }
+            None => None,
+        };
+        let opts = VlmOptions {
+            dtype,
+            device,
+            vtmod: self.vtmod,
+            order: self.token_order.unwrap_or(Order::from(preset)),
+            frames: self.frames,
+            sampling: Decoding {
+                temperature: self.temperature,
+                top_p: self.top_p,
+                seed: self.seed,
+                max_new_tokens: self.max_new_tokens,
+            },
+            max_pixels: self.max_pixels,
+            prompt,
+        };
+        let bar = super::Bars::spinner(&format!("loading {}", dir.display()));
+        let speaker = VlmSpeaker::load(dir, opts);
+        drop(bar);
+        Ok(speaker?)
+    }
+}
+
+/// The name a file gives to records made from it (`tours/a.mp4` → `a`).
+pub(super) fn stem(path: &Path, fallback: &str) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| fallback.into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn styles_resolve() {
+        assert_eq!(StyleArg::Auto.style(), None);
+        assert_eq!(StyleArg::Rxr.style(), Some(Style::Rxr));
+    }
+}

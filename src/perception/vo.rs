@@ -1,0 +1,1126 @@
+//! Classical visual odometry on OpenCV: the camera's pose at every frame of a video.
+//!
+//! Corners found in a keyframe are followed from frame to frame with pyramidal Lucas–Kanade
+//! optical flow (checked backwards), and each frame's pose is estimated against the keyframe,
+//! not the previous frame, so that small errors do not pile up frame by frame:
+//!
+//! - **pure rotation** (the commonest motion in room tours: panning on the spot) is detected
+//!   first: when one rotation, found by consensus over pairs of corners, explains the tracks to
+//!   within a pixel, that rotation is the motion and the position stays;
+//! - **with depth** (an RGB-D camera, a depth model, or a synthetic tour's truth) the
+//!   keyframe's corners are lifted to 3-D and the pose comes from PnP with RANSAC, in metres;
+//! - **without depth** the essential matrix gives the rotation and the direction of travel, and
+//!   the distance comes from a prior: the camera is assumed to be `eye_height` above a level
+//!   floor, so corners below the horizon are placed on it and the distance that carries most of
+//!   them to where they were tracked is taken. When no floor is seen, a walking-speed prior is
+//!   used for the time in which the view kept changing;
+//! - **too few corners** (a plain wall in a turn): the turn since the previous frame comes from
+//!   the shift of the whole image (phase correlation).
+//!
+//! A new keyframe is taken when too few corners survive, the view has shifted too far, or the
+//! camera has turned too much. World coordinates are Habitat's (y up, the camera looking along
+//! −z) with the first frame's camera at the origin; the first frame is assumed level.
+
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use opencv::core::{self, Mat, Point2f, Point3f, Size, TermCriteria, Vector};
+use opencv::prelude::*;
+
+use crate::geometry::{Camera, Pose};
+
+/// The OpenCV library in use, e.g. `4.6.0`.
+pub fn opencv_version() -> String {
+    opencv::core::get_version_string().unwrap_or_else(|e| format!("unknown ({e})"))
+}
+
+/// Settings of the odometry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Options {
+    /// Most corners per keyframe.
+    pub max_corners: i32,
+    /// A new keyframe once fewer corners than this are left.
+    pub min_tracked: usize,
+    /// A new keyframe once the median corner has moved this fraction of the image width.
+    pub max_shift: f64,
+    /// A new keyframe once the camera has turned this far from the keyframe, degrees.
+    pub max_turn_deg: f64,
+    /// Without depth: the camera's assumed height above the floor, metres.
+    pub eye_height: f64,
+    /// Without depth, when the floor is not seen: the assumed walking speed, m/s.
+    pub walking_speed: f64,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            max_corners: 500,
+            min_tracked: 60,
+            max_shift: 0.08,
+            max_turn_deg: 20.0,
+            eye_height: 1.5,
+            walking_speed: 0.6,
+        }
+    }
+}
+
+/// How a frame's pose was found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// The first frame, or a keyframe.
+    Keyframe,
+    /// One rotation explained every track.
+    Rotation,
+    /// PnP on the keyframe's depth.
+    Pnp,
+    /// Essential matrix, scaled by the floor-height prior.
+    Floor,
+    /// Essential matrix, scaled by the walking-speed prior.
+    Speed,
+    /// Too few corners: the turn since the previous frame came from the shift of the whole
+    /// image (phase correlation), the position was kept.
+    Shift,
+    /// Too little to go on: the previous pose was kept.
+    Kept,
+    /// A learned pose model (see [`super::learned`]).
+    Learned,
+}
+
+/// One frame's estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// The camera's world pose (Habitat's camera frame: x right, y up, looking along −z).
+    pub pose: Pose,
+    /// Corners followed into this frame.
+    pub tracked: usize,
+    /// How the pose was found.
+    pub method: Method,
+}
+
+/// An odometry error (OpenCV's own, with context).
+#[derive(Debug, thiserror::Error)]
+#[error("visual odometry: {0}")]
+pub struct VoError(String);
+
+impl From<opencv::Error> for VoError {
+    fn from(e: opencv::Error) -> Self {
+        VoError(e.message)
+    }
+}
+
+/// A rigid motion in OpenCV's camera convention (x right, y down, z forward).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Motion {
+    pub(crate) r: Rotation3<f64>,
+    pub(crate) t: Vector3<f64>,
+}
+
+impl Motion {
+    pub(crate) fn identity() -> Motion {
+        Motion {
+            r: Rotation3::identity(),
+            t: Vector3::zeros(),
+        }
+    }
+
+    /// `self` after `o`: x ↦ self(o(x)).
+    pub(crate) fn then(&self, o: &Motion) -> Motion {
+        Motion {
+            // Re-orthonormalised: over a long video, rounding in the products (and in
+            // OpenCV's single-precision results) would otherwise grow until the inverse, taken
+            // as the transpose, is no longer one.
+            r: nearest_rotation(&(self.r * o.r).into_inner()),
+            t: self.r * o.t + self.t,
+        }
+    }
+
+    fn inverse(&self) -> Motion {
+        let r = self.r.inverse();
+        Motion {
+            r,
+            t: -(r * self.t),
+        }
+    }
+}
+
+/// The rotation nearest to a 3×3 matrix (the identity if it has none).
+pub(crate) fn nearest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
+    let svd = m.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return Rotation3::identity();
+    };
+    let d = (u * vt).determinant().signum();
+    Rotation3::from_matrix_unchecked(u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt)
+}
+
+/// OpenCV camera axes to Habitat's: y and z flip.
+fn flip() -> Rotation3<f64> {
+    Rotation3::from_matrix_unchecked(Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0))
+}
+
+/// The Habitat world pose of a camera whose OpenCV-frame world-from-camera motion is `m`
+/// (the OpenCV world being the first camera's frame).
+pub(crate) fn to_pose(m: &Motion) -> Pose {
+    let f = flip();
+    let r = f * m.r * f;
+    let t = f * m.t;
+    let q = UnitQuaternion::from_rotation_matrix(&r);
+    Pose {
+        t: [t.x, t.y, t.z],
+        q: [q.i, q.j, q.k, q.w],
+    }
+}
+
+struct Keyframe {
+    /// Corners where they were found.
+    points: Vec<Point2f>,
+    /// Their depth (OpenCV z, metres), where known.
+    depth: Vec<Option<f64>>,
+    /// World from keyframe camera.
+    world: Motion,
+    /// Time of the keyframe.
+    t: f64,
+}
+
+/// A keyframe corner still tracked: its index, where it was in the keyframe, where it is now.
+type Pair = (usize, Point2f, Point2f);
+
+/// The best pure rotation from the keyframe to the current frame.
+struct PureRotation {
+    /// The rotation, as a motion without translation.
+    motion: Motion,
+    /// Its median reprojection error over the tracks, pixels.
+    residual: f64,
+    /// The residual, pixels, under which a rotation alone explains the tracks.
+    tolerance: f64,
+}
+
+/// What the essential matrix between the keyframe and the current frame gives.
+struct Essential {
+    /// The matrix, as OpenCV found it.
+    e: Mat,
+    /// The rotation from the keyframe's camera to the current one.
+    r: Rotation3<f64>,
+    /// The direction of travel (the translation, up to scale).
+    dir: Vector3<f64>,
+    /// Which tracks agree with it (RANSAC's and the cheirality check's inliers).
+    inlier: Vec<bool>,
+}
+
+impl Essential {
+    /// The motion, with the translation `scale` times the direction of travel.
+    fn scaled(&self, scale: f64) -> Motion {
+        Motion {
+            r: self.r,
+            t: self.dir * scale,
+        }
+    }
+}
+
+/// Visual odometry over a video, one frame at a time.
+pub struct Odometry {
+    camera: Camera,
+    opts: Options,
+    k: Mat,
+    keyframe: Option<Keyframe>,
+    /// The previous frame, and where each keyframe corner is in it (`None`: lost).
+    previous: Mat,
+    tracks: Vec<Option<Point2f>>,
+    /// The previous frame's pose and time.
+    last: Motion,
+    last_t: f64,
+    /// Seconds since the keyframe in which the view changed (for the walking-speed prior).
+    moving: f64,
+}
+
+fn gray(rgb: &[u8], w: u32, h: u32) -> Result<Mat, VoError> {
+    if rgb.len() != 3 * w as usize * h as usize {
+        return Err(VoError(format!("a {w}x{h} frame of {} bytes", rgb.len())));
+    }
+    let mut m =
+        Mat::new_rows_cols_with_default(h as i32, w as i32, core::CV_8UC1, core::Scalar::all(0.0))?;
+    let dst = m.data_bytes_mut()?;
+    for (d, p) in dst.iter_mut().zip(rgb.chunks_exact(3)) {
+        *d = ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32 + 128) >> 8) as u8;
+    }
+    Ok(m)
+}
+
+/// Unit-depth camera ray (OpenCV frame) through pixel point p.
+fn bearing(c: &Camera, p: Point2f) -> Vector3<f64> {
+    Vector3::new((p.x as f64 - c.cx) / c.fx, (p.y as f64 - c.cy) / c.fy, 1.0)
+}
+
+/// The angle of a rotation in degrees; safe for matrices a rounding error away from orthonormal.
+fn turn_deg(r: &Rotation3<f64>) -> f64 {
+    ((r.matrix().trace() - 1.0) / 2.0)
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mid = v.len() / 2;
+    v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    Some(v[mid])
+}
+
+/// The rotation that best maps bearings `a` onto bearings `b` (Kabsch).
+fn fit_rotation(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Rotation3<f64> {
+    let mut h = Matrix3::zeros();
+    for (x, y) in a.iter().zip(b) {
+        h += y.normalize() * x.normalize().transpose();
+    }
+    nearest_rotation(&h)
+}
+
+/// The median Sampson distance, in pixels, of the bearing pairs `a`, `b` from essential matrix
+/// `e` (0 with none).
+fn sampson(c: &Camera, e: &Matrix3<f64>, a: &[Vector3<f64>], b: &[Vector3<f64>]) -> f64 {
+    median(
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| {
+                let (x, y) = (x / x.z, y / y.z);
+                let (ex, ety) = (e * x, e.transpose() * y);
+                let num = y.dot(&ex);
+                let den = ex.x.powi(2) + ex.y.powi(2) + ety.x.powi(2) + ety.y.powi(2);
+                c.fx * num.abs() / den.sqrt().max(1e-12)
+            })
+            .collect(),
+    )
+    .unwrap_or(0.0)
+}
+
+fn mat3(m: &Mat) -> Result<Matrix3<f64>, VoError> {
+    let mut out = Matrix3::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            out[(i, j)] = *m.at_2d::<f64>(i as i32, j as i32)?;
+        }
+    }
+    Ok(out)
+}
+
+fn vec3(m: &Mat) -> Result<Vector3<f64>, VoError> {
+    Ok(Vector3::new(
+        *m.at::<f64>(0)?,
+        *m.at::<f64>(1)?,
+        *m.at::<f64>(2)?,
+    ))
+}
+
+impl Odometry {
+    /// Odometry for frames from `camera`.
+    pub fn new(camera: Camera, opts: Options) -> Result<Odometry, VoError> {
+        let k = Mat::from_slice_2d(&[
+            [camera.fx, 0.0, camera.cx],
+            [0.0, camera.fy, camera.cy],
+            [0.0, 0.0, 1.0],
+        ])?;
+        Ok(Odometry {
+            camera,
+            opts,
+            k,
+            keyframe: None,
+            previous: Mat::default(),
+            tracks: Vec::new(),
+            last: Motion::identity(),
+            last_t: 0.0,
+            moving: 0.0,
+        })
+    }
+
+    /// Takes the next frame (RGB, the camera's size) at time `t` seconds, with its depth map in
+    /// metres if there is one (0 or non-finite: unknown).
+    pub fn push(&mut self, rgb: &[u8], depth: Option<&[f32]>, t: f64) -> Result<Estimate, VoError> {
+        let (w, h) = (self.camera.width, self.camera.height);
+        if let Some(d) = depth
+            && d.len() != (w * h) as usize
+        {
+            return Err(VoError(format!(
+                "a depth map of {} values for a {w}x{h} frame",
+                d.len()
+            )));
+        }
+        let image = gray(rgb, w, h)?;
+        if self.keyframe.is_none() {
+            self.start_keyframe(&image, depth, Motion::identity(), t)?;
+            self.last_t = t;
+            return Ok(self.estimate(Method::Keyframe));
+        }
+        self.follow(&image, t)?;
+        let (mut motion, mut method) = self.relative(t)?;
+        let kf_world = self
+            .keyframe
+            .as_ref()
+            .map_or(Motion::identity(), |k| k.world);
+        // `motion` takes keyframe coordinates to current ones; the camera's pose is the inverse.
+        let mut world = kf_world.then(&motion.inverse());
+        if method == Method::Kept || !self.plausible(&motion, method, t) {
+            // Too few corners, or a degenerate fit (RANSAC on too few or badly spread ones):
+            // turn by the whole image's shift if it has one (a plain wall in a turn), keep the
+            // position, and start afresh from this frame.
+            method = Method::Kept;
+            world = self.last;
+            if let Some(r) = self.image_turn(&image)? {
+                method = Method::Shift;
+                world = self.last.then(
+                    &Motion {
+                        r,
+                        t: Vector3::zeros(),
+                    }
+                    .inverse(),
+                );
+            }
+            motion = world.inverse().then(&kf_world);
+        }
+        self.last = world;
+        self.last_t = t;
+        let tracked = self.tracks.iter().flatten().count();
+        let shift = self.median_shift();
+        let turned = turn_deg(&motion.r);
+        let est = Estimate {
+            pose: to_pose(&world),
+            tracked,
+            method,
+        };
+        if tracked < self.opts.min_tracked
+            || matches!(method, Method::Kept | Method::Shift)
+            || shift > self.opts.max_shift * w as f64
+            || turned > self.opts.max_turn_deg
+        {
+            self.start_keyframe(&image, depth, world, t)?;
+        } else {
+            self.previous = image;
+        }
+        Ok(est)
+    }
+
+    /// Whether the pose that keyframe-to-frame motion `m` gives is one a hand-held or walking
+    /// camera reaches from the previous frame's pose in the time between them.
+    fn plausible(&self, m: &Motion, method: Method, t: f64) -> bool {
+        let Some(kf) = &self.keyframe else {
+            return true;
+        };
+        let world = kf.world.then(&m.inverse());
+        let step = self.last.inverse().then(&world);
+        let dt = (t - self.last_t).max(0.0);
+        // Without depth, translation is only measured once the view has shifted enough, so it
+        // arrives all at once: bound it by the time since the keyframe instead.
+        let travelled = match method {
+            Method::Floor | Method::Speed => m.t.norm() <= 0.15 + 1.2 * (t - kf.t).max(0.0),
+            _ => step.t.norm() <= 0.15 + 1.2 * dt,
+        };
+        world.t.iter().all(|x| x.is_finite())
+            && turn_deg(&world.r).is_finite()
+            && travelled
+            && turn_deg(&step.r) <= 5.0 + 150.0 * dt
+    }
+
+    fn estimate(&self, method: Method) -> Estimate {
+        Estimate {
+            pose: to_pose(&self.last),
+            tracked: self.tracks.iter().flatten().count(),
+            method,
+        }
+    }
+
+    fn start_keyframe(
+        &mut self,
+        image: &Mat,
+        depth: Option<&[f32]>,
+        world: Motion,
+        t: f64,
+    ) -> Result<(), VoError> {
+        let mut corners = Vector::<Point2f>::new();
+        let min_distance = (self.camera.width.max(self.camera.height) as f64 / 80.0).max(4.0);
+        opencv::imgproc::good_features_to_track(
+            image,
+            &mut corners,
+            self.opts.max_corners,
+            // Low: indoor walls are often plain, and weak corners there are still worth having.
+            0.001,
+            min_distance,
+            &core::no_array(),
+            5,
+            false,
+            0.04,
+        )?;
+        let points: Vec<Point2f> = corners.to_vec();
+        let (w, h) = (self.camera.width as i64, self.camera.height as i64);
+        // A corner's depth, unless it sits on a depth edge (where the corner's 3-D point is
+        // ambiguous between the near and the far surface).
+        let depth_at = |p: &Point2f| {
+            let d = depth?;
+            let (x, y) = (p.x.round() as i64, p.y.round() as i64);
+            let mut values = Vec::with_capacity(9);
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let (u, v) = ((x + dx).clamp(0, w - 1), (y + dy).clamp(0, h - 1));
+                    values.push(d[(v * w + u) as usize] as f64);
+                }
+            }
+            let (lo, hi) = values
+                .iter()
+                .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+            let centre = values[4];
+            (centre.is_finite() && lo > 0.0 && hi < 1.05 * lo).then_some(centre)
+        };
+        let depth = points.iter().map(depth_at).collect();
+        self.tracks = points.iter().map(|&p| Some(p)).collect();
+        self.keyframe = Some(Keyframe {
+            points,
+            depth,
+            world,
+            t,
+        });
+        self.previous = image.clone();
+        self.moving = 0.0;
+        self.last = world;
+        Ok(())
+    }
+
+    /// Moves every live track from the previous frame into `image`.
+    fn follow(&mut self, image: &Mat, t: f64) -> Result<(), VoError> {
+        let live: Vec<usize> = (0..self.tracks.len())
+            .filter(|&i| self.tracks[i].is_some())
+            .collect();
+        if live.is_empty() {
+            return Ok(());
+        }
+        let from: Vector<Point2f> = live.iter().filter_map(|&i| self.tracks[i]).collect();
+        let lk = |a: &Mat,
+                  b: &Mat,
+                  pts: &Vector<Point2f>|
+         -> Result<(Vector<Point2f>, Vector<u8>), VoError> {
+            let mut to = Vector::<Point2f>::new();
+            let mut status = Vector::<u8>::new();
+            let mut err = Vector::<f32>::new();
+            opencv::video::calc_optical_flow_pyr_lk(
+                a,
+                b,
+                pts,
+                &mut to,
+                &mut status,
+                &mut err,
+                Size::new(21, 21),
+                3,
+                TermCriteria::new(core::TermCriteria_COUNT + core::TermCriteria_EPS, 30, 0.01)?,
+                0,
+                1e-4,
+            )?;
+            Ok((to, status))
+        };
+        let (to, ok) = lk(&self.previous, image, &from)?;
+        let (back, ok_back) = lk(image, &self.previous, &to)?;
+        let (w, h) = (self.camera.width as f32, self.camera.height as f32);
+        let mut moved = Vec::with_capacity(live.len());
+        for (k, &i) in live.iter().enumerate() {
+            let (p, q, r) = (from.get(k)?, to.get(k)?, back.get(k)?);
+            let inside = q.x >= 0.0 && q.y >= 0.0 && q.x < w && q.y < h;
+            let consistent = (p.x - r.x).hypot(p.y - r.y) < 1.0;
+            self.tracks[i] =
+                (ok.get(k)? == 1 && ok_back.get(k)? == 1 && inside && consistent).then_some(q);
+            if self.tracks[i].is_some() {
+                moved.push(((q.x - p.x) as f64).hypot((q.y - p.y) as f64));
+            }
+        }
+        // A view that did not change is a camera that stood still.
+        if median(moved).unwrap_or(0.0) > 0.3 * (w as f64 / 640.0).max(1.0) {
+            self.moving += (t - self.last_t).max(0.0);
+        }
+        Ok(())
+    }
+
+    /// The rotation from the previous frame to `image` (OpenCV convention) if the whole image
+    /// moved sideways: a turn about the vertical axis by the angle the shift subtends.
+    fn image_turn(&self, image: &Mat) -> Result<Option<Rotation3<f64>>, VoError> {
+        let (mut a, mut b, mut window) = (Mat::default(), Mat::default(), Mat::default());
+        self.previous.convert_to(&mut a, core::CV_32F, 1.0, 0.0)?;
+        image.convert_to(&mut b, core::CV_32F, 1.0, 0.0)?;
+        opencv::imgproc::create_hanning_window(&mut window, a.size()?, core::CV_32F)?;
+        let mut response = 0.0;
+        let d = opencv::imgproc::phase_correlate(&a, &b, &window, Some(&mut response))?;
+        // A weak peak is no shift at all (a blank view, or a view that changed).
+        if !(response >= 0.05 && d.x.is_finite()) || d.x.abs() > 0.3 * self.camera.width as f64 {
+            return Ok(None);
+        }
+        let angle = (d.x / self.camera.fx).atan();
+        Ok(Some(Rotation3::from_axis_angle(&Vector3::y_axis(), angle)))
+    }
+
+    fn median_shift(&self) -> f64 {
+        let Some(kf) = &self.keyframe else { return 0.0 };
+        let d = kf
+            .points
+            .iter()
+            .zip(&self.tracks)
+            .filter_map(|(a, b)| b.map(|b| ((a.x - b.x) as f64).hypot((a.y - b.y) as f64)))
+            .collect();
+        median(d).unwrap_or(0.0)
+    }
+
+    /// The motion from the keyframe's camera to the current one (OpenCV convention:
+    /// x_current = R x_keyframe + t).
+    fn relative(&self, t: f64) -> Result<(Motion, Method), VoError> {
+        let Some(kf) = &self.keyframe else {
+            return Ok((Motion::identity(), Method::Kept));
+        };
+        let pairs = self.pairs(kf);
+        if pairs.len() < 8 {
+            return Ok(self.kept(kf));
+        }
+        let c = &self.camera;
+        let a: Vec<Vector3<f64>> = pairs.iter().map(|p| bearing(c, p.1)).collect();
+        let b: Vec<Vector3<f64>> = pairs.iter().map(|p| bearing(c, p.2)).collect();
+        let pure = self.pure_rotation(&pairs, &a, &b);
+        if pure.residual < pure.tolerance {
+            return Ok((pure.motion, Method::Rotation));
+        }
+        if let Some(found) = self.pnp(kf, &pairs, &pure)? {
+            return Ok(found);
+        }
+        // Without depth: too little parallax for the essential matrix to be trusted yet; take
+        // the rotation for now (the distance since the keyframe is measured once it is).
+
+        // Tracking errors grow with how far corners moved, so a fast turn needs more parallax.
+        if pure.residual < (4.0 * pure.tolerance).max(0.1 * self.median_shift()) {
+            return Ok((pure.motion, Method::Rotation));
+        }
+        // Essential matrix, then a scale prior.
+        let Some(essential) = self.essential(&pairs)? else {
+            return Ok(self.kept(kf));
+        };
+        if let Some(m) = self.floor(kf, &pairs, &essential, t) {
+            return Ok((m, Method::Floor));
+        }
+        self.speed(&a, &b, &pure, &essential)
+    }
+
+    /// The keyframe's corners still tracked: (index, where in the keyframe, where now).
+    fn pairs(&self, kf: &Keyframe) -> Vec<Pair> {
+        kf.points
+            .iter()
+            .zip(&self.tracks)
+            .enumerate()
+            .filter_map(|(i, (&a, b))| b.map(|b| (i, a, b)))
+            .collect()
+    }
+
+    /// No new estimate: the previous frame's pose, as a motion from the keyframe.
+    fn kept(&self, kf: &Keyframe) -> (Motion, Method) {
+        (self.last.inverse().then(&kf.world), Method::Kept)
+    }
+
+    /// The rotation that best explains the tracks (bearings `a` to `b`) on its own, and its
+    /// median reprojection error.
+    fn pure_rotation(
+        &self,
+        pairs: &[Pair],
+        a: &[Vector3<f64>],
+        b: &[Vector3<f64>],
+    ) -> PureRotation {
+        let c = &self.camera;
+        // Pure rotation: one rotation maps every corner where it went. Found by consensus
+        // (rotations through two corners at a time, the one most corners agree with, refitted
+        // on those), since some tracks slip or stick in a fast turn and would drag a
+        // least-squares fit towards no turn at all.
+        let reprojection = |r: &Rotation3<f64>| -> Vec<f64> {
+            a.iter()
+                .zip(pairs)
+                .map(|(x, p)| {
+                    let y = r * x;
+                    let (u, v) = (c.cx + c.fx * y.x / y.z, c.cy + c.fy * y.y / y.z);
+                    (u - p.2.x as f64).hypot(v - p.2.y as f64)
+                })
+                .collect()
+        };
+        let agree = 2.0 * (c.width as f64 / 640.0).max(1.0);
+        let half = a.len() / 2;
+        let mut best = (fit_rotation(a, b), 0);
+        for i in (0..half).step_by((half / 40).max(1)) {
+            let r = fit_rotation(&[a[i], a[i + half]], &[b[i], b[i + half]]);
+            let n = reprojection(&r).iter().filter(|&&e| e < agree).count();
+            if n > best.1 {
+                best = (r, n);
+            }
+        }
+        let errors = reprojection(&best.0);
+        let keep: Vec<usize> = (0..a.len()).filter(|&i| errors[i] < agree).collect();
+        let r = if keep.len() >= 8 {
+            let pick = |v: &[Vector3<f64>]| keep.iter().map(|&i| v[i]).collect::<Vec<_>>();
+            fit_rotation(&pick(a), &pick(b))
+        } else {
+            best.0
+        };
+        let residual = median(reprojection(&r)).unwrap_or(f64::INFINITY);
+        let tolerance = 0.75 * (c.width as f64 / 640.0).max(1.0);
+        PureRotation {
+            motion: Motion {
+                r,
+                t: Vector3::zeros(),
+            },
+            residual,
+            tolerance,
+        }
+    }
+
+    /// With depth: PnP on the keyframe's 3-D corners (or the pure rotation if it does about as
+    /// well); `None` when too few corners have depth or PnP finds no pose.
+    fn pnp(
+        &self,
+        kf: &Keyframe,
+        pairs: &[Pair],
+        pure: &PureRotation,
+    ) -> Result<Option<(Motion, Method)>, VoError> {
+        let c = &self.camera;
+        let with_depth: Vec<&Pair> = pairs.iter().filter(|p| kf.depth[p.0].is_some()).collect();
+        if with_depth.len() < 12 {
+            return Ok(None);
+        }
+        let object: Vector<Point3f> = with_depth
+            .iter()
+            .map(|p| {
+                let d = kf.depth[p.0].unwrap_or(1.0);
+                let x = bearing(c, p.1) * d;
+                Point3f::new(x.x as f32, x.y as f32, x.z as f32)
+            })
+            .collect();
+        let image: Vector<Point2f> = with_depth.iter().map(|p| p.2).collect();
+        let (mut rvec, mut tvec, mut inliers) = (Mat::default(), Mat::default(), Mat::default());
+        let found = opencv::calib3d::solve_pnp_ransac(
+            &object,
+            &image,
+            &self.k,
+            &core::no_array(),
+            &mut rvec,
+            &mut tvec,
+            false,
+            200,
+            2.0,
+            0.999,
+            &mut inliers,
+            opencv::calib3d::SOLVEPNP_SQPNP,
+        )?;
+        if !(found && inliers.rows() >= 8) {
+            return Ok(None);
+        }
+        let mut rm = Mat::default();
+        opencv::calib3d::rodrigues(&rvec, &mut rm, &mut core::no_array())?;
+        let m = Motion {
+            r: nearest_rotation(&mat3(&rm)?),
+            t: vec3(&tvec)?,
+        };
+        // Prefer the simpler motion unless the translation explains the corners
+        // clearly better: small parallax makes PnP trade rotation for translation.
+        let fit = median(
+            with_depth
+                .iter()
+                .map(|p| {
+                    let x = m.r * (bearing(c, p.1) * kf.depth[p.0].unwrap_or(1.0)) + m.t;
+                    let (u, v) = (c.cx + c.fx * x.x / x.z, c.cy + c.fy * x.y / x.z);
+                    (u - p.2.x as f64).hypot(v - p.2.y as f64)
+                })
+                .collect(),
+        )
+        .unwrap_or(f64::INFINITY);
+        if pure.residual <= 1.5 * fit + 0.5 * pure.tolerance {
+            return Ok(Some((pure.motion, Method::Rotation)));
+        }
+        Ok(Some((m, Method::Pnp)))
+    }
+
+    /// The essential matrix of the tracks and the rotation and direction it gives; `None` when
+    /// there are too few corners or inliers to trust it.
+    fn essential(&self, pairs: &[Pair]) -> Result<Option<Essential>, VoError> {
+        // The essential matrix's five-point RANSAC on a handful of corners (a plain wall
+        // filling the view) can return any rotation: with too few, let the caller fall back on
+        // the whole image's shift.
+        if pairs.len() < 30 {
+            return Ok(None);
+        }
+        let p1: Vector<Point2f> = pairs.iter().map(|p| p.1).collect();
+        let p2: Vector<Point2f> = pairs.iter().map(|p| p.2).collect();
+        let mut mask = Mat::default();
+        let e = opencv::calib3d::find_essential_mat(
+            &p1,
+            &p2,
+            &self.k,
+            opencv::calib3d::RANSAC,
+            0.999,
+            1.0,
+            1000,
+            &mut mask,
+        )?;
+        if e.rows() != 3 || e.cols() != 3 {
+            return Ok(None);
+        }
+        let (mut rm, mut tm) = (Mat::default(), Mat::default());
+        let good = opencv::calib3d::recover_pose_estimated(
+            &e, &p1, &p2, &self.k, &mut rm, &mut tm, &mut mask,
+        )?;
+        if good < 8 {
+            return Ok(None);
+        }
+        let r = nearest_rotation(&mat3(&rm)?);
+        let dir = vec3(&tm)?;
+        let inlier: Vec<bool> = (0..pairs.len())
+            .map(|i| mask.at::<u8>(i as i32).is_ok_and(|&m| m != 0))
+            .collect();
+        Ok(Some(Essential { e, r, dir, inlier }))
+    }
+
+    /// The essential matrix's motion scaled by the floor-height prior; `None` when no floor is
+    /// seen.
+    fn floor(
+        &self,
+        kf: &Keyframe,
+        pairs: &[Pair],
+        essential: &Essential,
+        t: f64,
+    ) -> Option<Motion> {
+        let longest = 0.15 + 1.2 * (t - kf.t).max(0.0);
+        self.floor_scale(
+            kf,
+            pairs,
+            &essential.inlier,
+            &essential.r,
+            &essential.dir,
+            longest,
+        )
+        .map(|s| essential.scaled(s))
+    }
+
+    /// The essential matrix's motion scaled by the walking-speed prior, or the pure rotation
+    /// when the epipolar geometry does not explain the tracks clearly better.
+    fn speed(
+        &self,
+        a: &[Vector3<f64>],
+        b: &[Vector3<f64>],
+        pure: &PureRotation,
+        essential: &Essential,
+    ) -> Result<(Motion, Method), VoError> {
+        // No floor to check the translation against: take it only if the epipolar
+        // geometry explains the corners clearly better than the rotation alone does
+        // (fast turns leave tracking errors that the essential matrix fits as well).
+        let sampson = sampson(&self.camera, &mat3(&essential.e)?, a, b);
+        if pure.residual < 3.0 * sampson + pure.tolerance {
+            return Ok((pure.motion, Method::Rotation));
+        }
+        Ok((
+            essential.scaled(self.opts.walking_speed * self.moving),
+            Method::Speed,
+        ))
+    }
+
+    /// Metres per unit of the essential matrix's translation, from the floor: corners below
+    /// the horizon are put on a floor `eye_height` below the keyframe's camera, and the distance
+    /// (up to `longest` metres) that carries most of them to where they were tracked to within
+    /// a pixel or two is the one taken (zero when no distance does clearly better than none).
+    /// Pixels, not triangulated heights, are compared, so that a short baseline (a walk that
+    /// has just begun) does not make the floor seem near.
+    fn floor_scale(
+        &self,
+        kf: &Keyframe,
+        pairs: &[(usize, Point2f, Point2f)],
+        inlier: &[bool],
+        r: &Rotation3<f64>,
+        dir: &Vector3<f64>,
+        longest: f64,
+    ) -> Option<f64> {
+        let c = &self.camera;
+        // World down (OpenCV world y) in the keyframe's camera frame.
+        let down = kf.world.r.inverse() * Vector3::new(0.0, 1.0, 0.0);
+        // (the corner on the floor, rotated into the current camera; where it was tracked to)
+        let floor: Vec<(Vector3<f64>, Point2f)> = pairs
+            .iter()
+            .zip(inlier)
+            .filter(|(_, ok)| **ok)
+            .filter_map(|((_, p, q), _)| {
+                let a = bearing(c, *p);
+                // Only corners well below the horizon can be on the floor.
+                let below = a.dot(&down);
+                (below > 0.15 * a.z).then(|| (r * (a * (self.opts.eye_height / below)), *q))
+            })
+            .collect();
+        if floor.len() < 15 {
+            return None;
+        }
+        let tolerance = 1.5 * (c.width as f64 / 640.0).max(1.0);
+        let on_floor = |s: f64| {
+            floor
+                .iter()
+                .filter(|(x, q)| {
+                    let y = x + dir * s;
+                    y.z > 0.0
+                        && (c.cx + c.fx * y.x / y.z - q.x as f64)
+                            .hypot(c.cy + c.fy * y.y / y.z - q.y as f64)
+                            < tolerance
+                })
+                .count()
+        };
+        let steps = 300;
+        let (best, count) = (0..=steps)
+            .map(|i| {
+                let s = longest * i as f64 / steps as f64;
+                (s, on_floor(s))
+            })
+            .fold((0.0, 0), |b, x| if x.1 > b.1 { x } else { b });
+        // A floor needs corners on it; when standing still explains them about as well as
+        // any distance, the camera only turned.
+        let need = 15.max(floor.len() / 5);
+        let still = on_floor(0.0);
+        if count > still + 5.max(floor.len() / 10) && count >= need {
+            Some(best)
+        } else {
+            (still >= need).then_some(0.0)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kabsch_recovers_a_rotation() {
+        let r = Rotation3::from_euler_angles(0.05, -0.3, 0.02);
+        let a: Vec<Vector3<f64>> = (0..20)
+            .map(|i| Vector3::new((i as f64 * 0.37).sin(), (i as f64 * 0.11).cos() * 0.5, 1.0))
+            .collect();
+        let b: Vec<Vector3<f64>> = a.iter().map(|x| r * x).collect();
+        let fit = fit_rotation(&a, &b);
+        assert!((fit.inverse() * r).angle() < 1e-9);
+    }
+
+    #[test]
+    fn opencv_motion_becomes_a_habitat_pose() {
+        // Turning right by 30° about OpenCV's y (down) axis is turning right in Habitat too.
+        let m = Motion {
+            r: Rotation3::from_axis_angle(&Vector3::y_axis(), 30f64.to_radians()),
+            t: Vector3::new(0.0, 0.0, 2.0),
+        };
+        let p = to_pose(&m);
+        // Habitat yaw is left-positive.
+        assert!(
+            (p.yaw().to_degrees() + 30.0).abs() < 1e-9,
+            "{}",
+            p.yaw().to_degrees()
+        );
+        // OpenCV z forward 2 m is Habitat −z.
+        assert!((p.t[2] + 2.0).abs() < 1e-12 && p.t[1].abs() < 1e-12);
+        let back = m.then(&m.inverse());
+        assert!(back.r.angle() < 1e-12 && back.t.norm() < 1e-12);
+    }
+}
+
+#[cfg(test)]
+mod synthetic {
+    use super::*;
+    use crate::actions::{Action, ActionSpace};
+    use crate::synth::{Motion as Walk, Spec, Tour};
+
+    fn tour(actions: &[u8], seed: u64) -> Tour {
+        Tour::new(Spec {
+            seed,
+            rooms: 2,
+            camera: Camera::from_hfov(320, 240, 70.0).unwrap(),
+            eye_height: 1.5,
+            fps: 10,
+            space: ActionSpace::PAPER,
+            motion: Walk::default(),
+            actions: Some(
+                actions
+                    .iter()
+                    .map(|&a| Action::try_from(a).unwrap())
+                    .collect(),
+            ),
+        })
+        .unwrap()
+    }
+
+    /// A frame's true camera pose relative to the first frame's, on the floor plane:
+    /// (x, z, yaw in degrees).
+    fn relative(t: &Tour, k: usize) -> (f64, f64, f64) {
+        let (g0, g) = (t.camera_pose(0), t.camera_pose(k));
+        let y0 = g0.yaw();
+        let (dx, dz) = (g.t[0] - g0.t[0], g.t[2] - g0.t[2]);
+        let (c, s) = (y0.cos(), y0.sin());
+        (
+            c * dx - s * dz,
+            s * dx + c * dz,
+            crate::geometry::wrap_degrees((g.yaw() - y0).to_degrees()),
+        )
+    }
+
+    #[test]
+    fn with_true_depth_the_path_follows_a_synthetic_tour() {
+        let t = Tour::new(Spec {
+            actions: None,
+            rooms: 3,
+            ..tour(&[1], 5).spec
+        })
+        .unwrap();
+        let mut vo = Odometry::new(t.spec.camera, Options::default()).unwrap();
+        let (mut worst_yaw, mut worst_pos, mut travelled) = (0.0f64, 0.0f64, 0.0);
+        for k in 0..t.frames.len() {
+            let v = t.render(k);
+            let e = vo.push(&v.rgb, Some(&v.depth), t.frames[k].t).unwrap();
+            let (x, z, yaw) = relative(&t, k);
+            if k > 0 {
+                let (px, pz, _) = relative(&t, k - 1);
+                travelled += (x - px).hypot(z - pz);
+            }
+            let dyaw = crate::geometry::wrap_degrees(e.pose.yaw().to_degrees() - yaw).abs();
+            worst_yaw = worst_yaw.max(dyaw);
+            worst_pos = worst_pos.max((e.pose.t[0] - x).hypot(e.pose.t[2] - z));
+        }
+        assert!(travelled > 3.0, "{travelled}");
+        assert!(worst_yaw < 5.0, "heading off by {worst_yaw:.1} degrees");
+        assert!(
+            worst_pos < 0.1 * travelled,
+            "position off by {worst_pos:.2} m of {travelled:.1} m"
+        );
+    }
+
+    #[test]
+    fn the_whole_image_shift_gives_the_turn_between_frames() {
+        let t = tour(&[2, 3, 3], 4);
+        let mut vo = Odometry::new(t.spec.camera, Options::default()).unwrap();
+        let (mut checked, mut worst) = (0, 0.0f64);
+        for k in 0..t.frames.len() {
+            let v = t.render(k);
+            let image = gray(&v.rgb, 320, 240).unwrap();
+            if k > 0 {
+                let turned = relative(&t, k).2 - relative(&t, k - 1).2;
+                if let Some(r) = vo.image_turn(&image).unwrap() {
+                    // As a camera pose: the inverse of the frame-to-frame motion.
+                    let pose = to_pose(
+                        &Motion {
+                            r,
+                            t: Vector3::zeros(),
+                        }
+                        .inverse(),
+                    );
+                    let got = pose.yaw().to_degrees();
+                    worst = worst.max((got - turned).abs());
+                    checked += 1;
+                }
+            }
+            vo.previous = image;
+        }
+        assert!(
+            checked + 2 >= t.frames.len(),
+            "{checked} of {} frames",
+            t.frames.len()
+        );
+        assert!(worst < 1.0, "off by {worst:.2} degrees");
+    }
+
+    #[test]
+    fn a_turn_on_the_spot_is_a_pure_rotation() {
+        let t = tour(&[2, 2, 2, 3], 3);
+        let mut vo = Odometry::new(t.spec.camera, Options::default()).unwrap();
+        let mut last = None;
+        for k in 0..t.frames.len() {
+            let v = t.render(k);
+            last = Some(vo.push(&v.rgb, None, t.frames[k].t).unwrap());
+        }
+        let e = last.unwrap();
+        // Three lefts and a right: 60° to the left, and no distance.
+        assert!(
+            (e.pose.yaw().to_degrees() - 60.0).abs() < 2.0,
+            "{}",
+            e.pose.yaw().to_degrees()
+        );
+        assert!(
+            e.pose.t.iter().map(|x| x * x).sum::<f64>().sqrt() < 0.05,
+            "{:?}",
+            e.pose.t
+        );
+    }
+}
+
+// TEMPORARY (removed before hand-back): the refactored odometry against the original, bit for bit.
+#[cfg(test)]
+#[path = "/tmp/mywork/vo.orig.rs"]
+#[allow(dead_code)]
+mod orig;
+
+#[cfg(test)]
+mod same_as_before {
+    use super::*;
+    use crate::actions::{Action, ActionSpace};
+    use crate::synth::{Motion as Walk, Spec, Tour};
+    use std::collections::BTreeMap;
+
+    fn tour(actions: Option<&[u8]>, seed: u64, rooms: usize, w: u32, h: u32) -> Tour {
+        Tour::new(Spec {
+            seed,
+            rooms,
+            camera: Camera::from_hfov(w, h, 70.0).unwrap(),
+            eye_height: 1.5,
+            fps: 10,
+            space: ActionSpace::PAPER,
+            motion: Walk::default(),
+            actions: actions.map(|a| a.iter().map(|&a| Action::try_from(a).unwrap()).collect()),
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn bit_identical_to_the_original() {
+        let tours = [
+            tour(None, 5, 3, 320, 240),
+            tour(None, 11, 2, 320, 240),
+            tour(Some(&[2, 2, 2, 3]), 3, 2, 320, 240),
+            tour(Some(&[2, 3, 3]), 4, 2, 320, 240),
+            tour(Some(&[1, 1, 1, 2, 1, 1, 3, 3, 1, 1]), 7, 2, 320, 240),
+            tour(Some(&[1, 2, 1, 3, 1, 1, 2, 2, 1]), 9, 2, 256, 192),
+        ];
+        let mut methods: BTreeMap<String, usize> = BTreeMap::new();
+        let mut frames = 0;
+        for (n, t) in tours.iter().enumerate() {
+            for mode in 0..3 {
+                let mut new = Odometry::new(t.spec.camera, Options::default()).unwrap();
+                let mut old = orig::Odometry::new(t.spec.camera, orig::Options::default()).unwrap();
+                for k in 0..t.frames.len() {
+                    let v = t.render(k);
+                    let depth: Option<Vec<f32>> = match mode {
+                        0 => None,
+                        1 => Some(v.depth.clone()),
+                        // Depth on a few rows only: PnP often has too few corners.
+                        _ => Some(
+                            v.depth
+                                .iter()
+                                .enumerate()
+                                .map(|(i, &d)| {
+                                    if (i / t.spec.camera.width as usize) % 9 == 0 { d } else { 0.0 }
+                                })
+                                .collect(),
+                        ),
+                    };
+                    let ft = t.frames[k].t;
+                    let a = new.push(&v.rgb, depth.as_deref(), ft).map_err(|e| e.to_string());
+                    let b = old.push(&v.rgb, depth.as_deref(), ft).map_err(|e| e.to_string());
+                    match (a, b) {
+                        (Ok(a), Ok(b)) => {
+                            let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                            assert_eq!(bits(&a.pose.t), bits(&b.pose.t), "tour {n} mode {mode} frame {k}");
+                            assert_eq!(bits(&a.pose.q), bits(&b.pose.q), "tour {n} mode {mode} frame {k}");
+                            assert_eq!(a.tracked, b.tracked, "tour {n} mode {mode} frame {k}");
+                            assert_eq!(format!("{:?}", a.method), format!("{:?}", b.method), "tour {n} mode {mode} frame {k}");
+                            *methods.entry(format!("{mode}:{:?}", a.method)).or_default() += 1;
+                        }
+                        (Err(a), Err(b)) => assert_eq!(a, b),
+                        (a, b) => panic!("tour {n} mode {mode} frame {k}: {a:?} vs {b:?}"),
+                    }
+                    frames += 1;
+                }
+            }
+        }
+        eprintln!("{frames} frames identical; methods (depth mode:method): {methods:?}");
+    }
+}

@@ -1,0 +1,368 @@
+//! Stages and the runner that applies them.
+//!
+//! Every step of the method is a [`Stage`]: a library value, configured once, applied to one
+//! [`Record`] at a time with a [`Context`] (the work directory and a progress reporter). A stage
+//! fills its own fields of the record and keeps every other. `vti video` applies several stages
+//! to each video in one process; `vti keyframes VIDEO | vti render | vti describe` applies the same
+//! stages one per process, with byte-identical results, since the record between them carries
+//! everything (its artefacts as files in the work directory).
+//!
+//! The [`Runner`] reads the inputs in order (record files, or videos, each of which becomes a
+//! [`Record::for_video`] seed), applies a [`Pipeline`] to each, and hands the results to a sink.
+//! A record or video that fails is reported and left out, and the run goes on (unless it is to
+//! stop at the first failure); a malformed input line stops the run, naming the file and line.
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::io::{is_video, open_input};
+use crate::record::{Record, RecordReader};
+
+/// One step of the method, applied to a record.
+pub trait Stage {
+    /// A short name for messages (`track`, `keyframes`, `render`, …).
+    fn name(&self) -> &'static str;
+    /// Fills this stage's fields of `record`.
+    fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()>;
+}
+
+/// Reports the progress of long work (tracking a video, rendering a tour, decoding with a model).
+/// The library never prints; the command line shows these as progress bars.
+pub trait Progress {
+    /// Work called `label` begins, `total` units long (0: unknown, a spinner).
+    fn start(&self, label: &str, total: u64);
+    /// `done` units of it are done.
+    fn set(&self, done: u64);
+    /// It is over.
+    fn finish(&self);
+}
+
+/// Progress that nobody watches.
+pub struct Quiet;
+
+impl Progress for Quiet {
+    fn start(&self, _: &str, _: u64) {}
+    fn set(&self, _: u64) {}
+    fn finish(&self) {}
+}
+
+/// What every stage is applied with.
+pub struct Context<'a> {
+    /// Where artefacts are written; paths in records are relative to it.
+    pub workdir: &'a Path,
+    /// Where long work reports its progress.
+    pub progress: &'a dyn Progress,
+}
+
+impl<'a> Context<'a> {
+    /// A context writing to `workdir`, reporting to `progress`.
+    pub fn new(workdir: &'a Path, progress: &'a dyn Progress) -> Self {
+        Context { workdir, progress }
+    }
+}
+
+/// The stages applied to each input: one list for records read from files, one for videos.
+#[derive(Default)]
+pub struct Pipeline {
+    records: Option<Vec<Box<dyn Stage>>>,
+    videos: Option<Vec<Box<dyn Stage>>>,
+    video_hint: &'static str,
+}
+
+impl Pipeline {
+    /// A pipeline that reads records and applies `stages` to each.
+    pub fn records(stages: Vec<Box<dyn Stage>>) -> Self {
+        Pipeline {
+            records: Some(stages),
+            videos: None,
+            video_hint: "track it first: vti keyframes VIDEO",
+        }
+    }
+
+    /// A pipeline that reads videos only and applies `stages` to each video's seed record.
+    pub fn videos(stages: Vec<Box<dyn Stage>>) -> Self {
+        Pipeline {
+            records: None,
+            videos: Some(stages),
+            video_hint: "",
+        }
+    }
+
+    /// Also accepts videos, applying `stages` to each video's seed record.
+    pub fn and_videos(mut self, stages: Vec<Box<dyn Stage>>) -> Self {
+        self.videos = Some(stages);
+        self
+    }
+
+    /// What to tell a user who gives a video to a pipeline that reads records only.
+    pub fn video_hint(mut self, hint: &'static str) -> Self {
+        self.video_hint = hint;
+        self
+    }
+
+    fn apply(stages: &mut [Box<dyn Stage>], record: &mut Record, cx: &Context) -> Result<()> {
+        for stage in stages {
+            stage.apply(record, cx)?;
+        }
+        Ok(())
+    }
+}
+
+/// A record or video that failed, and why.
+#[derive(Debug)]
+pub struct Failure {
+    /// The record's id.
+    pub id: String,
+    /// Where it came from: `FILE:LINE` for records, the path for videos.
+    pub at: String,
+    /// What went wrong.
+    pub error: Error,
+    /// Whether the input was a video (else a record read from `at`).
+    pub video: bool,
+}
+
+impl std::fmt::Display for Failure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let error = self.error.to_string();
+        match &self.error {
+            // Errors about a video mostly name it already.
+            _ if error.starts_with(&self.at) => f.write_str(&error),
+            // These name the record already.
+            Error::Unusable { .. } => write!(f, "{}: {error}", self.at),
+            // A video's path names it.
+            _ if self.video => write!(f, "{}: {error}", self.at),
+            _ => write!(f, "{}: record {}: {error}", self.at, self.id),
+        }
+    }
+}
+
+/// How a run went.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct Summary {
+    /// Inputs (records and videos) seen.
+    pub total: usize,
+    /// Of those, how many failed.
+    pub failed: usize,
+}
+
+/// Reads inputs, applies a pipeline to each, and passes the results on.
+pub struct Runner<'a> {
+    /// Stop at the first failure instead of reporting it and going on.
+    pub fail_fast: bool,
+    /// Called for each failure (when the run goes on).
+    pub on_failure: &'a mut dyn FnMut(&Failure),
+    ids: VideoIds,
+}
+
+impl<'a> Runner<'a> {
+    /// A runner that reports failures to `on_failure` and goes on.
+    pub fn new(on_failure: &'a mut dyn FnMut(&Failure)) -> Self {
+        Runner {
+            fail_fast: false,
+            on_failure,
+            ids: VideoIds::default(),
+        }
+    }
+
+    /// Applies `pipeline` to every input in order (stdin when `inputs` is empty) and gives each
+    /// finished record to `sink`. With `fail_fast`, the first failure is the error returned;
+    /// otherwise failures are reported and counted in the summary. Errors reading an input and
+    /// errors of the sink (a full disk, a closed pipe) always stop the run.
+    pub fn run(
+        &mut self,
+        inputs: &[PathBuf],
+        pipeline: &mut Pipeline,
+        cx: &Context,
+        sink: &mut dyn FnMut(&Record) -> Result<()>,
+    ) -> Result<Summary> {
+        let inputs = crate::io::or_stdin(inputs.to_vec());
+        if inputs.iter().filter(|p| p.as_os_str() == "-").count() > 1 {
+            return Err(Error::Usage(
+                "standard input (-) can be read only once".into(),
+            ));
+        }
+        // Refuse what cannot be read before doing any work.
+        for path in &inputs {
+            let ok = if is_video(path) {
+                pipeline.videos.is_some()
+            } else {
+                pipeline.records.is_some()
+            };
+            if !ok && is_video(path) {
+                return Err(Error::Usage(format!(
+                    "{}: this command reads records, not videos ({})",
+                    path.display(),
+                    pipeline.video_hint
+                )));
+            } else if !ok {
+                return Err(Error::Usage(format!(
+                    "{}: this command reads videos ({})",
+                    path.display(),
+                    crate::io::VIDEO_EXTENSIONS.join(", ")
+                )));
+            }
+        }
+        let mut summary = Summary::default();
+        for path in &inputs {
+            if is_video(path) {
+                let id = self.ids.next(path);
+                let record = Record::for_video(&id, path);
+                let stages = pipeline.videos.as_mut().map_or(&mut [][..], |s| &mut s[..]);
+                let at = (path.display().to_string(), true);
+                self.one(record, at, stages, cx, sink, &mut summary)?;
+                continue;
+            }
+            let mut reader = RecordReader::new(open_input(path)?, path);
+            while let Some((line, record)) = reader.next_record()? {
+                let at = (format!("{}:{line}", path.display()), false);
+                let stages = pipeline.records.as_mut().map_or(&mut [][..], |s| &mut s[..]);
+                self.one(record, at, stages, cx, sink, &mut summary)?;
+            }
+        }
+        Ok(summary)
+    }
+
+    fn one(
+        &mut self,
+        mut record: Record,
+        (at, video): (String, bool),
+        stages: &mut [Box<dyn Stage>],
+        cx: &Context,
+        sink: &mut dyn FnMut(&Record) -> Result<()>,
+        summary: &mut Summary,
+    ) -> Result<()> {
+        summary.total += 1;
+        match Pipeline::apply(stages, &mut record, cx) {
+            Ok(()) => sink(&record),
+            Err(error) => {
+                let failure = Failure {
+                    id: record.id.clone(),
+                    at,
+                    error,
+                    video,
+                };
+                if self.fail_fast {
+                    return Err(Error::Failed(Box::new(failure)));
+                }
+                summary.failed += 1;
+                (self.on_failure)(&failure);
+                Ok(())
+            }
+        }
+    }
+}
+
+/// Record ids for the videos of one run: the file stem, made unique with `-2`, `-3`, … so that
+/// `a/tour.mp4 b/tour.mp4` do not share a folder in the work directory.
+#[derive(Debug, Default)]
+pub struct VideoIds(HashSet<String>);
+
+impl VideoIds {
+    /// The id of the next video, `video`.
+    pub fn next(&mut self, video: &Path) -> String {
+        let stem = video
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "video".into());
+        let id = (1..)
+            .map(|n| match n {
+                1 => stem.clone(),
+                n => format!("{stem}-{n}"),
+            })
+            .find(|id| !self.0.contains(id))
+            .unwrap_or(stem);
+        self.0.insert(id.clone());
+        id
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct FailOn(&'static str);
+
+    impl Stage for FailOn {
+        fn name(&self) -> &'static str {
+            "fail-on"
+        }
+        fn apply(&mut self, record: &mut Record, _: &Context) -> Result<()> {
+            if record.id == self.0 {
+                return Err(Error::Unusable {
+                    id: record.id.clone(),
+                    message: "is the one that fails".into(),
+                });
+            }
+            record.instruction = Some(format!("seen {}", record.id));
+            Ok(())
+        }
+    }
+
+    fn input(dir: &Path) -> PathBuf {
+        let p = dir.join("in.jsonl");
+        std::fs::write(
+            &p,
+            "{\"vti\":2,\"id\":\"a\"}\n{\"vti\":2,\"id\":\"b\"}\n{\"vti\":2,\"id\":\"c\"}\n",
+        )
+        .unwrap();
+        p
+    }
+
+    #[test]
+    fn a_failing_record_is_reported_and_the_rest_go_on() {
+        let dir = tempfile::tempdir().unwrap();
+        let inputs = [input(dir.path())];
+        let mut pipeline = Pipeline::records(vec![Box::new(FailOn("b"))]);
+        let mut failures = Vec::new();
+        let mut report = |f: &Failure| failures.push(f.to_string());
+        let mut out = Vec::new();
+        let summary = Runner::new(&mut report)
+            .run(
+                &inputs,
+                &mut pipeline,
+                &Context::new(dir.path(), &Quiet),
+                &mut |r| {
+                    out.push(r.id.clone());
+                    Ok(())
+                },
+            )
+            .unwrap();
+        assert_eq!(out, ["a", "c"]);
+        assert_eq!(summary, Summary { total: 3, failed: 1 });
+        assert_eq!(failures.len(), 1);
+        assert!(failures[0].contains("in.jsonl:2") && failures[0].contains("record b"));
+    }
+
+    #[test]
+    fn fail_fast_stops_at_the_first_failure() {
+        let dir = tempfile::tempdir().unwrap();
+        let inputs = [input(dir.path())];
+        let mut pipeline = Pipeline::records(vec![Box::new(FailOn("b"))]);
+        let mut report = |_: &Failure| panic!("fail-fast reports through the error");
+        let mut runner = Runner::new(&mut report);
+        runner.fail_fast = true;
+        let mut out = Vec::new();
+        let err = runner
+            .run(
+                &inputs,
+                &mut pipeline,
+                &Context::new(dir.path(), &Quiet),
+                &mut |r| {
+                    out.push(r.id.clone());
+                    Ok(())
+                },
+            )
+            .unwrap_err();
+        assert_eq!(out, ["a"]);
+        assert!(err.to_string().contains("in.jsonl:2"), "{err}");
+    }
+
+    #[test]
+    fn videos_get_ids_of_their_own() {
+        let mut ids = VideoIds::default();
+        assert_eq!(ids.next(Path::new("a/tour.mp4")), "tour");
+        assert_eq!(ids.next(Path::new("b/tour.mp4")), "tour-2");
+        assert_eq!(ids.next(Path::new("c.mkv")), "c");
+    }
+}

@@ -1,0 +1,111 @@
+//! What the integration tests share: running the `vti` binary.
+
+#![allow(dead_code)]
+
+use std::io::Write;
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+
+use serde_json::Value;
+
+pub struct Run {
+    pub out: Output,
+    pub cmd: String,
+}
+
+impl Run {
+    pub fn stdout(&self) -> String {
+        String::from_utf8(self.out.stdout.clone()).expect("stdout is UTF-8")
+    }
+    pub fn stderr(&self) -> String {
+        String::from_utf8_lossy(&self.out.stderr).into_owned()
+    }
+    pub fn ok(self) -> Self {
+        assert!(
+            self.out.status.success(),
+            "`{}` failed:\n{}",
+            self.cmd,
+            self.stderr()
+        );
+        self
+    }
+    pub fn fails(self) -> Self {
+        assert!(
+            !self.out.status.success(),
+            "`{}` should have failed; stdout:\n{}",
+            self.cmd,
+            self.stdout()
+        );
+        let err = self.stderr();
+        assert_eq!(
+            err.trim_end().lines().count(),
+            1,
+            "error should be one line:\n{err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+        self
+    }
+    pub fn records(&self) -> Vec<Value> {
+        self.stdout()
+            .lines()
+            .map(|l| serde_json::from_str(l).expect("stdout line is JSON"))
+            .collect()
+    }
+}
+
+/// Runs `vti ARGS` in `dir` with `stdin`, as a user who set none of vti's variables would: the
+/// binary finds METEOR's data and ONNX Runtime by itself.
+pub fn vti(args: &[&str], stdin: &[u8], dir: &Path) -> Run {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_vti"))
+        .args(args)
+        .env_remove("VTI_METEOR_DATA")
+        .env_remove("VTI_SPICE_JAR")
+        .env_remove("ORT_DYLIB_PATH")
+        .current_dir(dir)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("vti runs");
+    let mut input = child.stdin.take().unwrap();
+    let data = stdin.to_vec();
+    let writer = std::thread::spawn(move || {
+        let _ = input.write_all(&data);
+    });
+    let out = child.wait_with_output().unwrap();
+    writer.join().unwrap();
+    Run {
+        out,
+        cmd: format!("vti {}", args.join(" ")),
+    }
+}
+
+/// vti's per-user data directory, where the binary finds METEOR's data and ONNX Runtime
+/// (`scripts/setup.sh` fills it).
+pub fn data_dir() -> std::path::PathBuf {
+    let absolute = |v: std::ffi::OsString| Some(std::path::PathBuf::from(v)).filter(|p| p.is_absolute());
+    std::env::var_os("XDG_DATA_HOME")
+        .and_then(absolute)
+        .or_else(|| Some(absolute(std::env::var_os("HOME")?)?.join(".local/share")))
+        .expect("HOME is set")
+        .join("vti")
+}
+
+/// METEOR's data. The test command's set-up installs it, so without it the tests fail (they do
+/// not skip).
+pub fn meteor_data() -> std::path::PathBuf {
+    let dir = data_dir().join("meteor");
+    assert!(
+        dir.join("meteor-1.5.jar").is_file() && dir.join("data/paraphrase-en.gz").is_file(),
+        "no METEOR data in {}: run scripts/setup.sh",
+        dir.display()
+    );
+    dir
+}
+
+/// Points the library (the tests that use it directly) at ONNX Runtime, as the binary finds it.
+pub fn use_onnx_runtime() {
+    let lib = data_dir().join("lib/libonnxruntime.so");
+    assert!(lib.is_file(), "no {}: run scripts/setup.sh", lib.display());
+    vti::perception::onnx::set_library_candidates(vec![lib]);
+}

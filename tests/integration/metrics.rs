@@ -1,0 +1,120 @@
+//! Metrics against golden numbers from the coco-caption toolkit itself.
+//!
+//! `tests/fixtures/metrics/` holds our own instruction-like items and tokenizer probes, and the
+//! toolkit's outputs for them, written by `scripts/fixtures/make_metric_fixtures.py` (pycocoevalcap 1.2).
+
+use serde_json::Value;
+use vti::metrics::corpus::{self, Item};
+use vti::metrics::ptb;
+
+fn fixture(name: &str) -> Value {
+    let path = format!(
+        "{}/tests/fixtures/metrics/{name}",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    serde_json::from_str(&std::fs::read_to_string(&path).expect(&path)).expect(&path)
+}
+
+/// The fixture items, whitespace-normalised as every reader does.
+fn fixture_items() -> Vec<Item> {
+    fixture("items.json")
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| Item {
+            id: i["id"].as_str().unwrap().into(),
+            candidate: ptb::normalise_whitespace(i["prediction"].as_str().unwrap()),
+            references: i["references"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|r| ptb::normalise_whitespace(r.as_str().unwrap()))
+                .collect(),
+        })
+        .collect()
+}
+
+#[test]
+fn tokenizer_matches_the_toolkit() {
+    let pairs = fixture("ptb.json");
+    let pairs = pairs.as_array().unwrap();
+    let inputs: Vec<&str> = pairs.iter().map(|p| p[0].as_str().unwrap()).collect();
+    // The toolkit tokenises all captions in one go, so do the same.
+    let ours = ptb::tokenize_captions(&inputs);
+    for (p, got) in pairs.iter().zip(&ours) {
+        assert_eq!(got, p[1].as_str().unwrap(), "input: {}", p[0]);
+    }
+}
+
+#[test]
+fn bleu_rouge_cider_equal_the_toolkit_exactly() {
+    let items = fixture_items();
+    let golden = fixture("golden.json");
+    let report = corpus::evaluate(&items, &corpus::Options::default()).unwrap();
+    let c = &golden["corpus"];
+    let f = |v: &Value| v.as_f64().unwrap();
+    for k in 0..4 {
+        assert_eq!(
+            report.bleu[k],
+            f(&c[format!("BLEU-{}", k + 1)]),
+            "corpus BLEU-{}",
+            k + 1
+        );
+    }
+    assert_eq!(report.rouge_l, f(&c["ROUGE-L"]));
+    assert_eq!(report.cider, f(&c["CIDEr"]));
+    for (ours, theirs) in report
+        .per_item
+        .iter()
+        .zip(golden["per_item"].as_array().unwrap())
+    {
+        assert_eq!(ours.id, theirs["id"].as_str().unwrap());
+        for k in 0..4 {
+            assert_eq!(
+                ours.bleu[k],
+                f(&theirs[format!("BLEU-{}", k + 1)]),
+                "{} BLEU-{}",
+                ours.id,
+                k + 1
+            );
+        }
+        assert_eq!(ours.rouge_l, f(&theirs["ROUGE-L"]), "{} ROUGE-L", ours.id);
+        assert_eq!(ours.cider, f(&theirs["CIDEr"]), "{} CIDEr", ours.id);
+    }
+    assert_eq!(report.items, golden["per_item"].as_array().unwrap().len());
+}
+
+#[test]
+fn meteor_equals_the_jar() {
+    let dir = crate::common::meteor_data();
+    let meteor = vti::metrics::meteor::Meteor::load(&dir).unwrap();
+    let items = fixture_items();
+    let (cands, refs) = corpus::tokenize(&items);
+    let (score, per_item) = meteor.corpus(&cands, &refs);
+    let golden = fixture("golden.json");
+    let want = golden["corpus"]["METEOR"].as_f64().unwrap();
+    assert!(
+        (score - want).abs() <= 1e-6,
+        "corpus METEOR {score} vs {want}"
+    );
+    for ((ours, theirs), item) in per_item
+        .iter()
+        .zip(golden["per_item"].as_array().unwrap())
+        .zip(&items)
+    {
+        let t = theirs["METEOR"].as_f64().unwrap();
+        assert!(
+            (ours - t).abs() <= 1e-6,
+            "{}: METEOR {ours} vs {t}",
+            item.id
+        );
+    }
+
+    // The normaliser on raw and tokenised lines, against METEOR's own Normalizer.
+    let res = vti::metrics::meteor::resources::Resources::load(&dir).unwrap();
+    for pair in fixture("meteor_norm.json").as_array().unwrap() {
+        let (input, want) = (pair[0].as_str().unwrap(), pair[1].as_str().unwrap());
+        let got = vti::metrics::meteor::normalize::normalize(input, &res.prefixes).to_lowercase();
+        assert_eq!(got, want, "input: {input}");
+    }
+}

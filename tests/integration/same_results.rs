@@ -1,0 +1,141 @@
+//! The redesign of the stages (issue 13) changed nothing that vti computes: the outputs of
+//! `tests/fixtures/before/`, written by the vti of commit 949b76a with
+//! `scripts/fixtures/make_before_outputs.sh`, are what this vti writes, byte for byte, once its
+//! records are read back in the old schema (version 1, no `step_poses`); and `vti video` gives
+//! what the pipe of stages gives.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use crate::common::vti;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn before(name: &str) -> String {
+    std::fs::read_to_string(root().join("tests/fixtures/before").join(name))
+        .unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+/// Records of this vti as vti 1 wrote them: schema version 1, no `step_poses`.
+pub fn as_version_1(jsonl: &str) -> String {
+    let mut out = String::new();
+    for line in jsonl.lines() {
+        let line = line
+            .strip_prefix("{\"vti\":2,")
+            .map(|rest| format!("{{\"vti\":1,{rest}"))
+            .unwrap_or_else(|| panic!("not a version 2 record: {line}"));
+        let line = line
+            .replace("\"step_poses\":\"agent\",", "")
+            .replace("\"step_poses\":\"camera\",", "");
+        out.push_str(&line);
+        out.push('\n');
+    }
+    out
+}
+
+/// `sha256sum` of every file under `dir`, as `make_before_outputs.sh` lists them.
+pub fn file_hashes(dir: &Path) -> String {
+    let out = Command::new("sh")
+        .arg("-c")
+        .arg("find . -type f | LC_ALL=C sort | xargs sha256sum")
+        .current_dir(dir)
+        .output()
+        .expect("sha256sum runs");
+    assert!(out.status.success());
+    String::from_utf8(out.stdout).unwrap()
+}
+
+#[test]
+fn the_main_command_gives_what_it_gave_before() {
+    let r = vti(&["video", "examples/tour/tour.mp4"], b"", &root()).ok();
+    assert_eq!(r.stdout(), before("tour.txt"));
+
+    let dir = tempfile::tempdir().unwrap();
+    let work = dir.path().join("work");
+    let w = work.to_str().unwrap();
+    // vti 1's default EDTC preset was `paper`; the default is now `reference` everywhere (which
+    // gives this tour the same instruction, above, from other keyframes).
+    let one = vti(
+        &[
+            "--workdir",
+            w,
+            "video",
+            "--edtc",
+            "paper",
+            "--format",
+            "jsonl",
+            "examples/tour/tour.mp4",
+        ],
+        b"",
+        &root(),
+    )
+    .ok()
+    .stdout();
+    assert_eq!(as_version_1(&one), before("tour.jsonl"));
+    assert_eq!(file_hashes(&work), before("tour.files.sha256"));
+
+    // The same stages one per process.
+    let piped = dir.path().join("piped");
+    let p = piped.to_str().unwrap();
+    let kf = vti(
+        &[
+            "--workdir",
+            p,
+            "keyframes",
+            "--preset",
+            "paper",
+            "examples/tour/tour.mp4",
+        ],
+        b"",
+        &root(),
+    )
+    .ok()
+    .stdout();
+    let rendered = vti(&["--workdir", p, "render"], kf.as_bytes(), &root())
+        .ok()
+        .stdout();
+    let described = vti(
+        &["--workdir", p, "describe", "--format", "jsonl"],
+        rendered.as_bytes(),
+        &root(),
+    )
+    .ok()
+    .stdout();
+    assert_eq!(described, one, "vti video and the pipe of stages differ");
+    assert_eq!(file_hashes(&piped), file_hashes(&work));
+}
+
+#[test]
+fn the_bundled_episodes_give_what_they_gave_before() {
+    // Run where the script ran, so that records name the files alike. Nothing is written.
+    let imported = vti(
+        &[
+            "dataset",
+            "import",
+            "r2r-ce",
+            "--episodes",
+            "examples/r2r-ce-tiny/episodes.json",
+            "--gt",
+            "examples/r2r-ce-tiny/episodes_gt.json",
+        ],
+        b"",
+        &root(),
+    )
+    .ok()
+    .stdout();
+    for preset in ["reference", "paper"] {
+        let kf = vti(&["keyframes", "--preset", preset], imported.as_bytes(), &root())
+            .ok()
+            .stdout();
+        let described = vti(&["describe", "--format", "jsonl"], kf.as_bytes(), &root())
+            .ok()
+            .stdout();
+        assert_eq!(
+            as_version_1(&described),
+            before(&format!("r2r-ce-tiny.{preset}.jsonl")),
+            "{preset}"
+        );
+    }
+}

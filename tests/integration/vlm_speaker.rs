@@ -1,0 +1,355 @@
+//! `vti describe --speaker vlm` end to end with the tiny random checkpoint of
+//! tests/fixtures/qwen3vl on keyframes rendered by `vti render` (its words mean nothing; what is
+//! checked is that the right inputs reach the model, deterministically).
+
+use std::path::{Path, PathBuf};
+
+use crate::common::vti;
+use serde_json::Value;
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/qwen3vl")
+}
+
+/// A rendered synthetic tour in `dir` (work directory `w`), and a checkpoint folder with VTMod.
+fn setup(dir: &Path) -> (String, PathBuf) {
+    let truth = vti(
+        &[
+            "synth",
+            "--size",
+            "128x192",
+            "--fov",
+            "90",
+            "--fps",
+            "2",
+            "--actions",
+            "1,1,1,1,2,2,2,1,1,1,3,1,1",
+            "--views",
+            "v",
+            "t.mp4",
+        ],
+        b"",
+        dir,
+    )
+    .ok();
+    let kf = vti(&["keyframes"], truth.stdout().as_bytes(), dir).ok();
+    let rendered = vti(
+        &["--workdir", "w", "render", "--views", "v"],
+        kf.stdout().as_bytes(),
+        dir,
+    )
+    .ok();
+    let ckpt = dir.join("ckpt");
+    std::fs::create_dir_all(&ckpt).unwrap();
+    for f in std::fs::read_dir(fixtures().join("model"))
+        .unwrap()
+        .flatten()
+    {
+        std::fs::copy(f.path(), ckpt.join(f.file_name())).unwrap();
+    }
+    for f in ["vp_encoder.pt", "vp_adapters.pt"] {
+        std::fs::copy(fixtures().join("vtmod").join(f), ckpt.join(f)).unwrap();
+    }
+    (rendered.stdout(), ckpt)
+}
+
+fn describe(dir: &Path, records: &str, extra: &[&str]) -> Value {
+    let mut args = vec![
+        "--workdir",
+        "w",
+        "describe",
+        "--speaker",
+        "vlm",
+        "--format",
+        "jsonl",
+        "--max-new-tokens",
+        "12",
+    ];
+    args.extend_from_slice(extra);
+    vti(&args, records.as_bytes(), dir).ok().records().remove(0)
+}
+
+#[test]
+fn the_model_reads_the_rendered_keyframes_and_its_options_matter() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (records, ckpt) = setup(d);
+    let ckpt = ckpt.to_str().unwrap();
+    let base = describe(d, &records, &["--model", ckpt]);
+    let text = |r: &Value| r["instruction"].as_str().unwrap().to_string();
+    assert!(!text(&base).is_empty());
+    assert_eq!(base["speaker"]["kind"], "vlm");
+    assert_eq!(base["speaker"]["vtmod"], true);
+    assert_eq!(base["speaker"]["frames"], "overlay");
+    // Deterministic, and options that change the text do.
+    assert_eq!(
+        text(&describe(d, &records, &["--model", ckpt])),
+        text(&base)
+    );
+    let variants = [
+        vec!["--max-pixels", "1024"],
+        vec!["--vtmod", "off"],
+        vec!["--style", "rxr"],
+        vec!["--temperature", "1", "--seed", "3"],
+    ];
+    for v in &variants {
+        let args: Vec<&str> = [&["--model", ckpt][..], v].concat();
+        assert_ne!(text(&describe(d, &records, &args)), text(&base), "{v:?}");
+    }
+    let sampled = |seed: &str| {
+        text(&describe(
+            d,
+            &records,
+            &["--model", ckpt, "--temperature", "1", "--seed", seed],
+        ))
+    };
+    assert_eq!(sampled("3"), sampled("3"));
+    assert_ne!(sampled("3"), sampled("4"));
+    // Several trajectories in one run: each is described as it would be alone.
+    let two = format!(
+        "{}\n{}\n",
+        records.trim_end(),
+        records.trim_end().replace("\"id\":\"t\"", "\"id\":\"t2\"")
+    );
+    let args = [
+        "--workdir",
+        "w",
+        "describe",
+        "--speaker",
+        "vlm",
+        "--model",
+        ckpt,
+        "--max-new-tokens",
+        "12",
+        "--temperature",
+        "1",
+        "--seed",
+        "3",
+    ];
+    let both: Vec<String> = vti(&args, two.as_bytes(), d)
+        .ok()
+        .stdout()
+        .lines()
+        .map(String::from)
+        .collect();
+    assert_eq!(both, [sampled("3"), sampled("3")]);
+    // A prompt from a file replaces vti's.
+    std::fs::write(d.join("p.txt"), "Describe the walk.\n").unwrap();
+    assert_ne!(
+        text(&describe(
+            d,
+            &records,
+            &["--model", ckpt, "--prompt-file", "p.txt"]
+        )),
+        text(&base)
+    );
+    // Without VTMod weights, auto means off; on is then an error.
+    let plain = fixtures().join("model");
+    let plain = plain.to_str().unwrap();
+    let off = describe(d, &records, &["--model", plain]);
+    assert_eq!(off["speaker"]["vtmod"], false);
+    assert_eq!(
+        text(&off),
+        text(&describe(d, &records, &["--model", ckpt, "--vtmod", "off"]))
+    );
+    let err = vti(
+        &[
+            "--workdir",
+            "w",
+            "describe",
+            "--speaker",
+            "vlm",
+            "--model",
+            plain,
+            "--vtmod",
+            "on",
+        ],
+        records.as_bytes(),
+        d,
+    )
+    .fails();
+    assert!(err.stderr().contains("vp_encoder.pt"), "{}", err.stderr());
+}
+
+#[test]
+fn bad_model_arguments_are_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (records, ckpt) = setup(d);
+    let run = |args: &[&str]| {
+        vti(
+            &[&["--workdir", "w", "describe", "--speaker", "vlm"], args].concat(),
+            records.as_bytes(),
+            d,
+        )
+        .fails()
+        .stderr()
+    };
+    assert!(run(&[]).contains("--model"));
+    assert!(run(&["--model", "nowhere"]).contains("nowhere"));
+    let c = ckpt.to_str().unwrap();
+    assert!(run(&["--model", c, "--top-p", "0"]).contains("--top-p"));
+    assert!(run(&["--model", c, "--max-pixels", "100"]).contains("--max-pixels"));
+    assert!(run(&["--model", c, "--prompt-file", "missing.txt"]).contains("missing.txt"));
+    #[cfg(not(feature = "cuda"))]
+    assert!(run(&["--model", c, "--device", "cuda"]).contains("CUDA"));
+    std::fs::remove_file(ckpt.join("tokenizer.json")).unwrap();
+    assert!(run(&["--model", c]).contains("tokenizer.json"));
+    // Records without rendered keyframes.
+    let bare = vti(
+        &[
+            "synth",
+            "--size",
+            "64x96",
+            "--fps",
+            "2",
+            "--actions",
+            "1,1,2,1",
+            "b.mp4",
+        ],
+        b"",
+        d,
+    )
+    .ok();
+    let err = vti(
+        &[
+            "describe",
+            "--speaker",
+            "vlm",
+            "--model",
+            fixtures().join("model").to_str().unwrap(),
+        ],
+        bare.stdout().as_bytes(),
+        d,
+    )
+    .fails()
+    .stderr();
+    assert!(
+        err.contains("overlay") || err.contains("keyframes"),
+        "{err}"
+    );
+}
+
+/// The frames and masks the model is given: overlays or clean frames (panoramas with their side
+/// views), masks through VTMod in either token order.
+#[test]
+fn the_model_is_given_the_chosen_frames_and_masks() {
+    use candle_core::{DType, Device};
+    use vti::speaker::vlm::{Frames, UseVtmod, VlmOptions, VlmSpeaker};
+    use vti::vlm::processor::ImageProcessor;
+    use vti::vlm::vtmod::Order;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (records, ckpt) = setup(d);
+    let record: vti::record::Record =
+        serde_json::from_str(records.lines().next().unwrap()).unwrap();
+    let work = d.join("w");
+    let load = |frames, order| {
+        VlmSpeaker::load(
+            &ckpt,
+            VlmOptions {
+                frames,
+                order,
+                vtmod: UseVtmod::Auto,
+                dtype: DType::F32,
+                ..VlmOptions::default()
+            },
+        )
+        .unwrap()
+    };
+    let overlay = load(Frames::Overlay, Order::Reference)
+        .prepare(&record, "p", &work)
+        .unwrap();
+    let clean = load(Frames::Clean, Order::Reference)
+        .prepare(&record, "p", &work)
+        .unwrap();
+    let aligned = load(Frames::Overlay, Order::Paper)
+        .prepare(&record, "p", &work)
+        .unwrap();
+    let vision = serde_json::from_str::<vti::vlm::Config>(
+        &std::fs::read_to_string(ckpt.join("config.json")).unwrap(),
+    )
+    .unwrap()
+    .vision_config;
+    let proc = ImageProcessor::for_checkpoint(&ckpt, &vision).unwrap();
+    let kf = &record.keyframes.as_ref().unwrap()[1];
+    let path = |p: &Option<String>| vti::workdir::resolve(&work, p.as_deref().unwrap());
+    let open = |p: PathBuf| image::open(p).unwrap().into_rgb8();
+    let diff = |a: &candle_core::Tensor, b: &candle_core::Tensor| {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    };
+    let want_overlay = proc.process(&open(path(&kf.overlay)), &Device::Cpu).unwrap();
+    assert_eq!(
+        diff(&overlay.images[1].pixel_values, &want_overlay.pixel_values),
+        0.0
+    );
+    // The clean panorama is left | image | right.
+    let (l, c, r) = (open(path(&kf.left)), open(path(&kf.image)), open(path(&kf.right)));
+    let mut pano = image::RgbImage::new(3 * c.width(), c.height());
+    for (k, p) in [&l, &c, &r].iter().enumerate() {
+        image::imageops::replace(&mut pano, *p, (k as u32 * c.width()) as i64, 0);
+    }
+    let want_clean = proc.process(&pano, &Device::Cpu).unwrap();
+    assert_eq!(
+        diff(&clean.images[1].pixel_values, &want_clean.pixel_values),
+        0.0
+    );
+    assert!(
+        diff(
+            &clean.images[1].pixel_values,
+            &overlay.images[1].pixel_values
+        ) > 0.0
+    );
+    // Same prompt ids; mask features in both orders hold the same values, differently placed.
+    assert_eq!(overlay.ids, clean.ids);
+    let (f, g) = (overlay.features.unwrap(), aligned.features.unwrap());
+    assert!(diff(&f, &g) > 0.0);
+    let total = |t: &candle_core::Tensor| t.sum_all().unwrap().to_scalar::<f32>().unwrap();
+    assert!((total(&f) - total(&g)).abs() < 1e-2 * total(&f).abs().max(1.0));
+}
+
+#[test]
+fn vti_video_takes_the_model_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    vti(
+        &[
+            "synth",
+            "--size",
+            "160x120",
+            "--fps",
+            "5",
+            "--actions",
+            "1,1,1,1,2,2,2,1,1",
+            "t.mp4",
+        ],
+        b"",
+        d,
+    )
+    .ok();
+    let model = fixtures().join("model");
+    let args = [
+        "video",
+        "--speaker",
+        "vlm",
+        "--model",
+        model.to_str().unwrap(),
+        "--max-new-tokens",
+        "6",
+        "--format",
+        "jsonl",
+        "t.mp4",
+    ];
+    let r = vti(&args, b"", d).ok().records().remove(0);
+    assert_eq!(r["speaker"]["kind"], "vlm");
+    assert!(!r["instruction"].as_str().unwrap().is_empty());
+    let again = vti(&args, b"", d).ok().records().remove(0);
+    assert_eq!(again["instruction"], r["instruction"]);
+}
