@@ -8,7 +8,7 @@ bash scripts/setup.sh
 source scripts/setup/env.sh
 data="${VTI_R2R_CE_DIR:-../shared/data/r2r-ce}"
 if [ ! -e "$data/val_seen_gt.json.gz" ]; then
-  echo "test: no R2R-CE data in $data (set VTI_R2R_CE_DIR); tests/r2r_ce_data.rs will skip its check" >&2
+  echo "test: no R2R-CE data in $data (set VTI_R2R_CE_DIR): its tests are listed as ignored" >&2
 fi
 # The committed tiny ONNX models must be what their script writes.
 check="target/onnx-fixtures"

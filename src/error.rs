@@ -51,16 +51,11 @@ pub enum Error {
     #[error("{0}")]
     Usage(String),
     /// An image file cannot be read.
-    #[error("{}: cannot read an image ({message})", path.display())]
-    Image {
-        /// The image file.
-        path: PathBuf,
-        /// What is wrong with it.
-        message: String,
-    },
+    #[error(transparent)]
+    Image(#[from] crate::workdir::ImageError),
     /// A record or video failed, and the run was to stop at the first failure.
     #[error("{0}")]
-    Failed(Box<crate::stage::Failure>),
+    Failed(Box<Failure>),
     /// A video cannot be read or written.
     #[error(transparent)]
     Video(#[from] crate::video::VideoError),
@@ -87,6 +82,34 @@ impl Error {
         Error::Io {
             path: path.into(),
             source,
+        }
+    }
+}
+
+/// A record or video that failed in a run of stages ([`crate::stage::Runner`]), and why.
+#[derive(Debug)]
+pub struct Failure {
+    /// The record's id.
+    pub id: String,
+    /// Where it came from: `FILE:LINE` for records, the path for videos.
+    pub at: String,
+    /// What went wrong.
+    pub error: Error,
+    /// Whether the input was a video (else a record read from `at`).
+    pub video: bool,
+}
+
+impl std::fmt::Display for Failure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let error = self.error.to_string();
+        match &self.error {
+            // Errors about a video mostly name it already.
+            _ if error.starts_with(&self.at) => f.write_str(&error),
+            // These name the record already.
+            Error::Unusable { .. } => write!(f, "{}: {error}", self.at),
+            // A video's path names it.
+            _ if self.video => write!(f, "{}: {error}", self.at),
+            _ => write!(f, "{}: record {}: {error}", self.at, self.id),
         }
     }
 }

@@ -55,17 +55,17 @@ impl Stage for KeyframeImages {
         }
         crate::video::write_frames(&video, self.opts.sampling, &wanted)?;
 
-        let depth_path = |image: &str| {
-            format!("{}.depth.png", image.strip_suffix(".png").unwrap_or(image))
-        };
+        let depth_path =
+            |image: &str| format!("{}.depth.png", image.strip_suffix(".png").unwrap_or(image));
         match &self.opts.depth {
             Depth::None => {}
             Depth::Folder(_) | Depth::BesideVideo => {
                 let dir = self.opts.depth.folder(&video).unwrap_or_default();
                 for kf in record.keyframes.iter_mut().flatten() {
-                    let (Some(frame), Some(image)) =
-                        (steps.get(kf.step).and_then(|s| s.frame), kf.image.as_deref())
-                    else {
+                    let (Some(frame), Some(image)) = (
+                        steps.get(kf.step).and_then(|s| s.frame),
+                        kf.image.as_deref(),
+                    ) else {
                         continue;
                     };
                     let rel = depth_path(image);
@@ -80,8 +80,7 @@ impl Stage for KeyframeImages {
                 let camera = record
                     .camera
                     .ok_or_else(|| unusable("has keyframe images but no camera"))?;
-                let mut model =
-                    DepthModel::open(path, *kind, self.opts.odometry.eye_height, 0)?;
+                let mut model = DepthModel::open(path, *kind, self.opts.odometry.eye_height, 0)?;
                 for kf in record.keyframes.iter_mut().flatten() {
                     let Some(image) = kf.image.clone() else {
                         continue;

@@ -513,7 +513,9 @@ pub fn parse_record(line: &str) -> std::result::Result<Record, String> {
     }
     let mut record: Record =
         serde_json::from_value(value).map_err(|e| format!("invalid record: {e}"))?;
-    if record.vti < 2 && record.step_poses.is_none() && record.steps.iter().any(|s| s.pose.is_some())
+    if record.vti < 2
+        && record.step_poses.is_none()
+        && record.steps.iter().any(|s| s.pose.is_some())
     {
         let video = record
             .source
@@ -558,7 +560,10 @@ mod tests {
             r#"{{"vti":1,"id":"v","source":{{"kind":"video","path":"a.mp4"}},"steps":[{{"action":0,"pose":{pose}}}],"keyframes":[{{"step":0,"image":"v/kf00.png","mask":"v/kf00.mask.png"}}]}}"#
         );
         let r = parse_record(&video).unwrap();
-        assert_eq!((r.vti, r.step_poses), (SCHEMA_VERSION, Some(PoseOf::Camera)));
+        assert_eq!(
+            (r.vti, r.step_poses),
+            (SCHEMA_VERSION, Some(PoseOf::Camera))
+        );
         assert_eq!(r.source.as_ref().unwrap().kind, SourceKind::Video);
         let kf = &r.keyframes.as_ref().unwrap()[0];
         assert_eq!(kf.image.as_deref(), Some("v/kf00.png"));
@@ -567,10 +572,16 @@ mod tests {
         let dataset = format!(
             r#"{{"vti":1,"id":"d","source":{{"kind":"r2r-ce"}},"steps":[{{"action":0,"pose":{pose}}}]}}"#
         );
-        assert_eq!(parse_record(&dataset).unwrap().step_poses, Some(PoseOf::Agent));
+        assert_eq!(
+            parse_record(&dataset).unwrap().step_poses,
+            Some(PoseOf::Agent)
+        );
         let unknown = r#"{"vti":1,"id":"u","source":{"kind":"lidar"}}"#;
         let r = parse_record(unknown).unwrap();
-        assert_eq!(r.source.as_ref().unwrap().kind, SourceKind::Other("lidar".into()));
+        assert_eq!(
+            r.source.as_ref().unwrap().kind,
+            SourceKind::Other("lidar".into())
+        );
         assert!(to_line(&r).contains(r#""kind":"lidar""#));
         assert_eq!(r.step_poses, None, "no poses, no convention");
     }

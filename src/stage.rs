@@ -15,6 +15,7 @@
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
+pub use crate::error::Failure;
 use crate::error::{Error, Result};
 use crate::io::{is_video, open_input};
 use crate::record::{Record, RecordReader};
@@ -109,34 +110,6 @@ impl Pipeline {
     }
 }
 
-/// A record or video that failed, and why.
-#[derive(Debug)]
-pub struct Failure {
-    /// The record's id.
-    pub id: String,
-    /// Where it came from: `FILE:LINE` for records, the path for videos.
-    pub at: String,
-    /// What went wrong.
-    pub error: Error,
-    /// Whether the input was a video (else a record read from `at`).
-    pub video: bool,
-}
-
-impl std::fmt::Display for Failure {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let error = self.error.to_string();
-        match &self.error {
-            // Errors about a video mostly name it already.
-            _ if error.starts_with(&self.at) => f.write_str(&error),
-            // These name the record already.
-            Error::Unusable { .. } => write!(f, "{}: {error}", self.at),
-            // A video's path names it.
-            _ if self.video => write!(f, "{}: {error}", self.at),
-            _ => write!(f, "{}: record {}: {error}", self.at, self.id),
-        }
-    }
-}
-
 /// How a run went.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 pub struct Summary {
@@ -216,7 +189,10 @@ impl<'a> Runner<'a> {
             let mut reader = RecordReader::new(open_input(path)?, path);
             while let Some((line, record)) = reader.next_record()? {
                 let at = (format!("{}:{line}", path.display()), false);
-                let stages = pipeline.records.as_mut().map_or(&mut [][..], |s| &mut s[..]);
+                let stages = pipeline
+                    .records
+                    .as_mut()
+                    .map_or(&mut [][..], |s| &mut s[..]);
                 self.one(record, at, stages, cx, sink, &mut summary)?;
             }
         }
@@ -329,7 +305,13 @@ mod tests {
             )
             .unwrap();
         assert_eq!(out, ["a", "c"]);
-        assert_eq!(summary, Summary { total: 3, failed: 1 });
+        assert_eq!(
+            summary,
+            Summary {
+                total: 3,
+                failed: 1
+            }
+        );
         assert_eq!(failures.len(), 1);
         assert!(failures[0].contains("in.jsonl:2") && failures[0].contains("record b"));
     }

@@ -5,10 +5,10 @@ use std::path::{Path, PathBuf};
 
 use crate::actions::{ActionSpace, from_poses};
 use crate::error::{Error, Result};
+use crate::geometry::{Camera, Pose, camera::DEFAULT_HFOV_DEG};
 use crate::perception::depth::{DepthModel, Kind};
 use crate::perception::learned::PoseModel;
 use crate::perception::vo::{self, Method, Odometry};
-use crate::geometry::{Camera, Pose, camera::DEFAULT_HFOV_DEG};
 use crate::record::{PoseOf, Record, Source, SourceKind, Step};
 use crate::stage::{Context, Progress, Stage};
 use crate::video::{Reader, Sampling};

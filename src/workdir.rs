@@ -10,8 +10,6 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::error::{Error, Result};
-
 /// The work directory used when `--workdir` is not given.
 pub const DEFAULT: &str = "vti-work";
 
@@ -124,12 +122,17 @@ pub fn write_file(
 }
 
 /// Builds the folder `dest` whole through `build`, which is given the temporary folder (created,
-/// empty) to fill; the finished folder replaces whatever `dest` was.
-pub fn write_folder(dest: &Path, build: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let pending = Pending::new(dest).map_err(|e| Error::io(dest, e))?;
-    std::fs::create_dir_all(pending.path()).map_err(|e| Error::io(pending.path(), e))?;
+/// empty) to fill; the finished folder replaces whatever `dest` was. File-system errors become
+/// the caller's through `io_error`.
+pub fn write_folder<E>(
+    dest: &Path,
+    build: impl FnOnce(&Path) -> Result<(), E>,
+    io_error: impl Fn(&Path, std::io::Error) -> E,
+) -> Result<(), E> {
+    let pending = Pending::new(dest).map_err(|e| io_error(dest, e))?;
+    std::fs::create_dir_all(pending.path()).map_err(|e| io_error(dest, e))?;
     build(pending.path())?;
-    pending.commit().map_err(|e| Error::io(dest, e))
+    pending.commit().map_err(|e| io_error(dest, e))
 }
 
 /// Saves an image as PNG at `path`, whole or not at all, creating the folder.
@@ -154,22 +157,32 @@ pub fn depth_png(
     image::ImageBuffer::from_raw(width, height, mm)
 }
 
+/// An image file that cannot be read.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: cannot read an image ({message})", path.display())]
+pub struct ImageError {
+    /// The image file.
+    pub path: PathBuf,
+    /// What is wrong with it.
+    pub message: String,
+}
+
 /// Reads an image file (PNG or JPEG).
-pub fn read_image(path: &Path) -> Result<image::DynamicImage> {
-    image::open(path).map_err(|e| Error::Image {
+pub fn read_image(path: &Path) -> Result<image::DynamicImage, ImageError> {
+    image::open(path).map_err(|e| ImageError {
         path: path.to_path_buf(),
         message: e.to_string(),
     })
 }
 
 /// Reads an image file as 8-bit RGB.
-pub fn read_rgb(path: &Path) -> Result<image::RgbImage> {
+pub fn read_rgb(path: &Path) -> Result<image::RgbImage, ImageError> {
     read_image(path).map(|i| i.into_rgb8())
 }
 
 /// A 16-bit PNG depth map in millimetres (0: unknown), in metres, sampled at `w`×`h` by the
 /// nearest pixel (depth must not be blurred across edges).
-pub fn read_depth(path: &Path, w: u32, h: u32) -> Result<Vec<f32>> {
+pub fn read_depth(path: &Path, w: u32, h: u32) -> Result<Vec<f32>, ImageError> {
     let img = read_image(path)?.into_luma16();
     let (dw, dh) = img.dimensions();
     let mut out = Vec::with_capacity((w * h) as usize);
@@ -196,22 +209,27 @@ mod tests {
             Err(std::io::Error::other("disk full"))
         });
         assert!(failed.is_err() && !dest.exists());
-        assert_eq!(std::fs::read_dir(dir.path().join("sub")).unwrap().count(), 0);
+        assert_eq!(
+            std::fs::read_dir(dir.path().join("sub")).unwrap().count(),
+            0
+        );
         write_file(&dest, |tmp| std::fs::write(tmp, "whole")).unwrap();
         assert_eq!(std::fs::read_to_string(&dest).unwrap(), "whole");
 
         let folder = dir.path().join("views");
         std::fs::create_dir_all(folder.join("old")).unwrap();
-        let failed = write_folder(&folder, |tmp| {
-            std::fs::write(tmp.join("a"), "1").unwrap();
-            Err(Error::Parameter("stopped".into()))
-        });
+        let failed = write_folder(
+            &folder,
+            |tmp| std::fs::write(tmp.join("a"), "1").and(Err(std::io::Error::other("stopped"))),
+            |_, e| e,
+        );
         assert!(failed.is_err() && folder.join("old").exists());
-        write_folder(&folder, |tmp| {
-            std::fs::write(tmp.join("a"), "1").map_err(|e| Error::io(tmp, e))
-        })
-        .unwrap();
+        write_folder(&folder, |tmp| std::fs::write(tmp.join("a"), "1"), |_, e| e).unwrap();
         assert!(folder.join("a").exists() && !folder.join("old").exists());
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2, "no temporaries left");
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            2,
+            "no temporaries left"
+        );
     }
 }

@@ -244,7 +244,9 @@ fn the_aligned_order_puts_each_patch_feature_on_its_token() {
     let c = cases();
     let mut vt = VtMod::load(&fixtures().join("vtmod"), 32, 4, DType::F32, &Device::Cpu).unwrap();
     let mask = c["vtmod.masks.0"].clone();
-    let reference = vt.features(&[mask.clone()], &[[1, 6, 8]], 2).unwrap();
+    let reference = vt
+        .features(std::slice::from_ref(&mask), &[[1, 6, 8]], 2)
+        .unwrap();
     vt.order = Order::Paper;
     let aligned = vt.features(&[mask], &[[1, 6, 8]], 2).unwrap();
     let row = |t: &Tensor, i: usize| t.get(i).unwrap();

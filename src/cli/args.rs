@@ -199,7 +199,7 @@ impl VlmArgs {
             .model
             .as_ref()
             .context("--speaker vlm needs --model DIR, a Qwen3-VL checkpoint folder")?;
-        if !(self.top_p > 0.0 && self.top_p <= 1.0) || !self.temperature.is_finite() {
+        if !(self.top_p > 0.0 && self.top_p <= 1.0 && self.temperature.is_finite()) {
             anyhow::bail!("--top-p must be in (0, 1] and --temperature a number");
         }
         if self.max_new_tokens == 0 {

@@ -63,7 +63,18 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     lines.push(Line {
         what: "ONNX Runtime",
         found: crate::perception::onnx::runtime()
-            .map(|p| format!("{} ({})", p.display(), ort.source))
+            .map(|p| {
+                let from = if ort.explicit {
+                    ort.source.as_str()
+                } else if locate::data_dir().is_some_and(|d| p.starts_with(d)) {
+                    "the data directory"
+                } else if p.is_absolute() {
+                    "beside vti"
+                } else {
+                    "the system's library path"
+                };
+                format!("{} ({from})", p.display())
+            })
             .map_err(|e| e.to_string()),
         required: needs(Need::Onnx) || ort.explicit,
     });

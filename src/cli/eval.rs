@@ -6,9 +6,9 @@ use anyhow::{Context, bail};
 use serde_json::{Value, json};
 
 use super::locate;
+use crate::datasets::predictions;
 use crate::io::Output;
 use crate::metrics::corpus::{self, Report, Score};
-use crate::metrics::input;
 
 pub(super) const HELP: &str = "\
 Scores generated instructions against human references with BLEU-1..4, METEOR, ROUGE-L, CIDEr-D
@@ -98,12 +98,12 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let refs = args
         .references
         .as_deref()
-        .map(input::read_references)
+        .map(predictions::read_references)
         .transpose()?;
     let inputs = crate::io::or_stdin(args.inputs);
     let mut items = Vec::new();
     for path in &inputs {
-        items.extend(input::read_items(path, refs.as_ref())?);
+        items.extend(predictions::read_items(path, refs.as_ref())?);
     }
     let meteor = locate::meteor_data(args.meteor_data.as_deref())
         .to_result()

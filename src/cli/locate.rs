@@ -12,7 +12,6 @@
 //! A path named explicitly (a flag, a variable) that does not hold what it should is reported as
 //! such, never replaced by another place: a user who pointed somewhere must learn it was wrong.
 
-use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 
 use crate::metrics::{MetricsError, meteor, spice as spice_jar};
@@ -37,14 +36,11 @@ pub(crate) fn cache_dir() -> Option<PathBuf> {
 /// `$var/vti`, else `$HOME/{under_home}/vti`. Relative values are ignored, as the XDG base
 /// directory specification asks: they would depend on the current directory.
 fn xdg_dir(var: &str, under_home: &str) -> Option<PathBuf> {
-    let absolute = |v: OsString| Some(PathBuf::from(v)).filter(|p| p.is_absolute());
-    let base = std::env::var_os(var).and_then(absolute).or_else(|| {
-        Some(
-            std::env::var_os("HOME")
-                .and_then(absolute)?
-                .join(under_home),
-        )
-    })?;
+    let absolute = |name: &str| {
+        let path = PathBuf::from(std::env::var_os(name)?);
+        path.is_absolute().then_some(path)
+    };
+    let base = absolute(var).or_else(|| Some(absolute("HOME")?.join(under_home)))?;
     Some(base.join("vti"))
 }
 
@@ -126,19 +122,20 @@ pub(crate) fn meteor_data(flag: Option<&Path>) -> Found {
             explicit: true,
         };
     }
-    let hint = "scripts/setup.sh installs it there; or name a folder holding meteor-1.5.jar and \
-                data/paraphrase-en.gz with --meteor-data or VTI_METEOR_DATA";
     let Some(dir) = data_dir().map(|d| d.join("meteor")) else {
         return Found {
             path: None,
             source: DATA_DIR.into(),
-            problem: Some(format!(
-                "no METEOR data: no data directory (neither XDG_DATA_HOME nor HOME is an \
-                 absolute path) ({hint})"
-            )),
+            problem: Some(
+                "no METEOR data: neither --meteor-data nor VTI_METEOR_DATA is given, and there is \
+                 no data directory (neither XDG_DATA_HOME nor HOME is an absolute path)"
+                    .into(),
+            ),
             explicit: false,
         };
     };
+    let hint = "scripts/setup.sh installs it there; or name a folder holding meteor-1.5.jar and \
+                data/paraphrase-en.gz with --meteor-data or VTI_METEOR_DATA";
     let problem = match meteor::resources::check(&dir) {
         Ok(()) => None,
         Err(MetricsError::MeteorDataIncomplete(missing)) => Some(format!(

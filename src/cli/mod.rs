@@ -156,10 +156,9 @@ pub(super) fn run_pipeline(
     write: &dyn Fn(&mut Output, &Record) -> crate::Result<()>,
 ) -> anyhow::Result<()> {
     let mut out = Output::create(output)?;
-    if inputs.is_empty() || inputs.iter().any(|p| p.as_os_str() == "-") {
-        if std::io::stdin().is_terminal() {
-            eprintln!("vti: reading records from standard input (end with Ctrl-D)");
-        }
+    let reads_stdin = inputs.is_empty() || inputs.iter().any(|p| p.as_os_str() == "-");
+    if reads_stdin && std::io::stdin().is_terminal() {
+        eprintln!("vti: reading records from standard input (end with Ctrl-D)");
     }
     let mut report = |f: &Failure| eprintln!("vti: {f}");
     let mut runner = Runner::new(&mut report);

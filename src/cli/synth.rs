@@ -149,3 +149,27 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     out.record(&record)?;
     out.finish().map_err(Into::into)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_are_even_and_bounded() {
+        assert_eq!(parse_size("640x480"), Ok((640, 480)));
+        assert_eq!(parse_size("256X384"), Ok((256, 384)));
+        for bad in ["640", "641x480", "8x8", "9000x480", "ax480", ""] {
+            assert!(parse_size(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn actions_are_ids_separated_by_commas() {
+        let ids = |s: &str| {
+            parse_actions(s).map(|a| a.0.iter().map(|&x| u8::from(x)).collect::<Vec<_>>())
+        };
+        assert_eq!(ids("1, 2,3,0"), Ok(vec![1, 2, 3, 0]));
+        assert!(ids("1,4").is_err());
+        assert!(ids("1,,2").is_err());
+    }
+}

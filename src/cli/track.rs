@@ -70,10 +70,13 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
         track.on_frames = Some(Box::new(move |record, frames| {
             let mut out = out.borrow_mut();
             for f in frames {
-                out.line(&serde_json::json!({
-                    "video": record.id, "frame": f.index, "t": f.t, "pose": f.pose,
-                    "method": format!("{:?}", f.method).to_lowercase(),
-                }).to_string())?;
+                out.line(
+                    &serde_json::json!({
+                        "video": record.id, "frame": f.index, "t": f.t, "pose": f.pose,
+                        "method": format!("{:?}", f.method).to_lowercase(),
+                    })
+                    .to_string(),
+                )?;
             }
             Ok(())
         }));

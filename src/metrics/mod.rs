@@ -14,7 +14,6 @@ pub mod bleu;
 pub mod cider;
 pub mod corpus;
 pub mod error;
-pub mod input;
 pub mod meteor;
 pub mod ngrams;
 pub mod numpy;

@@ -15,8 +15,8 @@
 //! one fixed sentence.
 
 use crate::actions::ActionSpace;
-use crate::geometry::wrap_degrees;
 use crate::error::{Error, Result};
+use crate::geometry::wrap_degrees;
 use crate::record::{Event, EventKind, Record, SpeakerInfo};
 use crate::stage::Context;
 

@@ -41,9 +41,11 @@ impl Stage for Synthesize {
         }
         let depth_dir = beside(&video, ".depth");
         if self.depth {
-            workdir::write_folder(&depth_dir, |tmp| {
-                write_video(&self.tour, &video, Some(tmp), cx.progress)
-            })?;
+            workdir::write_folder(
+                &depth_dir,
+                |tmp| write_video(&self.tour, &video, Some(tmp), cx.progress),
+                |p, e| Error::io(p, e),
+            )?;
         } else {
             write_video(&self.tour, &video, None, cx.progress)?;
         }
@@ -52,9 +54,10 @@ impl Stage for Synthesize {
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default()
         };
-        let truth = self
-            .tour
-            .truth(&name(&video), self.depth.then(|| name(&depth_dir)).as_deref());
+        let truth = self.tour.truth(
+            &name(&video),
+            self.depth.then(|| name(&depth_dir)).as_deref(),
+        );
         let truth_path = beside(&video, ".gt.json");
         let text = serde_json::to_string(&truth).map_err(|e| Error::Parameter(e.to_string()))?;
         workdir::write_file(&truth_path, |tmp| std::fs::write(tmp, format!("{text}\n")))
@@ -96,24 +99,28 @@ pub fn write_views(tour: &Tour, dir: &Path, id: &str, progress: &dyn Progress) -
     let folder = crate::views::folder(dir, id)?;
     let (w, h) = (tour.spec.camera.width, tour.spec.camera.height);
     progress.start("rendering views", tour.actions.len() as u64);
-    let written = workdir::write_folder(&folder, |tmp| {
-        for (step, pose) in tour.step_poses().iter().enumerate() {
-            let at = crate::views::step_views(tmp, step);
-            let [centre, left, right] = tour.views_at(pose);
-            for (view, path) in [
-                (&centre, &at.centre),
-                (&left, &at.left),
-                (&right, &at.right),
-            ] {
-                let img = image::RgbImage::from_raw(w, h, view.rgb.clone())
-                    .ok_or_else(|| Error::Parameter("a view of the wrong size".into()))?;
-                workdir::save_png(&img.into(), path).map_err(|e| Error::io(path, e))?;
+    let written = workdir::write_folder(
+        &folder,
+        |tmp| {
+            for (step, pose) in tour.step_poses().iter().enumerate() {
+                let at = crate::views::step_views(tmp, step);
+                let [centre, left, right] = tour.views_at(pose);
+                for (view, path) in [
+                    (&centre, &at.centre),
+                    (&left, &at.left),
+                    (&right, &at.right),
+                ] {
+                    let img = image::RgbImage::from_raw(w, h, view.rgb.clone())
+                        .ok_or_else(|| Error::Parameter("a view of the wrong size".into()))?;
+                    workdir::save_png(&img.into(), path).map_err(|e| Error::io(path, e))?;
+                }
+                save_depth(&centre.depth, w, h, &at.depth)?;
+                progress.set(step as u64 + 1);
             }
-            save_depth(&centre.depth, w, h, &at.depth)?;
-            progress.set(step as u64 + 1);
-        }
-        Ok(())
-    });
+            Ok(())
+        },
+        |p, e| Error::io(p, e),
+    );
     progress.finish();
     written
 }

@@ -9,9 +9,9 @@ pub mod layout;
 pub mod render;
 pub mod tour;
 
+pub use files::Synthesize;
 pub use layout::Layout;
 pub use render::{View, render};
-pub use files::Synthesize;
 pub use tour::{FramePose, Motion, animate, plan_route};
 
 use std::path::Path;
@@ -236,4 +236,3 @@ pub struct TruthFrame {
     /// The action under way.
     pub step: usize,
 }
-

@@ -2,9 +2,9 @@
 //! continuous camera motion that carries it out on video.
 
 use super::layout::Layout;
-use crate::rng::Rng;
 use crate::actions::{Action, ActionSpace, dead_reckon};
 use crate::geometry::{Pose, forward_xz, yaw_towards};
+use crate::rng::Rng;
 
 /// How the camera carries out actions in time.
 #[derive(Debug, Clone, Copy, PartialEq)]

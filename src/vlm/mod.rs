@@ -1,7 +1,7 @@
 //! The instruction model: Qwen3-VL (vision tower and Qwen3 text decoder) with the VTMod adapter,
 //! on candle, loading Hugging Face checkpoints by tensor name.
 //!
-//! - [`config`]: `config.json`;
+//! - [`config`]: the checkpoint's `config.json`;
 //! - [`nn`]: the layers, in differentiable ops only so that the model can be trained;
 //! - [`processor`]: images to patches;
 //! - [`prompt`]: the tokenizer and the chat prompt;

@@ -117,7 +117,7 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
     let below = prompt::FloorBelow(eye_height);
     let read = |p: &Option<String>| -> Result<Option<image::RgbImage>> {
         match p {
-            Some(p) => workdir::read_rgb(&workdir::resolve(work, p)).map(Some),
+            Some(p) => Ok(Some(workdir::read_rgb(&workdir::resolve(work, p))?)),
             None => Ok(None),
         }
     };

@@ -485,3 +485,52 @@ fn eval_bad_inputs_are_clear_errors() {
     .fails();
     assert!(r.stderr().contains("missing.json"), "{}", r.stderr());
 }
+
+/// `vti doctor` says what it found and where; what is asked for and missing fails, in one line.
+#[test]
+fn doctor_lists_what_it_found() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = vti(&["doctor"], b"", dir.path()).ok();
+    let out = r.stdout();
+    let line = |what: &str| {
+        out.lines()
+            .find(|l| l.starts_with(what))
+            .unwrap_or_else(|| panic!("no {what} line:\n{out}"))
+            .to_string()
+    };
+    assert!(line("FFmpeg").contains("libavformat"), "{out}");
+    assert!(line("OpenCV").chars().any(|c| c.is_ascii_digit()), "{out}");
+    // scripts/setup.sh put both in the data directory, where vti finds them unaided.
+    let data = crate::common::data_dir();
+    assert!(
+        line("ONNX Runtime").contains(&data.join("lib").display().to_string()),
+        "{out}"
+    );
+    crate::common::meteor_data();
+    assert!(
+        line("METEOR data").contains(&data.join("meteor").display().to_string()),
+        "{out}"
+    );
+    assert!(
+        line("SPICE").contains("missing:") || line("SPICE").contains("spice"),
+        "{out}"
+    );
+    assert!(line("CUDA").contains("built without CUDA"), "{out}");
+
+    let need = vti(&["doctor", "--need", "onnx,meteor"], b"", dir.path()).ok();
+    assert_eq!(need.stdout(), out);
+    if !cfg!(feature = "cuda") {
+        let r = vti(&["doctor", "--need", "cuda"], b"", dir.path()).fails();
+        assert!(r.stderr().contains("CUDA"), "{}", r.stderr());
+    }
+    // A variable that names something missing is a mistake worth failing for.
+    let bad = Command::new(env!("CARGO_BIN_EXE_vti"))
+        .arg("doctor")
+        .env("ORT_DYLIB_PATH", dir.path().join("no-such-lib.so"))
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("ONNX Runtime"), "{err}");
+}

@@ -83,7 +83,8 @@ pub fn vti(args: &[&str], stdin: &[u8], dir: &Path) -> Run {
 /// vti's per-user data directory, where the binary finds METEOR's data and ONNX Runtime
 /// (`scripts/setup.sh` fills it).
 pub fn data_dir() -> std::path::PathBuf {
-    let absolute = |v: std::ffi::OsString| Some(std::path::PathBuf::from(v)).filter(|p| p.is_absolute());
+    let absolute =
+        |v: std::ffi::OsString| Some(std::path::PathBuf::from(v)).filter(|p| p.is_absolute());
     std::env::var_os("XDG_DATA_HOME")
         .and_then(absolute)
         .or_else(|| Some(absolute(std::env::var_os("HOME")?)?.join(".local/share")))

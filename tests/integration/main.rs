@@ -7,6 +7,7 @@
 mod common;
 
 mod cli;
+mod layering;
 mod metrics;
 mod onnx_models;
 mod r2r_ce_data;

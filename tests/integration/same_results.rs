@@ -126,9 +126,13 @@ fn the_bundled_episodes_give_what_they_gave_before() {
     .ok()
     .stdout();
     for preset in ["reference", "paper"] {
-        let kf = vti(&["keyframes", "--preset", preset], imported.as_bytes(), &root())
-            .ok()
-            .stdout();
+        let kf = vti(
+            &["keyframes", "--preset", preset],
+            imported.as_bytes(),
+            &root(),
+        )
+        .ok()
+        .stdout();
         let described = vti(&["describe", "--format", "jsonl"], kf.as_bytes(), &root())
             .ok()
             .stdout();

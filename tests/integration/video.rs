@@ -502,7 +502,11 @@ fn a_bad_item_in_a_batch_is_reported_and_the_rest_go_on() {
     let d = dir.path();
     synth(d, "a.mp4", &["--actions", "1,1,1,1,2,2,2,1,1,1,1"]);
     synth(d, "b.mp4", &["--actions", "1,1,3,3,1,1", "--seed", "5"]);
-    std::fs::write(d.join("corrupt.mp4"), b"\x00\x00\x00\x18ftypisom not really a video").unwrap();
+    std::fs::write(
+        d.join("corrupt.mp4"),
+        b"\x00\x00\x00\x18ftypisom not really a video",
+    )
+    .unwrap();
     let good = r#"{"vti":2,"id":"good","action_space":{"forward_m":0.25,"turn_deg":30.0},"steps":[{"action":1},{"action":2},{"action":0}]}"#;
     let bad = r#"{"vti":2,"id":"no-actions"}"#;
     std::fs::write(d.join("records.jsonl"), format!("{good}\n{bad}\n")).unwrap();
@@ -522,20 +526,39 @@ fn a_bad_item_in_a_batch_is_reported_and_the_rest_go_on() {
     let lines: Vec<&str> = err.lines().collect();
     assert_eq!(lines.len(), 3, "{err}");
     assert!(lines[0].starts_with("vti: corrupt.mp4:"), "{err}");
-    assert!(lines[1].contains("records.jsonl:2") && lines[1].contains("no-actions"), "{err}");
+    assert!(
+        lines[1].contains("records.jsonl:2") && lines[1].contains("no-actions"),
+        "{err}"
+    );
     assert_eq!(lines[2], "vti: 2 of 5 inputs failed");
     assert!(!err.contains("panicked"), "{err}");
 
     let mut args = vec!["--workdir", "w", "--fail-fast", "keyframes"];
     args.extend(inputs);
     let r = vti(&args, b"", d).fails();
-    assert_eq!(r.records().len(), 1, "only the video before the corrupt one");
-    assert!(r.stderr().starts_with("vti: corrupt.mp4:"), "{}", r.stderr());
+    assert_eq!(
+        r.records().len(),
+        1,
+        "only the video before the corrupt one"
+    );
+    assert!(
+        r.stderr().starts_with("vti: corrupt.mp4:"),
+        "{}",
+        r.stderr()
+    );
 
     // The same in `vti video`, and with -o the good instructions are written whole.
-    let r = vti(&["video", "-o", "out.txt", "a.mp4", "corrupt.mp4", "b.mp4"], b"", d);
+    let r = vti(
+        &["video", "-o", "out.txt", "a.mp4", "corrupt.mp4", "b.mp4"],
+        b"",
+        d,
+    );
     assert!(!r.out.status.success());
-    assert!(r.stderr().ends_with("vti: 1 of 3 inputs failed\n"), "{}", r.stderr());
+    assert!(
+        r.stderr().ends_with("vti: 1 of 3 inputs failed\n"),
+        "{}",
+        r.stderr()
+    );
     let out = std::fs::read_to_string(d.join("out.txt")).unwrap();
     assert_eq!(out.lines().count(), 2, "{out}");
 }

@@ -285,13 +285,19 @@ fn the_model_is_given_the_chosen_frames_and_masks() {
             .to_scalar::<f32>()
             .unwrap()
     };
-    let want_overlay = proc.process(&open(path(&kf.overlay)), &Device::Cpu).unwrap();
+    let want_overlay = proc
+        .process(&open(path(&kf.overlay)), &Device::Cpu)
+        .unwrap();
     assert_eq!(
         diff(&overlay.images[1].pixel_values, &want_overlay.pixel_values),
         0.0
     );
     // The clean panorama is left | image | right.
-    let (l, c, r) = (open(path(&kf.left)), open(path(&kf.image)), open(path(&kf.right)));
+    let (l, c, r) = (
+        open(path(&kf.left)),
+        open(path(&kf.image)),
+        open(path(&kf.right)),
+    );
     let mut pano = image::RgbImage::new(3 * c.width(), c.height());
     for (k, p) in [&l, &c, &r].iter().enumerate() {
         image::imageops::replace(&mut pano, *p, (k as u32 * c.width()) as i64, 0);

@@ -1,6 +1,6 @@
 //! Golden images of the visual trajectory prompts: a fixed scene drawn by `vti::vtp` must match
 //! `tests/fixtures/vtp/*.png` within a small tolerance (anti-aliasing may differ by a level or
-//! two between OpenCV builds). `VTI_BLESS=1 cargo test --test vtp_golden` rewrites them after a
+//! two between OpenCV builds). `VTI_BLESS=1 cargo test --test integration vtp_golden` rewrites them after a
 //! deliberate change; look at them before committing.
 
 use std::path::PathBuf;

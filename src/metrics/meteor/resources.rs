@@ -37,21 +37,6 @@ pub fn check(dir: &Path) -> Result<(), MetricsError> {
     }
 }
 
-/// The folder given, if it holds METEOR's data; `None` is refused.
-///
-/// Kept for callers of the version that also looked for the data (in `VTI_METEOR_DATA` and
-/// through `python3`); the library no longer looks anywhere.
-#[deprecated(note = "the library no longer looks for METEOR's data: use `resources::check`")]
-pub fn locate(dir: Option<&Path>) -> Result<PathBuf, MetricsError> {
-    let dir = dir.ok_or_else(|| {
-        MetricsError::NotFound(
-            "no METEOR data folder given (the library no longer reads VTI_METEOR_DATA)".into(),
-        )
-    })?;
-    check(dir)?;
-    Ok(dir.to_path_buf())
-}
-
 fn jar_entry(
     jar: &mut zip::ZipArchive<std::fs::File>,
     jar_path: &Path,
@@ -679,12 +664,7 @@ impl ParaphraseStore {
 }
 
 fn write_cache(path: &Path, image: &[u8]) -> std::io::Result<()> {
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    std::fs::write(&tmp, image)?;
-    std::fs::rename(&tmp, path)?;
+    crate::workdir::write_file(path, |tmp| std::fs::write(tmp, image))?;
     // Caches of other versions of the same data (or of older formats) are stale now: they
     // share the name up to the format version.
     let kind = |n: &std::ffi::OsStr| {

@@ -15,9 +15,9 @@ use std::path::Path;
 use serde::Deserialize;
 use serde_json::Value;
 
-use super::corpus::Item;
-use super::ptb::normalise_whitespace;
 use crate::error::{Error, Result};
+use crate::metrics::corpus::Item;
+use crate::metrics::ptb::normalise_whitespace;
 
 fn bad(path: &Path, line: usize, message: String) -> Error {
     Error::Record {
