@@ -33,7 +33,7 @@ pub fn open_input(path: &Path) -> Result<Box<dyn BufRead>> {
 }
 
 /// The file endings taken for videos.
-pub const VIDEO_EXTENSIONS: [&str; 6] = ["mp4", "mkv", "webm", "mov", "avi", "m4v"];
+const VIDEO_EXTENSIONS: [&str; 6] = ["mp4", "mkv", "webm", "mov", "avi", "m4v"];
 
 /// Whether a path names a video (by its extension).
 pub fn is_video(path: &Path) -> bool {

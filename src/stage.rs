@@ -68,7 +68,6 @@ impl<'a> Context<'a> {
 pub struct Pipeline {
     records: Option<Vec<Box<dyn Stage>>>,
     videos: Option<Vec<Box<dyn Stage>>>,
-    video_hint: &'static str,
 }
 
 impl Pipeline {
@@ -77,7 +76,6 @@ impl Pipeline {
         Pipeline {
             records: Some(stages),
             videos: None,
-            video_hint: "track it first: vti keyframes VIDEO",
         }
     }
 
@@ -86,19 +84,12 @@ impl Pipeline {
         Pipeline {
             records: None,
             videos: Some(stages),
-            video_hint: "",
         }
     }
 
     /// Also accepts videos, applying `stages` to each video's seed record.
     pub fn and_videos(mut self, stages: Vec<Box<dyn Stage>>) -> Self {
         self.videos = Some(stages);
-        self
-    }
-
-    /// What to tell a user who gives a video to a pipeline that reads records only.
-    pub fn video_hint(mut self, hint: &'static str) -> Self {
-        self.video_hint = hint;
         self
     }
 
@@ -115,6 +106,8 @@ impl Pipeline {
 pub struct Summary {
     /// Inputs (records and videos) seen.
     pub total: usize,
+    /// Of those, how many were videos.
+    pub videos: usize,
     /// Of those, how many failed.
     pub failed: usize,
 }
@@ -155,30 +148,23 @@ impl<'a> Runner<'a> {
                 "standard input (-) can be read only once".into(),
             ));
         }
+        // A pipeline of videos only takes every input for a video, whatever its name; one that
+        // reads records too tells videos by their extension.
+        let videos_only = pipeline.records.is_none();
+        let as_video = |p: &Path| videos_only || is_video(p);
         // Refuse what cannot be read before doing any work.
-        for path in &inputs {
-            let ok = if is_video(path) {
-                pipeline.videos.is_some()
-            } else {
-                pipeline.records.is_some()
-            };
-            if !ok && is_video(path) {
-                return Err(Error::Usage(format!(
-                    "{}: this command reads records, not videos ({})",
-                    path.display(),
-                    pipeline.video_hint
-                )));
-            } else if !ok {
-                return Err(Error::Usage(format!(
-                    "{}: this command reads videos ({})",
-                    path.display(),
-                    crate::io::VIDEO_EXTENSIONS.join(", ")
-                )));
-            }
+        if pipeline.videos.is_none()
+            && let Some(video) = inputs.iter().find(|p| is_video(p))
+        {
+            return Err(Error::Usage(format!(
+                "{}: this command reads records, not videos (track it first: vti keyframes VIDEO)",
+                video.display(),
+            )));
         }
         let mut summary = Summary::default();
         for path in &inputs {
-            if is_video(path) {
+            if as_video(path) {
+                summary.videos += 1;
                 let id = self.ids.next(path);
                 let record = Record::for_video(&id, path);
                 let stages = pipeline.videos.as_mut().map_or(&mut [][..], |s| &mut s[..]);
@@ -285,30 +271,36 @@ mod tests {
         p
     }
 
-    #[test]
-    fn a_failing_record_is_reported_and_the_rest_go_on() {
+    /// Runs `runner` on three records, the second failing; the ids written, and the result.
+    fn run_three(runner: &mut Runner) -> (Vec<String>, Result<Summary>) {
         let dir = tempfile::tempdir().unwrap();
         let inputs = [input(dir.path())];
         let mut pipeline = Pipeline::records(vec![Box::new(FailOn("b"))]);
+        let mut out = Vec::new();
+        let result = runner.run(
+            &inputs,
+            &mut pipeline,
+            &Context::new(dir.path(), &Quiet),
+            &mut |r| {
+                out.push(r.id.clone());
+                Ok(())
+            },
+        );
+        (out, result)
+    }
+
+    #[test]
+    fn a_failing_record_is_reported_and_the_rest_go_on() {
         let mut failures = Vec::new();
         let mut report = |f: &Failure| failures.push(f.to_string());
-        let mut out = Vec::new();
-        let summary = Runner::new(&mut report)
-            .run(
-                &inputs,
-                &mut pipeline,
-                &Context::new(dir.path(), &Quiet),
-                &mut |r| {
-                    out.push(r.id.clone());
-                    Ok(())
-                },
-            )
-            .unwrap();
+        let (out, summary) = run_three(&mut Runner::new(&mut report));
         assert_eq!(out, ["a", "c"]);
+        let summary = summary.unwrap();
         assert_eq!(
             summary,
             Summary {
                 total: 3,
+                videos: 0,
                 failed: 1
             }
         );
@@ -318,24 +310,11 @@ mod tests {
 
     #[test]
     fn fail_fast_stops_at_the_first_failure() {
-        let dir = tempfile::tempdir().unwrap();
-        let inputs = [input(dir.path())];
-        let mut pipeline = Pipeline::records(vec![Box::new(FailOn("b"))]);
         let mut report = |_: &Failure| panic!("fail-fast reports through the error");
         let mut runner = Runner::new(&mut report);
         runner.fail_fast = true;
-        let mut out = Vec::new();
-        let err = runner
-            .run(
-                &inputs,
-                &mut pipeline,
-                &Context::new(dir.path(), &Quiet),
-                &mut |r| {
-                    out.push(r.id.clone());
-                    Ok(())
-                },
-            )
-            .unwrap_err();
+        let (out, result) = run_three(&mut runner);
+        let err = result.unwrap_err();
         assert_eq!(out, ["a"]);
         assert!(err.to_string().contains("in.jsonl:2"), "{err}");
     }

@@ -7,9 +7,11 @@ use anyhow::Context as _;
 
 use crate::actions::ActionSpace;
 use crate::geometry::camera::{DEFAULT_HFOV_DEG, parse_intrinsics};
+use crate::io::Output;
 use crate::perception::depth::Kind;
 use crate::perception::vo;
 use crate::preset::Preset;
+use crate::record::Record;
 use crate::speaker::Style;
 use crate::speaker::vlm::{Frames, UseVtmod, VlmOptions, VlmSpeaker};
 use crate::track::{self, Depth, Intrinsics};
@@ -24,6 +26,16 @@ pub(super) enum Format {
     Text,
     /// The whole record as JSON Lines.
     Jsonl,
+}
+
+impl Format {
+    /// Writes a finished record in this format.
+    pub(super) fn write(self, out: &mut Output, record: &Record) -> crate::Result<()> {
+        match self {
+            Format::Text => out.line(record.instruction.as_deref().unwrap_or_default()),
+            Format::Jsonl => out.record(record),
+        }
+    }
 }
 
 /// The instruction style, or the one each record's dataset calls for.

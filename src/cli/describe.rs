@@ -82,9 +82,6 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
         &args.inputs,
         &mut pipeline,
         args.output.as_deref(),
-        &|out, r| match format {
-            Format::Text => out.line(r.instruction.as_deref().unwrap_or_default()),
-            Format::Jsonl => out.record(r),
-        },
+        &|out, r| format.write(out, r),
     )
 }

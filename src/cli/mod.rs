@@ -172,10 +172,10 @@ pub(super) fn run_pipeline(
         if summary.total == 1 {
             return Err(Reported.into());
         }
-        let what = if inputs.iter().any(|p| crate::io::is_video(p)) {
-            "inputs"
-        } else {
-            "records"
+        let what = match summary.videos {
+            0 => "records",
+            n if n == summary.total => "videos",
+            _ => "inputs",
         };
         anyhow::bail!("{} of {} {what} failed", summary.failed, summary.total);
     }

@@ -113,9 +113,6 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
         &args.videos,
         &mut pipeline,
         args.output.as_deref(),
-        &|out, r| match format {
-            Format::Text => out.line(r.instruction.as_deref().unwrap_or_default()),
-            Format::Jsonl => out.record(r),
-        },
+        &|out, r| format.write(out, r),
     )
 }

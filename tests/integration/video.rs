@@ -555,7 +555,7 @@ fn a_bad_item_in_a_batch_is_reported_and_the_rest_go_on() {
     );
     assert!(!r.out.status.success());
     assert!(
-        r.stderr().ends_with("vti: 1 of 3 inputs failed\n"),
+        r.stderr().ends_with("vti: 1 of 3 videos failed\n"),
         "{}",
         r.stderr()
     );
