@@ -6,9 +6,13 @@
 #     lib/libonnxruntime.so
 # where an installed vti finds METEOR and ONNX Runtime without this checkout.
 
-# The data directory, as vti computes it.
+# The data directory, as vti computes it (a relative XDG_DATA_HOME is ignored, as the XDG base
+# directory specification asks).
 vti_data_dir() {
-  echo "${XDG_DATA_HOME:-$HOME/.local/share}/vti"
+  case "${XDG_DATA_HOME:-}" in
+    /*) echo "$XDG_DATA_HOME/vti" ;;
+    *) echo "$HOME/.local/share/vti" ;;
+  esac
 }
 
 # Copies SRC to DEST, unless DEST already has SRC's size. A copy, not a link, so that deleting the

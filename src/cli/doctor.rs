@@ -99,7 +99,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         what: "data directory",
         found: locate::data_dir()
             .map(|d| d.display().to_string())
-            .ok_or_else(|| "none (neither XDG_DATA_HOME nor HOME is set)".to_string()),
+            .ok_or_else(|| "none (neither XDG_DATA_HOME nor HOME is an absolute path)".to_string()),
         required: false,
     });
 
