@@ -146,7 +146,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
 
 /// Runs `pipeline` over `inputs` with the work directory `work`, writing each finished record
 /// with `write` to `output` (stdout when `None`), reporting failures on stderr. The records that
-/// did not fail are written whole; then an error says how many failed.
+/// did not fail are written whole (no output file when all failed); then an error says how many
+/// failed.
 pub(super) fn run_pipeline(
     g: &Globals,
     work: &Path,
@@ -160,13 +161,21 @@ pub(super) fn run_pipeline(
     if reads_stdin && std::io::stdin().is_terminal() {
         eprintln!("vti: reading records from standard input (end with Ctrl-D)");
     }
-    let mut report = |f: &Failure| eprintln!("vti: {f}");
+    let bars = Bars::default();
+    // A bar left by the work that failed goes before the failure is reported.
+    let mut report = |f: &Failure| {
+        bars.finish();
+        eprintln!("vti: {f}");
+    };
     let mut runner = Runner::new(&mut report);
     runner.fail_fast = g.fail_fast;
-    let bars = Bars::default();
     let cx = Context::new(work, &bars);
     let summary = runner.run(inputs, pipeline, &cx, &mut |r| write(&mut out, r))?;
-    out.finish()?;
+    // The output holds what did not fail, whole; when everything failed there is none (an
+    // unfinished file output is removed).
+    if summary.failed == 0 || summary.failed < summary.total {
+        out.finish()?;
+    }
     if summary.failed > 0 {
         // A run of one item has said all there is to say in that item's line.
         if summary.total == 1 {

@@ -561,6 +561,14 @@ fn a_bad_item_in_a_batch_is_reported_and_the_rest_go_on() {
     );
     let out = std::fs::read_to_string(d.join("out.txt")).unwrap();
     assert_eq!(out.lines().count(), 2, "{out}");
+    // When everything fails there is no output file.
+    let r = vti(&["video", "-o", "none.txt", "corrupt.mp4"], b"", d).fails();
+    assert!(
+        r.stderr().starts_with("vti: corrupt.mp4:"),
+        "{}",
+        r.stderr()
+    );
+    assert!(!d.join("none.txt").exists());
 }
 
 #[test]
