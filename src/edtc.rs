@@ -121,10 +121,6 @@ impl Compress {
 }
 
 impl Stage for Compress {
-    fn name(&self) -> &'static str {
-        "keyframes"
-    }
-
     fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
         compress_record(record, self.preset, &self.params, cx.workdir)
     }

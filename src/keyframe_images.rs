@@ -20,10 +20,6 @@ pub struct KeyframeImages {
 }
 
 impl Stage for KeyframeImages {
-    fn name(&self) -> &'static str {
-        "keyframe images"
-    }
-
     fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
         let unusable = |message: &str| Error::Unusable {
             id: record.id.clone(),

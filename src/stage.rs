@@ -22,8 +22,6 @@ use crate::record::{Record, RecordReader};
 
 /// One step of the method, applied to a record.
 pub trait Stage {
-    /// A short name for messages (`track`, `keyframes`, `render`, …).
-    fn name(&self) -> &'static str;
     /// Fills this stage's fields of `record`.
     fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()>;
 }
@@ -246,9 +244,6 @@ mod tests {
     struct FailOn(&'static str);
 
     impl Stage for FailOn {
-        fn name(&self) -> &'static str {
-            "fail-on"
-        }
         fn apply(&mut self, record: &mut Record, _: &Context) -> Result<()> {
             if record.id == self.0 {
                 return Err(Error::Unusable {

@@ -130,10 +130,6 @@ impl Track {
 }
 
 impl Stage for Track {
-    fn name(&self) -> &'static str {
-        "track"
-    }
-
     fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
         let video = record
             .source

@@ -82,10 +82,6 @@ impl AttachViews {
 }
 
 impl Stage for AttachViews {
-    fn name(&self) -> &'static str {
-        "views"
-    }
-
     fn apply(&mut self, record: &mut Record, _: &Context) -> Result<()> {
         attach(record, &self.dir)
     }

@@ -64,10 +64,6 @@ pub struct Describe {
 }
 
 impl Stage for Describe {
-    fn name(&self) -> &'static str {
-        "describe"
-    }
-
     fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
         if record.events.is_none() {
             match &mut self.compress {

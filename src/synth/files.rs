@@ -24,10 +24,6 @@ pub struct Synthesize {
 }
 
 impl Stage for Synthesize {
-    fn name(&self) -> &'static str {
-        "synth"
-    }
-
     /// `record` names the video to write in `source.path`; it becomes the tour's true record.
     fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
         let video = record

@@ -61,10 +61,6 @@ pub struct Render {
 }
 
 impl Stage for Render {
-    fn name(&self) -> &'static str {
-        "render"
-    }
-
     fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
         render_record(record, cx.workdir, &self.opts)
     }

@@ -92,6 +92,18 @@ pub fn data_dir() -> std::path::PathBuf {
         .join("vti")
 }
 
+/// Where the binary caches METEOR's compact tables; the tests share it, so that the tables are
+/// built once.
+pub fn cache_dir() -> std::path::PathBuf {
+    let absolute =
+        |v: std::ffi::OsString| Some(std::path::PathBuf::from(v)).filter(|p| p.is_absolute());
+    std::env::var_os("XDG_CACHE_HOME")
+        .and_then(absolute)
+        .or_else(|| Some(absolute(std::env::var_os("HOME")?)?.join(".cache")))
+        .expect("HOME is set")
+        .join("vti")
+}
+
 /// METEOR's data. The test command's set-up installs it, so without it the tests fail (they do
 /// not skip).
 pub fn meteor_data() -> std::path::PathBuf {

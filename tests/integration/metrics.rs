@@ -87,7 +87,8 @@ fn bleu_rouge_cider_equal_the_toolkit_exactly() {
 #[test]
 fn meteor_equals_the_jar() {
     let dir = crate::common::meteor_data();
-    let meteor = vti::metrics::meteor::Meteor::load(&dir).unwrap();
+    let cache = crate::common::cache_dir();
+    let meteor = vti::metrics::meteor::Meteor::load_with_cache(&dir, Some(&cache)).unwrap();
     let items = fixture_items();
     let (cands, refs) = corpus::tokenize(&items);
     let (score, per_item) = meteor.corpus(&cands, &refs);
@@ -111,7 +112,9 @@ fn meteor_equals_the_jar() {
     }
 
     // The normaliser on raw and tokenised lines, against METEOR's own Normalizer.
-    let res = vti::metrics::meteor::resources::Resources::load(&dir).unwrap();
+    let cache = crate::common::cache_dir();
+    let res =
+        vti::metrics::meteor::resources::Resources::load_with_cache(&dir, Some(&cache)).unwrap();
     for pair in fixture("meteor_norm.json").as_array().unwrap() {
         let (input, want) = (pair[0].as_str().unwrap(), pair[1].as_str().unwrap());
         let got = vti::metrics::meteor::normalize::normalize(input, &res.prefixes).to_lowercase();
