@@ -80,28 +80,28 @@ pub fn vti(args: &[&str], stdin: &[u8], dir: &Path) -> Run {
     }
 }
 
+/// `$var/vti` if `var` is an absolute path, else `$HOME/{under_home}/vti`: the folders the binary
+/// uses (see `src/cli/locate.rs`).
+fn xdg_dir(var: &str, under_home: &str) -> std::path::PathBuf {
+    let absolute =
+        |v: std::ffi::OsString| Some(std::path::PathBuf::from(v)).filter(|p| p.is_absolute());
+    std::env::var_os(var)
+        .and_then(absolute)
+        .or_else(|| Some(absolute(std::env::var_os("HOME")?)?.join(under_home)))
+        .expect("HOME is set")
+        .join("vti")
+}
+
 /// vti's per-user data directory, where the binary finds METEOR's data and ONNX Runtime
 /// (`scripts/setup.sh` fills it).
 pub fn data_dir() -> std::path::PathBuf {
-    let absolute =
-        |v: std::ffi::OsString| Some(std::path::PathBuf::from(v)).filter(|p| p.is_absolute());
-    std::env::var_os("XDG_DATA_HOME")
-        .and_then(absolute)
-        .or_else(|| Some(absolute(std::env::var_os("HOME")?)?.join(".local/share")))
-        .expect("HOME is set")
-        .join("vti")
+    xdg_dir("XDG_DATA_HOME", ".local/share")
 }
 
 /// Where the binary caches METEOR's compact tables; the tests share it, so that the tables are
 /// built once.
 pub fn cache_dir() -> std::path::PathBuf {
-    let absolute =
-        |v: std::ffi::OsString| Some(std::path::PathBuf::from(v)).filter(|p| p.is_absolute());
-    std::env::var_os("XDG_CACHE_HOME")
-        .and_then(absolute)
-        .or_else(|| Some(absolute(std::env::var_os("HOME")?)?.join(".cache")))
-        .expect("HOME is set")
-        .join("vti")
+    xdg_dir("XDG_CACHE_HOME", ".cache")
 }
 
 /// METEOR's data. The test command's set-up installs it, so without it the tests fail (they do
