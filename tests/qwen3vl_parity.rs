@@ -342,21 +342,12 @@ fn images_are_processed_as_the_reference_processor_does() {
             "image {i}"
         );
     }
-    // Too many pixels: resized to the same grid as transformers' PIL processor, with values
-    // that differ only by the two bicubic implementations' rounding.
+    // Too many pixels: resized as transformers' PIL processor does, to the same values.
     let got = p.process(&rgb(&c["resize.image"]), &Device::Cpu).unwrap();
     let grid = ints(&c["resize.grid_thw"]);
     assert_eq!(got.grid.map(|g| g as i64).to_vec(), grid);
-    let want = &c["resize.pixel_values"];
-    let mean = (&got.pixel_values - want)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .mean_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
-    assert!(mean < 0.02, "mean difference {mean}");
+    let d = max_diff(&got.pixel_values, &c["resize.pixel_values"]);
+    assert!(d < 1e-5, "resized pixel values differ by {d}");
     // A wrong processor file names itself.
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(
@@ -568,3 +559,6 @@ fn cuda_matches_the_reference() {
         assert!(d < tolerance, "{dtype:?}: max difference {d}");
     }
 }
+
+#[path = "qwen3vl_parity/matrix.rs"]
+mod matrix;

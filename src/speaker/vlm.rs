@@ -2,7 +2,7 @@
 //! a record's keyframes (overlays or clean frames) and their trajectory-prompt masks in the
 //! paper's interleaved layout, and writes the instruction.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use candle_core::{DType, Device, Tensor};
 use image::RgbImage;
@@ -12,10 +12,11 @@ use crate::error::{Error, Result};
 use crate::record::{Record, SpeakerInfo};
 use crate::stage::Context;
 use crate::vlm::generate::{Sampling, generate};
-use crate::vlm::processor::ImageProcessor;
-use crate::vlm::prompt::{Tokenizer, interleave};
-use crate::vlm::vtmod::{Order, VtMod};
-use crate::vlm::{Image, Qwen3Vl, VlmError};
+pub use crate::vlm::checkpoint::UseVtmod;
+use crate::vlm::checkpoint::Checkpoint;
+use crate::vlm::prompt::interleave;
+use crate::vlm::vtmod::Order;
+use crate::vlm::{Image, VlmError};
 use crate::vtp::panorama;
 use crate::workdir::{self, read_rgb};
 
@@ -48,18 +49,6 @@ pub enum Frames {
     Overlay,
     /// The frames as filmed (`keyframes[].image`, with the side views for panoramas).
     Clean,
-}
-
-/// Whether the masks go through VTMod.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
-pub enum UseVtmod {
-    /// When the checkpoint has `vp_encoder.pt` and `vp_adapters.pt`.
-    #[default]
-    Auto,
-    /// Always (an error without the weights).
-    On,
-    /// Never: the model sees the frames only.
-    Off,
 }
 
 /// How the speaker runs.
@@ -110,178 +99,160 @@ pub struct Prepared {
 
 /// A loaded checkpoint ready to describe records.
 pub struct VlmSpeaker {
-    model: Qwen3Vl,
-    vtmod: Option<VtMod>,
-    processor: ImageProcessor,
-    tokenizer: Tokenizer,
+    /// The model and what goes with it.
+    pub checkpoint: Checkpoint,
     opts: VlmOptions,
-    name: String,
+}
+
+/// The frame and mask of keyframe `k`.
+fn keyframe(
+    ckpt: &Checkpoint,
+    record: &Record,
+    k: usize,
+    frames: Frames,
+    work: &Path,
+) -> Result<(RgbImage, Option<Tensor>)> {
+    let kf = &record.keyframes.as_deref().unwrap_or_default()[k];
+    let unusable = |message: String| Error::Unusable {
+        id: record.id.clone(),
+        message,
+    };
+    let path = |p: &Option<String>| p.as_deref().map(|p| workdir::resolve(work, p));
+    let frame = match frames {
+        Frames::Overlay => read_rgb(&path(&kf.overlay).ok_or_else(|| {
+            unusable(format!(
+                "keyframe {k} has no overlay (run vti render, or use --frames clean)"
+            ))
+        })?)?,
+        Frames::Clean => {
+            let centre = read_rgb(&path(&kf.image).ok_or_else(|| {
+                unusable(format!(
+                    "keyframe {k} has no image (run vti keyframes on a video, or vti render --views)"
+                ))
+            })?)?;
+            match (path(&kf.left), path(&kf.right)) {
+                (Some(l), Some(r)) => panorama([&read_rgb(&l)?, &centre, &read_rgb(&r)?]),
+                _ => centre,
+            }
+        }
+    };
+    let mask = match path(&kf.mask) {
+        Some(m) if ckpt.vtmod.is_some() => {
+            let img = read_rgb(&m)?;
+            if img.dimensions() != frame.dimensions() {
+                return Err(unusable(format!(
+                    "keyframe {k}'s mask is {:?} but its frame {:?}",
+                    img.dimensions(),
+                    frame.dimensions()
+                )));
+            }
+            let (w, h) = img.dimensions();
+            let mut v = vec![0f32; 3 * (w * h) as usize];
+            for (i, p) in img.pixels().enumerate() {
+                for c in 0..3 {
+                    v[c * (w * h) as usize + i] = f32::from(p[c] > 127);
+                }
+            }
+            let device = ckpt.model.device();
+            Some(Tensor::from_vec(v, (3, h as usize, w as usize), &device).map_err(VlmError::from)?)
+        }
+        _ => None,
+    };
+    Ok((frame, mask))
+}
+
+/// What `ckpt` is given for `record` (with keyframes from `vti render`) under `prompt`: the
+/// chat prompt's ids (the user turn only, opened for the answer), the processed `frames` and
+/// VTMod's mask features. Inference and training build their inputs here.
+pub fn prepare(
+    ckpt: &Checkpoint,
+    record: &Record,
+    prompt: &str,
+    frames: Frames,
+    work: &Path,
+) -> Result<Prepared> {
+    let keyframes = record.keyframes.as_deref().unwrap_or_default();
+    if keyframes.is_empty() {
+        return Err(Error::Unusable {
+            id: record.id.clone(),
+            message: "has no keyframes; run vti keyframes and vti render first".into(),
+        });
+    }
+    let device = ckpt.model.device();
+    let events = record.events.as_deref().unwrap_or_default();
+    let mut images: Vec<Image> = Vec::with_capacity(keyframes.len());
+    let mut masks = Vec::with_capacity(keyframes.len());
+    let mut actions = Vec::new();
+    for (k, kf) in keyframes.iter().enumerate() {
+        let (frame, mask) = keyframe(ckpt, record, k, frames, work)?;
+        images.push(ckpt.processor.process(&frame, &device)?);
+        if ckpt.vtmod.is_some() {
+            // A keyframe without a mask gets an empty one, as the authors do.
+            let (w, h) = frame.dimensions();
+            masks.push(match mask {
+                Some(m) => m,
+                None => Tensor::zeros((3, h as usize, w as usize), DType::F32, &device)
+                    .map_err(VlmError::from)?,
+            });
+        }
+        if k > 0 {
+            let text = kf
+                .event
+                .and_then(|e| events.get(e))
+                .map(|e| e.text.clone())
+                .unwrap_or_default();
+            actions.push(text);
+        }
+    }
+    let tokens: Vec<usize> = images.iter().map(|i| ckpt.model.tokens_of(i.grid)).collect();
+    let ids = ckpt.tokenizer.chat(&interleave(prompt, &actions, &tokens))?;
+    let features = match &ckpt.vtmod {
+        Some(vt) => {
+            let grids: Vec<_> = images.iter().map(|i| i.grid).collect();
+            let merge = ckpt.model.config().vision_config.spatial_merge_size;
+            Some(vt.features(&masks, &grids, merge)?)
+        }
+        None => None,
+    };
+    Ok(Prepared {
+        ids,
+        images,
+        features,
+    })
 }
 
 impl VlmSpeaker {
     /// Loads the checkpoint in `dir`: Qwen3-VL's `config.json`, safetensors, tokenizer and
     /// processor, and VTMod's `.pt` files when asked for or present.
     pub fn load(dir: &Path, opts: VlmOptions) -> Result<VlmSpeaker> {
-        let model = Qwen3Vl::load(dir, opts.dtype, &opts.device)?;
-        let tokenizer = Tokenizer::for_checkpoint(dir, model.config())?;
-        let mut processor = ImageProcessor::for_checkpoint(dir, &model.config().vision_config)?;
+        let mut checkpoint = Checkpoint::load(dir, opts.dtype, &opts.device, opts.vtmod, opts.order)?;
         if let Some(max) = opts.max_pixels {
-            processor.max_pixels = max;
-            processor.min_pixels = processor.min_pixels.min(max);
+            let p = &mut checkpoint.processor;
+            p.max_pixels = max;
+            p.min_pixels = p.min_pixels.min(max);
         }
-        let has_vtmod = dir.join("vp_encoder.pt").is_file();
-        let vtmod = match (opts.vtmod, has_vtmod) {
-            (UseVtmod::Off, _) | (UseVtmod::Auto, false) => None,
-            (UseVtmod::On | UseVtmod::Auto, _) => {
-                let v = &model.config().vision_config;
-                let mut vt = VtMod::load(dir, v.hidden_size, v.depth, opts.dtype, &opts.device)?;
-                vt.order = opts.order;
-                Some(vt)
-            }
-        };
-        let name = dir
-            .canonicalize()
-            .unwrap_or_else(|_| PathBuf::from(dir))
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        Ok(VlmSpeaker {
-            model,
-            vtmod,
-            processor,
-            tokenizer,
-            opts,
-            name,
-        })
+        Ok(VlmSpeaker { checkpoint, opts })
     }
 
     /// Whether VTMod is in use.
     pub fn has_vtmod(&self) -> bool {
-        self.vtmod.is_some()
+        self.checkpoint.vtmod.is_some()
     }
 
-    /// The frame and mask of keyframe `k`.
-    fn keyframe(
-        &self,
-        record: &Record,
-        k: usize,
-        work: &Path,
-    ) -> Result<(RgbImage, Option<Tensor>)> {
-        let kf = &record.keyframes.as_deref().unwrap_or_default()[k];
-        let unusable = |message: String| Error::Unusable {
-            id: record.id.clone(),
-            message,
-        };
-        let path = |p: &Option<String>| p.as_deref().map(|p| workdir::resolve(work, p));
-        let frame = match self.opts.frames {
-            Frames::Overlay => read_rgb(&path(&kf.overlay).ok_or_else(|| {
-                unusable(format!(
-                    "keyframe {k} has no overlay (run vti render, or use --frames clean)"
-                ))
-            })?)?,
-            Frames::Clean => {
-                let centre = read_rgb(&path(&kf.image).ok_or_else(|| {
-                    unusable(format!("keyframe {k} has no image (run vti keyframes on a video, or vti render --views)"))
-                })?)?;
-                match (path(&kf.left), path(&kf.right)) {
-                    (Some(l), Some(r)) => panorama([&read_rgb(&l)?, &centre, &read_rgb(&r)?]),
-                    _ => centre,
-                }
-            }
-        };
-        let mask = match path(&kf.mask) {
-            Some(m) if self.vtmod.is_some() => {
-                let img = read_rgb(&m)?;
-                if img.dimensions() != frame.dimensions() {
-                    return Err(unusable(format!(
-                        "keyframe {k}'s mask is {:?} but its frame {:?}",
-                        img.dimensions(),
-                        frame.dimensions()
-                    )));
-                }
-                let (w, h) = img.dimensions();
-                let mut v = vec![0f32; 3 * (w * h) as usize];
-                for (i, p) in img.pixels().enumerate() {
-                    for c in 0..3 {
-                        v[c * (w * h) as usize + i] = f32::from(p[c] > 127);
-                    }
-                }
-                Some(
-                    Tensor::from_vec(v, (3, h as usize, w as usize), &self.opts.device)
-                        .map_err(VlmError::from)?,
-                )
-            }
-            _ => None,
-        };
-        Ok((frame, mask))
-    }
-
-    /// What the model is given for `record` (with keyframes from `vti render`) under `prompt`.
+    /// What the model is given for `record` under `prompt` (see [`prepare`]).
     pub fn prepare(&self, record: &Record, prompt: &str, work: &Path) -> Result<Prepared> {
-        let keyframes = record.keyframes.as_deref().unwrap_or_default();
-        if keyframes.is_empty() {
-            return Err(Error::Unusable {
-                id: record.id.clone(),
-                message: "has no keyframes; run vti keyframes and vti render first".into(),
-            });
-        }
-        let events = record.events.as_deref().unwrap_or_default();
-        let mut images: Vec<Image> = Vec::with_capacity(keyframes.len());
-        let mut masks = Vec::with_capacity(keyframes.len());
-        let mut actions = Vec::new();
-        for (k, kf) in keyframes.iter().enumerate() {
-            let (frame, mask) = self.keyframe(record, k, work)?;
-            images.push(self.processor.process(&frame, &self.opts.device)?);
-            if self.vtmod.is_some() {
-                // A keyframe without a mask gets an empty one, as the authors do.
-                let (w, h) = frame.dimensions();
-                masks.push(match mask {
-                    Some(m) => m,
-                    None => {
-                        Tensor::zeros((3, h as usize, w as usize), DType::F32, &self.opts.device)
-                            .map_err(VlmError::from)?
-                    }
-                });
-            }
-            if k > 0 {
-                let text = kf
-                    .event
-                    .and_then(|e| events.get(e))
-                    .map(|e| e.text.clone())
-                    .unwrap_or_default();
-                actions.push(text);
-            }
-        }
-        let tokens: Vec<usize> = images
-            .iter()
-            .map(|i| self.model.tokens_of(i.grid))
-            .collect();
-        let ids = self
-            .tokenizer
-            .chat(&interleave(prompt, &actions, &tokens))?;
-        let features = match &self.vtmod {
-            Some(vt) => {
-                let grids: Vec<_> = images.iter().map(|i| i.grid).collect();
-                let merge = self.model.config().vision_config.spatial_merge_size;
-                Some(vt.features(&masks, &grids, merge)?)
-            }
-            None => None,
-        };
-        Ok(Prepared {
-            ids,
-            images,
-            features,
-        })
+        prepare(&self.checkpoint, record, prompt, self.opts.frames, work)
     }
 
     /// The instruction for `record` (with keyframes from `vti render`) under `prompt`.
     pub fn instruction(&mut self, record: &Record, prompt: &str, work: &Path) -> Result<String> {
         let p = self.prepare(record, prompt, work)?;
-        let stop = self.tokenizer.stop.clone();
+        let ckpt = &mut self.checkpoint;
+        let stop = ckpt.tokenizer.stop.clone();
         let sampling = self.opts.sampling;
-        let out = match (&self.vtmod, &p.features) {
+        let out = match (&ckpt.vtmod, &p.features) {
             (Some(vt), Some(f)) => generate(
-                &mut self.model,
+                &mut ckpt.model,
                 &p.ids,
                 &p.images,
                 &mut vt.hook(f),
@@ -289,7 +260,7 @@ impl VlmSpeaker {
                 &stop,
             )?,
             _ => generate(
-                &mut self.model,
+                &mut ckpt.model,
                 &p.ids,
                 &p.images,
                 &mut |_, x| Ok(x),
@@ -297,7 +268,7 @@ impl VlmSpeaker {
                 &stop,
             )?,
         };
-        Ok(self.tokenizer.decode(&out)?)
+        Ok(ckpt.tokenizer.decode(&out)?)
     }
 
     /// The prompt for `style`: the one given in the options, else vti's own.
@@ -321,7 +292,7 @@ impl Speaker for VlmSpeaker {
 
     fn info(&self, style: Style) -> SpeakerInfo {
         let mut extra = serde_json::Map::new();
-        extra.insert("vtmod".into(), self.vtmod.is_some().into());
+        extra.insert("vtmod".into(), self.has_vtmod().into());
         extra.insert(
             "frames".into(),
             match self.opts.frames {
@@ -332,7 +303,7 @@ impl Speaker for VlmSpeaker {
         );
         SpeakerInfo {
             kind: "vlm".into(),
-            version: self.name.clone(),
+            version: self.checkpoint.name(),
             style: Some(style.name().into()),
             extra,
         }

@@ -11,11 +11,13 @@
 //! - [`model`]: both joined: image tokens, position ids, logits;
 //! - [`vtmod`]: the VTP encoder and the gated modulator.
 
+pub mod checkpoint;
 pub mod config;
 pub mod generate;
 pub mod model;
 pub mod nn;
 pub mod processor;
+pub mod resize;
 pub mod prompt;
 pub mod text;
 pub mod vision;

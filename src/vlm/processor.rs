@@ -66,11 +66,16 @@ impl ImageProcessor {
         }
     }
 
-    /// The checkpoint's `preprocessor_config.json` in `dir` when there is one, else
-    /// [`ImageProcessor::qwen3_vl`]; its patches must be the tower's.
+    /// The checkpoint's image processor settings in `dir` when it has them, else
+    /// [`ImageProcessor::qwen3_vl`]; its patches must be the tower's. They are read from
+    /// `preprocessor_config.json` (the released checkpoints), or from the `image_processor` of
+    /// `processor_config.json` (what transformers 5 writes).
     pub fn for_checkpoint(dir: &Path, vision: &VisionConfig) -> Result<ImageProcessor, VlmError> {
         let mut p = Self::qwen3_vl(vision);
-        let path = dir.join("preprocessor_config.json");
+        let (path, nested) = match dir.join("preprocessor_config.json") {
+            old if old.is_file() => (old, false),
+            _ => (dir.join("processor_config.json"), true),
+        };
         if !path.is_file() {
             return Ok(p);
         }
@@ -79,7 +84,15 @@ impl ImageProcessor {
             message,
         };
         let text = std::fs::read_to_string(&path).map_err(|e| bad(e.to_string()))?;
-        let f: File = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        let mut value: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        if nested {
+            value = match value.get_mut("image_processor") {
+                Some(v) => v.take(),
+                None => return Ok(p),
+            };
+        }
+        let f: File = serde_json::from_value(value).map_err(|e| bad(e.to_string()))?;
         p.patch_size = f.patch_size.unwrap_or(p.patch_size);
         p.temporal_patch_size = f.temporal_patch_size.unwrap_or(p.temporal_patch_size);
         p.merge_size = f.merge_size.unwrap_or(p.merge_size);
@@ -146,19 +159,14 @@ impl ImageProcessor {
         Ok((hb as usize, wb as usize))
     }
 
-    /// Resizes (bicubic), normalises and cuts `img` into patches on `device`.
+    /// Resizes (Pillow's bicubic, as the reference), normalises and cuts `img` into patches on `device`.
     pub fn process(&self, img: &RgbImage, device: &Device) -> Result<Image, VlmError> {
         let (th, tw) = self.target_size(img.height() as usize, img.width() as usize)?;
         let resized;
         let img = if (tw as u32, th as u32) == img.dimensions() {
             img
         } else {
-            resized = image::imageops::resize(
-                img,
-                tw as u32,
-                th as u32,
-                image::imageops::FilterType::CatmullRom,
-            );
+            resized = super::resize::bicubic(img, tw as u32, th as u32);
             &resized
         };
         let (p, t, m) = (self.patch_size, self.temporal_patch_size, self.merge_size);

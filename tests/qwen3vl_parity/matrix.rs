@@ -1,0 +1,215 @@
+//! The parity matrix: checkpoints of several configurations written by transformers' own
+//! `save_pretrained` with its processor files, keyframes given to vti as a record, and what
+//! transformers computes for vti's prompt layout (scripts/fixtures/make_qwen3vl_matrix.py).
+//! vti's prompt ids, pixel values, prompt logits, greedy tokens and the logits of every
+//! decoding step must all agree, with VTMod and without.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Tensor};
+use vti::record::{Event, EventKind, Keyframe, Record};
+use vti::speaker::vlm::{Frames, prepare};
+use vti::vlm::Image;
+use vti::vlm::checkpoint::{Checkpoint, UseVtmod};
+use vti::vlm::vtmod::Order;
+
+const CASES: [&str; 3] = [
+    "p16_table8_tap_last",
+    "p8_table20_tied_sharded",
+    "p14_taps_over_layers",
+];
+/// Logits are O(1) here; transformers and vti add the same terms in other orders.
+const LOGIT_TOLERANCE: f32 = 2e-4;
+
+fn case_dir(case: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/qwen3vl_matrix")
+        .join(case)
+}
+
+struct Expected {
+    t: HashMap<String, Tensor>,
+}
+
+impl Expected {
+    fn load(case: &str) -> Expected {
+        let t = candle_core::safetensors::load(case_dir(case).join("expected.safetensors"), &Device::Cpu)
+            .unwrap();
+        Expected { t }
+    }
+    fn get(&self, k: &str) -> &Tensor {
+        self.t.get(k).unwrap_or_else(|| panic!("no {k} in the fixture"))
+    }
+    fn ints(&self, k: &str) -> Vec<i64> {
+        self.get(k).flatten_all().unwrap().to_vec1::<i64>().unwrap()
+    }
+}
+
+/// The case's keyframes as a record: frame i is `images/i.png`, its mask `masks/i.png`, and
+/// between frames the case's actions.
+fn record(case: &str) -> Record {
+    let dir = case_dir(case);
+    let spec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("case.json")).unwrap()).unwrap();
+    let actions: Vec<String> = spec["actions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_str().unwrap().to_string())
+        .collect();
+    let mut r = Record::new(case);
+    r.events = Some(
+        actions
+            .iter()
+            .enumerate()
+            .map(|(i, text)| Event {
+                kind: EventKind::Forward,
+                count: 1,
+                start_step: i,
+                end_step: i,
+                forward_m: 1.0,
+                turn_deg: 0.0,
+                text: text.clone(),
+                rise_m: None,
+                parts: None,
+            })
+            .collect(),
+    );
+    r.keyframes = Some(
+        (0..=actions.len())
+            .map(|i| {
+                let mut k = Keyframe::new(i, i.checked_sub(1));
+                k.overlay = Some(dir.join(format!("images/{i}.png")).display().to_string());
+                k.mask = Some(dir.join(format!("masks/{i}.png")).display().to_string());
+                k
+            })
+            .collect(),
+    );
+    r
+}
+
+fn prompt(case: &str) -> String {
+    let spec: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(case_dir(case).join("case.json")).unwrap(),
+    )
+    .unwrap();
+    spec["prompt"].as_str().unwrap().to_string()
+}
+
+fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+    assert_eq!(a.dims(), b.dims());
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
+}
+
+fn argmax(row: &Tensor) -> u32 {
+    row.flatten_all()
+        .unwrap()
+        .argmax(0)
+        .unwrap()
+        .to_scalar::<u32>()
+        .unwrap()
+}
+
+/// The prompt's logits at `at`, then `n` greedy tokens with the logits that chose each.
+fn run(
+    ckpt: &mut Checkpoint,
+    ids: &[u32],
+    images: &[Image],
+    features: Option<&Tensor>,
+    at: &[i64],
+    n: usize,
+) -> (Tensor, Vec<u32>, Tensor) {
+    let Checkpoint { model, vtmod, .. } = ckpt;
+    let mut plain = |_: usize, x: Tensor| Ok(x);
+    let mut hooked;
+    let hook: &mut dyn FnMut(usize, Tensor) -> candle_core::Result<Tensor> =
+        match (vtmod.as_ref(), features) {
+            (Some(vt), Some(f)) => {
+                hooked = vt.hook(f);
+                &mut hooked
+            }
+            _ => &mut plain,
+        };
+    let all = model.prefill(ids, images, hook, true).unwrap();
+    let idx = Tensor::new(at.iter().map(|&i| i as u32).collect::<Vec<_>>(), &Device::Cpu).unwrap();
+    let picked = all.index_select(&idx, 0).unwrap();
+    let mut row = all.narrow(0, ids.len() - 1, 1).unwrap();
+    let (mut tokens, mut rows) = (Vec::new(), Vec::new());
+    while tokens.len() < n {
+        let t = argmax(&row);
+        tokens.push(t);
+        rows.push(row.squeeze(0).unwrap());
+        if tokens.len() < n {
+            row = model.step(t).unwrap();
+        }
+    }
+    (picked, tokens, Tensor::stack(&rows, 0).unwrap())
+}
+
+fn check(case: &str) {
+    let want = Expected::load(case);
+    let mut ckpt = Checkpoint::load(
+        &case_dir(case).join("model"),
+        DType::F32,
+        &Device::Cpu,
+        UseVtmod::On,
+        Order::Reference,
+    )
+    .unwrap_or_else(|e| panic!("{case}: {e}"));
+    let r = record(case);
+    let work = case_dir(case);
+    let p = prepare(&ckpt, &r, &prompt(case), Frames::Overlay, &work).unwrap();
+    let want_ids: Vec<u32> = want.ints("input_ids").iter().map(|&i| i as u32).collect();
+    assert_eq!(p.ids, want_ids, "{case}: the prompt's token ids");
+    let grids: Vec<i64> = p.images.iter().flat_map(|i| i.grid.map(|g| g as i64)).collect();
+    assert_eq!(grids, want.ints("grid_thw"), "{case}: the grids");
+
+    // The processor's pixel values, resized or not: equal but for float rounding.
+    let pixels = Tensor::cat(&p.images.iter().map(|i| &i.pixel_values).collect::<Vec<_>>(), 0)
+        .unwrap();
+    let rows = want.get("pixel_index").to_dtype(DType::U32).unwrap();
+    let ours = pixels.index_select(&rows, 0).unwrap();
+    let d = max_diff(&ours, want.get("pixel_rows"));
+    assert!(d < 1e-5, "{case}: pixel values differ by {d}");
+
+    let at = want.ints("logits_at");
+    let n = want.ints("generated").len();
+    for (prefix, features) in [("", None), ("vtmod.", p.features.as_ref())] {
+        let (logits, tokens, steps) = run(&mut ckpt, &p.ids, &p.images, features, &at, n);
+        let d = max_diff(&logits, want.get(&format!("{prefix}logits")));
+        assert!(d < LOGIT_TOLERANCE, "{case} {prefix}logits differ by {d}");
+        let d = max_diff(&steps, want.get(&format!("{prefix}step_logits")));
+        assert!(d < LOGIT_TOLERANCE, "{case} {prefix}step logits differ by {d}");
+        let want_tokens: Vec<u32> = want
+            .ints(&format!("{prefix}generated"))
+            .iter()
+            .map(|&i| i as u32)
+            .collect();
+        assert_eq!(tokens, want_tokens, "{case} {prefix}greedy tokens");
+    }
+}
+
+#[test]
+fn patch16_with_a_small_table_and_a_tap_on_the_last_block() {
+    check(CASES[0]);
+}
+
+#[test]
+fn patch8_tied_sharded_with_a_large_table_and_resized_frames() {
+    check(CASES[1]);
+}
+
+#[test]
+fn patch14_with_more_taps_than_text_layers() {
+    check(CASES[2]);
+}
