@@ -63,6 +63,7 @@ pub mod speaker;
 pub mod stage;
 pub mod synth;
 pub mod track;
+pub mod train;
 pub mod video;
 pub mod views;
 pub mod vlm;

@@ -33,6 +33,8 @@ pub trait Progress {
     fn start(&self, label: &str, total: u64);
     /// `done` units of it are done.
     fn set(&self, done: u64);
+    /// What to show beside the bar now (a training loss, say).
+    fn note(&self, _text: &str) {}
     /// It is over.
     fn finish(&self);
 }

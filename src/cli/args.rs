@@ -220,30 +220,8 @@ impl VlmArgs {
         if self.max_pixels.is_some_and(|n| n < 1024) {
             anyhow::bail!("--max-pixels must be at least 1024 (32x32)");
         }
-        let device = match self.device {
-            DeviceArg::Cpu => candle_core::Device::Cpu,
-            DeviceArg::Cuda => candle_core::Device::new_cuda(0).context(
-                "cannot use CUDA (vti must be built with --features cuda, on a machine with a GPU)",
-            )?,
-        };
-        let dtype = match self.dtype.unwrap_or(match self.device {
-            DeviceArg::Cpu => DTypeArg::F32,
-            DeviceArg::Cuda => DTypeArg::Bf16,
-        }) {
-            DTypeArg::F32 => candle_core::DType::F32,
-            DTypeArg::Bf16 => candle_core::DType::BF16,
-        };
-        let prompt = match &self.prompt_file {
-            Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("cannot read the prompt {}", p.display()))?;
-                if text.trim().is_empty() {
-                    anyhow::bail!("the prompt {} is empty", p.display());
-                }
-                Some(text.trim_end().to_string())
-            }
-            None => None,
-        };
+        let (device, dtype) = device_and_dtype(self.device, self.dtype)?;
+        let prompt = prompt_file(self.prompt_file.as_deref())?;
         let opts = VlmOptions {
             dtype,
             device,
@@ -264,6 +242,38 @@ impl VlmArgs {
         drop(bar);
         Ok(speaker?)
     }
+}
+
+/// The device, and the dtype asked for or the device's default (f32 on the CPU, bf16 on CUDA).
+pub(super) fn device_and_dtype(
+    device: DeviceArg,
+    dtype: Option<DTypeArg>,
+) -> anyhow::Result<(candle_core::Device, candle_core::DType)> {
+    let d = match device {
+        DeviceArg::Cpu => candle_core::Device::Cpu,
+        DeviceArg::Cuda => candle_core::Device::new_cuda(0).context(
+            "cannot use CUDA (vti must be built with --features cuda, on a machine with a GPU)",
+        )?,
+    };
+    let t = match dtype.unwrap_or(match device {
+        DeviceArg::Cpu => DTypeArg::F32,
+        DeviceArg::Cuda => DTypeArg::Bf16,
+    }) {
+        DTypeArg::F32 => candle_core::DType::F32,
+        DTypeArg::Bf16 => candle_core::DType::BF16,
+    };
+    Ok((d, t))
+}
+
+/// The text of a `--prompt-file`, trailing whitespace removed; an empty one is an error.
+pub(super) fn prompt_file(path: Option<&Path>) -> anyhow::Result<Option<String>> {
+    let Some(p) = path else { return Ok(None) };
+    let text = std::fs::read_to_string(p)
+        .with_context(|| format!("cannot read the prompt {}", p.display()))?;
+    if text.trim().is_empty() {
+        anyhow::bail!("the prompt {} is empty", p.display());
+    }
+    Ok(Some(text.trim_end().to_string()))
 }
 
 /// The name a file gives to records made from it (`tours/a.mp4` → `a`).

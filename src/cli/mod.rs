@@ -25,6 +25,7 @@ mod render;
 mod synth;
 mod tokenize;
 mod track;
+mod train;
 mod video;
 
 const ABOUT: &str = "Turn a first-person walk through a building into a navigation instruction.";
@@ -102,6 +103,9 @@ enum Command {
     /// Show the tokens the metrics see (the toolkit's PTB tokenisation).
     #[command(long_about = tokenize::HELP, after_help = tokenize::EXAMPLES)]
     Tokenize(tokenize::Args),
+    /// Train the instruction model: a random checkpoint, supervised fine-tuning.
+    #[command(subcommand, long_about = train::HELP, after_help = train::EXAMPLES)]
+    Train(train::Command),
     /// Say what this vti can use (FFmpeg, OpenCV, ONNX Runtime, METEOR data, SPICE, CUDA) and
     /// where it found it.
     #[command(long_about = doctor::HELP)]
@@ -141,6 +145,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Track(args) => track::run(args, &g),
         Command::Tokenize(args) => tokenize::run(args),
         Command::Doctor(args) => doctor::run(args),
+        Command::Train(cmd) => train::run(cmd, &g),
     }
 }
 
@@ -241,6 +246,12 @@ impl Progress for Bars {
     fn set(&self, done: u64) {
         if let Some(bar) = self.0.borrow().as_ref() {
             bar.set_position(done);
+        }
+    }
+
+    fn note(&self, text: &str) {
+        if let Some(bar) = self.0.borrow().as_ref() {
+            bar.set_message(text.to_string());
         }
     }
 

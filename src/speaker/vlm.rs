@@ -11,9 +11,9 @@ use super::{Speaker, Style};
 use crate::error::{Error, Result};
 use crate::record::{Record, SpeakerInfo};
 use crate::stage::Context;
-use crate::vlm::generate::{Sampling, generate};
-pub use crate::vlm::checkpoint::UseVtmod;
 use crate::vlm::checkpoint::Checkpoint;
+pub use crate::vlm::checkpoint::UseVtmod;
+use crate::vlm::generate::{Sampling, generate};
 use crate::vlm::prompt::interleave;
 use crate::vlm::vtmod::Order;
 use crate::vlm::{Image, VlmError};
@@ -93,6 +93,8 @@ pub struct Prepared {
     pub ids: Vec<u32>,
     /// The keyframes, processed.
     pub images: Vec<Image>,
+    /// Each keyframe's mask (3, height, width), when VTMod is in use.
+    pub masks: Vec<Tensor>,
     /// VTMod's mask features, when it is in use.
     pub features: Option<Tensor>,
 }
@@ -154,7 +156,10 @@ fn keyframe(
                 }
             }
             let device = ckpt.model.device();
-            Some(Tensor::from_vec(v, (3, h as usize, w as usize), &device).map_err(VlmError::from)?)
+            Some(
+                Tensor::from_vec(v, (3, h as usize, w as usize), &device)
+                    .map_err(VlmError::from)?,
+            )
         }
         _ => None,
     };
@@ -204,8 +209,13 @@ pub fn prepare(
             actions.push(text);
         }
     }
-    let tokens: Vec<usize> = images.iter().map(|i| ckpt.model.tokens_of(i.grid)).collect();
-    let ids = ckpt.tokenizer.chat(&interleave(prompt, &actions, &tokens))?;
+    let tokens: Vec<usize> = images
+        .iter()
+        .map(|i| ckpt.model.tokens_of(i.grid))
+        .collect();
+    let ids = ckpt
+        .tokenizer
+        .chat(&interleave(prompt, &actions, &tokens))?;
     let features = match &ckpt.vtmod {
         Some(vt) => {
             let grids: Vec<_> = images.iter().map(|i| i.grid).collect();
@@ -217,6 +227,7 @@ pub fn prepare(
     Ok(Prepared {
         ids,
         images,
+        masks,
         features,
     })
 }
@@ -225,7 +236,8 @@ impl VlmSpeaker {
     /// Loads the checkpoint in `dir`: Qwen3-VL's `config.json`, safetensors, tokenizer and
     /// processor, and VTMod's `.pt` files when asked for or present.
     pub fn load(dir: &Path, opts: VlmOptions) -> Result<VlmSpeaker> {
-        let mut checkpoint = Checkpoint::load(dir, opts.dtype, &opts.device, opts.vtmod, opts.order)?;
+        let mut checkpoint =
+            Checkpoint::load(dir, opts.dtype, &opts.device, opts.vtmod, opts.order)?;
         if let Some(max) = opts.max_pixels {
             let p = &mut checkpoint.processor;
             p.max_pixels = max;

@@ -48,8 +48,6 @@ impl Checkpoint {
         order: Order,
     ) -> Result<Checkpoint, VlmError> {
         let model = Qwen3Vl::load(dir, dtype, device)?;
-        let tokenizer = Tokenizer::for_checkpoint(dir, model.config())?;
-        let processor = ImageProcessor::for_checkpoint(dir, &model.config().vision_config)?;
         let has_vtmod = dir.join("vp_encoder.pt").is_file();
         let vtmod = match (vtmod, has_vtmod) {
             (UseVtmod::Off, _) | (UseVtmod::Auto, false) => None,
@@ -60,6 +58,18 @@ impl Checkpoint {
                 Some(vt)
             }
         };
+        Self::assemble(dir, model, vtmod)
+    }
+
+    /// A checkpoint of `model` and `vtmod` as built by the caller (the trainer builds them from
+    /// its own tensors), with the tokenizer and image processor of `dir`.
+    pub fn assemble(
+        dir: &Path,
+        model: Qwen3Vl,
+        vtmod: Option<VtMod>,
+    ) -> Result<Checkpoint, VlmError> {
+        let tokenizer = Tokenizer::for_checkpoint(dir, model.config())?;
+        let processor = ImageProcessor::for_checkpoint(dir, &model.config().vision_config)?;
         Ok(Checkpoint {
             model,
             vtmod,

@@ -177,6 +177,23 @@ impl Qwen3Vl {
         after_block: &mut dyn FnMut(usize, Tensor) -> CResult<Tensor>,
         all: bool,
     ) -> Result<Tensor, VlmError> {
+        let hidden = self.hidden_states(ids, images, after_block)?;
+        let hidden = if all {
+            hidden
+        } else {
+            hidden.narrow(0, ids.len() - 1, 1)?
+        };
+        Ok(self.text.logits(&hidden)?)
+    }
+
+    /// The decoder's final hidden states (tokens, hidden) of `ids` with `images`, read from an
+    /// empty cache (training takes the logits of the rows it needs from these).
+    pub fn hidden_states(
+        &mut self,
+        ids: &[u32],
+        images: &[Image],
+        after_block: &mut dyn FnMut(usize, Tensor) -> CResult<Tensor>,
+    ) -> Result<Tensor, VlmError> {
         if ids.is_empty() {
             return Err(VlmError::Input("the prompt is empty".into()));
         }
@@ -209,12 +226,7 @@ impl Qwen3Vl {
         });
         let hidden = self.text.forward(&embeds, &positions, ds.as_ref())?;
         self.rope_delta = delta;
-        let hidden = if all {
-            hidden
-        } else {
-            hidden.narrow(0, ids.len() - 1, 1)?
-        };
-        Ok(self.text.logits(&hidden)?)
+        Ok(hidden)
     }
 
     /// Feeds one more token after a prefill and returns its logits (1, vocab).

@@ -93,6 +93,12 @@ impl Tokenizer {
     pub fn chat(&self, parts: &[Part]) -> Result<Vec<u32>, VlmError> {
         self.encode(&render_chat(parts))
     }
+
+    /// The ids of the assistant's `answer` after a prompt, closed as the chat template closes a
+    /// turn (`<|im_end|>` and a newline), as training appends it.
+    pub fn answer(&self, answer: &str) -> Result<Vec<u32>, VlmError> {
+        self.encode(&format!("{answer}<|im_end|>\n"))
+    }
 }
 
 /// vti writes Qwen's ChatML prompt itself; a checkpoint whose chat template is something else

@@ -55,7 +55,11 @@ fn clip8(acc: i64) -> u8 {
 
 /// One pass along rows (`horizontal`) or columns, from `src` of `w`×`h` to `out_len` along it.
 fn pass(src: &[u8], w: usize, h: usize, out_len: usize, horizontal: bool) -> Vec<u8> {
-    let (ow, oh) = if horizontal { (out_len, h) } else { (w, out_len) };
+    let (ow, oh) = if horizontal {
+        (out_len, h)
+    } else {
+        (w, out_len)
+    };
     let coeffs = coefficients(if horizontal { w } else { h }, out_len);
     let mut out = vec![0u8; ow * oh * 3];
     for y in 0..oh {
@@ -99,7 +103,10 @@ mod tests {
         for (input, output) in [(100, 64), (64, 100), (7, 3), (3, 7), (10, 10)] {
             for (_, k) in coefficients(input, output) {
                 let sum: i64 = k.iter().map(|&v| i64::from(v)).sum();
-                assert!((sum - (1 << PRECISION_BITS)).abs() <= k.len() as i64, "{sum}");
+                assert!(
+                    (sum - (1 << PRECISION_BITS)).abs() <= k.len() as i64,
+                    "{sum}"
+                );
             }
         }
         let img = RgbImage::from_fn(9, 5, |x, y| image::Rgb([x as u8 * 20, y as u8 * 40, 7]));

@@ -10,7 +10,7 @@ use std::collections::BTreeSet;
 use std::path::Path;
 
 use candle_core::{D, DType, Device, Module, Result as CResult, Tensor};
-use candle_nn::{Conv2d, Conv2dConfig, VarBuilder};
+use candle_nn::VarBuilder;
 
 use super::VlmError;
 use super::nn::{LayerNorm, Linear, linear};
@@ -84,25 +84,86 @@ fn pooling(from: usize, to: usize, device: &Device) -> CResult<Tensor> {
     Tensor::from_vec(m, (to, from), device)
 }
 
+/// A convolution written as patches times a matrix. candle's own convolution has a backward
+/// pass that drops the last row or column of the input's gradient when the stride does not
+/// divide the padded size (a 75×100 mask, say), and training reaches the encoder's activations.
+struct Conv {
+    weight: Tensor,
+    bias: Tensor,
+    stride: usize,
+    padding: usize,
+}
+
+impl Conv {
+    fn load(
+        vb: VarBuilder,
+        inp: usize,
+        out: usize,
+        k: usize,
+        stride: usize,
+        padding: usize,
+    ) -> CResult<Conv> {
+        Ok(Conv {
+            weight: vb.get((out, inp, k, k), "weight")?,
+            bias: vb.get(out, "bias")?,
+            stride,
+            padding,
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> CResult<Tensor> {
+        let (n, c, h, w) = x.dims4()?;
+        let (o, _, k, _) = self.weight.dims4()?;
+        let (s, p) = (self.stride, self.padding);
+        let (oh, ow) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
+        let taps = if k == 1 && s == 1 && p == 0 {
+            x.reshape((n, c, h * w))?
+        } else {
+            // Pad so that every tap's strided window fits, then take each tap's samples.
+            let (ph, pw) = (
+                (k - 1 + s * oh).max(h + 2 * p),
+                (k - 1 + s * ow).max(w + 2 * p),
+            );
+            let x = x
+                .pad_with_zeros(2, p, ph - h - p)?
+                .pad_with_zeros(3, p, pw - w - p)?;
+            let mut cols = Vec::with_capacity(k * k);
+            for dy in 0..k {
+                for dx in 0..k {
+                    let t = x.narrow(2, dy, s * oh)?.narrow(3, dx, s * ow)?;
+                    let t = t
+                        .reshape((n, c, oh, s, ow, s))?
+                        .narrow(3, 0, 1)?
+                        .narrow(5, 0, 1)?
+                        .reshape((n, c, oh, ow))?;
+                    cols.push(t);
+                }
+            }
+            Tensor::stack(&cols, 2)?.reshape((n, c * k * k, oh * ow))?
+        };
+        let y = self
+            .weight
+            .reshape((o, c * k * k))?
+            .broadcast_matmul(&taps)?;
+        y.reshape((n, o, oh, ow))?
+            .broadcast_add(&self.bias.reshape((1, o, 1, 1))?)
+    }
+}
+
 /// The VTP encoder (`vp_encoder.pt`, keys `features.*`).
 pub struct VpEncoder {
-    convs: Vec<Conv2d>,
+    convs: Vec<Conv>,
     norms: Vec<GroupNorm>,
-    head: Conv2d,
+    head: Conv,
 }
 
 impl VpEncoder {
     /// Loads the encoder from `vb` (the state dict's root).
     pub fn load(vb: VarBuilder) -> CResult<VpEncoder> {
         let vb = vb.pp("features");
-        let cfg = Conv2dConfig {
-            padding: 1,
-            stride: 2,
-            ..Default::default()
-        };
         let (mut convs, mut norms, mut c) = (Vec::new(), Vec::new(), 3);
         for (i, &d) in STAGES.iter().enumerate() {
-            convs.push(candle_nn::conv2d(c, d, 3, cfg, vb.pp(3 * i))?);
+            convs.push(Conv::load(vb.pp(3 * i), c, d, 3, 2, 1)?);
             let n = vb.pp(3 * i + 1);
             norms.push(GroupNorm {
                 weight: n.get(d, "weight")?,
@@ -111,7 +172,7 @@ impl VpEncoder {
             });
             c = d;
         }
-        let head = candle_nn::conv2d(c, FEATURE_DIM, 1, Conv2dConfig::default(), vb.pp(9))?;
+        let head = Conv::load(vb.pp(9), c, FEATURE_DIM, 1, 1, 0)?;
         Ok(VpEncoder { convs, norms, head })
     }
 
@@ -119,7 +180,7 @@ impl VpEncoder {
     /// flattened row by row: (frames·rows·columns, 384).
     pub fn forward(&self, mask: &Tensor, grid: Grid) -> CResult<Tensor> {
         let [t, h, w] = grid;
-        let dtype = self.head.weight().dtype();
+        let dtype = self.head.weight.dtype();
         let mut x = mask.to_dtype(dtype)?.unsqueeze(0)?;
         for (conv, norm) in self.convs.iter().zip(&self.norms) {
             x = norm.forward(&conv.forward(&x)?)?.gelu_erf()?;
@@ -253,6 +314,25 @@ impl VtMod {
             encoder,
             adapters,
             order: Order::Reference,
+        })
+    }
+
+    /// Builds VTMod from tensors named as in its `.pt` files: the encoder's from `encoder`,
+    /// a modulator after each of `blocks` from `adapters`.
+    pub fn build(
+        encoder: VarBuilder,
+        adapters: VarBuilder,
+        blocks: &[usize],
+        hidden: usize,
+        order: Order,
+    ) -> CResult<VtMod> {
+        Ok(VtMod {
+            encoder: VpEncoder::load(encoder)?,
+            adapters: blocks
+                .iter()
+                .map(|&b| Adapter::load(adapters.pp(b), hidden).map(|a| (b, a)))
+                .collect::<CResult<_>>()?,
+            order,
         })
     }
 

@@ -34,12 +34,17 @@ struct Expected {
 
 impl Expected {
     fn load(case: &str) -> Expected {
-        let t = candle_core::safetensors::load(case_dir(case).join("expected.safetensors"), &Device::Cpu)
-            .unwrap();
+        let t = candle_core::safetensors::load(
+            case_dir(case).join("expected.safetensors"),
+            &Device::Cpu,
+        )
+        .unwrap();
         Expected { t }
     }
     fn get(&self, k: &str) -> &Tensor {
-        self.t.get(k).unwrap_or_else(|| panic!("no {k} in the fixture"))
+        self.t
+            .get(k)
+            .unwrap_or_else(|| panic!("no {k} in the fixture"))
     }
     fn ints(&self, k: &str) -> Vec<i64> {
         self.get(k).flatten_all().unwrap().to_vec1::<i64>().unwrap()
@@ -90,10 +95,9 @@ fn record(case: &str) -> Record {
 }
 
 fn prompt(case: &str) -> String {
-    let spec: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(case_dir(case).join("case.json")).unwrap(),
-    )
-    .unwrap();
+    let spec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(case_dir(case).join("case.json")).unwrap())
+            .unwrap();
     spec["prompt"].as_str().unwrap().to_string()
 }
 
@@ -141,7 +145,11 @@ fn run(
             _ => &mut plain,
         };
     let all = model.prefill(ids, images, hook, true).unwrap();
-    let idx = Tensor::new(at.iter().map(|&i| i as u32).collect::<Vec<_>>(), &Device::Cpu).unwrap();
+    let idx = Tensor::new(
+        at.iter().map(|&i| i as u32).collect::<Vec<_>>(),
+        &Device::Cpu,
+    )
+    .unwrap();
     let picked = all.index_select(&idx, 0).unwrap();
     let mut row = all.narrow(0, ids.len() - 1, 1).unwrap();
     let (mut tokens, mut rows) = (Vec::new(), Vec::new());
@@ -171,12 +179,19 @@ fn check(case: &str) {
     let p = prepare(&ckpt, &r, &prompt(case), Frames::Overlay, &work).unwrap();
     let want_ids: Vec<u32> = want.ints("input_ids").iter().map(|&i| i as u32).collect();
     assert_eq!(p.ids, want_ids, "{case}: the prompt's token ids");
-    let grids: Vec<i64> = p.images.iter().flat_map(|i| i.grid.map(|g| g as i64)).collect();
+    let grids: Vec<i64> = p
+        .images
+        .iter()
+        .flat_map(|i| i.grid.map(|g| g as i64))
+        .collect();
     assert_eq!(grids, want.ints("grid_thw"), "{case}: the grids");
 
     // The processor's pixel values, resized or not: equal but for float rounding.
-    let pixels = Tensor::cat(&p.images.iter().map(|i| &i.pixel_values).collect::<Vec<_>>(), 0)
-        .unwrap();
+    let pixels = Tensor::cat(
+        &p.images.iter().map(|i| &i.pixel_values).collect::<Vec<_>>(),
+        0,
+    )
+    .unwrap();
     let rows = want.get("pixel_index").to_dtype(DType::U32).unwrap();
     let ours = pixels.index_select(&rows, 0).unwrap();
     let d = max_diff(&ours, want.get("pixel_rows"));
@@ -189,7 +204,10 @@ fn check(case: &str) {
         let d = max_diff(&logits, want.get(&format!("{prefix}logits")));
         assert!(d < LOGIT_TOLERANCE, "{case} {prefix}logits differ by {d}");
         let d = max_diff(&steps, want.get(&format!("{prefix}step_logits")));
-        assert!(d < LOGIT_TOLERANCE, "{case} {prefix}step logits differ by {d}");
+        assert!(
+            d < LOGIT_TOLERANCE,
+            "{case} {prefix}step logits differ by {d}"
+        );
         let want_tokens: Vec<u32> = want
             .ints(&format!("{prefix}generated"))
             .iter()
@@ -212,4 +230,107 @@ fn patch8_tied_sharded_with_a_large_table_and_resized_frames() {
 #[test]
 fn patch14_with_more_taps_than_text_layers() {
     check(CASES[2]);
+}
+
+/// The gradients of one SFT batch, VTMod's included, against transformers with the authors'
+/// VTMod module (scripts/fixtures/make_sft_gradients.py): two samples sharing a prompt, the
+/// token-mean loss over their answers, accumulated sample by sample.
+#[test]
+fn sft_gradients_match_the_reference() {
+    use vti::train::data::{Target, samples};
+    use vti::train::model::{Freeze, TrainModel, VtmodStart};
+    use vti::train::optim::Accumulated;
+    use vti::train::sft::{SftOptions, optimiser, sample_loss};
+    let case = CASES[1];
+    let want = candle_core::safetensors::load(
+        case_dir(case).join("sft_gradients.safetensors"),
+        &Device::Cpu,
+    )
+    .unwrap();
+    let mut model = TrainModel::load(
+        &case_dir(case).join("model"),
+        DType::F32,
+        &Device::Cpu,
+        &VtmodStart::Checkpoint,
+        Order::Reference,
+        Freeze::default(),
+    )
+    .unwrap();
+    let mut r = record(case);
+    r.references = vec![
+        "Walk past the sofa and stop at the top of the stairs.".into(),
+        "Exit the bedroom, turn right and wait by the second door.".into(),
+    ];
+    let p = prompt(case);
+    let batch = samples(
+        &model.checkpoint,
+        &r,
+        Target::References,
+        Frames::Overlay,
+        &|_| p.clone(),
+        &case_dir(case),
+    )
+    .unwrap();
+    assert_eq!(batch.len(), 2);
+    let prompt_len = want["prompt_len"].to_vec1::<i64>().unwrap()[0] as usize;
+    for (i, s) in batch.iter().enumerate() {
+        let ids: Vec<u32> = want[&format!("ids.{i}")]
+            .to_vec1::<i64>()
+            .unwrap()
+            .iter()
+            .map(|&t| t as u32)
+            .collect();
+        assert_eq!(s.ids, ids, "sample {i}: the ids of prompt and answer");
+        assert_eq!(s.prompt_len, prompt_len);
+    }
+    let opt = optimiser(&model, &SftOptions::default()).unwrap();
+    let tokens: usize = batch.iter().map(|s| s.answer_len()).sum();
+    let mut acc = Accumulated::new(opt.params.len());
+    let mut loss = 0.0;
+    for s in &batch {
+        let l = (sample_loss(&mut model, s).unwrap() / tokens as f64).unwrap();
+        loss += l.to_scalar::<f32>().unwrap();
+        acc.add(&opt.params, &l.backward().unwrap()).unwrap();
+    }
+    let want_loss = want["loss"].to_vec1::<f32>().unwrap()[0];
+    assert!(
+        (loss - want_loss).abs() < 1e-4,
+        "loss {loss} vs {want_loss}"
+    );
+    let mut compared = 0;
+    let mut worst = (0f32, String::new());
+    for (p, g) in opt.params.iter().zip(&acc.grads) {
+        let reference = want
+            .get(&format!("grad.{}", p.name))
+            .unwrap_or_else(|| panic!("the reference has no gradient for {}", p.name));
+        let g = g
+            .as_ref()
+            .unwrap_or_else(|| panic!("{} got no gradient", p.name));
+        let scale = reference
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+            .max(1e-6);
+        let rel = max_diff(g, reference) / scale;
+        if rel > worst.0 {
+            worst = (rel, p.name.clone());
+        }
+        compared += 1;
+    }
+    assert_eq!(
+        compared,
+        want.keys().filter(|k| k.starts_with("grad.")).count(),
+        "every parameter"
+    );
+    // f32 on both sides: most tensors agree to 1e-4 of their largest element, the patch
+    // embedding (a sum over every patch) to 9e-4. Dropping the causal mask moves the loss by 0.04.
+    assert!(
+        worst.0 < 2e-3,
+        "{}: relative gradient difference {}",
+        worst.1,
+        worst.0
+    );
 }

@@ -1,0 +1,382 @@
+//! `vti train init` and `vti train sft`: a new random checkpoint, and supervised fine-tuning.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+use clap::Subcommand;
+
+use super::args::{DTypeArg, DeviceArg, device_and_dtype, prompt_file};
+use super::{Bars, Globals};
+use crate::io::{open_input, or_stdin};
+use crate::preset::Preset;
+use crate::record::{Record, RecordReader};
+use crate::speaker::Style;
+use crate::speaker::vlm::{Frames, R2R_PROMPT, RXR_PROMPT};
+use crate::train::data::{Sample, Target, samples};
+use crate::train::init::{TokenizerFrom, init};
+use crate::train::model::{Freeze, TrainModel, VtmodStart, default_block};
+use crate::train::sft::{Run, SftOptions, TrainerState, optimiser, resume};
+use crate::vlm::vtmod::Order;
+
+pub(super) const HELP: &str = "\
+Trains the instruction model (Qwen3-VL with VTMod) with vti itself, on the CPU or one GPU.
+
+`vti train sft` is the paper's stage 1 as the authors run it: every record with keyframes (from
+vti render) and a target becomes a sample, the same prompt the speaker would be given followed by
+the target instruction; the loss covers the instruction and the closing <|im_end|> and newline.
+AdamW with two groups (the model at --lr, VTMod at --vtmod-lr), weight decay except on biases and
+norms, a cosine schedule with warm-up, gradient accumulation to --batch samples per step and
+clipping to --max-grad-norm. Checkpoints (OUT/checkpoint-STEP every --save-every steps, OUT/final
+at the end) have the Hugging Face layout plus vp_encoder.pt and vp_adapters.pt, so vti describe,
+transformers and the authors' scripts load them; each also holds the optimiser's state for
+--resume, a loss curve (loss.png) and trainer_state.json. Every step is a line of OUT/log.jsonl.
+
+`vti train init` writes a checkpoint with random weights from a config.json, with a tokenizer
+taken from another checkpoint or trained on the targets of records, for small experiments.";
+
+pub(super) const EXAMPLES: &str = "\
+Examples:
+  vti train init --config config.json --train-tokenizer train.jsonl --vocab 2000 --out tiny
+  vti train sft train.jsonl --model tiny --out runs/tiny --epochs 20 --batch 8 --lr 1e-3
+  vti train sft train.jsonl --model Qwen3-VL-8B-Instruct --out runs/8b --device cuda
+  vti train sft train.jsonl --resume runs/8b/checkpoint-200 --out runs/8b";
+
+#[derive(Debug, Subcommand)]
+pub(super) enum Command {
+    /// A checkpoint with random weights from a config.json.
+    Init(InitArgs),
+    /// Supervised fine-tuning on records with keyframes and targets.
+    Sft(Box<SftArgs>),
+}
+
+#[derive(Debug, clap::Args)]
+pub(super) struct InitArgs {
+    /// A Qwen3-VL config.json.
+    #[arg(long, value_name = "FILE")]
+    config: PathBuf,
+    /// Take the tokenizer, chat template and processor files of this checkpoint.
+    #[arg(long, value_name = "DIR", conflicts_with = "train_tokenizer")]
+    tokenizer_from: Option<PathBuf>,
+    /// Train a byte-level BPE on the instructions and references of these records.
+    #[arg(long, value_name = "FILE", num_args = 1..)]
+    train_tokenizer: Vec<PathBuf>,
+    /// Learned tokens of a trained tokenizer (Qwen's special tokens come after).
+    #[arg(long, value_name = "N", default_value_t = 2000)]
+    vocab: usize,
+    /// Seeds the weights.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The new checkpoint folder.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Part {
+    Vit,
+    Llm,
+    Vtmod,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum VtmodArg {
+    /// The checkpoint's VTMod when it has one, else a new one.
+    Auto,
+    /// A new VTMod (gate 0.002), replacing the checkpoint's.
+    New,
+    /// No VTMod: frames only.
+    Off,
+}
+
+#[derive(Debug, clap::Args)]
+pub(super) struct SftArgs {
+    /// Record files (JSON Lines, - for stdin) with keyframes and targets.
+    #[arg(value_name = "DATA")]
+    data: Vec<PathBuf>,
+    /// The checkpoint to start from (Hub layout; with or without VTMod).
+    #[arg(long, value_name = "DIR", required_unless_present = "resume")]
+    model: Option<PathBuf>,
+    /// Go on from a checkpoint this command wrote (its weights, optimiser and step).
+    #[arg(long, value_name = "DIR", conflicts_with = "model")]
+    resume: Option<PathBuf>,
+    /// Where checkpoints and the log go.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Passes over the data.
+    #[arg(long, default_value_t = 3)]
+    epochs: usize,
+    /// Samples per optimiser step (gradients are accumulated over them).
+    #[arg(long, value_name = "N", default_value_t = 96)]
+    batch: usize,
+    /// Peak learning rate of the model.
+    #[arg(long, default_value_t = 3e-5)]
+    lr: f64,
+    /// Peak learning rate of VTMod.
+    #[arg(long, default_value_t = 5e-4)]
+    vtmod_lr: f64,
+    /// Weight decay (not on biases and norms).
+    #[arg(long, default_value_t = 0.01)]
+    weight_decay: f64,
+    /// Share of the steps spent warming up.
+    #[arg(long, default_value_t = 0.1)]
+    warmup_ratio: f64,
+    /// Clip gradients to this global norm (0: never).
+    #[arg(long, default_value_t = 1.0)]
+    max_grad_norm: f64,
+    /// Seeds the data order and a new VTMod.
+    #[arg(long, default_value_t = 42)]
+    seed: u64,
+    /// A checkpoint every N steps (0: only at the end).
+    #[arg(long, value_name = "N", default_value_t = 200)]
+    save_every: usize,
+    /// Stop after N steps (the schedule still spans every epoch).
+    #[arg(long, value_name = "N")]
+    max_steps: Option<usize>,
+    /// Parts that do not train.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    freeze: Vec<Part>,
+    /// Where VTMod comes from.
+    #[arg(long, value_enum, default_value = "auto")]
+    vtmod: VtmodArg,
+    /// The tower block a new VTMod modulates (0-based) [default: 7, or as deep for small towers].
+    #[arg(long, value_name = "N")]
+    vtmod_block: Option<usize>,
+    /// Which texts are targets.
+    #[arg(long, value_enum, default_value = "auto")]
+    target: Target,
+    /// Which frames the model sees.
+    #[arg(long, value_enum, default_value = "overlay")]
+    frames: Frames,
+    /// The instruction-writer prompt, from a file, instead of vti's for each style.
+    #[arg(long, value_name = "FILE")]
+    prompt_file: Option<PathBuf>,
+    /// Which reading of the method: VTMod's token order.
+    #[arg(long, value_enum, default_value = "reference")]
+    preset: Preset,
+    /// How VTMod's mask features meet the vision tokens [default: --preset's].
+    #[arg(long, value_enum)]
+    token_order: Option<Order>,
+    /// Leave out samples longer than this many tokens.
+    #[arg(long, value_name = "N")]
+    max_length: Option<usize>,
+    /// Where the model trains.
+    #[arg(long, value_enum, default_value = "cpu")]
+    device: DeviceArg,
+    /// Weights' precision [cpu: f32, cuda: bf16].
+    #[arg(long, value_enum)]
+    dtype: Option<DTypeArg>,
+}
+
+pub(super) fn run(cmd: Command, g: &Globals) -> anyhow::Result<()> {
+    match cmd {
+        Command::Init(a) => run_init(a),
+        Command::Sft(a) => run_sft(*a, g),
+    }
+}
+
+/// Every record of `paths`, in order.
+fn read_records(paths: Vec<PathBuf>) -> anyhow::Result<Vec<Record>> {
+    let mut out = Vec::new();
+    for path in or_stdin(paths) {
+        let mut reader = RecordReader::new(open_input(&path)?, &path);
+        while let Some((_, r)) = reader.next_record()? {
+            out.push(r);
+        }
+    }
+    Ok(out)
+}
+
+fn run_init(a: InitArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&a.config)
+        .with_context(|| format!("cannot read {}", a.config.display()))?;
+    let config: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not JSON", a.config.display()))?;
+    let texts: Vec<String>;
+    let from = match (&a.tokenizer_from, a.train_tokenizer.is_empty()) {
+        (Some(dir), true) => TokenizerFrom::Checkpoint(dir),
+        (None, false) => {
+            texts = read_records(a.train_tokenizer.clone())?
+                .into_iter()
+                .flat_map(|r| r.instruction.into_iter().chain(r.references))
+                .collect();
+            if texts.is_empty() {
+                anyhow::bail!(
+                    "the records have no instructions or references to train a tokenizer on"
+                );
+            }
+            TokenizerFrom::Corpus {
+                texts: &texts,
+                vocab: a.vocab,
+            }
+        }
+        _ => anyhow::bail!("give --tokenizer-from DIR or --train-tokenizer RECORDS"),
+    };
+    init(&a.out, &config, from, a.seed)?;
+    eprintln!("vti: wrote {}", a.out.display());
+    Ok(())
+}
+
+fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
+    if a.batch == 0 || a.epochs == 0 {
+        anyhow::bail!("--batch and --epochs must be at least 1");
+    }
+    let (device, dtype) = device_and_dtype(a.device, a.dtype)?;
+    let dir = a
+        .resume
+        .clone()
+        .or(a.model.clone())
+        .expect("clap requires one");
+    let freeze = Freeze {
+        vit: a.freeze.contains(&Part::Vit),
+        llm: a.freeze.contains(&Part::Llm),
+        vtmod: a.freeze.contains(&Part::Vtmod),
+    };
+    let config = crate::vlm::Config::from_file(&dir.join("config.json"))?;
+    let depth = config.vision_config.depth;
+    let has_vtmod = dir.join("vp_encoder.pt").is_file() && dir.join("vp_adapters.pt").is_file();
+    let vtmod = match (a.vtmod, a.resume.is_some()) {
+        (VtmodArg::Off, _) => VtmodStart::Off,
+        // A resumed run goes on with what it saved.
+        (_, true) if has_vtmod => VtmodStart::Checkpoint,
+        (_, true) => VtmodStart::Off,
+        (VtmodArg::Auto, false) if has_vtmod => VtmodStart::Checkpoint,
+        (VtmodArg::Auto | VtmodArg::New, false) => VtmodStart::New {
+            blocks: vec![a.vtmod_block.unwrap_or_else(|| default_block(depth))],
+            gate: 0.002,
+            seed: a.seed,
+        },
+    };
+    let order = a.token_order.unwrap_or(Order::from(a.preset));
+    let bar = Bars::spinner(&format!("loading {}", dir.display()));
+    let mut model = TrainModel::load(&dir, dtype, &device, &vtmod, order, freeze)?;
+    drop(bar);
+
+    let records = read_records(a.data.clone())?;
+    let custom = prompt_file(a.prompt_file.as_deref())?;
+    let prompt = |style: Style| -> String {
+        match (&custom, style) {
+            (Some(p), _) => p.clone(),
+            (None, Style::R2r) => R2R_PROMPT.into(),
+            (None, Style::Rxr) => RXR_PROMPT.into(),
+        }
+    };
+    let work = g.workdir();
+    let limit = a.max_length.or(model
+        .checkpoint
+        .model
+        .config()
+        .text_config
+        .max_position_embeddings);
+    let mut all: Vec<Sample> = Vec::new();
+    let (mut long, bar) = (0, Bars::default());
+    crate::stage::Progress::start(&bar, "preparing samples", records.len() as u64);
+    for (i, r) in records.iter().enumerate() {
+        for s in samples(&model.checkpoint, r, a.target, a.frames, &prompt, &work)? {
+            if limit.is_some_and(|l| s.ids.len() > l) {
+                long += 1;
+            } else {
+                all.push(s);
+            }
+        }
+        crate::stage::Progress::set(&bar, i as u64 + 1);
+    }
+    drop(bar);
+    if long > 0 {
+        eprintln!(
+            "vti: left out {long} samples longer than {} tokens",
+            limit.unwrap_or_default()
+        );
+    }
+    if all.is_empty() {
+        anyhow::bail!("no samples to train on");
+    }
+
+    let mut opt;
+    let state = match &a.resume {
+        Some(dir) => {
+            let saved: TrainerState = serde_json::from_str(
+                &std::fs::read_to_string(dir.join("trainer_state.json")).with_context(|| {
+                    format!("{} is not a checkpoint of vti train sft", dir.display())
+                })?,
+            )?;
+            opt = optimiser(&model, &saved.options)?;
+            let mut state = resume(dir, &mut opt)?;
+            if state.samples != all.len() {
+                anyhow::bail!(
+                    "the checkpoint was trained on {} samples, these data give {}",
+                    state.samples,
+                    all.len()
+                );
+            }
+            state.options.stop_after = a.max_steps;
+            state
+        }
+        None => {
+            let options = SftOptions {
+                epochs: a.epochs,
+                batch: a.batch,
+                lr: a.lr,
+                vtmod_lr: a.vtmod_lr,
+                weight_decay: a.weight_decay,
+                warmup_ratio: a.warmup_ratio,
+                max_grad_norm: a.max_grad_norm,
+                seed: a.seed,
+                save_every: Some(a.save_every).filter(|&n| n > 0),
+                stop_after: a.max_steps,
+            };
+            opt = optimiser(&model, &options)?;
+            let spe = crate::train::sft::steps_per_epoch(all.len(), options.batch);
+            TrainerState {
+                step: 0,
+                total_steps: spe * options.epochs,
+                samples: all.len(),
+                options,
+                log: Vec::new(),
+            }
+        }
+    };
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    let log_path = a.out.join("log.jsonl");
+    let mut log = std::fs::File::create(&log_path)
+        .with_context(|| format!("cannot write {}", log_path.display()))?;
+    for l in &state.log {
+        writeln!(log, "{}", serde_json::to_string(l)?)?;
+    }
+    let options = state.options.clone();
+    let bars = Bars::default();
+    let mut on_step = |l: &crate::train::sft::StepLog| -> Result<(), crate::train::TrainError> {
+        let line = serde_json::to_string(l).expect("the log is JSON");
+        writeln!(log, "{line}")
+            .and_then(|_| log.flush())
+            .map_err(|e| crate::train::TrainError::Io {
+                path: log_path.clone(),
+                message: e.to_string(),
+            })
+    };
+    let run = Run {
+        model: &mut model,
+        samples: &all,
+        opts: options,
+        out: a.out.clone(),
+    };
+    let end = run.train(opt, state, &bars, &mut on_step)?;
+    drop(bars);
+    if let Some(last) = end.log.last() {
+        eprintln!(
+            "vti: {} steps, loss {:.4}; the model is in {}",
+            end.step,
+            last.loss,
+            checkpoint_of(&a.out, &end).display()
+        );
+    }
+    Ok(())
+}
+
+/// The folder the last save of a run went to.
+fn checkpoint_of(out: &Path, state: &TrainerState) -> PathBuf {
+    out.join("final")
+        .canonicalize()
+        .unwrap_or_else(|_| out.join(format!("checkpoint-{}", state.step)))
+}

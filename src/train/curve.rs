@@ -1,0 +1,164 @@
+//! The loss curve of a run as a PNG beside its checkpoint: loss per step (thin) and its moving
+//! mean (thick), with the axes' ranges written in a small bitmap font.
+
+use std::path::Path;
+
+use image::{Rgb, RgbImage};
+
+use super::sft::StepLog;
+use crate::workdir::save_png;
+
+const W: u32 = 720;
+const H: u32 = 420;
+const LEFT: u32 = 70;
+const BOTTOM: u32 = 40;
+const TOP: u32 = 20;
+const RIGHT: u32 = 20;
+
+/// 3×5 glyphs, one row per `u8` (bits 2..0 left to right).
+fn glyph(c: char) -> Option<[u8; 5]> {
+    Some(match c {
+        '0' => [7, 5, 5, 5, 7],
+        '1' => [2, 6, 2, 2, 7],
+        '2' => [7, 1, 7, 4, 7],
+        '3' => [7, 1, 7, 1, 7],
+        '4' => [5, 5, 7, 1, 1],
+        '5' => [7, 4, 7, 1, 7],
+        '6' => [7, 4, 7, 5, 7],
+        '7' => [7, 1, 1, 1, 1],
+        '8' => [7, 5, 7, 5, 7],
+        '9' => [7, 5, 7, 1, 7],
+        '.' => [0, 0, 0, 0, 2],
+        '-' => [0, 0, 7, 0, 0],
+        'e' => [0, 7, 7, 4, 7],
+        'l' => [4, 4, 4, 4, 7],
+        'o' => [0, 7, 5, 5, 7],
+        's' => [0, 7, 6, 1, 7],
+        't' => [2, 7, 2, 2, 3],
+        'p' => [0, 7, 5, 7, 4],
+        ' ' => [0; 5],
+        _ => return None,
+    })
+}
+
+/// Writes `text` with its top-left corner at (x, y), each font pixel `scale` pixels wide.
+fn text(img: &mut RgbImage, x: u32, y: u32, s: &str, scale: u32) {
+    for (i, c) in s.chars().enumerate() {
+        let Some(g) = glyph(c) else { continue };
+        for (r, bits) in g.iter().enumerate() {
+            for col in 0..3 {
+                if bits & (4 >> col) != 0 {
+                    for dy in 0..scale {
+                        for dx in 0..scale {
+                            let px = x + (i as u32 * 4 + col) * scale + dx;
+                            let py = y + r as u32 * scale + dy;
+                            if px < W && py < H {
+                                img.put_pixel(px, py, Rgb([40, 40, 40]));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), colour: Rgb<u8>, width: i64) {
+    let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
+    for i in 0..=n {
+        let t = i as f64 / n as f64;
+        let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+        for dy in -(width / 2)..=(width / 2) {
+            for dx in -(width / 2)..=(width / 2) {
+                let (px, py) = (x.round() as i64 + dx, y.round() as i64 + dy);
+                if px >= 0 && py >= 0 && (px as u32) < W && (py as u32) < H {
+                    img.put_pixel(px as u32, py as u32, colour);
+                }
+            }
+        }
+    }
+}
+
+fn label(v: f64) -> String {
+    if v.abs() >= 100.0 || (v != 0.0 && v.abs() < 0.01) {
+        format!("{v:.1e}")
+    } else {
+        format!("{v:.3}")
+    }
+}
+
+/// The picture of `log`.
+pub fn draw(log: &[StepLog]) -> RgbImage {
+    let mut img = RgbImage::from_pixel(W, H, Rgb([255, 255, 255]));
+    let (x0, x1) = (LEFT as f64, (W - RIGHT) as f64);
+    let (y0, y1) = ((H - BOTTOM) as f64, TOP as f64);
+    let axis = Rgb([120, 120, 120]);
+    line(&mut img, (x0, y0), (x1, y0), axis, 1);
+    line(&mut img, (x0, y0), (x0, y1), axis, 1);
+    let losses: Vec<f64> = log
+        .iter()
+        .map(|l| l.loss)
+        .filter(|l| l.is_finite())
+        .collect();
+    if losses.is_empty() {
+        return img;
+    }
+    let lo = losses.iter().cloned().fold(f64::INFINITY, f64::min);
+    let hi = losses.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let span = (hi - lo).max(1e-9);
+    let (s0, s1) = (log[0].step as f64, log[log.len() - 1].step as f64);
+    let xs = |s: f64| x0 + (s - s0) / (s1 - s0).max(1.0) * (x1 - x0);
+    let ys = |v: f64| y0 - (v - lo) / span * (y0 - y1);
+    for k in 1..4 {
+        let y = y0 - (y0 - y1) * k as f64 / 4.0;
+        line(&mut img, (x0 + 1.0, y), (x1, y), Rgb([232, 232, 232]), 1);
+    }
+    let points: Vec<(f64, f64)> = log
+        .iter()
+        .filter(|l| l.loss.is_finite())
+        .map(|l| (xs(l.step as f64), ys(l.loss)))
+        .collect();
+    for w in points.windows(2) {
+        line(&mut img, w[0], w[1], Rgb([160, 190, 230]), 1);
+    }
+    // The moving mean over a tenth of the run.
+    let win = (losses.len() / 10).max(1);
+    let mean: Vec<(f64, f64)> = (0..losses.len())
+        .map(|i| {
+            let from = i.saturating_sub(win - 1);
+            let m = losses[from..=i].iter().sum::<f64>() / (i - from + 1) as f64;
+            (points[i].0, ys(m))
+        })
+        .collect();
+    for w in mean.windows(2) {
+        line(&mut img, w[0], w[1], Rgb([20, 80, 180]), 3);
+    }
+    text(&mut img, 4, TOP, &label(hi), 2);
+    text(&mut img, 4, H - BOTTOM - 10, &label(lo), 2);
+    text(&mut img, 4, H / 2 - 5, "loss", 2);
+    text(
+        &mut img,
+        LEFT,
+        H - BOTTOM + 10,
+        &format!("{}", log[0].step),
+        2,
+    );
+    let last = format!("{}", log[log.len() - 1].step);
+    text(
+        &mut img,
+        W - RIGHT - 8 * last.len() as u32,
+        H - BOTTOM + 10,
+        &last,
+        2,
+    );
+    text(&mut img, W / 2 - 16, H - BOTTOM + 10, "step", 2);
+    img
+}
+
+/// Writes the picture of `log` to `path` (nothing when the log is empty).
+pub fn write(path: &Path, log: &[StepLog]) -> std::io::Result<()> {
+    if log.is_empty() {
+        return Ok(());
+    }
+    save_png(&image::DynamicImage::ImageRgb8(draw(log)), path)
+}

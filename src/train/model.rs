@@ -1,0 +1,216 @@
+//! The model being trained: Qwen3-VL with VTMod, its tensors split into trained variables and
+//! frozen constants by part, and written back as a checkpoint.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device};
+use candle_nn::var_builder::SimpleBackend;
+
+use super::TrainError;
+use super::save::{self, Contents};
+use super::weights::{Registry, Source, builder, vtmod_draw};
+use crate::vlm::checkpoint::Checkpoint;
+use crate::vlm::model::Qwen3Vl;
+use crate::vlm::vtmod::{Order, VtMod};
+use crate::vlm::{Config, VlmError};
+
+/// Parts of the model that do not train.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Freeze {
+    /// The vision tower and its mergers (`model.visual.*`).
+    pub vit: bool,
+    /// The text decoder and its head (`model.language_model.*`, `lm_head.*`).
+    pub llm: bool,
+    /// VTMod's encoder and modulators.
+    pub vtmod: bool,
+}
+
+/// Where VTMod starts.
+#[derive(Debug, Clone, PartialEq)]
+pub enum VtmodStart {
+    /// No VTMod: the model sees frames only.
+    Off,
+    /// The checkpoint's `vp_encoder.pt` and `vp_adapters.pt`.
+    Checkpoint,
+    /// New modules as the authors initialise them, a modulator after each of `blocks`.
+    New {
+        /// 0-based blocks of the vision tower.
+        blocks: Vec<usize>,
+        /// Every gate element's start (the authors': 0.002).
+        gate: f32,
+        /// Seeds the draw.
+        seed: u64,
+    },
+}
+
+/// The block a new VTMod modulates in a tower of `depth` blocks: the authors' 7 (of 27), or the
+/// block as deep for towers of 8 blocks or fewer.
+pub fn default_block(depth: usize) -> usize {
+    if depth > 7 { 7 } else { depth * 7 / 27 }
+}
+
+/// Qwen3-VL and VTMod with their tensors, ready to train.
+pub struct TrainModel {
+    /// The model, VTMod, processor and tokenizer (the speaker's own code runs on them).
+    pub checkpoint: Checkpoint,
+    /// The model's tensors.
+    pub base: Registry,
+    /// VTMod's encoder and modulators' tensors, when in use.
+    pub vtmod: Option<(Registry, Registry)>,
+    /// The folder the model came from (configuration and tokenizer files are copied from it).
+    pub source: PathBuf,
+}
+
+fn files(dir: &Path) -> Result<Vec<PathBuf>, VlmError> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| VlmError::Weights {
+            dir: dir.into(),
+            message: e.to_string(),
+        })?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(VlmError::Weights {
+            dir: dir.into(),
+            message: "no *.safetensors files".into(),
+        });
+    }
+    Ok(files)
+}
+
+impl TrainModel {
+    /// Loads the checkpoint in `dir` in `dtype` on `device`, with VTMod from `vtmod`, every part
+    /// but the `freeze`d ones trainable.
+    pub fn load(
+        dir: &Path,
+        dtype: DType,
+        device: &Device,
+        vtmod: &VtmodStart,
+        order: Order,
+        freeze: Freeze,
+    ) -> Result<TrainModel, TrainError> {
+        let weights = |message: String| VlmError::Weights {
+            dir: dir.into(),
+            message,
+        };
+        let config = Config::from_file(&dir.join("config.json"))?;
+        // SAFETY: the files are memory-mapped read-only and vti does not write to them while
+        // the model is alive (a new checkpoint is always a new folder).
+        let st = unsafe { candle_core::safetensors::MmapedSafetensors::multi(&files(dir)?) }
+            .map_err(|e| weights(e.to_string()))?;
+        let (vb, base) = builder(
+            Source::Files(Box::new(st)),
+            move |name| {
+                if name.starts_with("model.visual.") {
+                    !freeze.vit
+                } else {
+                    !freeze.llm
+                }
+            },
+            dtype,
+            device,
+        );
+        let model =
+            Qwen3Vl::from_var_builder(vb, config.clone()).map_err(|e| weights(e.to_string()))?;
+        let hidden = config.vision_config.hidden_size;
+        let depth = config.vision_config.depth;
+        let trains = move |_: &str| !freeze.vtmod;
+        let (module, registries) = match vtmod {
+            VtmodStart::Off => (None, None),
+            VtmodStart::Checkpoint => {
+                let pth = |name: &str| -> Result<Box<dyn SimpleBackend>, TrainError> {
+                    let path = dir.join(name);
+                    let t = candle_core::pickle::PthTensors::new(&path, None).map_err(|e| {
+                        VlmError::Weights {
+                            dir: path.clone(),
+                            message: e.to_string(),
+                        }
+                    })?;
+                    Ok(Box::new(t))
+                };
+                // The blocks are read from the checkpoint as the speaker reads them.
+                let blocks: Vec<usize> = VtMod::load(dir, hidden, depth, DType::F32, &Device::Cpu)?
+                    .adapters
+                    .iter()
+                    .map(|(b, _)| *b)
+                    .collect();
+                let (evb, enc) =
+                    builder(Source::Files(pth("vp_encoder.pt")?), trains, dtype, device);
+                let (avb, ad) =
+                    builder(Source::Files(pth("vp_adapters.pt")?), trains, dtype, device);
+                let vt = VtMod::build(evb, avb, &blocks, hidden, order)
+                    .map_err(|e| weights(e.to_string()))?;
+                (Some(vt), Some((enc, ad)))
+            }
+            VtmodStart::New { blocks, gate, seed } => {
+                if let Some(b) = blocks.iter().find(|&&b| b >= depth) {
+                    return Err(TrainError::Options(format!(
+                        "VTMod block {b} does not exist: the vision tower has {depth} blocks (0 to {})",
+                        depth - 1
+                    )));
+                }
+                let draw = |s: u64| Source::Random {
+                    draw: vtmod_draw(*gate),
+                    seed: s,
+                };
+                let (evb, enc) = builder(draw(*seed), trains, dtype, device);
+                let (avb, ad) = builder(draw(seed.wrapping_add(1)), trains, dtype, device);
+                let vt = VtMod::build(evb, avb, blocks, hidden, order)?;
+                (Some(vt), Some((enc, ad)))
+            }
+        };
+        let checkpoint = Checkpoint::assemble(dir, model, module)?;
+        Ok(TrainModel {
+            checkpoint,
+            base: base.clone(),
+            vtmod: registries,
+            source: dir.to_path_buf(),
+        })
+    }
+
+    /// Every trained variable with its group: 0 for the model, 1 for VTMod.
+    pub fn trainable(&self) -> Vec<(String, candle_core::Var, usize)> {
+        let mut out: Vec<_> = self
+            .base
+            .trainable()
+            .into_iter()
+            .map(|(n, v)| (n, v, 0))
+            .collect();
+        if let Some((enc, ad)) = &self.vtmod {
+            out.extend(
+                enc.trainable()
+                    .into_iter()
+                    .map(|(n, v)| (format!("vp_encoder.{n}"), v, 1)),
+            );
+            out.extend(
+                ad.trainable()
+                    .into_iter()
+                    .map(|(n, v)| (format!("vp_adapters.{n}"), v, 1)),
+            );
+        }
+        out
+    }
+
+    /// Writes the model as a checkpoint folder `dest`, with `state` and `files` beside it.
+    pub fn save(
+        &self,
+        dest: &Path,
+        state: Vec<(String, candle_core::Tensor)>,
+        files: Vec<(String, String)>,
+    ) -> Result<(), TrainError> {
+        save::save(
+            dest,
+            &Contents {
+                model: self.base.tensors(),
+                vtmod: self.vtmod.as_ref().map(|(e, a)| (e.tensors(), a.tensors())),
+                companions_from: &self.source,
+                state,
+                files,
+                shard_bytes: save::SHARD_BYTES,
+            },
+        )
+    }
+}

@@ -1,0 +1,331 @@
+//! Supervised fine-tuning: the authors' stage 1 (`train/sft.py`) on vti's model. Each optimiser
+//! step takes a global batch of samples, one sequence at a time (the authors' per-device batch
+//! of 1, so no padding), sums their gradients, and normalises the loss by the batch's answer
+//! tokens (Hugging Face's token-level mean over the accumulated batch). The data order of every
+//! epoch is a shuffle seeded by the seed and the epoch, so that a resumed run sees the same
+//! samples at the same steps as one that was never stopped.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use candle_core::{D, DType, Tensor};
+use serde::{Deserialize, Serialize};
+
+use super::TrainError;
+use super::data::Sample;
+use super::model::TrainModel;
+use super::optim::{Accumulated, AdamW, Group, cosine_factor, warmup_steps};
+use crate::rng::Rng;
+use crate::stage::Progress;
+
+/// The recipe.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SftOptions {
+    /// Passes over the data.
+    pub epochs: usize,
+    /// Samples per optimiser step (the authors': 96 = 8 GPUs × 1 × 12 accumulated).
+    pub batch: usize,
+    /// Peak learning rate of the model (the authors': 3e-5).
+    pub lr: f64,
+    /// Peak learning rate of VTMod (the authors': 5e-4).
+    pub vtmod_lr: f64,
+    /// Decoupled weight decay (0.01), except for biases and norms.
+    pub weight_decay: f64,
+    /// Share of the steps spent warming up (0.1).
+    pub warmup_ratio: f64,
+    /// Gradients are clipped to this global norm (1.0; 0 for none).
+    pub max_grad_norm: f64,
+    /// Seeds the data order.
+    pub seed: u64,
+    /// A checkpoint every this many steps (and always at the end).
+    pub save_every: Option<usize>,
+    /// Stop after this many steps (the schedule still spans the whole run), for tests and
+    /// for splitting a run.
+    pub stop_after: Option<usize>,
+}
+
+impl Default for SftOptions {
+    fn default() -> Self {
+        SftOptions {
+            epochs: 3,
+            batch: 96,
+            lr: 3e-5,
+            vtmod_lr: 5e-4,
+            weight_decay: 0.01,
+            warmup_ratio: 0.1,
+            max_grad_norm: 1.0,
+            seed: 42,
+            save_every: Some(200),
+            stop_after: None,
+        }
+    }
+}
+
+/// One optimiser step, as logged.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepLog {
+    /// 1-based.
+    pub step: usize,
+    /// Of `total_steps`.
+    pub total_steps: usize,
+    /// 0-based.
+    pub epoch: usize,
+    /// Token mean of the batch's cross-entropy.
+    pub loss: f64,
+    /// The model's learning rate at this step.
+    pub lr: f64,
+    /// VTMod's.
+    pub vtmod_lr: f64,
+    /// Global gradient norm before clipping.
+    pub grad_norm: f64,
+    /// Answer tokens in the batch.
+    pub tokens: usize,
+    /// All tokens read (prompt and answer) per second.
+    pub tokens_per_s: f64,
+    /// Seconds of the step.
+    pub seconds: f64,
+    /// Samples left out of this step because their loss was not finite.
+    pub skipped: usize,
+    /// Resident memory of the process, bytes (Linux).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rss_bytes: Option<u64>,
+}
+
+/// Where a run stands: written as `trainer_state.json` in every checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainerState {
+    /// Optimiser steps done.
+    pub step: usize,
+    /// Of the whole run.
+    pub total_steps: usize,
+    /// Samples in the data.
+    pub samples: usize,
+    /// The recipe (a resumed run must use the same).
+    pub options: SftOptions,
+    /// Every step's log so far.
+    pub log: Vec<StepLog>,
+}
+
+/// Steps per epoch for `n` samples in batches of `batch` (the last batch may be smaller).
+pub fn steps_per_epoch(n: usize, batch: usize) -> usize {
+    n.div_ceil(batch.max(1))
+}
+
+/// The order of the samples in `epoch`.
+pub fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut rng = Rng::new(seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    for i in (1..n).rev() {
+        order.swap(i, rng.below(i + 1));
+    }
+    order
+}
+
+/// The summed cross-entropy of `sample`'s answer tokens under `model`, and its token count.
+pub fn sample_loss(model: &mut TrainModel, sample: &Sample) -> Result<Tensor, TrainError> {
+    let ckpt = &mut model.checkpoint;
+    let device = ckpt.model.device();
+    let grids: Vec<_> = sample.images.iter().map(|i| i.grid).collect();
+    let merge = ckpt.model.config().vision_config.spatial_merge_size;
+    let hidden = match &ckpt.vtmod {
+        Some(vt) if !sample.masks.is_empty() => {
+            let features = vt.features(&sample.masks, &grids, merge)?;
+            ckpt.model
+                .hidden_states(&sample.ids, &sample.images, &mut vt.hook(&features))?
+        }
+        _ => ckpt
+            .model
+            .hidden_states(&sample.ids, &sample.images, &mut |_, x| Ok(x))?,
+    };
+    ckpt.model.text.clear_cache();
+    // Position t predicts token t + 1: the answer's tokens are predicted from one before.
+    let n = sample.answer_len();
+    let rows = hidden.narrow(0, sample.prompt_len - 1, n)?;
+    let logits = ckpt.model.text.logits(&rows)?;
+    let targets = Tensor::new(&sample.ids[sample.prompt_len..], &device)?.unsqueeze(1)?;
+    let logp = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
+    Ok(logp.gather(&targets, 1)?.neg()?.sum_all()?)
+}
+
+fn rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// The optimiser for `model` under `opts`: the model's group and VTMod's.
+pub fn optimiser(model: &TrainModel, opts: &SftOptions) -> Result<AdamW, TrainError> {
+    let params = model.trainable();
+    if params.is_empty() {
+        return Err(TrainError::Options(
+            "nothing to train: every part is frozen".into(),
+        ));
+    }
+    Ok(AdamW::new(
+        params,
+        vec![
+            Group {
+                lr: opts.lr,
+                weight_decay: opts.weight_decay,
+            },
+            Group {
+                lr: opts.vtmod_lr,
+                weight_decay: opts.weight_decay,
+            },
+        ],
+    )?)
+}
+
+/// A run of SFT writing checkpoints under `out` (`checkpoint-STEP/` every `save_every` steps,
+/// then the final model in `out/final`).
+pub struct Run<'a> {
+    /// The model.
+    pub model: &'a mut TrainModel,
+    /// The samples.
+    pub samples: &'a [Sample],
+    /// The recipe.
+    pub opts: SftOptions,
+    /// Where checkpoints go.
+    pub out: PathBuf,
+}
+
+impl Run<'_> {
+    /// Trains from step `state.step` (0 for a new run, with fresh optimiser `opt`), calling
+    /// `on_step` after every step; returns the final state.
+    pub fn train(
+        self,
+        mut opt: AdamW,
+        mut state: TrainerState,
+        progress: &dyn Progress,
+        on_step: &mut dyn FnMut(&StepLog) -> Result<(), TrainError>,
+    ) -> Result<TrainerState, TrainError> {
+        let Run {
+            model,
+            samples,
+            opts,
+            out,
+        } = self;
+        let n = samples.len();
+        if n == 0 {
+            return Err(TrainError::Data("there are no samples to train on".into()));
+        }
+        let spe = steps_per_epoch(n, opts.batch);
+        let total = spe * opts.epochs;
+        let warmup = warmup_steps(total, opts.warmup_ratio);
+        let stop = opts.stop_after.unwrap_or(total).min(total);
+        let begin = state.step;
+        progress.start("training", (stop.saturating_sub(begin)) as u64);
+        while state.step < stop {
+            let started = Instant::now();
+            let (epoch, k) = (state.step / spe, state.step % spe);
+            let order = epoch_order(n, opts.seed, epoch);
+            let batch: Vec<&Sample> = order[k * opts.batch..((k + 1) * opts.batch).min(n)]
+                .iter()
+                .map(|&i| &samples[i])
+                .collect();
+            let tokens: usize = batch.iter().map(|s| s.answer_len()).sum();
+            let mut acc = Accumulated::new(opt.params.len());
+            let (mut loss, mut skipped, mut read) = (0f64, 0, 0);
+            for s in &batch {
+                let l = (sample_loss(model, s)? / tokens as f64)?;
+                let value = l.to_dtype(DType::F64)?.to_scalar::<f64>()?;
+                if !value.is_finite() {
+                    skipped += 1;
+                    continue;
+                }
+                acc.add(&opt.params, &l.backward()?)?;
+                loss += value;
+                read += s.ids.len();
+            }
+            if skipped == batch.len() {
+                return Err(TrainError::NonFinite {
+                    step: state.step + 1,
+                    loss: f32::NAN,
+                });
+            }
+            let grad_norm = acc.clip(opts.max_grad_norm)?;
+            let factor = cosine_factor(state.step, total, warmup);
+            opt.step(&acc.grads, factor)?;
+            state.step += 1;
+            let seconds = started.elapsed().as_secs_f64();
+            let log = StepLog {
+                step: state.step,
+                total_steps: total,
+                epoch,
+                loss,
+                lr: opts.lr * factor,
+                vtmod_lr: opts.vtmod_lr * factor,
+                grad_norm,
+                tokens,
+                tokens_per_s: read as f64 / seconds.max(1e-9),
+                seconds,
+                skipped,
+                rss_bytes: rss_bytes(),
+            };
+            on_step(&log)?;
+            progress.set((state.step - begin) as u64);
+            progress.note(&format!(
+                "loss {:.4} lr {:.2e} {:.0} tok/s",
+                log.loss, log.lr, log.tokens_per_s
+            ));
+            state.log.push(log);
+            let last = state.step == stop;
+            if last
+                || opts
+                    .save_every
+                    .is_some_and(|e| e > 0 && state.step % e == 0)
+            {
+                let dest = if last {
+                    out.join("final")
+                } else {
+                    out.join(format!("checkpoint-{}", state.step))
+                };
+                save_state(model, &opt, &state, &dest)?;
+            }
+        }
+        progress.finish();
+        Ok(state)
+    }
+}
+
+/// Writes the model with the optimiser state and `trainer_state.json`, for resuming.
+pub fn save_state(
+    model: &TrainModel,
+    opt: &AdamW,
+    state: &TrainerState,
+    dest: &Path,
+) -> Result<(), TrainError> {
+    let json = serde_json::to_string_pretty(state).expect("the state is JSON") + "\n";
+    model.save(dest, opt.state(), vec![("trainer_state.json".into(), json)])?;
+    super::curve::write(&dest.join("loss.png"), &state.log).map_err(|e| TrainError::Io {
+        path: dest.join("loss.png"),
+        message: e.to_string(),
+    })
+}
+
+/// The state and optimiser moments saved in checkpoint `dir`, for `opt` (built for the same
+/// model).
+pub fn resume(dir: &Path, opt: &mut AdamW) -> Result<TrainerState, TrainError> {
+    let path = dir.join("trainer_state.json");
+    let bad = |message: String| TrainError::Io {
+        path: path.clone(),
+        message,
+    };
+    let text = std::fs::read_to_string(&path).map_err(|e| bad(format!("cannot resume: {e}")))?;
+    let state: TrainerState = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let moments = dir.join("training_state/optimizer.safetensors");
+    let tensors =
+        candle_core::safetensors::load(&moments, &opt.params[0].var.device()).map_err(|e| {
+            TrainError::Io {
+                path: moments.clone(),
+                message: e.to_string(),
+            }
+        })?;
+    opt.restore(&tensors, state.step)
+        .map_err(|m| TrainError::Io {
+            path: moments,
+            message: m,
+        })?;
+    Ok(state)
+}
