@@ -14,7 +14,7 @@ use crate::record::{Record, RecordReader};
 use crate::speaker::Style;
 use crate::speaker::vlm::{Frames, R2R_PROMPT, RXR_PROMPT};
 use crate::train::data::{Sample, Target, samples};
-use crate::train::init::{TokenizerFrom, init};
+use crate::train::init::{PIXELS, TokenizerFrom, init};
 use crate::train::model::{Freeze, TrainModel, VtmodStart, default_block};
 use crate::train::sft::{Run, SftOptions, TrainerState, optimiser, resume};
 use crate::vlm::vtmod::Order;
@@ -67,6 +67,12 @@ pub(super) struct InitArgs {
     /// Seeds the weights.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Frames are resized to at least this many pixels (Qwen3-VL's processor: 65536).
+    #[arg(long, value_name = "N", default_value_t = PIXELS.0)]
+    min_pixels: usize,
+    /// And to at most this many.
+    #[arg(long, value_name = "N", default_value_t = PIXELS.1)]
+    max_pixels: usize,
     /// The new checkpoint folder.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
@@ -212,7 +218,7 @@ fn run_init(a: InitArgs) -> anyhow::Result<()> {
         }
         _ => anyhow::bail!("give --tokenizer-from DIR or --train-tokenizer RECORDS"),
     };
-    init(&a.out, &config, from, a.seed)?;
+    init(&a.out, &config, from, a.seed, (a.min_pixels, a.max_pixels))?;
     eprintln!("vti: wrote {}", a.out.display());
     Ok(())
 }

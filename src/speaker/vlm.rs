@@ -95,8 +95,18 @@ pub struct Prepared {
     pub images: Vec<Image>,
     /// Each keyframe's mask (3, height, width), when VTMod is in use.
     pub masks: Vec<Tensor>,
-    /// VTMod's mask features, when it is in use.
-    pub features: Option<Tensor>,
+}
+
+impl Prepared {
+    /// VTMod's features of the masks, when `ckpt` has VTMod.
+    pub fn features(&self, ckpt: &Checkpoint) -> Result<Option<Tensor>> {
+        let Some(vt) = &ckpt.vtmod else {
+            return Ok(None);
+        };
+        let grids: Vec<_> = self.images.iter().map(|i| i.grid).collect();
+        let merge = ckpt.model.config().vision_config.spatial_merge_size;
+        Ok(Some(vt.features(&self.masks, &grids, merge)?))
+    }
 }
 
 /// A loaded checkpoint ready to describe records.
@@ -216,20 +226,7 @@ pub fn prepare(
     let ids = ckpt
         .tokenizer
         .chat(&interleave(prompt, &actions, &tokens))?;
-    let features = match &ckpt.vtmod {
-        Some(vt) => {
-            let grids: Vec<_> = images.iter().map(|i| i.grid).collect();
-            let merge = ckpt.model.config().vision_config.spatial_merge_size;
-            Some(vt.features(&masks, &grids, merge)?)
-        }
-        None => None,
-    };
-    Ok(Prepared {
-        ids,
-        images,
-        masks,
-        features,
-    })
+    Ok(Prepared { ids, images, masks })
 }
 
 impl VlmSpeaker {
@@ -259,10 +256,11 @@ impl VlmSpeaker {
     /// The instruction for `record` (with keyframes from `vti render`) under `prompt`.
     pub fn instruction(&mut self, record: &Record, prompt: &str, work: &Path) -> Result<String> {
         let p = self.prepare(record, prompt, work)?;
+        let features = p.features(&self.checkpoint)?;
         let ckpt = &mut self.checkpoint;
         let stop = ckpt.tokenizer.stop.clone();
         let sampling = self.opts.sampling;
-        let out = match (&ckpt.vtmod, &p.features) {
+        let out = match (&ckpt.vtmod, &features) {
             (Some(vt), Some(f)) => generate(
                 &mut ckpt.model,
                 &p.ids,

@@ -92,14 +92,26 @@ pub fn train_tokenizer(texts: &[String], vocab: usize) -> Result<Tokenizer, Trai
     Ok(tokenizer)
 }
 
+/// Pixel limits of the image processor written with a new checkpoint: Qwen3-VL's, 256² to
+/// 4096², unless a small experiment wants small frames.
+pub const PIXELS: (usize, usize) = (65_536, 16_777_216);
+
 /// Writes a checkpoint with random weights to `dest`: the model of `config` (its token ids and
-/// vocabulary fitted to a trained tokenizer), its weights drawn with `seed`.
+/// vocabulary fitted to a trained tokenizer), its weights drawn with `seed`, frames resized to
+/// `pixels` (fewest, most) unless the tokenizer's checkpoint has its own processor.
 pub fn init(
     dest: &Path,
     config: &serde_json::Value,
     tokenizer: TokenizerFrom,
     seed: u64,
+    pixels: (usize, usize),
 ) -> Result<(), TrainError> {
+    if pixels.0 > pixels.1 || pixels.0 == 0 {
+        return Err(TrainError::Options(format!(
+            "the pixel limits {} to {} are inconsistent",
+            pixels.0, pixels.1
+        )));
+    }
     let mut config = config.clone();
     let trained = match &tokenizer {
         TokenizerFrom::Corpus { texts, vocab } => Some(train_tokenizer(texts, *vocab)?),
@@ -166,7 +178,7 @@ pub fn init(
                 "patch_size": v.patch_size, "temporal_patch_size": v.temporal_patch_size,
                 "merge_size": v.spatial_merge_size,
                 "image_mean": [0.5, 0.5, 0.5], "image_std": [0.5, 0.5, 0.5],
-                "size": {"shortest_edge": 65536, "longest_edge": 16777216},
+                "size": {"shortest_edge": pixels.0, "longest_edge": pixels.1},
             });
             match &tokenizer {
                 TokenizerFrom::Checkpoint(dir) => {

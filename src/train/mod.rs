@@ -53,6 +53,6 @@ pub enum TrainError {
     #[error(transparent)]
     Model(#[from] crate::vlm::VlmError),
     /// A tensor operation failed.
-    #[error("tensor operation failed: {0}")]
+    #[error("tensor operation failed: {}", crate::vlm::plain(.0))]
     Tensor(#[from] candle_core::Error),
 }

@@ -100,7 +100,7 @@ impl TrainModel {
         // SAFETY: the files are memory-mapped read-only and vti does not write to them while
         // the model is alive (a new checkpoint is always a new folder).
         let st = unsafe { candle_core::safetensors::MmapedSafetensors::multi(&files(dir)?) }
-            .map_err(|e| weights(e.to_string()))?;
+            .map_err(|e| weights(crate::vlm::plain(&e)))?;
         let (vb, base) = builder(
             Source::Files(Box::new(st)),
             move |name| {
@@ -113,8 +113,8 @@ impl TrainModel {
             dtype,
             device,
         );
-        let model =
-            Qwen3Vl::from_var_builder(vb, config.clone()).map_err(|e| weights(e.to_string()))?;
+        let model = Qwen3Vl::from_var_builder(vb, config.clone())
+            .map_err(|e| weights(crate::vlm::plain(&e)))?;
         let hidden = config.vision_config.hidden_size;
         let depth = config.vision_config.depth;
         let trains = move |_: &str| !freeze.vtmod;
@@ -126,7 +126,7 @@ impl TrainModel {
                     let t = candle_core::pickle::PthTensors::new(&path, None).map_err(|e| {
                         VlmError::Weights {
                             dir: path.clone(),
-                            message: e.to_string(),
+                            message: crate::vlm::plain(&e),
                         }
                     })?;
                     Ok(Box::new(t))
@@ -142,7 +142,7 @@ impl TrainModel {
                 let (avb, ad) =
                     builder(Source::Files(pth("vp_adapters.pt")?), trains, dtype, device);
                 let vt = VtMod::build(evb, avb, &blocks, hidden, order)
-                    .map_err(|e| weights(e.to_string()))?;
+                    .map_err(|e| weights(crate::vlm::plain(&e)))?;
                 (Some(vt), Some((enc, ad)))
             }
             VtmodStart::New { blocks, gate, seed } => {

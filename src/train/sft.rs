@@ -319,7 +319,7 @@ pub fn resume(dir: &Path, opt: &mut AdamW) -> Result<TrainerState, TrainError> {
         candle_core::safetensors::load(&moments, &opt.params[0].var.device()).map_err(|e| {
             TrainError::Io {
                 path: moments.clone(),
-                message: e.to_string(),
+                message: crate::vlm::plain(&e),
             }
         })?;
     opt.restore(&tensors, state.step)

@@ -51,6 +51,15 @@ pub enum VlmError {
     #[error("{0}")]
     Input(String),
     /// A tensor operation failed.
-    #[error("tensor operation failed: {0}")]
+    #[error("tensor operation failed: {}", plain(.0))]
     Tensor(#[from] candle_core::Error),
+}
+
+/// candle's message without the backtrace candle adds when `RUST_BACKTRACE` is set, so that an
+/// error stays one line.
+pub fn plain(e: &candle_core::Error) -> String {
+    match e {
+        candle_core::Error::WithBacktrace { inner, .. } => plain(inner),
+        other => other.to_string(),
+    }
 }

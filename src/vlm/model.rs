@@ -63,12 +63,12 @@ impl Qwen3Vl {
             unsafe { VarBuilder::from_mmaped_safetensors(&files, dtype, device) }.map_err(|e| {
                 VlmError::Weights {
                     dir: dir.into(),
-                    message: e.to_string(),
+                    message: super::plain(&e),
                 }
             })?;
         Self::from_var_builder(vb, config).map_err(|e| VlmError::Weights {
             dir: dir.into(),
-            message: e.to_string(),
+            message: super::plain(&e),
         })
     }
 

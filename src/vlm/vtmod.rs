@@ -84,9 +84,10 @@ fn pooling(from: usize, to: usize, device: &Device) -> CResult<Tensor> {
     Tensor::from_vec(m, (to, from), device)
 }
 
-/// A convolution written as patches times a matrix. candle's own convolution has a backward
-/// pass that drops the last row or column of the input's gradient when the stride does not
-/// divide the padded size (a 75×100 mask, say), and training reaches the encoder's activations.
+/// A convolution (PyTorch's Conv2d). candle's backward pass of a strided convolution drops the
+/// input gradient's last row or column when the stride does not divide the padded size (a
+/// 75×100 mask, say), and training reaches the encoder's activations; so such an input gets one
+/// more row or column of zeros that no kept output reads, and the extra output is cut off.
 struct Conv {
     weight: Tensor,
     bias: Tensor,
@@ -112,40 +113,17 @@ impl Conv {
     }
 
     fn forward(&self, x: &Tensor) -> CResult<Tensor> {
-        let (n, c, h, w) = x.dims4()?;
+        let (_, _, h, w) = x.dims4()?;
         let (o, _, k, _) = self.weight.dims4()?;
         let (s, p) = (self.stride, self.padding);
         let (oh, ow) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
-        let taps = if k == 1 && s == 1 && p == 0 {
-            x.reshape((n, c, h * w))?
-        } else {
-            // Pad so that every tap's strided window fits, then take each tap's samples.
-            let (ph, pw) = (
-                (k - 1 + s * oh).max(h + 2 * p),
-                (k - 1 + s * ow).max(w + 2 * p),
-            );
-            let x = x
-                .pad_with_zeros(2, p, ph - h - p)?
-                .pad_with_zeros(3, p, pw - w - p)?;
-            let mut cols = Vec::with_capacity(k * k);
-            for dy in 0..k {
-                for dx in 0..k {
-                    let t = x.narrow(2, dy, s * oh)?.narrow(3, dx, s * ow)?;
-                    let t = t
-                        .reshape((n, c, oh, s, ow, s))?
-                        .narrow(3, 0, 1)?
-                        .narrow(5, 0, 1)?
-                        .reshape((n, c, oh, ow))?;
-                    cols.push(t);
-                }
-            }
-            Tensor::stack(&cols, 2)?.reshape((n, c * k * k, oh * ow))?
-        };
-        let y = self
-            .weight
-            .reshape((o, c * k * k))?
-            .broadcast_matmul(&taps)?;
-        y.reshape((n, o, oh, ow))?
+        let extra = |n: usize| (s - (n + 2 * p - k) % s) % s;
+        let x = x
+            .pad_with_zeros(2, 0, extra(h))?
+            .pad_with_zeros(3, 0, extra(w))?;
+        let y = x.conv2d(&self.weight, p, s, 1, 1)?;
+        y.narrow(2, 0, oh)?
+            .narrow(3, 0, ow)?
             .broadcast_add(&self.bias.reshape((1, o, 1, 1))?)
     }
 }
@@ -179,21 +157,32 @@ impl VpEncoder {
     /// Features of one image's mask (3, H, W), values in [0, 1], pooled to its patch grid and
     /// flattened row by row: (frames·rows·columns, 384).
     pub fn forward(&self, mask: &Tensor, grid: Grid) -> CResult<Tensor> {
-        let [t, h, w] = grid;
-        let dtype = self.head.weight.dtype();
-        let mut x = mask.to_dtype(dtype)?.unsqueeze(0)?;
+        let map = self.maps(&mask.unsqueeze(0)?)?.squeeze(0)?;
+        pool(&map, grid)
+    }
+
+    /// The CNN's feature maps of masks of one size, (n, 3, H, W) → (n, 384, H/8, W/8): the
+    /// masks of a record go through together, which is much faster than one by one.
+    pub fn maps(&self, masks: &Tensor) -> CResult<Tensor> {
+        let mut x = masks.to_dtype(self.head.weight.dtype())?;
         for (conv, norm) in self.convs.iter().zip(&self.norms) {
             x = norm.forward(&conv.forward(&x)?)?.gelu_erf()?;
         }
-        let x = self.head.forward(&x)?.squeeze(0)?;
-        let (_, fh, fw) = x.dims3()?;
-        let device = x.device();
-        let ph = pooling(fh, h, device)?.to_dtype(dtype)?;
-        let pw = pooling(fw, w, device)?.to_dtype(dtype)?;
-        let pooled = ph.broadcast_matmul(&x)?.broadcast_matmul(&pw.t()?)?;
-        let rows = pooled.flatten_from(1)?.t()?.contiguous()?;
-        Tensor::cat(&vec![&rows; t], 0)
+        self.head.forward(&x)
     }
+}
+
+/// A feature map (384, h', w') pooled to an image's grid and flattened row by row:
+/// (frames·rows·columns, 384).
+fn pool(map: &Tensor, grid: Grid) -> CResult<Tensor> {
+    let [t, h, w] = grid;
+    let (_, fh, fw) = map.dims3()?;
+    let (device, dtype) = (map.device(), map.dtype());
+    let ph = pooling(fh, h, device)?.to_dtype(dtype)?;
+    let pw = pooling(fw, w, device)?.to_dtype(dtype)?;
+    let pooled = ph.broadcast_matmul(map)?.broadcast_matmul(&pw.t()?)?;
+    let rows = pooled.flatten_from(1)?.t()?.contiguous()?;
+    Tensor::cat(&vec![&rows; t], 0)
 }
 
 /// One gated modulator (`vp_adapters.pt`, keys `N.vp_proj.*`, `N.norm_vp.*`, `N.gate`).
@@ -272,8 +261,8 @@ impl VtMod {
             return Err(weights(&enc_path, format!("unexpected tensor {extra}")));
         }
         let vb = VarBuilder::from_pth(&enc_path, dtype, device)
-            .map_err(|e| weights(&enc_path, e.to_string()))?;
-        let encoder = VpEncoder::load(vb).map_err(|e| weights(&enc_path, e.to_string()))?;
+            .map_err(|e| weights(&enc_path, super::plain(&e)))?;
+        let encoder = VpEncoder::load(vb).map_err(|e| weights(&enc_path, super::plain(&e)))?;
 
         let names = pt_names(&ad_path)?;
         let mut blocks = BTreeSet::new();
@@ -304,12 +293,12 @@ impl VtMod {
             return Err(weights(&ad_path, format!("unexpected tensor {extra}")));
         }
         let vb = VarBuilder::from_pth(&ad_path, dtype, device)
-            .map_err(|e| weights(&ad_path, e.to_string()))?;
+            .map_err(|e| weights(&ad_path, super::plain(&e)))?;
         let adapters = blocks
             .into_iter()
             .map(|b| Adapter::load(vb.pp(b), hidden).map(|a| (b, a)))
             .collect::<CResult<Vec<_>>>()
-            .map_err(|e| weights(&ad_path, e.to_string()))?;
+            .map_err(|e| weights(&ad_path, super::plain(&e)))?;
         Ok(VtMod {
             encoder,
             adapters,
@@ -351,8 +340,7 @@ impl VtMod {
                 grids.len()
             )));
         }
-        let mut parts = Vec::with_capacity(masks.len());
-        for (i, (mask, &grid)) in masks.iter().zip(grids).enumerate() {
+        for (i, mask) in masks.iter().enumerate() {
             let dims = mask.dims();
             if dims.len() != 3 || dims[0] != 3 {
                 return Err(VlmError::Input(format!(
@@ -364,7 +352,23 @@ impl VtMod {
                     "mask {i} of {dims:?} is smaller than 8x8"
                 )));
             }
-            let f = self.encoder.forward(mask, grid)?;
+        }
+        // Runs of masks of one size go through the CNN together.
+        let mut maps = Vec::with_capacity(masks.len());
+        let mut start = 0;
+        while start < masks.len() {
+            let end = (start..masks.len())
+                .find(|&j| masks[j].dims() != masks[start].dims())
+                .unwrap_or(masks.len());
+            let batch = self.encoder.maps(&Tensor::stack(&masks[start..end], 0)?)?;
+            for k in 0..end - start {
+                maps.push(batch.get(k)?);
+            }
+            start = end;
+        }
+        let mut parts = Vec::with_capacity(masks.len());
+        for (map, &grid) in maps.iter().zip(grids) {
+            let f = pool(map, grid)?;
             let f = match self.order {
                 Order::Reference => f,
                 Order::Paper => {

@@ -12,6 +12,7 @@ mod metrics;
 mod onnx_models;
 mod r2r_ce_data;
 mod same_results;
+mod train;
 mod video;
 mod vlm_speaker;
 mod vtp_golden;

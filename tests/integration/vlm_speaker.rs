@@ -257,15 +257,13 @@ fn the_model_is_given_the_chosen_frames_and_masks() {
         )
         .unwrap()
     };
-    let overlay = load(Frames::Overlay, Order::Reference)
-        .prepare(&record, "p", &work)
-        .unwrap();
+    let overlay_speaker = load(Frames::Overlay, Order::Reference);
+    let overlay = overlay_speaker.prepare(&record, "p", &work).unwrap();
     let clean = load(Frames::Clean, Order::Reference)
         .prepare(&record, "p", &work)
         .unwrap();
-    let aligned = load(Frames::Overlay, Order::Paper)
-        .prepare(&record, "p", &work)
-        .unwrap();
+    let aligned_speaker = load(Frames::Overlay, Order::Paper);
+    let aligned = aligned_speaker.prepare(&record, "p", &work).unwrap();
     let vision = serde_json::from_str::<vti::vlm::Config>(
         &std::fs::read_to_string(ckpt.join("config.json")).unwrap(),
     )
@@ -315,7 +313,14 @@ fn the_model_is_given_the_chosen_frames_and_masks() {
     );
     // Same prompt ids; mask features in both orders hold the same values, differently placed.
     assert_eq!(overlay.ids, clean.ids);
-    let (f, g) = (overlay.features.unwrap(), aligned.features.unwrap());
+    let f = overlay
+        .features(&overlay_speaker.checkpoint)
+        .unwrap()
+        .unwrap();
+    let g = aligned
+        .features(&aligned_speaker.checkpoint)
+        .unwrap()
+        .unwrap();
     assert!(diff(&f, &g) > 0.0);
     let total = |t: &candle_core::Tensor| t.sum_all().unwrap().to_scalar::<f32>().unwrap();
     assert!((total(&f) - total(&g)).abs() < 1e-2 * total(&f).abs().max(1.0));

@@ -199,7 +199,8 @@ fn check(case: &str) {
 
     let at = want.ints("logits_at");
     let n = want.ints("generated").len();
-    for (prefix, features) in [("", None), ("vtmod.", p.features.as_ref())] {
+    let features = p.features(&ckpt).unwrap();
+    for (prefix, features) in [("", None), ("vtmod.", features.as_ref())] {
         let (logits, tokens, steps) = run(&mut ckpt, &p.ids, &p.images, features, &at, n);
         let d = max_diff(&logits, want.get(&format!("{prefix}logits")));
         assert!(d < LOGIT_TOLERANCE, "{case} {prefix}logits differ by {d}");

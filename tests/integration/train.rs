@@ -1,0 +1,397 @@
+//! `vti train init` and `vti train sft` through the binary: a tiny model learns synthetic tours
+//! to their exact text, its checkpoint has the layout the speaker reads, an interrupted run
+//! resumed gives the weights of one never stopped, and bad inputs are one-line errors.
+
+use std::path::Path;
+
+use crate::common::vti;
+
+/// A small Qwen3-VL configuration (16-pixel patches as the released models).
+const CONFIG: &str = r#"{
+  "architectures": ["Qwen3VLForConditionalGeneration"], "model_type": "qwen3_vl",
+  "image_token_id": 0, "video_token_id": 0, "vision_start_token_id": 0, "vision_end_token_id": 0,
+  "tie_word_embeddings": false,
+  "text_config": {"head_dim": 16, "hidden_act": "silu", "hidden_size": 64,
+    "initializer_range": 0.02, "intermediate_size": 96, "max_position_embeddings": 4096,
+    "num_attention_heads": 4, "num_hidden_layers": 2, "num_key_value_heads": 2,
+    "rms_norm_eps": 1e-6, "vocab_size": 64,
+    "rope_parameters": {"mrope_interleaved": true, "mrope_section": [4, 2, 2],
+      "rope_type": "default", "rope_theta": 5000000}},
+  "vision_config": {"deepstack_visual_indexes": [0, 1], "depth": 2,
+    "hidden_act": "gelu_pytorch_tanh", "hidden_size": 32, "intermediate_size": 48,
+    "num_heads": 2, "num_position_embeddings": 16, "out_hidden_size": 64, "patch_size": 16,
+    "spatial_merge_size": 2, "temporal_patch_size": 2}
+}"#;
+
+/// Two short synthetic tours (a left turn, a right turn) through keyframes and render, their
+/// targets written by the built-in speaker from the true actions: the records, in `dir`.
+fn tours(dir: &Path) -> String {
+    let mut out = String::new();
+    for (i, actions) in ["1,1,1,2,2,2,1,1", "1,1,3,3,3,1,1,1,1"].iter().enumerate() {
+        let (video, views) = (format!("t{i}.mp4"), format!("v{i}"));
+        let truth = vti(
+            &[
+                "synth",
+                "--seed",
+                &(i + 1).to_string(),
+                "--rooms",
+                "2",
+                "--size",
+                "48x32",
+                "--fps",
+                "2",
+                "--actions",
+                actions,
+                "--views",
+                &views,
+                &video,
+            ],
+            b"",
+            dir,
+        )
+        .ok();
+        let kf = vti(&["keyframes"], truth.stdout().as_bytes(), dir).ok();
+        let rendered = vti(
+            &["--workdir", "w", "render", "--views", &views],
+            kf.stdout().as_bytes(),
+            dir,
+        )
+        .ok();
+        let described = vti(
+            &[
+                "--workdir",
+                "w",
+                "describe",
+                "--speaker",
+                "builtin",
+                "--format",
+                "jsonl",
+            ],
+            rendered.stdout().as_bytes(),
+            dir,
+        )
+        .ok();
+        out.push_str(&described.stdout());
+    }
+    std::fs::write(dir.join("tours.jsonl"), &out).unwrap();
+    std::fs::write(dir.join("prompt.txt"), "Describe the route.\n").unwrap();
+    std::fs::write(dir.join("config.json"), CONFIG).unwrap();
+    vti(
+        &[
+            "train",
+            "init",
+            "--config",
+            "config.json",
+            "--train-tokenizer",
+            "tours.jsonl",
+            "--vocab",
+            "300",
+            "--min-pixels",
+            "1024",
+            "--seed",
+            "3",
+            "--out",
+            "tiny",
+        ],
+        b"",
+        dir,
+    )
+    .ok();
+    out
+}
+
+fn sft(dir: &Path, extra: &[&str]) -> crate::common::Run {
+    let mut args = vec![
+        "--workdir",
+        "w",
+        "train",
+        "sft",
+        "tours.jsonl",
+        "--batch",
+        "2",
+        "--lr",
+        "3e-3",
+        "--vtmod-lr",
+        "3e-3",
+        "--warmup-ratio",
+        "0.05",
+        "--prompt-file",
+        "prompt.txt",
+    ];
+    args.extend_from_slice(extra);
+    vti(&args, b"", dir)
+}
+
+#[test]
+fn a_tiny_model_learns_tours_to_their_exact_text_and_the_speaker_reads_its_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let records = tours(d);
+    let targets: Vec<String> = records
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["instruction"]
+                .as_str()
+                .unwrap()
+                .to_string()
+        })
+        .collect();
+    assert_ne!(targets[0], targets[1]);
+    // The untrained model says something else.
+    let before = vti(
+        &[
+            "--workdir",
+            "w",
+            "describe",
+            "--speaker",
+            "vlm",
+            "--model",
+            "tiny",
+            "--prompt-file",
+            "prompt.txt",
+            "--max-new-tokens",
+            "20",
+            "tours.jsonl",
+        ],
+        b"",
+        d,
+    )
+    .ok();
+    assert_ne!(before.stdout().lines().next().unwrap(), targets[0]);
+    sft(
+        d,
+        &[
+            "--model",
+            "tiny",
+            "--out",
+            "run",
+            "--epochs",
+            "100",
+            "--save-every",
+            "0",
+        ],
+    )
+    .ok();
+    let final_dir = d.join("run/final");
+    for f in [
+        "model.safetensors",
+        "config.json",
+        "tokenizer.json",
+        "chat_template.jinja",
+        "preprocessor_config.json",
+        "vp_encoder.pt",
+        "vp_adapters.pt",
+        "trainer_state.json",
+        "loss.png",
+        "training_state/optimizer.safetensors",
+    ] {
+        assert!(final_dir.join(f).is_file(), "{f} is missing");
+    }
+    let png = std::fs::read(final_dir.join("loss.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG"));
+    let log: Vec<serde_json::Value> = std::fs::read_to_string(d.join("run/log.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(log.len(), 100);
+    let loss = |i: usize| log[i]["loss"].as_f64().unwrap();
+    assert!(loss(99) < 0.2 * loss(0), "loss {} → {}", loss(0), loss(99));
+    for key in ["lr", "grad_norm", "tokens_per_s", "rss_bytes"] {
+        assert!(log[50][key].is_number(), "{key}");
+    }
+    let after = vti(
+        &[
+            "--workdir",
+            "w",
+            "describe",
+            "--speaker",
+            "vlm",
+            "--model",
+            "run/final",
+            "--prompt-file",
+            "prompt.txt",
+            "tours.jsonl",
+        ],
+        b"",
+        d,
+    )
+    .ok();
+    assert_eq!(after.stdout().lines().collect::<Vec<_>>(), targets);
+}
+
+/// Weights, VTMod and optimiser of the final checkpoint, as bytes.
+fn weights(dir: &Path) -> Vec<Vec<u8>> {
+    [
+        "model.safetensors",
+        "vp_encoder.pt",
+        "vp_adapters.pt",
+        "training_state/optimizer.safetensors",
+    ]
+    .iter()
+    .map(|f| std::fs::read(dir.join(f)).unwrap())
+    .collect()
+}
+
+#[test]
+fn a_run_killed_and_resumed_ends_with_the_weights_of_one_never_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    tours(d);
+    let recipe = ["--epochs", "4", "--save-every", "1"];
+    let mut whole = vec!["--model", "tiny", "--out", "whole"];
+    whole.extend_from_slice(&recipe);
+    sft(d, &whole).ok();
+    // Killed once its second checkpoint is written, wherever it is then.
+    let mut args: Vec<String> = [
+        "--workdir",
+        "w",
+        "train",
+        "sft",
+        "tours.jsonl",
+        "--batch",
+        "2",
+        "--lr",
+        "3e-3",
+        "--vtmod-lr",
+        "3e-3",
+        "--warmup-ratio",
+        "0.05",
+        "--prompt-file",
+        "prompt.txt",
+        "--model",
+        "tiny",
+        "--out",
+        "cut",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    args.extend(recipe.iter().map(|s| s.to_string()));
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_vti"))
+        .args(&args)
+        .current_dir(d)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(300);
+    while !d.join("cut/checkpoint-2/trainer_state.json").is_file() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no checkpoint appeared"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let last = (1..=4)
+        .rev()
+        .map(|s| d.join(format!("cut/checkpoint-{s}")))
+        .find(|p| p.join("trainer_state.json").is_file())
+        .unwrap();
+    let resumed = format!("{}", last.strip_prefix(d).unwrap().display());
+    sft(d, &["--resume", &resumed, "--out", "cut"]).ok();
+    assert!(
+        weights(&d.join("whole/final")) == weights(&d.join("cut/final")),
+        "resumed from {resumed}"
+    );
+    // The log of the resumed run has every step once.
+    let steps: Vec<u64> = std::fs::read_to_string(d.join("cut/log.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["step"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(steps, [1, 2, 3, 4]);
+}
+
+#[test]
+fn unusable_data_and_checkpoints_are_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let records = tours(d);
+    let first: serde_json::Value = serde_json::from_str(records.lines().next().unwrap()).unwrap();
+    let mut no_keyframes = first.clone();
+    no_keyframes.as_object_mut().unwrap().remove("keyframes");
+    let mut no_target = first.clone();
+    no_target.as_object_mut().unwrap().remove("instruction");
+    for (name, record, want) in [
+        ("a.jsonl", no_keyframes, "keyframes"),
+        ("b.jsonl", no_target, "no target"),
+    ] {
+        std::fs::write(d.join(name), format!("{record}\n")).unwrap();
+        let err = vti(
+            &[
+                "--workdir",
+                "w",
+                "train",
+                "sft",
+                name,
+                "--model",
+                "tiny",
+                "--out",
+                "x",
+            ],
+            b"",
+            d,
+        )
+        .fails()
+        .stderr();
+        assert!(err.contains(want) && err.contains("t0"), "{err}");
+    }
+    // A config that does not fit the weights names the tensor.
+    let bad = d.join("bad");
+    std::fs::create_dir(&bad).unwrap();
+    for f in std::fs::read_dir(d.join("tiny")).unwrap().flatten() {
+        std::fs::copy(f.path(), bad.join(f.file_name())).unwrap();
+    }
+    let config = std::fs::read_to_string(bad.join("config.json")).unwrap();
+    std::fs::write(
+        bad.join("config.json"),
+        config.replace("\"intermediate_size\": 96", "\"intermediate_size\": 80"),
+    )
+    .unwrap();
+    let err = vti(
+        &[
+            "--workdir",
+            "w",
+            "train",
+            "sft",
+            "tours.jsonl",
+            "--model",
+            "bad",
+            "--out",
+            "x",
+        ],
+        b"",
+        d,
+    )
+    .fails()
+    .stderr();
+    assert!(err.contains("mlp") && err.contains("shape"), "{err}");
+    // Nothing trains when everything is frozen.
+    let err = vti(
+        &[
+            "--workdir",
+            "w",
+            "train",
+            "sft",
+            "tours.jsonl",
+            "--model",
+            "tiny",
+            "--out",
+            "x",
+            "--freeze",
+            "vit,llm,vtmod",
+        ],
+        b"",
+        d,
+    )
+    .fails()
+    .stderr();
+    assert!(err.contains("frozen"), "{err}");
+    assert!(!d.join("x/final").exists());
+}
