@@ -13,7 +13,7 @@ use crate::perception::vo;
 use crate::preset::Preset;
 use crate::record::Record;
 use crate::speaker::Style;
-use crate::speaker::vlm::{Frames, UseVtmod, VlmOptions, VlmSpeaker};
+use crate::speaker::vlm::{Frames, Layout, UseVtmod, VlmOptions, VlmSpeaker};
 use crate::track::{self, Depth, Intrinsics};
 use crate::video::Sampling;
 use crate::vlm::generate::Sampling as Decoding;
@@ -182,6 +182,9 @@ pub(super) struct VlmArgs {
     /// Which frames the model sees.
     #[arg(long, value_enum, default_value = "overlay")]
     frames: Frames,
+    /// Leave the `[Action i: …]` text out of the prompt: only the frames carry the route.
+    #[arg(long)]
+    no_action_text: bool,
     /// The instruction-writer prompt, from a file, instead of vti's for the style.
     #[arg(long, value_name = "FILE")]
     prompt_file: Option<PathBuf>,
@@ -227,7 +230,10 @@ impl VlmArgs {
             device,
             vtmod: self.vtmod,
             order: self.token_order.unwrap_or(Order::from(preset)),
-            frames: self.frames,
+            layout: Layout {
+                frames: self.frames,
+                action_text: !self.no_action_text,
+            },
             sampling: Decoding {
                 temperature: self.temperature,
                 top_p: self.top_p,

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Subcommand;
 
+use crate::datasets::authors;
 use crate::datasets::vlnce::{self, Dataset, Grouping, ImportOptions};
 use crate::io::Output;
 
@@ -34,16 +35,63 @@ Examples:
 
 #[derive(Debug, Subcommand)]
 pub(super) enum Command {
-    /// Import a VLN-CE episodes file (R2R-CE, RxR-CE).
-    #[command(long_about = IMPORT_HELP, after_help = IMPORT_EXAMPLES)]
-    Import(ImportArgs),
+    /// Import a dataset as records: VLN-CE episodes (R2R-CE, RxR-CE) or the authors' layout.
+    #[command(subcommand)]
+    Import(Import),
+    /// Export records with keyframes in the authors' layout.
+    #[command(subcommand)]
+    Export(Export),
+}
+
+#[derive(Debug, Subcommand)]
+pub(super) enum Import {
+    /// An R2R-CE episodes file.
+    #[command(name = "r2r-ce", long_about = IMPORT_HELP, after_help = IMPORT_EXAMPLES)]
+    R2rCe(ImportArgs),
+    /// An RxR-CE episodes file.
+    #[command(name = "rxr-ce", long_about = IMPORT_HELP, after_help = IMPORT_EXAMPLES)]
+    RxrCe(ImportArgs),
+    /// The authors' rendered layout (episode_*/sample.json with frames, overlays and masks).
+    #[command(long_about = AUTHORS_HELP)]
+    Authors(AuthorsImport),
+}
+
+#[derive(Debug, Subcommand)]
+pub(super) enum Export {
+    /// The authors' rendered layout, for their trainer.
+    #[command(long_about = AUTHORS_HELP)]
+    Authors(AuthorsExport),
+}
+
+const AUTHORS_HELP: &str = "\
+The authors' rendered layout: one folder episode_<id>/ per trajectory, with a sample.json that
+names its actions, events (action_events, action_events_text), frames (the overlays), clean
+frames and VTP masks. `vti dataset import authors DIR` reads every episode as a record (events
+with the authors' texts, keyframes with overlay, image and mask, the instruction as the
+reference), so vti trains and evaluates on data the authors' scripts made. `vti dataset export
+authors --out DIR RECORDS` writes records that went through vti render in that layout (PNG copies
+of overlays, clean frames and masks), so the authors' trainer can train on data vti made.";
+
+#[derive(Debug, clap::Args)]
+pub(super) struct AuthorsImport {
+    /// The folder with the episode_* folders.
+    dir: PathBuf,
+    /// Write to this file (atomically) instead of stdout.
+    #[arg(short, long, value_name = "FILE")]
+    output: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+pub(super) struct AuthorsExport {
+    /// Record files (JSON Lines, - for stdin) with keyframes from vti render.
+    records: Vec<PathBuf>,
+    /// The folder to write the episode_* folders into.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
 }
 
 #[derive(Debug, clap::Args)]
 pub(super) struct ImportArgs {
-    /// Dataset the file belongs to (decides the native turn step).
-    #[arg(value_enum)]
-    dataset: Dataset,
     /// Episodes file (.json or .json.gz).
     #[arg(long, value_name = "FILE")]
     episodes: PathBuf,
@@ -70,11 +118,36 @@ pub(super) struct ImportArgs {
     output: Option<PathBuf>,
 }
 
-pub(super) fn run(cmd: Command) -> anyhow::Result<()> {
-    let Command::Import(args) = cmd;
-    let native = args.dataset.native_space();
+pub(super) fn run(cmd: Command, g: &super::Globals) -> anyhow::Result<()> {
+    let (dataset, args) = match cmd {
+        Command::Import(Import::R2rCe(a)) => (Dataset::R2rCe, a),
+        Command::Import(Import::RxrCe(a)) => (Dataset::RxrCe, a),
+        Command::Import(Import::Authors(a)) => {
+            let records = authors::import(&a.dir)?;
+            let mut out = Output::create(a.output.as_deref())?;
+            for r in &records {
+                out.record(r).context("writing records")?;
+            }
+            out.finish()?;
+            return Ok(());
+        }
+        Command::Export(Export::Authors(a)) => {
+            let mut records = Vec::new();
+            for path in crate::io::or_stdin(a.records) {
+                let mut reader =
+                    crate::record::RecordReader::new(crate::io::open_input(&path)?, &path);
+                while let Some((_, r)) = reader.next_record()? {
+                    records.push(r);
+                }
+            }
+            let n = authors::export(&records, &g.workdir(), &a.out)?;
+            eprintln!("vti: wrote {n} episodes to {}", a.out.display());
+            return Ok(());
+        }
+    };
+    let native = dataset.native_space();
     let opts = ImportOptions {
-        dataset: args.dataset,
+        dataset,
         split: args.split,
         group: args.group,
         native_space: args.source_turn_deg.map(|t| crate::actions::ActionSpace {
@@ -84,7 +157,7 @@ pub(super) fn run(cmd: Command) -> anyhow::Result<()> {
         turn_deg: args.turn_deg,
         language: args
             .language
-            .or_else(|| (args.dataset == Dataset::RxrCe).then(|| "en".to_string())),
+            .or_else(|| (dataset == Dataset::RxrCe).then(|| "en".to_string())),
     };
     let records = vlnce::import(&args.episodes, args.gt.as_deref(), &opts)?;
     let mut out = Output::create(args.output.as_deref())?;

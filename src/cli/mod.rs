@@ -136,7 +136,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     };
     match cli.command {
         Command::Video(args) => video::run(args, &g),
-        Command::Dataset(cmd) => dataset::run(cmd),
+        Command::Dataset(cmd) => dataset::run(cmd, &g),
         Command::Keyframes(args) => keyframes::run(args, &g),
         Command::Render(args) => render::run(args, &g),
         Command::Describe(args) => describe::run(args, &g),

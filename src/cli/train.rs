@@ -12,7 +12,7 @@ use crate::io::{open_input, or_stdin};
 use crate::preset::Preset;
 use crate::record::{Record, RecordReader};
 use crate::speaker::Style;
-use crate::speaker::vlm::{Frames, R2R_PROMPT, RXR_PROMPT};
+use crate::speaker::vlm::{Frames, Layout, R2R_PROMPT, RXR_PROMPT};
 use crate::train::data::{Sample, Target, samples};
 use crate::train::init::{PIXELS, TokenizerFrom, init};
 use crate::train::model::{Freeze, TrainModel, VtmodStart, default_block};
@@ -154,6 +154,9 @@ pub(super) struct SftArgs {
     /// Which frames the model sees.
     #[arg(long, value_enum, default_value = "overlay")]
     frames: Frames,
+    /// Leave the `[Action i: …]` text out of the prompt: only the frames carry the route.
+    #[arg(long)]
+    no_action_text: bool,
     /// The instruction-writer prompt, from a file, instead of vti's for each style.
     #[arg(long, value_name = "FILE")]
     prompt_file: Option<PathBuf>,
@@ -268,6 +271,10 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
         }
     };
     let work = g.workdir();
+    let layout = Layout {
+        frames: a.frames,
+        action_text: !a.no_action_text,
+    };
     let limit = a.max_length.or(model
         .checkpoint
         .model
@@ -278,7 +285,7 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
     let (mut long, bar) = (0, Bars::default());
     crate::stage::Progress::start(&bar, "preparing samples", records.len() as u64);
     for (i, r) in records.iter().enumerate() {
-        for s in samples(&model.checkpoint, r, a.target, a.frames, &prompt, &work)? {
+        for s in samples(&model.checkpoint, r, a.target, layout, &prompt, &work)? {
             if limit.is_some_and(|l| s.ids.len() > l) {
                 long += 1;
             } else {

@@ -51,6 +51,25 @@ pub enum Frames {
     Clean,
 }
 
+/// What the model is shown of a record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layout {
+    /// Which frames.
+    pub frames: Frames,
+    /// Whether the `[Action i: …]` text goes between frames (the paper's layout); without it
+    /// only the frames (and VTMod) carry the route.
+    pub action_text: bool,
+}
+
+impl Default for Layout {
+    fn default() -> Self {
+        Layout {
+            frames: Frames::Overlay,
+            action_text: true,
+        }
+    }
+}
+
 /// How the speaker runs.
 #[derive(Debug, Clone)]
 pub struct VlmOptions {
@@ -62,8 +81,8 @@ pub struct VlmOptions {
     pub vtmod: UseVtmod,
     /// How mask features meet the tokens.
     pub order: Order,
-    /// Which frames are shown.
-    pub frames: Frames,
+    /// What is shown.
+    pub layout: Layout,
     /// Decoding.
     pub sampling: Sampling,
     /// The most pixels of an image after resizing, instead of the checkpoint's limit.
@@ -79,7 +98,7 @@ impl Default for VlmOptions {
             device: Device::Cpu,
             vtmod: UseVtmod::Auto,
             order: Order::Reference,
-            frames: Frames::Overlay,
+            layout: Layout::default(),
             sampling: Sampling::default(),
             max_pixels: None,
             prompt: None,
@@ -183,7 +202,7 @@ pub fn prepare(
     ckpt: &Checkpoint,
     record: &Record,
     prompt: &str,
-    frames: Frames,
+    layout: Layout,
     work: &Path,
 ) -> Result<Prepared> {
     let keyframes = record.keyframes.as_deref().unwrap_or_default();
@@ -199,7 +218,7 @@ pub fn prepare(
     let mut masks = Vec::with_capacity(keyframes.len());
     let mut actions = Vec::new();
     for (k, kf) in keyframes.iter().enumerate() {
-        let (frame, mask) = keyframe(ckpt, record, k, frames, work)?;
+        let (frame, mask) = keyframe(ckpt, record, k, layout.frames, work)?;
         images.push(ckpt.processor.process(&frame, &device)?);
         if ckpt.vtmod.is_some() {
             // A keyframe without a mask gets an empty one, as the authors do.
@@ -210,7 +229,7 @@ pub fn prepare(
                     .map_err(VlmError::from)?,
             });
         }
-        if k > 0 {
+        if k > 0 && layout.action_text {
             let text = kf
                 .event
                 .and_then(|e| events.get(e))
@@ -250,7 +269,7 @@ impl VlmSpeaker {
 
     /// What the model is given for `record` under `prompt` (see [`prepare`]).
     pub fn prepare(&self, record: &Record, prompt: &str, work: &Path) -> Result<Prepared> {
-        prepare(&self.checkpoint, record, prompt, self.opts.frames, work)
+        prepare(&self.checkpoint, record, prompt, self.opts.layout, work)
     }
 
     /// The instruction for `record` (with keyframes from `vti render`) under `prompt`.
@@ -305,7 +324,7 @@ impl Speaker for VlmSpeaker {
         extra.insert("vtmod".into(), self.has_vtmod().into());
         extra.insert(
             "frames".into(),
-            match self.opts.frames {
+            match self.opts.layout.frames {
                 Frames::Overlay => "overlay",
                 Frames::Clean => "clean",
             }

@@ -9,7 +9,7 @@ use candle_core::Tensor;
 use super::TrainError;
 use crate::record::Record;
 use crate::speaker::Style;
-use crate::speaker::vlm::{Frames, prepare};
+use crate::speaker::vlm::{Layout, prepare};
 use crate::vlm::Image;
 use crate::vlm::checkpoint::Checkpoint;
 
@@ -101,13 +101,13 @@ pub fn samples(
     ckpt: &Checkpoint,
     record: &Record,
     target: Target,
-    frames: Frames,
+    layout: Layout,
     prompt: &dyn Fn(Style) -> String,
     work: &Path,
 ) -> Result<Vec<Sample>, TrainError> {
     let texts = targets(record, target)?;
     let prompt = prompt(Style::for_record(record));
-    let p = prepare(ckpt, record, &prompt, frames, work)
+    let p = prepare(ckpt, record, &prompt, layout, work)
         .map_err(|e| TrainError::Data(e.to_string()))?;
     let many = texts.len() > 1;
     texts

@@ -395,3 +395,123 @@ fn unusable_data_and_checkpoints_are_one_line_errors() {
     assert!(err.contains("frozen"), "{err}");
     assert!(!d.join("x/final").exists());
 }
+
+/// Records written in the authors' layout and read back give the model the same samples: the
+/// same prompt (events, texts) and the same frames and masks, with the instruction as the
+/// reference that training takes.
+#[test]
+fn the_authors_layout_round_trips() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let records = tours(d);
+    vti(
+        &[
+            "--workdir",
+            "w",
+            "dataset",
+            "export",
+            "authors",
+            "--out",
+            "authors",
+            "tours.jsonl",
+        ],
+        b"",
+        d,
+    )
+    .ok();
+    let sample: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(d.join("authors/episode_t0/sample.json")).unwrap(),
+    )
+    .unwrap();
+    for key in [
+        "actions",
+        "action_events",
+        "action_events_text",
+        "frames",
+        "clean_frames",
+        "vp_masks",
+    ] {
+        assert!(sample[key].is_array(), "{key}");
+    }
+    assert_eq!(sample["vp_mask_schema"], "C0=ribbon,C1=arrow,C2=endpoint");
+    let imported = vti(&["dataset", "import", "authors", "authors"], b"", d).ok();
+    std::fs::write(d.join("imported.jsonl"), imported.stdout()).unwrap();
+    let before: Vec<serde_json::Value> = records
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let after = imported.records();
+    assert_eq!(after.len(), before.len());
+    for (a, b) in after.iter().zip(&before) {
+        assert_eq!(a["references"][0], b["instruction"]);
+        let texts = |r: &serde_json::Value| -> Vec<String> {
+            r["events"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|e| e["text"].as_str().unwrap().to_string())
+                .collect()
+        };
+        assert_eq!(texts(a), texts(b));
+        let (ka, kb) = (
+            a["keyframes"].as_array().unwrap(),
+            b["keyframes"].as_array().unwrap(),
+        );
+        assert_eq!(ka.len(), kb.len());
+        for (x, y) in ka.iter().zip(kb) {
+            for field in ["overlay", "mask"] {
+                let img = |p: &str| image::open(d.join("w").join(p)).unwrap().to_rgb8();
+                assert!(
+                    img(x[field].as_str().unwrap()) == img(y[field].as_str().unwrap()),
+                    "{field}"
+                );
+            }
+        }
+    }
+    let describe = |file: &str| {
+        vti(
+            &[
+                "--workdir",
+                "w",
+                "describe",
+                "--speaker",
+                "vlm",
+                "--model",
+                "tiny",
+                "--prompt-file",
+                "prompt.txt",
+                "--max-new-tokens",
+                "16",
+                file,
+            ],
+            b"",
+            d,
+        )
+        .ok()
+        .stdout()
+    };
+    assert_eq!(describe("imported.jsonl"), describe("tours.jsonl"));
+    // And vti trains on them: the references are the targets.
+    vti(
+        &[
+            "--workdir",
+            "w",
+            "train",
+            "sft",
+            "imported.jsonl",
+            "--model",
+            "tiny",
+            "--out",
+            "r",
+            "--epochs",
+            "1",
+            "--batch",
+            "2",
+            "--prompt-file",
+            "prompt.txt",
+        ],
+        b"",
+        d,
+    )
+    .ok();
+}

@@ -248,7 +248,10 @@ fn the_model_is_given_the_chosen_frames_and_masks() {
         VlmSpeaker::load(
             &ckpt,
             VlmOptions {
-                frames,
+                layout: vti::speaker::vlm::Layout {
+                    frames,
+                    action_text: true,
+                },
                 order,
                 vtmod: UseVtmod::Auto,
                 dtype: DType::F32,

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device, Tensor};
 use vti::record::{Event, EventKind, Keyframe, Record};
-use vti::speaker::vlm::{Frames, prepare};
+use vti::speaker::vlm::{Layout, prepare};
 use vti::vlm::Image;
 use vti::vlm::checkpoint::{Checkpoint, UseVtmod};
 use vti::vlm::vtmod::Order;
@@ -176,7 +176,7 @@ fn check(case: &str) {
     .unwrap_or_else(|e| panic!("{case}: {e}"));
     let r = record(case);
     let work = case_dir(case);
-    let p = prepare(&ckpt, &r, &prompt(case), Frames::Overlay, &work).unwrap();
+    let p = prepare(&ckpt, &r, &prompt(case), Layout::default(), &work).unwrap();
     let want_ids: Vec<u32> = want.ints("input_ids").iter().map(|&i| i as u32).collect();
     assert_eq!(p.ids, want_ids, "{case}: the prompt's token ids");
     let grids: Vec<i64> = p
@@ -267,7 +267,7 @@ fn sft_gradients_match_the_reference() {
         &model.checkpoint,
         &r,
         Target::References,
-        Frames::Overlay,
+        Layout::default(),
         &|_| p.clone(),
         &case_dir(case),
     )

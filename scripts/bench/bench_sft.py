@@ -1,0 +1,148 @@
+"""The paper's Table 3 in miniature, on the CPU: does a small Qwen3-VL trained with `vti train sft`
+learn the route from the frames, and do the visual trajectory prompts and VTMod matter?
+
+Synthetic tours (`vti synth`, random floor plans and routes) go through keyframes and render;
+their targets are the built-in speaker's instructions from the true actions. A random model
+(`vti train init`, its tokenizer trained on the training targets) is trained on tours of some
+seeds and greedy-decodes tours of other seeds. The score is the share of unseen tours whose
+instruction names every turn of the target in the right direction and order (the sequence of
+"left", "right" and "around" in the text). Variants:
+
+  (a) overlays + VTMod   (b) overlays, no VTMod   (c) clean frames, no VTMod   (d) untrained
+
+each with the `[Action i: …]` text in the prompt and without it (without it only the frames,
+and VTMod's masks, carry the route).
+
+Usage: python3 scripts/bench/bench_sft.py [--train N] [--test N] [--epochs N] [--batch N]
+       [--size WxH] [--vti PATH] [--keep DIR]
+Builds the release binary first unless --vti is given. Prints a table and the wall time.
+"""
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+PROMPT = "Describe the route."
+CONFIG = {
+    "architectures": ["Qwen3VLForConditionalGeneration"], "model_type": "qwen3_vl",
+    "image_token_id": 0, "video_token_id": 0, "vision_start_token_id": 0, "vision_end_token_id": 0,
+    "tie_word_embeddings": False,
+    "text_config": {
+        "head_dim": 32, "hidden_act": "silu", "hidden_size": 128, "initializer_range": 0.02,
+        "intermediate_size": 256, "max_position_embeddings": 8192, "num_attention_heads": 4,
+        "num_hidden_layers": 3, "num_key_value_heads": 2, "rms_norm_eps": 1e-6, "vocab_size": 64,
+        "rope_parameters": {"mrope_interleaved": True, "mrope_section": [8, 4, 4], "rope_type": "default",
+                            "rope_theta": 5000000},
+    },
+    "vision_config": {
+        "deepstack_visual_indexes": [1, 2, 3], "depth": 4, "hidden_act": "gelu_pytorch_tanh",
+        "hidden_size": 64, "intermediate_size": 128, "num_heads": 4, "num_position_embeddings": 64,
+        "out_hidden_size": 128, "patch_size": 16, "spatial_merge_size": 2, "temporal_patch_size": 2,
+    },
+}
+VARIANTS = {
+    "a": ("overlays + VTMod", ["--frames", "overlay", "--vtmod", "new", "--vtmod-block", "1"]),
+    "b": ("overlays, no VTMod", ["--frames", "overlay", "--vtmod", "off"]),
+    "c": ("clean frames, no VTMod", ["--frames", "clean", "--vtmod", "off"]),
+}
+
+
+def run(cmd, cwd, stdin=None):
+    p = subprocess.run(cmd, input=stdin, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, check=False)
+    if p.returncode != 0:
+        sys.exit(f"bench: {' '.join(cmd)} failed: {p.stderr.decode().strip()}")
+    return p.stdout
+
+
+def tours(vti, work, seeds, size, name):
+    """Records of tours with these seeds, rendered, with the built-in speaker's targets."""
+    lines = []
+    for s in seeds:
+        truth = run([vti, "synth", "--seed", str(s), "--rooms", "3", "--size", size, "--fps", "2",
+                     "--views", f"views/{s}", f"videos/{s}.mp4"], work)
+        kf = run([vti, "keyframes"], work, truth)
+        rendered = run([vti, "--workdir", "w", "render", "--views", f"views/{s}"], work, kf)
+        lines.append(run([vti, "--workdir", "w", "describe", "--speaker", "builtin", "--format", "jsonl"],
+                         work, rendered).decode())
+    path = os.path.join(work, name)
+    with open(path, "w") as f:
+        f.write("".join(lines))
+    return [json.loads(l) for l in "".join(lines).splitlines()]
+
+
+def turns(text):
+    return re.findall(r"\b(left|right|around)\b", text.lower())
+
+
+def score(texts, targets):
+    return sum(turns(t) == turns(r["instruction"]) for t, r in zip(texts, targets)) / len(targets)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--train", type=int, default=96)
+    ap.add_argument("--test", type=int, default=40)
+    ap.add_argument("--epochs", type=int, default=6)
+    ap.add_argument("--batch", type=int, default=8)
+    ap.add_argument("--lr", type=float, default=2e-3)
+    ap.add_argument("--size", default="64x48")
+    ap.add_argument("--vti")
+    ap.add_argument("--keep")
+    a = ap.parse_args()
+    start = time.time()
+    vti = a.vti
+    if not vti:
+        run(["cargo", "build", "--release", "--quiet"], ROOT)
+        vti = os.path.join(ROOT, "target/release/vti")
+    vti = os.path.abspath(vti)
+    work = a.keep or tempfile.mkdtemp(prefix="vti-bench-sft-")
+    os.makedirs(os.path.join(work, "videos"), exist_ok=True)
+    train = tours(vti, work, range(1, a.train + 1), a.size, "train.jsonl")
+    test = tours(vti, work, range(10001, 10001 + a.test), a.size, "test.jsonl")
+    with open(os.path.join(work, "prompt.txt"), "w") as f:
+        f.write(PROMPT + "\n")
+    with open(os.path.join(work, "config.json"), "w") as f:
+        json.dump(CONFIG, f)
+    run([vti, "train", "init", "--config", "config.json", "--train-tokenizer", "train.jsonl", "--vocab", "400",
+         "--min-pixels", "1024", "--out", "init"], work)
+    prepared = time.time()
+    print(f"{a.train} training tours, {a.test} unseen; data in {prepared - start:.0f} s", file=sys.stderr)
+
+    def describe(model, extra):
+        out = run([vti, "--workdir", "w", "describe", "--speaker", "vlm", "--model", model, "--prompt-file",
+                   "prompt.txt", "--max-new-tokens", "80", "test.jsonl"] + extra, work)
+        return out.decode().splitlines()
+
+    rows = []
+    for action_text in [True, False]:
+        text_flag = [] if action_text else ["--no-action-text"]
+        for key, (label, flags) in VARIANTS.items():
+            t0 = time.time()
+            out = f"runs/{key}{'' if action_text else '-noact'}"
+            run([vti, "--workdir", "w", "train", "sft", "train.jsonl", "--model", "init", "--out", out,
+                 "--epochs", str(a.epochs), "--batch", str(a.batch), "--lr", str(a.lr), "--vtmod-lr", str(a.lr),
+                 "--save-every", "0", "--prompt-file", "prompt.txt"] + flags + text_flag, work)
+            frames = flags[:2]
+            vt = ["--vtmod", "off"] if "off" in flags else ["--vtmod", "on"]
+            texts = describe(f"{out}/final", frames + vt + text_flag)
+            rows.append((label, action_text, score(texts, test), time.time() - t0))
+            print(f"  {label:24s} action text {'on ' if action_text else 'off'}: {rows[-1][2]:.0%} "
+                  f"({rows[-1][3]:.0f} s)", file=sys.stderr)
+        texts = describe("init", ["--vtmod", "off"] + text_flag)
+        rows.append(("untrained", action_text, score(texts, test), 0.0))
+    print(f"\n| variant | with [Action i] text | without |\n|---|---|---|")
+    for label in [v[0] for v in VARIANTS.values()] + ["untrained"]:
+        on = next(r[2] for r in rows if r[0] == label and r[1])
+        off = next(r[2] for r in rows if r[0] == label and not r[1])
+        print(f"| {label} | {on:.0%} | {off:.0%} |")
+    print(f"\nwall time {time.time() - start:.0f} s; work in {work}")
+
+
+if __name__ == "__main__":
+    main()
