@@ -16,7 +16,7 @@ use crate::speaker::vlm::{Frames, Layout, R2R_PROMPT, RXR_PROMPT};
 use crate::train::data::{Sample, Target, samples};
 use crate::train::init::{PIXELS, TokenizerFrom, init};
 use crate::train::model::{Freeze, TrainModel, VtmodStart, default_block};
-use crate::train::sft::{Run, SftOptions, TrainerState, optimiser, resume};
+use crate::train::sft::{EvalSet, Run, SftOptions, TrainerState, optimiser, resume};
 use crate::vlm::vtmod::Order;
 
 pub(super) const HELP: &str = "\
@@ -166,6 +166,16 @@ pub(super) struct SftArgs {
     /// How VTMod's mask features meet the vision tokens [default: --preset's].
     #[arg(long, value_enum)]
     token_order: Option<Order>,
+    /// A held-out set of records, greedy-decoded and scored (BLEU-4, METEOR, CIDEr-D) every
+    /// --eval-every steps and at the end.
+    #[arg(long, value_name = "FILE")]
+    eval: Vec<PathBuf>,
+    /// Decode the held-out set every N steps.
+    #[arg(long, value_name = "N", default_value_t = 100)]
+    eval_every: usize,
+    /// METEOR's data for the held-out scores [default: meteor/ in vti's data directory].
+    #[arg(long, value_name = "DIR")]
+    meteor_data: Option<PathBuf>,
     /// Leave out samples longer than this many tokens.
     #[arg(long, value_name = "N")]
     max_length: Option<usize>,
@@ -305,6 +315,41 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
         anyhow::bail!("no samples to train on");
     }
 
+    let eval_set = if a.eval.is_empty() {
+        None
+    } else {
+        let mut prompts = Vec::new();
+        let mut references = Vec::new();
+        for r in read_records(a.eval.clone())? {
+            let refs: Vec<String> = match (r.references.is_empty(), &r.instruction) {
+                (false, _) => r.references.clone(),
+                (true, Some(i)) => vec![i.clone()],
+                (true, None) => {
+                    anyhow::bail!("held-out record {} has no references or instruction", r.id)
+                }
+            };
+            let mut s = samples(&model.checkpoint, &r, Target::Auto, layout, &prompt, &work)?;
+            prompts.push(s.remove(0));
+            references.push(refs);
+        }
+        let meteor = super::locate::meteor_data(a.meteor_data.as_deref())
+            .to_result()
+            .ok()
+            .and_then(|dir| {
+                crate::metrics::meteor::Meteor::load_with_cache(
+                    dir,
+                    super::locate::cache_dir().as_deref(),
+                )
+                .ok()
+            })
+            .map(std::sync::Arc::new);
+        Some(EvalSet {
+            prompts,
+            references,
+            meteor,
+            max_new_tokens: 150,
+        })
+    };
     let mut opt;
     let state = match &a.resume {
         Some(dir) => {
@@ -337,6 +382,7 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
                 seed: a.seed,
                 save_every: Some(a.save_every).filter(|&n| n > 0),
                 stop_after: a.max_steps,
+                eval_every: Some(a.eval_every).filter(|_| !a.eval.is_empty()),
             };
             opt = optimiser(&model, &options)?;
             let spe = crate::train::sft::steps_per_epoch(all.len(), options.batch);
@@ -373,6 +419,7 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
         samples: &all,
         opts: options,
         out: a.out.clone(),
+        eval: eval_set.as_ref(),
     };
     let end = run.train(opt, state, &bars, &mut on_step)?;
     drop(bars);

@@ -42,6 +42,9 @@ pub struct SftOptions {
     /// Stop after this many steps (the schedule still spans the whole run), for tests and
     /// for splitting a run.
     pub stop_after: Option<usize>,
+    /// Greedy-decode the held-out set every this many steps (and at the end), when there is one.
+    #[serde(default)]
+    pub eval_every: Option<usize>,
 }
 
 impl Default for SftOptions {
@@ -57,6 +60,7 @@ impl Default for SftOptions {
             seed: 42,
             save_every: Some(200),
             stop_after: None,
+            eval_every: None,
         }
     }
 }
@@ -89,6 +93,102 @@ pub struct StepLog {
     /// Resident memory of the process, bytes (Linux).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rss_bytes: Option<u64>,
+    /// The held-out set's scores, on the steps it was decoded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval: Option<EvalScores>,
+}
+
+/// Scores of greedy instructions for the held-out set (vti eval's numbers).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalScores {
+    /// Items decoded.
+    pub items: usize,
+    /// BLEU-4.
+    pub bleu4: f64,
+    /// METEOR, when its data was found.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub meteor: Option<f64>,
+    /// CIDEr-D.
+    pub cider: f64,
+    /// The first item's instruction, to read along.
+    pub example: String,
+}
+
+/// A held-out set: prompts (samples whose answers are ignored) and their references.
+pub struct EvalSet {
+    /// One per record.
+    pub prompts: Vec<Sample>,
+    /// Each prompt's references.
+    pub references: Vec<Vec<String>>,
+    /// METEOR's scorer, when its data was found.
+    pub meteor: Option<std::sync::Arc<crate::metrics::meteor::Meteor>>,
+    /// The most tokens of an instruction.
+    pub max_new_tokens: usize,
+}
+
+/// Greedy instructions of `model` for `set`, scored.
+pub fn evaluate(model: &mut TrainModel, set: &EvalSet) -> Result<EvalScores, TrainError> {
+    use crate::metrics::corpus::{self, Item, MeteorSource, Options};
+    use crate::vlm::generate::{Sampling, generate};
+    let ckpt = &mut model.checkpoint;
+    let stop = ckpt.tokenizer.stop.clone();
+    let sampling = Sampling {
+        max_new_tokens: set.max_new_tokens,
+        ..Sampling::default()
+    };
+    let merge = ckpt.model.config().vision_config.spatial_merge_size;
+    let mut items = Vec::with_capacity(set.prompts.len());
+    for (s, refs) in set.prompts.iter().zip(&set.references) {
+        let ids = &s.ids[..s.prompt_len];
+        let out = match &ckpt.vtmod {
+            Some(vt) if !s.masks.is_empty() => {
+                let grids: Vec<_> = s.images.iter().map(|i| i.grid).collect();
+                let f = vt.features(&s.masks, &grids, merge)?.detach();
+                generate(
+                    &mut ckpt.model,
+                    ids,
+                    &s.images,
+                    &mut vt.hook(&f),
+                    &sampling,
+                    &stop,
+                )?
+            }
+            _ => generate(
+                &mut ckpt.model,
+                ids,
+                &s.images,
+                &mut |_, x| Ok(x),
+                &sampling,
+                &stop,
+            )?,
+        };
+        ckpt.model.text.clear_cache();
+        items.push(Item {
+            id: s.id.clone(),
+            candidate: ckpt.tokenizer.decode(&out)?,
+            references: refs.clone(),
+        });
+    }
+    let opts = Options {
+        meteor: set
+            .meteor
+            .clone()
+            .map(MeteorSource::Loaded)
+            .ok_or(crate::metrics::MetricsError::NotRequested("METEOR")),
+        ..Options::default()
+    };
+    let report = corpus::evaluate(&items, &opts)
+        .ok_or_else(|| TrainError::Data("the held-out set is empty".into()))?;
+    Ok(EvalScores {
+        items: report.items,
+        bleu4: report.bleu[3],
+        meteor: report.meteor.value(),
+        cider: report.cider,
+        example: items
+            .first()
+            .map(|i| i.candidate.clone())
+            .unwrap_or_default(),
+    })
 }
 
 /// Where a run stands: written as `trainer_state.json` in every checkpoint.
@@ -188,6 +288,8 @@ pub struct Run<'a> {
     pub opts: SftOptions,
     /// Where checkpoints go.
     pub out: PathBuf,
+    /// The held-out set, when there is one.
+    pub eval: Option<&'a EvalSet>,
 }
 
 impl Run<'_> {
@@ -205,6 +307,7 @@ impl Run<'_> {
             samples,
             opts,
             out,
+            eval,
         } = self;
         let n = samples.len();
         if n == 0 {
@@ -249,6 +352,14 @@ impl Run<'_> {
             opt.step(&acc.grads, factor)?;
             state.step += 1;
             let seconds = started.elapsed().as_secs_f64();
+            let last = state.step == stop;
+            let scores = match (eval, opts.eval_every) {
+                (Some(set), Some(e)) if last || (e > 0 && state.step % e == 0) => {
+                    progress.note("decoding the held-out set");
+                    Some(evaluate(model, set)?)
+                }
+                _ => None,
+            };
             let log = StepLog {
                 step: state.step,
                 total_steps: total,
@@ -262,6 +373,7 @@ impl Run<'_> {
                 seconds,
                 skipped,
                 rss_bytes: rss_bytes(),
+                eval: scores,
             };
             on_step(&log)?;
             progress.set((state.step - begin) as u64);
@@ -270,7 +382,6 @@ impl Run<'_> {
                 log.loss, log.lr, log.tokens_per_s
             ));
             state.log.push(log);
-            let last = state.step == stop;
             if last
                 || opts
                     .save_every

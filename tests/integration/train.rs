@@ -169,6 +169,10 @@ fn a_tiny_model_learns_tours_to_their_exact_text_and_the_speaker_reads_its_check
             "100",
             "--save-every",
             "0",
+            "--eval",
+            "tours.jsonl",
+            "--eval-every",
+            "50",
         ],
     )
     .ok();
@@ -200,6 +204,11 @@ fn a_tiny_model_learns_tours_to_their_exact_text_and_the_speaker_reads_its_check
     for key in ["lr", "grad_norm", "tokens_per_s", "rss_bytes"] {
         assert!(log[50][key].is_number(), "{key}");
     }
+    // The held-out set (here the training tours) is decoded at steps 50 and 100 only.
+    let evals: Vec<usize> = (0..100).filter(|&i| log[i].get("eval").is_some()).collect();
+    assert_eq!(evals, [49, 99]);
+    let bleu4 = log[99]["eval"]["bleu4"].as_f64().unwrap();
+    assert!(bleu4 > 0.99, "BLEU-4 {bleu4}");
     let after = vti(
         &[
             "--workdir",

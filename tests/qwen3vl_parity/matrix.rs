@@ -335,3 +335,44 @@ fn sft_gradients_match_the_reference() {
         worst.0
     );
 }
+
+/// The authors' `save_pretrained` also writes VTMod's tensors into the safetensors
+/// (`_vp_encoder.*`, `model.visual._vp_adapters.*`): such a checkpoint loads, for the speaker and
+/// the trainer, and the `.pt` files stay what VTMod is read from.
+#[test]
+fn checkpoints_of_the_authors_trainer_load() {
+    use vti::train::model::{Freeze, TrainModel, VtmodStart};
+    let case = CASES[0];
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for f in std::fs::read_dir(case_dir(case).join("model"))
+        .unwrap()
+        .flatten()
+    {
+        std::fs::copy(f.path(), d.join(f.file_name())).unwrap();
+    }
+    let mut tensors =
+        candle_core::safetensors::load(d.join("model.safetensors"), &Device::Cpu).unwrap();
+    let extra = Tensor::ones(7, DType::F32, &Device::Cpu).unwrap();
+    tensors.insert("_vp_encoder.features.0.bias".into(), extra.clone());
+    tensors.insert("model.visual._vp_adapters.7.gate".into(), extra);
+    candle_core::safetensors::save(&tensors, d.join("model.safetensors")).unwrap();
+    let want = Expected::load(case);
+    let mut ckpt =
+        Checkpoint::load(d, DType::F32, &Device::Cpu, UseVtmod::On, Order::Reference).unwrap();
+    let r = record(case);
+    let p = prepare(&ckpt, &r, &prompt(case), Layout::default(), &case_dir(case)).unwrap();
+    let f = p.features(&ckpt).unwrap();
+    let at = want.ints("logits_at");
+    let (logits, _, _) = run(&mut ckpt, &p.ids, &p.images, f.as_ref(), &at, 1);
+    assert!(max_diff(&logits, want.get("vtmod.logits")) < LOGIT_TOLERANCE);
+    TrainModel::load(
+        d,
+        DType::F32,
+        &Device::Cpu,
+        &VtmodStart::Checkpoint,
+        Order::Reference,
+        Freeze::default(),
+    )
+    .unwrap();
+}
