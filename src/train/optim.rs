@@ -87,9 +87,9 @@ impl AdamW {
             let Some(g) = g else { continue };
             let group = self.groups[p.group];
             let lr = group.lr * scale;
-            let g = g.to_dtype(p.m.dtype())?;
-            p.m = ((&p.m * b1)? + (&g * (1.0 - b1))?)?;
-            p.v = ((&p.v * b2)? + (g.sqr()? * (1.0 - b2))?)?;
+            let g = g.detach().to_dtype(p.m.dtype())?;
+            p.m = ((&p.m * b1)? + (&g * (1.0 - b1))?)?.detach();
+            p.v = ((&p.v * b2)? + (g.sqr()? * (1.0 - b2))?)?.detach();
             let mut w = p.var.as_tensor().detach();
             if p.decay && group.weight_decay > 0.0 {
                 w = (w * (1.0 - lr * group.weight_decay))?;
@@ -173,7 +173,9 @@ impl Accumulated {
     pub fn add(&mut self, params: &[Param], store: &GradStore) -> Result<()> {
         for (slot, p) in self.grads.iter_mut().zip(params) {
             if let Some(g) = store.get(p.var.as_tensor()) {
-                let g = g.to_dtype(DType::F32)?;
+                // A gradient is computed from the step's activations; detached, it does not
+                // keep the step's whole graph alive in the optimiser's moments.
+                let g = g.detach().to_dtype(DType::F32)?;
                 *slot = Some(match slot.take() {
                     Some(s) => (s + g)?,
                     None => g,
