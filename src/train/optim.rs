@@ -174,8 +174,9 @@ impl Accumulated {
         for (slot, p) in self.grads.iter_mut().zip(params) {
             if let Some(g) = store.get(p.var.as_tensor()) {
                 // A gradient is computed from the step's activations; detached, it does not
-                // keep the step's whole graph alive in the optimiser's moments.
-                let g = g.detach().to_dtype(DType::F32)?;
+                // keep the step's whole graph alive in the optimiser's moments. It is summed in
+                // the parameter's dtype, as the authors' pure-bf16 trainer sums `.grad`.
+                let g = g.detach();
                 *slot = Some(match slot.take() {
                     Some(s) => (s + g)?,
                     None => g,
