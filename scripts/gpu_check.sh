@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The checks that need an NVIDIA GPU, as one short run on a lent device machine: build with
 # --features cuda, run the Qwen3-VL parity tests on the GPU (tests/qwen3vl_parity.rs, including
-# cuda_matches_the_reference), then the instruction-model benchmark on the GPU.
+# cuda_matches_the_reference), then the instruction-model benchmark and one timed SFT step on
+# 8B shapes on the GPU.
 #
 # Usage: scripts/gpu_check.sh
 # Needs cargo, nvcc and the build's system libraries (scripts/setup.sh installs the latter where
@@ -12,3 +13,4 @@ export CUDA_COMPUTE_CAP="${CUDA_COMPUTE_CAP:-90}"
 if [ -x "$HOME/.cargo/bin/cargo" ]; then export PATH="$HOME/.cargo/bin:$PATH"; fi
 cargo test --release --locked --features cuda --test qwen3vl_parity
 bash scripts/bench/bench_vlm.sh --device cuda --dtype bf16
+bash scripts/bench/bench_sft_step.sh --device cuda --layers 2 --frames 8
