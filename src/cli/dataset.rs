@@ -36,7 +36,7 @@ Examples:
 #[derive(Debug, Subcommand)]
 pub(super) enum Command {
     /// Import a dataset as records: VLN-CE episodes (R2R-CE, RxR-CE) or the authors' layout.
-    #[command(subcommand)]
+    #[command(subcommand, after_help = IMPORT_EXAMPLES)]
     Import(Import),
     /// Export records with keyframes in the authors' layout.
     #[command(subcommand)]

@@ -5,7 +5,6 @@ use std::path::Path;
 
 use image::{Rgb, RgbImage};
 
-use super::sft::StepLog;
 use crate::workdir::save_png;
 
 const W: u32 = 720;
@@ -87,37 +86,30 @@ fn label(v: f64) -> String {
     }
 }
 
-/// The picture of `log`.
-pub fn draw(log: &[StepLog]) -> RgbImage {
+/// The picture of the losses `log` (step, loss).
+pub fn draw(log: &[(usize, f64)]) -> RgbImage {
     let mut img = RgbImage::from_pixel(W, H, Rgb([255, 255, 255]));
     let (x0, x1) = (LEFT as f64, (W - RIGHT) as f64);
     let (y0, y1) = ((H - BOTTOM) as f64, TOP as f64);
     let axis = Rgb([120, 120, 120]);
     line(&mut img, (x0, y0), (x1, y0), axis, 1);
     line(&mut img, (x0, y0), (x0, y1), axis, 1);
-    let losses: Vec<f64> = log
-        .iter()
-        .map(|l| l.loss)
-        .filter(|l| l.is_finite())
-        .collect();
+    let log: Vec<(usize, f64)> = log.iter().copied().filter(|l| l.1.is_finite()).collect();
+    let losses: Vec<f64> = log.iter().map(|l| l.1).collect();
     if losses.is_empty() {
         return img;
     }
     let lo = losses.iter().cloned().fold(f64::INFINITY, f64::min);
     let hi = losses.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
     let span = (hi - lo).max(1e-9);
-    let (s0, s1) = (log[0].step as f64, log[log.len() - 1].step as f64);
+    let (s0, s1) = (log[0].0 as f64, log[log.len() - 1].0 as f64);
     let xs = |s: f64| x0 + (s - s0) / (s1 - s0).max(1.0) * (x1 - x0);
     let ys = |v: f64| y0 - (v - lo) / span * (y0 - y1);
     for k in 1..4 {
         let y = y0 - (y0 - y1) * k as f64 / 4.0;
         line(&mut img, (x0 + 1.0, y), (x1, y), Rgb([232, 232, 232]), 1);
     }
-    let points: Vec<(f64, f64)> = log
-        .iter()
-        .filter(|l| l.loss.is_finite())
-        .map(|l| (xs(l.step as f64), ys(l.loss)))
-        .collect();
+    let points: Vec<(f64, f64)> = log.iter().map(|l| (xs(l.0 as f64), ys(l.1))).collect();
     for w in points.windows(2) {
         line(&mut img, w[0], w[1], Rgb([160, 190, 230]), 1);
     }
@@ -136,14 +128,8 @@ pub fn draw(log: &[StepLog]) -> RgbImage {
     text(&mut img, 4, TOP, &label(hi), 2);
     text(&mut img, 4, H - BOTTOM - 10, &label(lo), 2);
     text(&mut img, 4, H / 2 - 5, "loss", 2);
-    text(
-        &mut img,
-        LEFT,
-        H - BOTTOM + 10,
-        &format!("{}", log[0].step),
-        2,
-    );
-    let last = format!("{}", log[log.len() - 1].step);
+    text(&mut img, LEFT, H - BOTTOM + 10, &format!("{}", log[0].0), 2);
+    let last = format!("{}", log[log.len() - 1].0);
     text(
         &mut img,
         W - RIGHT - 8 * last.len() as u32,
@@ -155,10 +141,29 @@ pub fn draw(log: &[StepLog]) -> RgbImage {
     img
 }
 
-/// Writes the picture of `log` to `path` (nothing when the log is empty).
-pub fn write(path: &Path, log: &[StepLog]) -> std::io::Result<()> {
+/// Writes the picture of `log` (step, loss) to `path` (nothing when the log is empty).
+pub fn write(path: &Path, log: &[(usize, f64)]) -> std::io::Result<()> {
     if log.is_empty() {
         return Ok(());
     }
     save_png(&image::DynamicImage::ImageRgb8(draw(log)), path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_curve_is_drawn_from_the_first_step_to_the_last() {
+        let log: Vec<(usize, f64)> = (1..=50).map(|s| (s, 5.0 / s as f64)).collect();
+        let img = draw(&log);
+        let blue = |x: u32| (0..H).any(|y| img.get_pixel(x, y).0 == [20, 80, 180]);
+        assert!(blue(LEFT + 2) && blue(W - RIGHT - 2));
+        // The first loss is at the top, the last at the bottom.
+        let top = (0..H)
+            .find(|&y| img.get_pixel(LEFT + 1, y).0 == [20, 80, 180])
+            .unwrap();
+        assert!(top < TOP + 10, "{top}");
+        assert_eq!(draw(&[]).dimensions(), (W, H));
+    }
 }

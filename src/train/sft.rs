@@ -409,7 +409,15 @@ pub fn save_state(
 ) -> Result<(), TrainError> {
     let json = serde_json::to_string_pretty(state).expect("the state is JSON") + "\n";
     model.save(dest, opt.state(), vec![("trainer_state.json".into(), json)])?;
-    super::curve::write(&dest.join("loss.png"), &state.log).map_err(|e| TrainError::Io {
+    super::curve::write(
+        &dest.join("loss.png"),
+        &state
+            .log
+            .iter()
+            .map(|l| (l.step, l.loss))
+            .collect::<Vec<_>>(),
+    )
+    .map_err(|e| TrainError::Io {
         path: dest.join("loss.png"),
         message: e.to_string(),
     })
