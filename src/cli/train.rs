@@ -15,6 +15,7 @@ use crate::speaker::Style;
 use crate::speaker::vlm::{Frames, Layout, R2R_PROMPT, RXR_PROMPT};
 use crate::train::data::{Sample, Target, samples};
 use crate::train::init::{PIXELS, TokenizerFrom, init};
+use crate::train::lora::LoraSpec;
 use crate::train::model::{Freeze, TrainModel, VtmodStart, default_block};
 use crate::train::sft::{EvalSet, Run, SftOptions, TrainerState, optimiser, resume};
 use crate::vlm::vtmod::Order;
@@ -142,6 +143,20 @@ pub(super) struct SftArgs {
     /// Parts that do not train.
     #[arg(long, value_enum, value_delimiter = ',')]
     freeze: Vec<Part>,
+    /// Train LoRA adapters of this rank on the decoder instead of the decoder itself (its
+    /// weights are frozen; checkpoints hold the merged weights, and the adapters in adapter/).
+    #[arg(long, value_name = "R")]
+    lora_rank: Option<usize>,
+    /// LoRA's alpha (the update is scaled by alpha / rank) [default: twice the rank].
+    #[arg(long, value_name = "A")]
+    lora_alpha: Option<f64>,
+    /// The decoder layers LoRA adapts.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "q_proj,k_proj,v_proj,o_proj,gate_proj,up_proj,down_proj"
+    )]
+    lora_targets: Vec<String>,
     /// Where VTMod comes from.
     #[arg(long, value_enum, default_value = "auto")]
     vtmod: VtmodArg,
@@ -246,9 +261,12 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
         .clone()
         .or(a.model.clone())
         .expect("clap requires one");
+    if a.lora_rank.is_some() && a.resume.is_some() {
+        anyhow::bail!("resuming a LoRA run is not supported yet: start again from the base model");
+    }
     let freeze = Freeze {
         vit: a.freeze.contains(&Part::Vit),
-        llm: a.freeze.contains(&Part::Llm),
+        llm: a.freeze.contains(&Part::Llm) || a.lora_rank.is_some(),
         vtmod: a.freeze.contains(&Part::Vtmod),
     };
     let config = crate::vlm::Config::from_file(&dir.join("config.json"))?;
@@ -269,6 +287,16 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
     let order = a.token_order.unwrap_or(Order::from(a.preset));
     let bar = Bars::spinner(&format!("loading {}", dir.display()));
     let mut model = TrainModel::load(&dir, dtype, &device, &vtmod, order, freeze)?;
+    if let Some(rank) = a.lora_rank {
+        model.attach_lora(
+            LoraSpec {
+                rank,
+                alpha: a.lora_alpha.unwrap_or(2.0 * rank as f64),
+                targets: a.lora_targets.clone(),
+            },
+            a.seed,
+        )?;
+    }
     drop(bar);
 
     let records = read_records(a.data.clone())?;

@@ -707,7 +707,10 @@ fn scan(
 fn line_spans(text: &str, parts: usize) -> Vec<(usize, usize)> {
     let mut bounds = vec![0];
     for k in 1..parts {
-        let target = text.len() * k / parts;
+        let mut target = text.len() * k / parts;
+        while !text.is_char_boundary(target) {
+            target += 1;
+        }
         let Some(nl) = text[target..].find('\n') else {
             break;
         };
@@ -718,6 +721,19 @@ fn line_spans(text: &str, parts: usize) -> Vec<(usize, usize)> {
     }
     bounds.push(text.len());
     bounds.windows(2).map(|w| (w[0], w[1])).collect()
+}
+
+#[cfg(test)]
+mod span_tests {
+    #[test]
+    fn spans_split_only_at_char_boundaries() {
+        let text = "about\u{fffd}) av\u{fffd} the\u{fffd}k\n".repeat(40);
+        for parts in 1..9 {
+            let spans = super::line_spans(&text, parts);
+            assert_eq!(spans.first().unwrap().0, 0);
+            assert_eq!(spans.last().unwrap().1, text.len());
+        }
+    }
 }
 
 fn cores() -> usize {

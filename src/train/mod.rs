@@ -5,6 +5,7 @@
 //! - [`weights`]: the model's tensors as trainable variables or frozen constants;
 //! - [`init`]: a new checkpoint with random weights from a `config.json`;
 //! - [`model`]: the model being trained, split into trained and frozen parts;
+//! - [`lora`]: low-rank adapters on the decoder, merged on export;
 //! - [`data`]: training samples from records (the inference prompt plus the target);
 //! - [`optim`]: AdamW with parameter groups, the learning-rate schedule, gradient clipping;
 //! - [`save`]: checkpoints (sharded safetensors, the configuration files, VTMod's `.pt` files);
@@ -15,6 +16,7 @@
 pub mod curve;
 pub mod data;
 pub mod init;
+pub mod lora;
 pub mod model;
 pub mod optim;
 pub mod pt;

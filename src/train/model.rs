@@ -7,6 +7,7 @@ use candle_core::{DType, Device};
 use candle_nn::var_builder::SimpleBackend;
 
 use super::TrainError;
+use super::lora::{self, Adapter, LoraSpec};
 use super::save::{self, Contents};
 use super::weights::{Registry, Source, builder, vtmod_draw};
 use crate::vlm::checkpoint::Checkpoint;
@@ -59,6 +60,8 @@ pub struct TrainModel {
     pub vtmod: Option<(Registry, Registry)>,
     /// The folder the model came from (configuration and tokenizer files are copied from it).
     pub source: PathBuf,
+    /// LoRA adapters on the decoder, when attached.
+    pub lora: Option<(LoraSpec, Vec<Adapter>)>,
 }
 
 fn files(dir: &Path) -> Result<Vec<PathBuf>, VlmError> {
@@ -168,10 +171,31 @@ impl TrainModel {
             base: base.clone(),
             vtmod: registries,
             source: dir.to_path_buf(),
+            lora: None,
         })
     }
 
-    /// Every trained variable with its group: 0 for the model, 1 for VTMod.
+    /// Attaches LoRA adapters (`spec`, drawn with `seed`) to the decoder, whose own weights must
+    /// be frozen.
+    pub fn attach_lora(&mut self, spec: LoraSpec, seed: u64) -> Result<(), TrainError> {
+        if self
+            .base
+            .trainable()
+            .iter()
+            .any(|(n, _)| n.starts_with("model.language_model."))
+        {
+            return Err(TrainError::Options(
+                "LoRA trains adapters on a frozen decoder (add --freeze llm)".into(),
+            ));
+        }
+        let m = &mut self.checkpoint.model;
+        let (device, dtype) = (m.device(), m.text.embed_dtype());
+        let adapters = lora::attach(m, &spec, seed, dtype, &device)?;
+        self.lora = Some((spec, adapters));
+        Ok(())
+    }
+
+    /// Every trained variable with its group: 0 for the model (and LoRA), 1 for VTMod.
     pub fn trainable(&self) -> Vec<(String, candle_core::Var, usize)> {
         let mut out: Vec<_> = self
             .base
@@ -179,6 +203,12 @@ impl TrainModel {
             .into_iter()
             .map(|(n, v)| (n, v, 0))
             .collect();
+        if let Some((_, adapters)) = &self.lora {
+            for a in adapters {
+                out.push((format!("{}.lora_A.weight", a.module), a.a.clone(), 0));
+                out.push((format!("{}.lora_B.weight", a.module), a.b.clone(), 0));
+            }
+        }
         if let Some((enc, ad)) = &self.vtmod {
             out.extend(
                 enc.trainable()
@@ -201,10 +231,18 @@ impl TrainModel {
         state: Vec<(String, candle_core::Tensor)>,
         files: Vec<(String, String)>,
     ) -> Result<(), TrainError> {
+        let (model, adapters) = match &self.lora {
+            Some((spec, adapters)) => (
+                lora::merged(self.base.tensors(), adapters, spec)?,
+                Some((lora::peft_tensors(adapters), spec.peft_config())),
+            ),
+            None => (self.base.tensors(), None),
+        };
         save::save(
             dest,
             &Contents {
-                model: self.base.tensors(),
+                model,
+                adapters,
                 vtmod: self.vtmod.as_ref().map(|(e, a)| (e.tensors(), a.tensors())),
                 companions_from: &self.source,
                 state,

@@ -43,6 +43,10 @@ pub struct Contents<'a> {
     pub state: Vec<(String, Tensor)>,
     /// Other files to write (name, text), such as `trainer_state.json`.
     pub files: Vec<(String, String)>,
+    /// LoRA adapters under PEFT's names and PEFT's `adapter_config.json`, written to `adapter/`
+    /// (a folder of its own: transformers would take an `adapter_config.json` beside the
+    /// merged weights for an adapter to load onto a base model).
+    pub adapters: Option<(Vec<(String, Tensor)>, serde_json::Value)>,
     /// The largest shard.
     pub shard_bytes: usize,
 }
@@ -138,6 +142,17 @@ pub fn save(dest: &Path, c: &Contents) -> Result<(), TrainError> {
                 let dir = tmp.join("training_state");
                 std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
                 write_safetensors(&dir.join("optimizer.safetensors"), &c.state)?;
+            }
+            if let Some((tensors, config)) = &c.adapters {
+                let dir = tmp.join("adapter");
+                std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
+                write_safetensors(&dir.join("adapter_model.safetensors"), tensors)?;
+                let path = dir.join("adapter_config.json");
+                std::fs::write(
+                    &path,
+                    serde_json::to_string_pretty(config).expect("json") + "\n",
+                )
+                .map_err(|e| io(&path, e))?;
             }
             for (name, text) in &c.files {
                 let path = tmp.join(name);

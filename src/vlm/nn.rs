@@ -4,8 +4,6 @@
 use candle_core::{D, DType, Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
-pub use candle_nn::{Linear, linear_b};
-
 /// LayerNorm, computed in f32 as PyTorch does for half-precision inputs.
 #[derive(Debug, Clone)]
 pub struct LayerNorm {
@@ -98,7 +96,58 @@ pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor, mask: Option<&Tensor>) -> R
     softmax(&scores)?.matmul(v)
 }
 
+/// A low-rank update of a linear layer (LoRA): `x·Aᵀ·Bᵀ·scale` is added to its output.
+#[derive(Debug, Clone)]
+pub struct Lora {
+    /// (rank, in).
+    pub a: Tensor,
+    /// (out, rank).
+    pub b: Tensor,
+    /// alpha / rank.
+    pub scale: f64,
+}
+
+/// A linear layer, with a LoRA update when one is attached (training only).
+#[derive(Debug, Clone)]
+pub struct Linear {
+    inner: candle_nn::Linear,
+    /// The low-rank update, if any.
+    pub lora: Option<Lora>,
+}
+
+impl Linear {
+    /// A layer of `weight` (out, in) and `bias`.
+    pub fn new(weight: Tensor, bias: Option<Tensor>) -> Linear {
+        Linear {
+            inner: candle_nn::Linear::new(weight, bias),
+            lora: None,
+        }
+    }
+
+    /// The weight (out, in).
+    pub fn weight(&self) -> &Tensor {
+        self.inner.weight()
+    }
+}
+
+impl Module for Linear {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = self.inner.forward(x)?;
+        match &self.lora {
+            None => Ok(y),
+            Some(l) => {
+                let low = x.broadcast_matmul(&l.a.t()?)?.broadcast_matmul(&l.b.t()?)?;
+                y + (low * l.scale)?
+            }
+        }
+    }
+}
+
 /// Loads a linear layer, naming the tensor in the error.
 pub fn linear(vb: VarBuilder, inp: usize, out: usize, bias: bool) -> Result<Linear> {
-    linear_b(inp, out, bias, vb)
+    let l = candle_nn::linear_b(inp, out, bias, vb)?;
+    Ok(Linear {
+        inner: l,
+        lora: None,
+    })
 }

@@ -216,9 +216,32 @@ impl TextModel {
         self.embed.forward(ids)
     }
 
+    /// The dtype of the weights.
+    pub fn embed_dtype(&self) -> DType {
+        self.embed.embeddings().dtype()
+    }
+
     /// Tokens in the KV cache.
     pub fn cached(&self) -> usize {
         self.cached
+    }
+
+    /// The decoder's linear layers by their checkpoint names (`model.language_model.layers.0.
+    /// self_attn.q_proj`, …), for attaching LoRA.
+    pub fn linears_mut(&mut self) -> Vec<(String, &mut Linear)> {
+        let mut out = Vec::new();
+        for (i, l) in self.layers.iter_mut().enumerate() {
+            let p = format!("model.language_model.layers.{i}");
+            let a = &mut l.attn;
+            out.push((format!("{p}.self_attn.q_proj"), &mut a.q_proj));
+            out.push((format!("{p}.self_attn.k_proj"), &mut a.k_proj));
+            out.push((format!("{p}.self_attn.v_proj"), &mut a.v_proj));
+            out.push((format!("{p}.self_attn.o_proj"), &mut a.o_proj));
+            out.push((format!("{p}.mlp.gate_proj"), &mut l.gate));
+            out.push((format!("{p}.mlp.up_proj"), &mut l.up));
+            out.push((format!("{p}.mlp.down_proj"), &mut l.down));
+        }
+        out
     }
 
     /// Empties the KV cache.

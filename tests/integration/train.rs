@@ -524,3 +524,102 @@ fn the_authors_layout_round_trips() {
     )
     .ok();
 }
+
+/// LoRA on the frozen decoder: only the adapted weights change, the checkpoint holds them merged
+/// (W + alpha/r·B·A, which the speaker reads and gives what the model said in training) and the
+/// adapters under PEFT's names.
+#[test]
+fn lora_trains_adapters_and_exports_them_merged_and_as_peft_writes_them() {
+    use candle_core::{DType, Device, Tensor};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    tours(d);
+    sft(
+        d,
+        &[
+            "--model",
+            "tiny",
+            "--out",
+            "lora",
+            "--epochs",
+            "8",
+            "--save-every",
+            "0",
+            "--lora-rank",
+            "4",
+            "--freeze",
+            "vit,vtmod",
+            "--eval",
+            "tours.jsonl",
+            "--eval-every",
+            "1000",
+        ],
+    )
+    .ok();
+    let load = |p: &str| candle_core::safetensors::load(d.join(p), &Device::Cpu).unwrap();
+    let (before, after) = (
+        load("tiny/model.safetensors"),
+        load("lora/final/model.safetensors"),
+    );
+    let adapters = load("lora/final/adapter/adapter_model.safetensors");
+    let config: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(d.join("lora/final/adapter/adapter_config.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        (config["r"].as_u64(), config["lora_alpha"].as_f64()),
+        (Some(4), Some(8.0))
+    );
+    assert_eq!(
+        adapters.len(),
+        2 * 7 * 2,
+        "A and B of 7 layers in each of 2 decoder layers"
+    );
+    let diff = |a: &Tensor, b: &Tensor| {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    };
+    let mut changed = 0;
+    for (name, w) in &before {
+        let module = name.strip_suffix(".weight").unwrap_or(name);
+        let a = adapters.get(&format!("base_model.model.{module}.lora_A.weight"));
+        let b = adapters.get(&format!("base_model.model.{module}.lora_B.weight"));
+        match (a, b) {
+            (Some(a), Some(b)) => {
+                let want = (w + (b.matmul(a).unwrap() * 2.0).unwrap()).unwrap();
+                assert!(diff(&after[name], &want) < 1e-6, "{name} is not W + 2·B·A");
+                changed += usize::from(diff(&after[name], w) > 0.0);
+            }
+            _ => assert_eq!(diff(&after[name], w), 0.0, "{name} changed"),
+        }
+    }
+    assert!(changed > 0, "no adapted weight moved");
+    assert_eq!(after.values().next().unwrap().dtype(), DType::F32);
+    let log = std::fs::read_to_string(d.join("lora/log.jsonl")).unwrap();
+    let last: serde_json::Value = serde_json::from_str(log.lines().last().unwrap()).unwrap();
+    let said = last["eval"]["example"].as_str().unwrap().to_string();
+    let merged = vti(
+        &[
+            "--workdir",
+            "w",
+            "describe",
+            "--speaker",
+            "vlm",
+            "--model",
+            "lora/final",
+            "--prompt-file",
+            "prompt.txt",
+            "tours.jsonl",
+        ],
+        b"",
+        d,
+    )
+    .ok();
+    assert_eq!(merged.stdout().lines().next().unwrap(), said);
+}
