@@ -261,7 +261,11 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
         .clone()
         .or(a.model.clone())
         .expect("clap requires one");
-    if a.lora_rank.is_some() && a.resume.is_some() {
+    let lora_checkpoint = a
+        .resume
+        .as_ref()
+        .is_some_and(|d| d.join("adapter/adapter_config.json").is_file());
+    if (a.lora_rank.is_some() || lora_checkpoint) && a.resume.is_some() {
         anyhow::bail!("resuming a LoRA run is not supported yet: start again from the base model");
     }
     let freeze = Freeze {
