@@ -46,8 +46,10 @@ Examples:
 #[derive(Debug, Subcommand)]
 pub(super) enum Command {
     /// A checkpoint with random weights from a config.json.
+    #[command(long_about = HELP, after_help = EXAMPLES)]
     Init(InitArgs),
     /// Supervised fine-tuning on records with keyframes and targets.
+    #[command(long_about = HELP, after_help = EXAMPLES)]
     Sft(Box<SftArgs>),
 }
 
