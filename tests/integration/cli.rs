@@ -348,6 +348,7 @@ fn help_has_examples_and_version_is_printed() {
         &["keyframes", "--help"],
         &["describe", "--help"],
         &["dataset", "import", "--help"],
+        &["train", "sft", "--help"],
     ] {
         let mut a = args.to_vec();
         let r = vti(&a, b"", dir.path()).ok();
