@@ -30,6 +30,7 @@
 //! | simulator views | [`views::AttachViews`] | `src/views.rs` |
 //! | prompts | [`vtp::Render`] | `src/vtp/` |
 //! | instructions | [`speaker::Describe`] with a [`speaker::Speaker`] | `src/speaker/`, the model in `src/vlm/` |
+//! | training the model (not a stage: it reads all records at once) | [`train::sft::Run`] | `src/train/`, `vti train` |
 //!
 //! The [`stage::Runner`] reads inputs in order (record files, or videos as seed records),
 //! applies a [`stage::Pipeline`] to each, and reports a record that fails without stopping the

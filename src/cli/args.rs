@@ -160,6 +160,35 @@ pub(super) enum DeviceArg {
     Cuda,
 }
 
+/// What the instruction model is shown of a record (`describe`, `video`, `train sft`).
+#[derive(Debug, Clone, clap::Args)]
+pub(super) struct ShownArgs {
+    /// Which frames the model sees.
+    #[arg(long, value_enum, default_value = "overlay")]
+    frames: Frames,
+    /// Leave the `[Action i: …]` text out of the prompt: only the frames carry the route.
+    #[arg(long)]
+    no_action_text: bool,
+    /// The instruction-writer prompt, from a file, instead of vti's for each style.
+    #[arg(long, value_name = "FILE")]
+    prompt_file: Option<PathBuf>,
+}
+
+impl ShownArgs {
+    /// The frames and whether the action text is shown.
+    pub(super) fn layout(&self) -> Layout {
+        Layout {
+            frames: self.frames,
+            action_text: !self.no_action_text,
+        }
+    }
+
+    /// The text of --prompt-file, when given.
+    pub(super) fn prompt(&self) -> anyhow::Result<Option<String>> {
+        prompt_file(self.prompt_file.as_deref())
+    }
+}
+
 /// The instruction model's options (`describe`, `video`).
 #[derive(Debug, Clone, clap::Args)]
 #[command(next_help_heading = "Instruction model (--speaker vlm)")]
@@ -179,15 +208,8 @@ pub(super) struct VlmArgs {
     /// How VTMod's mask features meet the vision tokens [default: --preset's].
     #[arg(long, value_enum)]
     token_order: Option<Order>,
-    /// Which frames the model sees.
-    #[arg(long, value_enum, default_value = "overlay")]
-    frames: Frames,
-    /// Leave the `[Action i: …]` text out of the prompt: only the frames carry the route.
-    #[arg(long)]
-    no_action_text: bool,
-    /// The instruction-writer prompt, from a file, instead of vti's for the style.
-    #[arg(long, value_name = "FILE")]
-    prompt_file: Option<PathBuf>,
+    #[command(flatten)]
+    shown: ShownArgs,
     /// Sampling temperature; 0 decodes greedily.
     #[arg(long, value_name = "T", default_value_t = 0.0)]
     temperature: f64,
@@ -224,16 +246,13 @@ impl VlmArgs {
             anyhow::bail!("--max-pixels must be at least 1024 (32x32)");
         }
         let (device, dtype) = device_and_dtype(self.device, self.dtype)?;
-        let prompt = prompt_file(self.prompt_file.as_deref())?;
+        let prompt = self.shown.prompt()?;
         let opts = VlmOptions {
             dtype,
             device,
             vtmod: self.vtmod,
             order: self.token_order.unwrap_or(Order::from(preset)),
-            layout: Layout {
-                frames: self.frames,
-                action_text: !self.no_action_text,
-            },
+            layout: self.shown.layout(),
             sampling: Decoding {
                 temperature: self.temperature,
                 top_p: self.top_p,
@@ -272,7 +291,7 @@ pub(super) fn device_and_dtype(
 }
 
 /// The text of a `--prompt-file`, trailing whitespace removed; an empty one is an error.
-pub(super) fn prompt_file(path: Option<&Path>) -> anyhow::Result<Option<String>> {
+fn prompt_file(path: Option<&Path>) -> anyhow::Result<Option<String>> {
     let Some(p) = path else { return Ok(None) };
     let text = std::fs::read_to_string(p)
         .with_context(|| format!("cannot read the prompt {}", p.display()))?;

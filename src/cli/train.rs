@@ -1,18 +1,18 @@
 //! `vti train init` and `vti train sft`: a new random checkpoint, and supervised fine-tuning.
 
 use std::io::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Context as _;
 use clap::Subcommand;
 
-use super::args::{DTypeArg, DeviceArg, device_and_dtype, prompt_file};
+use super::args::{DTypeArg, DeviceArg, ShownArgs, device_and_dtype};
 use super::{Bars, Globals};
 use crate::io::{open_input, or_stdin};
 use crate::preset::Preset;
 use crate::record::{Record, RecordReader};
 use crate::speaker::Style;
-use crate::speaker::vlm::{Frames, Layout, R2R_PROMPT, RXR_PROMPT};
+use crate::speaker::vlm::prompt_for;
 use crate::train::data::{Sample, Target, samples};
 use crate::train::init::{PIXELS, TokenizerFrom, init};
 use crate::train::lora::LoraSpec;
@@ -168,15 +168,8 @@ pub(super) struct SftArgs {
     /// Which texts are targets.
     #[arg(long, value_enum, default_value = "auto")]
     target: Target,
-    /// Which frames the model sees.
-    #[arg(long, value_enum, default_value = "overlay")]
-    frames: Frames,
-    /// Leave the `[Action i: …]` text out of the prompt: only the frames carry the route.
-    #[arg(long)]
-    no_action_text: bool,
-    /// The instruction-writer prompt, from a file, instead of vti's for each style.
-    #[arg(long, value_name = "FILE")]
-    prompt_file: Option<PathBuf>,
+    #[command(flatten)]
+    shown: ShownArgs,
     /// Which reading of the method: VTMod's token order.
     #[arg(long, value_enum, default_value = "reference")]
     preset: Preset,
@@ -306,19 +299,10 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
     drop(bar);
 
     let records = read_records(a.data.clone())?;
-    let custom = prompt_file(a.prompt_file.as_deref())?;
-    let prompt = |style: Style| -> String {
-        match (&custom, style) {
-            (Some(p), _) => p.clone(),
-            (None, Style::R2r) => R2R_PROMPT.into(),
-            (None, Style::Rxr) => RXR_PROMPT.into(),
-        }
-    };
+    let custom = a.shown.prompt()?;
+    let prompt = |style: Style| prompt_for(custom.as_deref(), style).to_string();
     let work = g.workdir();
-    let layout = Layout {
-        frames: a.frames,
-        action_text: !a.no_action_text,
-    };
+    let layout = a.shown.layout();
     let limit = a.max_length.or(model
         .checkpoint
         .model
@@ -462,15 +446,8 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
             "vti: {} steps, loss {:.4}; the model is in {}",
             end.step,
             last.loss,
-            checkpoint_of(&a.out, &end).display()
+            a.out.join("final").display()
         );
     }
     Ok(())
-}
-
-/// The folder the last save of a run went to.
-fn checkpoint_of(out: &Path, state: &TrainerState) -> PathBuf {
-    out.join("final")
-        .canonicalize()
-        .unwrap_or_else(|_| out.join(format!("checkpoint-{}", state.step)))
 }

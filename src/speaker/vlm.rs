@@ -302,11 +302,16 @@ impl VlmSpeaker {
 
     /// The prompt for `style`: the one given in the options, else vti's own.
     pub fn prompt(&self, style: Style) -> &str {
-        match (&self.opts.prompt, style) {
-            (Some(p), _) => p,
-            (None, Style::R2r) => R2R_PROMPT,
-            (None, Style::Rxr) => RXR_PROMPT,
-        }
+        prompt_for(self.opts.prompt.as_deref(), style)
+    }
+}
+
+/// The instruction-writer prompt for `style`: `custom` when given, else vti's own.
+pub fn prompt_for(custom: Option<&str>, style: Style) -> &str {
+    match (custom, style) {
+        (Some(p), _) => p,
+        (None, Style::R2r) => R2R_PROMPT,
+        (None, Style::Rxr) => RXR_PROMPT,
     }
 }
 

@@ -112,6 +112,10 @@ pub fn init(
             pixels.0, pixels.1
         )));
     }
+    // Parsed before anything is written into it: indexing a JSON value that is not an object
+    // would panic.
+    serde_json::from_value::<Config>(config.clone())
+        .map_err(|e| TrainError::Options(format!("config.json: {e}")))?;
     let mut config = config.clone();
     let trained = match &tokenizer {
         TokenizerFrom::Corpus { texts, vocab } => Some(train_tokenizer(texts, *vocab)?),

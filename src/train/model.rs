@@ -11,7 +11,7 @@ use super::lora::{self, Adapter, LoraSpec};
 use super::save::{self, Contents};
 use super::weights::{Registry, Source, builder, vtmod_draw};
 use crate::vlm::checkpoint::Checkpoint;
-use crate::vlm::model::Qwen3Vl;
+use crate::vlm::model::{Qwen3Vl, safetensors_files};
 use crate::vlm::vtmod::{Order, VtMod};
 use crate::vlm::{Config, VlmError};
 
@@ -64,26 +64,6 @@ pub struct TrainModel {
     pub lora: Option<(LoraSpec, Vec<Adapter>)>,
 }
 
-fn files(dir: &Path) -> Result<Vec<PathBuf>, VlmError> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| VlmError::Weights {
-            dir: dir.into(),
-            message: e.to_string(),
-        })?
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        return Err(VlmError::Weights {
-            dir: dir.into(),
-            message: "no *.safetensors files".into(),
-        });
-    }
-    Ok(files)
-}
-
 impl TrainModel {
     /// Loads the checkpoint in `dir` in `dtype` on `device`, with VTMod from `vtmod`, every part
     /// but the `freeze`d ones trainable.
@@ -102,8 +82,9 @@ impl TrainModel {
         let config = Config::from_file(&dir.join("config.json"))?;
         // SAFETY: the files are memory-mapped read-only and vti does not write to them while
         // the model is alive (a new checkpoint is always a new folder).
-        let st = unsafe { candle_core::safetensors::MmapedSafetensors::multi(&files(dir)?) }
-            .map_err(|e| weights(crate::vlm::plain(&e)))?;
+        let st =
+            unsafe { candle_core::safetensors::MmapedSafetensors::multi(&safetensors_files(dir)?) }
+                .map_err(|e| weights(crate::vlm::plain(&e)))?;
         let (vb, base) = builder(
             Source::Files(Box::new(st)),
             move |name| {

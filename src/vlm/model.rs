@@ -21,7 +21,7 @@ pub struct Image {
 }
 
 /// The tensors a checkpoint folder holds: every `*.safetensors` file in it.
-fn safetensors_files(dir: &Path) -> Result<Vec<PathBuf>, VlmError> {
+pub fn safetensors_files(dir: &Path) -> Result<Vec<PathBuf>, VlmError> {
     let weights = |message: String| VlmError::Weights {
         dir: dir.into(),
         message,

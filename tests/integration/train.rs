@@ -100,24 +100,27 @@ fn tours(dir: &Path) -> String {
     out
 }
 
+/// `vti train sft` on the tours with the tests' recipe.
+const SFT: [&str; 15] = [
+    "--workdir",
+    "w",
+    "train",
+    "sft",
+    "tours.jsonl",
+    "--batch",
+    "2",
+    "--lr",
+    "3e-3",
+    "--vtmod-lr",
+    "3e-3",
+    "--warmup-ratio",
+    "0.05",
+    "--prompt-file",
+    "prompt.txt",
+];
+
 fn sft(dir: &Path, extra: &[&str]) -> crate::common::Run {
-    let mut args = vec![
-        "--workdir",
-        "w",
-        "train",
-        "sft",
-        "tours.jsonl",
-        "--batch",
-        "2",
-        "--lr",
-        "3e-3",
-        "--vtmod-lr",
-        "3e-3",
-        "--warmup-ratio",
-        "0.05",
-        "--prompt-file",
-        "prompt.txt",
-    ];
+    let mut args = SFT.to_vec();
     args.extend_from_slice(extra);
     vti(&args, b"", dir)
 }
@@ -252,31 +255,9 @@ fn a_run_killed_and_resumed_ends_with_the_weights_of_one_never_stopped() {
     whole.extend_from_slice(&recipe);
     sft(d, &whole).ok();
     // Killed once its second checkpoint is written, wherever it is then.
-    let mut args: Vec<String> = [
-        "--workdir",
-        "w",
-        "train",
-        "sft",
-        "tours.jsonl",
-        "--batch",
-        "2",
-        "--lr",
-        "3e-3",
-        "--vtmod-lr",
-        "3e-3",
-        "--warmup-ratio",
-        "0.05",
-        "--prompt-file",
-        "prompt.txt",
-        "--model",
-        "tiny",
-        "--out",
-        "cut",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    args.extend(recipe.iter().map(|s| s.to_string()));
+    let mut args = SFT.to_vec();
+    args.extend_from_slice(&["--model", "tiny", "--out", "cut"]);
+    args.extend_from_slice(&recipe);
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_vti"))
         .args(&args)
         .current_dir(d)

@@ -8,6 +8,8 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device, Tensor};
+
+use super::{argmax, max_diff};
 use vti::record::{Event, EventKind, Keyframe, Record};
 use vti::speaker::vlm::{Layout, prepare};
 use vti::vlm::Image;
@@ -99,29 +101,6 @@ fn prompt(case: &str) -> String {
         serde_json::from_str(&std::fs::read_to_string(case_dir(case).join("case.json")).unwrap())
             .unwrap();
     spec["prompt"].as_str().unwrap().to_string()
-}
-
-fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-    assert_eq!(a.dims(), b.dims());
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
-}
-
-fn argmax(row: &Tensor) -> u32 {
-    row.flatten_all()
-        .unwrap()
-        .argmax(0)
-        .unwrap()
-        .to_scalar::<u32>()
-        .unwrap()
 }
 
 /// The prompt's logits at `at`, then `n` greedy tokens with the logits that chose each.
