@@ -2,7 +2,7 @@
 # The checks that need an NVIDIA GPU, as one short run on a lent device machine: build with
 # --features cuda, run the Qwen3-VL parity tests on the GPU (tests/qwen3vl_parity.rs, including
 # cuda_matches_the_reference), then the instruction-model benchmark and one timed SFT step on
-# 8B shapes on the GPU.
+# 8B shapes on the GPU (two layers, then all 36 on 32 frames), block-wise recompute on.
 #
 # Usage: scripts/gpu_check.sh
 # Needs cargo, nvcc and the build's system libraries (scripts/setup.sh installs the latter where
@@ -13,4 +13,6 @@ export CUDA_COMPUTE_CAP="${CUDA_COMPUTE_CAP:-90}"
 if [ -x "$HOME/.cargo/bin/cargo" ]; then export PATH="$HOME/.cargo/bin:$PATH"; fi
 cargo test --release --locked --features cuda --test qwen3vl_parity
 bash scripts/bench/bench_vlm.sh --device cuda --dtype bf16
-bash scripts/bench/bench_sft_step.sh --device cuda --layers 2 --frames 8
+bash scripts/bench/bench_sft_step.sh --device cuda --layers 2 --frames 8 --recompute
+# The full 8B (36 decoder layers) on the authors' 32 frames, with recompute: does it fit one GPU?
+bash scripts/bench/bench_sft_step.sh --device cuda --layers 36 --frames 32 --recompute

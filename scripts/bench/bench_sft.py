@@ -14,7 +14,7 @@ each with the `[Action i: …]` text in the prompt and without it (without it on
 and VTMod's masks, carry the route).
 
 Usage: python3 scripts/bench/bench_sft.py [--train N] [--test N] [--epochs N] [--batch N]
-       [--size WxH] [--vti PATH] [--keep DIR]
+       [--size WxH] [--variants a,b-noact,…] [--vti PATH] [--keep DIR]
 Builds the release binary first unless --vti is given. Prints a table and the wall time.
 """
 
@@ -62,6 +62,12 @@ def run(cmd, cwd, stdin=None):
 
 def tours(vti, work, seeds, size, name):
     """Records of tours with these seeds, rendered, with the built-in speaker's targets."""
+    path = os.path.join(work, name)
+    if os.path.exists(path):
+        with open(path) as f:
+            kept = [json.loads(l) for l in f]
+        if len(kept) == len(seeds):
+            return kept
     lines = []
     for s in seeds:
         truth = run([vti, "synth", "--seed", str(s), "--rooms", "3", "--size", size, "--fps", "2",
@@ -70,7 +76,6 @@ def tours(vti, work, seeds, size, name):
         rendered = run([vti, "--workdir", "w", "render", "--views", f"views/{s}"], work, kf)
         lines.append(run([vti, "--workdir", "w", "describe", "--speaker", "builtin", "--format", "jsonl"],
                          work, rendered).decode())
-    path = os.path.join(work, name)
     with open(path, "w") as f:
         f.write("".join(lines))
     return [json.loads(l) for l in "".join(lines).splitlines()]
@@ -93,8 +98,11 @@ def main():
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--size", default="64x48")
     ap.add_argument("--vti")
-    ap.add_argument("--keep")
+    ap.add_argument("--keep", help="work folder; its tours are reused when it has them")
+    ap.add_argument("--variants", default="a,b,c,d,a-noact,b-noact,c-noact,d-noact",
+                    help="cells to run: a, b, c, d (untrained), with -noact for no action text")
     a = ap.parse_args()
+    wanted = set(a.variants.split(","))
     start = time.time()
     vti = a.vti
     if not vti:
@@ -105,6 +113,8 @@ def main():
     os.makedirs(os.path.join(work, "videos"), exist_ok=True)
     train = tours(vti, work, range(1, a.train + 1), a.size, "train.jsonl")
     test = tours(vti, work, range(10001, 10001 + a.test), a.size, "test.jsonl")
+    print(f"targets name {sum(len(turns(r['instruction'])) for r in test) / len(test):.1f} turns a tour",
+          file=sys.stderr)
     with open(os.path.join(work, "prompt.txt"), "w") as f:
         f.write(PROMPT + "\n")
     with open(os.path.join(work, "config.json"), "w") as f:
@@ -123,6 +133,8 @@ def main():
     for action_text in [True, False]:
         text_flag = [] if action_text else ["--no-action-text"]
         for key, (label, flags) in VARIANTS.items():
+            if key + ("" if action_text else "-noact") not in wanted:
+                continue
             t0 = time.time()
             out = f"runs/{key}{'' if action_text else '-noact'}"
             run([vti, "--workdir", "w", "train", "sft", "train.jsonl", "--model", "init", "--out", out,
@@ -134,13 +146,16 @@ def main():
             rows.append((label, action_text, score(texts, test), time.time() - t0))
             print(f"  {label:24s} action text {'on ' if action_text else 'off'}: {rows[-1][2]:.0%} "
                   f"({rows[-1][3]:.0f} s)", file=sys.stderr)
-        texts = describe("init", ["--vtmod", "off"] + text_flag)
-        rows.append(("untrained", action_text, score(texts, test), 0.0))
+        if "d" + ("" if action_text else "-noact") in wanted:
+            texts = describe("init", ["--vtmod", "off"] + text_flag)
+            rows.append(("untrained", action_text, score(texts, test), 0.0))
+
+    def cell(label, action_text):
+        got = [r for r in rows if r[0] == label and r[1] == action_text]
+        return f"{got[0][2]:.0%} ({got[0][3] / 60:.0f} min)" if got else "not run"
     print(f"\n| variant | with [Action i] text | without |\n|---|---|---|")
     for label in [v[0] for v in VARIANTS.values()] + ["untrained"]:
-        on = next(r[2] for r in rows if r[0] == label and r[1])
-        off = next(r[2] for r in rows if r[0] == label and not r[1])
-        print(f"| {label} | {on:.0%} | {off:.0%} |")
+        print(f"| {label} | {cell(label, True)} | {cell(label, False)} |")
     print(f"\nwall time {time.time() - start:.0f} s; work in {work}")
 
 

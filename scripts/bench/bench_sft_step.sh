@@ -4,19 +4,23 @@
 # panoramas with their masks: seconds per sample and peak memory (RSS on the CPU, the GPU's
 # used memory under CUDA).
 #
-# Usage: scripts/bench/bench_sft_step.sh [--device cpu|cuda] [--layers N] [--frames N] [--shapes 8b|tiny]
+# Usage: scripts/bench/bench_sft_step.sh [--device cpu|cuda] [--layers N] [--frames N]
+#        [--shapes 8b|mid|tiny] [--recompute]
 #   --layers: decoder layers of the 36 (default 2); --frames: keyframes (default 8; the authors
-#   train on up to 32); --shapes tiny: a small model with the same code path, for a CPU check.
+#   train on up to 32); --shapes mid: text 1024 wide, vision 256 wide (activations outweigh the
+#   weights, for a CPU check of the memory); tiny: a small model with the same code path;
+#   --recompute: block-wise activation recompute.
 # The vocabulary is a tokenizer trained on the tours' texts, not Qwen's 151,936 tokens.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-device=cpu layers=2 frames=8 shapes=8b
+device=cpu layers=2 frames=8 shapes=8b recompute=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --device) device="$2"; shift 2 ;;
     --layers) layers="$2"; shift 2 ;;
     --frames) frames="$2"; shift 2 ;;
     --shapes) shapes="$2"; shift 2 ;;
+    --recompute) recompute=(--recompute); shift ;;
     *) echo "unknown option $1" >&2; exit 2 ;;
   esac
 done
@@ -38,6 +42,9 @@ actions+="0"
 if [ "$shapes" = 8b ]; then
   text="\"hidden_size\": 4096, \"intermediate_size\": 12288, \"num_attention_heads\": 32, \"num_key_value_heads\": 8, \"head_dim\": 128, \"mrope_section\": [24, 20, 20]"
   vision="\"hidden_size\": 1152, \"intermediate_size\": 4304, \"num_heads\": 16, \"depth\": 27, \"deepstack_visual_indexes\": [8, 16, 24], \"num_position_embeddings\": 2304, \"out_hidden_size\": 4096"
+elif [ "$shapes" = mid ]; then
+  text="\"hidden_size\": 1024, \"intermediate_size\": 3072, \"num_attention_heads\": 16, \"num_key_value_heads\": 8, \"head_dim\": 64, \"mrope_section\": [12, 10, 10]"
+  vision="\"hidden_size\": 256, \"intermediate_size\": 1024, \"num_heads\": 4, \"depth\": 8, \"deepstack_visual_indexes\": [2, 4, 6], \"num_position_embeddings\": 2304, \"out_hidden_size\": 1024"
 else
   text="\"hidden_size\": 64, \"intermediate_size\": 96, \"num_attention_heads\": 4, \"num_key_value_heads\": 2, \"head_dim\": 16, \"mrope_section\": [4, 2, 2]"
   vision="\"hidden_size\": 32, \"intermediate_size\": 48, \"num_heads\": 2, \"depth\": 9, \"deepstack_visual_indexes\": [2, 5, 8], \"num_position_embeddings\": 64, \"out_hidden_size\": 64"
@@ -64,17 +71,18 @@ if [ "$device" = cuda ]; then
 fi
 start=$(date +%s.%N)
 "$vti" --workdir w train sft tours.jsonl --model init --out run --batch 1 --epochs 1 --max-steps 1 \
-  --save-every 0 --device "$device" --dtype "$dtype" 2>/dev/null
+  --save-every 0 --device "$device" --dtype "$dtype" "${recompute[@]}" 2>/dev/null
 end=$(date +%s.%N)
 [ "$device" = cuda ] && kill "$poll"
-python3 - "$work/run/log.jsonl" "$peak" "$frames" "$layers" "$shapes" "$device" "$start" "$end" <<'PY'
+python3 - "$work/run/log.jsonl" "$peak" "$frames" "$layers" "$shapes" "$device" "$start" "$end" "${recompute[*]:-}" <<'PY'
 import json, sys
 log = [json.loads(l) for l in open(sys.argv[1])]
 peak = sys.argv[2]
 gpu = max((int(l) for l in open(peak) if l.strip().isdigit()), default=None) if peak != "/dev/null" else None
 s = log[-1]
-print(f"{sys.argv[5]} shapes, {sys.argv[4]} decoder layers, {sys.argv[3]} frames on {sys.argv[6]}: "
+print(f"{sys.argv[5]} shapes, {sys.argv[4]} decoder layers, {sys.argv[3]} frames on {sys.argv[6]}"
+      f"{', recompute' if sys.argv[9] else ''}: "
       f"{s['seconds']:.2f} s for the step (1 sample, {s['tokens']} answer tokens, {s['tokens_per_s']:.0f} tokens/s); "
-      f"peak RSS {s.get('rss_bytes', 0) / 2**20:.0f} MiB" + (f", GPU {gpu} MiB" if gpu else "")
+      f"peak RSS {s.get('peak_rss_bytes', 0) / 2**20:.0f} MiB" + (f", GPU {gpu} MiB" if gpu else "")
       + f"; whole command {float(sys.argv[8]) - float(sys.argv[7]):.1f} s")
 PY

@@ -142,6 +142,10 @@ pub(super) struct SftArgs {
     /// Stop after N steps (the schedule still spans every epoch).
     #[arg(long, value_name = "N")]
     max_steps: Option<usize>,
+    /// Keep only each block's input and recompute its activations in the backward pass: the
+    /// memory of one block for a second forward pass (what the 8B with 32 frames needs).
+    #[arg(long)]
+    recompute: bool,
     /// Parts that do not train.
     #[arg(long, value_enum, value_delimiter = ',')]
     freeze: Vec<Part>,
@@ -386,6 +390,7 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
                 );
             }
             state.options.stop_after = a.max_steps;
+            state.options.recompute = a.recompute;
             state
         }
         None => {
@@ -401,6 +406,7 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
                 save_every: Some(a.save_every).filter(|&n| n > 0),
                 stop_after: a.max_steps,
                 eval_every: Some(a.eval_every).filter(|_| !a.eval.is_empty()),
+                recompute: a.recompute,
             };
             opt = optimiser(&model, &options)?;
             let spe = crate::train::sft::steps_per_epoch(all.len(), options.batch);

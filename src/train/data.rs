@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use candle_core::Tensor;
+use candle_core::{D, Tensor};
 
 use super::TrainError;
 use crate::record::Record;
@@ -12,6 +12,7 @@ use crate::speaker::Style;
 use crate::speaker::vlm::{Layout, prepare};
 use crate::vlm::Image;
 use crate::vlm::checkpoint::Checkpoint;
+use crate::vlm::text::TextModel;
 
 /// Labels of tokens that are not trained on (PyTorch's `ignore_index`).
 pub const IGNORE: i64 = -100;
@@ -129,4 +130,20 @@ pub fn samples(
             })
         })
         .collect()
+}
+
+/// The summed negative log-likelihood of the answer's tokens given the decoder's final hidden
+/// states (normalised) of the whole sequence.
+pub fn answer_loss(
+    text: &TextModel,
+    hidden: &Tensor,
+    sample: &Sample,
+) -> Result<Tensor, TrainError> {
+    // Position t predicts token t + 1: the answer's tokens are predicted from one before.
+    let n = sample.answer_len();
+    let rows = hidden.narrow(0, sample.prompt_len - 1, n)?;
+    let logits = text.logits(&rows)?;
+    let targets = Tensor::new(&sample.ids[sample.prompt_len..], hidden.device())?.unsqueeze(1)?;
+    let logp = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
+    Ok(logp.gather(&targets, 1)?.neg()?.sum_all()?)
 }

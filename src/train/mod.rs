@@ -11,6 +11,7 @@
 //! - [`save`]: checkpoints (sharded safetensors, the configuration files, VTMod's `.pt` files);
 //! - [`pt`]: PyTorch state-dict files;
 //! - [`sft`]: the training loop;
+//! - [`recompute`]: the backward pass block by block, recomputing activations;
 //! - [`curve`]: the loss curve as a picture.
 
 pub mod curve;
@@ -20,6 +21,7 @@ pub mod lora;
 pub mod model;
 pub mod optim;
 pub mod pt;
+pub mod recompute;
 pub mod save;
 pub mod sft;
 pub mod weights;

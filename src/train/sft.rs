@@ -8,15 +8,16 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use candle_core::{D, DType, Tensor};
+use candle_core::{DType, Tensor};
 use serde::{Deserialize, Serialize};
 
 use super::TrainError;
 use super::data::Sample;
 use super::model::TrainModel;
-use super::optim::{Accumulated, AdamW, Group, cosine_factor, warmup_steps};
+use super::optim::{Accumulated, AdamW, Group, Param, cosine_factor, warmup_steps};
 use crate::rng::Rng;
 use crate::stage::Progress;
+use crate::vlm::chunked::{Mode, SCORE_BUDGET};
 
 /// The recipe.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -45,6 +46,10 @@ pub struct SftOptions {
     /// Greedy-decode the held-out set every this many steps (and at the end), when there is one.
     #[serde(default)]
     pub eval_every: Option<usize>,
+    /// Recompute each block's activations in the backward pass instead of keeping them
+    /// ([`super::recompute`]): a second forward pass for the memory of one block.
+    #[serde(default)]
+    pub recompute: bool,
 }
 
 impl Default for SftOptions {
@@ -61,6 +66,7 @@ impl Default for SftOptions {
             save_every: Some(200),
             stop_after: None,
             eval_every: None,
+            recompute: false,
         }
     }
 }
@@ -93,6 +99,9 @@ pub struct StepLog {
     /// Resident memory of the process, bytes (Linux).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rss_bytes: Option<u64>,
+    /// The most resident memory the process has had so far, bytes (Linux).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub peak_rss_bytes: Option<u64>,
     /// The held-out set's scores, on the steps it was decoded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eval: Option<EvalScores>,
@@ -131,6 +140,7 @@ pub fn evaluate(model: &mut TrainModel, set: &EvalSet) -> Result<EvalScores, Tra
     use crate::metrics::corpus::{self, Item, MeteorSource, Options};
     use crate::vlm::generate::{Sampling, generate};
     let ckpt = &mut model.checkpoint;
+    ckpt.model.set_mode(Mode::Generate);
     let stop = ckpt.tokenizer.stop.clone();
     let sampling = Sampling {
         max_new_tokens: set.max_new_tokens,
@@ -224,7 +234,9 @@ pub fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
 /// The summed cross-entropy of `sample`'s answer tokens under `model`, and its token count.
 pub fn sample_loss(model: &mut TrainModel, sample: &Sample) -> Result<Tensor, TrainError> {
     let ckpt = &mut model.checkpoint;
-    let device = ckpt.model.device();
+    ckpt.model.set_mode(Mode::Train {
+        budget: SCORE_BUDGET,
+    });
     let grids: Vec<_> = sample.images.iter().map(|i| i.grid).collect();
     let merge = ckpt.model.config().vision_config.spatial_merge_size;
     let hidden = match &ckpt.vtmod {
@@ -237,19 +249,34 @@ pub fn sample_loss(model: &mut TrainModel, sample: &Sample) -> Result<Tensor, Tr
             .model
             .hidden_states(&sample.ids, &sample.images, &mut |_, x| Ok(x))?,
     };
-    ckpt.model.text.clear_cache();
-    // Position t predicts token t + 1: the answer's tokens are predicted from one before.
-    let n = sample.answer_len();
-    let rows = hidden.narrow(0, sample.prompt_len - 1, n)?;
-    let logits = ckpt.model.text.logits(&rows)?;
-    let targets = Tensor::new(&sample.ids[sample.prompt_len..], &device)?.unsqueeze(1)?;
-    let logp = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
-    Ok(logp.gather(&targets, 1)?.neg()?.sum_all()?)
+    super::data::answer_loss(&ckpt.model.text, &hidden, sample)
 }
 
-fn rss_bytes() -> Option<u64> {
+/// The loss of `sample` divided by `divisor`, with the gradients of `params` added to `acc`
+/// unless it is not finite.
+pub fn sample_backward(
+    model: &mut TrainModel,
+    sample: &Sample,
+    divisor: f64,
+    params: &[Param],
+    acc: &mut Accumulated,
+    recompute: bool,
+) -> Result<f64, TrainError> {
+    if recompute {
+        return super::recompute::backward(model, sample, divisor, params, acc);
+    }
+    let l = (sample_loss(model, sample)? / divisor)?;
+    let value = l.to_dtype(DType::F64)?.to_scalar::<f64>()?;
+    if value.is_finite() {
+        acc.add(params, &l.backward()?)?;
+    }
+    Ok(value)
+}
+
+/// A memory figure of this process from `/proc/self/status` (`VmRSS`, `VmHWM`), bytes.
+fn memory(field: &str) -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024)
 }
@@ -331,13 +358,18 @@ impl Run<'_> {
             let mut acc = Accumulated::new(opt.params.len());
             let (mut loss, mut skipped, mut read) = (0f64, 0, 0);
             for s in &batch {
-                let l = (sample_loss(model, s)? / tokens as f64)?;
-                let value = l.to_dtype(DType::F64)?.to_scalar::<f64>()?;
+                let value = sample_backward(
+                    model,
+                    s,
+                    tokens as f64,
+                    &opt.params,
+                    &mut acc,
+                    opts.recompute,
+                )?;
                 if !value.is_finite() {
                     skipped += 1;
                     continue;
                 }
-                acc.add(&opt.params, &l.backward()?)?;
                 loss += value;
                 read += s.ids.len();
             }
@@ -372,7 +404,8 @@ impl Run<'_> {
                 tokens_per_s: read as f64 / seconds.max(1e-9),
                 seconds,
                 skipped,
-                rss_bytes: rss_bytes(),
+                rss_bytes: memory("VmRSS:"),
+                peak_rss_bytes: memory("VmHWM:"),
                 eval: scores,
             };
             on_step(&log)?;

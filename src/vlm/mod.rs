@@ -3,6 +3,7 @@
 //!
 //! - [`config`]: the checkpoint's `config.json`;
 //! - [`nn`]: the layers, in differentiable ops only so that the model can be trained;
+//! - [`chunked`]: attention in chunks, with a backward pass that recomputes its scores;
 //! - [`processor`]: images to patches;
 //! - [`prompt`]: the tokenizer and the chat prompt;
 //! - [`generate`]: greedy and sampled decoding;
@@ -12,6 +13,7 @@
 //! - [`vtmod`]: the VTP encoder and the gated modulator.
 
 pub mod checkpoint;
+pub mod chunked;
 pub mod config;
 pub mod generate;
 pub mod model;

@@ -7,6 +7,7 @@ use candle_core::{DType, Device, Result as CResult, Tensor};
 use candle_nn::VarBuilder;
 
 use super::VlmError;
+use super::chunked::Mode;
 use super::config::Config;
 use super::text::{DeepStack, Position, TextModel};
 use super::vision::{Grid, VisionModel, VisionOutput};
@@ -206,27 +207,46 @@ impl Qwen3Vl {
         self.text.clear_cache();
         let grids: Vec<Grid> = images.iter().map(|i| i.grid).collect();
         let (positions, delta) = self.positions(ids, &grids)?;
-        let device = self.device();
-        let ids_t = Tensor::new(ids, &device)?;
-        let mut embeds = self.text.embed(&ids_t)?;
         let vision = self.encode_images(images, after_block)?;
-        let image_at: Vec<u32> = (0..ids.len() as u32)
-            .filter(|&i| ids[i as usize] == self.config.image_token_id)
-            .collect();
-        let deepstack_at = Tensor::new(image_at.as_slice(), &device)?;
-        if let Some(v) = &vision {
-            // Put the image tokens in place of the placeholders' embeddings.
-            let old = embeds.index_select(&deepstack_at, 0)?;
-            let new = v.merged.to_dtype(embeds.dtype())?;
-            embeds = embeds.index_add(&deepstack_at, &(new - old)?, 0)?;
-        }
+        let (embeds, image_at) = self.embed(ids, vision.as_ref().map(|v| &v.merged))?;
         let ds = vision.as_ref().map(|v| DeepStack {
-            positions: &deepstack_at,
+            positions: &image_at,
             features: &v.deepstack,
         });
         let hidden = self.text.forward(&embeds, &positions, ds.as_ref())?;
         self.rope_delta = delta;
         Ok(hidden)
+    }
+
+    /// The decoder's input for `ids`: their embeddings with the image tokens `merged` in place
+    /// of the placeholders, and the placeholders' indexes (where DeepStack adds too).
+    pub fn embed(
+        &self,
+        ids: &[u32],
+        merged: Option<&Tensor>,
+    ) -> Result<(Tensor, Tensor), VlmError> {
+        let device = self.device();
+        let embeds = self.text.embed(&Tensor::new(ids, &device)?)?;
+        let image_at: Vec<u32> = (0..ids.len() as u32)
+            .filter(|&i| ids[i as usize] == self.config.image_token_id)
+            .collect();
+        let image_at = Tensor::new(image_at.as_slice(), &device)?;
+        let embeds = match merged {
+            Some(m) => {
+                let old = embeds.index_select(&image_at, 0)?;
+                let new = m.to_dtype(embeds.dtype())?;
+                embeds.index_add(&image_at, &(new - old)?, 0)?
+            }
+            None => embeds,
+        };
+        Ok((embeds, image_at))
+    }
+
+    /// Sets how the model runs: generation, or training (no KV cache, attention whose backward
+    /// recomputes its scores).
+    pub fn set_mode(&mut self, mode: Mode) {
+        self.vision.set_mode(mode);
+        self.text.set_mode(mode);
     }
 
     /// Feeds one more token after a prefill and returns its logits (1, vocab).

@@ -1,7 +1,10 @@
 //! Layers written in differentiable ops: candle's fused norms, softmax and rotary kernels have no
 //! backward pass, and the same model is trained later.
 
-use candle_core::{D, DType, Module, Result, Tensor};
+use candle_core::backend::BackendStorage;
+use candle_core::{
+    CpuStorage, CustomOp1, D, DType, Layout, Module, Result, Shape, Storage, Tensor,
+};
 use candle_nn::VarBuilder;
 
 /// LayerNorm, computed in f32 as PyTorch does for half-precision inputs.
@@ -132,7 +135,19 @@ impl Linear {
 
 impl Module for Linear {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = self.inner.forward(x)?;
+        let frozen = !self.weight().track_op() && !self.inner.bias().is_some_and(Tensor::track_op);
+        let y = if frozen && x.track_op() {
+            // candle's matmul backward computes a weight-sized gradient for every operand, a
+            // frozen weight's included, and keeps it to the end of the pass; this op's backward
+            // gives the input's gradient only.
+            let out = hand_over(self.inner.forward(&x.detach())?)?;
+            x.apply_op1(FrozenWeight {
+                weight: self.weight().clone(),
+                out,
+            })?
+        } else {
+            self.inner.forward(x)?
+        };
         match &self.lora {
             None => Ok(y),
             Some(l) => {
@@ -143,6 +158,64 @@ impl Module for Linear {
     }
 }
 
+/// A frozen linear layer's output computed beforehand, whose backward pass is `grad · weight`.
+struct FrozenWeight {
+    weight: Tensor,
+    out: Tensor,
+}
+
+impl CustomOp1 for FrozenWeight {
+    fn name(&self) -> &'static str {
+        "frozen-linear"
+    }
+
+    fn cpu_fwd(&self, _: &CpuStorage, _: &Layout) -> Result<(CpuStorage, Shape)> {
+        cpu_storage(&self.out)
+    }
+
+    #[cfg(feature = "cuda")]
+    fn cuda_fwd(
+        &self,
+        _: &candle_core::CudaStorage,
+        _: &Layout,
+    ) -> Result<(candle_core::CudaStorage, Shape)> {
+        cuda_storage(&self.out)
+    }
+
+    fn bwd(&self, _: &Tensor, _: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        Ok(Some(grad.detach().broadcast_matmul(&self.weight)?))
+    }
+}
+
+/// `t` laid out contiguously from the start of its own storage, so that a custom op can hand
+/// its storage over as its output.
+pub fn hand_over(t: Tensor) -> Result<Tensor> {
+    if t.is_contiguous() && t.layout().start_offset() == 0 {
+        Ok(t)
+    } else {
+        t.copy()
+    }
+}
+
+/// A copy of the storage of `t` (see [`hand_over`]) on the CPU.
+pub fn cpu_storage(t: &Tensor) -> Result<(CpuStorage, Shape)> {
+    let (storage, layout) = t.storage_and_layout();
+    match &*storage {
+        Storage::Cpu(s) => Ok((s.try_clone(layout)?, layout.shape().clone())),
+        _ => candle_core::bail!("a precomputed output is not on the CPU"),
+    }
+}
+
+/// A copy of the storage of `t` (see [`hand_over`]) on the GPU.
+#[cfg(feature = "cuda")]
+pub fn cuda_storage(t: &Tensor) -> Result<(candle_core::CudaStorage, Shape)> {
+    let (storage, layout) = t.storage_and_layout();
+    match &*storage {
+        Storage::Cuda(s) => Ok((s.try_clone(layout)?, layout.shape().clone())),
+        _ => candle_core::bail!("a precomputed output is not on the GPU"),
+    }
+}
+
 /// Loads a linear layer, naming the tensor in the error.
 pub fn linear(vb: VarBuilder, inp: usize, out: usize, bias: bool) -> Result<Linear> {
     let l = candle_nn::linear_b(inp, out, bias, vb)?;
@@ -150,4 +223,62 @@ pub fn linear(vb: VarBuilder, inp: usize, out: usize, bias: bool) -> Result<Line
         inner: l,
         lora: None,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    /// A frozen layer passes the input's gradient of the plain product, and no gradient of its
+    /// weight is computed.
+    #[test]
+    fn a_frozen_layer_gives_the_input_gradient_and_none_for_its_weight() {
+        let dev = Device::Cpu;
+        let values = |n: usize, k: f32| (0..n).map(|i| ((i as f32) * k).sin()).collect::<Vec<_>>();
+        let w = Tensor::from_vec(values(12, 0.7), (4, 3), &dev).unwrap();
+        let b = Tensor::from_vec(values(4, 1.3), 4, &dev).unwrap();
+        let x =
+            Var::from_tensor(&Tensor::from_vec(values(6, 0.4), (1, 2, 3), &dev).unwrap()).unwrap();
+        let layer = Linear::new(w.clone(), Some(b.clone()));
+        let y = layer.forward(x.as_tensor()).unwrap();
+        let plain = x
+            .as_tensor()
+            .broadcast_matmul(&w.t().unwrap())
+            .unwrap()
+            .broadcast_add(&b)
+            .unwrap();
+        let diff = |a: &Tensor, b: &Tensor| {
+            (a - b)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
+        };
+        assert!(diff(&y, &plain) < 1e-6);
+        let weights = Tensor::from_vec(values(8, 2.1), (1, 2, 4), &dev).unwrap();
+        let ours = (y * &weights)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let want = (plain * &weights)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let (gx, wx) = (
+            ours.get(x.as_tensor()).unwrap(),
+            want.get(x.as_tensor()).unwrap(),
+        );
+        assert!(diff(gx, wx) < 1e-6);
+        // candle's own product keeps a gradient for the (transposed) weight and the bias too.
+        assert_eq!(want.get_ids().count(), 4);
+        assert_eq!(ours.get_ids().count(), 2, "x and the constant factor only");
+    }
 }

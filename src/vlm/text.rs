@@ -5,8 +5,9 @@
 use candle_core::{DType, Device, Module, Result, Tensor};
 use candle_nn::{Embedding, VarBuilder};
 
+use super::chunked::{self, Mode};
 use super::config::TextConfig;
-use super::nn::{Linear, RmsNorm, apply_rotary, attention, linear};
+use super::nn::{Linear, RmsNorm, apply_rotary, linear};
 
 /// Positions of tokens on the three rotary axes (time, height, width).
 pub type Position = [i64; 3];
@@ -59,6 +60,7 @@ struct Attention {
     kv_heads: usize,
     head_dim: usize,
     cache: Option<(Tensor, Tensor)>,
+    mode: Mode,
 }
 
 impl Attention {
@@ -76,6 +78,7 @@ impl Attention {
             kv_heads: kv,
             head_dim: hd,
             cache: None,
+            mode: Mode::Generate,
         })
     }
 
@@ -110,7 +113,10 @@ impl Attention {
             Some((ck, cv)) => (Tensor::cat(&[ck, &k], 1)?, Tensor::cat(&[cv, &v], 1)?),
             None => (k, v),
         };
-        self.cache = Some((k.clone(), v.clone()));
+        // Training keeps no cache: it would hold every layer's keys and their graph.
+        if self.mode == Mode::Generate {
+            self.cache = Some((k.clone(), v.clone()));
+        }
         // Each key/value head serves heads / kv_heads query heads.
         let groups = self.heads / self.kv_heads;
         let expand = |t: &Tensor| -> Result<Tensor> {
@@ -119,7 +125,7 @@ impl Attention {
                 .broadcast_as((kvh, groups, len, d))?
                 .reshape((kvh * groups, len, d))
         };
-        let o = attention(&q, &expand(&k)?, &expand(&v)?, mask)?;
+        let o = chunked::attend(&q, &expand(&k)?, &expand(&v)?, mask, self.mode)?;
         self.o_proj
             .forward(&o.transpose(0, 1)?.reshape((n, self.heads * hd))?)
     }
@@ -173,6 +179,13 @@ pub struct DeepStack<'a> {
     pub positions: &'a Tensor,
     /// One (image tokens, hidden) tensor per layer, from layer 0 on.
     pub features: &'a [Tensor],
+}
+
+/// What every layer of one call shares: the rotary angles and the causal mask.
+pub struct Context {
+    cos: Tensor,
+    sin: Tensor,
+    mask: Option<Tensor>,
 }
 
 /// The text decoder (`model.language_model`) and `lm_head`.
@@ -252,16 +265,17 @@ impl TextModel {
         self.cached = 0;
     }
 
-    /// Runs `embeds` (tokens, hidden) at `positions` after what the cache holds, and returns the
-    /// final hidden states (tokens, hidden), normalised.
-    pub fn forward(
-        &mut self,
-        embeds: &Tensor,
-        positions: &[Position],
-        deepstack: Option<&DeepStack>,
-    ) -> Result<Tensor> {
-        let n = embeds.dim(0)?;
-        let device = embeds.device();
+    /// Sets how attention runs and whether the KV cache fills.
+    pub fn set_mode(&mut self, mode: Mode) {
+        for l in &mut self.layers {
+            l.attn.mode = mode;
+        }
+        self.clear_cache();
+    }
+
+    /// The rotary angles and causal mask of `n` tokens at `positions` after what the cache holds.
+    pub fn context(&self, positions: &[Position], device: &Device) -> Result<Context> {
+        let n = positions.len();
         let (cos, sin) = mrope(
             positions,
             self.config.head_dim(),
@@ -280,17 +294,50 @@ impl TextModel {
         } else {
             None
         };
-        let mut x = embeds.clone();
-        for (i, layer) in self.layers.iter_mut().enumerate() {
-            x = layer.forward(&x, &cos, &sin, mask.as_ref())?;
-            if let Some(ds) = deepstack
-                && let Some(f) = ds.features.get(i)
-            {
-                x = x.index_add(ds.positions, &f.to_dtype(x.dtype())?, 0)?;
-            }
+        Ok(Context { cos, sin, mask })
+    }
+
+    /// Layers in the decoder.
+    pub fn depth(&self) -> usize {
+        self.layers.len()
+    }
+
+    /// Layer `i` on `x`, then the DeepStack features `tap` added at their positions.
+    pub fn layer(
+        &mut self,
+        i: usize,
+        x: &Tensor,
+        ctx: &Context,
+        tap: Option<(&Tensor, &Tensor)>,
+    ) -> Result<Tensor> {
+        let x = self.layers[i].forward(x, &ctx.cos, &ctx.sin, ctx.mask.as_ref())?;
+        match tap {
+            Some((at, f)) => x.index_add(at, &f.to_dtype(x.dtype())?, 0),
+            None => Ok(x),
         }
-        self.cached += n;
-        self.norm.forward(&x)
+    }
+
+    /// The final norm.
+    pub fn norm(&self, x: &Tensor) -> Result<Tensor> {
+        self.norm.forward(x)
+    }
+
+    /// Runs `embeds` (tokens, hidden) at `positions` after what the cache holds, and returns the
+    /// final hidden states (tokens, hidden), normalised.
+    pub fn forward(
+        &mut self,
+        embeds: &Tensor,
+        positions: &[Position],
+        deepstack: Option<&DeepStack>,
+    ) -> Result<Tensor> {
+        let ctx = self.context(positions, embeds.device())?;
+        let mut x = embeds.clone();
+        for i in 0..self.layers.len() {
+            let tap = deepstack.and_then(|ds| ds.features.get(i).map(|f| (ds.positions, f)));
+            x = self.layer(i, &x, &ctx, tap)?;
+        }
+        self.cached += positions.len();
+        self.norm(&x)
     }
 
     /// Logits of hidden states (tokens, hidden), in f32.

@@ -8,8 +8,9 @@
 use candle_core::{DType, Device, Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
+use super::chunked::{self, Mode};
 use super::config::VisionConfig;
-use super::nn::{LayerNorm, Linear, apply_rotary, attention, linear};
+use super::nn::{LayerNorm, Linear, apply_rotary, linear};
 
 /// One image's patch grid: frames (temporal patches), rows and columns of patches.
 pub type Grid = [usize; 3];
@@ -27,31 +28,6 @@ pub fn window_order(rows: usize, cols: usize, merge: usize) -> Vec<(usize, usize
         }
     }
     out
-}
-
-/// The most attention scores held at once (64 MiB in f32): a large frame's heads are attended a
-/// few at a time, so that a 1080p keyframe does not need gigabytes per block.
-const SCORE_BUDGET: usize = 1 << 24;
-
-/// Attention of (heads, len, d) queries, keys and values, over as many heads at a time as keep
-/// the scores within `budget` values.
-fn attend_in_chunks(q: &Tensor, k: &Tensor, v: &Tensor, budget: usize) -> Result<Tensor> {
-    let (heads, len, _) = q.dims3()?;
-    let step = (budget / (len * len).max(1)).clamp(1, heads);
-    if step == heads {
-        return attention(q, k, v, None);
-    }
-    let mut outs = Vec::with_capacity(heads.div_ceil(step));
-    for h in (0..heads).step_by(step) {
-        let n = step.min(heads - h);
-        outs.push(attention(
-            &q.narrow(0, h, n)?,
-            &k.narrow(0, h, n)?,
-            &v.narrow(0, h, n)?,
-            None,
-        )?);
-    }
-    Tensor::cat(&outs, 0)
 }
 
 struct Mlp {
@@ -94,14 +70,9 @@ impl Block {
         })
     }
 
-    /// `x` is (tokens, hidden); attention runs within each of `segments` (start, length).
-    fn forward(
-        &self,
-        x: &Tensor,
-        cos: &Tensor,
-        sin: &Tensor,
-        segments: &[(usize, usize)],
-    ) -> Result<Tensor> {
+    /// `x` is (tokens, hidden); attention runs within each image of `ctx`.
+    fn forward(&self, x: &Tensor, ctx: &Context) -> Result<Tensor> {
+        let (cos, sin) = (&ctx.cos, &ctx.sin);
         let (n, hidden) = x.dims2()?;
         let hd = hidden / self.heads;
         let qkv = self
@@ -116,10 +87,10 @@ impl Block {
         let q = rot(qkv.narrow(1, 0, 1)?.squeeze(1)?)?;
         let k = rot(qkv.narrow(1, 1, 1)?.squeeze(1)?)?;
         let v = qkv.narrow(1, 2, 1)?.squeeze(1)?;
-        let mut outs = Vec::with_capacity(segments.len());
-        for &(start, len) in segments {
+        let mut outs = Vec::with_capacity(ctx.segments.len());
+        for &(start, len) in &ctx.segments {
             let part = |t: &Tensor| t.narrow(0, start, len)?.transpose(0, 1)?.contiguous();
-            let o = attend_in_chunks(&part(&q)?, &part(&k)?, &part(&v)?, SCORE_BUDGET)?;
+            let o = chunked::attend(&part(&q)?, &part(&k)?, &part(&v)?, None, ctx.mode)?;
             outs.push(o.transpose(0, 1)?.reshape((len, hidden))?);
         }
         let attn = self.proj.forward(&Tensor::cat(&outs, 0)?)?;
@@ -184,6 +155,16 @@ pub struct VisionModel {
     merger: Merger,
     deepstack: Vec<Merger>,
     config: VisionConfig,
+    mode: Mode,
+}
+
+/// What every block of one call shares: the rotary angles and where each image's patches are.
+pub struct Context {
+    cos: Tensor,
+    sin: Tensor,
+    /// (first patch, patches) of each image.
+    segments: Vec<(usize, usize)>,
+    mode: Mode,
 }
 
 impl VisionModel {
@@ -216,7 +197,13 @@ impl VisionModel {
                 .map(|i| Merger::load(vb.pp(format!("deepstack_merger_list.{i}")), c, true))
                 .collect::<Result<_>>()?,
             config: c.clone(),
+            mode: Mode::Generate,
         })
+    }
+
+    /// Sets how attention runs.
+    pub fn set_mode(&mut self, mode: Mode) {
+        self.mode = mode;
     }
 
     /// The configuration.
@@ -310,15 +297,9 @@ impl VisionModel {
         ))
     }
 
-    /// Runs the tower on `pixel_values` (patches, channels·frames·patch²) of the images with
-    /// `grids`. `after_block(i, hidden)` may change the hidden states after block `i` (0-based),
-    /// before any DeepStack tap there; VTMod hooks in this way.
-    pub fn forward(
-        &self,
-        pixel_values: &Tensor,
-        grids: &[Grid],
-        after_block: &mut dyn FnMut(usize, Tensor) -> Result<Tensor>,
-    ) -> Result<VisionOutput> {
+    /// The patch embedding plus positions of `pixel_values` (patches, channels·frames·patch²)
+    /// of the images with `grids`, and what the blocks need to run on it.
+    pub fn embed(&self, pixel_values: &Tensor, grids: &[Grid]) -> Result<(Tensor, Context)> {
         let device = pixel_values.device();
         let x = pixel_values
             .to_dtype(self.patch_weight.dtype())?
@@ -334,21 +315,58 @@ impl VisionModel {
                 start += h * w;
             }
         }
+        let ctx = Context {
+            cos,
+            sin,
+            segments,
+            mode: self.mode,
+        };
+        Ok((embedded, ctx))
+    }
+
+    /// Blocks in the tower.
+    pub fn depth(&self) -> usize {
+        self.blocks.len()
+    }
+
+    /// Block `i` on `x`.
+    pub fn block(&self, i: usize, x: &Tensor, ctx: &Context) -> Result<Tensor> {
+        self.blocks[i].forward(x, ctx)
+    }
+
+    /// The DeepStack tap after block `i`, if there is one: which tap, and its features of `x`.
+    pub fn tap(&self, i: usize, x: &Tensor) -> Result<Option<(usize, Tensor)>> {
+        let idx = &self.config.deepstack_visual_indexes;
+        match idx.iter().position(|&j| j == i) {
+            Some(k) => Ok(Some((k, self.deepstack[k].forward(x)?))),
+            None => Ok(None),
+        }
+    }
+
+    /// The image tokens of the last block's output.
+    pub fn merge(&self, x: &Tensor) -> Result<Tensor> {
+        self.merger.forward(x)
+    }
+
+    /// Runs the tower on `pixel_values` (patches, channels·frames·patch²) of the images with
+    /// `grids`. `after_block(i, hidden)` may change the hidden states after block `i` (0-based),
+    /// before any DeepStack tap there; VTMod hooks in this way.
+    pub fn forward(
+        &self,
+        pixel_values: &Tensor,
+        grids: &[Grid],
+        after_block: &mut dyn FnMut(usize, Tensor) -> Result<Tensor>,
+    ) -> Result<VisionOutput> {
+        let (embedded, ctx) = self.embed(pixel_values, grids)?;
         let mut x = embedded.clone();
         let mut deepstack = Vec::with_capacity(self.deepstack.len());
-        for (i, block) in self.blocks.iter().enumerate() {
-            x = block.forward(&x, &cos, &sin, &segments)?;
-            x = after_block(i, x)?;
-            if let Some(k) = self
-                .config
-                .deepstack_visual_indexes
-                .iter()
-                .position(|&j| j == i)
-            {
-                deepstack.push(self.deepstack[k].forward(&x)?);
+        for i in 0..self.depth() {
+            x = after_block(i, self.block(i, &x, &ctx)?)?;
+            if let Some((_, tap)) = self.tap(i, &x)? {
+                deepstack.push(tap);
             }
         }
-        let merged = self.merger.forward(&x)?;
+        let merged = self.merge(&x)?;
         Ok(VisionOutput {
             embedded,
             merged,
@@ -365,26 +383,6 @@ pub fn patch_count(grids: &[Grid]) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn heads_attended_in_chunks_give_the_same_result() {
-        let dev = Device::Cpu;
-        let t = |seed: f64| Tensor::randn(seed as f32, 1.0, (6, 40, 8), &dev).unwrap();
-        let (q, k, v) = (t(0.0), t(0.5), t(-0.5));
-        let whole = attend_in_chunks(&q, &k, &v, usize::MAX).unwrap();
-        for budget in [1, 3200, 5000] {
-            let parts = attend_in_chunks(&q, &k, &v, budget).unwrap();
-            let d = (&whole - &parts)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
-            assert!(d < 1e-6, "budget {budget}: {d}");
-        }
-    }
 
     #[test]
     fn merge_windows_list_their_patches_row_by_row() {

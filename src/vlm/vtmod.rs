@@ -84,10 +84,10 @@ fn pooling(from: usize, to: usize, device: &Device) -> CResult<Tensor> {
     Tensor::from_vec(m, (to, from), device)
 }
 
-/// A convolution (PyTorch's Conv2d). candle's backward pass of a strided convolution drops the
-/// input gradient's last row or column when the stride does not divide the padded size (a
-/// 75×100 mask, say), and training reaches the encoder's activations; so such an input gets one
-/// more row or column of zeros that no kept output reads, and the extra output is cut off.
+/// A convolution (PyTorch's Conv2d) as one matrix product over gathered patches. candle's own
+/// conv2d computes its input gradient with a direct transposed convolution that is slow on the
+/// CPU (most of a small model's training step) and drops the last row or column when the stride
+/// does not divide the padded size; gathering with narrows and reshapes keeps both passes on gemm.
 struct Conv {
     weight: Tensor,
     bias: Tensor,
@@ -113,18 +113,40 @@ impl Conv {
     }
 
     fn forward(&self, x: &Tensor) -> CResult<Tensor> {
-        let (_, _, h, w) = x.dims4()?;
+        let (b, c, h, w) = x.dims4()?;
         let (o, _, k, _) = self.weight.dims4()?;
         let (s, p) = (self.stride, self.padding);
         let (oh, ow) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
-        let extra = |n: usize| (s - (n + 2 * p - k) % s) % s;
+        // Padded to a multiple of the stride, so that (rows, columns) split into
+        // (rows / s, s, columns / s, s) and a tap at offset (dy, dx) is a plain slice.
+        let (hp, wp) = ((h + 2 * p).div_ceil(s) * s, (w + 2 * p).div_ceil(s) * s);
         let x = x
-            .pad_with_zeros(2, 0, extra(h))?
-            .pad_with_zeros(3, 0, extra(w))?;
-        let y = x.conv2d(&self.weight, p, s, 1, 1)?;
-        y.narrow(2, 0, oh)?
-            .narrow(3, 0, ow)?
-            .broadcast_add(&self.bias.reshape((1, o, 1, 1))?)
+            .pad_with_zeros(2, p, hp - h - p)?
+            .pad_with_zeros(3, p, wp - w - p)?
+            .reshape((b, c, hp / s, s, wp / s, s))?;
+        let mut taps = Vec::with_capacity(k * k);
+        for dy in 0..k {
+            for dx in 0..k {
+                taps.push(
+                    x.narrow(3, dy % s, 1)?
+                        .narrow(5, dx % s, 1)?
+                        .narrow(2, dy / s, oh)?
+                        .narrow(4, dx / s, ow)?
+                        .reshape((b, c, oh * ow))?,
+                );
+            }
+        }
+        // (c·k·k, b·oh·ow), the row order of the flattened (o, c, k, k) weight.
+        let cols = Tensor::stack(&taps, 2)?
+            .permute((1, 2, 0, 3))?
+            .reshape((c * k * k, b * oh * ow))?;
+        self.weight
+            .reshape((o, c * k * k))?
+            .matmul(&cols)?
+            .broadcast_add(&self.bias.reshape((o, 1))?)?
+            .reshape((o, b, oh, ow))?
+            .permute((1, 0, 2, 3))?
+            .contiguous()
     }
 }
 
@@ -395,9 +417,19 @@ impl VtMod {
         &'a self,
         features: &'a Tensor,
     ) -> impl FnMut(usize, Tensor) -> CResult<Tensor> + 'a {
-        move |block, h| match self.adapters.iter().find(|(b, _)| *b == block) {
+        move |block, h| self.modulate(block, h, features)
+    }
+
+    /// The hidden states `h` after `block` with `features` added, if a modulator sits there.
+    pub fn modulate(&self, block: usize, h: Tensor, features: &Tensor) -> CResult<Tensor> {
+        match self.adapters.iter().find(|(b, _)| *b == block) {
             Some((_, a)) => a.forward(&h, features),
             None => Ok(h),
         }
+    }
+
+    /// Whether a modulator sits after `block`.
+    pub fn modulates(&self, block: usize) -> bool {
+        self.adapters.iter().any(|(b, _)| *b == block)
     }
 }

@@ -204,7 +204,13 @@ fn a_tiny_model_learns_tours_to_their_exact_text_and_the_speaker_reads_its_check
     assert_eq!(log.len(), 100);
     let loss = |i: usize| log[i]["loss"].as_f64().unwrap();
     assert!(loss(99) < 0.2 * loss(0), "loss {} → {}", loss(0), loss(99));
-    for key in ["lr", "grad_norm", "tokens_per_s", "rss_bytes"] {
+    for key in [
+        "lr",
+        "grad_norm",
+        "tokens_per_s",
+        "rss_bytes",
+        "peak_rss_bytes",
+    ] {
         assert!(log[50][key].is_number(), "{key}");
     }
     // The held-out set (here the training tours) is decoded at steps 50 and 100 only.
@@ -603,4 +609,65 @@ fn lora_trains_adapters_and_exports_them_merged_and_as_peft_writes_them() {
     )
     .ok();
     assert_eq!(merged.stdout().lines().next().unwrap(), said);
+}
+
+/// The per-step losses and gradient norms of a log.
+fn logged(path: &Path) -> Vec<(f64, f64)> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            (
+                v["loss"].as_f64().unwrap(),
+                v["grad_norm"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn recomputing_activations_trains_as_keeping_them() {
+    use candle_core::Device;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    tours(d);
+    let recipe = ["--model", "tiny", "--epochs", "2", "--save-every", "0"];
+    let mut kept = recipe.to_vec();
+    kept.extend_from_slice(&["--out", "kept"]);
+    sft(d, &kept).ok();
+    let mut again = recipe.to_vec();
+    again.extend_from_slice(&["--out", "again", "--recompute"]);
+    sft(d, &again).ok();
+    let (a, b) = (
+        logged(&d.join("kept/log.jsonl")),
+        logged(&d.join("again/log.jsonl")),
+    );
+    assert_eq!(a.len(), b.len());
+    for (step, (x, y)) in a.iter().zip(&b).enumerate() {
+        let close = |p: f64, q: f64| (p - q).abs() <= 1e-5 * p.abs().max(1.0);
+        assert!(
+            close(x.0, y.0) && close(x.1, y.1),
+            "step {}: {x:?} vs {y:?}",
+            step + 1
+        );
+    }
+    let load = |p: &str| candle_core::safetensors::load(d.join(p), &Device::Cpu).unwrap();
+    for file in ["model.safetensors"] {
+        let (x, y) = (
+            load(&format!("kept/final/{file}")),
+            load(&format!("again/final/{file}")),
+        );
+        for (name, t) in &x {
+            let d = (t - &y[name])
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(d < 1e-4, "{name} differs by {d}");
+        }
+    }
 }

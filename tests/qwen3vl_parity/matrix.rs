@@ -220,7 +220,7 @@ fn sft_gradients_match_the_reference() {
     use vti::train::data::{Target, samples};
     use vti::train::model::{Freeze, TrainModel, VtmodStart};
     use vti::train::optim::Accumulated;
-    use vti::train::sft::{SftOptions, optimiser, sample_loss};
+    use vti::train::sft::{SftOptions, optimiser, sample_backward};
     let case = CASES[1];
     let want = candle_core::safetensors::load(
         case_dir(case).join("sft_gradients.safetensors"),
@@ -265,54 +265,57 @@ fn sft_gradients_match_the_reference() {
     }
     let opt = optimiser(&model, &SftOptions::default()).unwrap();
     let tokens: usize = batch.iter().map(|s| s.answer_len()).sum();
-    let mut acc = Accumulated::new(opt.params.len());
-    let mut loss = 0.0;
-    for s in &batch {
-        let l = (sample_loss(&mut model, s).unwrap() / tokens as f64).unwrap();
-        loss += l.to_scalar::<f32>().unwrap();
-        acc.add(&opt.params, &l.backward().unwrap()).unwrap();
-    }
-    let want_loss = want["loss"].to_vec1::<f32>().unwrap()[0];
-    assert!(
-        (loss - want_loss).abs() < 1e-4,
-        "loss {loss} vs {want_loss}"
-    );
-    let mut compared = 0;
-    let mut worst = (0f32, String::new());
-    for (p, g) in opt.params.iter().zip(&acc.grads) {
-        let reference = want
-            .get(&format!("grad.{}", p.name))
-            .unwrap_or_else(|| panic!("the reference has no gradient for {}", p.name));
-        let g = g
-            .as_ref()
-            .unwrap_or_else(|| panic!("{} got no gradient", p.name));
-        let scale = reference
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-            .max(1e-6);
-        let rel = max_diff(g, reference) / scale;
-        if rel > worst.0 {
-            worst = (rel, p.name.clone());
+    // Both backward passes: through the whole graph, and block by block with recomputation.
+    for recompute in [false, true] {
+        let mut acc = Accumulated::new(opt.params.len());
+        let mut loss = 0.0;
+        for s in &batch {
+            let (m, p) = (&mut model, &opt.params);
+            loss += sample_backward(m, s, tokens as f64, p, &mut acc, recompute).unwrap();
         }
-        compared += 1;
+        let want_loss = want["loss"].to_vec1::<f32>().unwrap()[0] as f64;
+        assert!(
+            (loss - want_loss).abs() < 1e-4,
+            "recompute {recompute}: loss {loss} vs {want_loss}"
+        );
+        let mut compared = 0;
+        let mut worst = (0f32, String::new());
+        for (p, g) in opt.params.iter().zip(&acc.grads) {
+            let reference = want
+                .get(&format!("grad.{}", p.name))
+                .unwrap_or_else(|| panic!("the reference has no gradient for {}", p.name));
+            let g = g
+                .as_ref()
+                .unwrap_or_else(|| panic!("recompute {recompute}: {} got no gradient", p.name));
+            let scale = reference
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
+                .max(1e-6);
+            let rel = max_diff(g, reference) / scale;
+            if rel > worst.0 {
+                worst = (rel, p.name.clone());
+            }
+            compared += 1;
+        }
+        assert_eq!(
+            compared,
+            want.keys().filter(|k| k.starts_with("grad.")).count(),
+            "every parameter"
+        );
+        // f32 on both sides: most tensors agree to 1e-4 of their largest element, the patch
+        // embedding (a sum over every patch) to 9e-4. Dropping the causal mask moves the loss
+        // by 0.04.
+        assert!(
+            worst.0 < 2e-3,
+            "recompute {recompute}: {}: relative gradient difference {}",
+            worst.1,
+            worst.0
+        );
     }
-    assert_eq!(
-        compared,
-        want.keys().filter(|k| k.starts_with("grad.")).count(),
-        "every parameter"
-    );
-    // f32 on both sides: most tensors agree to 1e-4 of their largest element, the patch
-    // embedding (a sum over every patch) to 9e-4. Dropping the causal mask moves the loss by 0.04.
-    assert!(
-        worst.0 < 2e-3,
-        "{}: relative gradient difference {}",
-        worst.1,
-        worst.0
-    );
 }
 
 /// The authors' `save_pretrained` also writes VTMod's tensors into the safetensors
