@@ -32,6 +32,9 @@ clipping to --max-grad-norm. Checkpoints (OUT/checkpoint-STEP every --save-every
 at the end) have the Hugging Face layout plus vp_encoder.pt and vp_adapters.pt, so vti describe,
 transformers and the authors' scripts load them; each also holds the optimiser's state for
 --resume, a loss curve (loss.png) and trainer_state.json. Every step is a line of OUT/log.jsonl.
+A resumed run keeps its recipe, frozen parts and LoRA adapters, and ends with the weights of one
+never stopped. --recompute keeps only each block's input and recomputes its activations in the
+backward pass, so that large models with many frames fit.
 
 `vti train init` writes a checkpoint with random weights from a config.json, with a tokenizer
 taken from another checkpoint or trained on the targets of records, for small experiments.";
@@ -103,11 +106,13 @@ pub(super) struct SftArgs {
     /// Record files (JSON Lines, - for stdin) with keyframes and targets.
     #[arg(value_name = "DATA")]
     data: Vec<PathBuf>,
-    /// The checkpoint to start from (Hub layout; with or without VTMod).
+    /// The checkpoint to start from (Hub layout; with or without VTMod). With --resume of a
+    /// LoRA run: its base model, if it is no longer where the run recorded it.
     #[arg(long, value_name = "DIR", required_unless_present = "resume")]
     model: Option<PathBuf>,
-    /// Go on from a checkpoint this command wrote (its weights, optimiser and step).
-    #[arg(long, value_name = "DIR", conflicts_with = "model")]
+    /// Go on from a checkpoint this command wrote (its weights, optimiser and step; for a LoRA
+    /// run, its adapters on the base model it recorded).
+    #[arg(long, value_name = "DIR")]
     resume: Option<PathBuf>,
     /// Where checkpoints and the log go.
     #[arg(long, value_name = "DIR")]
@@ -264,13 +269,31 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
         .resume
         .as_ref()
         .is_some_and(|d| d.join("adapter/adapter_config.json").is_file());
-    if (a.lora_rank.is_some() || lora_checkpoint) && a.resume.is_some() {
-        anyhow::bail!("resuming a LoRA run is not supported yet: start again from the base model");
+    if a.resume.is_some() && a.lora_rank.is_some() {
+        anyhow::bail!("--lora-rank starts a LoRA run; a resumed one keeps the adapters it saved");
     }
-    let freeze = Freeze {
-        vit: a.freeze.contains(&Part::Vit),
-        llm: a.freeze.contains(&Part::Llm) || a.lora_rank.is_some(),
-        vtmod: a.freeze.contains(&Part::Vtmod),
+    if a.resume.is_some() && a.model.is_some() && !lora_checkpoint {
+        anyhow::bail!(
+            "--resume goes on from the checkpoint's own weights; --model goes with it only for a LoRA run's base model"
+        );
+    }
+    let saved: Option<TrainerState> = match &a.resume {
+        Some(dir) => Some(serde_json::from_str(
+            &std::fs::read_to_string(dir.join("trainer_state.json")).with_context(|| {
+                format!("{} is not a checkpoint of vti train sft", dir.display())
+            })?,
+        )?),
+        None => None,
+    };
+    let freeze = match &saved {
+        // A resumed run trains what it trained.
+        Some(s) if a.freeze.is_empty() => s.options.freeze,
+        Some(_) => anyhow::bail!("a resumed run keeps the parts it froze: leave out --freeze"),
+        None => Freeze {
+            vit: a.freeze.contains(&Part::Vit),
+            llm: a.freeze.contains(&Part::Llm) || a.lora_rank.is_some(),
+            vtmod: a.freeze.contains(&Part::Vtmod),
+        },
     };
     let config = crate::vlm::Config::from_file(&dir.join("config.json"))?;
     let depth = config.vision_config.depth;
@@ -289,7 +312,12 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
     };
     let order = a.token_order.unwrap_or(Order::from(a.preset));
     let bar = Bars::spinner(&format!("loading {}", dir.display()));
-    let mut model = TrainModel::load(&dir, dtype, &device, &vtmod, order, freeze)?;
+    let mut model = if lora_checkpoint {
+        let base = a.model.as_deref();
+        TrainModel::resume_lora(&dir, base, dtype, &device, &vtmod, order, freeze)?
+    } else {
+        TrainModel::load(&dir, dtype, &device, &vtmod, order, freeze)?
+    };
     if let Some(rank) = a.lora_rank {
         model.attach_lora(
             LoraSpec {
@@ -373,13 +401,8 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
         })
     };
     let mut opt;
-    let state = match &a.resume {
-        Some(dir) => {
-            let saved: TrainerState = serde_json::from_str(
-                &std::fs::read_to_string(dir.join("trainer_state.json")).with_context(|| {
-                    format!("{} is not a checkpoint of vti train sft", dir.display())
-                })?,
-            )?;
+    let state = match (&a.resume, saved) {
+        (Some(dir), Some(saved)) => {
             opt = optimiser(&model, &saved.options)?;
             let mut state = resume(dir, &mut opt)?;
             if state.samples != all.len() {
@@ -393,7 +416,7 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
             state.options.recompute = a.recompute;
             state
         }
-        None => {
+        _ => {
             let options = SftOptions {
                 epochs: a.epochs,
                 batch: a.batch,
@@ -407,6 +430,7 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
                 stop_after: a.max_steps,
                 eval_every: Some(a.eval_every).filter(|_| !a.eval.is_empty()),
                 recompute: a.recompute,
+                freeze,
             };
             opt = optimiser(&model, &options)?;
             let spe = crate::train::sft::steps_per_epoch(all.len(), options.batch);

@@ -4,6 +4,9 @@
 //! merged weights (what vti, transformers and the authors' scripts load) and the adapters under
 //! the names PEFT writes (`adapter_model.safetensors`, `adapter_config.json`).
 
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
 use candle_core::{DType, Device, Tensor, Var};
 
 use super::TrainError;
@@ -60,9 +63,10 @@ impl LoraSpec {
         Ok(())
     }
 
-    /// PEFT's `adapter_config.json` for these adapters.
-    pub fn peft_config(&self) -> serde_json::Value {
+    /// PEFT's `adapter_config.json` for these adapters on the model in `base`.
+    pub fn peft_config(&self, base: &Path) -> serde_json::Value {
         serde_json::json!({
+            "base_model_name_or_path": base,
             "peft_type": "LORA", "task_type": "CAUSAL_LM", "r": self.rank,
             "lora_alpha": self.alpha, "lora_dropout": 0.0, "bias": "none",
             "target_modules": self.targets, "fan_in_fan_out": false, "use_rslora": false,
@@ -71,11 +75,62 @@ impl LoraSpec {
     }
 }
 
-/// Attaches adapters to `model`'s targeted decoder layers, drawn with `seed`.
+/// A LoRA checkpoint's adapters: their spec, the base model's folder, and the tensors under
+/// PEFT's names, read from `dir/adapter`.
+pub fn read(dir: &Path) -> Result<(LoraSpec, PathBuf, HashMap<String, Tensor>), TrainError> {
+    let dir = dir.join("adapter");
+    let path = dir.join("adapter_config.json");
+    let bad = |message: String| TrainError::Io {
+        path: path.clone(),
+        message,
+    };
+    let text = std::fs::read_to_string(&path).map_err(|e| bad(e.to_string()))?;
+    let c: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let spec = LoraSpec {
+        rank: c["r"].as_u64().ok_or_else(|| bad("no rank r".into()))? as usize,
+        alpha: c["lora_alpha"]
+            .as_f64()
+            .ok_or_else(|| bad("no lora_alpha".into()))?,
+        targets: serde_json::from_value(c["target_modules"].clone())
+            .map_err(|e| bad(format!("target_modules: {e}")))?,
+    };
+    let base = c["base_model_name_or_path"]
+        .as_str()
+        .ok_or_else(|| bad("no base_model_name_or_path".into()))?
+        .into();
+    let tensors_path = dir.join("adapter_model.safetensors");
+    let tensors = candle_core::safetensors::load(&tensors_path, &Device::Cpu).map_err(|e| {
+        TrainError::Io {
+            path: tensors_path,
+            message: crate::vlm::plain(&e),
+        }
+    })?;
+    Ok((spec, base, tensors))
+}
+
+/// The checkpoint names of the weights `spec` adapts in a decoder of `layers` layers.
+pub fn adapted_weights(spec: &LoraSpec, layers: usize) -> Vec<String> {
+    let mut out = Vec::new();
+    for i in 0..layers {
+        for t in &spec.targets {
+            let part = if ["gate_proj", "up_proj", "down_proj"].contains(&t.as_str()) {
+                "mlp"
+            } else {
+                "self_attn"
+            };
+            out.push(format!("model.language_model.layers.{i}.{part}.{t}.weight"));
+        }
+    }
+    out
+}
+
+/// Attaches adapters to `model`'s targeted decoder layers: drawn with `seed`, or taken from
+/// `saved` (PEFT's names) when a run resumes.
 pub fn attach(
     model: &mut Qwen3Vl,
     spec: &LoraSpec,
     seed: u64,
+    saved: Option<&HashMap<String, Tensor>>,
     dtype: DType,
     device: &Device,
 ) -> Result<Vec<Adapter>, TrainError> {
@@ -94,8 +149,29 @@ pub fn attach(
         let a: Vec<f32> = (0..spec.rank * i)
             .map(|_| rng.range(-bound, bound) as f32)
             .collect();
-        let a = Var::from_tensor(&Tensor::from_vec(a, (spec.rank, i), device)?.to_dtype(dtype)?)?;
-        let b = Var::from_tensor(&Tensor::zeros((o, spec.rank), dtype, device)?)?;
+        let (a, b) = match saved {
+            None => (
+                Tensor::from_vec(a, (spec.rank, i), device)?,
+                Tensor::zeros((o, spec.rank), dtype, device)?,
+            ),
+            Some(saved) => {
+                let get = |which: &str, shape: (usize, usize)| {
+                    let name = format!("base_model.model.{module}.{which}.weight");
+                    match saved.get(&name) {
+                        Some(t) if t.dims2()? == shape => Ok(t.to_device(device)?),
+                        _ => Err(TrainError::Data(format!(
+                            "the saved adapters have no {name} of shape {shape:?}"
+                        ))),
+                    }
+                };
+                (
+                    get("lora_A", (spec.rank, i))?,
+                    get("lora_B", (o, spec.rank))?,
+                )
+            }
+        };
+        let a = Var::from_tensor(&a.to_dtype(dtype)?)?;
+        let b = Var::from_tensor(&b.to_dtype(dtype)?)?;
         layer.lora = Some(Lora {
             a: a.as_tensor().clone(),
             b: b.as_tensor().clone(),

@@ -9,14 +9,14 @@ use candle_nn::var_builder::SimpleBackend;
 use super::TrainError;
 use super::lora::{self, Adapter, LoraSpec};
 use super::save::{self, Contents};
-use super::weights::{Registry, Source, builder, vtmod_draw};
+use super::weights::{Layered, Registry, Source, builder, vtmod_draw};
 use crate::vlm::checkpoint::Checkpoint;
 use crate::vlm::model::{Qwen3Vl, safetensors_files};
 use crate::vlm::vtmod::{Order, VtMod};
 use crate::vlm::{Config, VlmError};
 
 /// Parts of the model that do not train.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Freeze {
     /// The vision tower and its mergers (`model.visual.*`).
     pub vit: bool,
@@ -44,6 +44,19 @@ pub enum VtmodStart {
     },
 }
 
+/// The safetensors files of the checkpoint in `dir`, memory-mapped.
+fn mmap(dir: &Path) -> Result<Box<dyn SimpleBackend>, TrainError> {
+    // SAFETY: the files are memory-mapped read-only and vti does not write to them while the
+    // model is alive (a new checkpoint is always a new folder).
+    let st =
+        unsafe { candle_core::safetensors::MmapedSafetensors::multi(&safetensors_files(dir)?) }
+            .map_err(|e| VlmError::Weights {
+                dir: dir.into(),
+                message: crate::vlm::plain(&e),
+            })?;
+    Ok(Box::new(st))
+}
+
 /// The block a new VTMod modulates in a tower of `depth` blocks: the authors' 7 (of 27), or the
 /// block as deep for towers of 8 blocks or fewer.
 pub fn default_block(depth: usize) -> usize {
@@ -62,6 +75,9 @@ pub struct TrainModel {
     pub source: PathBuf,
     /// LoRA adapters on the decoder, when attached.
     pub lora: Option<(LoraSpec, Vec<Adapter>)>,
+    /// The folder with the decoder's unmerged weights, which LoRA adapters update: `source`,
+    /// or the base model of a resumed LoRA run.
+    pub lora_base: PathBuf,
 }
 
 impl TrainModel {
@@ -75,18 +91,63 @@ impl TrainModel {
         order: Order,
         freeze: Freeze,
     ) -> Result<TrainModel, TrainError> {
+        Self::load_from(dir, mmap(dir)?, dtype, device, vtmod, order, freeze)
+    }
+
+    /// Resumes the LoRA run whose checkpoint is `dir`: every tensor from the checkpoint but the
+    /// adapted layers' weights, which come unmerged from the base model the adapters record
+    /// (or from `base` if given), and the adapters from `dir/adapter`.
+    pub fn resume_lora(
+        dir: &Path,
+        base: Option<&Path>,
+        dtype: DType,
+        device: &Device,
+        vtmod: &VtmodStart,
+        order: Order,
+        freeze: Freeze,
+    ) -> Result<TrainModel, TrainError> {
+        let (spec, recorded, saved) = lora::read(dir)?;
+        let base = base.map(Path::to_path_buf).unwrap_or(recorded);
+        if !base.join("config.json").is_file() {
+            return Err(TrainError::Options(format!(
+                "the base model of this LoRA run, {}, is not there: give its folder with --model",
+                base.display()
+            )));
+        }
+        let config = Config::from_file(&dir.join("config.json"))?;
+        let layered = Layered {
+            top: mmap(&base)?,
+            names: lora::adapted_weights(&spec, config.text_config.num_hidden_layers)
+                .into_iter()
+                .collect(),
+            bottom: mmap(dir)?,
+        };
+        let mut model =
+            Self::load_from(dir, Box::new(layered), dtype, device, vtmod, order, freeze)?;
+        let m = &mut model.checkpoint.model;
+        let (device, dtype) = (m.device(), m.text.embed_dtype());
+        let adapters = lora::attach(m, &spec, 0, Some(&saved), dtype, &device)?;
+        model.lora = Some((spec, adapters));
+        model.lora_base = base;
+        Ok(model)
+    }
+
+    fn load_from(
+        dir: &Path,
+        files: Box<dyn SimpleBackend>,
+        dtype: DType,
+        device: &Device,
+        vtmod: &VtmodStart,
+        order: Order,
+        freeze: Freeze,
+    ) -> Result<TrainModel, TrainError> {
         let weights = |message: String| VlmError::Weights {
             dir: dir.into(),
             message,
         };
         let config = Config::from_file(&dir.join("config.json"))?;
-        // SAFETY: the files are memory-mapped read-only and vti does not write to them while
-        // the model is alive (a new checkpoint is always a new folder).
-        let st =
-            unsafe { candle_core::safetensors::MmapedSafetensors::multi(&safetensors_files(dir)?) }
-                .map_err(|e| weights(crate::vlm::plain(&e)))?;
         let (vb, base) = builder(
-            Source::Files(Box::new(st)),
+            Source::Files(files),
             move |name| {
                 if name.starts_with("model.visual.") {
                     !freeze.vit
@@ -153,6 +214,7 @@ impl TrainModel {
             vtmod: registries,
             source: dir.to_path_buf(),
             lora: None,
+            lora_base: dir.to_path_buf(),
         })
     }
 
@@ -171,7 +233,7 @@ impl TrainModel {
         }
         let m = &mut self.checkpoint.model;
         let (device, dtype) = (m.device(), m.text.embed_dtype());
-        let adapters = lora::attach(m, &spec, seed, dtype, &device)?;
+        let adapters = lora::attach(m, &spec, seed, None, dtype, &device)?;
         self.lora = Some((spec, adapters));
         Ok(())
     }
@@ -215,7 +277,15 @@ impl TrainModel {
         let (model, adapters) = match &self.lora {
             Some((spec, adapters)) => (
                 lora::merged(self.base.tensors(), adapters, spec)?,
-                Some((lora::peft_tensors(adapters), spec.peft_config())),
+                Some((
+                    lora::peft_tensors(adapters),
+                    spec.peft_config(&std::path::absolute(&self.lora_base).map_err(|e| {
+                        TrainError::Io {
+                            path: self.lora_base.clone(),
+                            message: e.to_string(),
+                        }
+                    })?),
+                )),
             ),
             None => (self.base.tensors(), None),
         };

@@ -50,6 +50,9 @@ pub struct SftOptions {
     /// ([`super::recompute`]): a second forward pass for the memory of one block.
     #[serde(default)]
     pub recompute: bool,
+    /// The parts that do not train (a resumed run keeps them).
+    #[serde(default)]
+    pub freeze: super::model::Freeze,
 }
 
 impl Default for SftOptions {
@@ -67,6 +70,7 @@ impl Default for SftOptions {
             stop_after: None,
             eval_every: None,
             recompute: false,
+            freeze: super::model::Freeze::default(),
         }
     }
 }

@@ -129,6 +129,41 @@ impl SimpleBackend for Backend {
     }
 }
 
+/// Tensors named in `names` from `top`, every other from `bottom`: a LoRA run resumes with the
+/// base model's unmerged weights of the adapted layers under the rest of its checkpoint.
+pub struct Layered {
+    /// Where the named tensors come from.
+    pub top: Box<dyn SimpleBackend>,
+    /// The names taken from `top`.
+    pub names: std::collections::HashSet<String>,
+    /// Where the others come from.
+    pub bottom: Box<dyn SimpleBackend>,
+}
+
+impl Layered {
+    fn pick(&self, name: &str) -> &dyn SimpleBackend {
+        if self.names.contains(name) {
+            self.top.as_ref()
+        } else {
+            self.bottom.as_ref()
+        }
+    }
+}
+
+impl SimpleBackend for Layered {
+    fn get(&self, s: Shape, name: &str, h: Init, dtype: DType, dev: &Device) -> Result<Tensor> {
+        self.pick(name).get(s, name, h, dtype, dev)
+    }
+
+    fn get_unchecked(&self, name: &str, dtype: DType, dev: &Device) -> Result<Tensor> {
+        self.pick(name).get_unchecked(name, dtype, dev)
+    }
+
+    fn contains_tensor(&self, name: &str) -> bool {
+        self.pick(name).contains_tensor(name)
+    }
+}
+
 /// A `VarBuilder` over `source` whose tensors train when `trains(name)`, and the registry that
 /// will list them once the model is built.
 pub fn builder(

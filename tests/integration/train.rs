@@ -286,6 +286,10 @@ fn a_run_killed_and_resumed_ends_with_the_weights_of_one_never_stopped() {
         .find(|p| p.join("trainer_state.json").is_file())
         .unwrap();
     let resumed = format!("{}", last.strip_prefix(d).unwrap().display());
+    let err = sft(d, &["--resume", &resumed, "--model", "tiny", "--out", "x"])
+        .fails()
+        .stderr();
+    assert!(err.contains("only for a LoRA run"), "{err}");
     sft(d, &["--resume", &resumed, "--out", "cut"]).ok();
     assert!(
         weights(&d.join("whole/final")) == weights(&d.join("cut/final")),
@@ -670,4 +674,77 @@ fn recomputing_activations_trains_as_keeping_them() {
             assert!(d < 1e-4, "{name} differs by {d}");
         }
     }
+}
+
+#[test]
+fn a_lora_run_resumed_ends_as_one_never_stopped_even_when_its_base_moved() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    tours(d);
+    let recipe = [
+        "--epochs",
+        "4",
+        "--lora-rank",
+        "4",
+        "--freeze",
+        "vit",
+        "--save-every",
+        "0",
+    ];
+    let mut whole = vec!["--model", "tiny", "--out", "whole"];
+    whole.extend_from_slice(&recipe);
+    sft(d, &whole).ok();
+    let mut cut = vec!["--model", "tiny", "--out", "cut", "--max-steps", "2"];
+    cut.extend_from_slice(&recipe);
+    sft(d, &cut).ok();
+    // The checkpoint names its base model; once that moves, resuming says where to point.
+    std::fs::rename(d.join("tiny"), d.join("moved")).unwrap();
+    let err = sft(d, &["--resume", "cut/final", "--out", "resumed"])
+        .fails()
+        .stderr();
+    assert!(
+        err.contains("base model") && err.contains("--model"),
+        "{err}"
+    );
+    let err = sft(
+        d,
+        &[
+            "--resume",
+            "cut/final",
+            "--out",
+            "resumed",
+            "--lora-rank",
+            "8",
+        ],
+    )
+    .fails()
+    .stderr();
+    assert!(err.contains("keeps the adapters"), "{err}");
+    sft(
+        d,
+        &[
+            "--resume",
+            "cut/final",
+            "--model",
+            "moved",
+            "--out",
+            "resumed",
+        ],
+    )
+    .ok();
+    let files = |run: &str| {
+        [
+            "model.safetensors",
+            "adapter/adapter_model.safetensors",
+            "vp_encoder.pt",
+            "training_state/optimizer.safetensors",
+        ]
+        .map(|f| std::fs::read(d.join(run).join("final").join(f)).unwrap())
+    };
+    let (w, c) = (files("whole"), files("resumed"));
+    let same: Vec<bool> = w.iter().zip(&c).map(|(a, b)| a == b).collect();
+    assert!(
+        same.iter().all(|&s| s),
+        "the resumed run ended elsewhere: {same:?}"
+    );
 }
