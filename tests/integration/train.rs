@@ -643,18 +643,28 @@ fn recomputing_activations_trains_as_keeping_them() {
     let mut again = recipe.to_vec();
     again.extend_from_slice(&["--out", "again", "--recompute"]);
     sft(d, &again).ok();
-    let (a, b) = (
-        logged(&d.join("kept/log.jsonl")),
-        logged(&d.join("again/log.jsonl")),
-    );
-    assert_eq!(a.len(), b.len());
-    for (step, (x, y)) in a.iter().zip(&b).enumerate() {
-        let close = |p: f64, q: f64| (p - q).abs() <= 1e-5 * p.abs().max(1.0);
-        assert!(
-            close(x.0, y.0) && close(x.1, y.1),
-            "step {}: {x:?} vs {y:?}",
-            step + 1
-        );
+    // And LoRA on the frozen decoder, whose layers pass gradients through frozen weights.
+    let lora = ["--lora-rank", "4", "--freeze", "vit"];
+    let mut kept_lora = recipe.to_vec();
+    kept_lora.extend_from_slice(&["--out", "kept-lora"]);
+    kept_lora.extend_from_slice(&lora);
+    sft(d, &kept_lora).ok();
+    let mut again_lora = recipe.to_vec();
+    again_lora.extend_from_slice(&["--out", "again-lora", "--recompute"]);
+    again_lora.extend_from_slice(&lora);
+    sft(d, &again_lora).ok();
+    for (x, y) in [("kept", "again"), ("kept-lora", "again-lora")] {
+        let a = logged(&d.join(x).join("log.jsonl"));
+        let b = logged(&d.join(y).join("log.jsonl"));
+        assert_eq!(a.len(), b.len());
+        for (step, (p, q)) in a.iter().zip(&b).enumerate() {
+            let close = |u: f64, v: f64| (u - v).abs() <= 1e-5 * u.abs().max(1.0);
+            assert!(
+                close(p.0, q.0) && close(p.1, q.1),
+                "{x}, step {}: {p:?} vs {q:?}",
+                step + 1
+            );
+        }
     }
     let load = |p: &str| candle_core::safetensors::load(d.join(p), &Device::Cpu).unwrap();
     for file in ["model.safetensors"] {
