@@ -13,6 +13,13 @@ instruction names every turn of the target in the right direction and order (the
 each with the `[Action i: …]` text in the prompt and without it (without it only the frames,
 and VTMod's masks, carry the route).
 
+The learning rate matters more than anything else here. From random weights, at 2e-3 the
+model settles within a hundred steps on the text's prior (the same instruction for every tour
+with the same number of frames) and never reads the frames again: even "which way is the first
+turn", one frame per sample and one pixel telling left from right, stays at chance after 500
+steps in vti (and after 200 in transformers, from the same checkpoint). At 2e-4 both learn that
+readout in about 150 steps, so that is the default.
+
 Usage: python3 scripts/bench/bench_sft.py [--train N] [--test N] [--epochs N] [--batch N]
        [--size WxH] [--variants a,b-noact,…] [--vti PATH] [--keep DIR]
 Builds the release binary first unless --vti is given. Prints a table and the wall time.
@@ -91,11 +98,11 @@ def score(texts, targets):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--train", type=int, default=96)
+    ap.add_argument("--train", type=int, default=400)
     ap.add_argument("--test", type=int, default=40)
-    ap.add_argument("--epochs", type=int, default=6)
+    ap.add_argument("--epochs", type=int, default=8)
     ap.add_argument("--batch", type=int, default=8)
-    ap.add_argument("--lr", type=float, default=2e-3)
+    ap.add_argument("--lr", type=float, default=2e-4)
     ap.add_argument("--size", default="64x48")
     ap.add_argument("--vti")
     ap.add_argument("--keep", help="work folder; its tours are reused when it has them")
