@@ -18,7 +18,9 @@ model settles within a hundred steps on the text's prior (the same instruction f
 with the same number of frames) and never reads the frames again: even "which way is the first
 turn", one frame per sample and one pixel telling left from right, stays at chance after 500
 steps in vti (and after 200 in transformers, from the same checkpoint). At 2e-4 both learn that
-readout in about 150 steps, so that is the default.
+readout in about 150 steps, so that is the default. At that rate 400 steps are still too few
+for the whole task: the loss is still falling and no variant names the turns yet, not even
+with the action text in the prompt. Expect to need several thousand (--epochs).
 
 Usage: python3 scripts/bench/bench_sft.py [--train N] [--test N] [--epochs N] [--batch N]
        [--size WxH] [--variants a,b-noact,…] [--vti PATH] [--keep DIR]
