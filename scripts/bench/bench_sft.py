@@ -22,8 +22,13 @@ readout in about 150 steps, so that is the default. At that rate 400 steps are s
 for the whole task: the loss is still falling and no variant names the turns yet, not even
 with the action text in the prompt. Expect to need several thousand (--epochs).
 
+--probe runs that smallest readout instead of the table: each tour cut to its first keyframe,
+the target the first event alone ("Turn left.", "Turn right.", "Walk forward."), overlays
+without VTMod and without the action text; it prints the share of unseen tours answered right.
+A model that cannot pass it cannot read the route from the frames at all.
+
 Usage: python3 scripts/bench/bench_sft.py [--train N] [--test N] [--epochs N] [--batch N]
-       [--size WxH] [--variants a,b-noact,…] [--vti PATH] [--keep DIR]
+       [--size WxH] [--variants a,b-noact,…] [--probe] [--vti PATH] [--keep DIR]
 Builds the release binary first unless --vti is given. Prints a table and the wall time.
 """
 
@@ -98,6 +103,18 @@ def score(texts, targets):
     return sum(turns(t) == turns(r["instruction"]) for t, r in zip(texts, targets)) / len(targets)
 
 
+FIRST = {"left": "Turn left.", "right": "Turn right.", "forward": "Walk forward."}
+
+
+def first_event(records, path):
+    """The records cut to their first keyframe, with the first event as the target."""
+    with open(path, "w") as f:
+        for r in records:
+            r = dict(r, keyframes=r["keyframes"][:1], instruction=FIRST.get(r["events"][0]["kind"], "Other."))
+            f.write(json.dumps(r) + "\n")
+    return [json.loads(l) for l in open(path)]
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--train", type=int, default=400)
@@ -108,6 +125,7 @@ def main():
     ap.add_argument("--size", default="64x48")
     ap.add_argument("--vti")
     ap.add_argument("--keep", help="work folder; its tours are reused when it has them")
+    ap.add_argument("--probe", action="store_true", help="the first-turn readout instead of the table")
     ap.add_argument("--variants", default="a,b,c,d,a-noact,b-noact,c-noact,d-noact",
                     help="cells to run: a, b, c, d (untrained), with -noact for no action text")
     a = ap.parse_args()
@@ -137,6 +155,19 @@ def main():
         out = run([vti, "--workdir", "w", "describe", "--speaker", "vlm", "--model", model, "--prompt-file",
                    "prompt.txt", "--max-new-tokens", "80", "test.jsonl"] + extra, work)
         return out.decode().splitlines()
+
+    if a.probe:
+        first_event(train, os.path.join(work, "probe_train.jsonl"))
+        targets = first_event(test, os.path.join(work, "probe_test.jsonl"))
+        shown = ["--frames", "overlay", "--vtmod", "off", "--no-action-text"]
+        run([vti, "--workdir", "w", "train", "sft", "probe_train.jsonl", "--model", "init", "--out", "runs/probe",
+             "--epochs", str(a.epochs), "--batch", str(a.batch), "--lr", str(a.lr), "--save-every", "0",
+             "--prompt-file", "prompt.txt"] + shown, work)
+        out = run([vti, "--workdir", "w", "describe", "--speaker", "vlm", "--model", "runs/probe/final",
+                   "--prompt-file", "prompt.txt", "--max-new-tokens", "8", "probe_test.jsonl"] + shown, work)
+        right = sum(t.strip() == r["instruction"] for t, r in zip(out.decode().splitlines(), targets))
+        print(f"first-turn probe: {right} of {len(targets)} unseen tours right; wall time {time.time() - start:.0f} s")
+        return
 
     rows = []
     for action_text in [True, False]:
