@@ -20,7 +20,7 @@ turn", one frame per sample and one pixel telling left from right, stays at chan
 steps in vti (and after 200 in transformers, from the same checkpoint). At 2e-4 both learn that
 readout in about 150 steps, so that is the default. At that rate 400 steps are still too few
 for the whole task: the loss is still falling and no variant names the turns yet, not even
-with the action text in the prompt. Expect to need several thousand (--epochs).
+with the action text in the prompt.
 
 --probe runs that smallest readout instead of the table: each tour cut to its first keyframe,
 the target the first event alone ("Turn left.", "Turn right.", "Walk forward."), overlays
