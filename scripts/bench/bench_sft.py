@@ -74,8 +74,24 @@ def run(cmd, cwd, stdin=None):
     return p.stdout
 
 
-def tours(vti, work, seeds, size, name):
-    """Records of tours with these seeds, rendered, with the built-in speaker's targets."""
+def phrase(event):
+    """The canonical words for one event: its net turn decides (a combo that turns less than
+    45 degrees is a walk)."""
+    if event["turn_deg"] >= 45:
+        return "turn left"
+    if event["turn_deg"] <= -45:
+        return "turn right"
+    return "walk forward"
+
+
+def target(record):
+    """One phrase per event, in order, so that the k-th phrase is what keyframe k shows."""
+    words = ", ".join(phrase(e) for e in record["events"])
+    return words[0].upper() + words[1:] + ", then stop."
+
+
+def tours(vti, work, seeds, size, rooms, name):
+    """Records of tours with these seeds, rendered, with canonical targets from the true events."""
     path = os.path.join(work, name)
     if os.path.exists(path):
         with open(path) as f:
@@ -84,12 +100,14 @@ def tours(vti, work, seeds, size, name):
             return kept
     lines = []
     for s in seeds:
-        truth = run([vti, "synth", "--seed", str(s), "--rooms", "3", "--size", size, "--fps", "2",
+        truth = run([vti, "synth", "--seed", str(s), "--rooms", str(rooms), "--size", size, "--fps", "2",
                      "--views", f"views/{s}", f"videos/{s}.mp4"], work)
         kf = run([vti, "keyframes"], work, truth)
         rendered = run([vti, "--workdir", "w", "render", "--views", f"views/{s}"], work, kf)
-        lines.append(run([vti, "--workdir", "w", "describe", "--speaker", "builtin", "--format", "jsonl"],
-                         work, rendered).decode())
+        for line in rendered.decode().splitlines():
+            r = json.loads(line)
+            r["instruction"] = target(r)
+            lines.append(json.dumps(r) + "\n")
     with open(path, "w") as f:
         f.write("".join(lines))
     return [json.loads(l) for l in "".join(lines).splitlines()]
@@ -100,7 +118,12 @@ def turns(text):
 
 
 def score(texts, targets):
-    return sum(turns(t) == turns(r["instruction"]) for t, r in zip(texts, targets)) / len(targets)
+    """The share of tours whose turns all come right, in order, and the share of the targets'
+    turns stated right at their place."""
+    tours = sum(turns(t) == turns(r["instruction"]) for t, r in zip(texts, targets)) / len(targets)
+    said = [(turns(t), turns(r["instruction"])) for t, r in zip(texts, targets)]
+    right = sum(sum(a == b for a, b in zip(got, want)) for got, want in said)
+    return tours, right / max(1, sum(len(want) for _, want in said))
 
 
 FIRST = {"left": "Turn left.", "right": "Turn right.", "forward": "Walk forward."}
@@ -119,10 +142,12 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--train", type=int, default=400)
     ap.add_argument("--test", type=int, default=40)
-    ap.add_argument("--epochs", type=int, default=8)
-    ap.add_argument("--batch", type=int, default=8)
+    ap.add_argument("--epochs", type=int, default=6)
+    ap.add_argument("--batch", type=int, default=2)
     ap.add_argument("--lr", type=float, default=2e-4)
+    ap.add_argument("--vtmod-lr", type=float, default=2e-3)
     ap.add_argument("--size", default="64x48")
+    ap.add_argument("--rooms", type=int, default=2)
     ap.add_argument("--vti")
     ap.add_argument("--keep", help="work folder; its tours are reused when it has them")
     ap.add_argument("--probe", action="store_true", help="the first-turn readout instead of the table")
@@ -138,8 +163,8 @@ def main():
     vti = os.path.abspath(vti)
     work = a.keep or tempfile.mkdtemp(prefix="vti-bench-sft-")
     os.makedirs(os.path.join(work, "videos"), exist_ok=True)
-    train = tours(vti, work, range(1, a.train + 1), a.size, "train.jsonl")
-    test = tours(vti, work, range(10001, 10001 + a.test), a.size, "test.jsonl")
+    train = tours(vti, work, range(1, a.train + 1), a.size, a.rooms, "train.jsonl")
+    test = tours(vti, work, range(10001, 10001 + a.test), a.size, a.rooms, "test.jsonl")
     print(f"targets name {sum(len(turns(r['instruction'])) for r in test) / len(test):.1f} turns a tour",
           file=sys.stderr)
     with open(os.path.join(work, "prompt.txt"), "w") as f:
@@ -178,22 +203,26 @@ def main():
             t0 = time.time()
             out = f"runs/{key}{'' if action_text else '-noact'}"
             run([vti, "--workdir", "w", "train", "sft", "train.jsonl", "--model", "init", "--out", out,
-                 "--epochs", str(a.epochs), "--batch", str(a.batch), "--lr", str(a.lr), "--vtmod-lr", str(a.lr),
+                 "--epochs", str(a.epochs), "--batch", str(a.batch), "--lr", str(a.lr), "--vtmod-lr", str(a.vtmod_lr),
                  "--save-every", "0", "--prompt-file", "prompt.txt"] + flags + text_flag, work)
             frames = flags[:2]
             vt = ["--vtmod", "off"] if "off" in flags else ["--vtmod", "on"]
             texts = describe(f"{out}/final", frames + vt + text_flag)
             rows.append((label, action_text, score(texts, test), time.time() - t0))
-            print(f"  {label:24s} action text {'on ' if action_text else 'off'}: {rows[-1][2]:.0%} "
-                  f"({rows[-1][3]:.0f} s)", file=sys.stderr)
+            print(f"  {label:24s} action text {'on ' if action_text else 'off'}: {rows[-1][2][0]:.0%} of tours, "
+                  f"{rows[-1][2][1]:.0%} of turns ({rows[-1][3]:.0f} s)", file=sys.stderr)
         if "d" + ("" if action_text else "-noact") in wanted:
             texts = describe("init", ["--vtmod", "off"] + text_flag)
             rows.append(("untrained", action_text, score(texts, test), 0.0))
 
     def cell(label, action_text):
         got = [r for r in rows if r[0] == label and r[1] == action_text]
-        return f"{got[0][2]:.0%} ({got[0][3] / 60:.0f} min)" if got else "not run"
-    print(f"\n| variant | with [Action i] text | without |\n|---|---|---|")
+        if not got:
+            return "not run"
+        (tours, per_turn), seconds = got[0][2], got[0][3]
+        return f"{tours:.0%} ({per_turn:.0%} of turns; {seconds / 60:.0f} min)"
+    print(f"\ntours with every turn right (turns right at their place; training time)\n"
+          f"| variant | with [Action i] text | without |\n|---|---|---|")
     for label in [v[0] for v in VARIANTS.values()] + ["untrained"]:
         print(f"| {label} | {cell(label, True)} | {cell(label, False)} |")
     print(f"\nwall time {time.time() - start:.0f} s; work in {work}")

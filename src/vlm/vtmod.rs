@@ -87,7 +87,8 @@ fn pooling(from: usize, to: usize, device: &Device) -> CResult<Tensor> {
 /// A convolution (PyTorch's Conv2d) as one matrix product over gathered patches. candle's own
 /// conv2d computes its input gradient with a direct transposed convolution that is slow on the
 /// CPU (most of a small model's training step) and drops the last row or column when the stride
-/// does not divide the padded size; gathering with narrows and reshapes keeps both passes on gemm.
+/// does not divide the padded size. Here the patches are gathered with one `index_select` over
+/// channels-last pixels, whose backward is one scatter-add, and both passes stay on gemm.
 struct Conv {
     weight: Tensor,
     bias: Tensor,
@@ -116,36 +117,39 @@ impl Conv {
         let (b, c, h, w) = x.dims4()?;
         let (o, _, k, _) = self.weight.dims4()?;
         let (s, p) = (self.stride, self.padding);
-        let (oh, ow) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
-        // Padded to a multiple of the stride, so that (rows, columns) split into
-        // (rows / s, s, columns / s, s) and a tap at offset (dy, dx) is a plain slice.
-        let (hp, wp) = ((h + 2 * p).div_ceil(s) * s, (w + 2 * p).div_ceil(s) * s);
-        let x = x
-            .pad_with_zeros(2, p, hp - h - p)?
-            .pad_with_zeros(3, p, wp - w - p)?
-            .reshape((b, c, hp / s, s, wp / s, s))?;
-        let mut taps = Vec::with_capacity(k * k);
-        for dy in 0..k {
-            for dx in 0..k {
-                taps.push(
-                    x.narrow(3, dy % s, 1)?
-                        .narrow(5, dx % s, 1)?
-                        .narrow(2, dy / s, oh)?
-                        .narrow(4, dx / s, ow)?
-                        .reshape((b, c, oh * ow))?,
-                );
+        let (hp, wp) = (h + 2 * p, w + 2 * p);
+        let (oh, ow) = ((hp - k) / s + 1, (wp - k) / s + 1);
+        // Pixels as rows of channels: (b·hp·wp, c).
+        let pixels = x
+            .pad_with_zeros(2, p, p)?
+            .pad_with_zeros(3, p, p)?
+            .permute((0, 2, 3, 1))?
+            .reshape((b * hp * wp, c))?;
+        // For every output position, the k·k pixels it reads, tap by tap.
+        let mut idx = Vec::with_capacity(b * oh * ow * k * k);
+        for bi in 0..b {
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    for dy in 0..k {
+                        let row = bi * hp * wp + (oy * s + dy) * wp + ox * s;
+                        idx.extend((0..k).map(|dx| (row + dx) as u32));
+                    }
+                }
             }
         }
-        // (c·k·k, b·oh·ow), the row order of the flattened (o, c, k, k) weight.
-        let cols = Tensor::stack(&taps, 2)?
-            .permute((1, 2, 0, 3))?
-            .reshape((c * k * k, b * oh * ow))?;
-        self.weight
-            .reshape((o, c * k * k))?
-            .matmul(&cols)?
-            .broadcast_add(&self.bias.reshape((o, 1))?)?
-            .reshape((o, b, oh, ow))?
-            .permute((1, 0, 2, 3))?
+        let n = idx.len();
+        let cols = pixels
+            .index_select(&Tensor::from_vec(idx, n, x.device())?, 0)?
+            .reshape((b * oh * ow, k * k * c))?;
+        // The weight's columns in the same (dy, dx, channel) order.
+        let weight = self
+            .weight
+            .permute((0, 2, 3, 1))?
+            .reshape((o, k * k * c))?;
+        cols.matmul(&weight.t()?)?
+            .broadcast_add(&self.bias)?
+            .reshape((b, oh, ow, o))?
+            .permute((0, 3, 1, 2))?
             .contiguous()
     }
 }
@@ -431,5 +435,47 @@ impl VtMod {
     /// Whether a modulator sits after `block`.
     pub fn modulates(&self, block: usize) -> bool {
         self.adapters.iter().any(|(b, _)| *b == block)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The gathered convolution against candle's own conv2d forward, for strides that do and
+    /// do not divide the padded size and for a 1×1 head.
+    #[test]
+    fn conv_matches_candle_conv2d() {
+        let dev = Device::Cpu;
+        for (b, c, h, w, o, k, s, p) in [
+            (2, 3, 9, 14, 5, 3, 2, 1),
+            (1, 4, 8, 8, 6, 3, 2, 1),
+            (3, 2, 7, 5, 4, 3, 1, 1),
+            (2, 6, 5, 3, 7, 1, 1, 0),
+        ] {
+            let x = Tensor::randn(0f32, 1., (b, c, h, w), &dev).unwrap();
+            let conv = Conv {
+                weight: Tensor::randn(0f32, 1., (o, c, k, k), &dev).unwrap(),
+                bias: Tensor::randn(0f32, 1., o, &dev).unwrap(),
+                stride: s,
+                padding: p,
+            };
+            let want = x
+                .conv2d(&conv.weight, p, s, 1, 1)
+                .unwrap()
+                .broadcast_add(&conv.bias.reshape((1, o, 1, 1)).unwrap())
+                .unwrap();
+            let got = conv.forward(&x).unwrap();
+            assert_eq!(got.dims(), want.dims());
+            let diff = (got - want)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(diff < 1e-4, "{:?}: {diff}", (b, c, h, w, k, s, p));
+        }
     }
 }
