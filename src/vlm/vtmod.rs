@@ -142,10 +142,7 @@ impl Conv {
             .index_select(&Tensor::from_vec(idx, n, x.device())?, 0)?
             .reshape((b * oh * ow, k * k * c))?;
         // The weight's columns in the same (dy, dx, channel) order.
-        let weight = self
-            .weight
-            .permute((0, 2, 3, 1))?
-            .reshape((o, k * k * c))?;
+        let weight = self.weight.permute((0, 2, 3, 1))?.reshape((o, k * k * c))?;
         cols.matmul(&weight.t()?)?
             .broadcast_add(&self.bias)?
             .reshape((b, oh, ow, o))?
