@@ -224,6 +224,6 @@ pub fn init(
             }
             Ok(())
         },
-        |p, e| io(p, e),
+        io,
     )
 }

@@ -31,12 +31,15 @@ pub const COMPANION_FILES: [&str; 11] = [
 /// Shards of at most this many bytes, as `save_pretrained` writes by default.
 pub const SHARD_BYTES: usize = 5_000_000_000;
 
+/// Tensors by name.
+pub type Named = Vec<(String, Tensor)>;
+
 /// What goes into a checkpoint.
 pub struct Contents<'a> {
     /// The model's tensors by their Hugging Face names.
     pub model: Vec<(String, Tensor)>,
     /// VTMod's encoder (`features.*`) and modulators (`7.vp_proj.weight`, …), when in use.
-    pub vtmod: Option<(Vec<(String, Tensor)>, Vec<(String, Tensor)>)>,
+    pub vtmod: Option<(Named, Named)>,
     /// The folder whose configuration and tokenizer files are copied.
     pub companions_from: &'a Path,
     /// Other tensors to keep (the optimiser's state), in `training_state/optimizer.safetensors`.
@@ -160,7 +163,7 @@ pub fn save(dest: &Path, c: &Contents) -> Result<(), TrainError> {
             }
             Ok(())
         },
-        |p, e| io(p, e),
+        io,
     )
 }
 

@@ -472,7 +472,7 @@ pub fn resume(dir: &Path, opt: &mut AdamW) -> Result<TrainerState, TrainError> {
     let state: TrainerState = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
     let moments = dir.join("training_state/optimizer.safetensors");
     let tensors =
-        candle_core::safetensors::load(&moments, &opt.params[0].var.device()).map_err(|e| {
+        candle_core::safetensors::load(&moments, opt.params[0].var.device()).map_err(|e| {
             TrainError::Io {
                 path: moments.clone(),
                 message: crate::vlm::plain(&e),
