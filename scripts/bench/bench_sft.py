@@ -126,14 +126,12 @@ def score(texts, targets):
     return tours, right / max(1, sum(len(want) for _, want in said))
 
 
-FIRST = {"left": "Turn left.", "right": "Turn right.", "forward": "Walk forward."}
-
-
 def first_event(records, path):
     """The records cut to their first keyframe, with the first event as the target."""
     with open(path, "w") as f:
         for r in records:
-            r = dict(r, keyframes=r["keyframes"][:1], instruction=FIRST.get(r["events"][0]["kind"], "Other."))
+            words = phrase(r["events"][0])
+            r = dict(r, keyframes=r["keyframes"][:1], instruction=words[0].upper() + words[1:] + ".")
             f.write(json.dumps(r) + "\n")
     return [json.loads(l) for l in open(path)]
 

@@ -65,3 +65,16 @@ pub fn plain(e: &candle_core::Error) -> String {
         other => other.to_string(),
     }
 }
+
+/// The largest absolute difference between two tensors of one shape, for tests.
+#[cfg(test)]
+pub(crate) fn max_diff(a: &candle_core::Tensor, b: &candle_core::Tensor) -> f32 {
+    (a - b)
+        .and_then(|d| {
+            d.abs()?
+                .max_all()?
+                .to_dtype(candle_core::DType::F32)?
+                .to_scalar::<f32>()
+        })
+        .expect("tensors of one shape")
+}

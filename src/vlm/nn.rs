@@ -248,16 +248,7 @@ mod tests {
             .unwrap()
             .broadcast_add(&b)
             .unwrap();
-        let diff = |a: &Tensor, b: &Tensor| {
-            (a - b)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap()
-        };
+        let diff = crate::vlm::max_diff;
         assert!(diff(&y, &plain) < 1e-6);
         let weights = Tensor::from_vec(values(8, 2.1), (1, 2, 4), &dev).unwrap();
         let ours = (y * &weights)

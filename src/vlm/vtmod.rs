@@ -464,14 +464,7 @@ mod tests {
                 .unwrap();
             let got = conv.forward(&x).unwrap();
             assert_eq!(got.dims(), want.dims());
-            let diff = (got - want)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
+            let diff = crate::vlm::max_diff(&got, &want);
             assert!(diff < 1e-4, "{:?}: {diff}", (b, c, h, w, k, s, p));
         }
     }
