@@ -1,26 +1,45 @@
 """The paper's Table 3 in miniature, on the CPU: does a small Qwen3-VL trained with `vti train sft`
 learn the route from the frames, and do the visual trajectory prompts and VTMod matter?
 
-Synthetic tours (`vti synth`, random floor plans and routes) go through keyframes and render;
-their targets are the built-in speaker's instructions from the true actions. A random model
-(`vti train init`, its tokenizer trained on the training targets) is trained on tours of some
-seeds and greedy-decodes tours of other seeds. The score is the share of unseen tours whose
+Synthetic tours (`vti synth`, random two-room floor plans and routes) go through keyframes and
+render. Keyframe k's overlay and mask show event k, so each target names the true events one
+phrase each, in order ("Turn left, walk forward, turn right, walk forward, then stop."; a turn
+is a net rotation of 45 degrees or more). The built-in speaker's text is not used: it merges,
+drops and renames turns, so it cannot be read off the frames one to one. A random model (`vti
+train init`, its tokenizer trained on the training targets) is trained on tours of some seeds
+and greedy-decodes tours of other seeds. The score is the share of unseen tours whose
 instruction names every turn of the target in the right direction and order (the sequence of
-"left", "right" and "around" in the text). Variants:
+"left", "right" and "around" in the text), and beside it the share of the targets' turns
+stated right at their place. Variants:
 
   (a) overlays + VTMod   (b) overlays, no VTMod   (c) clean frames, no VTMod   (d) untrained
 
 each with the `[Action i: …]` text in the prompt and without it (without it only the frames,
 and VTMod's masks, carry the route).
 
-The learning rate matters more than anything else here. From random weights, at 2e-3 the
-model settles within a hundred steps on the text's prior (the same instruction for every tour
-with the same number of frames) and never reads the frames again: even "which way is the first
-turn", one frame per sample and one pixel telling left from right, stays at chance after 500
-steps in vti (and after 200 in transformers, from the same checkpoint). At 2e-4 both learn that
-readout in about 150 steps, so that is the default. At that rate 400 steps are still too few
-for the whole task: the loss is still falling and no variant names the turns yet, not even
-with the action text in the prompt.
+What the recipe is and why: from random weights the model must learn to read vision tokens at
+all, and here more optimiser steps matter more than bigger batches, so the batch is 2 (8 gave
+chance on the first-turn probe after 150 steps, 2 gave 36 of 40 after 600 steps of a quarter
+the cost). The learning rate is 2e-4: at 2e-3 the model settles within a hundred steps on the
+text's prior and never reads the frames again. VTMod gets ten times that (the authors' ratio is
+17): its gate starts at 0.002, and at the model's rate it does not move.
+
+Measured on this 2-core machine (2026-12-19, defaults: 400 training tours, 40 unseen, 6 epochs =
+1200 steps of 2; 86 min wall time, the (a) cells slowed by other jobs):
+
+  | variant                | with [Action i] text | without            |
+  |------------------------|----------------------|--------------------|
+  | overlays + VTMod       | 70 % (87 % of turns) | 10 % (47 % of turns) |
+  | overlays, no VTMod     | 75 % (89 % of turns) | 10 % (53 % of turns) |
+  | clean frames, no VTMod | 75 % (89 % of turns) | 10 % (52 % of turns) |
+  | untrained              | 0 %                  | 0 %                |
+
+With the action text the model copies it and ignores the frames ((b) and (c) agree exactly; the
+turns it misses are mostly the first event, which only frame 0 shows). Without it no variant
+gets past chance per turn: reading one frame is learnt (the probe), but saying the k-th phrase
+from the k-th of up to eleven images, with no text between them, is not learnt in 1200 steps,
+nor in 1750 steps on every prefix of every tour (51 % of turns). The paper's goal for (a)
+without the action text (90 %) is not reached here.
 
 --probe runs that smallest readout instead of the table: each tour cut to its first keyframe,
 the target the first event alone ("Turn left.", "Turn right.", "Walk forward."), overlays
@@ -28,7 +47,8 @@ without VTMod and without the action text; it prints the share of unseen tours a
 A model that cannot pass it cannot read the route from the frames at all.
 
 Usage: python3 scripts/bench/bench_sft.py [--train N] [--test N] [--epochs N] [--batch N]
-       [--size WxH] [--variants a,b-noact,…] [--probe] [--vti PATH] [--keep DIR]
+       [--lr X] [--vtmod-lr X] [--rooms N] [--size WxH] [--variants a,b-noact,…] [--probe]
+       [--vti PATH] [--keep DIR]
 Builds the release binary first unless --vti is given. Prints a table and the wall time.
 """
 
