@@ -25,7 +25,7 @@ text's prior and never reads the frames again. VTMod gets ten times that (the au
 17): its gate starts at 0.002, and at the model's rate it does not move.
 
 Measured on this 2-core machine (2026-12-19, defaults: 400 training tours, 40 unseen, 6 epochs =
-1200 steps of 2; 86 min wall time, the (a) cells slowed by other jobs):
+1200 steps of 2; 86 min wall time, the VTMod cells and (c) with text slowed by other jobs):
 
   | variant                | with [Action i] text | without            |
   |------------------------|----------------------|--------------------|
@@ -38,7 +38,8 @@ With the action text the model copies it and ignores the frames ((b) and (c) agr
 turns it misses are mostly the first event, which only frame 0 shows). Without it no variant
 gets past chance per turn: reading one frame is learnt (the probe), but saying the k-th phrase
 from the k-th of up to eleven images, with no text between them, is not learnt in 1200 steps,
-nor in 1750 steps on every prefix of every tour (51 % of turns). The paper's goal for (a)
+nor (in one-off runs outside this script) in 1750 steps on every prefix of every tour
+(51 % of turns) or with a 6-layer decoder (47 %). The paper's goal for (a)
 without the action text (90 %) is not reached here.
 
 --probe runs that smallest readout instead of the table: each tour cut to its first keyframe,
@@ -104,10 +105,14 @@ def phrase(event):
     return "walk forward"
 
 
+def sentence(phrases, end):
+    words = ", ".join(phrases)
+    return words[0].upper() + words[1:] + end
+
+
 def target(record):
     """One phrase per event, in order, so that the k-th phrase is what keyframe k shows."""
-    words = ", ".join(phrase(e) for e in record["events"])
-    return words[0].upper() + words[1:] + ", then stop."
+    return sentence([phrase(e) for e in record["events"]], ", then stop.")
 
 
 def tours(vti, work, seeds, size, rooms, name):
@@ -150,8 +155,7 @@ def first_event(records, path):
     """The records cut to their first keyframe, with the first event as the target."""
     with open(path, "w") as f:
         for r in records:
-            words = phrase(r["events"][0])
-            r = dict(r, keyframes=r["keyframes"][:1], instruction=words[0].upper() + words[1:] + ".")
+            r = dict(r, keyframes=r["keyframes"][:1], instruction=sentence([phrase(r["events"][0])], "."))
             f.write(json.dumps(r) + "\n")
     return [json.loads(l) for l in open(path)]
 

@@ -37,19 +37,19 @@ pub type Named = Vec<(String, Tensor)>;
 /// What goes into a checkpoint.
 pub struct Contents<'a> {
     /// The model's tensors by their Hugging Face names.
-    pub model: Vec<(String, Tensor)>,
+    pub model: Named,
     /// VTMod's encoder (`features.*`) and modulators (`7.vp_proj.weight`, …), when in use.
     pub vtmod: Option<(Named, Named)>,
     /// The folder whose configuration and tokenizer files are copied.
     pub companions_from: &'a Path,
     /// Other tensors to keep (the optimiser's state), in `training_state/optimizer.safetensors`.
-    pub state: Vec<(String, Tensor)>,
+    pub state: Named,
     /// Other files to write (name, text), such as `trainer_state.json`.
     pub files: Vec<(String, String)>,
     /// LoRA adapters under PEFT's names and PEFT's `adapter_config.json`, written to `adapter/`
     /// (a folder of its own: transformers would take an `adapter_config.json` beside the
     /// merged weights for an adapter to load onto a base model).
-    pub adapters: Option<(Vec<(String, Tensor)>, serde_json::Value)>,
+    pub adapters: Option<(Named, serde_json::Value)>,
     /// The largest shard.
     pub shard_bytes: usize,
 }
