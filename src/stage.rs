@@ -35,6 +35,8 @@ pub trait Progress {
     fn set(&self, done: u64);
     /// What to show beside the bar now (a training loss, say).
     fn note(&self, _text: &str) {}
+    /// A line for the person watching, kept (timings, say); stdout stays data only.
+    fn say(&self, _line: &str) {}
     /// It is over.
     fn finish(&self);
 }

@@ -56,6 +56,7 @@ Builds the release binary first unless --vti is given. Prints a table and the wa
 import argparse
 import json
 import os
+import random
 import re
 import subprocess
 import sys
@@ -151,13 +152,18 @@ def score(texts, targets):
     return tours, right / max(1, sum(len(want) for _, want in said))
 
 
-def first_event(records, path):
-    """The records cut to their first keyframe, with the first event as the target."""
+def frames_alone(records, path):
+    """The readout stage's samples: every keyframe that shows an event, alone, with that event's
+    phrase as the target ("Turn left."), in a fixed shuffled order."""
+    samples = []
+    for r in records:
+        for k, event in enumerate(r["events"][:len(r["keyframes"])]):
+            samples.append(dict(r, id=f"{r['id']}-{k}", keyframes=[r["keyframes"][k]],
+                                instruction=sentence([phrase(event)], ".")))
+    random.Random(0).shuffle(samples)
     with open(path, "w") as f:
-        for r in records:
-            r = dict(r, keyframes=r["keyframes"][:1], instruction=sentence([phrase(r["events"][0])], "."))
-            f.write(json.dumps(r) + "\n")
-    return [json.loads(l) for l in open(path)]
+        f.writelines(json.dumps(s) + "\n" for s in samples)
+    return samples
 
 
 def main():
@@ -172,7 +178,7 @@ def main():
     ap.add_argument("--rooms", type=int, default=2)
     ap.add_argument("--vti")
     ap.add_argument("--keep", help="work folder; its tours are reused when it has them")
-    ap.add_argument("--probe", action="store_true", help="the first-turn readout instead of the table")
+    ap.add_argument("--readout-epochs", type=int, default=1, help="epochs of the frames-alone stage")
     ap.add_argument("--variants", default="a,b,c,d,a-noact,b-noact,c-noact,d-noact",
                     help="cells to run: a, b, c, d (untrained), with -noact for no action text")
     a = ap.parse_args()
@@ -198,44 +204,47 @@ def main():
     prepared = time.time()
     print(f"{a.train} training tours, {a.test} unseen; data in {prepared - start:.0f} s", file=sys.stderr)
 
-    def describe(model, extra):
+    frames_alone(train, os.path.join(work, "frames_train.jsonl"))
+    frames_test = frames_alone(test, os.path.join(work, "frames_test.jsonl"))
+
+    def sft(data, model, out, epochs, flags):
+        run([vti, "--workdir", "w", "train", "sft", data, "--model", model, "--out", out, "--epochs", str(epochs),
+             "--batch", str(a.batch), "--lr", str(a.lr), "--vtmod-lr", str(a.vtmod_lr), "--save-every", "0",
+             "--prompt-file", "prompt.txt"] + flags, work)
+
+    def describe(model, data, extra, tokens=80):
         out = run([vti, "--workdir", "w", "describe", "--speaker", "vlm", "--model", model, "--prompt-file",
-                   "prompt.txt", "--max-new-tokens", "80", "test.jsonl"] + extra, work)
+                   "prompt.txt", "--max-new-tokens", str(tokens), data] + extra, work)
         return out.decode().splitlines()
 
-    if a.probe:
-        first_event(train, os.path.join(work, "probe_train.jsonl"))
-        targets = first_event(test, os.path.join(work, "probe_test.jsonl"))
-        shown = ["--frames", "overlay", "--vtmod", "off", "--no-action-text"]
-        run([vti, "--workdir", "w", "train", "sft", "probe_train.jsonl", "--model", "init", "--out", "runs/probe",
-             "--epochs", str(a.epochs), "--batch", str(a.batch), "--lr", str(a.lr), "--save-every", "0",
-             "--prompt-file", "prompt.txt"] + shown, work)
-        out = run([vti, "--workdir", "w", "describe", "--speaker", "vlm", "--model", "runs/probe/final",
-                   "--prompt-file", "prompt.txt", "--max-new-tokens", "8", "probe_test.jsonl"] + shown, work)
-        right = sum(t.strip() == r["instruction"] for t, r in zip(out.decode().splitlines(), targets))
-        print(f"first-turn probe: {right} of {len(targets)} unseen tours right; wall time {time.time() - start:.0f} s")
-        return
-
     rows = []
-    for action_text in [True, False]:
-        text_flag = [] if action_text else ["--no-action-text"]
-        for key, (label, flags) in VARIANTS.items():
-            if key + ("" if action_text else "-noact") not in wanted:
-                continue
-            t0 = time.time()
+    for key, (label, flags) in VARIANTS.items():
+        cells = [t for t in (True, False) if key + ("" if t else "-noact") in wanted]
+        if not cells:
+            continue
+        shown = flags[:2] + (["--vtmod", "off"] if "off" in flags else ["--vtmod", "on"])
+        t0 = time.time()
+        readout = f"runs/{key}-frames"
+        sft("frames_train.jsonl", "init", readout, a.readout_epochs, flags)
+        texts = describe(f"{readout}/final", "frames_test.jsonl", shown, tokens=8)
+        read = sum(t.strip() == r["instruction"] for t, r in zip(texts, frames_test)) / len(frames_test)
+        readout_s = time.time() - t0
+        print(f"  {label:24s} frames alone: {read:.0%} read right ({readout_s:.0f} s)", file=sys.stderr)
+        # The tours continue from the readout model (its VTMod included).
+        tour_flags = flags[:2] + (["--vtmod", "off"] if "off" in flags else ["--vtmod", "auto"])
+        for action_text in cells:
+            text_flag = [] if action_text else ["--no-action-text"]
+            t1 = time.time()
             out = f"runs/{key}{'' if action_text else '-noact'}"
-            run([vti, "--workdir", "w", "train", "sft", "train.jsonl", "--model", "init", "--out", out,
-                 "--epochs", str(a.epochs), "--batch", str(a.batch), "--lr", str(a.lr), "--vtmod-lr", str(a.vtmod_lr),
-                 "--save-every", "0", "--prompt-file", "prompt.txt"] + flags + text_flag, work)
-            frames = flags[:2]
-            vt = ["--vtmod", "off"] if "off" in flags else ["--vtmod", "on"]
-            texts = describe(f"{out}/final", frames + vt + text_flag)
-            rows.append((label, action_text, score(texts, test), time.time() - t0))
+            sft("train.jsonl", f"{readout}/final", out, a.epochs, tour_flags + text_flag)
+            texts = describe(f"{out}/final", "test.jsonl", shown + text_flag)
+            rows.append((label, action_text, score(texts, test), readout_s + time.time() - t1, read))
             print(f"  {label:24s} action text {'on ' if action_text else 'off'}: {rows[-1][2][0]:.0%} of tours, "
-                  f"{rows[-1][2][1]:.0%} of turns ({rows[-1][3]:.0f} s)", file=sys.stderr)
+                  f"{rows[-1][2][1]:.0%} of turns ({time.time() - t1:.0f} s)", file=sys.stderr)
+    for action_text in (True, False):
         if "d" + ("" if action_text else "-noact") in wanted:
-            texts = describe("init", ["--vtmod", "off"] + text_flag)
-            rows.append(("untrained", action_text, score(texts, test), 0.0))
+            texts = describe("init", "test.jsonl", ["--vtmod", "off"] + ([] if action_text else ["--no-action-text"]))
+            rows.append(("untrained", action_text, score(texts, test), 0.0, None))
 
     def cell(label, action_text):
         got = [r for r in rows if r[0] == label and r[1] == action_text]
@@ -243,10 +252,14 @@ def main():
             return "not run"
         (tours, per_turn), seconds = got[0][2], got[0][3]
         return f"{tours:.0%} ({per_turn:.0%} of turns; {seconds / 60:.0f} min)"
-    print(f"\ntours with every turn right (turns right at their place; training time)\n"
-          f"| variant | with [Action i] text | without |\n|---|---|---|")
+
+    def read(label):
+        got = [r[4] for r in rows if r[0] == label and r[4] is not None]
+        return f"{got[0]:.0%}" if got else "-"
+    print("\ntours with every turn right (turns right at their place; training time of both stages)\n"
+          "| variant | frames read alone | with [Action i] text | without |\n|---|---|---|---|")
     for label in [v[0] for v in VARIANTS.values()] + ["untrained"]:
-        print(f"| {label} | {cell(label, True)} | {cell(label, False)} |")
+        print(f"| {label} | {read(label)} | {cell(label, True)} | {cell(label, False)} |")
     print(f"\nwall time {time.time() - start:.0f} s; work in {work}")
 
 

@@ -222,6 +222,12 @@ pub(super) struct VlmArgs {
     /// The most tokens of an instruction.
     #[arg(long, value_name = "N", default_value_t = 150)]
     max_new_tokens: usize,
+    /// Pass over stop tokens until this many are out (to time a fixed length).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    min_new_tokens: usize,
+    /// Say on stderr, for each record, the prefill's and the decoding's tokens and seconds.
+    #[arg(long)]
+    timings: bool,
     /// Resize frames to at most this many pixels (default: the checkpoint's limit, 4096x4096 for
     /// Qwen3-VL). The authors' panoramas have 294912 (768x384).
     #[arg(long, value_name = "N")]
@@ -258,9 +264,11 @@ impl VlmArgs {
                 top_p: self.top_p,
                 seed: self.seed,
                 max_new_tokens: self.max_new_tokens,
+                min_new_tokens: self.min_new_tokens.min(self.max_new_tokens),
             },
             max_pixels: self.max_pixels,
             prompt,
+            timings: self.timings,
         };
         let bar = super::Bars::spinner(&format!("loading {}", dir.display()));
         let speaker = VlmSpeaker::load(dir, opts);

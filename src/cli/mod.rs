@@ -255,6 +255,13 @@ impl Progress for Bars {
         }
     }
 
+    fn say(&self, line: &str) {
+        match self.0.borrow().as_ref() {
+            Some(bar) => bar.suspend(|| eprintln!("{line}")),
+            None => eprintln!("{line}"),
+        }
+    }
+
     fn finish(&self) {
         if let Some(bar) = self.0.take() {
             bar.finish_and_clear();

@@ -13,7 +13,7 @@ use crate::record::{Record, SpeakerInfo};
 use crate::stage::Context;
 use crate::vlm::checkpoint::Checkpoint;
 pub use crate::vlm::checkpoint::UseVtmod;
-use crate::vlm::generate::{Sampling, generate};
+use crate::vlm::generate::{Sampling, Timing, generate};
 use crate::vlm::prompt::interleave;
 use crate::vlm::vtmod::Order;
 use crate::vlm::{Image, VlmError};
@@ -89,6 +89,8 @@ pub struct VlmOptions {
     pub max_pixels: Option<usize>,
     /// The instruction-writer prompt for every style, instead of vti's own for each.
     pub prompt: Option<String>,
+    /// Whether each answer's timing is said on the progress channel (stderr).
+    pub timings: bool,
 }
 
 impl Default for VlmOptions {
@@ -102,6 +104,7 @@ impl Default for VlmOptions {
             sampling: Sampling::default(),
             max_pixels: None,
             prompt: None,
+            timings: false,
         }
     }
 }
@@ -274,6 +277,16 @@ impl VlmSpeaker {
 
     /// The instruction for `record` (with keyframes from `vti render`) under `prompt`.
     pub fn instruction(&mut self, record: &Record, prompt: &str, work: &Path) -> Result<String> {
+        Ok(self.answer(record, prompt, work)?.0)
+    }
+
+    /// The instruction for `record` under `prompt`, and where its time went.
+    pub fn answer(
+        &mut self,
+        record: &Record,
+        prompt: &str,
+        work: &Path,
+    ) -> Result<(String, Timing)> {
         let p = self.prepare(record, prompt, work)?;
         let features = p.features(&self.checkpoint)?;
         let ckpt = &mut self.checkpoint;
@@ -297,7 +310,7 @@ impl VlmSpeaker {
                 &stop,
             )?,
         };
-        Ok(ckpt.tokenizer.decode(&out)?)
+        Ok((ckpt.tokenizer.decode(&out.tokens)?, out.timing))
     }
 
     /// The prompt for `style`: the one given in the options, else vti's own.
@@ -319,9 +332,23 @@ impl Speaker for VlmSpeaker {
     fn describe(&mut self, record: &Record, style: Style, cx: &Context) -> Result<String> {
         cx.progress.start(&format!("describing {}", record.id), 0);
         let prompt = self.prompt(style).to_string();
-        let text = self.instruction(record, &prompt, cx.workdir);
+        let answer = self.answer(record, &prompt, cx.workdir);
         cx.progress.finish();
-        text
+        let (text, t) = answer?;
+        if self.opts.timings {
+            let rate = |n: usize, s: f64| if s > 0.0 { n as f64 / s } else { 0.0 };
+            cx.progress.say(&format!(
+                "vti: {}: prefill {} tokens in {:.3} s ({:.1} tokens/s), decode {} tokens in {:.3} s ({:.2} tokens/s)",
+                record.id,
+                t.prompt_tokens,
+                t.prefill_s,
+                rate(t.prompt_tokens, t.prefill_s),
+                t.decoded,
+                t.decode_s,
+                rate(t.decoded, t.decode_s),
+            ));
+        }
+        Ok(text)
     }
 
     fn info(&self, style: Style) -> SpeakerInfo {

@@ -44,17 +44,16 @@ pub enum VtmodStart {
     },
 }
 
-/// The safetensors files of the checkpoint in `dir`, memory-mapped.
-fn mmap(dir: &Path) -> Result<Box<dyn SimpleBackend>, TrainError> {
-    // SAFETY: the files are memory-mapped read-only and vti does not write to them while the
-    // model is alive (a new checkpoint is always a new folder).
-    let st =
-        unsafe { candle_core::safetensors::MmapedSafetensors::multi(&safetensors_files(dir)?) }
-            .map_err(|e| VlmError::Weights {
+/// The safetensors files of the checkpoint in `dir`, read tensor by tensor.
+fn stored(dir: &Path) -> Result<Box<dyn SimpleBackend>, TrainError> {
+    let files =
+        crate::vlm::tensor_files::TensorFiles::open(&safetensors_files(dir)?).map_err(|e| {
+            VlmError::Weights {
                 dir: dir.into(),
                 message: crate::vlm::plain(&e),
-            })?;
-    Ok(Box::new(st))
+            }
+        })?;
+    Ok(Box::new(files))
 }
 
 /// The block a new VTMod modulates in a tower of `depth` blocks: the authors' 7 (of 27), or the
@@ -91,7 +90,7 @@ impl TrainModel {
         order: Order,
         freeze: Freeze,
     ) -> Result<TrainModel, TrainError> {
-        Self::load_from(dir, mmap(dir)?, dtype, device, vtmod, order, freeze)
+        Self::load_from(dir, stored(dir)?, dtype, device, vtmod, order, freeze)
     }
 
     /// Resumes the LoRA run whose checkpoint is `dir`: every tensor from the checkpoint but the
@@ -116,11 +115,11 @@ impl TrainModel {
         }
         let config = Config::from_file(&dir.join("config.json"))?;
         let layered = Layered {
-            top: mmap(&base)?,
+            top: stored(&base)?,
             names: lora::adapted_weights(&spec, config.text_config.num_hidden_layers)
                 .into_iter()
                 .collect(),
-            bottom: mmap(dir)?,
+            bottom: stored(dir)?,
         };
         let mut model =
             Self::load_from(dir, Box::new(layered), dtype, device, vtmod, order, freeze)?;

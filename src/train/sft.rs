@@ -175,7 +175,8 @@ pub fn evaluate(model: &mut TrainModel, set: &EvalSet) -> Result<EvalScores, Tra
                 &sampling,
                 &stop,
             )?,
-        };
+        }
+        .tokens;
         ckpt.model.text.clear_cache();
         items.push(Item {
             id: s.id.clone(),

@@ -1,5 +1,7 @@
 //! Decoding: greedy, or seeded sampling with temperature and nucleus (top-p) truncation.
 
+use std::time::Instant;
+
 use candle_core::{Result as CResult, Tensor};
 
 use super::VlmError;
@@ -17,6 +19,9 @@ pub struct Sampling {
     pub seed: u64,
     /// The most tokens generated.
     pub max_new_tokens: usize,
+    /// Stop tokens are passed over until this many tokens are out (benchmarks use it to decode a
+    /// fixed length, as transformers' `min_new_tokens`).
+    pub min_new_tokens: usize,
 }
 
 impl Default for Sampling {
@@ -26,6 +31,7 @@ impl Default for Sampling {
             top_p: 0.9,
             seed: 0,
             max_new_tokens: 150,
+            min_new_tokens: 0,
         }
     }
 }
@@ -74,8 +80,31 @@ fn choose(logits: &[f32], s: &Sampling, rng: &mut Rng) -> u32 {
     kept[kept.len() - 1].0
 }
 
+/// Where the time of one answer went.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Timing {
+    /// Tokens of the prompt (image tokens included).
+    pub prompt_tokens: usize,
+    /// Seconds of the prefill: the vision tower, the prompt through the decoder and the first
+    /// token's logits.
+    pub prefill_s: f64,
+    /// Tokens fed back one at a time after the first.
+    pub decoded: usize,
+    /// Seconds of those steps.
+    pub decode_s: f64,
+}
+
+/// An answer and its timing.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Generated {
+    /// The answer's tokens, without the stop token.
+    pub tokens: Vec<u32>,
+    /// Where the time went.
+    pub timing: Timing,
+}
+
 /// Generates an answer to `ids` with `images`: up to `max_new_tokens` tokens, ending before the
-/// first of `stop`. `after_block` hooks the vision tower (VTMod).
+/// first of `stop` (once `min_new_tokens` are out). `after_block` hooks the vision tower (VTMod).
 pub fn generate(
     model: &mut Qwen3Vl,
     ids: &[u32],
@@ -83,7 +112,7 @@ pub fn generate(
     after_block: &mut dyn FnMut(usize, Tensor) -> CResult<Tensor>,
     sampling: &Sampling,
     stop: &[u32],
-) -> Result<Vec<u32>, VlmError> {
+) -> Result<Generated, VlmError> {
     let limit = model.config().text_config.max_position_embeddings;
     let grids: Vec<_> = images.iter().map(|i| i.grid).collect();
     let (_, delta) = model.positions(ids, &grids)?;
@@ -100,12 +129,19 @@ pub fn generate(
         )));
     }
     let mut rng = Rng::new(sampling.seed);
+    let start = Instant::now();
     let mut logits = model.prefill(ids, images, after_block, false)?;
+    let mut row: Vec<f32> = logits.flatten_all()?.to_vec1()?;
+    let mut timing = Timing {
+        prompt_tokens: ids.len(),
+        prefill_s: start.elapsed().as_secs_f64(),
+        ..Timing::default()
+    };
+    let decoding = Instant::now();
     let mut out = Vec::new();
     while out.len() < sampling.max_new_tokens {
-        let row: Vec<f32> = logits.flatten_all()?.to_vec1()?;
         let token = choose(&row, sampling, &mut rng);
-        if stop.contains(&token) {
+        if stop.contains(&token) && out.len() >= sampling.min_new_tokens {
             break;
         }
         out.push(token);
@@ -113,8 +149,14 @@ pub fn generate(
             break;
         }
         logits = model.step(token)?;
+        row = logits.flatten_all()?.to_vec1()?;
+        timing.decoded += 1;
     }
-    Ok(out)
+    timing.decode_s = decoding.elapsed().as_secs_f64();
+    Ok(Generated {
+        tokens: out,
+        timing,
+    })
 }
 
 #[cfg(test)]

@@ -9,6 +9,7 @@ use candle_nn::VarBuilder;
 use super::VlmError;
 use super::chunked::Mode;
 use super::config::Config;
+use super::tensor_files::TensorFiles;
 use super::text::{DeepStack, Position, TextModel};
 use super::vision::{Grid, VisionModel, VisionOutput};
 
@@ -58,15 +59,11 @@ impl Qwen3Vl {
     pub fn load(dir: &Path, dtype: DType, device: &Device) -> Result<Qwen3Vl, VlmError> {
         let config = Config::from_file(&dir.join("config.json"))?;
         let files = safetensors_files(dir)?;
-        // SAFETY: the files are memory-mapped read-only; vti does not write to them while the
-        // model is alive, and candle copies what it needs into its own tensors.
-        let vb =
-            unsafe { VarBuilder::from_mmaped_safetensors(&files, dtype, device) }.map_err(|e| {
-                VlmError::Weights {
-                    dir: dir.into(),
-                    message: super::plain(&e),
-                }
-            })?;
+        let tensors = TensorFiles::open(&files).map_err(|e| VlmError::Weights {
+            dir: dir.into(),
+            message: super::plain(&e),
+        })?;
+        let vb = VarBuilder::from_backend(Box::new(tensors), dtype, device.clone());
         Self::from_var_builder(vb, config).map_err(|e| VlmError::Weights {
             dir: dir.into(),
             message: super::plain(&e),

@@ -136,7 +136,19 @@ impl Linear {
 impl Module for Linear {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let frozen = !self.weight().track_op() && !self.inner.bias().is_some_and(Tensor::track_op);
-        let y = if frozen && x.track_op() {
+        let y = if frozen && !x.track_op() {
+            // Inference: decoding's few rows stream the weight through a matrix-vector product.
+            match super::matvec::matvec(x, self.weight())? {
+                Some(y) => {
+                    let y = y.to_dtype(x.dtype())?;
+                    match self.inner.bias() {
+                        Some(b) => y.broadcast_add(b)?,
+                        None => y,
+                    }
+                }
+                None => self.inner.forward(x)?,
+            }
+        } else if frozen && x.track_op() {
             // candle's matmul backward computes a weight-sized gradient for every operand, a
             // frozen weight's included, and keeps it to the end of the pass; this op's backward
             // gives the input's gradient only.
