@@ -2,13 +2,30 @@
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+/// Threads asked for (`--threads`); 0: all cores.
+static THREADS: AtomicUsize = AtomicUsize::new(0);
+
+/// Sets how many threads vti's parallel work and the model's kernels use, before any of them
+/// start. candle and rayon read `RAYON_NUM_THREADS` once, at their first parallel call.
+pub fn set_threads(n: usize) {
+    THREADS.store(n, Ordering::Relaxed);
+    // SAFETY: called from `main`'s thread before any other thread exists.
+    unsafe { std::env::set_var("RAYON_NUM_THREADS", n.to_string()) };
+}
+
+/// The threads to use: `--threads`, else every core.
+pub fn threads() -> usize {
+    match THREADS.load(Ordering::Relaxed) {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    }
+}
+
 /// Maps `f` over `items` on all cores, keeping the order. The items are handed out in small
 /// batches as threads come free, so that a thread with easy items, or a core that other work
 /// releases, does not sit idle while another thread finishes a large share.
 pub fn map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(items.len().max(1));
+    let threads = threads().min(items.len().max(1));
     if threads == 1 {
         return items.iter().map(f).collect();
     }

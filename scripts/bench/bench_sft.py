@@ -97,11 +97,15 @@ def run(cmd, cwd, stdin=None):
 
 
 def phrase(event):
-    """The canonical words for one event: its net turn decides (a combo that turns less than
-    45 degrees is a walk)."""
-    if event["turn_deg"] >= 45:
+    """The canonical words for one event, as its keyframe shows it: a rotation in place gets the
+    rotation arrow whatever its angle, so it is a turn; an event that walks gets the ribbon, and
+    is a turn only when it nets 45 degrees or more."""
+    turn = event["turn_deg"]
+    if event["kind"] in ("left", "right") and turn != 0:
+        return "turn left" if turn > 0 else "turn right"
+    if turn >= 45:
         return "turn left"
-    if event["turn_deg"] <= -45:
+    if turn <= -45:
         return "turn right"
     return "walk forward"
 
@@ -117,26 +121,26 @@ def target(record):
 
 
 def tours(vti, work, seeds, size, rooms, name):
-    """Records of tours with these seeds, rendered, with canonical targets from the true events."""
+    """Records of tours with these seeds, rendered (or kept from an earlier run in `work`), with
+    canonical targets from the true events."""
     path = os.path.join(work, name)
+    records = []
     if os.path.exists(path):
         with open(path) as f:
-            kept = [json.loads(l) for l in f]
-        if len(kept) == len(seeds):
-            return kept
-    lines = []
-    for s in seeds:
-        truth = run([vti, "synth", "--seed", str(s), "--rooms", str(rooms), "--size", size, "--fps", "2",
-                     "--views", f"views/{s}", f"videos/{s}.mp4"], work)
-        kf = run([vti, "keyframes"], work, truth)
-        rendered = run([vti, "--workdir", "w", "render", "--views", f"views/{s}"], work, kf)
-        for line in rendered.decode().splitlines():
-            r = json.loads(line)
-            r["instruction"] = target(r)
-            lines.append(json.dumps(r) + "\n")
+            records = [json.loads(l) for l in f]
+    if len(records) != len(seeds):
+        records = []
+        for s in seeds:
+            truth = run([vti, "synth", "--seed", str(s), "--rooms", str(rooms), "--size", size, "--fps", "2",
+                         "--views", f"views/{s}", f"videos/{s}.mp4"], work)
+            kf = run([vti, "keyframes"], work, truth)
+            rendered = run([vti, "--workdir", "w", "render", "--views", f"views/{s}"], work, kf)
+            records += [json.loads(line) for line in rendered.decode().splitlines()]
+    for r in records:
+        r["instruction"] = target(r)
     with open(path, "w") as f:
-        f.write("".join(lines))
-    return [json.loads(l) for l in "".join(lines).splitlines()]
+        f.writelines(json.dumps(r) + "\n" for r in records)
+    return records
 
 
 def turns(text):

@@ -221,7 +221,7 @@ def main():
               "--new-tokens", str(a.new_tokens), "--threads", str(a.threads)]
         text, _, hf_s, hf_peak = run_side(hf, env)
         theirs = json.loads(text.strip().splitlines()[-1])
-        cmd = [vti, "--workdir", out, "describe", "--speaker", "vlm", "--model", os.path.join(out, "model"),
+        cmd = [vti, "--threads", str(a.threads), "--workdir", out, "describe", "--speaker", "vlm", "--model", os.path.join(out, "model"),
                "--dtype", "f32", "--prompt-file", os.path.join(out, "prompt.txt"), "--timings",
                "--max-new-tokens", str(a.new_tokens + 1), "--min-new-tokens", str(a.new_tokens + 1),
                os.path.join(out, "record.jsonl")]

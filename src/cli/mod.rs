@@ -72,6 +72,10 @@ pub struct Cli {
     /// Stop at the first record or video that fails, instead of reporting it and going on.
     #[arg(long, global = true)]
     fail_fast: bool,
+
+    /// Threads for the model's kernels and the parallel stages [default: every core].
+    #[arg(long, global = true, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=1024))]
+    threads: Option<u32>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -129,6 +133,9 @@ impl Globals {
 
 /// Runs the parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
+    if let Some(n) = cli.threads {
+        crate::parallel::set_threads(n as usize);
+    }
     crate::perception::onnx::set_library_candidates(locate::onnx_runtime().candidates);
     let g = Globals {
         workdir: cli.workdir,

@@ -1,5 +1,6 @@
 //! Layers written in differentiable ops: candle's fused norms, softmax and rotary kernels have no
-//! backward pass, and the same model is trained later.
+//! backward pass, and the same model is trained. Where nothing needs a gradient (inference) the
+//! norms, softmax and linear layers switch to fused kernels here, in one place.
 
 use candle_core::backend::BackendStorage;
 use candle_core::{
@@ -28,6 +29,14 @@ impl LayerNorm {
 
 impl Module for LayerNorm {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if inference(x, &self.weight) && x.dtype() == DType::F32 {
+            return candle_nn::ops::layer_norm(
+                &x.contiguous()?,
+                &self.weight,
+                &self.bias,
+                self.eps as f32,
+            );
+        }
         let dtype = x.dtype();
         let x = x.to_dtype(DType::F32)?;
         let centred = x.broadcast_sub(&x.mean_keepdim(D::Minus1)?)?;
@@ -58,6 +67,9 @@ impl RmsNorm {
 
 impl Module for RmsNorm {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if inference(x, &self.weight) && x.dtype() == DType::F32 {
+            return candle_nn::ops::rms_norm(&x.contiguous()?, &self.weight, self.eps as f32);
+        }
         let dtype = x.dtype();
         let x = x.to_dtype(DType::F32)?;
         let var = x.sqr()?.mean_keepdim(D::Minus1)?;
@@ -71,7 +83,18 @@ impl Module for RmsNorm {
 /// Softmax over the last dimension in f32, returned in `x`'s dtype.
 pub fn softmax(x: &Tensor) -> Result<Tensor> {
     let dtype = x.dtype();
-    candle_nn::ops::softmax(&x.to_dtype(DType::F32)?, D::Minus1)?.to_dtype(dtype)
+    let x = x.to_dtype(DType::F32)?;
+    if x.track_op() {
+        candle_nn::ops::softmax(&x, D::Minus1)?.to_dtype(dtype)
+    } else {
+        candle_nn::ops::softmax_last_dim(&x.contiguous()?)?.to_dtype(dtype)
+    }
+}
+
+/// Whether nothing here needs a gradient, so that candle's fused kernels (which have no
+/// backward pass) may run.
+fn inference(x: &Tensor, weight: &Tensor) -> bool {
+    !x.track_op() && !weight.track_op()
 }
 
 /// `[-x2, x1]` for the halves x1, x2 of the last dimension.
@@ -241,6 +264,47 @@ pub fn linear(vb: VarBuilder, inp: usize, out: usize, bias: bool) -> Result<Line
 mod tests {
     use super::*;
     use candle_core::{Device, Var};
+
+    /// The fused kernels that inference switches to give what the differentiable ops give.
+    #[test]
+    fn inference_kernels_match_the_differentiable_ops() {
+        let dev = Device::Cpu;
+        let x = Tensor::randn(0f32, 2.0, (5, 48), &dev).unwrap();
+        let tracked = Var::from_tensor(&x).unwrap();
+        let w = (Tensor::randn(0f32, 0.1, 48, &dev).unwrap() + 1.0).unwrap();
+        let b = Tensor::randn(0f32, 0.1, 48, &dev).unwrap();
+        let diff = crate::vlm::max_diff;
+        let rms = RmsNorm {
+            weight: w.clone(),
+            eps: 1e-6,
+        };
+        let (fast, slow) = (
+            rms.forward(&x).unwrap(),
+            rms.forward(tracked.as_tensor()).unwrap(),
+        );
+        assert!(diff(&fast, &slow) < 1e-5);
+        let ln = LayerNorm {
+            weight: w.clone(),
+            bias: b.clone(),
+            eps: 1e-6,
+        };
+        let (fast, slow) = (
+            ln.forward(&x).unwrap(),
+            ln.forward(tracked.as_tensor()).unwrap(),
+        );
+        assert!(diff(&fast, &slow) < 1e-5);
+        let (fast, slow) = (softmax(&x).unwrap(), softmax(tracked.as_tensor()).unwrap());
+        assert!(diff(&fast, &slow) < 1e-6);
+        let lin = Linear::new(
+            Tensor::randn(0f32, 0.2, (7, 48), &dev).unwrap(),
+            Some(b.narrow(0, 0, 7).unwrap()),
+        );
+        let (fast, slow) = (
+            lin.forward(&x).unwrap(),
+            lin.forward(tracked.as_tensor()).unwrap(),
+        );
+        assert!(diff(&fast, &slow) < 1e-5);
+    }
 
     /// A frozen layer passes the input's gradient of the plain product, and no gradient of its
     /// weight is computed.
