@@ -24,6 +24,12 @@ use crate::record::{Record, RecordReader};
 pub trait Stage {
     /// Fills this stage's fields of `record`.
     fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()>;
+
+    /// Fills them for several records at once (a model decodes them together); one result per
+    /// record, in order. By default, one after another.
+    fn apply_batch(&mut self, records: &mut [&mut Record], cx: &Context) -> Vec<Result<()>> {
+        records.iter_mut().map(|r| self.apply(r, cx)).collect()
+    }
 }
 
 /// Reports the progress of long work (tracking a video, rendering a tour, decoding with a model).
@@ -70,6 +76,8 @@ impl<'a> Context<'a> {
 pub struct Pipeline {
     records: Option<Vec<Box<dyn Stage>>>,
     videos: Option<Vec<Box<dyn Stage>>>,
+    /// Records read before the stages run on them together (0 or 1: one at a time).
+    batch: usize,
 }
 
 impl Pipeline {
@@ -78,6 +86,7 @@ impl Pipeline {
         Pipeline {
             records: Some(stages),
             videos: None,
+            batch: 1,
         }
     }
 
@@ -86,7 +95,14 @@ impl Pipeline {
         Pipeline {
             records: None,
             videos: Some(stages),
+            batch: 1,
         }
+    }
+
+    /// Applies the record stages to `n` records at a time (videos still go one by one).
+    pub fn batched(mut self, n: usize) -> Self {
+        self.batch = n.max(1);
+        self
     }
 
     /// Also accepts videos, applying `stages` to each video's seed record.
@@ -175,16 +191,60 @@ impl<'a> Runner<'a> {
                 continue;
             }
             let mut reader = RecordReader::new(open_input(path)?, path);
+            let batch = pipeline.batch.max(1);
+            let stages = pipeline
+                .records
+                .as_mut()
+                .map_or(&mut [][..], |s| &mut s[..]);
+            let mut group = Vec::with_capacity(batch);
             while let Some((line, record)) = reader.next_record()? {
                 let at = (format!("{}:{line}", path.display()), false);
-                let stages = pipeline
-                    .records
-                    .as_mut()
-                    .map_or(&mut [][..], |s| &mut s[..]);
-                self.one(record, at, stages, cx, sink, &mut summary)?;
+                if batch == 1 {
+                    self.one(record, at, stages, cx, sink, &mut summary)?;
+                    continue;
+                }
+                group.push((record, at));
+                if group.len() == batch {
+                    self.group(std::mem::take(&mut group), stages, cx, sink, &mut summary)?;
+                }
+            }
+            if !group.is_empty() {
+                self.group(group, stages, cx, sink, &mut summary)?;
             }
         }
         Ok(summary)
+    }
+
+    /// Applies `stages` to a group of records together, then hands each on in order.
+    fn group(
+        &mut self,
+        mut group: Vec<(Record, (String, bool))>,
+        stages: &mut [Box<dyn Stage>],
+        cx: &Context,
+        sink: &mut dyn FnMut(&Record) -> Result<()>,
+        summary: &mut Summary,
+    ) -> Result<()> {
+        summary.total += group.len();
+        let mut errors: Vec<Option<Error>> = group.iter().map(|_| None).collect();
+        for stage in stages.iter_mut() {
+            let live: Vec<usize> = (0..group.len()).filter(|&i| errors[i].is_none()).collect();
+            let mut records: Vec<&mut Record> = group
+                .iter_mut()
+                .zip(&errors)
+                .filter(|(_, e)| e.is_none())
+                .map(|((r, _), _)| r)
+                .collect();
+            for (i, result) in live.into_iter().zip(stage.apply_batch(&mut records, cx)) {
+                errors[i] = result.err();
+            }
+        }
+        for ((record, at), error) in group.into_iter().zip(errors) {
+            match error {
+                None => sink(&record)?,
+                Some(error) => self.failed(&record, at, error, summary)?,
+            }
+        }
+        Ok(())
     }
 
     fn one(
@@ -199,21 +259,30 @@ impl<'a> Runner<'a> {
         summary.total += 1;
         match Pipeline::apply(stages, &mut record, cx) {
             Ok(()) => sink(&record),
-            Err(error) => {
-                let failure = Failure {
-                    id: record.id.clone(),
-                    at,
-                    error,
-                    video,
-                };
-                if self.fail_fast {
-                    return Err(Error::Failed(Box::new(failure)));
-                }
-                summary.failed += 1;
-                (self.on_failure)(&failure);
-                Ok(())
-            }
+            Err(error) => self.failed(&record, (at, video), error, summary),
         }
+    }
+
+    /// Reports a record that failed, or stops the run with it under --fail-fast.
+    fn failed(
+        &mut self,
+        record: &Record,
+        (at, video): (String, bool),
+        error: Error,
+        summary: &mut Summary,
+    ) -> Result<()> {
+        let failure = Failure {
+            id: record.id.clone(),
+            at,
+            error,
+            video,
+        };
+        if self.fail_fast {
+            return Err(Error::Failed(Box::new(failure)));
+        }
+        summary.failed += 1;
+        (self.on_failure)(&failure);
+        Ok(())
     }
 }
 

@@ -61,6 +61,10 @@ pub(super) struct Args {
     /// Write to this file (atomically) instead of stdout.
     #[arg(short, long, value_name = "FILE")]
     output: Option<PathBuf>,
+    /// Records the instruction model decodes together (each gives the text it gives alone;
+    /// up to 8 share every pass over the weights).
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    batch_size: u32,
     #[command(flatten)]
     vlm: VlmArgs,
 }
@@ -74,7 +78,8 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
         speaker,
         style: args.style.style(),
         compress: Some(Compress::new(edtc::Preset::from(args.preset))),
-    })]);
+    })])
+    .batched(args.batch_size as usize);
     let format = args.format;
     super::run_pipeline(
         g,

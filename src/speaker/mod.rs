@@ -48,6 +48,21 @@ pub trait Speaker {
     /// `events` and `keyframes`); artefacts it names are resolved against the work directory.
     fn describe(&mut self, record: &Record, style: Style, cx: &Context) -> Result<String>;
 
+    /// Instructions for several records at once, one result each, in order (the instruction
+    /// model decodes them together). By default, one after another.
+    fn describe_batch(
+        &mut self,
+        records: &[&Record],
+        styles: &[Style],
+        cx: &Context,
+    ) -> Vec<Result<String>> {
+        records
+            .iter()
+            .zip(styles)
+            .map(|(r, &s)| self.describe(r, s, cx))
+            .collect()
+    }
+
     /// Who wrote it, for the record's `speaker` field.
     fn info(&self, style: Style) -> SpeakerInfo;
 }
@@ -65,6 +80,38 @@ pub struct Describe {
 
 impl Stage for Describe {
     fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
+        self.compressed(record, cx)?;
+        let style = self.style.unwrap_or_else(|| Style::for_record(record));
+        record.instruction = Some(self.speaker.describe(record, style, cx)?);
+        record.speaker = Some(self.speaker.info(style));
+        Ok(())
+    }
+
+    fn apply_batch(&mut self, records: &mut [&mut Record], cx: &Context) -> Vec<Result<()>> {
+        let mut results: Vec<Result<()>> =
+            records.iter_mut().map(|r| self.compressed(r, cx)).collect();
+        let ready: Vec<usize> = (0..records.len()).filter(|&i| results[i].is_ok()).collect();
+        let styles: Vec<Style> = ready
+            .iter()
+            .map(|&i| self.style.unwrap_or_else(|| Style::for_record(records[i])))
+            .collect();
+        let texts = {
+            let shown: Vec<&Record> = ready.iter().map(|&i| &*records[i]).collect();
+            self.speaker.describe_batch(&shown, &styles, cx)
+        };
+        for ((&i, style), text) in ready.iter().zip(styles).zip(texts) {
+            results[i] = text.map(|t| {
+                records[i].instruction = Some(t);
+                records[i].speaker = Some(self.speaker.info(style));
+            });
+        }
+        results
+    }
+}
+
+impl Describe {
+    /// Gives `record` events and keyframes with EDTC when it has none (or refuses it).
+    fn compressed(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
         if record.events.is_none() {
             match &mut self.compress {
                 Some(c) => c.apply(record, cx)?,
@@ -76,9 +123,6 @@ impl Stage for Describe {
                 }
             }
         }
-        let style = self.style.unwrap_or_else(|| Style::for_record(record));
-        record.instruction = Some(self.speaker.describe(record, style, cx)?);
-        record.speaker = Some(self.speaker.info(style));
         Ok(())
     }
 }

@@ -13,7 +13,7 @@ use crate::record::{Record, SpeakerInfo};
 use crate::stage::Context;
 use crate::vlm::checkpoint::Checkpoint;
 pub use crate::vlm::checkpoint::UseVtmod;
-use crate::vlm::generate::{Sampling, Timing, generate};
+use crate::vlm::generate::{self, Prefilled, Sampling, Timing};
 use crate::vlm::prompt::interleave;
 use crate::vlm::vtmod::Order;
 use crate::vlm::{Image, VlmError};
@@ -287,30 +287,61 @@ impl VlmSpeaker {
         prompt: &str,
         work: &Path,
     ) -> Result<(String, Timing)> {
+        let p = self.prefill(record, prompt, work)?;
+        let mut answers = self.decode(vec![p])?;
+        Ok(answers.remove(0))
+    }
+
+    /// Reads `record`'s prompt into the model (see [`generate::prefill`]).
+    fn prefill(&mut self, record: &Record, prompt: &str, work: &Path) -> Result<Prefilled> {
         let p = self.prepare(record, prompt, work)?;
         let features = p.features(&self.checkpoint)?;
         let ckpt = &mut self.checkpoint;
-        let stop = ckpt.tokenizer.stop.clone();
         let sampling = self.opts.sampling;
-        let out = match (&ckpt.vtmod, &features) {
-            (Some(vt), Some(f)) => generate(
+        Ok(match (&ckpt.vtmod, &features) {
+            (Some(vt), Some(f)) => generate::prefill(
                 &mut ckpt.model,
                 &p.ids,
                 &p.images,
                 &mut vt.hook(f),
                 &sampling,
-                &stop,
             )?,
-            _ => generate(
+            _ => generate::prefill(
                 &mut ckpt.model,
                 &p.ids,
                 &p.images,
                 &mut |_, x| Ok(x),
                 &sampling,
-                &stop,
             )?,
-        };
-        Ok((ckpt.tokenizer.decode(&out.tokens)?, out.timing))
+        })
+    }
+
+    /// Decodes read prompts together: their instructions and timings, in order.
+    fn decode(&mut self, prompts: Vec<Prefilled>) -> Result<Vec<(String, Timing)>> {
+        let ckpt = &mut self.checkpoint;
+        let stop = ckpt.tokenizer.stop.clone();
+        let answers = generate::decode(&mut ckpt.model, prompts, &self.opts.sampling, &stop)?;
+        answers
+            .into_iter()
+            .map(|a| Ok((ckpt.tokenizer.decode(&a.tokens)?, a.timing)))
+            .collect()
+    }
+
+    /// Says `record`'s timing when asked to.
+    fn say_timing(&self, id: &str, t: &Timing, cx: &Context) {
+        if !self.opts.timings {
+            return;
+        }
+        let rate = |n: usize, s: f64| if s > 0.0 { n as f64 / s } else { 0.0 };
+        cx.progress.say(&format!(
+            "vti: {id}: prefill {} tokens in {:.3} s ({:.1} tokens/s), decode {} tokens in {:.3} s ({:.2} tokens/s)",
+            t.prompt_tokens,
+            t.prefill_s,
+            rate(t.prompt_tokens, t.prefill_s),
+            t.decoded,
+            t.decode_s,
+            rate(t.decoded, t.decode_s),
+        ));
     }
 
     /// The prompt for `style`: the one given in the options, else vti's own.
@@ -335,20 +366,58 @@ impl Speaker for VlmSpeaker {
         let answer = self.answer(record, &prompt, cx.workdir);
         cx.progress.finish();
         let (text, t) = answer?;
-        if self.opts.timings {
-            let rate = |n: usize, s: f64| if s > 0.0 { n as f64 / s } else { 0.0 };
-            cx.progress.say(&format!(
-                "vti: {}: prefill {} tokens in {:.3} s ({:.1} tokens/s), decode {} tokens in {:.3} s ({:.2} tokens/s)",
-                record.id,
-                t.prompt_tokens,
-                t.prefill_s,
-                rate(t.prompt_tokens, t.prefill_s),
-                t.decoded,
-                t.decode_s,
-                rate(t.decoded, t.decode_s),
-            ));
-        }
+        self.say_timing(&record.id, &t, cx);
         Ok(text)
+    }
+
+    fn describe_batch(
+        &mut self,
+        records: &[&Record],
+        styles: &[Style],
+        cx: &Context,
+    ) -> Vec<Result<String>> {
+        cx.progress
+            .start(&format!("describing {} records together", records.len()), 0);
+        let mut out: Vec<Option<Result<String>>> = records.iter().map(|_| None).collect();
+        let (mut at, mut prompts) = (Vec::new(), Vec::new());
+        for (i, (r, &style)) in records.iter().zip(styles).enumerate() {
+            let prompt = self.prompt(style).to_string();
+            match self.prefill(r, &prompt, cx.workdir) {
+                Ok(p) => {
+                    at.push(i);
+                    prompts.push(p);
+                }
+                Err(e) => out[i] = Some(Err(e)),
+            }
+        }
+        match self.decode(prompts) {
+            Ok(answers) => {
+                for (i, (text, t)) in at.into_iter().zip(answers) {
+                    self.say_timing(&records[i].id, &t, cx);
+                    out[i] = Some(Ok(text));
+                }
+            }
+            Err(e) => {
+                for i in at {
+                    out[i] = Some(Err(Error::Unusable {
+                        id: records[i].id.clone(),
+                        message: format!("decoding its batch failed: {e}"),
+                    }));
+                }
+            }
+        }
+        cx.progress.finish();
+        out.into_iter()
+            .zip(records)
+            .map(|(o, r)| {
+                o.unwrap_or_else(|| {
+                    Err(Error::Unusable {
+                        id: r.id.clone(),
+                        message: "was not described".into(),
+                    })
+                })
+            })
+            .collect()
     }
 
     fn info(&self, style: Style) -> SpeakerInfo {

@@ -5,7 +5,8 @@ use std::time::Instant;
 use candle_core::{Result as CResult, Tensor};
 
 use super::VlmError;
-use super::model::{Image, Qwen3Vl};
+use super::matvec::MAX_ROWS;
+use super::model::{Image, Qwen3Vl, Sequence};
 use crate::rng::Rng;
 
 /// How tokens are chosen.
@@ -103,16 +104,24 @@ pub struct Generated {
     pub timing: Timing,
 }
 
-/// Generates an answer to `ids` with `images`: up to `max_new_tokens` tokens, ending before the
-/// first of `stop` (once `min_new_tokens` are out). `after_block` hooks the vision tower (VTMod).
-pub fn generate(
+/// A prompt the model has read, ready to decode.
+pub struct Prefilled {
+    seq: Sequence,
+    /// The first answer token's logits.
+    logits: Vec<f32>,
+    timing: Timing,
+}
+
+/// Reads the prompt `ids` with `images` (`after_block` hooks the vision tower, for VTMod) and
+/// keeps its KV cache for [`decode`]; refuses a prompt whose answer could run past the model's
+/// positions.
+pub fn prefill(
     model: &mut Qwen3Vl,
     ids: &[u32],
     images: &[Image],
     after_block: &mut dyn FnMut(usize, Tensor) -> CResult<Tensor>,
     sampling: &Sampling,
-    stop: &[u32],
-) -> Result<Generated, VlmError> {
+) -> Result<Prefilled, VlmError> {
     let limit = model.config().text_config.max_position_embeddings;
     let grids: Vec<_> = images.iter().map(|i| i.grid).collect();
     let (_, delta) = model.positions(ids, &grids)?;
@@ -128,35 +137,102 @@ pub fn generate(
             sampling.max_new_tokens
         )));
     }
-    let mut rng = Rng::new(sampling.seed);
     let start = Instant::now();
-    let mut logits = model.prefill(ids, images, after_block, false)?;
-    let mut row: Vec<f32> = logits.flatten_all()?.to_vec1()?;
-    let mut timing = Timing {
-        prompt_tokens: ids.len(),
-        prefill_s: start.elapsed().as_secs_f64(),
-        ..Timing::default()
-    };
-    let decoding = Instant::now();
-    let mut out = Vec::new();
-    while out.len() < sampling.max_new_tokens {
-        let token = choose(&row, sampling, &mut rng);
-        if stop.contains(&token) && out.len() >= sampling.min_new_tokens {
-            break;
-        }
-        out.push(token);
-        if out.len() == sampling.max_new_tokens {
-            break;
-        }
-        logits = model.step(token)?;
-        row = logits.flatten_all()?.to_vec1()?;
-        timing.decoded += 1;
-    }
-    timing.decode_s = decoding.elapsed().as_secs_f64();
-    Ok(Generated {
-        tokens: out,
-        timing,
+    let logits = model.prefill(ids, images, after_block, false)?;
+    let logits: Vec<f32> = logits.flatten_all()?.to_vec1()?;
+    Ok(Prefilled {
+        seq: model.take_sequence(),
+        logits,
+        timing: Timing {
+            prompt_tokens: ids.len(),
+            prefill_s: start.elapsed().as_secs_f64(),
+            ..Timing::default()
+        },
     })
+}
+
+/// One answer being decoded.
+struct Decoding {
+    seq: Sequence,
+    row: Vec<f32>,
+    rng: Rng,
+    out: Generated,
+    done: bool,
+}
+
+/// Decodes the answers to `prompts` together: each step feeds every unfinished answer its next
+/// token in passes of at most [`MAX_ROWS`] rows (so that each row's sums are the ones it gets
+/// alone), until each has `max_new_tokens` or reaches one of `stop`. Every answer is sampled with
+/// its own generator seeded by `sampling.seed`, so the answers do not depend on their company.
+pub fn decode(
+    model: &mut Qwen3Vl,
+    prompts: Vec<Prefilled>,
+    sampling: &Sampling,
+    stop: &[u32],
+) -> Result<Vec<Generated>, VlmError> {
+    let mut all: Vec<Decoding> = prompts
+        .into_iter()
+        .map(|p| Decoding {
+            seq: p.seq,
+            row: p.logits,
+            rng: Rng::new(sampling.seed),
+            out: Generated {
+                tokens: Vec::new(),
+                timing: p.timing,
+            },
+            done: false,
+        })
+        .collect();
+    let start = Instant::now();
+    loop {
+        let mut feed: Vec<(usize, u32)> = Vec::new();
+        for (i, d) in all.iter_mut().enumerate().filter(|(_, d)| !d.done) {
+            let token = choose(&d.row, sampling, &mut d.rng);
+            let stopped = stop.contains(&token) && d.out.tokens.len() >= sampling.min_new_tokens;
+            if !stopped {
+                d.out.tokens.push(token);
+            }
+            if stopped || d.out.tokens.len() == sampling.max_new_tokens {
+                d.done = true;
+                d.out.timing.decode_s = start.elapsed().as_secs_f64();
+                d.seq = Sequence::default();
+            } else {
+                feed.push((i, token));
+            }
+        }
+        if feed.is_empty() {
+            break;
+        }
+        for pass in feed.chunks(MAX_ROWS) {
+            let tokens: Vec<u32> = pass.iter().map(|&(_, t)| t).collect();
+            let mut seqs: Vec<&mut Sequence> = all
+                .iter_mut()
+                .enumerate()
+                .filter(|(i, _)| pass.iter().any(|&(j, _)| j == *i))
+                .map(|(_, d)| &mut d.seq)
+                .collect();
+            let rows: Vec<Vec<f32>> = model.step_rows(&tokens, &mut seqs)?.to_vec2()?;
+            for (&(i, _), row) in pass.iter().zip(rows) {
+                all[i].row = row;
+                all[i].out.timing.decoded += 1;
+            }
+        }
+    }
+    Ok(all.into_iter().map(|d| d.out).collect())
+}
+
+/// Generates an answer to `ids` with `images`: up to `max_new_tokens` tokens, ending before the
+/// first of `stop` (once `min_new_tokens` are out). `after_block` hooks the vision tower (VTMod).
+pub fn generate(
+    model: &mut Qwen3Vl,
+    ids: &[u32],
+    images: &[Image],
+    after_block: &mut dyn FnMut(usize, Tensor) -> CResult<Tensor>,
+    sampling: &Sampling,
+    stop: &[u32],
+) -> Result<Generated, VlmError> {
+    let p = prefill(model, ids, images, after_block, sampling)?;
+    Ok(decode(model, vec![p], sampling, stop)?.remove(0))
 }
 
 #[cfg(test)]

@@ -41,6 +41,13 @@ pub fn safetensors_files(dir: &Path) -> Result<Vec<PathBuf>, VlmError> {
     Ok(files)
 }
 
+/// One prompt being answered: its KV cache and where its positions go on.
+#[derive(Debug, Clone, Default)]
+pub struct Sequence {
+    cache: super::text::Cache,
+    rope_delta: i64,
+}
+
 /// Qwen3-VL for conditional generation.
 pub struct Qwen3Vl {
     /// The vision tower.
@@ -248,10 +255,42 @@ impl Qwen3Vl {
 
     /// Feeds one more token after a prefill and returns its logits (1, vocab).
     pub fn step(&mut self, token: u32) -> Result<Tensor, VlmError> {
-        let p = self.text.cached() as i64 + self.rope_delta;
-        let ids = Tensor::new(&[token], &self.device())?;
-        let embeds = self.text.embed(&ids)?;
-        let hidden = self.text.forward(&embeds, &[[p; 3]], None)?;
+        let mut seq = self.take_sequence();
+        let logits = self.step_rows(&[token], &mut [&mut seq]);
+        self.put_sequence(seq);
+        logits
+    }
+
+    /// The sequence a prefill left in the model, moved out so that another prompt can be read
+    /// and both decoded together with [`Qwen3Vl::step_rows`].
+    pub fn take_sequence(&mut self) -> Sequence {
+        Sequence {
+            cache: self.text.take_cache(),
+            rope_delta: self.rope_delta,
+        }
+    }
+
+    /// Makes `seq` the model's own again (what [`Qwen3Vl::step`] goes on from).
+    pub fn put_sequence(&mut self, seq: Sequence) {
+        self.text.put_cache(seq.cache);
+        self.rope_delta = seq.rope_delta;
+    }
+
+    /// Feeds token `tokens[b]` to sequence `seqs[b]` for every `b` in one pass and returns their
+    /// logits (rows, vocab); each row equals what the sequence alone would give.
+    pub fn step_rows(
+        &mut self,
+        tokens: &[u32],
+        seqs: &mut [&mut Sequence],
+    ) -> Result<Tensor, VlmError> {
+        let positions: Vec<Position> = seqs
+            .iter()
+            .map(|s| [s.cache.len() as i64 + s.rope_delta; 3])
+            .collect();
+        let embeds = self.text.embed(&Tensor::new(tokens, &self.device())?)?;
+        let mut caches: Vec<&mut super::text::Cache> =
+            seqs.iter_mut().map(|s| &mut s.cache).collect();
+        let hidden = self.text.step_rows(&embeds, &positions, &mut caches)?;
         Ok(self.text.logits(&hidden)?)
     }
 

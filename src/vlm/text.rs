@@ -117,17 +117,64 @@ impl Attention {
         if self.mode == Mode::Generate {
             self.cache = Some((k.clone(), v.clone()));
         }
-        // Each key/value head serves heads / kv_heads query heads.
-        let groups = self.heads / self.kv_heads;
-        let expand = |t: &Tensor| -> Result<Tensor> {
-            let (kvh, len, d) = t.dims3()?;
-            t.unsqueeze(1)?
-                .broadcast_as((kvh, groups, len, d))?
-                .reshape((kvh * groups, len, d))
-        };
-        let o = chunked::attend(&q, &expand(&k)?, &expand(&v)?, mask, self.mode)?;
+        let o = chunked::attend(&q, &self.expand(&k)?, &self.expand(&v)?, mask, self.mode)?;
         self.o_proj
             .forward(&o.transpose(0, 1)?.reshape((n, self.heads * hd))?)
+    }
+}
+
+impl Attention {
+    /// One new token for each of several sequences: row `b` of `x` (rows, hidden), at the
+    /// angles of row `b` of cos/sin, attends to what `caches[b]` holds and itself, and is added
+    /// to it. The projections run on all rows at once (the weights stream once for them all).
+    fn forward_rows(
+        &self,
+        x: &Tensor,
+        cos: &Tensor,
+        sin: &Tensor,
+        caches: &mut [&mut Option<(Tensor, Tensor)>],
+    ) -> Result<Tensor> {
+        let (n, _) = x.dims2()?;
+        let hd = self.head_dim;
+        let (cos, sin) = (cos.unsqueeze(1)?, sin.unsqueeze(1)?);
+        let (cos, sin) = (cos.to_dtype(x.dtype())?, sin.to_dtype(x.dtype())?);
+        let q = self
+            .q_norm
+            .forward(&self.q_proj.forward(x)?.reshape((n, self.heads, hd))?)?;
+        let k = self
+            .k_norm
+            .forward(&self.k_proj.forward(x)?.reshape((n, self.kv_heads, hd))?)?;
+        let v = self.v_proj.forward(x)?.reshape((n, self.kv_heads, hd))?;
+        let q = apply_rotary(&q, &cos, &sin)?;
+        let k = apply_rotary(&k, &cos, &sin)?;
+        let mut rows = Vec::with_capacity(n);
+        for (b, cache) in caches.iter_mut().enumerate() {
+            let one = |t: &Tensor| t.narrow(0, b, 1)?.transpose(0, 1)?.contiguous();
+            let (kb, vb) = (one(&k)?, one(&v)?);
+            let (kb, vb) = match cache.take() {
+                Some((ck, cv)) => (Tensor::cat(&[&ck, &kb], 1)?, Tensor::cat(&[&cv, &vb], 1)?),
+                None => (kb, vb),
+            };
+            let o = chunked::attend(
+                &one(&q)?,
+                &self.expand(&kb)?,
+                &self.expand(&vb)?,
+                None,
+                self.mode,
+            )?;
+            rows.push(o.transpose(0, 1)?.reshape((1, self.heads * hd))?);
+            **cache = Some((kb, vb));
+        }
+        self.o_proj.forward(&Tensor::cat(&rows, 0)?)
+    }
+
+    /// Each key/value head repeated for the heads / kv_heads query heads it serves.
+    fn expand(&self, t: &Tensor) -> Result<Tensor> {
+        let groups = self.heads / self.kv_heads;
+        let (kvh, len, d) = t.dims3()?;
+        t.unsqueeze(1)?
+            .broadcast_as((kvh, groups, len, d))?
+            .reshape((kvh * groups, len, d))
     }
 }
 
@@ -169,6 +216,46 @@ impl Layer {
             .down
             .forward(&(self.gate.forward(&h)?.silu()? * self.up.forward(&h)?)?)?;
         x + m
+    }
+}
+
+impl Layer {
+    /// One new token for each of several sequences (see [`Attention::forward_rows`]).
+    fn forward_rows(
+        &self,
+        x: &Tensor,
+        cos: &Tensor,
+        sin: &Tensor,
+        caches: &mut [&mut Option<(Tensor, Tensor)>],
+    ) -> Result<Tensor> {
+        let a = self
+            .attn
+            .forward_rows(&self.input_norm.forward(x)?, cos, sin, caches)?;
+        let x = (x + a)?;
+        let h = self.post_norm.forward(&x)?;
+        let m = self
+            .down
+            .forward(&(self.gate.forward(&h)?.silu()? * self.up.forward(&h)?)?)?;
+        x + m
+    }
+}
+
+/// What one sequence has cached for generation: its keys and values, layer by layer.
+#[derive(Debug, Clone, Default)]
+pub struct Cache {
+    layers: Vec<Option<(Tensor, Tensor)>>,
+    len: usize,
+}
+
+impl Cache {
+    /// Tokens cached.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether nothing is cached.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
     }
 }
 
@@ -263,6 +350,62 @@ impl TextModel {
             l.attn.cache = None;
         }
         self.cached = 0;
+    }
+
+    /// Moves the KV cache out (what a prefill left), leaving the model's empty.
+    pub fn take_cache(&mut self) -> Cache {
+        let layers = self
+            .layers
+            .iter_mut()
+            .map(|l| l.attn.cache.take())
+            .collect();
+        Cache {
+            layers,
+            len: std::mem::take(&mut self.cached),
+        }
+    }
+
+    /// Makes `cache` the model's own again.
+    pub fn put_cache(&mut self, cache: Cache) {
+        for (l, kv) in self.layers.iter_mut().zip(cache.layers) {
+            l.attn.cache = kv;
+        }
+        self.cached = cache.len;
+    }
+
+    /// One new token for each of several sequences: `embeds` (rows, hidden) at `positions`,
+    /// row `b` after what `caches[b]` holds; returns the final hidden states (rows, hidden),
+    /// normalised. Each row gives what the same token alone after the same cache gives.
+    pub fn step_rows(
+        &mut self,
+        embeds: &Tensor,
+        positions: &[Position],
+        caches: &mut [&mut Cache],
+    ) -> Result<Tensor> {
+        let (cos, sin) = mrope(
+            positions,
+            self.config.head_dim(),
+            self.config.rope_theta(),
+            &self.config.mrope_section(),
+            embeds.device(),
+        )?;
+        let mut x = embeds.clone();
+        for (i, layer) in self.layers.iter().enumerate() {
+            let mut kv: Vec<&mut Option<(Tensor, Tensor)>> = caches
+                .iter_mut()
+                .map(|c| {
+                    if c.layers.len() <= i {
+                        c.layers.resize(i + 1, None);
+                    }
+                    &mut c.layers[i]
+                })
+                .collect();
+            x = layer.forward_rows(&x, &cos, &sin, &mut kv)?;
+        }
+        for c in caches.iter_mut() {
+            c.len += 1;
+        }
+        self.norm(&x)
     }
 
     /// Sets how attention runs and whether the KV cache fills.

@@ -367,3 +367,63 @@ fn vti_video_takes_the_model_too() {
     let again = vti(&args, b"", d).ok().records().remove(0);
     assert_eq!(again["instruction"], r["instruction"]);
 }
+
+/// `--batch-size` decodes records together and gives each the text it gets alone, whatever the
+/// batch (prompts of different lengths, passes of 8 and a remainder); a record that cannot be
+/// described is reported and the rest of its batch goes on.
+#[test]
+fn batches_give_the_texts_of_one_record_at_a_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (records, ckpt) = setup(d);
+    let ckpt = ckpt.to_str().unwrap();
+    let tour: Value = serde_json::from_str(records.lines().next().unwrap()).unwrap();
+    let frames = tour["keyframes"].as_array().unwrap().len();
+    let mut lines = Vec::new();
+    for i in 0..11 {
+        let mut r = tour.clone();
+        r["id"] = format!("t{i}").into();
+        // Each record its own number of frames, so that the prompts differ in length.
+        r["keyframes"] = tour["keyframes"].as_array().unwrap()[..1 + i % frames]
+            .to_vec()
+            .into();
+        if i == 5 {
+            r["keyframes"] = Value::Array(Vec::new());
+        }
+        lines.push(r.to_string());
+    }
+    let input = lines.join("\n") + "\n";
+    let run = |batch: &str| {
+        let args = [
+            "--workdir",
+            "w",
+            "describe",
+            "--speaker",
+            "vlm",
+            "--model",
+            ckpt,
+            "--max-new-tokens",
+            "10",
+            "--temperature",
+            "1",
+            "--seed",
+            "3",
+            "--batch-size",
+            batch,
+        ];
+        let out = vti(&args, input.as_bytes(), d);
+        assert!(!out.out.status.success());
+        let said = out.stderr();
+        assert!(said.contains("record t5: has no keyframes"), "{said}");
+        assert!(said.contains("1 of 11 records failed"), "{said}");
+        assert!(!said.contains("panicked"), "{said}");
+        out.stdout()
+    };
+    let alone = run("1");
+    assert_eq!(alone.lines().count(), 10, "{alone}");
+    let distinct: std::collections::HashSet<&str> = alone.lines().collect();
+    assert!(distinct.len() > 3, "the records should differ: {alone}");
+    for batch in ["8", "4", "16"] {
+        assert_eq!(run(batch), alone, "--batch-size {batch}");
+    }
+}
