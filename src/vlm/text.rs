@@ -210,16 +210,18 @@ impl Layer {
         let a = self
             .attn
             .forward(&self.input_norm.forward(x)?, cos, sin, mask)?;
-        let x = (x + a)?;
-        let h = self.post_norm.forward(&x)?;
+        self.mlp(&(x + a)?)
+    }
+
+    /// The residual MLP after attention.
+    fn mlp(&self, x: &Tensor) -> Result<Tensor> {
+        let h = self.post_norm.forward(x)?;
         let m = self
             .down
             .forward(&(self.gate.forward(&h)?.silu()? * self.up.forward(&h)?)?)?;
         x + m
     }
-}
 
-impl Layer {
     /// One new token for each of several sequences (see [`Attention::forward_rows`]).
     fn forward_rows(
         &self,
@@ -231,12 +233,7 @@ impl Layer {
         let a = self
             .attn
             .forward_rows(&self.input_norm.forward(x)?, cos, sin, caches)?;
-        let x = (x + a)?;
-        let h = self.post_norm.forward(&x)?;
-        let m = self
-            .down
-            .forward(&(self.gate.forward(&h)?.silu()? * self.up.forward(&h)?)?)?;
-        x + m
+        self.mlp(&(x + a)?)
     }
 }
 
