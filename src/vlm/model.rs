@@ -42,7 +42,7 @@ pub fn safetensors_files(dir: &Path) -> Result<Vec<PathBuf>, VlmError> {
 }
 
 /// One prompt being answered: its KV cache and where its positions go on.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Default)]
 pub struct Sequence {
     cache: super::text::Cache,
     rope_delta: i64,

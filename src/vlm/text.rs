@@ -7,7 +7,7 @@ use candle_nn::{Embedding, VarBuilder};
 
 use super::chunked::{self, Mode};
 use super::config::TextConfig;
-use super::nn::{Linear, RmsNorm, apply_rotary, linear};
+use super::nn::{Linear, RmsNorm, apply_rotary, attention, linear};
 
 /// Positions of tokens on the three rotary axes (time, height, width).
 pub type Position = [i64; 3];
@@ -49,6 +49,53 @@ pub fn mrope(
     ))
 }
 
+/// One layer's keys and values of one sequence, (kv_heads, capacity, head_dim) each, filled to
+/// `len`: a step writes its token in place, and the buffers double when full, instead of every
+/// step copying the whole cache into a new one.
+#[derive(Debug)]
+pub struct Kv {
+    k: Tensor,
+    v: Tensor,
+    len: usize,
+}
+
+impl Kv {
+    /// A cache holding `k` and `v` (kv_heads, tokens, head_dim).
+    fn new(k: Tensor, v: Tensor) -> Kv {
+        let len = k.dims().get(1).copied().unwrap_or(0);
+        Kv { k, v, len }
+    }
+
+    /// Appends `k` and `v` (kv_heads, tokens, head_dim).
+    fn push(&mut self, k: &Tensor, v: &Tensor) -> Result<()> {
+        let n = k.dim(1)?;
+        let capacity = self.k.dim(1)?;
+        if self.len + n > capacity {
+            let grown = (2 * capacity).max(self.len + n).max(16);
+            let (kvh, _, d) = self.k.dims3()?;
+            let bigger = |old: &Tensor| -> Result<Tensor> {
+                let t = Tensor::zeros((kvh, grown, d), old.dtype(), old.device())?;
+                t.slice_set(&old.narrow(1, 0, self.len)?.contiguous()?, 1, 0)?;
+                Ok(t)
+            };
+            self.k = bigger(&self.k)?;
+            self.v = bigger(&self.v)?;
+        }
+        self.k.slice_set(&k.contiguous()?, 1, self.len)?;
+        self.v.slice_set(&v.contiguous()?, 1, self.len)?;
+        self.len += n;
+        Ok(())
+    }
+
+    /// The keys and values so far (views into the buffers).
+    fn filled(&self) -> Result<(Tensor, Tensor)> {
+        Ok((
+            self.k.narrow(1, 0, self.len)?,
+            self.v.narrow(1, 0, self.len)?,
+        ))
+    }
+}
+
 struct Attention {
     q_proj: Linear,
     k_proj: Linear,
@@ -59,7 +106,7 @@ struct Attention {
     heads: usize,
     kv_heads: usize,
     head_dim: usize,
-    cache: Option<(Tensor, Tensor)>,
+    cache: Option<Kv>,
     mode: Mode,
 }
 
@@ -109,14 +156,19 @@ impl Attention {
             .transpose(0, 1)?
             .contiguous()?;
         let v = v.transpose(0, 1)?.contiguous()?;
-        let (k, v) = match &self.cache {
-            Some((ck, cv)) => (Tensor::cat(&[ck, &k], 1)?, Tensor::cat(&[cv, &v], 1)?),
-            None => (k, v),
+        let (k, v) = match &mut self.cache {
+            Some(c) => {
+                c.push(&k, &v)?;
+                c.filled()?
+            }
+            None => {
+                // Training keeps no cache: it would hold every layer's keys and their graph.
+                if self.mode == Mode::Generate {
+                    self.cache = Some(Kv::new(k.clone(), v.clone()));
+                }
+                (k, v)
+            }
         };
-        // Training keeps no cache: it would hold every layer's keys and their graph.
-        if self.mode == Mode::Generate {
-            self.cache = Some((k.clone(), v.clone()));
-        }
         let o = chunked::attend(&q, &self.expand(&k)?, &self.expand(&v)?, mask, self.mode)?;
         self.o_proj
             .forward(&o.transpose(0, 1)?.reshape((n, self.heads * hd))?)
@@ -132,7 +184,7 @@ impl Attention {
         x: &Tensor,
         cos: &Tensor,
         sin: &Tensor,
-        caches: &mut [&mut Option<(Tensor, Tensor)>],
+        caches: &mut [&mut Option<Kv>],
     ) -> Result<Tensor> {
         let (n, _) = x.dims2()?;
         let hd = self.head_dim;
@@ -148,22 +200,24 @@ impl Attention {
         let q = apply_rotary(&q, &cos, &sin)?;
         let k = apply_rotary(&k, &cos, &sin)?;
         let mut rows = Vec::with_capacity(n);
+        let groups = self.heads / self.kv_heads;
         for (b, cache) in caches.iter_mut().enumerate() {
             let one = |t: &Tensor| t.narrow(0, b, 1)?.transpose(0, 1)?.contiguous();
             let (kb, vb) = (one(&k)?, one(&v)?);
-            let (kb, vb) = match cache.take() {
-                Some((ck, cv)) => (Tensor::cat(&[&ck, &kb], 1)?, Tensor::cat(&[&cv, &vb], 1)?),
-                None => (kb, vb),
+            let kv = match cache.take() {
+                Some(mut kv) => {
+                    kv.push(&kb, &vb)?;
+                    kv
+                }
+                None => Kv::new(kb, vb),
             };
-            let o = chunked::attend(
-                &one(&q)?,
-                &self.expand(&kb)?,
-                &self.expand(&vb)?,
-                None,
-                self.mode,
-            )?;
-            rows.push(o.transpose(0, 1)?.reshape((1, self.heads * hd))?);
-            **cache = Some((kb, vb));
+            let (kb, vb) = kv.filled()?;
+            // The query heads that share a key/value head attend together, as rows of one
+            // product, so that the keys are not copied once per head.
+            let q = q.narrow(0, b, 1)?.reshape((self.kv_heads, groups, hd))?;
+            let o = attention(&q, &kb, &vb, None)?;
+            rows.push(o.reshape((1, self.heads * hd))?);
+            **cache = Some(kv);
         }
         self.o_proj.forward(&Tensor::cat(&rows, 0)?)
     }
@@ -228,7 +282,7 @@ impl Layer {
         x: &Tensor,
         cos: &Tensor,
         sin: &Tensor,
-        caches: &mut [&mut Option<(Tensor, Tensor)>],
+        caches: &mut [&mut Option<Kv>],
     ) -> Result<Tensor> {
         let a = self
             .attn
@@ -238,9 +292,9 @@ impl Layer {
 }
 
 /// What one sequence has cached for generation: its keys and values, layer by layer.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Default)]
 pub struct Cache {
-    layers: Vec<Option<(Tensor, Tensor)>>,
+    layers: Vec<Option<Kv>>,
     len: usize,
 }
 
@@ -388,11 +442,11 @@ impl TextModel {
         )?;
         let mut x = embeds.clone();
         for (i, layer) in self.layers.iter().enumerate() {
-            let mut kv: Vec<&mut Option<(Tensor, Tensor)>> = caches
+            let mut kv: Vec<&mut Option<Kv>> = caches
                 .iter_mut()
                 .map(|c| {
-                    if c.layers.len() <= i {
-                        c.layers.resize(i + 1, None);
+                    while c.layers.len() <= i {
+                        c.layers.push(None);
                     }
                     &mut c.layers[i]
                 })
