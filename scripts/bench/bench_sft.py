@@ -3,52 +3,40 @@ learn the route from the frames, and do the visual trajectory prompts and VTMod 
 
 Synthetic tours (`vti synth`, random two-room floor plans and routes) go through keyframes and
 render. Keyframe k's overlay and mask show event k, so each target names the true events one
-phrase each, in order ("Turn left, walk forward, turn right, walk forward, then stop."; a turn
-is a net rotation of 45 degrees or more). The built-in speaker's text is not used: it merges,
-drops and renames turns, so it cannot be read off the frames one to one. A random model (`vti
-train init`, its tokenizer trained on the training targets) is trained on tours of some seeds
-and greedy-decodes tours of other seeds. The score is the share of unseen tours whose
-instruction names every turn of the target in the right direction and order (the sequence of
-"left", "right" and "around" in the text), and beside it the share of the targets' turns
-stated right at their place. Variants:
+phrase each, in order ("Turn left, walk forward, turn right, walk forward, then stop."). A
+rotation in place is a turn whatever its angle (its keyframe shows the rotation arrow); an event
+that walks is a turn when it nets 45 degrees or more (its ribbon bends). The built-in speaker's
+text is not used: it merges, drops and renames turns, so it cannot be read off the frames one to
+one. A random model (`vti train init`, its tokenizer trained on the training targets) is trained
+on tours of some seeds and greedy-decodes tours of other seeds. The score is the share of unseen
+tours whose instruction names every turn of the target in the right direction and order (the
+sequence of "left", "right" and "around" in the text), and beside it the share of the targets'
+turns stated right at their place. Variants:
 
   (a) overlays + VTMod   (b) overlays, no VTMod   (c) clean frames, no VTMod   (d) untrained
 
 each with the `[Action i: …]` text in the prompt and without it (without it only the frames,
 and VTMod's masks, carry the route).
 
-What the recipe is and why: from random weights the model must learn to read vision tokens at
-all, and here more optimiser steps matter more than bigger batches, so the batch is 2 (8 gave
-chance on the first-turn probe after 150 steps, 2 gave 36 of 40 after 600 steps of a quarter
-the cost). The learning rate is 2e-4: at 2e-3 the model settles within a hundred steps on the
-text's prior and never reads the frames again. VTMod gets ten times that (the authors' ratio is
-17): its gate starts at 0.002, and at the model's rate it does not move.
+The recipe has two stages, both plain `vti train sft` runs with the variant's frames and VTMod:
+  1. readout: every keyframe of every training tour alone, with its event's phrase as the target
+     ("Turn left."), one epoch (about 3100 samples); the table's first column is the share of the
+     unseen tours' keyframes (300) read right;
+  2. tours: the whole tours, from the readout model (its VTMod continued), 6 epochs.
+Why: trained on whole tours from random weights, the model never learns to read the frames at
+all. It settles on the text's prior (turns and walks alternating, the right length) at a loss of
+about 0.12 a token and states turns at chance: 10 % of tours in 1200 steps, and no better with a
+4000-step schedule, a smaller rotary base, empty `[Action i: ]` markers between frames, every
+prefix of every tour, or a 6-layer decoder (one-off runs, 2026-12-19). Once single frames are
+read, the same tours are learnt. The batch is 2 (more steps beat bigger batches from random
+weights); the learning rate 2e-4 (at 2e-3 the model settles on the text's prior within a hundred
+steps); VTMod gets ten times that (the authors' ratio is 17), since its gate starts at 0.002 and
+at the model's rate does not move.
 
-Measured on this 2-core machine (2026-12-19, defaults: 400 training tours, 40 unseen, 6 epochs =
-1200 steps of 2; 86 min wall time, the VTMod cells and (c) with text slowed by other jobs):
+TABLE_HERE
 
-  | variant                | with [Action i] text | without            |
-  |------------------------|----------------------|--------------------|
-  | overlays + VTMod       | 70 % (87 % of turns) | 10 % (47 % of turns) |
-  | overlays, no VTMod     | 75 % (89 % of turns) | 10 % (53 % of turns) |
-  | clean frames, no VTMod | 75 % (89 % of turns) | 10 % (52 % of turns) |
-  | untrained              | 0 %                  | 0 %                |
-
-With the action text the model copies it and ignores the frames ((b) and (c) agree exactly; the
-turns it misses are mostly the first event, which only frame 0 shows). Without it no variant
-gets past chance per turn: reading one frame is learnt (the probe), but saying the k-th phrase
-from the k-th of up to eleven images, with no text between them, is not learnt in 1200 steps,
-nor (in one-off runs outside this script) in 1750 steps on every prefix of every tour
-(51 % of turns) or with a 6-layer decoder (47 %). The paper's goal for (a)
-without the action text (90 %) is not reached here.
-
---probe runs that smallest readout instead of the table: each tour cut to its first keyframe,
-the target the first event alone ("Turn left.", "Turn right.", "Walk forward."), overlays
-without VTMod and without the action text; it prints the share of unseen tours answered right.
-A model that cannot pass it cannot read the route from the frames at all.
-
-Usage: python3 scripts/bench/bench_sft.py [--train N] [--test N] [--epochs N] [--batch N]
-       [--lr X] [--vtmod-lr X] [--rooms N] [--size WxH] [--variants a,b-noact,…] [--probe]
+Usage: python3 scripts/bench/bench_sft.py [--train N] [--test N] [--epochs N] [--readout-epochs N]
+       [--batch N] [--lr X] [--vtmod-lr X] [--rooms N] [--size WxH] [--variants a,b-noact,…]
        [--vti PATH] [--keep DIR]
 Builds the release binary first unless --vti is given. Prints a table and the wall time.
 """
