@@ -35,14 +35,14 @@ at the model's rate does not move.
 
 Measured on this 2-core machine (2026-12-19, defaults: 400 training tours, 40 unseen tours with
 3.7 turns each; the cells were run one by one with this script's commands (--variants, and (a)
-and (b) with text by hand from the same readout models) beside other jobs, so the times, which
-cover both stages, are long; (a) with text and (c) with text were not run):
+(b) and (c) with text by hand from the same readout models) beside other jobs, so the times, which
+cover both stages, are long; (a) with text was not run):
 
   | variant                | frames read alone | with [Action i] text  | without                 |
   |------------------------|-------------------|-----------------------|-------------------------|
   | overlays + VTMod       | 99 %              | not run               | 100 % (100 % of turns; 30 min) |
   | overlays, no VTMod     | 99 %              | 92 % (98 % of turns; 15 min) | 98 % (99 % of turns; 8 min) |
-  | clean frames, no VTMod | 51 %              | not run               | 15 % (58 % of turns; 12 min) |
+  | clean frames, no VTMod | 51 %              | 68 % (84 % of turns; 7 min) | 15 % (58 % of turns; 12 min) |
   | untrained              | -                 | 0 %                   | 0 %                     |
 
 Without the action text the overlays carry the route: (a) meets the paper-scale goal of 90 %
