@@ -139,22 +139,9 @@ impl Attention {
     ) -> Result<Tensor> {
         let (n, _) = x.dims2()?;
         let hd = self.head_dim;
-        let heads = |t: Tensor, count: usize| t.reshape((n, count, hd));
-        let (cos, sin) = (cos.unsqueeze(1)?, sin.unsqueeze(1)?);
-        let (cos, sin) = (cos.to_dtype(x.dtype())?, sin.to_dtype(x.dtype())?);
-        let q = self
-            .q_norm
-            .forward(&heads(self.q_proj.forward(x)?, self.heads)?)?;
-        let k = self
-            .k_norm
-            .forward(&heads(self.k_proj.forward(x)?, self.kv_heads)?)?;
-        let v = heads(self.v_proj.forward(x)?, self.kv_heads)?;
-        let q = apply_rotary(&q, &cos, &sin)?
-            .transpose(0, 1)?
-            .contiguous()?;
-        let k = apply_rotary(&k, &cos, &sin)?
-            .transpose(0, 1)?
-            .contiguous()?;
+        let (q, k, v) = self.project(x, cos, sin)?;
+        let q = q.transpose(0, 1)?.contiguous()?;
+        let k = k.transpose(0, 1)?.contiguous()?;
         let v = v.transpose(0, 1)?.contiguous()?;
         let (k, v) = match &mut self.cache {
             Some(c) => {
@@ -173,9 +160,28 @@ impl Attention {
         self.o_proj
             .forward(&o.transpose(0, 1)?.reshape((n, self.heads * hd))?)
     }
-}
 
-impl Attention {
+    /// The queries and keys (normalised per head, rotated) and the values of `x` (tokens,
+    /// hidden), each (tokens, heads, head_dim).
+    fn project(&self, x: &Tensor, cos: &Tensor, sin: &Tensor) -> Result<(Tensor, Tensor, Tensor)> {
+        let (n, _) = x.dims2()?;
+        let hd = self.head_dim;
+        let (cos, sin) = (cos.unsqueeze(1)?, sin.unsqueeze(1)?);
+        let (cos, sin) = (cos.to_dtype(x.dtype())?, sin.to_dtype(x.dtype())?);
+        let q = self
+            .q_norm
+            .forward(&self.q_proj.forward(x)?.reshape((n, self.heads, hd))?)?;
+        let k = self
+            .k_norm
+            .forward(&self.k_proj.forward(x)?.reshape((n, self.kv_heads, hd))?)?;
+        let v = self.v_proj.forward(x)?.reshape((n, self.kv_heads, hd))?;
+        Ok((
+            apply_rotary(&q, &cos, &sin)?,
+            apply_rotary(&k, &cos, &sin)?,
+            v,
+        ))
+    }
+
     /// One new token for each of several sequences: row `b` of `x` (rows, hidden), at the
     /// angles of row `b` of cos/sin, attends to what `caches[b]` holds and itself, and is added
     /// to it. The projections run on all rows at once (the weights stream once for them all).
@@ -188,17 +194,7 @@ impl Attention {
     ) -> Result<Tensor> {
         let (n, _) = x.dims2()?;
         let hd = self.head_dim;
-        let (cos, sin) = (cos.unsqueeze(1)?, sin.unsqueeze(1)?);
-        let (cos, sin) = (cos.to_dtype(x.dtype())?, sin.to_dtype(x.dtype())?);
-        let q = self
-            .q_norm
-            .forward(&self.q_proj.forward(x)?.reshape((n, self.heads, hd))?)?;
-        let k = self
-            .k_norm
-            .forward(&self.k_proj.forward(x)?.reshape((n, self.kv_heads, hd))?)?;
-        let v = self.v_proj.forward(x)?.reshape((n, self.kv_heads, hd))?;
-        let q = apply_rotary(&q, &cos, &sin)?;
-        let k = apply_rotary(&k, &cos, &sin)?;
+        let (q, k, v) = self.project(x, cos, sin)?;
         let mut rows = Vec::with_capacity(n);
         let groups = self.heads / self.kv_heads;
         for (b, cache) in caches.iter_mut().enumerate() {
