@@ -46,6 +46,7 @@
 #![deny(missing_docs)]
 
 pub mod actions;
+pub mod allocator;
 pub mod cli;
 pub mod datasets;
 pub mod edtc;

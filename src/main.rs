@@ -4,6 +4,7 @@ use std::process::ExitCode;
 use clap::Parser;
 
 fn main() -> ExitCode {
+    vti::allocator::keep_freed_blocks();
     let cli = vti::cli::Cli::parse();
     match vti::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,

@@ -16,8 +16,11 @@ seconds and peak memory are the whole process's. transformers (sdpa attention): 
 `generate(max_new_tokens=N+1)` after it. vti: `vti describe --speaker vlm --timings`, which says
 both. Stop tokens are ignored so that both decode N tokens.
 
+Then vti alone describes `--batch` records (1 to `--images` frames each) one at a time and
+all together (`--batch-size`): seconds, new tokens per second, and whether the texts agree.
+
 Usage: /tmp/tv/bin/python scripts/bench/bench_vlm_hf.py [--shapes tiny,408m] [--new-tokens 32]
-       [--threads 2] [--images 3] [--size 256] [--vti PATH] [--keep DIR]
+       [--threads 2] [--images 3] [--size 256] [--batch 8] [--vti PATH] [--keep DIR]
 Needs torch and transformers 5 (see scripts/README.md). Builds the release binary unless --vti.
 """
 
@@ -173,21 +176,59 @@ def transformers_side(out, new_tokens, threads):
                       "decode_tps": new_tokens / max(whole - prefill, 1e-9), "text": text}))
 
 
+# Each side runs from a small launcher process, started before this one imports torch: Linux
+# carries a parent's resident memory at the time of the fork into its child's peak (through
+# fork and exec alike), so children of this process would all "peak" at its own size.
+LAUNCHER = """
+import json, os, subprocess, sys, time
+for line in sys.stdin:
+    job = json.loads(line)
+    with open(job["out"], "wb") as out, open(job["err"], "wb") as err:
+        t0 = time.time()
+        p = subprocess.Popen(job["cmd"], stdout=out, stderr=err, env=job["env"])
+        _, status, usage = os.wait4(p.pid, 0)
+    print(json.dumps({"rc": os.waitstatus_to_exitcode(status), "seconds": time.time() - t0,
+                      "peak_mib": usage.ru_maxrss / 1024}), flush=True)
+"""
+launcher = None
+
+
 def run_side(cmd, env):
     """Runs `cmd` in a process of its own: its stdout, stderr, wall seconds and peak resident
     memory in MiB (from wait4 on its pid, so that it is this child's alone)."""
-    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
-        t0 = time.time()
-        p = subprocess.Popen(cmd, stdout=out, stderr=err, env=env)
-        _, status, usage = os.wait4(p.pid, 0)
-        seconds = time.time() - t0
-        p.returncode = os.waitstatus_to_exitcode(status)
-        out.seek(0)
-        err.seek(0)
-        text, said = out.read().decode(), err.read().decode()
-    if p.returncode != 0:
+    with tempfile.TemporaryDirectory() as tmp:
+        out, err = os.path.join(tmp, "out"), os.path.join(tmp, "err")
+        launcher.stdin.write(json.dumps({"cmd": cmd, "env": env, "out": out, "err": err}) + "\n")
+        launcher.stdin.flush()
+        done = json.loads(launcher.stdout.readline())
+        text, said = open(out).read(), open(err).read()
+    if done["rc"] != 0:
         sys.exit(f"bench: {' '.join(cmd)} failed:\n{said[-2000:]}")
-    return text, said, seconds, usage.ru_maxrss / 1024
+    return text, said, done["seconds"], done["peak_mib"]
+
+
+def batch_side(vti, out, a, env):
+    """`a.batch` records of 1 to `a.images` frames, described by vti one at a time and in one
+    batch: the two commands' seconds (loading the model excluded: it is timed alone and taken
+    off), the new tokens, and whether the texts are the same."""
+    record = json.loads(open(os.path.join(out, "record.jsonl")).readline())
+    with open(os.path.join(out, "batch.jsonl"), "w") as f:
+        for i in range(a.batch):
+            n = 1 + i % len(record["keyframes"])
+            f.write(json.dumps(dict(record, id=f"b{i}", keyframes=record["keyframes"][:n])) + "\n")
+    base = [vti, "--threads", str(a.threads), "--workdir", out, "describe", "--speaker", "vlm", "--model",
+            os.path.join(out, "model"), "--dtype", "f32", "--prompt-file", os.path.join(out, "prompt.txt"),
+            "--max-new-tokens", str(a.new_tokens), "--min-new-tokens", str(a.new_tokens)]
+    # Loading alone: the model with no records to describe.
+    empty = os.path.join(out, "empty.jsonl")
+    open(empty, "w").close()
+    _, _, load_s, _ = run_side(base + [empty], env)
+    texts, seconds = [], []
+    for size in (1, a.batch):
+        text, _, s, _ = run_side(base + ["--batch-size", str(size), os.path.join(out, "batch.jsonl")], env)
+        texts.append(text)
+        seconds.append(max(s - load_s, 1e-9))
+    return seconds[0], seconds[1], a.batch * a.new_tokens, texts[0] == texts[1]
 
 
 def main():
@@ -197,6 +238,7 @@ def main():
     ap.add_argument("--threads", type=int, default=os.cpu_count())
     ap.add_argument("--images", type=int, default=3)
     ap.add_argument("--size", type=int, default=256)
+    ap.add_argument("--batch", type=int, default=8, help="records for vti's batched run (1: none)")
     ap.add_argument("--vti")
     ap.add_argument("--keep", help="folder for the checkpoints; reused when it has them")
     ap.add_argument("--transformers-side", help=argparse.SUPPRESS)
@@ -204,6 +246,9 @@ def main():
     if a.transformers_side:
         transformers_side(a.transformers_side, a.new_tokens, a.threads)
         return
+    global launcher
+    launcher = subprocess.Popen([sys.executable, "-c", LAUNCHER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                text=True)
     vti = a.vti
     if not vti:
         subprocess.run(["cargo", "build", "--release", "--quiet"], cwd=ROOT, check=True)
@@ -212,7 +257,7 @@ def main():
     work = a.keep or tempfile.mkdtemp(prefix="vti-bench-vlm-")
     env = dict(os.environ, OMP_NUM_THREADS=str(a.threads), RAYON_NUM_THREADS=str(a.threads),
                MKL_NUM_THREADS=str(a.threads))
-    rows = []
+    rows, batched = [], []
     for shape in a.shapes.split(","):
         out = os.path.join(work, shape)
         os.makedirs(out, exist_ok=True)
@@ -237,6 +282,8 @@ def main():
         print(f"{shape}: {ours['prompt_tokens']} prompt tokens; greedy texts {same}", file=sys.stderr)
         if same != "same":
             print(f"  transformers: {theirs['text']}\n  vti:          {ours['text']}", file=sys.stderr)
+        if a.batch > 1:
+            batched.append((shape,) + batch_side(vti, out, a, env))
     print(f"\n{a.threads} threads, f32, {a.images} images of {a.size}x{a.size}, {a.new_tokens} new tokens\n"
           "| shape | side | prefill s | decode tokens/s | command s | peak MiB |\n|---|---|---|---|---|---|")
     for shape, theirs, ours, hf_s, vti_s, (hp, vp) in rows:
@@ -244,6 +291,14 @@ def main():
         print(f"| {shape} | vti | {ours['prefill_s']:.3f} | {ours['decode_tps']:.1f} | {vti_s:.1f} | {vp:.0f} |")
         print(f"| {shape} | vti / transformers | {theirs['prefill_s'] / ours['prefill_s']:.2f}x faster | "
               f"{ours['decode_tps'] / theirs['decode_tps']:.2f}x | {hf_s / vti_s:.2f}x faster | |")
+    if batched:
+        print(f"\nvti alone: {a.batch} records (1 to {a.images} images each), {a.new_tokens} new tokens each, one "
+              "at a time and all together (--batch-size)\n"
+              "| shape | one at a time s | together s | new tokens/s one at a time | together | same texts |\n"
+              "|---|---|---|---|---|---|")
+        for shape, one_s, all_s, tokens, same in batched:
+            print(f"| {shape} | {one_s:.1f} | {all_s:.1f} | {tokens / one_s:.1f} | {tokens / all_s:.1f} | "
+                  f"{'yes' if same else 'NO'} |")
 
 
 if __name__ == "__main__":

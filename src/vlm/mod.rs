@@ -12,6 +12,7 @@
 //! - [`model`]: both joined: image tokens, position ids, logits;
 //! - [`vtmod`]: the VTP encoder and the gated modulator.
 
+pub mod activation;
 pub mod checkpoint;
 pub mod chunked;
 pub mod config;

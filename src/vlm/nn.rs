@@ -1,6 +1,6 @@
 //! Layers written in differentiable ops: candle's fused norms, softmax and rotary kernels have no
 //! backward pass, and the same model is trained. Where nothing needs a gradient (inference) the
-//! norms, softmax and linear layers switch to fused kernels here, in one place.
+//! norms, softmax, activations and linear layers switch to fused kernels here, in one place.
 
 use candle_core::backend::BackendStorage;
 use candle_core::{
@@ -89,6 +89,33 @@ pub fn softmax(x: &Tensor) -> Result<Tensor> {
     } else {
         candle_nn::ops::softmax_last_dim(&x.contiguous()?)?.to_dtype(dtype)
     }
+}
+
+/// GELU in its tanh form (`gelu_pytorch_tanh`). At inference on the CPU half-precision values
+/// are computed in f32 and rounded back, as PyTorch does.
+pub fn gelu_tanh(x: &Tensor) -> Result<Tensor> {
+    if !x.track_op()
+        && x.device().is_cpu()
+        && let Some(y) = super::activation::gelu_tanh(&x.to_dtype(DType::F32)?)?
+    {
+        return y.to_dtype(x.dtype());
+    }
+    x.gelu()
+}
+
+/// `silu(gate) · up`, the gated MLP's product (in f32 at inference on the CPU, as above).
+pub fn silu_mul(gate: &Tensor, up: &Tensor) -> Result<Tensor> {
+    if !gate.track_op()
+        && !up.track_op()
+        && gate.device().is_cpu()
+        && let Some(y) = super::activation::silu_mul(
+            &gate.to_dtype(DType::F32)?,
+            &up.to_dtype(DType::F32)?,
+        )?
+    {
+        return y.to_dtype(gate.dtype());
+    }
+    gate.silu()? * up
 }
 
 /// Whether nothing here needs a gradient, so that candle's fused kernels (which have no
@@ -295,6 +322,19 @@ mod tests {
         assert!(diff(&fast, &slow) < 1e-5);
         let (fast, slow) = (softmax(&x).unwrap(), softmax(tracked.as_tensor()).unwrap());
         assert!(diff(&fast, &slow) < 1e-6);
+        let (fast, slow) = (gelu_tanh(&x).unwrap(), gelu_tanh(tracked.as_tensor()).unwrap());
+        assert!(diff(&fast, &slow) < 1e-5);
+        let up = x.sin().unwrap();
+        let (fast, slow) = (
+            silu_mul(&x, &up).unwrap(),
+            silu_mul(tracked.as_tensor(), &up).unwrap(),
+        );
+        assert!(diff(&fast, &slow) < 1e-5);
+        let half = x.to_dtype(DType::BF16).unwrap();
+        let (fast, slow) = (gelu_tanh(&half).unwrap(), half.gelu().unwrap());
+        assert_eq!(fast.dtype(), DType::BF16);
+        // One bf16 step where the f32 values round differently (a step is 1/16 for |y| < 16).
+        assert!(diff(&fast, &slow) < 0.07);
         let lin = Linear::new(
             Tensor::randn(0f32, 0.2, (7, 48), &dev).unwrap(),
             Some(b.narrow(0, 0, 7).unwrap()),

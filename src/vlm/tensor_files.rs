@@ -125,10 +125,52 @@ impl TensorFiles {
             .get(name)
             .ok_or_else(|| candle_core::Error::CannotFindTensor { path: name.into() }.bt())?;
         let (path, file) = &self.files[slot.file];
-        let mut bytes = vec![0u8; (slot.end - slot.start) as usize];
-        file.read_exact_at(&mut bytes, slot.start)
-            .map_err(|e| bad(path, format!("{name}: {e}")))?;
-        Tensor::from_raw_buffer(&bytes, slot.dtype, &slot.shape, &Device::Cpu)
+        let read = |bytes: &mut [u8]| {
+            huge_pages(bytes);
+            file.read_exact_at(bytes, slot.start)
+                .map_err(|e| bad(path, format!("{name}: {e}")))
+        };
+        let n = slot.shape.iter().product::<usize>();
+        // The weights' own dtypes are read straight into the tensor's buffer (no second copy).
+        match slot.dtype {
+            DType::F32 => {
+                let mut v = vec![0f32; n];
+                read(as_bytes(&mut v))?;
+                Tensor::from_vec(v, slot.shape.as_slice(), &Device::Cpu)
+            }
+            DType::BF16 => {
+                let mut v = vec![half::bf16::ZERO; n];
+                read(as_bytes(&mut v))?;
+                Tensor::from_vec(v, slot.shape.as_slice(), &Device::Cpu)
+            }
+            _ => {
+                let mut bytes = vec![0u8; (slot.end - slot.start) as usize];
+                read(&mut bytes)?;
+                Tensor::from_raw_buffer(&bytes, slot.dtype, &slot.shape, &Device::Cpu)
+            }
+        }
+    }
+}
+
+/// The bytes of a buffer of f32 or bf16 values (stored little-endian, as safetensors are on
+/// the machines candle runs on).
+fn as_bytes<T: Copy>(v: &mut [T]) -> &mut [u8] {
+    // SAFETY: f32 and bf16 have no padding and every bit pattern is a value of either.
+    unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr().cast(), std::mem::size_of_val(v)) }
+}
+
+/// Asks for the buffer to be backed by 2 MiB pages: filling a weight matrix then takes one page
+/// fault per 2 MiB instead of one per 4 KiB (half a million for 2 GB of weights, seconds of
+/// kernel time). Only advice: where the kernel does not give them, nothing changes.
+fn huge_pages(bytes: &mut [u8]) {
+    const PAGE: usize = 4096;
+    #[cfg(target_os = "linux")]
+    if bytes.len() >= 4 << 20 {
+        let start = (bytes.as_ptr() as usize).next_multiple_of(PAGE);
+        let end = (bytes.as_ptr() as usize + bytes.len()) / PAGE * PAGE;
+        // SAFETY: the range lies inside a buffer this function holds mutably; the advice does
+        // not change its contents.
+        unsafe { libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE) };
     }
 }
 

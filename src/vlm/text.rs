@@ -7,7 +7,7 @@ use candle_nn::{Embedding, VarBuilder};
 
 use super::chunked::{self, Mode};
 use super::config::TextConfig;
-use super::nn::{Linear, RmsNorm, apply_rotary, attention, linear};
+use super::nn::{self, Linear, RmsNorm, apply_rotary, attention, linear};
 
 /// Positions of tokens on the three rotary axes (time, height, width).
 pub type Position = [i64; 3];
@@ -268,7 +268,7 @@ impl Layer {
         let h = self.post_norm.forward(x)?;
         let m = self
             .down
-            .forward(&(self.gate.forward(&h)?.silu()? * self.up.forward(&h)?)?)?;
+            .forward(&nn::silu_mul(&self.gate.forward(&h)?, &self.up.forward(&h)?)?)?;
         x + m
     }
 

@@ -10,7 +10,7 @@ use candle_nn::VarBuilder;
 
 use super::chunked::{self, Mode};
 use super::config::VisionConfig;
-use super::nn::{LayerNorm, Linear, apply_rotary, linear};
+use super::nn::{self, LayerNorm, Linear, apply_rotary, linear};
 
 /// One image's patch grid: frames (temporal patches), rows and columns of patches.
 pub type Grid = [usize; 3];
@@ -39,7 +39,7 @@ struct Mlp {
 impl Mlp {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let h = self.fc1.forward(x)?;
-        let h = if self.exact { h.gelu_erf()? } else { h.gelu()? };
+        let h = if self.exact { h.gelu_erf()? } else { nn::gelu_tanh(&h)? };
         self.fc2.forward(&h)
     }
 }

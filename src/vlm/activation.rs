@@ -1,0 +1,166 @@
+//! The MLPs' activations at inference on the CPU: GELU (tanh form) and SiLU(gate)·up, element
+//! by element, vectorised and split between threads.
+//!
+//! candle computes them on one thread with libm's scalar tanh and exp; in the vision tower that
+//! was a tenth of the prefill on one core, and no faster on more. Both are `x·σ(z)` with the
+//! logistic σ(z) = 1 / (1 + e⁻ᶻ) (GELU's `0.5·(1 + tanh(u))` is σ(2u)), so they need only an
+//! exponential, computed here without branches so that the compiler vectorises the loops. The
+//! arithmetic is the same on every CPU (no fused multiply-adds), so results do not depend on
+//! which path ran.
+
+use candle_core::{CpuStorage, Device, Layout, Result, Storage, Tensor};
+use rayon::prelude::*;
+
+/// Elements per parallel task.
+const CHUNK: usize = 16 * 1024;
+
+/// `e^x` for f32, within a few units in the last place of libm's (Cephes' polynomial after
+/// reducing by powers of two); inputs are clamped to where the result is a normal float.
+#[inline(always)]
+fn exp(x: f32) -> f32 {
+    // 1.5·2²³: adding it rounds to an integer, which then sits in the low bits of the mantissa.
+    const ROUND: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 88.0);
+    let t = x * std::f32::consts::LOG2_E + ROUND;
+    let n = t - ROUND;
+    // x − n·ln 2, with ln 2 split in two so that the product is exact.
+    let r = x - n * 0.693_359_4 + n * 2.121_944_4e-4;
+    let p = ((((1.987_569_1e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
+        + 0.166_666_65)
+        * r
+        + 0.5;
+    let e = p * r * r + r + 1.0;
+    let power = (t.to_bits() as i32 - ROUND.to_bits() as i32 + 127) << 23;
+    e * f32::from_bits(power as u32)
+}
+
+/// `gelu_pytorch_tanh`: `x·σ(2u)` for u = √(2/π)·(x + 0.044715·x³).
+#[inline(always)]
+fn gelu_tanh_one(x: f32) -> f32 {
+    let u = 0.797_884_6 * (x + 0.044_715 * x * x * x);
+    x / (1.0 + exp(-2.0 * u))
+}
+
+/// SiLU(g)·up = g·σ(g)·up.
+#[inline(always)]
+fn silu_mul_one(g: f32, up: f32) -> f32 {
+    g / (1.0 + exp(-g)) * up
+}
+
+fn gelu_slice(src: &[f32], dst: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has the feature the function is compiled for.
+        return unsafe { gelu_avx2(src, dst) };
+    }
+    for (d, &x) in dst.iter_mut().zip(src) {
+        *d = gelu_tanh_one(x);
+    }
+}
+
+fn silu_mul_slice(gate: &[f32], up: &[f32], dst: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: as above.
+        return unsafe { silu_mul_avx2(gate, up, dst) };
+    }
+    for ((d, &g), &u) in dst.iter_mut().zip(gate).zip(up) {
+        *d = silu_mul_one(g, u);
+    }
+}
+
+// The same loops compiled for AVX2: the inlined element functions become 8-wide.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gelu_avx2(src: &[f32], dst: &mut [f32]) {
+    for (d, &x) in dst.iter_mut().zip(src) {
+        *d = gelu_tanh_one(x);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn silu_mul_avx2(gate: &[f32], up: &[f32], dst: &mut [f32]) {
+    for ((d, &g), &u) in dst.iter_mut().zip(gate).zip(up) {
+        *d = silu_mul_one(g, u);
+    }
+}
+
+/// The values of a contiguous f32 CPU tensor's storage, or `None`.
+fn f32_values<'a>(storage: &'a Storage, layout: &Layout) -> Option<&'a [f32]> {
+    match (storage, layout.contiguous_offsets()) {
+        (Storage::Cpu(CpuStorage::F32(v)), Some((start, end))) => Some(&v[start..end]),
+        _ => None,
+    }
+}
+
+/// GELU (tanh form) of a contiguous f32 CPU tensor; `None` for other tensors.
+pub fn gelu_tanh(x: &Tensor) -> Result<Option<Tensor>> {
+    let (storage, layout) = x.storage_and_layout();
+    let Some(src) = f32_values(&storage, layout) else {
+        return Ok(None);
+    };
+    let mut dst = vec![0f32; src.len()];
+    dst.par_chunks_mut(CHUNK)
+        .zip(src.par_chunks(CHUNK))
+        .for_each(|(d, s)| gelu_slice(s, d));
+    Tensor::from_vec(dst, x.shape(), &Device::Cpu).map(Some)
+}
+
+/// SiLU(gate)·up of two contiguous f32 CPU tensors of one shape; `None` for other tensors.
+pub fn silu_mul(gate: &Tensor, up: &Tensor) -> Result<Option<Tensor>> {
+    if gate.shape() != up.shape() {
+        return Ok(None);
+    }
+    let (gs, gl) = gate.storage_and_layout();
+    let (us, ul) = up.storage_and_layout();
+    let (Some(g), Some(u)) = (f32_values(&gs, gl), f32_values(&us, ul)) else {
+        return Ok(None);
+    };
+    let mut dst = vec![0f32; g.len()];
+    dst.par_chunks_mut(CHUNK)
+        .zip(g.par_chunks(CHUNK).zip(u.par_chunks(CHUNK)))
+        .for_each(|(d, (g, u))| silu_mul_slice(g, u, d));
+    Tensor::from_vec(dst, gate.shape(), &Device::Cpu).map(Some)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The exponential agrees with libm's to a few ulp over the whole range it is used on, and
+    /// saturates instead of overflowing.
+    #[test]
+    fn exp_agrees_with_libm() {
+        let mut worst = 0f32;
+        for i in -86_999..88_000 {
+            let x = i as f32 * 1e-3;
+            worst = worst.max((exp(x) - x.exp()).abs() / x.exp());
+        }
+        assert!(worst < 4.0 * f32::EPSILON, "relative error {worst}");
+        assert!(exp(200.0).is_finite() && exp(-200.0) > 0.0);
+    }
+
+    /// Both activations equal candle's ops, on odd lengths (vector tails, several tasks) and on
+    /// values far out in either direction.
+    #[test]
+    fn activations_match_candle() {
+        let dev = Device::Cpu;
+        for n in [1, 7, CHUNK + 13] {
+            let x = (Tensor::randn(0f32, 4.0, n, &dev).unwrap() * 3.0).unwrap();
+            let up = Tensor::randn(0f32, 1.0, n, &dev).unwrap();
+            let got = gelu_tanh(&x).unwrap().expect("taken");
+            assert!(crate::vlm::max_diff(&got, &x.gelu().unwrap()) < 1e-5);
+            let want = (x.silu().unwrap() * &up).unwrap();
+            let got = silu_mul(&x, &up).unwrap().expect("taken");
+            assert!(crate::vlm::max_diff(&got, &want) < 1e-5);
+        }
+        let far = Tensor::new(&[-1e30f32, -1e4, -30.0, 0.0, 30.0, 1e4, 1e30], &dev).unwrap();
+        let got = gelu_tanh(&far).unwrap().unwrap();
+        let want = Tensor::new(&[0f32, 0.0, 0.0, 0.0, 30.0, 1e4, 1e30], &dev).unwrap();
+        assert!(crate::vlm::max_diff(&got, &want) < 1e-5);
+        let bf = far.to_dtype(candle_core::DType::BF16).unwrap();
+        assert!(gelu_tanh(&bf).unwrap().is_none());
+        assert!(silu_mul(&far, &far.narrow(0, 0, 2).unwrap()).unwrap().is_none());
+    }
+}
