@@ -33,14 +33,14 @@ weights); the learning rate 2e-4 (at 2e-3 the model settles on the text's prior 
 steps); VTMod gets ten times that (the authors' ratio is 17), since its gate starts at 0.002 and
 at the model's rate does not move.
 
-Measured on this 2-core machine (2026-12-19, defaults: 400 training tours, 40 unseen tours with
-3.7 turns each; the cells were run one by one with this script's commands (--variants, and (a)
+Measured on this 2-core machine (2026-12-19/20, defaults: 400 training tours, 40 unseen tours
+with 3.7 turns each; the cells were run one by one with this script's commands (--variants, and
 (b) and (c) with text by hand from the same readout models) beside other jobs, so the times, which
-cover both stages, are long; (a) with text was not run):
+cover both stages, are long):
 
   | variant                | frames read alone | with [Action i] text  | without                 |
   |------------------------|-------------------|-----------------------|-------------------------|
-  | overlays + VTMod       | 99 %              | not run               | 100 % (100 % of turns; 30 min) |
+  | overlays + VTMod       | 99 %              | 90 % (98 % of turns; 26 min) | 100 % (100 % of turns; 30 min) |
   | overlays, no VTMod     | 99 %              | 92 % (98 % of turns; 15 min) | 98 % (99 % of turns; 8 min) |
   | clean frames, no VTMod | 51 %              | 68 % (84 % of turns; 7 min) | 15 % (58 % of turns; 12 min) |
   | untrained              | -                 | 0 %                   | 0 %                     |
@@ -50,7 +50,7 @@ Without the action text the overlays carry the route: (a) meets the paper-scale 
 stay near chance (a keyframe alone is "walk forward" half the time, so 51 % is what guessing
 that gives). VTMod's masks add the last tours here. With the action text the model also leans
 on the text, whose wording (a 30-degree rotation, combos) does not always say what the
-canonical target says, and (b) gets fewer tours right than from the frames alone.
+canonical target says, and (a) and (b) get fewer tours right than from the frames alone.
 
 Usage: python3 scripts/bench/bench_sft.py [--train N] [--test N] [--epochs N] [--readout-epochs N]
        [--batch N] [--lr X] [--vtmod-lr X] [--rooms N] [--size WxH] [--variants a,b-noact,…]
