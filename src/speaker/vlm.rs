@@ -14,9 +14,10 @@ use crate::stage::Context;
 use crate::vlm::checkpoint::Checkpoint;
 pub use crate::vlm::checkpoint::UseVtmod;
 use crate::vlm::generate::{self, Prefilled, Sampling, Timing};
-use crate::vlm::prompt::interleave;
-use crate::vlm::vtmod::Order;
-use crate::vlm::{Image, VlmError};
+use crate::vlm::processor::ImageProcessor;
+use crate::vlm::prompt::{Tokenizer, interleave};
+use crate::vlm::vtmod::{Order, VtMod};
+use crate::vlm::{Config, Image, Qwen3Vl, VlmError};
 use crate::vtp::panorama;
 use crate::workdir::{self, read_rgb};
 
@@ -122,13 +123,70 @@ pub struct Prepared {
 impl Prepared {
     /// VTMod's features of the masks, when `ckpt` has VTMod.
     pub fn features(&self, ckpt: &Checkpoint) -> Result<Option<Tensor>> {
-        let Some(vt) = &ckpt.vtmod else {
-            return Ok(None);
-        };
-        let grids: Vec<_> = self.images.iter().map(|i| i.grid).collect();
         let merge = ckpt.model.config().vision_config.spatial_merge_size;
-        Ok(Some(vt.features(&self.masks, &grids, merge)?))
+        ckpt.vtmod
+            .as_ref()
+            .map(|vt| self.features_of(vt, merge))
+            .transpose()
     }
+
+    /// `vt`'s features of the masks, for a vision tower merging `merge`² patches.
+    fn features_of(&self, vt: &VtMod, merge: usize) -> Result<Tensor> {
+        let grids: Vec<_> = self.images.iter().map(|i| i.grid).collect();
+        Ok(vt.features(&self.masks, &grids, merge)?)
+    }
+
+    /// The same inputs on `device`.
+    fn to_device(self, device: &Device) -> Result<Prepared> {
+        let images = self
+            .images
+            .into_iter()
+            .map(|i| {
+                Ok(Image {
+                    pixel_values: i.pixel_values.to_device(device)?,
+                    grid: i.grid,
+                })
+            })
+            .collect::<candle_core::Result<_>>()
+            .map_err(VlmError::from)?;
+        let masks = self
+            .masks
+            .iter()
+            .map(|m| m.to_device(device))
+            .collect::<candle_core::Result<_>>()
+            .map_err(VlmError::from)?;
+        Ok(Prepared {
+            ids: self.ids,
+            images,
+            masks,
+        })
+    }
+}
+
+/// Reads prepared inputs into `model`, through VTMod when given (see [`generate::prefill`]).
+fn read_prompt(
+    model: &mut Qwen3Vl,
+    vtmod: Option<&VtMod>,
+    p: &Prepared,
+    sampling: &Sampling,
+) -> Result<Prefilled> {
+    let Some(vt) = vtmod else {
+        return Ok(generate::prefill(
+            model,
+            &p.ids,
+            &p.images,
+            &mut |_, x| Ok(x),
+            sampling,
+        )?);
+    };
+    let features = p.features_of(vt, model.config().vision_config.spatial_merge_size)?;
+    Ok(generate::prefill(
+        model,
+        &p.ids,
+        &p.images,
+        &mut vt.hook(&features),
+        sampling,
+    )?)
 }
 
 /// A loaded checkpoint ready to describe records.
@@ -138,9 +196,33 @@ pub struct VlmSpeaker {
     opts: VlmOptions,
 }
 
+/// What preparing a record reads of a checkpoint: its processor, tokenizer and configuration,
+/// not the weights. `--batch-size` prepares the next record with it on another thread while the
+/// model reads the current one.
+#[derive(Clone, Copy)]
+pub struct Inputs<'a> {
+    processor: &'a ImageProcessor,
+    tokenizer: &'a Tokenizer,
+    config: &'a Config,
+    vtmod: bool,
+}
+
+impl<'a> Inputs<'a> {
+    /// What `ckpt` reads its records with.
+    pub fn of(ckpt: &'a Checkpoint) -> Inputs<'a> {
+        Inputs {
+            processor: &ckpt.processor,
+            tokenizer: &ckpt.tokenizer,
+            config: ckpt.model.config(),
+            vtmod: ckpt.vtmod.is_some(),
+        }
+    }
+}
+
 /// The frame and mask of keyframe `k`.
 fn keyframe(
-    ckpt: &Checkpoint,
+    inputs: Inputs,
+    device: &Device,
     record: &Record,
     k: usize,
     frames: Frames,
@@ -171,7 +253,7 @@ fn keyframe(
         }
     };
     let mask = match path(&kf.mask) {
-        Some(m) if ckpt.vtmod.is_some() => {
+        Some(m) if inputs.vtmod => {
             let img = read_rgb(&m)?;
             if img.dimensions() != frame.dimensions() {
                 return Err(unusable(format!(
@@ -187,9 +269,8 @@ fn keyframe(
                     v[c * (w * h) as usize + i] = f32::from(p[c] > 127);
                 }
             }
-            let device = ckpt.model.device();
             Some(
-                Tensor::from_vec(v, (3, h as usize, w as usize), &device)
+                Tensor::from_vec(v, (3, h as usize, w as usize), device)
                     .map_err(VlmError::from)?,
             )
         }
@@ -208,6 +289,18 @@ pub fn prepare(
     layout: Layout,
     work: &Path,
 ) -> Result<Prepared> {
+    prepare_on(Inputs::of(ckpt), &ckpt.model.device(), record, prompt, layout, work)
+}
+
+/// [`prepare`] with the tensors on `device`.
+fn prepare_on(
+    inputs: Inputs,
+    device: &Device,
+    record: &Record,
+    prompt: &str,
+    layout: Layout,
+    work: &Path,
+) -> Result<Prepared> {
     let keyframes = record.keyframes.as_deref().unwrap_or_default();
     if keyframes.is_empty() {
         return Err(Error::Unusable {
@@ -215,20 +308,19 @@ pub fn prepare(
             message: "has no keyframes; run vti keyframes and vti render first".into(),
         });
     }
-    let device = ckpt.model.device();
     let events = record.events.as_deref().unwrap_or_default();
     let mut images: Vec<Image> = Vec::with_capacity(keyframes.len());
     let mut masks = Vec::with_capacity(keyframes.len());
     let mut actions = Vec::new();
     for (k, kf) in keyframes.iter().enumerate() {
-        let (frame, mask) = keyframe(ckpt, record, k, layout.frames, work)?;
-        images.push(ckpt.processor.process(&frame, &device)?);
-        if ckpt.vtmod.is_some() {
+        let (frame, mask) = keyframe(inputs, device, record, k, layout.frames, work)?;
+        images.push(inputs.processor.process(&frame, device)?);
+        if inputs.vtmod {
             // A keyframe without a mask gets an empty one, as the authors do.
             let (w, h) = frame.dimensions();
             masks.push(match mask {
                 Some(m) => m,
-                None => Tensor::zeros((3, h as usize, w as usize), DType::F32, &device)
+                None => Tensor::zeros((3, h as usize, w as usize), DType::F32, device)
                     .map_err(VlmError::from)?,
             });
         }
@@ -243,9 +335,9 @@ pub fn prepare(
     }
     let tokens: Vec<usize> = images
         .iter()
-        .map(|i| ckpt.model.tokens_of(i.grid))
+        .map(|i| inputs.config.tokens_of(i.grid))
         .collect();
-    let ids = ckpt
+    let ids = inputs
         .tokenizer
         .chat(&interleave(prompt, &actions, &tokens))?;
     Ok(Prepared { ids, images, masks })
@@ -295,24 +387,50 @@ impl VlmSpeaker {
     /// Reads `record`'s prompt into the model (see [`generate::prefill`]).
     fn prefill(&mut self, record: &Record, prompt: &str, work: &Path) -> Result<Prefilled> {
         let p = self.prepare(record, prompt, work)?;
-        let features = p.features(&self.checkpoint)?;
         let ckpt = &mut self.checkpoint;
-        let sampling = self.opts.sampling;
-        Ok(match (&ckpt.vtmod, &features) {
-            (Some(vt), Some(f)) => generate::prefill(
-                &mut ckpt.model,
-                &p.ids,
-                &p.images,
-                &mut vt.hook(f),
-                &sampling,
-            )?,
-            _ => generate::prefill(
-                &mut ckpt.model,
-                &p.ids,
-                &p.images,
-                &mut |_, x| Ok(x),
-                &sampling,
-            )?,
+        read_prompt(&mut ckpt.model, ckpt.vtmod.as_ref(), &p, &self.opts.sampling)
+    }
+
+    /// Reads the prompts of `records` into the model one after the other, each record's frames
+    /// read and processed on a second thread while the model reads the record before.
+    fn prefill_all(
+        &mut self,
+        records: &[&Record],
+        prompts: &[String],
+        work: &Path,
+    ) -> Vec<Result<Prefilled>> {
+        let Checkpoint {
+            model,
+            vtmod,
+            processor,
+            tokenizer,
+            ..
+        } = &mut self.checkpoint;
+        let config = model.config().clone();
+        let inputs = Inputs {
+            processor,
+            tokenizer,
+            config: &config,
+            vtmod: vtmod.is_some(),
+        };
+        let (layout, sampling, device) = (self.opts.layout, self.opts.sampling, model.device());
+        std::thread::scope(|scope| {
+            let (tx, rx) = std::sync::mpsc::sync_channel(1);
+            scope.spawn(move || {
+                for (r, prompt) in records.iter().zip(prompts) {
+                    // On the CPU: the model's thread moves them to its device.
+                    let p = prepare_on(inputs, &Device::Cpu, r, prompt, layout, work);
+                    if tx.send(p).is_err() {
+                        break;
+                    }
+                }
+            });
+            rx.into_iter()
+                .map(|p| {
+                    let p = p?.to_device(&device)?;
+                    read_prompt(model, vtmod.as_ref(), &p, &sampling)
+                })
+                .collect()
         })
     }
 
@@ -379,10 +497,10 @@ impl Speaker for VlmSpeaker {
         cx.progress
             .start(&format!("describing {} records together", records.len()), 0);
         let mut out: Vec<Option<Result<String>>> = records.iter().map(|_| None).collect();
+        let texts: Vec<String> = styles.iter().map(|&s| self.prompt(s).to_string()).collect();
         let (mut at, mut prompts) = (Vec::new(), Vec::new());
-        for (i, (r, &style)) in records.iter().zip(styles).enumerate() {
-            let prompt = self.prompt(style).to_string();
-            match self.prefill(r, &prompt, cx.workdir) {
+        for (i, p) in self.prefill_all(records, &texts, cx.workdir).into_iter().enumerate() {
+            match p {
                 Ok(p) => {
                     at.push(i);
                     prompts.push(p);

@@ -176,6 +176,13 @@ impl Config {
         Ok(config)
     }
 
+    /// Image tokens one image of patch grid `grid` (frames, rows, columns) gives the text
+    /// decoder.
+    pub fn tokens_of(&self, grid: [usize; 3]) -> usize {
+        let m = self.vision_config.spatial_merge_size;
+        grid[0] * grid[1] * grid[2] / (m * m)
+    }
+
     /// Whether `lm_head` is the token embedding.
     pub fn tied(&self) -> bool {
         self.tie_word_embeddings

@@ -2,7 +2,8 @@
 //! on candle, loading Hugging Face checkpoints by tensor name.
 //!
 //! - [`config`]: the checkpoint's `config.json`;
-//! - [`nn`]: the layers, in differentiable ops only so that the model can be trained;
+//! - [`nn`]: the layers, in differentiable ops so that the model can be trained, switching to
+//!   the CPU kernels of [`elementwise`] and [`matvec`] where nothing needs a gradient;
 //! - [`chunked`]: attention in chunks, with a backward pass that recomputes its scores;
 //! - [`processor`]: images to patches;
 //! - [`prompt`]: the tokenizer and the chat prompt;
@@ -12,10 +13,10 @@
 //! - [`model`]: both joined: image tokens, position ids, logits;
 //! - [`vtmod`]: the VTP encoder and the gated modulator.
 
-pub mod activation;
 pub mod checkpoint;
 pub mod chunked;
 pub mod config;
+pub mod elementwise;
 pub mod generate;
 pub mod matvec;
 pub mod model;

@@ -96,12 +96,6 @@ impl Qwen3Vl {
         &self.config
     }
 
-    /// Image tokens one image gives the text decoder.
-    pub fn tokens_of(&self, grid: Grid) -> usize {
-        let m = self.config.vision_config.spatial_merge_size;
-        grid[0] * grid[1] * grid[2] / (m * m)
-    }
-
     /// The three position ids of every token of `ids`, and the delta at which decoding goes on:
     /// text advances all three axes together; each image's tokens take (t, row, column) of its
     /// merged grid offset by the running position, after which text resumes past the largest.

@@ -96,7 +96,7 @@ pub fn softmax(x: &Tensor) -> Result<Tensor> {
 pub fn gelu_tanh(x: &Tensor) -> Result<Tensor> {
     if !x.track_op()
         && x.device().is_cpu()
-        && let Some(y) = super::activation::gelu_tanh(&x.to_dtype(DType::F32)?)?
+        && let Some(y) = super::elementwise::gelu_tanh(&x.to_dtype(DType::F32)?)?
     {
         return y.to_dtype(x.dtype());
     }
@@ -108,7 +108,7 @@ pub fn silu_mul(gate: &Tensor, up: &Tensor) -> Result<Tensor> {
     if !gate.track_op()
         && !up.track_op()
         && gate.device().is_cpu()
-        && let Some(y) = super::activation::silu_mul(
+        && let Some(y) = super::elementwise::silu_mul(
             &gate.to_dtype(DType::F32)?,
             &up.to_dtype(DType::F32)?,
         )?
@@ -134,6 +134,12 @@ pub fn rotate_half(x: &Tensor) -> Result<Tensor> {
 
 /// Rotary embedding `x·cos + rotate_half(x)·sin` (cos and sin broadcast against `x`).
 pub fn apply_rotary(x: &Tensor, cos: &Tensor, sin: &Tensor) -> Result<Tensor> {
+    if !x.track_op()
+        && x.device().is_cpu()
+        && let Some(y) = super::elementwise::rotary(x, cos, sin)?
+    {
+        return Ok(y);
+    }
     x.broadcast_mul(cos)?
         .add(&rotate_half(x)?.broadcast_mul(sin)?)
 }

@@ -1,8 +1,8 @@
-//! The MLPs' activations at inference on the CPU: GELU (tanh form) and SiLU(gate)·up, element
-//! by element, vectorised and split between threads.
+//! Element-wise kernels at inference on the CPU, vectorised and split between threads: the MLPs'
+//! activations (GELU in its tanh form, SiLU(gate)·up) and the rotary embedding.
 //!
-//! candle computes them on one thread with libm's scalar tanh and exp; in the vision tower that
-//! was a tenth of the prefill on one core, and no faster on more. Both are `x·σ(z)` with the
+//! candle computes the activations on one thread with libm's scalar tanh and exp; in the vision
+//! tower that was a tenth of the prefill on one core, and no faster on more. Both are `x·σ(z)` with the
 //! logistic σ(z) = 1 / (1 + e⁻ᶻ) (GELU's `0.5·(1 + tanh(u))` is σ(2u)), so they need only an
 //! exponential, computed here without branches so that the compiler vectorises the loops. The
 //! arithmetic is the same on every CPU (no fused multiply-adds), so results do not depend on
@@ -86,6 +86,48 @@ unsafe fn silu_mul_avx2(gate: &[f32], up: &[f32], dst: &mut [f32]) {
     }
 }
 
+/// `x·cos + rotate_half(x)·sin` for `x` (tokens, heads, head_dim) in f32 on the CPU whose
+/// tokens each hold their heads contiguously (a slice of a fused projection will do), and cos
+/// and sin contiguous f32 of (tokens, head_dim) values; `None` for other tensors. The products
+/// and sums are those of the differentiable form, in the same order, so the results are equal.
+pub fn rotary(x: &Tensor, cos: &Tensor, sin: &Tensor) -> Result<Option<Tensor>> {
+    let Ok((n, heads, d)) = x.dims3() else {
+        return Ok(None);
+    };
+    let (storage, layout) = x.storage_and_layout();
+    let stride = layout.stride();
+    let Storage::Cpu(CpuStorage::F32(xs)) = &*storage else {
+        return Ok(None);
+    };
+    if d % 2 != 0 || stride[2] != 1 || (heads > 1 && stride[1] != d) {
+        return Ok(None);
+    }
+    let (cs, cl) = cos.storage_and_layout();
+    let (ss, sl) = sin.storage_and_layout();
+    let (Some(c), Some(s)) = (f32_values(&cs, cl), f32_values(&ss, sl)) else {
+        return Ok(None);
+    };
+    if c.len() != n * d || s.len() != n * d {
+        return Ok(None);
+    }
+    let (start, half, row) = (layout.start_offset(), d / 2, heads * d);
+    let mut dst = vec![0f32; n * row];
+    dst.par_chunks_mut(row)
+        .enumerate()
+        .with_min_len(16)
+        .for_each(|(t, out)| {
+            let src = &xs[start + t * stride[0]..][..row];
+            let (c, s) = (&c[t * d..][..d], &s[t * d..][..d]);
+            for (x, o) in src.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
+                for i in 0..half {
+                    o[i] = x[i] * c[i] + -x[i + half] * s[i];
+                    o[i + half] = x[i + half] * c[i + half] + x[i] * s[i + half];
+                }
+            }
+        });
+    Tensor::from_vec(dst, (n, heads, d), &Device::Cpu).map(Some)
+}
+
 /// The values of a contiguous f32 CPU tensor's storage, or `None`.
 fn f32_values<'a>(storage: &'a Storage, layout: &Layout) -> Option<&'a [f32]> {
     match (storage, layout.contiguous_offsets()) {
@@ -139,6 +181,30 @@ mod tests {
         }
         assert!(worst < 4.0 * f32::EPSILON, "relative error {worst}");
         assert!(exp(200.0).is_finite() && exp(-200.0) > 0.0);
+    }
+
+    /// The rotary kernel gives exactly the differentiable form's values, on a contiguous input
+    /// and on a slice of a fused projection; other layouts are declined.
+    #[test]
+    fn rotary_equals_the_differentiable_form() {
+        let dev = Device::Cpu;
+        let (n, heads, d) = (5, 3, 8);
+        let fused = Tensor::randn(0f32, 1.0, (n, 3, heads, d), &dev).unwrap();
+        let cos = Tensor::randn(0f32, 1.0, (n, d), &dev).unwrap();
+        let sin = Tensor::randn(0f32, 1.0, (n, d), &dev).unwrap();
+        let slice = fused.narrow(1, 1, 1).unwrap().squeeze(1).unwrap();
+        for x in [slice.contiguous().unwrap(), slice] {
+            let got = rotary(&x, &cos, &sin).unwrap().expect("taken");
+            let (c, s) = (cos.unsqueeze(1).unwrap(), sin.unsqueeze(1).unwrap());
+            let want = x
+                .broadcast_mul(&c)
+                .unwrap()
+                .add(&crate::vlm::nn::rotate_half(&x).unwrap().broadcast_mul(&s).unwrap())
+                .unwrap();
+            assert_eq!(crate::vlm::max_diff(&got, &want), 0.0);
+        }
+        let across = fused.narrow(2, 0, 1).unwrap().squeeze(2).unwrap();
+        assert!(rotary(&across.transpose(0, 1).unwrap(), &cos, &sin).unwrap().is_none());
     }
 
     /// Both activations equal candle's ops, on odd lengths (vector tails, several tasks) and on
