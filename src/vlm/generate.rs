@@ -140,8 +140,10 @@ pub fn prefill(
     let start = Instant::now();
     let logits = model.prefill(ids, images, after_block, false)?;
     let logits: Vec<f32> = logits.flatten_all()?.to_vec1()?;
+    let mut seq = model.take_sequence();
+    seq.cache.reserve(sampling.max_new_tokens)?;
     Ok(Prefilled {
-        seq: model.take_sequence(),
+        seq,
         logits,
         timing: Timing {
             prompt_tokens: ids.len(),

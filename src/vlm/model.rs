@@ -44,7 +44,8 @@ pub fn safetensors_files(dir: &Path) -> Result<Vec<PathBuf>, VlmError> {
 /// One prompt being answered: its KV cache and where its positions go on.
 #[derive(Debug, Default)]
 pub struct Sequence {
-    cache: super::text::Cache,
+    /// Its keys and values.
+    pub cache: super::text::Cache,
     rope_delta: i64,
 }
 

@@ -66,20 +66,29 @@ impl Kv {
         Kv { k, v, len }
     }
 
-    /// Appends `k` and `v` (kv_heads, tokens, head_dim).
+    /// Makes room for `total` tokens in all.
+    fn reserve(&mut self, total: usize) -> Result<()> {
+        if total <= self.k.dim(1)? {
+            return Ok(());
+        }
+        let (kvh, _, d) = self.k.dims3()?;
+        let bigger = |old: &Tensor| -> Result<Tensor> {
+            let t = Tensor::zeros((kvh, total, d), old.dtype(), old.device())?;
+            t.slice_set(&old.narrow(1, 0, self.len)?.contiguous()?, 1, 0)?;
+            Ok(t)
+        };
+        self.k = bigger(&self.k)?;
+        self.v = bigger(&self.v)?;
+        Ok(())
+    }
+
+    /// Appends `k` and `v` (kv_heads, tokens, head_dim), doubling the buffers when they are full
+    /// (generation reserves its room beforehand, see [`Cache::reserve`]).
     fn push(&mut self, k: &Tensor, v: &Tensor) -> Result<()> {
         let n = k.dim(1)?;
         let capacity = self.k.dim(1)?;
         if self.len + n > capacity {
-            let grown = (2 * capacity).max(self.len + n).max(16);
-            let (kvh, _, d) = self.k.dims3()?;
-            let bigger = |old: &Tensor| -> Result<Tensor> {
-                let t = Tensor::zeros((kvh, grown, d), old.dtype(), old.device())?;
-                t.slice_set(&old.narrow(1, 0, self.len)?.contiguous()?, 1, 0)?;
-                Ok(t)
-            };
-            self.k = bigger(&self.k)?;
-            self.v = bigger(&self.v)?;
+            self.reserve((2 * capacity).max(self.len + n).max(16))?;
         }
         self.k.slice_set(&k.contiguous()?, 1, self.len)?;
         self.v.slice_set(&v.contiguous()?, 1, self.len)?;
@@ -303,6 +312,25 @@ impl Cache {
     /// Whether nothing is cached.
     pub fn is_empty(&self) -> bool {
         self.len == 0
+    }
+
+    /// Makes room for `tokens` more in every layer at once, so that decoding them copies
+    /// nothing (doubling would copy the prompt's keys and values and, for a long prompt, hold
+    /// twice its size).
+    pub fn reserve(&mut self, tokens: usize) -> Result<()> {
+        for kv in self.layers.iter_mut().flatten() {
+            kv.reserve(self.len + tokens)?;
+        }
+        Ok(())
+    }
+
+    /// Tokens the buffers of the first layer have room for.
+    pub fn capacity(&self) -> usize {
+        self.layers
+            .iter()
+            .flatten()
+            .next()
+            .map_or(0, |kv| kv.k.dim(1).unwrap_or(0))
     }
 }
 
@@ -533,5 +561,40 @@ impl TextModel {
     /// Logits of hidden states (tokens, hidden), in f32.
     pub fn logits(&self, hidden: &Tensor) -> Result<Tensor> {
         self.lm_head.forward(hidden)?.to_dtype(DType::F32)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A cache holds what was pushed in order whether it doubled or was reserved; after
+    /// `reserve(n)` the next n tokens go into the same buffers.
+    #[test]
+    fn the_cache_keeps_its_tokens_and_reserved_room() {
+        let dev = Device::Cpu;
+        let tokens = |from: usize, n: usize| {
+            Tensor::arange(from as f32, (from + n) as f32, &dev)
+                .unwrap()
+                .reshape((1, n, 1))
+                .unwrap()
+        };
+        let mut cache = Cache {
+            layers: vec![Some(Kv::new(tokens(0, 3), tokens(0, 3))), None],
+            len: 3,
+        };
+        cache.reserve(4).unwrap();
+        assert_eq!(cache.capacity(), 7);
+        let kv = cache.layers[0].as_mut().unwrap();
+        for i in 3..7 {
+            kv.push(&tokens(i, 1), &tokens(i, 1)).unwrap();
+        }
+        assert_eq!(kv.k.dim(1).unwrap(), 7, "no growth within the reserved room");
+        kv.push(&tokens(7, 2), &tokens(7, 2)).unwrap();
+        assert_eq!(kv.k.dim(1).unwrap(), 16, "doubles when full, to 16 at least");
+        let (k, v) = kv.filled().unwrap();
+        let want: Vec<f32> = (0..9).map(|i| i as f32).collect();
+        assert_eq!(k.flatten_all().unwrap().to_vec1::<f32>().unwrap(), want);
+        assert_eq!(v.flatten_all().unwrap().to_vec1::<f32>().unwrap(), want);
     }
 }
