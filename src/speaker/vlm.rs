@@ -137,7 +137,7 @@ impl Prepared {
     }
 
     /// The same inputs on `device`.
-    fn to_device(self, device: &Device) -> Result<Prepared> {
+    fn into_device(self, device: &Device) -> Result<Prepared> {
         let images = self
             .images
             .into_iter()
@@ -427,7 +427,7 @@ impl VlmSpeaker {
             });
             rx.into_iter()
                 .map(|p| {
-                    let p = p?.to_device(&device)?;
+                    let p = p?.into_device(&device)?;
                     read_prompt(model, vtmod.as_ref(), &p, &sampling)
                 })
                 .collect()
