@@ -12,16 +12,20 @@
 //! - [`pt`]: PyTorch state-dict files;
 //! - [`sft`]: the training loop;
 //! - [`recompute`]: the backward pass block by block, recomputing activations;
-//! - [`curve`]: the loss curve as a picture.
+//! - [`curve`]: the loss curve as a picture;
+//! - [`reward`]: VT-GRPO's reward, the weighted metrics of a completion;
+//! - [`objective`]: VT-GRPO's loss for a group of completions.
 
 pub mod curve;
 pub mod data;
 pub mod init;
 pub mod lora;
 pub mod model;
+pub mod objective;
 pub mod optim;
 pub mod pt;
 pub mod recompute;
+pub mod reward;
 pub mod save;
 pub mod sft;
 pub mod weights;

@@ -121,3 +121,39 @@ fn meteor_equals_the_jar() {
         assert_eq!(got, want, "input: {input}");
     }
 }
+
+/// VT-GRPO's reward scores a completion as `vti eval` scores the item (the toolkit's golden
+/// values, METEOR included) when its CIDEr-D table comes from the same corpus; raw texts are
+/// read as the readers read them.
+#[test]
+fn the_grpo_reward_equals_the_per_item_scores() {
+    use vti::train::reward::{Reward, Weights};
+    let raw = fixture("items.json");
+    let raw = raw.as_array().unwrap();
+    let text = |v: &Value| v.as_str().unwrap().to_string();
+    let references: Vec<Vec<String>> = raw
+        .iter()
+        .map(|i| i["references"].as_array().unwrap().iter().map(text).collect())
+        .collect();
+    let dir = crate::common::meteor_data();
+    let cache = crate::common::cache_dir();
+    let meteor = vti::metrics::meteor::Meteor::load_with_cache(&dir, Some(&cache)).unwrap();
+    let reward = Reward::new(&references, Some(std::sync::Arc::new(meteor)), Weights::default());
+    let golden = fixture("golden.json");
+    let f = |v: &Value| v.as_f64().unwrap();
+    for ((item, refs), want) in raw
+        .iter()
+        .zip(&references)
+        .zip(golden["per_item"].as_array().unwrap())
+    {
+        let got = reward.scores(&[text(&item["prediction"])], refs)[0];
+        let id = item["id"].as_str().unwrap();
+        assert_eq!(got.bleu1, f(&want["BLEU-1"]), "{id} BLEU-1");
+        assert_eq!(got.bleu4, f(&want["BLEU-4"]), "{id} BLEU-4");
+        assert_eq!(got.rouge_l, f(&want["ROUGE-L"]), "{id} ROUGE-L");
+        assert_eq!(got.cider, f(&want["CIDEr"]), "{id} CIDEr");
+        assert!((got.meteor - f(&want["METEOR"])).abs() <= 1e-6, "{id} METEOR");
+        let total = 0.25 * got.bleu1 + 0.25 * got.bleu4 + 0.25 * got.meteor + 0.2 * got.rouge_l + 0.05 * got.cider;
+        assert!((reward.rewards(&[text(&item["prediction"])], refs)[0] - total).abs() < 1e-12);
+    }
+}
