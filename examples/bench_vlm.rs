@@ -110,7 +110,10 @@ fn main() -> anyhow::Result<()> {
     let mut ids: Vec<u32> = (0..120).map(|i| (i * 7 % 1000) as u32).collect();
     for _ in 0..n_images {
         ids.push(c.vision_start_token_id);
-        ids.extend(std::iter::repeat_n(c.image_token_id, model.config().tokens_of(grid)));
+        ids.extend(std::iter::repeat_n(
+            c.image_token_id,
+            model.config().tokens_of(grid),
+        ));
         ids.push(c.vision_end_token_id);
         ids.extend((0..12).map(|i| (i * 13 % 1000) as u32));
     }

@@ -269,10 +269,7 @@ fn keyframe(
                     v[c * (w * h) as usize + i] = f32::from(p[c] > 127);
                 }
             }
-            Some(
-                Tensor::from_vec(v, (3, h as usize, w as usize), device)
-                    .map_err(VlmError::from)?,
-            )
+            Some(Tensor::from_vec(v, (3, h as usize, w as usize), device).map_err(VlmError::from)?)
         }
         _ => None,
     };
@@ -289,7 +286,14 @@ pub fn prepare(
     layout: Layout,
     work: &Path,
 ) -> Result<Prepared> {
-    prepare_on(Inputs::of(ckpt), &ckpt.model.device(), record, prompt, layout, work)
+    prepare_on(
+        Inputs::of(ckpt),
+        &ckpt.model.device(),
+        record,
+        prompt,
+        layout,
+        work,
+    )
 }
 
 /// [`prepare`] with the tensors on `device`.
@@ -388,7 +392,12 @@ impl VlmSpeaker {
     fn prefill(&mut self, record: &Record, prompt: &str, work: &Path) -> Result<Prefilled> {
         let p = self.prepare(record, prompt, work)?;
         let ckpt = &mut self.checkpoint;
-        read_prompt(&mut ckpt.model, ckpt.vtmod.as_ref(), &p, &self.opts.sampling)
+        read_prompt(
+            &mut ckpt.model,
+            ckpt.vtmod.as_ref(),
+            &p,
+            &self.opts.sampling,
+        )
     }
 
     /// Reads the prompts of `records` into the model one after the other, each record's frames
@@ -499,7 +508,11 @@ impl Speaker for VlmSpeaker {
         let mut out: Vec<Option<Result<String>>> = records.iter().map(|_| None).collect();
         let texts: Vec<String> = styles.iter().map(|&s| self.prompt(s).to_string()).collect();
         let (mut at, mut prompts) = (Vec::new(), Vec::new());
-        for (i, p) in self.prefill_all(records, &texts, cx.workdir).into_iter().enumerate() {
+        for (i, p) in self
+            .prefill_all(records, &texts, cx.workdir)
+            .into_iter()
+            .enumerate()
+        {
             match p {
                 Ok(p) => {
                     at.push(i);

@@ -72,7 +72,7 @@ pub fn advantages(rewards: &[f64]) -> Vec<f64> {
 /// Δ = clamp(reference − lp, ±10).
 pub fn k3(lp: &Tensor, reference: &Tensor) -> Result<Tensor> {
     let delta = (reference - lp)?.clamp(-MAX_LOG_RATIO, MAX_LOG_RATIO)?;
-    ((delta.exp()? - 1.0)? - delta)
+    (delta.exp()? - 1.0)? - delta
 }
 
 /// PPO's clipped surrogate per token, negated to be minimised: `−min(ρ·A, clip(ρ)·A)` for
@@ -93,7 +93,8 @@ pub fn completion_loss(
     advantage: f64,
     o: &Objective,
 ) -> Result<Tensor> {
-    let per_token = (clipped_surrogate(lp, old, advantage, o.clip)? + (k3(lp, reference)? * o.beta)?)?;
+    let per_token =
+        (clipped_surrogate(lp, old, advantage, o.clip)? + (k3(lp, reference)? * o.beta)?)?;
     per_token.mean_all()
 }
 
@@ -175,7 +176,10 @@ mod tests {
         // Δ = −1: e⁻¹ − 1 + 1; Δ = 1: e − 2; Δ = 20 clamps to 10.
         let got = values(&k3(&t(&[-1.0, -2.0, -30.0]), &t(&[-2.0, -1.0, -10.0])).unwrap());
         let e = std::f32::consts::E;
-        assert!(close(&got, &[1.0 / e, e - 2.0, 10f32.exp() - 11.0]), "{got:?}");
+        assert!(
+            close(&got, &[1.0 / e, e - 2.0, 10f32.exp() - 11.0]),
+            "{got:?}"
+        );
         // ρ = 1.5 and 0.5 against ε = 0.2, for A = 1 and A = −1.
         let (lp, old) = (t(&[1.5f32.ln(), 0.5f32.ln()]), t(&[0.0, 0.0]));
         let up = values(&clipped_surrogate(&lp, &old, 1.0, 0.2).unwrap());
@@ -201,7 +205,16 @@ mod tests {
         let grads = loss.backward().unwrap();
         let g = values(grads.get(lp.as_tensor()).unwrap());
         let dk = |d: f32| 1.0 - d.exp();
-        assert!(close(&g, &[(-2.0 + 0.04 * dk(-0.5)) / 2.0, (-2.0 + 0.04 * dk(0.5)) / 2.0]), "{g:?}");
+        assert!(
+            close(
+                &g,
+                &[
+                    (-2.0 + 0.04 * dk(-0.5)) / 2.0,
+                    (-2.0 + 0.04 * dk(0.5)) / 2.0
+                ]
+            ),
+            "{g:?}"
+        );
     }
 
     #[test]

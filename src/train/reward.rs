@@ -108,7 +108,13 @@ impl Reward {
         }
         let completions: Vec<String> = completions
             .iter()
-            .map(|c| if c.trim().is_empty() { ".".into() } else { ptb::normalise_whitespace(c) })
+            .map(|c| {
+                if c.trim().is_empty() {
+                    ".".into()
+                } else {
+                    ptb::normalise_whitespace(c)
+                }
+            })
             .collect();
         let cands = ptb::tokenize_captions(&completions);
         let refs = tokenize(references);
@@ -162,7 +168,10 @@ mod tests {
     #[test]
     fn rewards_follow_the_references_and_the_corpus() {
         let corpus = vec![
-            texts(&["Walk past the sofa and stop at the door.", "Go to the door."]),
+            texts(&[
+                "Walk past the sofa and stop at the door.",
+                "Go to the door.",
+            ]),
             texts(&["Turn left at the table, then stop."]),
             texts(&["Walk up the stairs and stop."]),
         ];
@@ -177,9 +186,13 @@ mod tests {
         assert!(got[0].cider > got[1].cider && got[1].bleu1 < got[0].bleu1);
         assert_eq!(got[2], reward.scores(&texts(&["."]), refs)[0]);
         let w = Weights::default();
-        let total = 0.25 * got[1].bleu1 + 0.25 * got[1].bleu4 + 0.20 * got[1].rouge_l + 0.05 * got[1].cider;
+        let total =
+            0.25 * got[1].bleu1 + 0.25 * got[1].bleu4 + 0.20 * got[1].rouge_l + 0.05 * got[1].cider;
         assert!((got[1].total(&w) - total).abs() < 1e-12);
-        let r = reward.rewards(&texts(&["Walk past the sofa and stop at the door.", "Turn left."]), refs);
+        let r = reward.rewards(
+            &texts(&["Walk past the sofa and stop at the door.", "Turn left."]),
+            refs,
+        );
         assert!(r[0] > r[1]);
         // "stop" is in every trajectory: its CIDEr-D weight is zero.
         assert_eq!(reward.scores(&texts(&["stop"]), refs)[0].cider, 0.0);

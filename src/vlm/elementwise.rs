@@ -199,12 +199,21 @@ mod tests {
             let want = x
                 .broadcast_mul(&c)
                 .unwrap()
-                .add(&crate::vlm::nn::rotate_half(&x).unwrap().broadcast_mul(&s).unwrap())
+                .add(
+                    &crate::vlm::nn::rotate_half(&x)
+                        .unwrap()
+                        .broadcast_mul(&s)
+                        .unwrap(),
+                )
                 .unwrap();
             assert_eq!(crate::vlm::max_diff(&got, &want), 0.0);
         }
         let across = fused.narrow(2, 0, 1).unwrap().squeeze(2).unwrap();
-        assert!(rotary(&across.transpose(0, 1).unwrap(), &cos, &sin).unwrap().is_none());
+        assert!(
+            rotary(&across.transpose(0, 1).unwrap(), &cos, &sin)
+                .unwrap()
+                .is_none()
+        );
     }
 
     /// Both activations equal candle's ops, on odd lengths (vector tails, several tasks) and on
@@ -227,6 +236,10 @@ mod tests {
         assert!(crate::vlm::max_diff(&got, &want) < 1e-5);
         let bf = far.to_dtype(candle_core::DType::BF16).unwrap();
         assert!(gelu_tanh(&bf).unwrap().is_none());
-        assert!(silu_mul(&far, &far.narrow(0, 0, 2).unwrap()).unwrap().is_none());
+        assert!(
+            silu_mul(&far, &far.narrow(0, 0, 2).unwrap())
+                .unwrap()
+                .is_none()
+        );
     }
 }

@@ -108,10 +108,8 @@ pub fn silu_mul(gate: &Tensor, up: &Tensor) -> Result<Tensor> {
     if !gate.track_op()
         && !up.track_op()
         && gate.device().is_cpu()
-        && let Some(y) = super::elementwise::silu_mul(
-            &gate.to_dtype(DType::F32)?,
-            &up.to_dtype(DType::F32)?,
-        )?
+        && let Some(y) =
+            super::elementwise::silu_mul(&gate.to_dtype(DType::F32)?, &up.to_dtype(DType::F32)?)?
     {
         return y.to_dtype(gate.dtype());
     }
@@ -328,7 +326,10 @@ mod tests {
         assert!(diff(&fast, &slow) < 1e-5);
         let (fast, slow) = (softmax(&x).unwrap(), softmax(tracked.as_tensor()).unwrap());
         assert!(diff(&fast, &slow) < 1e-6);
-        let (fast, slow) = (gelu_tanh(&x).unwrap(), gelu_tanh(tracked.as_tensor()).unwrap());
+        let (fast, slow) = (
+            gelu_tanh(&x).unwrap(),
+            gelu_tanh(tracked.as_tensor()).unwrap(),
+        );
         assert!(diff(&fast, &slow) < 1e-5);
         let up = x.sin().unwrap();
         let (fast, slow) = (

@@ -275,9 +275,10 @@ impl Layer {
     /// The residual MLP after attention.
     fn mlp(&self, x: &Tensor) -> Result<Tensor> {
         let h = self.post_norm.forward(x)?;
-        let m = self
-            .down
-            .forward(&nn::silu_mul(&self.gate.forward(&h)?, &self.up.forward(&h)?)?)?;
+        let m = self.down.forward(&nn::silu_mul(
+            &self.gate.forward(&h)?,
+            &self.up.forward(&h)?,
+        )?)?;
         x + m
     }
 
@@ -589,9 +590,17 @@ mod tests {
         for i in 3..7 {
             kv.push(&tokens(i, 1), &tokens(i, 1)).unwrap();
         }
-        assert_eq!(kv.k.dim(1).unwrap(), 7, "no growth within the reserved room");
+        assert_eq!(
+            kv.k.dim(1).unwrap(),
+            7,
+            "no growth within the reserved room"
+        );
         kv.push(&tokens(7, 2), &tokens(7, 2)).unwrap();
-        assert_eq!(kv.k.dim(1).unwrap(), 16, "doubles when full, to 16 at least");
+        assert_eq!(
+            kv.k.dim(1).unwrap(),
+            16,
+            "doubles when full, to 16 at least"
+        );
         let (k, v) = kv.filled().unwrap();
         let want: Vec<f32> = (0..9).map(|i| i as f32).collect();
         assert_eq!(k.flatten_all().unwrap().to_vec1::<f32>().unwrap(), want);

@@ -39,7 +39,11 @@ struct Mlp {
 impl Mlp {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let h = self.fc1.forward(x)?;
-        let h = if self.exact { h.gelu_erf()? } else { nn::gelu_tanh(&h)? };
+        let h = if self.exact {
+            h.gelu_erf()?
+        } else {
+            nn::gelu_tanh(&h)?
+        };
         self.fc2.forward(&h)
     }
 }

@@ -133,12 +133,23 @@ fn the_grpo_reward_equals_the_per_item_scores() {
     let text = |v: &Value| v.as_str().unwrap().to_string();
     let references: Vec<Vec<String>> = raw
         .iter()
-        .map(|i| i["references"].as_array().unwrap().iter().map(text).collect())
+        .map(|i| {
+            i["references"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(text)
+                .collect()
+        })
         .collect();
     let dir = crate::common::meteor_data();
     let cache = crate::common::cache_dir();
     let meteor = vti::metrics::meteor::Meteor::load_with_cache(&dir, Some(&cache)).unwrap();
-    let reward = Reward::new(&references, Some(std::sync::Arc::new(meteor)), Weights::default());
+    let reward = Reward::new(
+        &references,
+        Some(std::sync::Arc::new(meteor)),
+        Weights::default(),
+    );
     let golden = fixture("golden.json");
     let f = |v: &Value| v.as_f64().unwrap();
     for ((item, refs), want) in raw
@@ -152,8 +163,15 @@ fn the_grpo_reward_equals_the_per_item_scores() {
         assert_eq!(got.bleu4, f(&want["BLEU-4"]), "{id} BLEU-4");
         assert_eq!(got.rouge_l, f(&want["ROUGE-L"]), "{id} ROUGE-L");
         assert_eq!(got.cider, f(&want["CIDEr"]), "{id} CIDEr");
-        assert!((got.meteor - f(&want["METEOR"])).abs() <= 1e-6, "{id} METEOR");
-        let total = 0.25 * got.bleu1 + 0.25 * got.bleu4 + 0.25 * got.meteor + 0.2 * got.rouge_l + 0.05 * got.cider;
+        assert!(
+            (got.meteor - f(&want["METEOR"])).abs() <= 1e-6,
+            "{id} METEOR"
+        );
+        let total = 0.25 * got.bleu1
+            + 0.25 * got.bleu4
+            + 0.25 * got.meteor
+            + 0.2 * got.rouge_l
+            + 0.05 * got.cider;
         assert!((reward.rewards(&[text(&item["prediction"])], refs)[0] - total).abs() < 1e-12);
     }
 }
