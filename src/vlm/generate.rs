@@ -110,6 +110,34 @@ pub struct Prefilled {
     /// The first answer token's logits.
     logits: Vec<f32>,
     timing: Timing,
+    /// Which of the sampler's streams for `Sampling::seed` this answer draws from (0 for a
+    /// record's answer; `0..G` for a group of rollouts of one prompt).
+    stream: u64,
+}
+
+impl Prefilled {
+    /// `n` answers to the same prompt, drawing from streams `0..n`: the prompt is read once and
+    /// its KV cache copied, so each answer goes on from it on its own.
+    pub fn fork(self, n: usize) -> Result<Vec<Prefilled>, VlmError> {
+        let mut out = Vec::with_capacity(n);
+        for stream in 1..n as u64 {
+            out.push(Prefilled {
+                seq: self.seq.fork()?,
+                logits: self.logits.clone(),
+                timing: self.timing,
+                stream,
+            });
+        }
+        if n > 0 {
+            out.insert(0, self);
+        }
+        Ok(out)
+    }
+}
+
+/// The sampler of stream `stream` for `seed` (stream 0 is the seed's own).
+fn sampler(seed: u64, stream: u64) -> Rng {
+    Rng::new(seed.wrapping_add(stream.wrapping_mul(0x9E37_79B9_7F4A_7C15)))
 }
 
 /// Reads the prompt `ids` with `images` (`after_block` hooks the vision tower, for VTMod) and
@@ -150,6 +178,7 @@ pub fn prefill(
             prefill_s: start.elapsed().as_secs_f64(),
             ..Timing::default()
         },
+        stream: 0,
     })
 }
 
@@ -177,7 +206,7 @@ pub fn decode(
         .map(|p| Decoding {
             seq: p.seq,
             row: p.logits,
-            rng: Rng::new(sampling.seed),
+            rng: sampler(sampling.seed, p.stream),
             out: Generated {
                 tokens: Vec::new(),
                 timing: p.timing,
@@ -221,6 +250,22 @@ pub fn decode(
         }
     }
     Ok(all.into_iter().map(|d| d.out).collect())
+}
+
+/// `group` sampled answers to `ids` with `images` (VT-GRPO's rollouts): the prompt's vision
+/// tower and prefill run once, the answers are decoded together, answer `i` drawing from
+/// sampler stream `i`; each is what prefilling alone and decoding from stream `i` gives.
+pub fn rollouts(
+    model: &mut Qwen3Vl,
+    ids: &[u32],
+    images: &[Image],
+    after_block: &mut dyn FnMut(usize, Tensor) -> CResult<Tensor>,
+    sampling: &Sampling,
+    stop: &[u32],
+    group: usize,
+) -> Result<Vec<Generated>, VlmError> {
+    let p = prefill(model, ids, images, after_block, sampling)?;
+    decode(model, p.fork(group)?, sampling, stop)
 }
 
 /// Generates an answer to `ids` with `images`: up to `max_new_tokens` tokens, ending before the

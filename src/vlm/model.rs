@@ -49,6 +49,16 @@ pub struct Sequence {
     rope_delta: i64,
 }
 
+impl Sequence {
+    /// A copy that goes on on its own (its KV cache copied).
+    pub fn fork(&self) -> Result<Sequence, VlmError> {
+        Ok(Sequence {
+            cache: self.cache.fork()?,
+            rope_delta: self.rope_delta,
+        })
+    }
+}
+
 /// Qwen3-VL for conditional generation.
 pub struct Qwen3Vl {
     /// The vision tower.

@@ -325,6 +325,29 @@ impl Cache {
         Ok(())
     }
 
+    /// A copy with buffers of its own (a shallow clone would append into the same buffers).
+    pub fn fork(&self) -> Result<Cache> {
+        let layers = self
+            .layers
+            .iter()
+            .map(|kv| {
+                kv.as_ref()
+                    .map(|kv| {
+                        Ok(Kv {
+                            k: kv.k.copy()?,
+                            v: kv.v.copy()?,
+                            len: kv.len,
+                        })
+                    })
+                    .transpose()
+            })
+            .collect::<Result<_>>()?;
+        Ok(Cache {
+            layers,
+            len: self.len,
+        })
+    }
+
     /// Tokens the buffers of the first layer have room for.
     pub fn capacity(&self) -> usize {
         self.layers

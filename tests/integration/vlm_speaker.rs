@@ -427,3 +427,50 @@ fn batches_give_the_texts_of_one_record_at_a_time() {
         assert_eq!(run(batch), alone, "--batch-size {batch}");
     }
 }
+
+/// VT-GRPO's rollouts: a group of sampled answers to one prompt, read once. Answer `i` is what
+/// the prompt read alone and decoded from sampler stream `i` gives (sharing the prefill changes
+/// nothing), the same seed gives the same group, and the answers differ from one another.
+#[test]
+fn rollouts_read_the_prompt_once_and_give_each_answer_its_own() {
+    use vti::speaker::vlm::{VlmOptions, VlmSpeaker};
+    use vti::vlm::generate::{self, Sampling};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (records, ckpt) = setup(d);
+    let record: vti::record::Record =
+        serde_json::from_str(records.lines().next().unwrap()).unwrap();
+    let mut speaker = VlmSpeaker::load(&ckpt, VlmOptions::default()).unwrap();
+    let p = speaker.prepare(&record, "p", &d.join("w")).unwrap();
+    let features = p.features(&speaker.checkpoint).unwrap().unwrap();
+    let ckpt = &mut speaker.checkpoint;
+    let (vtmod, model) = (ckpt.vtmod.as_ref().unwrap(), &mut ckpt.model);
+    let stop = ckpt.tokenizer.stop.clone();
+    let sampling = Sampling {
+        temperature: 1.0,
+        top_p: 0.9,
+        seed: 11,
+        max_new_tokens: 12,
+        min_new_tokens: 0,
+    };
+    let mut hook = vtmod.hook(&features);
+    let mut groups = Vec::new();
+    for _ in 0..2 {
+        let g =
+            generate::rollouts(model, &p.ids, &p.images, &mut hook, &sampling, &stop, 4).unwrap();
+        groups.push(g.into_iter().map(|g| g.tokens).collect::<Vec<_>>());
+    }
+    let answers = &groups[0];
+    assert_eq!(answers.len(), 4);
+    assert_eq!(&groups[1], answers, "same seed, same group");
+    let distinct: std::collections::HashSet<_> = answers.iter().collect();
+    assert!(distinct.len() > 1, "the answers should differ: {answers:?}");
+    // Alone: prefill, then the answer of stream i is the i-th of a fork of it.
+    for (i, want) in answers.iter().enumerate() {
+        let alone = generate::prefill(model, &p.ids, &p.images, &mut hook, &sampling).unwrap();
+        let mut forks = alone.fork(i + 1).unwrap();
+        let mine = forks.pop().unwrap();
+        let got = generate::decode(model, vec![mine], &sampling, &stop).unwrap();
+        assert_eq!(&got[0].tokens, want, "answer {i}");
+    }
+}
