@@ -132,9 +132,9 @@ pub fn samples(
         .collect()
 }
 
-/// The summed negative log-likelihood of the answer's tokens given the decoder's final hidden
-/// states (normalised) of the whole sequence.
-pub fn answer_loss(
+/// The log-probabilities (answer tokens,) of the answer's tokens given the decoder's final
+/// hidden states (normalised) of the whole sequence.
+pub fn answer_logprobs(
     text: &TextModel,
     hidden: &Tensor,
     sample: &Sample,
@@ -145,5 +145,14 @@ pub fn answer_loss(
     let logits = text.logits(&rows)?;
     let targets = Tensor::new(&sample.ids[sample.prompt_len..], hidden.device())?.unsqueeze(1)?;
     let logp = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
-    Ok(logp.gather(&targets, 1)?.neg()?.sum_all()?)
+    Ok(logp.gather(&targets, 1)?.squeeze(1)?)
+}
+
+/// The summed negative log-likelihood of the answer's tokens (see [`answer_logprobs`]).
+pub fn answer_loss(
+    text: &TextModel,
+    hidden: &Tensor,
+    sample: &Sample,
+) -> Result<Tensor, TrainError> {
+    Ok(answer_logprobs(text, hidden, sample)?.neg()?.sum_all()?)
 }

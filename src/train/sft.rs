@@ -236,8 +236,14 @@ pub fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
     order
 }
 
-/// The summed cross-entropy of `sample`'s answer tokens under `model`, and its token count.
+/// The summed cross-entropy of `sample`'s answer tokens under `model`.
 pub fn sample_loss(model: &mut TrainModel, sample: &Sample) -> Result<Tensor, TrainError> {
+    Ok(sample_logprobs(model, sample)?.neg()?.sum_all()?)
+}
+
+/// The log-probabilities (answer tokens,) of `sample`'s answer tokens under `model`, with
+/// their graph (VT-GRPO's per-token terms).
+pub fn sample_logprobs(model: &mut TrainModel, sample: &Sample) -> Result<Tensor, TrainError> {
     let ckpt = &mut model.checkpoint;
     ckpt.model.set_mode(Mode::Train {
         budget: SCORE_BUDGET,
@@ -254,7 +260,7 @@ pub fn sample_loss(model: &mut TrainModel, sample: &Sample) -> Result<Tensor, Tr
             .model
             .hidden_states(&sample.ids, &sample.images, &mut |_, x| Ok(x))?,
     };
-    super::data::answer_loss(&ckpt.model.text, &hidden, sample)
+    super::data::answer_logprobs(&ckpt.model.text, &hidden, sample)
 }
 
 /// The loss of `sample` divided by `divisor`, with the gradients of `params` added to `acc`
