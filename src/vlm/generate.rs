@@ -100,8 +100,18 @@ pub struct Timing {
 pub struct Generated {
     /// The answer's tokens, without the stop token.
     pub tokens: Vec<u32>,
+    /// Each token's log-probability under the model (its softmax at temperature 1, whatever
+    /// the sampling), as training computes it: VT-GRPO's "old" policy.
+    pub logprobs: Vec<f32>,
     /// Where the time went.
     pub timing: Timing,
+}
+
+/// The log-probability of `token` under `logits` (vocab,).
+fn logprob(logits: &[f32], token: u32) -> f32 {
+    let max = logits.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+    let sum: f64 = logits.iter().map(|&v| ((v - max) as f64).exp()).sum();
+    logits[token as usize] - max - sum.ln() as f32
 }
 
 /// A prompt the model has read, ready to decode.
@@ -209,6 +219,7 @@ pub fn decode(
             rng: sampler(sampling.seed, p.stream),
             out: Generated {
                 tokens: Vec::new(),
+                logprobs: Vec::new(),
                 timing: p.timing,
             },
             done: false,
@@ -222,6 +233,7 @@ pub fn decode(
             let stopped = stop.contains(&token) && d.out.tokens.len() >= sampling.min_new_tokens;
             if !stopped {
                 d.out.tokens.push(token);
+                d.out.logprobs.push(logprob(&d.row, token));
             }
             if stopped || d.out.tokens.len() == sampling.max_new_tokens {
                 d.done = true;
@@ -285,6 +297,13 @@ pub fn generate(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_tokens_logprob_is_its_log_softmax() {
+        let l = logprob(&[0.0, 3f32.ln()], 1);
+        assert!((l - 0.75f32.ln()).abs() < 1e-6);
+        assert!((logprob(&[1000.0, 0.0], 0)).abs() < 1e-6);
+    }
 
     #[test]
     fn greedy_takes_the_best_and_sampling_stays_in_the_nucleus() {

@@ -474,3 +474,69 @@ fn rollouts_read_the_prompt_once_and_give_each_answer_its_own() {
         assert_eq!(&got[0].tokens, want, "answer {i}");
     }
 }
+
+/// The log-probabilities decoding gives its tokens (VT-GRPO's "old" policy) are those the
+/// training pass computes for the same tokens: the fused inference kernels and the
+/// differentiable ops agree, VTMod included.
+#[test]
+fn decoding_and_training_give_the_same_token_logprobs() {
+    use vti::speaker::vlm::{Layout, prepare};
+    use vti::train::data::Sample;
+    use vti::train::model::{Freeze, TrainModel, VtmodStart};
+    use vti::vlm::generate::{self, Sampling};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (records, ckpt) = setup(d);
+    let record: vti::record::Record =
+        serde_json::from_str(records.lines().next().unwrap()).unwrap();
+    let mut model = TrainModel::load(
+        &ckpt,
+        candle_core::DType::F32,
+        &candle_core::Device::Cpu,
+        &VtmodStart::Checkpoint,
+        vti::vlm::vtmod::Order::Reference,
+        Freeze::default(),
+    )
+    .unwrap();
+    let p = prepare(
+        &model.checkpoint,
+        &record,
+        "p",
+        Layout::default(),
+        &d.join("w"),
+    )
+    .unwrap();
+    let features = p.features(&model.checkpoint).unwrap().unwrap();
+    let sampling = Sampling {
+        temperature: 1.0,
+        max_new_tokens: 10,
+        min_new_tokens: 10,
+        seed: 5,
+        ..Sampling::default()
+    };
+    let answer = {
+        let ckpt = &mut model.checkpoint;
+        let stop = ckpt.tokenizer.stop.clone();
+        let hook = &mut ckpt.vtmod.as_ref().unwrap().hook(&features);
+        generate::generate(&mut ckpt.model, &p.ids, &p.images, hook, &sampling, &stop).unwrap()
+    };
+    assert_eq!(answer.logprobs.len(), 10);
+    assert!(answer.logprobs.iter().all(|&l| l < 0.0 && l.is_finite()));
+    let sample = Sample {
+        id: "t".into(),
+        ids: [p.ids.clone(), answer.tokens.clone()].concat(),
+        prompt_len: p.ids.len(),
+        images: p.images.clone(),
+        masks: p.masks.clone(),
+    };
+    let trained: Vec<f32> = vti::train::sft::sample_logprobs(&mut model, &sample)
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    for (i, (a, b)) in answer.logprobs.iter().zip(&trained).enumerate() {
+        assert!(
+            (a - b).abs() < 1e-4,
+            "token {i}: decoding {a}, training {b}"
+        );
+    }
+}
