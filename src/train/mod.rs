@@ -14,10 +14,12 @@
 //! - [`recompute`]: the backward pass block by block, recomputing activations;
 //! - [`curve`]: the loss curve as a picture;
 //! - [`reward`]: VT-GRPO's reward, the weighted metrics of a completion;
-//! - [`objective`]: VT-GRPO's loss for a group of completions.
+//! - [`objective`]: VT-GRPO's loss for a group of completions;
+//! - [`grpo`]: one VT-GRPO update on a group, its gradient completion by completion.
 
 pub mod curve;
 pub mod data;
+pub mod grpo;
 pub mod init;
 pub mod lora;
 pub mod model;

@@ -540,3 +540,140 @@ fn decoding_and_training_give_the_same_token_logprobs() {
         );
     }
 }
+
+/// VT-GRPO's update backpropagates completion by completion, the gate-contrastive term carried
+/// by the best and the worst: its gradient is that of the whole objective in one graph, and its
+/// loss and KL are the objective's.
+#[test]
+fn the_grpo_update_has_the_gradient_of_the_whole_objective() {
+    use vti::speaker::vlm::{Layout, prepare};
+    use vti::train::model::{Freeze, TrainModel, VtmodStart};
+    use vti::train::objective::{self, Objective};
+    use vti::train::optim::Accumulated;
+    use vti::train::sft::{SftOptions, optimiser, sample_logprobs};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (records, ckpt) = setup(d);
+    let record: vti::record::Record =
+        serde_json::from_str(records.lines().next().unwrap()).unwrap();
+    let load = |vtmod: &VtmodStart, freeze: Freeze| {
+        let (f32, cpu) = (candle_core::DType::F32, candle_core::Device::Cpu);
+        TrainModel::load(
+            &ckpt,
+            f32,
+            &cpu,
+            vtmod,
+            vti::vlm::vtmod::Order::Reference,
+            freeze,
+        )
+        .unwrap()
+    };
+    let mut policy = load(&VtmodStart::Checkpoint, Freeze::default());
+    // A reference without VTMod, so that the KL term is not zero.
+    let all = Freeze {
+        vit: true,
+        llm: true,
+        vtmod: true,
+    };
+    let mut reference = load(&VtmodStart::Off, all);
+    let prompt = prepare(
+        &policy.checkpoint,
+        &record,
+        "p",
+        Layout::default(),
+        &d.join("w"),
+    )
+    .unwrap();
+    let texts: Vec<String> = [
+        "walk forward and stop",
+        "turn left",
+        "go up the stairs, then stop",
+        "stop",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let rewards = [0.1, 0.5, 0.3, 0.9];
+    let o = Objective::paper();
+    let samples = vti::train::grpo::answered(&policy, &prompt, &texts).unwrap();
+    let params = optimiser(&policy, &SftOptions::default()).unwrap().params;
+    let mut acc = Accumulated::new(params.len());
+    let group = vti::train::grpo::Group {
+        samples: &samples,
+        rewards: &rewards,
+    };
+    let got = vti::train::grpo::backward(
+        &mut policy,
+        &mut reference,
+        group,
+        &o,
+        2.0,
+        &params,
+        &mut acc,
+    )
+    .unwrap();
+    assert!(
+        got.applied && got.kl.abs() > 1e-6 && got.clipped == 0.0,
+        "{got:?}"
+    );
+
+    let adv = objective::advantages(&rewards);
+    let mut lps = Vec::new();
+    let mut group: Option<candle_core::Tensor> = None;
+    for (s, a) in samples.iter().zip(&adv) {
+        let lp = sample_logprobs(&mut policy, s).unwrap();
+        let r = sample_logprobs(&mut reference, s).unwrap().detach();
+        let l = objective::completion_loss(&lp, &lp.detach(), &r, *a, &o).unwrap();
+        group = Some(match group {
+            None => l,
+            Some(g) => (g + l).unwrap(),
+        });
+        lps.push(lp);
+    }
+    let group = (group.unwrap() / samples.len() as f64).unwrap();
+    let (best, worst) = objective::best_and_worst(&rewards).unwrap();
+    let gc = objective::gate_contrastive(
+        &lps[best].mean_all().unwrap(),
+        &lps[worst].mean_all().unwrap(),
+        o.tau,
+    )
+    .unwrap();
+    let total = (group + (gc * o.alpha).unwrap()).unwrap();
+    let value = total.to_scalar::<f32>().unwrap() as f64;
+    assert!(
+        (got.loss - value).abs() < 1e-5 * value.abs().max(1.0),
+        "{} vs {value}",
+        got.loss
+    );
+    let grads = (total / 2.0).unwrap().backward().unwrap();
+    let mut compared = 0;
+    for (p, mine) in params.iter().zip(&acc.grads) {
+        let Some(want) = grads.get(p.var.as_tensor()) else {
+            assert!(mine.is_none(), "{}", p.name);
+            continue;
+        };
+        let mine = mine
+            .as_ref()
+            .unwrap_or_else(|| panic!("{}: no gradient", p.name));
+        let scale = want
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+            .max(1e-6);
+        let diff = mine
+            .sub(want)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(diff <= 1e-3 * scale, "{}: {diff} against {scale}", p.name);
+        compared += 1;
+    }
+    assert!(compared > 10, "{compared} parameters compared");
+}
