@@ -122,3 +122,13 @@ pub fn use_onnx_runtime() {
     assert!(lib.is_file(), "no {}: run scripts/setup.sh", lib.display());
     vti::perception::onnx::set_library_candidates(vec![lib]);
 }
+
+/// The largest absolute value of a tensor.
+pub fn max_abs(t: &candle_core::Tensor) -> f32 {
+    t.abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
+}

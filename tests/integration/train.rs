@@ -566,16 +566,7 @@ fn lora_trains_adapters_and_exports_them_merged_and_as_peft_writes_them() {
         2 * 7 * 2,
         "A and B of 7 layers in each of 2 decoder layers"
     );
-    let diff = |a: &Tensor, b: &Tensor| {
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-    };
+    let diff = |a: &Tensor, b: &Tensor| crate::common::max_abs(&(a - b).unwrap());
     let mut changed = 0;
     for (name, w) in &before {
         let module = name.strip_suffix(".weight").unwrap_or(name);
@@ -673,14 +664,7 @@ fn recomputing_activations_trains_as_keeping_them() {
             load(&format!("again/final/{file}")),
         );
         for (name, t) in &x {
-            let d = (t - &y[name])
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
+            let d = crate::common::max_abs(&(t - &y[name]).unwrap());
             assert!(d < 1e-4, "{name} differs by {d}");
         }
     }

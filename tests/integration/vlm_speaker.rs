@@ -655,23 +655,8 @@ fn the_grpo_update_has_the_gradient_of_the_whole_objective() {
         let mine = mine
             .as_ref()
             .unwrap_or_else(|| panic!("{}: no gradient", p.name));
-        let scale = want
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-            .max(1e-6);
-        let diff = mine
-            .sub(want)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let scale = crate::common::max_abs(want).max(1e-6);
+        let diff = crate::common::max_abs(&mine.sub(want).unwrap());
         assert!(diff <= 1e-3 * scale, "{}: {diff} against {scale}", p.name);
         compared += 1;
     }
