@@ -12,39 +12,44 @@ use std::time::Instant;
 use vti::metrics::meteor::Meteor;
 use vti::train::reward::{Reward, Weights};
 
-fn lines(path: &str) -> Vec<serde_json::Value> {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
+fn lines(path: &str) -> Result<Vec<serde_json::Value>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
     text.lines()
-        .map(|l| serde_json::from_str(l).expect("a JSON line"))
+        .enumerate()
+        .map(|(i, l)| serde_json::from_str(l).map_err(|e| format!("{path}:{}: {e}", i + 1)))
         .collect()
 }
 
-fn texts(v: &serde_json::Value) -> Vec<String> {
+fn texts(v: &serde_json::Value) -> Result<Vec<String>, String> {
     v.as_array()
-        .expect("an array of texts")
-        .iter()
-        .map(|t| t.as_str().expect("a text").to_string())
-        .collect()
+        .and_then(|a| a.iter().map(|t| t.as_str().map(String::from)).collect())
+        .ok_or_else(|| format!("expected an array of texts, got {v}"))
 }
 
 fn main() {
+    if let Err(e) = run() {
+        eprintln!("bench_reward: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let [corpus, groups, meteor_dir, rest @ ..] = args.as_slice() else {
-        eprintln!("usage: bench_reward CORPUS.jsonl GROUPS.jsonl METEOR_DIR [CACHE_DIR]");
-        std::process::exit(2);
+        return Err("usage: bench_reward CORPUS.jsonl GROUPS.jsonl METEOR_DIR [CACHE_DIR]".into());
     };
     let t0 = Instant::now();
     let cache = rest.first().map(std::path::PathBuf::from);
-    let meteor =
-        Meteor::load_with_cache(meteor_dir.as_ref(), cache.as_deref()).expect("METEOR's data");
-    let corpus: Vec<Vec<String>> = lines(corpus).iter().map(texts).collect();
+    let meteor = Meteor::load_with_cache(meteor_dir.as_ref(), cache.as_deref())
+        .map_err(|e| e.to_string())?;
+    let corpus: Vec<Vec<String>> = lines(corpus)?.iter().map(texts).collect::<Result<_, _>>()?;
     let reward = Reward::new(&corpus, Some(Arc::new(meteor)), Weights::default());
     let load_s = t0.elapsed().as_secs_f64();
-    let groups = lines(groups);
+    let groups = lines(groups)?;
     let t1 = Instant::now();
     let (mut scored, mut sum) = (0, 0.0);
     for g in &groups {
-        let r = reward.rewards(&texts(&g["completions"]), &texts(&g["references"]));
+        let r = reward.rewards(&texts(&g["completions"])?, &texts(&g["references"])?);
         scored += r.len();
         sum += r.iter().sum::<f64>();
     }
@@ -54,4 +59,5 @@ fn main() {
         serde_json::json!({"completions": scored, "seconds": seconds, "per_second": scored as f64 / seconds,
                            "load_s": load_s, "mean_reward": sum / scored.max(1) as f64})
     );
+    Ok(())
 }

@@ -86,6 +86,42 @@ unsafe fn silu_mul_avx2(gate: &[f32], up: &[f32], dst: &mut [f32]) {
     }
 }
 
+/// `Σ e^(x − shift)` over `values`, summed in blocks of f32 lanes and then in f64: the softmax's
+/// normaliser, which decoding computes over the whole vocabulary for every token's
+/// log-probability.
+pub fn sum_exp(values: &[f32], shift: f32) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: as above.
+        return unsafe { sum_exp_avx2(values, shift) };
+    }
+    sum_exp_lanes(values, shift)
+}
+
+#[inline(always)]
+fn sum_exp_lanes(values: &[f32], shift: f32) -> f64 {
+    let mut total = 0f64;
+    for block in values.chunks(1024) {
+        // Eight independent sums, which the compiler keeps in one vector register.
+        let mut lanes = [0f32; 8];
+        let mut eights = block.chunks_exact(8);
+        for c in &mut eights {
+            for (l, &v) in lanes.iter_mut().zip(c) {
+                *l += exp(v - shift);
+            }
+        }
+        let tail: f32 = eights.remainder().iter().map(|&v| exp(v - shift)).sum();
+        total += lanes.iter().map(|&l| l as f64).sum::<f64>() + tail as f64;
+    }
+    total
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sum_exp_avx2(values: &[f32], shift: f32) -> f64 {
+    sum_exp_lanes(values, shift)
+}
+
 /// `x·cos + rotate_half(x)·sin` for `x` (tokens, heads, head_dim) in f32 on the CPU whose
 /// tokens each hold their heads contiguously (a slice of a fused projection will do), and cos
 /// and sin contiguous f32 of (tokens, head_dim) values; `None` for other tensors. The products
@@ -181,6 +217,18 @@ mod tests {
         }
         assert!(worst < 4.0 * f32::EPSILON, "relative error {worst}");
         assert!(exp(200.0).is_finite() && exp(-200.0) > 0.0);
+    }
+
+    /// The softmax's normaliser agrees with a plain f64 sum over a vocabulary-sized row.
+    #[test]
+    fn sum_exp_agrees_with_a_plain_sum() {
+        let row: Vec<f32> = (0..151_937)
+            .map(|i| ((i as f32) * 0.37).sin() * 12.0)
+            .collect();
+        let max = row.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+        let want: f64 = row.iter().map(|&v| ((v - max) as f64).exp()).sum();
+        assert!((sum_exp(&row, max) - want).abs() < 1e-6 * want);
+        assert_eq!(sum_exp(&[], 0.0), 0.0);
     }
 
     /// The rotary kernel gives exactly the differentiable form's values, on a contiguous input

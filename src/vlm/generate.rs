@@ -110,8 +110,7 @@ pub struct Generated {
 /// The log-probability of `token` under `logits` (vocab,).
 fn logprob(logits: &[f32], token: u32) -> f32 {
     let max = logits.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
-    let sum: f64 = logits.iter().map(|&v| ((v - max) as f64).exp()).sum();
-    logits[token as usize] - max - sum.ln() as f32
+    logits[token as usize] - max - super::elementwise::sum_exp(logits, max).ln() as f32
 }
 
 /// A prompt the model has read, ready to decode.
@@ -204,7 +203,8 @@ struct Decoding {
 /// Decodes the answers to `prompts` together: each step feeds every unfinished answer its next
 /// token in passes of at most [`MAX_ROWS`] rows (so that each row's sums are the ones it gets
 /// alone), until each has `max_new_tokens` or reaches one of `stop`. Every answer is sampled with
-/// its own generator seeded by `sampling.seed`, so the answers do not depend on their company.
+/// its own generator, seeded by `sampling.seed` and its stream, so the answers do not depend on
+/// their company.
 pub fn decode(
     model: &mut Qwen3Vl,
     prompts: Vec<Prefilled>,
