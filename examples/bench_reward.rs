@@ -49,7 +49,7 @@ fn run() -> Result<(), String> {
     let t1 = Instant::now();
     let (mut scored, mut sum) = (0, 0.0);
     for g in &groups {
-        let r = reward.rewards(&texts(&g["completions"])?, &texts(&g["references"])?);
+        let r = reward.rewards(&texts(&g["completions"])?, &texts(&g["references"])?, &[]);
         scored += r.len();
         sum += r.iter().sum::<f64>();
     }

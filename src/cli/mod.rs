@@ -19,6 +19,7 @@ mod dataset;
 mod describe;
 mod doctor;
 mod eval;
+mod grpo;
 mod keyframes;
 mod locate;
 mod render;

@@ -54,6 +54,9 @@ pub(super) enum Command {
     /// Supervised fine-tuning on records with keyframes and targets.
     #[command(long_about = HELP, after_help = EXAMPLES)]
     Sft(Box<SftArgs>),
+    /// VT-GRPO: reinforcement learning with a native reward, after SFT.
+    #[command(long_about = super::grpo::HELP, after_help = super::grpo::EXAMPLES)]
+    Grpo(Box<super::grpo::GrpoArgs>),
 }
 
 #[derive(Debug, clap::Args)]
@@ -210,11 +213,12 @@ pub(super) fn run(cmd: Command, g: &Globals) -> anyhow::Result<()> {
     match cmd {
         Command::Init(a) => run_init(a),
         Command::Sft(a) => run_sft(*a, g),
+        Command::Grpo(a) => super::grpo::run(*a, g),
     }
 }
 
 /// Every record of `paths`, in order.
-fn read_records(paths: Vec<PathBuf>) -> anyhow::Result<Vec<Record>> {
+pub(super) fn read_records(paths: Vec<PathBuf>) -> anyhow::Result<Vec<Record>> {
     let mut out = Vec::new();
     for path in or_stdin(paths) {
         let mut reader = RecordReader::new(open_input(&path)?, &path);
@@ -293,6 +297,7 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
             vit: a.freeze.contains(&Part::Vit),
             llm: a.freeze.contains(&Part::Llm) || a.lora_rank.is_some(),
             vtmod: a.freeze.contains(&Part::Vtmod),
+            vtmod_but_gates: false,
         },
     };
     let config = crate::vlm::Config::from_file(&dir.join("config.json"))?;

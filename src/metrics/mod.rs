@@ -4,7 +4,8 @@
 //! punctuation dropped), then scored. BLEU, ROUGE-L and CIDEr-D reproduce the toolkit's
 //! floating-point operations in the same order, so their values are equal, not merely close;
 //! [`meteor`] is a port of the METEOR 1.5 jar; [`spice`] drives the SPICE jar when it is set up.
-//! [`corpus::evaluate`] puts them together.
+//! [`corpus::evaluate`] puts them together. [`faithfulness`] is vti's own: whether the turns an
+//! instruction names are the trajectory's.
 //!
 //! The library looks for nothing: METEOR's data folder, the cache folder for its compact tables,
 //! the SPICE jar and Java are paths the caller gives (the command line finds them, see
@@ -14,6 +15,7 @@ pub mod bleu;
 pub mod cider;
 pub mod corpus;
 pub mod error;
+pub mod faithfulness;
 pub mod meteor;
 pub mod ngrams;
 pub mod numpy;

@@ -1,5 +1,6 @@
-//! The loss curve of a run as a PNG beside its checkpoint: loss per step (thin) and its moving
-//! mean (thick), with the axes' ranges written in a small bitmap font.
+//! The curve of a run as a PNG beside its checkpoint: a value per step (thin; the loss of SFT,
+//! the mean reward of VT-GRPO) and its moving mean (thick), with the axes' ranges written in a
+//! small bitmap font.
 
 use std::path::Path;
 
@@ -35,6 +36,10 @@ fn glyph(c: char) -> Option<[u8; 5]> {
         's' => [0, 7, 6, 1, 7],
         't' => [2, 7, 2, 2, 3],
         'p' => [0, 7, 5, 7, 4],
+        'r' => [0, 7, 4, 4, 4],
+        'w' => [0, 5, 5, 7, 5],
+        'a' => [0, 7, 3, 5, 7],
+        'd' => [1, 1, 7, 5, 7],
         ' ' => [0; 5],
         _ => return None,
     })
@@ -86,8 +91,9 @@ fn label(v: f64) -> String {
     }
 }
 
-/// The picture of the losses `log` (step, loss).
-pub fn draw(log: &[(usize, f64)]) -> RgbImage {
+/// The picture of the values `log` (step, value) of the quantity `name` (lower-case letters of
+/// "loss" and "reward").
+pub fn draw(log: &[(usize, f64)], name: &str) -> RgbImage {
     let mut img = RgbImage::from_pixel(W, H, Rgb([255, 255, 255]));
     let (x0, x1) = (LEFT as f64, (W - RIGHT) as f64);
     let (y0, y1) = ((H - BOTTOM) as f64, TOP as f64);
@@ -127,7 +133,7 @@ pub fn draw(log: &[(usize, f64)]) -> RgbImage {
     }
     text(&mut img, 4, TOP, &label(hi), 2);
     text(&mut img, 4, H - BOTTOM - 10, &label(lo), 2);
-    text(&mut img, 4, H / 2 - 5, "loss", 2);
+    text(&mut img, 4, H / 2 - 5, name, 2);
     text(&mut img, LEFT, H - BOTTOM + 10, &format!("{}", log[0].0), 2);
     let last = format!("{}", log[log.len() - 1].0);
     text(
@@ -141,12 +147,13 @@ pub fn draw(log: &[(usize, f64)]) -> RgbImage {
     img
 }
 
-/// Writes the picture of `log` (step, loss) to `path` (nothing when the log is empty).
-pub fn write(path: &Path, log: &[(usize, f64)]) -> std::io::Result<()> {
+/// Writes the picture of `log` (step, value of `name`) to `path` (nothing when the log is
+/// empty).
+pub fn write(path: &Path, log: &[(usize, f64)], name: &str) -> std::io::Result<()> {
     if log.is_empty() {
         return Ok(());
     }
-    save_png(&image::DynamicImage::ImageRgb8(draw(log)), path)
+    save_png(&image::DynamicImage::ImageRgb8(draw(log, name)), path)
 }
 
 #[cfg(test)]
@@ -156,7 +163,7 @@ mod tests {
     #[test]
     fn the_curve_is_drawn_from_the_first_step_to_the_last() {
         let log: Vec<(usize, f64)> = (1..=50).map(|s| (s, 5.0 / s as f64)).collect();
-        let img = draw(&log);
+        let img = draw(&log, "loss");
         let blue = |x: u32| (0..H).any(|y| img.get_pixel(x, y).0 == [20, 80, 180]);
         assert!(blue(LEFT + 2) && blue(W - RIGHT - 2));
         // The first loss is at the top, the last at the bottom.
@@ -164,6 +171,6 @@ mod tests {
             .find(|&y| img.get_pixel(LEFT + 1, y).0 == [20, 80, 180])
             .unwrap();
         assert!(top < TOP + 10, "{top}");
-        assert_eq!(draw(&[]).dimensions(), (W, H));
+        assert_eq!(draw(&[], "reward").dimensions(), (W, H));
     }
 }

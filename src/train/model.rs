@@ -24,6 +24,10 @@ pub struct Freeze {
     pub llm: bool,
     /// VTMod's encoder and modulators.
     pub vtmod: bool,
+    /// Of VTMod only the gates train (VT-GRPO): the encoder and the modulators' projection and
+    /// LayerNorm are frozen.
+    #[serde(default)]
+    pub vtmod_but_gates: bool,
 }
 
 /// Where VTMod starts.
@@ -54,6 +58,11 @@ fn stored(dir: &Path) -> Result<Box<dyn SimpleBackend>, TrainError> {
             }
         })?;
     Ok(Box::new(files))
+}
+
+/// Whether `name` (in `vp_adapters.pt` or as [`TrainModel::trainable`] names it) is a gate.
+pub fn is_gate(name: &str) -> bool {
+    name == "gate" || name.ends_with(".gate")
 }
 
 /// The block a new VTMod modulates in a tower of `depth` blocks: the authors' 7 (of 27), or the
@@ -161,7 +170,9 @@ impl TrainModel {
             .map_err(|e| weights(crate::vlm::plain(&e)))?;
         let hidden = config.vision_config.hidden_size;
         let depth = config.vision_config.depth;
-        let trains = move |_: &str| !freeze.vtmod;
+        let encoder_trains = move |_: &str| !freeze.vtmod && !freeze.vtmod_but_gates;
+        let adapter_trains =
+            move |name: &str| !freeze.vtmod && (!freeze.vtmod_but_gates || is_gate(name));
         let (module, registries) = match vtmod {
             VtmodStart::Off => (None, None),
             VtmodStart::Checkpoint => {
@@ -181,10 +192,18 @@ impl TrainModel {
                     .iter()
                     .map(|(b, _)| *b)
                     .collect();
-                let (evb, enc) =
-                    builder(Source::Files(pth("vp_encoder.pt")?), trains, dtype, device);
-                let (avb, ad) =
-                    builder(Source::Files(pth("vp_adapters.pt")?), trains, dtype, device);
+                let (evb, enc) = builder(
+                    Source::Files(pth("vp_encoder.pt")?),
+                    encoder_trains,
+                    dtype,
+                    device,
+                );
+                let (avb, ad) = builder(
+                    Source::Files(pth("vp_adapters.pt")?),
+                    adapter_trains,
+                    dtype,
+                    device,
+                );
                 let vt = VtMod::build(evb, avb, &blocks, hidden, order)
                     .map_err(|e| weights(crate::vlm::plain(&e)))?;
                 (Some(vt), Some((enc, ad)))
@@ -200,8 +219,8 @@ impl TrainModel {
                     draw: vtmod_draw(*gate),
                     seed: s,
                 };
-                let (evb, enc) = builder(draw(*seed), trains, dtype, device);
-                let (avb, ad) = builder(draw(seed.wrapping_add(1)), trains, dtype, device);
+                let (evb, enc) = builder(draw(*seed), encoder_trains, dtype, device);
+                let (avb, ad) = builder(draw(seed.wrapping_add(1)), adapter_trains, dtype, device);
                 let vt = VtMod::build(evb, avb, blocks, hidden, order)?;
                 (Some(vt), Some((enc, ad)))
             }
@@ -235,6 +254,28 @@ impl TrainModel {
         let adapters = lora::attach(m, &spec, seed, None, dtype, &device)?;
         self.lora = Some((spec, adapters));
         Ok(())
+    }
+
+    /// Takes the LoRA updates off the decoder's layers, leaving the base model, and returns
+    /// them for [`TrainModel::lora_on`]. VT-GRPO's reference in a LoRA run is the policy with
+    /// its adapters off.
+    pub fn lora_off(&mut self) -> Vec<Option<crate::vlm::nn::Lora>> {
+        let layers = self.checkpoint.model.text.linears_mut();
+        layers.into_iter().map(|(_, l)| l.lora.take()).collect()
+    }
+
+    /// Puts back the updates [`TrainModel::lora_off`] took.
+    pub fn lora_on(&mut self, taken: Vec<Option<crate::vlm::nn::Lora>>) {
+        for ((_, l), lora) in self
+            .checkpoint
+            .model
+            .text
+            .linears_mut()
+            .into_iter()
+            .zip(taken)
+        {
+            l.lora = lora;
+        }
     }
 
     /// Every trained variable with its group: 0 for the model (and LoRA), 1 for VTMod.

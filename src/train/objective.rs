@@ -9,7 +9,7 @@
 use candle_core::{Result, Tensor};
 
 /// The objective's settings.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Objective {
     /// PPO's clip range ε: the ratio is clipped to [1 − ε, 1 + ε].
     pub clip: f64,
@@ -133,13 +133,6 @@ pub fn gate_contrastive(best: &Tensor, worst: &Tensor, tau: f64) -> Result<Tenso
     (sigmoid + 1e-8)?.log()?.neg()
 }
 
-/// `x` unchanged, with the gradient that reaches it through here multiplied by `scale` (the
-/// authors scale the gate's gradient by 0.1).
-pub fn scale_gradient(x: &Tensor, scale: f64) -> Result<Tensor> {
-    let fixed = x.detach();
-    &fixed + ((x - &fixed)? * scale)?
-}
-
 /// Whether a step's loss may be applied: finite and at most [`MAX_LOSS`] in size.
 pub fn usable(loss: f64) -> bool {
     loss.is_finite() && loss.abs() <= MAX_LOSS
@@ -218,7 +211,7 @@ mod tests {
     }
 
     #[test]
-    fn the_gate_contrastive_loss_and_the_gradient_scale() {
+    fn the_gate_contrastive_loss_and_the_guard() {
         let best = Var::from_tensor(&Tensor::new(-1.0f32, &Device::Cpu).unwrap()).unwrap();
         let worst = Tensor::new(-1.0f32, &Device::Cpu).unwrap();
         let loss = gate_contrastive(best.as_tensor(), &worst, 1.0).unwrap();
@@ -228,12 +221,6 @@ mod tests {
         assert!((g.get(best.as_tensor()).unwrap().to_scalar::<f32>().unwrap() + 0.5).abs() < 1e-6);
         assert_eq!(best_and_worst(&[0.2, 0.9, 0.1, 0.9]), Some((1, 2)));
         assert_eq!(best_and_worst(&[0.3, 0.3]), None);
-
-        let x = Var::from_tensor(&t(&[2.0, -1.0])).unwrap();
-        let y = scale_gradient(x.as_tensor(), 0.1).unwrap();
-        assert_eq!(values(&y), [2.0, -1.0]);
-        let g = (y * 3.0).unwrap().sum_all().unwrap().backward().unwrap();
-        assert!(close(&values(g.get(x.as_tensor()).unwrap()), &[0.3, 0.3]));
         assert!(usable(9.9) && !usable(-10.5) && !usable(f64::NAN));
     }
 }

@@ -186,6 +186,22 @@ impl Accumulated {
         Ok(())
     }
 
+    /// Multiplies the gradients of the parameters `pick` chooses by `factor` (the authors
+    /// scale VTMod's gate gradient by 0.1 in VT-GRPO).
+    pub fn scale(
+        &mut self,
+        params: &[Param],
+        pick: impl Fn(&Param) -> bool,
+        factor: f64,
+    ) -> Result<()> {
+        for (g, p) in self.grads.iter_mut().zip(params) {
+            if let Some(g) = g.as_mut().filter(|_| pick(p)) {
+                *g = (&*g * factor)?;
+            }
+        }
+        Ok(())
+    }
+
     /// The global L2 norm.
     pub fn norm(&self) -> Result<f64> {
         let mut total = 0f64;
@@ -290,5 +306,40 @@ mod tests {
         assert!((acc.norm().unwrap() - 1.0).abs() < 1e-5);
         let before = acc.clip(10.0).unwrap();
         assert!((before - 1.0).abs() < 1e-5);
+    }
+
+    /// VT-GRPO's gate scale: only the chosen parameters' gradients are multiplied.
+    #[test]
+    fn a_gradient_scale_touches_only_the_chosen_parameters() {
+        let var = |name: &str| {
+            (
+                name.to_string(),
+                Var::new(&[1.0f32], &Device::Cpu).unwrap(),
+                0,
+            )
+        };
+        let opt = AdamW::new(
+            vec![var("7.gate"), var("lm_head.weight")],
+            vec![Group {
+                lr: 0.1,
+                weight_decay: 0.0,
+            }],
+        )
+        .unwrap();
+        let mut acc = Accumulated {
+            grads: vec![
+                Some(Tensor::new(&[2.0f32, -1.0], &Device::Cpu).unwrap()),
+                Some(Tensor::new(&[3.0f32], &Device::Cpu).unwrap()),
+            ],
+        };
+        acc.scale(&opt.params, |p| p.name.ends_with("gate"), 0.1)
+            .unwrap();
+        let got: Vec<Vec<f32>> = acc
+            .grads
+            .iter()
+            .map(|g| g.as_ref().unwrap().to_vec1().unwrap())
+            .collect();
+        assert!((got[0][0] - 0.2).abs() < 1e-7 && (got[0][1] + 0.1).abs() < 1e-7);
+        assert_eq!(got[1], [3.0]);
     }
 }

@@ -10,13 +10,16 @@
 
 use std::sync::Arc;
 
+use serde::{Deserialize, Serialize};
+
 use crate::metrics::cider::DocumentFrequency;
 use crate::metrics::corpus::score_sentence;
 use crate::metrics::meteor::Meteor;
-use crate::metrics::ptb;
+use crate::metrics::{faithfulness, ptb};
+use crate::record::Event;
 
 /// How much each metric counts.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Weights {
     /// BLEU-1.
     pub bleu1: f64,
@@ -39,6 +42,50 @@ impl Default for Weights {
             meteor: 0.25,
             rouge_l: 0.20,
             cider: 0.05,
+        }
+    }
+}
+
+/// Terms of the reward beyond the paper's, both off by default.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Extras {
+    /// A length window: no penalty inside it, else the authors' (unused) length penalty.
+    pub length: Option<LengthWindow>,
+    /// The weight of turn faithfulness ([`faithfulness::score`] against the record's events).
+    pub faithfulness: f64,
+    /// An event turns when it rotates at least this many degrees (for faithfulness).
+    pub min_turn_deg: f64,
+}
+
+impl Extras {
+    /// Whether any extra term is on.
+    pub fn any(&self) -> bool {
+        self.length.is_some() || self.faithfulness != 0.0
+    }
+}
+
+/// Instructions of `lo..=hi` words are not penalised; shorter ones get −weight·(lo − n)/lo,
+/// longer ones −weight·min((n − hi)/hi, 1) (the authors' function has 25, 40 and 0.3).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LengthWindow {
+    /// The fewest words.
+    pub lo: usize,
+    /// The most words.
+    pub hi: usize,
+    /// The largest penalty.
+    pub weight: f64,
+}
+
+impl LengthWindow {
+    /// The penalty (0 or negative) of an instruction of `words` words.
+    pub fn penalty(&self, words: usize) -> f64 {
+        let (n, lo, hi) = (words as f64, self.lo.max(1) as f64, self.hi.max(1) as f64);
+        if n < lo {
+            -self.weight * (lo - n) / lo
+        } else if n > hi {
+            -self.weight * ((n - hi) / hi).min(1.0)
+        } else {
+            0.0
         }
     }
 }
@@ -75,6 +122,8 @@ pub struct Reward {
     meteor: Option<Arc<Meteor>>,
     /// The weights of the metrics.
     pub weights: Weights,
+    /// The terms beyond the paper's.
+    pub extras: Extras,
 }
 
 impl Reward {
@@ -91,6 +140,7 @@ impl Reward {
             df,
             meteor,
             weights,
+            extras: Extras::default(),
         }
     }
 
@@ -139,12 +189,33 @@ impl Reward {
             .collect()
     }
 
-    /// The reward of each completion (see [`Reward::scores`]).
-    pub fn rewards(&self, completions: &[String], references: &[String]) -> Vec<f64> {
+    /// The reward of each completion: the weighted metrics (see [`Reward::scores`]) and the
+    /// extra terms, turn faithfulness against `events`.
+    pub fn rewards(
+        &self,
+        completions: &[String],
+        references: &[String],
+        events: &[Event],
+    ) -> Vec<f64> {
         self.scores(completions, references)
             .iter()
-            .map(|s| s.total(&self.weights))
+            .zip(completions)
+            .map(|(s, c)| s.total(&self.weights) + self.extra(c, events))
             .collect()
+    }
+
+    /// The extra terms of `completion`.
+    pub fn extra(&self, completion: &str, events: &[Event]) -> f64 {
+        let e = &self.extras;
+        let length = e
+            .length
+            .map_or(0.0, |w| w.penalty(completion.split_whitespace().count()));
+        let turns = if e.faithfulness == 0.0 {
+            0.0
+        } else {
+            e.faithfulness * faithfulness::score(completion, events, e.min_turn_deg)
+        };
+        length + turns
     }
 }
 
@@ -192,10 +263,49 @@ mod tests {
         let r = reward.rewards(
             &texts(&["Walk past the sofa and stop at the door.", "Turn left."]),
             refs,
+            &[],
         );
         assert!(r[0] > r[1]);
         // "stop" is in every trajectory: its CIDEr-D weight is zero.
         assert_eq!(reward.scores(&texts(&["stop"]), refs)[0].cider, 0.0);
         assert_eq!(reward.scores(&texts(&["stop"]), &[]), [Scores::default()]);
+    }
+
+    #[test]
+    fn the_extra_terms_follow_the_length_and_the_turns() {
+        let w = LengthWindow {
+            lo: 25,
+            hi: 40,
+            weight: 0.3,
+        };
+        assert_eq!(w.penalty(30), 0.0);
+        assert!((w.penalty(20) + 0.3 * 5.0 / 25.0).abs() < 1e-12);
+        assert!((w.penalty(50) + 0.3 * 10.0 / 40.0).abs() < 1e-12);
+        assert_eq!(w.penalty(200), -0.3);
+        let mut reward = Reward::new(&[texts(&["Turn left."])], None, Weights::default());
+        let event: Event = serde_json::from_value(serde_json::json!({
+            "kind": "left", "count": 6, "start_step": 0, "end_step": 5,
+            "forward_m": 0.0, "turn_deg": 90.0, "text": "turn left 90 degrees"
+        }))
+        .unwrap();
+        let refs = texts(&["Turn left."]);
+        let plain = reward.rewards(
+            &texts(&["Turn right."]),
+            &refs,
+            std::slice::from_ref(&event),
+        );
+        reward.extras = Extras {
+            length: Some(LengthWindow {
+                lo: 3,
+                hi: 10,
+                weight: 0.3,
+            }),
+            faithfulness: 0.5,
+            min_turn_deg: 30.0,
+        };
+        let got = reward.rewards(&texts(&["Turn right.", "Turn left."]), &refs, &[event]);
+        // "Turn right." is one word short and states the wrong turn.
+        assert!((got[0] - (plain[0] - 0.3 / 3.0)).abs() < 1e-12);
+        assert!(got[1] - got[0] > 0.5);
     }
 }

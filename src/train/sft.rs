@@ -123,6 +123,9 @@ pub struct EvalScores {
     pub meteor: Option<f64>,
     /// CIDEr-D.
     pub cider: f64,
+    /// VT-GRPO's mean reward of the instructions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reward: Option<f64>,
     /// The first item's instruction, to read along.
     pub example: String,
 }
@@ -139,20 +142,23 @@ pub struct EvalSet {
     pub max_new_tokens: usize,
 }
 
-/// Greedy instructions of `model` for `set`, scored.
-pub fn evaluate(model: &mut TrainModel, set: &EvalSet) -> Result<EvalScores, TrainError> {
-    use crate::metrics::corpus::{self, Item, MeteorSource, Options};
+/// The greedy instruction of `model` for each of `prompts` (samples whose answers are ignored).
+pub fn greedy(
+    model: &mut TrainModel,
+    prompts: &[Sample],
+    max_new_tokens: usize,
+) -> Result<Vec<String>, TrainError> {
     use crate::vlm::generate::{Sampling, generate};
     let ckpt = &mut model.checkpoint;
     ckpt.model.set_mode(Mode::Generate);
     let stop = ckpt.tokenizer.stop.clone();
     let sampling = Sampling {
-        max_new_tokens: set.max_new_tokens,
+        max_new_tokens,
         ..Sampling::default()
     };
     let merge = ckpt.model.config().vision_config.spatial_merge_size;
-    let mut items = Vec::with_capacity(set.prompts.len());
-    for (s, refs) in set.prompts.iter().zip(&set.references) {
+    let mut texts = Vec::with_capacity(prompts.len());
+    for s in prompts {
         let ids = &s.ids[..s.prompt_len];
         let out = match &ckpt.vtmod {
             Some(vt) if !s.masks.is_empty() => {
@@ -178,12 +184,29 @@ pub fn evaluate(model: &mut TrainModel, set: &EvalSet) -> Result<EvalScores, Tra
         }
         .tokens;
         ckpt.model.text.clear_cache();
-        items.push(Item {
-            id: s.id.clone(),
-            candidate: ckpt.tokenizer.decode(&out)?,
-            references: refs.clone(),
-        });
+        texts.push(ckpt.tokenizer.decode(&out)?);
     }
+    Ok(texts)
+}
+
+/// Greedy instructions of `model` for `set`, scored; with the instructions.
+pub fn evaluate(
+    model: &mut TrainModel,
+    set: &EvalSet,
+) -> Result<(EvalScores, Vec<String>), TrainError> {
+    use crate::metrics::corpus::{self, Item, MeteorSource, Options};
+    let texts = greedy(model, &set.prompts, set.max_new_tokens)?;
+    let items: Vec<Item> = set
+        .prompts
+        .iter()
+        .zip(&set.references)
+        .zip(&texts)
+        .map(|((s, refs), t)| Item {
+            id: s.id.clone(),
+            candidate: t.clone(),
+            references: refs.clone(),
+        })
+        .collect();
     let opts = Options {
         meteor: set
             .meteor
@@ -194,16 +217,15 @@ pub fn evaluate(model: &mut TrainModel, set: &EvalSet) -> Result<EvalScores, Tra
     };
     let report = corpus::evaluate(&items, &opts)
         .ok_or_else(|| TrainError::Data("the held-out set is empty".into()))?;
-    Ok(EvalScores {
+    let scores = EvalScores {
         items: report.items,
         bleu4: report.bleu[3],
         meteor: report.meteor.value(),
         cider: report.cider,
-        example: items
-            .first()
-            .map(|i| i.candidate.clone())
-            .unwrap_or_default(),
-    })
+        reward: None,
+        example: texts.first().cloned().unwrap_or_default(),
+    };
+    Ok((scores, texts))
 }
 
 /// Where a run stands: written as `trainer_state.json` in every checkpoint.
@@ -285,7 +307,7 @@ pub fn sample_backward(
 }
 
 /// A memory figure of this process from `/proc/self/status` (`VmRSS`, `VmHWM`), bytes.
-fn memory(field: &str) -> Option<u64> {
+pub(super) fn memory(field: &str) -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status.lines().find(|l| l.starts_with(field))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
@@ -399,7 +421,7 @@ impl Run<'_> {
             let scores = match (eval, opts.eval_every) {
                 (Some(set), Some(e)) if last || (e > 0 && state.step % e == 0) => {
                     progress.note("decoding the held-out set");
-                    Some(evaluate(model, set)?)
+                    Some(evaluate(model, set)?.0)
                 }
                 _ => None,
             };
@@ -460,6 +482,7 @@ pub fn save_state(
             .iter()
             .map(|l| (l.step, l.loss))
             .collect::<Vec<_>>(),
+        "loss",
     )
     .map_err(|e| TrainError::Io {
         path: dest.join("loss.png"),

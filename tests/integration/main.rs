@@ -7,6 +7,7 @@
 mod common;
 
 mod cli;
+mod grpo;
 mod layering;
 mod metrics;
 mod onnx_models;

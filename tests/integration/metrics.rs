@@ -172,6 +172,6 @@ fn the_grpo_reward_equals_the_per_item_scores() {
             + 0.25 * got.meteor
             + 0.2 * got.rouge_l
             + 0.05 * got.cider;
-        assert!((reward.rewards(&[text(&item["prediction"])], refs)[0] - total).abs() < 1e-12);
+        assert!((reward.rewards(&[text(&item["prediction"])], refs, &[])[0] - total).abs() < 1e-12);
     }
 }

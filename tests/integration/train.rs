@@ -25,7 +25,7 @@ const CONFIG: &str = r#"{
 
 /// Two short synthetic tours (a left turn, a right turn) through keyframes and render, their
 /// targets written by the built-in speaker from the true actions: the records, in `dir`.
-fn tours(dir: &Path) -> String {
+pub(crate) fn tours(dir: &Path) -> String {
     let mut out = String::new();
     for (i, actions) in ["1,1,1,2,2,2,1,1", "1,1,3,3,3,1,1,1,1"].iter().enumerate() {
         let (video, views) = (format!("t{i}.mp4"), format!("v{i}"));
@@ -119,7 +119,7 @@ const SFT: [&str; 15] = [
     "prompt.txt",
 ];
 
-fn sft(dir: &Path, extra: &[&str]) -> crate::common::Run {
+pub(crate) fn sft(dir: &Path, extra: &[&str]) -> crate::common::Run {
     let mut args = SFT.to_vec();
     args.extend_from_slice(extra);
     vti(&args, b"", dir)

@@ -547,6 +547,7 @@ fn decoding_and_training_give_the_same_token_logprobs() {
 #[test]
 fn the_grpo_update_has_the_gradient_of_the_whole_objective() {
     use vti::speaker::vlm::{Layout, prepare};
+    use vti::train::grpo::Reference;
     use vti::train::model::{Freeze, TrainModel, VtmodStart};
     use vti::train::objective::{self, Objective};
     use vti::train::optim::Accumulated;
@@ -574,8 +575,9 @@ fn the_grpo_update_has_the_gradient_of_the_whole_objective() {
         vit: true,
         llm: true,
         vtmod: true,
+        vtmod_but_gates: false,
     };
-    let mut reference = load(&VtmodStart::Off, all);
+    let mut reference = Reference::Copy(Box::new(load(&VtmodStart::Off, all)));
     let prompt = prepare(
         &policy.checkpoint,
         &record,
@@ -622,7 +624,7 @@ fn the_grpo_update_has_the_gradient_of_the_whole_objective() {
     let mut group: Option<candle_core::Tensor> = None;
     for (s, a) in samples.iter().zip(&adv) {
         let lp = sample_logprobs(&mut policy, s).unwrap();
-        let r = sample_logprobs(&mut reference, s).unwrap().detach();
+        let r = reference.logprobs(&mut policy, s).unwrap();
         let l = objective::completion_loss(&lp, &lp.detach(), &r, *a, &o).unwrap();
         group = Some(match group {
             None => l,

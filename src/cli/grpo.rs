@@ -1,0 +1,505 @@
+//! `vti train grpo`: VT-GRPO on records with keyframes and references.
+
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::Context as _;
+
+use super::args::{DTypeArg, DeviceArg, ShownArgs, device_and_dtype};
+use super::train::read_records;
+use super::{Bars, Globals};
+use crate::metrics::meteor::Meteor;
+use crate::preset::Preset;
+use crate::speaker::Style;
+use crate::speaker::vlm::prompt_for;
+use crate::train::data::{Target, samples};
+use crate::train::grpo::{
+    GrpoOptions, GrpoState, GrpoStepLog, HeldOut, Reference, Run, grpo_freeze, optimiser, prompts,
+    resume, trajectory_references,
+};
+use crate::train::lora::LoraSpec;
+use crate::train::model::{Freeze, TrainModel, VtmodStart};
+use crate::train::objective::Objective;
+use crate::train::reward::{Extras, LengthWindow, Reward, Weights};
+use crate::train::sft::EvalSet;
+use crate::vlm::vtmod::{Order, VtMod};
+
+pub(super) const HELP: &str = "\
+VT-GRPO, the paper's stage 2, as the authors run it, on one machine and without Java.
+
+For every prompt (a record with keyframes from vti render, and references), --group instructions
+are sampled (temperature 0.5 for R2R-style records and 1.0 for RxR-style ones unless
+--temperature, top-p 0.9, at most --max-new-tokens), the prompt's vision tower and prefill run
+once for the group. Each is rewarded with BLEU-1, BLEU-4, METEOR, ROUGE-L and CIDEr-D against the
+references of its trajectory (every record with the same dataset and trajectory id), computed as
+vti eval computes them per item, CIDEr-D's document frequencies from the data (one document per
+trajectory). The objective: mean-centred advantages clamped to ±3 (none for a group whose rewards
+do not spread), PPO's clipped ratio, a k3 KL term to the frozen reference model (β), and the
+gate-contrastive term on the best and the worst completion (α: 0.01 with --preset reference,
+0.05 with --preset paper). The vision tower, VTMod's encoder and its modulators' projection and
+LayerNorm are frozen; the gates (their gradient scaled by --gate-grad-scale) and the decoder
+train, or LoRA adapters on the decoder with --lora-rank (the reference is then the starting model
+with the adapters off, so one copy of the weights serves both).
+
+OUT/current is written at the end of every epoch (and every --save-every steps) with the
+optimiser's state for --resume; OUT/best whenever the mean reward of the last --best-window
+prompts improves. Both hold reward.png and trainer_state.json. Every step is a line of
+OUT/log.jsonl (reward mean and spread per metric, KL, clip share, gate norm, tokens/s). The run
+saves and stops early when the mean log-ratio to the reference stays beyond --kl-limit for
+--kl-patience steps.";
+
+pub(super) const EXAMPLES: &str = "\
+Examples:
+  vti train grpo train.jsonl --model runs/sft/final --out runs/grpo
+  vti train grpo train.jsonl --model runs/sft/final --out runs/grpo --preset paper --eval val.jsonl
+  vti train grpo train.jsonl --model 8b-sft --out runs/8b-grpo --device cuda --lora-rank 64
+  vti train grpo train.jsonl --resume runs/grpo/current --out runs/grpo";
+
+#[derive(Debug, clap::Args)]
+pub(super) struct GrpoArgs {
+    /// Record files (JSON Lines, - for stdin) with keyframes and references.
+    #[arg(value_name = "DATA")]
+    data: Vec<PathBuf>,
+    /// The checkpoint to start from (stage 1's); also the reference model.
+    #[arg(long, value_name = "DIR", required_unless_present = "resume")]
+    model: Option<PathBuf>,
+    /// Go on from OUT/current of a run this command wrote.
+    #[arg(long, value_name = "DIR")]
+    resume: Option<PathBuf>,
+    /// The reference model [default: --model, or the resumed run's].
+    #[arg(long, value_name = "DIR")]
+    reference: Option<PathBuf>,
+    /// Where checkpoints and the log go.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Which reading of the method: the gate-contrastive weight (reference 0.01, paper 0.05)
+    /// and VTMod's token order.
+    #[arg(long, value_enum, default_value = "reference")]
+    preset: Preset,
+    /// The gate-contrastive weight α [default: --preset's].
+    #[arg(long)]
+    alpha: Option<f64>,
+    /// The KL term's weight β.
+    #[arg(long, default_value_t = 0.04)]
+    beta: f64,
+    /// PPO's clip range.
+    #[arg(long, default_value_t = 0.2)]
+    clip: f64,
+    /// The gate-contrastive temperature τ.
+    #[arg(long, default_value_t = 1.0)]
+    tau: f64,
+    /// Completions per prompt.
+    #[arg(long, value_name = "G", default_value_t = 8)]
+    group: usize,
+    /// Prompts per optimiser step.
+    #[arg(long, value_name = "N", default_value_t = 8)]
+    batch: usize,
+    /// Passes over the data.
+    #[arg(long, default_value_t = 1)]
+    epochs: usize,
+    /// Peak learning rate.
+    #[arg(long, default_value_t = 1e-6)]
+    lr: f64,
+    /// Weight decay (not on biases and norms).
+    #[arg(long, default_value_t = 0.01)]
+    weight_decay: f64,
+    /// Share of the steps spent warming up.
+    #[arg(long, default_value_t = 0.05)]
+    warmup_ratio: f64,
+    /// Clip gradients to this global norm (0: never).
+    #[arg(long, default_value_t = 1.0)]
+    max_grad_norm: f64,
+    /// The gates' gradient is multiplied by this.
+    #[arg(long, default_value_t = 0.1)]
+    gate_grad_scale: f64,
+    /// Sample every rollout at this temperature [default: 0.5 for R2R-style, 1.0 for RxR-style].
+    #[arg(long)]
+    temperature: Option<f64>,
+    /// Nucleus sampling.
+    #[arg(long, default_value_t = 0.9)]
+    top_p: f64,
+    /// The most tokens of a completion.
+    #[arg(long, value_name = "N", default_value_t = 150)]
+    max_new_tokens: usize,
+    /// Reward weight of BLEU-1.
+    #[arg(long, default_value_t = 0.25)]
+    bleu1: f64,
+    /// Reward weight of BLEU-4.
+    #[arg(long, default_value_t = 0.25)]
+    bleu4: f64,
+    /// Reward weight of METEOR.
+    #[arg(long, default_value_t = 0.25)]
+    meteor: f64,
+    /// Reward weight of ROUGE-L.
+    #[arg(long, default_value_t = 0.20)]
+    rouge_l: f64,
+    /// Reward weight of CIDEr-D (on its 0-10 scale).
+    #[arg(long, default_value_t = 0.05)]
+    cider: f64,
+    /// Penalise instructions outside LO..=HI words (the authors' unused length penalty: 25,40).
+    #[arg(long, value_name = "LO,HI", value_delimiter = ',')]
+    length_window: Vec<usize>,
+    /// The largest length penalty.
+    #[arg(long, default_value_t = 0.3)]
+    length_weight: f64,
+    /// Reward weight of turn faithfulness: the turns the text names against the record's events.
+    #[arg(long, default_value_t = 0.0)]
+    faithfulness: f64,
+    /// An event is a turn for faithfulness when it rotates at least this many degrees.
+    #[arg(long, default_value_t = 30.0)]
+    min_turn_deg: f64,
+    /// METEOR's data [default: meteor/ in vti's data directory].
+    #[arg(long, value_name = "DIR")]
+    meteor_data: Option<PathBuf>,
+    /// Seeds the prompt order and the rollouts.
+    #[arg(long, default_value_t = 42)]
+    seed: u64,
+    /// KL early stop: the mean log-ratio to the reference beyond this either way ...
+    #[arg(long, default_value_t = 0.8)]
+    kl_limit: f64,
+    /// ... for this many steps in a row.
+    #[arg(long, value_name = "N", default_value_t = 3)]
+    kl_patience: usize,
+    /// OUT/best follows the mean reward of this many last prompts.
+    #[arg(long, value_name = "N", default_value_t = 100)]
+    best_window: usize,
+    /// Also write OUT/current every N steps (0: at the end of each epoch only).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    save_every: usize,
+    /// Stop after N steps (the schedule still spans every epoch).
+    #[arg(long, value_name = "N")]
+    max_steps: Option<usize>,
+    /// Train LoRA adapters of this rank on the decoder instead of the decoder itself.
+    #[arg(long, value_name = "R")]
+    lora_rank: Option<usize>,
+    /// LoRA's alpha [default: twice the rank].
+    #[arg(long, value_name = "A")]
+    lora_alpha: Option<f64>,
+    /// The decoder layers LoRA adapts.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "q_proj,k_proj,v_proj,o_proj,gate_proj,up_proj,down_proj"
+    )]
+    lora_targets: Vec<String>,
+    #[command(flatten)]
+    shown: ShownArgs,
+    /// How VTMod's mask features meet the vision tokens [default: --preset's].
+    #[arg(long, value_enum)]
+    token_order: Option<Order>,
+    /// A held-out set of records, greedy-decoded and scored (BLEU-4, METEOR, CIDEr-D and the
+    /// mean reward) before training, every --eval-every steps and at the end.
+    #[arg(long, value_name = "FILE")]
+    eval: Vec<PathBuf>,
+    /// Decode the held-out set every N steps.
+    #[arg(long, value_name = "N", default_value_t = 50)]
+    eval_every: usize,
+    /// Where the model trains.
+    #[arg(long, value_enum, default_value = "cpu")]
+    device: DeviceArg,
+    /// Weights' precision [cpu: f32, cuda: bf16].
+    #[arg(long, value_enum)]
+    dtype: Option<DTypeArg>,
+}
+
+impl GrpoArgs {
+    /// The recipe of a new run.
+    fn options(&self) -> anyhow::Result<GrpoOptions> {
+        let base = match self.preset {
+            Preset::Reference => Objective::reference(),
+            Preset::Paper => Objective::paper(),
+        };
+        let length = match self.length_window.as_slice() {
+            [] => None,
+            &[lo, hi] if lo <= hi && hi > 0 => Some(LengthWindow {
+                lo,
+                hi,
+                weight: self.length_weight,
+            }),
+            _ => anyhow::bail!("--length-window takes LO,HI with LO ≤ HI"),
+        };
+        Ok(GrpoOptions {
+            epochs: self.epochs,
+            batch: self.batch,
+            group: self.group,
+            lr: self.lr,
+            weight_decay: self.weight_decay,
+            warmup_ratio: self.warmup_ratio,
+            max_grad_norm: self.max_grad_norm,
+            objective: Objective {
+                clip: self.clip,
+                beta: self.beta,
+                alpha: self.alpha.unwrap_or(base.alpha),
+                tau: self.tau,
+            },
+            gate_grad_scale: self.gate_grad_scale,
+            temperature: self.temperature,
+            top_p: self.top_p,
+            max_new_tokens: self.max_new_tokens,
+            weights: Weights {
+                bleu1: self.bleu1,
+                bleu4: self.bleu4,
+                meteor: self.meteor,
+                rouge_l: self.rouge_l,
+                cider: self.cider,
+            },
+            extras: Extras {
+                length,
+                faithfulness: self.faithfulness,
+                min_turn_deg: self.min_turn_deg,
+            },
+            seed: self.seed,
+            kl_limit: self.kl_limit,
+            kl_patience: self.kl_patience,
+            best_window: self.best_window,
+            save_every: Some(self.save_every).filter(|&n| n > 0),
+            stop_after: self.max_steps,
+            eval_every: Some(self.eval_every).filter(|_| !self.eval.is_empty()),
+            freeze: grpo_freeze(self.lora_rank.is_some()),
+        })
+    }
+}
+
+pub(super) fn run(a: GrpoArgs, g: &Globals) -> anyhow::Result<()> {
+    if a.batch == 0 || a.epochs == 0 {
+        anyhow::bail!("--batch and --epochs must be at least 1");
+    }
+    if a.group < 2 {
+        anyhow::bail!("--group must be at least 2: advantages compare completions of a prompt");
+    }
+    if a.resume.is_some() && (a.model.is_some() || a.lora_rank.is_some()) {
+        anyhow::bail!(
+            "--resume goes on with the run's own weights and adapters: leave out --model and --lora-rank"
+        );
+    }
+    let (device, dtype) = device_and_dtype(a.device, a.dtype)?;
+    let saved: Option<GrpoState> = match &a.resume {
+        Some(dir) => Some(
+            serde_json::from_str(
+                &std::fs::read_to_string(dir.join("trainer_state.json")).with_context(|| {
+                    format!("{} is not a checkpoint of vti train grpo", dir.display())
+                })?,
+            )
+            .with_context(|| format!("{} is not a checkpoint of vti train grpo", dir.display()))?,
+        ),
+        None => None,
+    };
+    let mut options = match &saved {
+        Some(s) => s.options.clone(),
+        None => a.options()?,
+    };
+    if saved.is_some() {
+        options.stop_after = a.max_steps;
+    }
+    let dir = a
+        .resume
+        .clone()
+        .or(a.model.clone())
+        .expect("clap requires one");
+    let lora = dir.join("adapter/adapter_config.json").is_file();
+    let has_vtmod = dir.join("vp_encoder.pt").is_file() && dir.join("vp_adapters.pt").is_file();
+    let vtmod = if has_vtmod {
+        VtmodStart::Checkpoint
+    } else {
+        VtmodStart::Off
+    };
+    let order = a.token_order.unwrap_or(Order::from(a.preset));
+
+    let bar = Bars::spinner(&format!("loading {}", dir.display()));
+    let mut policy = if lora {
+        TrainModel::resume_lora(&dir, None, dtype, &device, &vtmod, order, options.freeze)?
+    } else {
+        TrainModel::load(&dir, dtype, &device, &vtmod, order, options.freeze)?
+    };
+    if let Some(rank) = a.lora_rank {
+        policy.attach_lora(
+            LoraSpec {
+                rank,
+                alpha: a.lora_alpha.unwrap_or(2.0 * rank as f64),
+                targets: a.lora_targets.clone(),
+            },
+            a.seed,
+        )?;
+    }
+    let frozen = Freeze {
+        vit: true,
+        llm: true,
+        vtmod: true,
+        vtmod_but_gates: false,
+    };
+    let mut reference = if policy.lora.is_some() && a.reference.is_none() {
+        // The adapters' base, with VTMod as it started.
+        let start = if lora {
+            policy.lora_base.clone()
+        } else {
+            dir.clone()
+        };
+        let vt = match has_vtmod {
+            true => {
+                let c = policy.checkpoint.model.config();
+                let (hidden, depth) = (c.vision_config.hidden_size, c.vision_config.depth);
+                let mut vt = VtMod::load(&start, hidden, depth, dtype, &device)?;
+                vt.order = order;
+                Some(vt)
+            }
+            false => None,
+        };
+        Reference::Base { vtmod: vt }
+    } else {
+        let from = match (&a.reference, &saved) {
+            (Some(r), _) => r.clone(),
+            (None, Some(s)) => s.reference.clone().ok_or_else(|| {
+                anyhow::anyhow!(
+                    "the resumed run does not say its reference model: give --reference"
+                )
+            })?,
+            (None, None) => dir.clone(),
+        };
+        let vt = if from.join("vp_encoder.pt").is_file() {
+            VtmodStart::Checkpoint
+        } else {
+            VtmodStart::Off
+        };
+        Reference::Copy(Box::new(TrainModel::load(
+            &from, dtype, &device, &vt, order, frozen,
+        )?))
+    };
+    drop(bar);
+
+    let records = read_records(a.data.clone())?;
+    if records.is_empty() {
+        anyhow::bail!("no records to train on");
+    }
+    let (references, corpus) = trajectory_references(&records)?;
+    let meteor = if options.weights.meteor == 0.0 {
+        None
+    } else {
+        let found = super::locate::meteor_data(a.meteor_data.as_deref());
+        let dir = found.to_result().map_err(|e| {
+            anyhow::anyhow!(
+                "METEOR is part of the reward but {e}; run scripts/setup.sh or give --meteor 0"
+            )
+        })?;
+        let bar = Bars::spinner("loading METEOR's data");
+        let m = Meteor::load_with_cache(dir, super::locate::cache_dir().as_deref())?;
+        drop(bar);
+        Some(Arc::new(m))
+    };
+    let mut reward = Reward::new(&corpus, meteor.clone(), options.weights);
+    reward.extras = options.extras;
+
+    let custom = a.shown.prompt()?;
+    let prompt = |style: Style| prompt_for(custom.as_deref(), style).to_string();
+    let work = g.workdir();
+    let layout = a.shown.layout();
+    let bar = Bars::spinner("preparing prompts");
+    let all = prompts(
+        &policy,
+        &records,
+        references,
+        layout,
+        &prompt,
+        &work,
+        options.temperature,
+    )?;
+    drop(bar);
+
+    let held = if a.eval.is_empty() {
+        None
+    } else {
+        let eval_records = read_records(a.eval.clone())?;
+        let (refs, _) = trajectory_references(&eval_records)?;
+        let mut prompts_ = Vec::new();
+        for r in &eval_records {
+            let mut s = samples(&policy.checkpoint, r, Target::Auto, layout, &prompt, &work)?;
+            prompts_.push(s.remove(0));
+        }
+        Some(HeldOut {
+            set: EvalSet {
+                prompts: prompts_,
+                references: refs,
+                meteor,
+                max_new_tokens: options.max_new_tokens,
+            },
+            events: eval_records
+                .iter()
+                .map(|r| r.events.clone().unwrap_or_default())
+                .collect(),
+        })
+    };
+
+    let mut opt = optimiser(&policy, &options)?;
+    let state = match &a.resume {
+        Some(dir) => {
+            let mut state = resume(dir, &mut opt)?;
+            if state.prompts != all.len() {
+                anyhow::bail!(
+                    "the run was trained on {} prompts, these data give {}",
+                    state.prompts,
+                    all.len()
+                );
+            }
+            state.options.stop_after = a.max_steps;
+            state
+        }
+        None => {
+            let mut s = GrpoState::new(all.len(), options);
+            s.reference = Some(std::path::absolute(a.reference.as_ref().unwrap_or(&dir))?);
+            s
+        }
+    };
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    let log_path = a.out.join("log.jsonl");
+    let mut log = std::fs::File::create(&log_path)
+        .with_context(|| format!("cannot write {}", log_path.display()))?;
+    for l in &state.log {
+        writeln!(log, "{}", serde_json::to_string(l)?)?;
+    }
+    let mut on_step = |l: &GrpoStepLog| -> Result<(), crate::train::TrainError> {
+        let line = serde_json::to_string(l).expect("the log is JSON");
+        writeln!(log, "{line}")
+            .and_then(|_| log.flush())
+            .map_err(|e| crate::train::TrainError::Io {
+                path: log_path.clone(),
+                message: e.to_string(),
+            })
+    };
+    let bars = Bars::default();
+    let run = Run {
+        policy: &mut policy,
+        reference: &mut reference,
+        prompts: &all,
+        reward: &reward,
+        out: a.out.clone(),
+        eval: held.as_ref(),
+    };
+    let end = run.train(opt, state, &bars, &mut on_step)?;
+    drop(bars);
+    if let Some(before) = &end.before
+        && let Some(after) = end.log.iter().rev().find_map(|l| l.eval.as_ref())
+    {
+        eprintln!(
+            "vti: held-out mean reward {:.4} -> {:.4}, CIDEr-D {:.4} -> {:.4}",
+            before.reward.unwrap_or_default(),
+            after.reward.unwrap_or_default(),
+            before.cider,
+            after.cider
+        );
+    }
+    if let Some(why) = &end.stopped {
+        eprintln!("vti: stopped early at step {}: {why}", end.step);
+    }
+    if let Some(last) = end.log.last() {
+        eprintln!(
+            "vti: {} steps, mean reward {:.4} (last {} prompts {:.4}); the model is in {}",
+            end.step,
+            last.reward.mean,
+            end.recent.len(),
+            last.moving_reward,
+            a.out.join("current").display()
+        );
+    }
+    Ok(())
+}
