@@ -2,10 +2,12 @@
 # One timed step of `vti train sft` on Qwen3-VL-8B shapes (random weights; the vision tower's 27
 # blocks of 1152, text layers of 4096 with 32 heads and 8 KV heads), on synthetic 768x384
 # panoramas with their masks: seconds per sample and peak memory (RSS on the CPU, the GPU's
-# used memory under CUDA).
+# used memory under CUDA). With --grpo G, then one step of `vti train grpo` from the SFT step's
+# checkpoint (one prompt, G completions of at most 150 tokens, LoRA rank 64 as models/README.md
+# recommends for the 8B on one GPU): seconds per prompt and peak memory.
 #
 # Usage: scripts/bench/bench_sft_step.sh [--device cpu|cuda] [--layers N] [--frames N]
-#        [--shapes 8b|mid|tiny] [--recompute]
+#        [--shapes 8b|mid|tiny] [--recompute] [--grpo G]
 #   --layers: decoder layers of the 36 (default 2); --frames: keyframes (default 8; the authors
 #   train on up to 32); --shapes mid: text 1024 wide, vision 256 wide (activations outweigh the
 #   weights, for a CPU check of the memory); tiny: a small model with the same code path;
@@ -13,7 +15,7 @@
 # The vocabulary is a tokenizer trained on the tours' texts, not Qwen's 151,936 tokens.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-device=cpu layers=2 frames=8 shapes=8b recompute=()
+device=cpu layers=2 frames=8 shapes=8b recompute=() group=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --device) device="$2"; shift 2 ;;
@@ -21,6 +23,7 @@ while [ $# -gt 0 ]; do
     --frames) frames="$2"; shift 2 ;;
     --shapes) shapes="$2"; shift 2 ;;
     --recompute) recompute=(--recompute); shift ;;
+    --grpo) group="$2"; shift 2 ;;
     *) echo "unknown option $1" >&2; exit 2 ;;
   esac
 done
@@ -63,12 +66,15 @@ cat > config.json <<JSON
 JSON
 "$vti" train init --config config.json --train-tokenizer tours.jsonl --vocab 400 --out init >/dev/null 2>&1
 dtype=f32; [ "$device" = cuda ] && dtype=bf16
-peak=/dev/null
-if [ "$device" = cuda ]; then
-  peak="$work/gpu.txt"
-  (while sleep 0.2; do nvidia-smi --query-gpu=memory.used --format=csv,noheader,nounits >> "$peak" 2>/dev/null || true; done) &
-  poll=$!
-fi
+watch() {
+  peak=/dev/null
+  if [ "$device" = cuda ]; then
+    peak="$work/gpu-$1.txt"
+    (while sleep 0.2; do nvidia-smi --query-gpu=memory.used --format=csv,noheader,nounits >> "$peak" 2>/dev/null || true; done) &
+    poll=$!
+  fi
+}
+watch sft
 start=$(date +%s.%N)
 "$vti" --workdir w train sft tours.jsonl --model init --out run --batch 1 --epochs 1 --max-steps 1 \
   --save-every 0 --device "$device" --dtype "$dtype" "${recompute[@]}" 2>/dev/null
@@ -83,6 +89,24 @@ s = log[-1]
 print(f"{sys.argv[5]} shapes, {sys.argv[4]} decoder layers, {sys.argv[3]} frames on {sys.argv[6]}"
       f"{', recompute' if sys.argv[9] else ''}: "
       f"{s['seconds']:.2f} s for the step (1 sample, {s['tokens']} answer tokens, {s['tokens_per_s']:.0f} tokens/s); "
+      f"peak RSS {s.get('peak_rss_bytes', 0) / 2**20:.0f} MiB" + (f", GPU {gpu} MiB" if gpu else "")
+      + f"; whole command {float(sys.argv[8]) - float(sys.argv[7]):.1f} s")
+PY
+[ "$group" = 0 ] && exit 0
+watch grpo
+start=$(date +%s.%N)
+"$vti" --workdir w train grpo tours.jsonl --model run/final --out grpo --batch 1 --group "$group" --max-steps 1 \
+  --lora-rank 64 --device "$device" --dtype "$dtype" 2>/dev/null
+end=$(date +%s.%N)
+[ "$device" = cuda ] && kill "$poll"
+python3 - "$work/grpo/log.jsonl" "$peak" "$frames" "$layers" "$shapes" "$device" "$start" "$end" "$group" <<'PY'
+import json, sys
+s = [json.loads(l) for l in open(sys.argv[1])][-1]
+peak = sys.argv[2]
+gpu = max((int(l) for l in open(peak) if l.strip().isdigit()), default=None) if peak != "/dev/null" else None
+print(f"VT-GRPO, {sys.argv[5]} shapes, {sys.argv[4]} decoder layers, {sys.argv[3]} frames on {sys.argv[6]}, "
+      f"G = {sys.argv[9]}, LoRA rank 64: {s['seconds']:.2f} s per prompt ({s['rollout_s']:.2f} s of rollouts, "
+      f"{s['completion_tokens']:.0f} tokens a completion, {s['tokens_per_s']:.0f} sampled tokens/s); "
       f"peak RSS {s.get('peak_rss_bytes', 0) / 2**20:.0f} MiB" + (f", GPU {gpu} MiB" if gpu else "")
       + f"; whole command {float(sys.argv[8]) - float(sys.argv[7]):.1f} s")
 PY

@@ -5,8 +5,9 @@
 //!
 //! One group's update: each completion is re-tokenised as an answer; the "old" log-probabilities
 //! come from a pass of the policy itself before the update (so the ratio is 1 and the clip never
-//! binds at the single update), the reference's from the reference model. The group's graph is
-//! never held at once: each completion's loss is backpropagated on its own. The gate-contrastive
+//! binds at the single update), the reference's from the reference model. Each pass runs the
+//! vision tower once for the group, whose completions show the same frames. The group's graph
+//! is never held at once: each completion's loss is backpropagated on its own. The gate-contrastive
 //! term couples the best and the worst completion, but its gradient is linear in their mean
 //! log-probabilities with coefficients known from the old values, so each of the two carries
 //! its part.
@@ -21,23 +22,21 @@ use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use candle_core::{DType, Tensor};
+use candle_core::{DType, Tensor, Var};
 use serde::{Deserialize, Serialize};
 
 use super::TrainError;
-use super::data::Sample;
+use super::data::{Sample, answer_logprobs};
 use super::model::{Freeze, TrainModel, is_gate};
 use super::objective::{self, Objective};
 use super::optim::{Accumulated, AdamW, Group as ParamGroup, Param, cosine_factor, warmup_steps};
 use super::reward::{Extras, Reward, Weights};
-use super::sft::{
-    EvalScores, EvalSet, epoch_order, evaluate, memory, sample_logprobs, steps_per_epoch,
-};
+use super::sft::{EvalScores, EvalSet, epoch_order, evaluate, memory, steps_per_epoch};
 use crate::record::{Event, Record};
 use crate::speaker::Style;
 use crate::speaker::vlm::{Layout, Prepared, prepare};
 use crate::stage::Progress;
-use crate::vlm::chunked::Mode;
+use crate::vlm::chunked::{Mode, SCORE_BUDGET};
 use crate::vlm::generate::{Sampling, rollouts};
 use crate::vlm::vtmod::VtMod;
 
@@ -57,24 +56,116 @@ pub enum Reference {
 }
 
 impl Reference {
-    /// The reference's log-probabilities of `sample`'s answer tokens (no graph).
+    /// The reference's log-probabilities of the answer tokens of `samples`, which show the same
+    /// images (no graph).
     pub fn logprobs(
         &mut self,
         policy: &mut TrainModel,
-        sample: &Sample,
-    ) -> Result<Tensor, TrainError> {
+        samples: &[Sample],
+    ) -> Result<Vec<Tensor>, TrainError> {
         match self {
-            Reference::Copy(model) => Ok(sample_logprobs(model, sample)?.detach()),
+            Reference::Copy(model) => group_logprobs(model, samples),
             Reference::Base { vtmod } => {
                 let adapters = policy.lora_off();
                 std::mem::swap(&mut policy.checkpoint.vtmod, vtmod);
-                let out = sample_logprobs(policy, sample);
+                let out = group_logprobs(policy, samples);
                 std::mem::swap(&mut policy.checkpoint.vtmod, vtmod);
                 policy.lora_on(adapters);
-                Ok(out?.detach())
+                out
             }
         }
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The vision tower, once per group.
+
+/// The vision tower's output for the images the completions of a prompt share: the image
+/// tokens and the DeepStack taps. The tower (with VTMod) runs once per pass over a group; the
+/// policy's pass takes its output as leaf variables, sums their gradients over the completions,
+/// and pulls the sum back through the tower once (see [`backward`]).
+struct Vision {
+    merged: Tensor,
+    deepstack: Vec<Tensor>,
+}
+
+impl Vision {
+    /// `model`'s vision tower, with VTMod, on `sample`'s images (none without images).
+    fn of(model: &mut TrainModel, sample: &Sample) -> Result<Option<Vision>, TrainError> {
+        let ckpt = &mut model.checkpoint;
+        ckpt.model.set_mode(Mode::Train {
+            budget: SCORE_BUDGET,
+        });
+        let grids: Vec<_> = sample.images.iter().map(|i| i.grid).collect();
+        let merge = ckpt.model.config().vision_config.spatial_merge_size;
+        let out = match &ckpt.vtmod {
+            Some(vt) if !sample.masks.is_empty() => {
+                let f = vt.features(&sample.masks, &grids, merge)?;
+                ckpt.model.encode_images(&sample.images, &mut vt.hook(&f))?
+            }
+            _ => ckpt
+                .model
+                .encode_images(&sample.images, &mut |_, x| Ok(x))?,
+        };
+        Ok(out.map(|v| Vision {
+            merged: v.merged,
+            deepstack: v.deepstack,
+        }))
+    }
+
+    /// The same values without their graph.
+    fn detached(&self) -> Vision {
+        Vision {
+            merged: self.merged.detach(),
+            deepstack: self.deepstack.iter().map(Tensor::detach).collect(),
+        }
+    }
+
+    /// Copies of the tensors as variables, the leaves of the completions' graphs.
+    fn leaves(&self) -> Result<Vec<Var>, TrainError> {
+        std::iter::once(&self.merged)
+            .chain(&self.deepstack)
+            .map(|t| Ok(Var::from_tensor(&t.detach())?))
+            .collect()
+    }
+
+    /// The output whose tensors are `leaves` (as [`Vision::leaves`] orders them).
+    fn from_leaves(leaves: &[Var]) -> Vision {
+        Vision {
+            merged: leaves[0].as_tensor().clone(),
+            deepstack: leaves[1..].iter().map(|v| v.as_tensor().clone()).collect(),
+        }
+    }
+}
+
+/// The log-probabilities of `sample`'s answer tokens under `model`, given the vision tower's
+/// output for its images.
+fn logprobs_with(
+    model: &mut TrainModel,
+    sample: &Sample,
+    vision: Option<&Vision>,
+) -> Result<Tensor, TrainError> {
+    let m = &mut model.checkpoint.model;
+    m.set_mode(Mode::Train {
+        budget: SCORE_BUDGET,
+    });
+    let grids: Vec<_> = sample.images.iter().map(|i| i.grid).collect();
+    let taps = vision.map(|v| (&v.merged, v.deepstack.as_slice()));
+    let hidden = m.hidden_states_with(&sample.ids, &grids, taps)?;
+    answer_logprobs(&m.text, &hidden, sample)
+}
+
+/// The log-probabilities of the answers of `samples` (one prompt's completions) under `model`,
+/// without graph, from one pass of the vision tower.
+fn group_logprobs(model: &mut TrainModel, samples: &[Sample]) -> Result<Vec<Tensor>, TrainError> {
+    let Some(first) = samples.first() else {
+        return Ok(Vec::new());
+    };
+    let vision = Vision::of(model, first)?.map(|v| v.detached());
+    samples
+        .iter()
+        .map(|s| Ok(logprobs_with(model, s, vision.as_ref())?.detach()))
+        .collect()
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -148,12 +239,8 @@ pub fn backward(
     let Group { samples, rewards } = group;
     let g = samples.len();
     let advantages = objective::advantages(rewards);
-    let mut old = Vec::with_capacity(g);
-    let mut refs = Vec::with_capacity(g);
-    for s in samples {
-        old.push(sample_logprobs(policy, s)?.detach());
-        refs.push(reference.logprobs(policy, s)?);
-    }
+    let old = group_logprobs(policy, samples)?;
+    let refs = reference.logprobs(policy, samples)?;
     // The loss's value, with lp = old (the ratio is 1): known before any backward pass.
     let mut total = 0.0;
     let mut kl = 0.0;
@@ -179,16 +266,46 @@ pub fn backward(
     }
     let mut clipped = 0.0;
     let applied = objective::usable(total);
-    if applied {
+    if applied && let Some(first) = samples.first() {
+        let vision = Vision::of(policy, first)?;
+        let leaves = vision.as_ref().map(Vision::leaves).transpose()?;
+        let shown = leaves.as_deref().map(Vision::from_leaves);
+        let mut pulled: Vec<Option<Tensor>> = vec![None; leaves.as_ref().map_or(0, Vec::len)];
         for (i, s) in samples.iter().enumerate() {
-            let lp = sample_logprobs(policy, s)?;
+            let lp = logprobs_with(policy, s, shown.as_ref())?;
             clipped += objective::clipped_share(&lp, &old[i], o.clip)? / g as f64;
             let mut loss =
                 (objective::completion_loss(&lp, &old[i], &refs[i], advantages[i], o)? / g as f64)?;
             if coefficient[i] != 0.0 {
                 loss = (loss + (lp.mean_all()? * coefficient[i])?)?;
             }
-            acc.add(params, &(loss / divisor)?.backward()?)?;
+            let grads = (loss / divisor)?.backward()?;
+            acc.add(params, &grads)?;
+            for (sum, leaf) in pulled.iter_mut().zip(leaves.iter().flatten()) {
+                if let Some(grad) = grads.get(leaf.as_tensor()) {
+                    *sum = Some(match sum.take() {
+                        Some(s) => (s + grad)?,
+                        None => grad.detach(),
+                    });
+                }
+            }
+        }
+        // The completions' summed gradient, pulled back through the tower once (when anything
+        // in it trains: VTMod's gates in VT-GRPO).
+        if let Some(v) = vision.filter(|v| v.merged.track_op()) {
+            let mut total: Option<Tensor> = None;
+            for (t, grad) in std::iter::once(&v.merged).chain(&v.deepstack).zip(&pulled) {
+                if let Some(grad) = grad {
+                    let term = (t * grad)?.sum_all()?;
+                    total = Some(match total {
+                        Some(x) => (x + term)?,
+                        None => term,
+                    });
+                }
+            }
+            if let Some(total) = total {
+                acc.add(params, &total.backward()?)?;
+            }
         }
     }
     Ok(GroupLoss {

@@ -204,6 +204,37 @@ impl Qwen3Vl {
         images: &[Image],
         after_block: &mut dyn FnMut(usize, Tensor) -> CResult<Tensor>,
     ) -> Result<Tensor, VlmError> {
+        self.check_ids(ids)?;
+        let grids: Vec<Grid> = images.iter().map(|i| i.grid).collect();
+        let vision = self.encode_images(images, after_block)?;
+        let taps = vision.as_ref().map(|v| (&v.merged, v.deepstack.as_slice()));
+        self.hidden_states_with(ids, &grids, taps)
+    }
+
+    /// [`Qwen3Vl::hidden_states`] with the vision tower's output for the images of `grids`
+    /// given: the image tokens and the DeepStack taps. Sequences that show the same images (a
+    /// group of completions of one prompt) share one pass of the tower.
+    pub fn hidden_states_with(
+        &mut self,
+        ids: &[u32],
+        grids: &[Grid],
+        vision: Option<(&Tensor, &[Tensor])>,
+    ) -> Result<Tensor, VlmError> {
+        self.check_ids(ids)?;
+        self.text.clear_cache();
+        let (positions, delta) = self.positions(ids, grids)?;
+        let (embeds, image_at) = self.embed(ids, vision.map(|v| v.0))?;
+        let ds = vision.map(|v| DeepStack {
+            positions: &image_at,
+            features: v.1,
+        });
+        let hidden = self.text.forward(&embeds, &positions, ds.as_ref())?;
+        self.rope_delta = delta;
+        Ok(hidden)
+    }
+
+    /// Refuses an empty prompt or a token outside the vocabulary.
+    fn check_ids(&self, ids: &[u32]) -> Result<(), VlmError> {
         if ids.is_empty() {
             return Err(VlmError::Input("the prompt is empty".into()));
         }
@@ -213,18 +244,7 @@ impl Qwen3Vl {
                 "token {bad} is outside the vocabulary of {vocab}"
             )));
         }
-        self.text.clear_cache();
-        let grids: Vec<Grid> = images.iter().map(|i| i.grid).collect();
-        let (positions, delta) = self.positions(ids, &grids)?;
-        let vision = self.encode_images(images, after_block)?;
-        let (embeds, image_at) = self.embed(ids, vision.as_ref().map(|v| &v.merged))?;
-        let ds = vision.as_ref().map(|v| DeepStack {
-            positions: &image_at,
-            features: &v.deepstack,
-        });
-        let hidden = self.text.forward(&embeds, &positions, ds.as_ref())?;
-        self.rope_delta = delta;
-        Ok(hidden)
+        Ok(())
     }
 
     /// The decoder's input for `ids`: their embeddings with the image tokens `merged` in place

@@ -624,7 +624,10 @@ fn the_grpo_update_has_the_gradient_of_the_whole_objective() {
     let mut group: Option<candle_core::Tensor> = None;
     for (s, a) in samples.iter().zip(&adv) {
         let lp = sample_logprobs(&mut policy, s).unwrap();
-        let r = reference.logprobs(&mut policy, s).unwrap();
+        let r = reference
+            .logprobs(&mut policy, std::slice::from_ref(s))
+            .unwrap()
+            .remove(0);
         let l = objective::completion_loss(&lp, &lp.detach(), &r, *a, &o).unwrap();
         group = Some(match group {
             None => l,
