@@ -298,6 +298,16 @@ pub(super) fn device_and_dtype(
     Ok((d, t))
 }
 
+/// The precision a checkpoint's `trainer_state.json` records (`f32`, `bf16`), for a resumed run
+/// to keep.
+pub(super) fn recorded_dtype(name: Option<&str>) -> Option<DTypeArg> {
+    match name {
+        Some("bf16") => Some(DTypeArg::Bf16),
+        Some("f32") => Some(DTypeArg::F32),
+        _ => None,
+    }
+}
+
 /// The text of a `--prompt-file`, trailing whitespace removed; an empty one is an error.
 fn prompt_file(path: Option<&Path>) -> anyhow::Result<Option<String>> {
     let Some(p) = path else { return Ok(None) };

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use anyhow::Context as _;
 
-use super::args::{DTypeArg, DeviceArg, ShownArgs, device_and_dtype};
+use super::args::{DTypeArg, DeviceArg, ShownArgs, device_and_dtype, recorded_dtype};
 use super::train::read_records;
 use super::{Bars, Globals};
 use crate::metrics::meteor::Meteor;
@@ -273,7 +273,6 @@ pub(super) fn run(a: GrpoArgs, g: &Globals) -> anyhow::Result<()> {
             "--resume goes on with the run's own weights and adapters: leave out --model and --lora-rank"
         );
     }
-    let (device, dtype) = device_and_dtype(a.device, a.dtype)?;
     let saved: Option<GrpoState> = match &a.resume {
         Some(dir) => Some(
             serde_json::from_str(
@@ -285,6 +284,9 @@ pub(super) fn run(a: GrpoArgs, g: &Globals) -> anyhow::Result<()> {
         ),
         None => None,
     };
+    // A resumed run keeps its precision unless told otherwise.
+    let recorded = recorded_dtype(saved.as_ref().and_then(|s| s.dtype.as_deref()));
+    let (device, dtype) = device_and_dtype(a.device, a.dtype.or(recorded))?;
     let mut options = match &saved {
         Some(s) => s.options.clone(),
         None => a.options()?,
@@ -446,6 +448,7 @@ pub(super) fn run(a: GrpoArgs, g: &Globals) -> anyhow::Result<()> {
         None => {
             let mut s = GrpoState::new(all.len(), options);
             s.reference = Some(std::path::absolute(a.reference.as_ref().unwrap_or(&dir))?);
+            s.dtype = Some(dtype.as_str().to_string());
             s
         }
     };

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 use clap::Subcommand;
 
-use super::args::{DTypeArg, DeviceArg, ShownArgs, device_and_dtype};
+use super::args::{DTypeArg, DeviceArg, ShownArgs, device_and_dtype, recorded_dtype};
 use super::{Bars, Globals};
 use crate::io::{open_input, or_stdin};
 use crate::preset::Preset;
@@ -263,7 +263,6 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
     if a.batch == 0 || a.epochs == 0 {
         anyhow::bail!("--batch and --epochs must be at least 1");
     }
-    let (device, dtype) = device_and_dtype(a.device, a.dtype)?;
     let dir = a
         .resume
         .clone()
@@ -289,6 +288,9 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
         )?),
         None => None,
     };
+    // A resumed run keeps its precision unless told otherwise.
+    let recorded = recorded_dtype(saved.as_ref().and_then(|s| s.dtype.as_deref()));
+    let (device, dtype) = device_and_dtype(a.device, a.dtype.or(recorded))?;
     let freeze = match &saved {
         // A resumed run trains what it trained.
         Some(s) if a.freeze.is_empty() => s.options.freeze,
@@ -444,6 +446,7 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
                 total_steps: spe * options.epochs,
                 samples: all.len(),
                 options,
+                dtype: Some(dtype.as_str().to_string()),
                 log: Vec::new(),
             }
         }

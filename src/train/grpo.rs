@@ -653,6 +653,9 @@ pub struct GrpoState {
     /// The reference model's folder (a full copy's; a LoRA run's reference is its base).
     #[serde(default)]
     pub reference: Option<PathBuf>,
+    /// The weights' dtype (`f32`, `bf16`): a resumed run keeps it.
+    #[serde(default)]
+    pub dtype: Option<String>,
     /// The group-mean rewards of the last `best_window` prompts.
     pub recent: Vec<f64>,
     /// The best moving mean so far (what `best` holds).
@@ -679,6 +682,7 @@ impl GrpoState {
             prompts,
             options,
             reference: None,
+            dtype: None,
             recent: Vec::new(),
             best: None,
             kl_streak: 0,
@@ -690,7 +694,9 @@ impl GrpoState {
     }
 }
 
-/// The optimiser of a run: one learning rate for every trained part.
+/// The optimiser of a run: one learning rate for every trained part, f32 master weights and
+/// moments for parameters of lower precision (VT-GRPO's learning rate of 1e-6 is below bf16's
+/// resolution for most weights).
 pub fn optimiser(model: &TrainModel, opts: &GrpoOptions) -> Result<AdamW, TrainError> {
     let params = model.trainable();
     if params.is_empty() {
@@ -702,7 +708,7 @@ pub fn optimiser(model: &TrainModel, opts: &GrpoOptions) -> Result<AdamW, TrainE
         lr: opts.lr,
         weight_decay: opts.weight_decay,
     };
-    Ok(AdamW::new(params, vec![group, group])?)
+    Ok(AdamW::mixed(params, vec![group, group])?)
 }
 
 /// The held-out set with the events of each prompt (for the reward's extra terms).
@@ -743,6 +749,7 @@ fn gate_norm(params: &[Param]) -> Result<Option<f64>, TrainError> {
         let sq = p
             .var
             .as_tensor()
+            .to_dtype(DType::F32)?
             .sqr()?
             .sum_all()?
             .to_dtype(DType::F64)?

@@ -26,6 +26,8 @@ pub struct Param {
     pub decay: bool,
     m: Tensor,
     v: Tensor,
+    /// An f32 copy of a lower-precision weight, updated in its place (mixed precision).
+    master: Option<Tensor>,
 }
 
 /// Whether `name` is exempt from weight decay, as the authors' trainer decides: its lower-cased
@@ -51,12 +53,29 @@ pub struct AdamW {
 }
 
 impl AdamW {
-    /// An optimiser for `params` (name, variable, group), with zero moments.
+    /// An optimiser for `params` (name, variable, group), with zero moments in each
+    /// parameter's dtype (the authors' pure-bf16 numerics on a GPU).
     pub fn new(params: Vec<(String, Var, usize)>, groups: Vec<Group>) -> Result<AdamW> {
+        Self::build(params, groups, false)
+    }
+
+    /// [`AdamW::new`] with an f32 master copy and f32 moments for every parameter of lower
+    /// precision: the update is applied to the copy and the weight is its rounding. VT-GRPO needs
+    /// it in bf16, where an update of 1e-6 is lost against most weights (bf16 keeps 8 bits).
+    pub fn mixed(params: Vec<(String, Var, usize)>, groups: Vec<Group>) -> Result<AdamW> {
+        Self::build(params, groups, true)
+    }
+
+    fn build(params: Vec<(String, Var, usize)>, groups: Vec<Group>, mixed: bool) -> Result<AdamW> {
         let params = params
             .into_iter()
             .map(|(name, var, group)| {
-                let zeros = var.as_tensor().zeros_like()?;
+                let w = var.as_tensor();
+                let master = match mixed && w.dtype() != DType::F32 {
+                    true => Some(w.to_dtype(DType::F32)?.detach()),
+                    false => None,
+                };
+                let zeros = master.as_ref().unwrap_or(w).zeros_like()?;
                 Ok(Param {
                     decay: !no_decay(&name),
                     name,
@@ -64,6 +83,7 @@ impl AdamW {
                     group,
                     m: zeros.clone(),
                     v: zeros,
+                    master,
                 })
             })
             .collect::<Result<_>>()?;
@@ -90,25 +110,39 @@ impl AdamW {
             let g = g.detach().to_dtype(p.m.dtype())?;
             p.m = ((&p.m * b1)? + (&g * (1.0 - b1))?)?.detach();
             p.v = ((&p.v * b2)? + (g.sqr()? * (1.0 - b2))?)?.detach();
-            let mut w = p.var.as_tensor().detach();
+            let mut w = match &p.master {
+                Some(m) => m.clone(),
+                None => p.var.as_tensor().detach(),
+            };
             if p.decay && group.weight_decay > 0.0 {
                 w = (w * (1.0 - lr * group.weight_decay))?;
             }
             let update = ((&p.m / c1)? / ((&p.v / c2)?.sqrt()? + self.eps)?)?;
-            p.var.set(&(w - (update * lr)?)?)?;
+            let w = (w - (update * lr)?)?;
+            match &mut p.master {
+                Some(m) => {
+                    p.var.set(&w.to_dtype(p.var.dtype())?)?;
+                    *m = w;
+                }
+                None => p.var.set(&w)?,
+            }
         }
         Ok(())
     }
 
-    /// The moments, for a resumable checkpoint: `m.NAME` and `v.NAME`.
+    /// The moments, for a resumable checkpoint: `m.NAME` and `v.NAME`, and `master.NAME` for
+    /// the master copies of [`AdamW::mixed`].
     pub fn state(&self) -> Vec<(String, Tensor)> {
         self.params
             .iter()
             .flat_map(|p| {
+                let master = p.master.clone().map(|t| (format!("master.{}", p.name), t));
                 [
                     (format!("m.{}", p.name), p.m.clone()),
                     (format!("v.{}", p.name), p.v.clone()),
                 ]
+                .into_iter()
+                .chain(master)
             })
             .collect()
     }
@@ -120,7 +154,11 @@ impl AdamW {
         steps: usize,
     ) -> std::result::Result<(), String> {
         for p in &mut self.params {
-            for (key, slot) in [("m", &mut p.m), ("v", &mut p.v)] {
+            let mut slots = vec![("m", &mut p.m), ("v", &mut p.v)];
+            if let Some(m) = &mut p.master {
+                slots.push(("master", m));
+            }
+            for (key, slot) in slots {
                 let t = state
                     .get(&format!("{key}.{}", p.name))
                     .ok_or_else(|| format!("has no optimiser state for {}", p.name))?;
@@ -206,7 +244,9 @@ impl Accumulated {
     pub fn norm(&self) -> Result<f64> {
         let mut total = 0f64;
         for g in self.grads.iter().flatten() {
+            // Summed in f32 at least: a bf16 sum keeps 8 bits.
             total += g
+                .to_dtype(DType::F32)?
                 .sqr()?
                 .sum_all()?
                 .to_dtype(DType::F64)?
@@ -291,6 +331,53 @@ mod tests {
         let v: f64 = (0.999 * 0.001 * 0.25 + 0.001 * 0.0625) / (1.0 - 0.998001);
         let want = 0.899 * (1.0 - 0.001) - 0.1 * m / (v.sqrt() + 1e-8);
         assert!((p2 - want).abs() < 1e-6, "{p2} {want}");
+    }
+
+    /// In bf16 an update of 1e-3 to a weight of 1 is lost (bf16 steps by 2^-7 there); with f32
+    /// master weights it accumulates, and the weight is the master's rounding.
+    #[test]
+    fn mixed_precision_keeps_the_updates_bf16_loses() {
+        let run = |mixed: bool| {
+            let var = Var::from_tensor(
+                &Tensor::new(&[1.0f32], &Device::Cpu)
+                    .unwrap()
+                    .to_dtype(DType::BF16)
+                    .unwrap(),
+            )
+            .unwrap();
+            let params = vec![("w".to_string(), var.clone(), 0)];
+            let groups = vec![Group {
+                lr: 1e-3,
+                weight_decay: 0.0,
+            }];
+            let mut opt = if mixed {
+                AdamW::mixed(params, groups)
+            } else {
+                AdamW::new(params, groups)
+            }
+            .unwrap();
+            let g = vec![Some(
+                Tensor::new(&[1.0f32], &Device::Cpu)
+                    .unwrap()
+                    .to_dtype(DType::BF16)
+                    .unwrap(),
+            )];
+            for _ in 0..10 {
+                opt.step(&g, 1.0).unwrap();
+            }
+            let w = var
+                .as_tensor()
+                .to_dtype(DType::F32)
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()[0];
+            (w, opt.state().len())
+        };
+        assert_eq!(run(false), (1.0, 2));
+        let (w, state) = run(true);
+        // 1 − 10 · 1e-3 = 0.99, to bf16's nearest (0.98828125 or 0.9921875).
+        assert!((w - 0.99).abs() < 0.004 && w < 1.0, "{w}");
+        assert_eq!(state, 3);
     }
 
     #[test]

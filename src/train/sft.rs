@@ -239,6 +239,9 @@ pub struct TrainerState {
     pub samples: usize,
     /// The recipe (a resumed run must use the same).
     pub options: SftOptions,
+    /// The weights' dtype (`f32`, `bf16`): a resumed run keeps it.
+    #[serde(default)]
+    pub dtype: Option<String>,
     /// Every step's log so far.
     pub log: Vec<StepLog>,
 }

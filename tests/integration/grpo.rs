@@ -1,6 +1,7 @@
 //! `vti train grpo` through the binary, after a short `vti train sft` of the tiny model on two
 //! synthetic tours: what trains and what stays frozen, the checkpoints and the log, a resumed
-//! run ending as one never stopped, the KL early stop, LoRA, and bad inputs as one-line errors.
+//! run ending as one never stopped, the KL early stop, LoRA in bf16, and bad inputs as one-line
+//! errors.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -71,7 +72,8 @@ fn tensors(dir: &Path) -> HashMap<String, Tensor> {
 }
 
 fn changed(a: &Tensor, b: &Tensor) -> bool {
-    crate::common::max_abs(&(a - b).unwrap()) > 0.0
+    let f32 = |t: &Tensor| t.to_dtype(candle_core::DType::F32).unwrap();
+    crate::common::max_abs(&(f32(a) - f32(b)).unwrap()) > 0.0
 }
 
 fn log(path: &Path) -> Vec<serde_json::Value> {
@@ -293,7 +295,18 @@ fn vt_grpo_with_lora_trains_adapters_against_the_base_and_bad_input_is_one_line(
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     start(d);
-    let lora = ["--model", "sft/final", "--lora-rank", "4", "--epochs", "2"];
+    // In bf16, as on a GPU: the adapters' f32 master copies make a resumed run end as one never
+    // stopped only if they are saved and restored too.
+    let lora = [
+        "--model",
+        "sft/final",
+        "--lora-rank",
+        "4",
+        "--epochs",
+        "2",
+        "--dtype",
+        "bf16",
+    ];
     grpo(
         d,
         &[&lora[..], &["--out", "lora", "--max-steps", "1"]].concat(),
@@ -304,18 +317,13 @@ fn vt_grpo_with_lora_trains_adapters_against_the_base_and_bad_input_is_one_line(
         d.join("lora/current/adapter/adapter_model.safetensors")
             .is_file()
     );
-    let lines = log(&d.join("lora/log.jsonl"));
-    // The reference is the base with the adapters off: the same model at step 1.
-    assert!(
-        lines[0]["kl"].as_f64().unwrap().abs() < 1e-6,
-        "{}",
-        lines[0]
-    );
-    assert!(
-        lines[1]["kl"].as_f64().unwrap().abs() > 1e-5,
-        "{}",
-        lines[1]
-    );
+    // (That the reference is the base with the adapters off is tested in f32, in
+    // vlm_speaker.rs: in bf16 the two passes round differently.)
+    let steps: Vec<u64> = log(&d.join("lora/log.jsonl"))
+        .iter()
+        .map(|l| l["step"].as_u64().unwrap())
+        .collect();
+    assert_eq!(steps, [1, 2]);
     let (before, after) = (
         tensors(&d.join("sft/final")),
         tensors(&d.join("lora/current")),
@@ -325,10 +333,10 @@ fn vt_grpo_with_lora_trains_adapters_against_the_base_and_bad_input_is_one_line(
             .iter()
             .any(|(n, t)| n.ends_with(".gate") && changed(t, &before[n]))
     );
-    assert!(!changed(
-        &before["model.visual.blocks.0.attn.qkv.weight"],
-        &after["model.visual.blocks.0.attn.qkv.weight"]
-    ));
+    // The frozen tower is the start's, rounded to bf16.
+    let qkv = "model.visual.blocks.0.attn.qkv.weight";
+    let rounded = before[qkv].to_dtype(candle_core::DType::BF16).unwrap();
+    assert!(!changed(&rounded, &after[qkv]));
     grpo(d, &[&lora[..], &["--out", "whole"]].concat()).ok();
     let adapters = |dir: &str| {
         std::fs::read(

@@ -667,3 +667,84 @@ fn the_grpo_update_has_the_gradient_of_the_whole_objective() {
     }
     assert!(compared > 10, "{compared} parameters compared");
 }
+
+/// A LoRA run's reference is the policy with its adapters off and VTMod as it started: once the
+/// adapters and the gate have moved, it still gives the starting model's log-probabilities (a
+/// frozen copy's), and the policy is itself again afterwards.
+#[test]
+fn the_reference_of_a_lora_run_is_the_starting_model() {
+    use vti::speaker::vlm::{Layout, prepare};
+    use vti::train::grpo::{Reference, answered, grpo_freeze};
+    use vti::train::lora::LoraSpec;
+    use vti::train::model::{Freeze, TrainModel, VtmodStart};
+    use vti::train::sft::sample_logprobs;
+    use vti::vlm::vtmod::{Order, VtMod};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (records, ckpt) = setup(d);
+    let record: vti::record::Record =
+        serde_json::from_str(records.lines().next().unwrap()).unwrap();
+    let (f32, cpu) = (candle_core::DType::F32, candle_core::Device::Cpu);
+    let load = |freeze: Freeze| {
+        TrainModel::load(
+            &ckpt,
+            f32,
+            &cpu,
+            &VtmodStart::Checkpoint,
+            Order::Reference,
+            freeze,
+        )
+        .unwrap()
+    };
+    let mut policy = load(grpo_freeze(true));
+    let spec = LoraSpec {
+        rank: 2,
+        alpha: 4.0,
+        targets: vec!["q_proj".into(), "down_proj".into()],
+    };
+    policy.attach_lora(spec, 1).unwrap();
+    // Move every adapter and the gate.
+    for (name, var, _) in policy.trainable() {
+        let t = var.as_tensor();
+        let moved = if name.ends_with("gate") {
+            (t * 3.0).unwrap()
+        } else {
+            (t + 0.05).unwrap()
+        };
+        var.set(&moved).unwrap();
+    }
+    let frozen = Freeze {
+        vit: true,
+        llm: true,
+        vtmod: true,
+        vtmod_but_gates: false,
+    };
+    let mut copy = Reference::Copy(Box::new(load(frozen)));
+    let c = policy.checkpoint.model.config().vision_config.clone();
+    let mut vt = VtMod::load(&ckpt, c.hidden_size, c.depth, f32, &cpu).unwrap();
+    vt.order = Order::Reference;
+    let mut base = Reference::Base { vtmod: Some(vt) };
+    let prompt = prepare(
+        &policy.checkpoint,
+        &record,
+        "p",
+        Layout::default(),
+        &d.join("w"),
+    )
+    .unwrap();
+    let texts = vec!["walk forward and stop".to_string(), "turn left".to_string()];
+    let samples = answered(&policy, &prompt, &texts).unwrap();
+    let own: Vec<_> = samples
+        .iter()
+        .map(|s| sample_logprobs(&mut policy, s).unwrap())
+        .collect();
+    let want = copy.logprobs(&mut policy, &samples).unwrap();
+    let got = base.logprobs(&mut policy, &samples).unwrap();
+    for ((g, w), o) in got.iter().zip(&want).zip(&own) {
+        let diff = crate::common::max_abs(&(g - w).unwrap());
+        assert!(diff < 1e-5, "{diff}");
+        assert!(crate::common::max_abs(&(o - w).unwrap()) > 1e-3);
+    }
+    let again = sample_logprobs(&mut policy, &samples[0]).unwrap();
+    assert_eq!(crate::common::max_abs(&(again - &own[0]).unwrap()), 0.0);
+}
