@@ -36,6 +36,8 @@ A resumed run keeps its recipe, frozen parts and LoRA adapters, and ends with th
 never stopped. --recompute keeps only each block's input and recomputes its activations in the
 backward pass, so that large models with many frames fit.
 
+`vti train grpo` is the paper's stage 2, VT-GRPO, on a stage-1 checkpoint (see its --help).
+
 `vti train init` writes a checkpoint with random weights from a config.json, with a tokenizer
 taken from another checkpoint or trained on the targets of records, for small experiments.";
 

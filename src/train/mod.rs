@@ -1,6 +1,6 @@
 //! Training the instruction model with vti itself: supervised fine-tuning (the paper's stage 1)
-//! on candle, from a Hub-layout checkpoint or from random weights, writing checkpoints in the
-//! layout it reads.
+//! and VT-GRPO (stage 2) on candle, from a Hub-layout checkpoint or from random weights, writing
+//! checkpoints in the layout it reads.
 //!
 //! - [`weights`]: the model's tensors as trainable variables or frozen constants;
 //! - [`init`]: a new checkpoint with random weights from a `config.json`;
@@ -15,7 +15,7 @@
 //! - [`curve`]: the loss curve as a picture;
 //! - [`reward`]: VT-GRPO's reward, the weighted metrics of a completion;
 //! - [`objective`]: VT-GRPO's loss for a group of completions;
-//! - [`grpo`]: one VT-GRPO update on a group, its gradient completion by completion.
+//! - [`grpo`]: VT-GRPO: rollouts, one group's update completion by completion, the run.
 
 pub mod curve;
 pub mod data;

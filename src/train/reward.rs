@@ -5,8 +5,9 @@
 //! from the training corpus, one document per trajectory, as the authors compute them; METEOR's
 //! resources are loaded once and every group of completions is scored in one call. The authors
 //! run the Java METEOR per sample and fall back to a unigram F-mean without Java; here the
-//! native port is the only METEOR, and without its data the reward has no METEOR term (said
-//! once, not silently: see [`Reward::has_meteor`]).
+//! native port is the only METEOR (`vti train grpo` refuses to run without its data unless
+//! METEOR's weight is 0). Beyond the paper, [`Extras`] adds a length window and turn
+//! faithfulness.
 
 use std::sync::Arc;
 
@@ -142,11 +143,6 @@ impl Reward {
             weights,
             extras: Extras::default(),
         }
-    }
-
-    /// Whether METEOR is part of the reward.
-    pub fn has_meteor(&self) -> bool {
-        self.meteor.is_some()
     }
 
     /// The metrics of each completion against `references` (raw texts), as `vti eval` gives
