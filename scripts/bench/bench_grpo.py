@@ -12,8 +12,18 @@ before, during and after. The direction measure is bench_sft.py's: the share of 
 whose turns all come right, in order, and the share of the targets' turns stated right at their
 place.
 
-Measured on this 2-core machine (2026-12-20): see the table printed at the end; the numbers of
-the last run are in the issue's note and in models/README.md.
+Measured on this 2-core machine (2026-12-20, `--work` of bench_sft.py with its (a) readout model
+and one epoch of tours; 50 steps of 8 prompts x 8 completions at lr 5e-5; the alpha 0.01 run
+shared the cores with the test suite and ran before the vision tower was shared by the group):
+
+  | model                | held-out reward | BLEU-4 | CIDEr-D | tours all turns right | turns right | max |KL| | gate norm | min |
+  |----------------------|-----------------|--------|---------|-----------------------|-------------|----------|-----------|-----|
+  | SFT (start)          | 1.0276          | 0.7754 | 5.864   | 5%                    | 77%         | -        | 0.160684  | -   |
+  | VT-GRPO, alpha 0.01  | 1.2055          | 0.8943 | 7.719   | 32%                   | 76%         | 0.0243   | 0.160140  | 44  |
+  | VT-GRPO, alpha 0     | 1.2221          | 0.9100 | 7.947   | 35%                   | 75%         | 0.0219   | 0.160158  | 17  |
+
+Held-out reward at steps 10..50: alpha 0.01: 1.115, 1.108, 1.143, 1.202, 1.206; alpha 0: 1.115,
+1.131, 1.137, 1.219, 1.222. One seed each: the two alphas are not told apart at this scale.
 
 Usage: python3 scripts/bench/bench_grpo.py [--work DIR] [--sft DIR] [--alphas 0.01,0] [--lr X]
        [--batch N] [--group G] [--epochs N] [--tour-epochs N] [--vti PATH]
