@@ -19,7 +19,6 @@ mod dataset;
 mod describe;
 mod doctor;
 mod eval;
-mod grpo;
 mod keyframes;
 mod locate;
 mod render;

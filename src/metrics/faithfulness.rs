@@ -9,8 +9,6 @@
 //! a reader would not tell it from a turn by these words alone; VT-GRPO uses this as an extra
 //! reward term beside the n-gram metrics, off by default.
 
-use crate::record::Event;
-
 /// A turn's direction.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Direction {
@@ -53,13 +51,14 @@ pub fn stated(text: &str) -> Vec<Direction> {
     out
 }
 
-/// The turns of `events`: every event whose net rotation is at least `min_turn_deg` either way
+/// The turns of a trajectory whose events rotate by `turns_deg` (net, degrees, left positive, as
+/// a record's `events[].turn_deg`): every event that rotates at least `min_turn_deg` either way
 /// (at least 135 degrees is a half turn).
-pub fn made(events: &[Event], min_turn_deg: f64) -> Vec<Direction> {
-    events
+pub fn made(turns_deg: &[f64], min_turn_deg: f64) -> Vec<Direction> {
+    turns_deg
         .iter()
-        .filter(|e| e.turn_deg.abs() >= min_turn_deg)
-        .map(|e| match e.turn_deg {
+        .filter(|t| t.abs() >= min_turn_deg)
+        .map(|&t| match t {
             t if t.abs() >= AROUND_DEG => Direction::Around,
             t if t > 0.0 => Direction::Left,
             _ => Direction::Right,
@@ -82,10 +81,11 @@ fn edit_distance(a: &[Direction], b: &[Direction]) -> usize {
     row[b.len()]
 }
 
-/// How well the turns of `text` follow the turns of `events`: 1 minus the edit distance between
-/// the two sequences over the longer one's length (1 when neither has a turn), in [0, 1].
-pub fn score(text: &str, events: &[Event], min_turn_deg: f64) -> f64 {
-    let (said, truth) = (stated(text), made(events, min_turn_deg));
+/// How well the turns of `text` follow the events' turns (see [`made`]): 1 minus the edit
+/// distance between the two sequences over the longer one's length (1 when neither has a turn),
+/// in [0, 1].
+pub fn score(text: &str, turns_deg: &[f64], min_turn_deg: f64) -> f64 {
+    let (said, truth) = (stated(text), made(turns_deg, min_turn_deg));
     let longest = said.len().max(truth.len());
     if longest == 0 {
         return 1.0;
@@ -97,25 +97,6 @@ pub fn score(text: &str, events: &[Event], min_turn_deg: f64) -> f64 {
 mod tests {
     use super::Direction::{Around, Left, Right};
     use super::*;
-    use crate::record::EventKind;
-
-    fn event(turn_deg: f64) -> Event {
-        Event {
-            kind: if turn_deg > 0.0 {
-                EventKind::Left
-            } else {
-                EventKind::Right
-            },
-            count: 1,
-            start_step: 0,
-            end_step: 0,
-            forward_m: 0.0,
-            turn_deg,
-            text: String::new(),
-            rise_m: None,
-            parts: None,
-        }
-    }
 
     #[test]
     fn the_text_names_its_turns_in_order() {
@@ -129,14 +110,14 @@ mod tests {
 
     #[test]
     fn events_turn_when_they_rotate_enough() {
-        let events = [event(90.0), event(-15.0), event(-60.0), event(180.0)];
+        let events = [90.0, -15.0, -60.0, 180.0];
         assert_eq!(made(&events, 30.0), [Left, Right, Around]);
         assert_eq!(made(&events, 10.0), [Left, Right, Right, Around]);
     }
 
     #[test]
     fn the_score_is_one_minus_the_normalised_edit_distance() {
-        let events = [event(90.0), event(-90.0)];
+        let events = [90.0, -90.0];
         assert_eq!(score("Turn left, then right.", &events, 30.0), 1.0);
         // One substitution of two.
         assert_eq!(score("Turn left, then left.", &events, 30.0), 0.5);

@@ -209,7 +209,8 @@ impl Reward {
         let turns = if e.faithfulness == 0.0 {
             0.0
         } else {
-            e.faithfulness * faithfulness::score(completion, events, e.min_turn_deg)
+            let turns: Vec<f64> = events.iter().map(|e| e.turn_deg).collect();
+            e.faithfulness * faithfulness::score(completion, &turns, e.min_turn_deg)
         };
         length + turns
     }

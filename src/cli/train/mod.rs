@@ -1,4 +1,7 @@
-//! `vti train init` and `vti train sft`: a new random checkpoint, and supervised fine-tuning.
+//! `vti train init`, `vti train sft` and `vti train grpo` ([`grpo`]): a new random checkpoint,
+//! supervised fine-tuning, VT-GRPO.
+
+mod grpo;
 
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -46,7 +49,8 @@ Examples:
   vti train init --config config.json --train-tokenizer train.jsonl --vocab 2000 --out tiny
   vti train sft train.jsonl --model tiny --out runs/tiny --epochs 20 --batch 8 --lr 1e-3
   vti train sft train.jsonl --model Qwen3-VL-8B-Instruct --out runs/8b --device cuda
-  vti train sft train.jsonl --resume runs/8b/checkpoint-200 --out runs/8b";
+  vti train sft train.jsonl --resume runs/8b/checkpoint-200 --out runs/8b
+  vti train grpo train.jsonl --model runs/8b/final --out runs/8b-grpo --device cuda --lora-rank 64";
 
 #[derive(Debug, Subcommand)]
 pub(super) enum Command {
@@ -57,8 +61,8 @@ pub(super) enum Command {
     #[command(long_about = HELP, after_help = EXAMPLES)]
     Sft(Box<SftArgs>),
     /// VT-GRPO: reinforcement learning with a native reward, after SFT.
-    #[command(long_about = super::grpo::HELP, after_help = super::grpo::EXAMPLES)]
-    Grpo(Box<super::grpo::GrpoArgs>),
+    #[command(long_about = grpo::HELP, after_help = grpo::EXAMPLES)]
+    Grpo(Box<grpo::GrpoArgs>),
 }
 
 #[derive(Debug, clap::Args)]
@@ -215,7 +219,7 @@ pub(super) fn run(cmd: Command, g: &Globals) -> anyhow::Result<()> {
     match cmd {
         Command::Init(a) => run_init(a),
         Command::Sft(a) => run_sft(*a, g),
-        Command::Grpo(a) => super::grpo::run(*a, g),
+        Command::Grpo(a) => grpo::run(*a, g),
     }
 }
 

@@ -6,9 +6,9 @@ use std::sync::Arc;
 
 use anyhow::Context as _;
 
-use super::args::{DTypeArg, DeviceArg, ShownArgs, device_and_dtype, recorded_dtype};
-use super::train::read_records;
-use super::{Bars, Globals};
+use super::read_records;
+use crate::cli::args::{DTypeArg, DeviceArg, ShownArgs, device_and_dtype, recorded_dtype};
+use crate::cli::{Bars, Globals};
 use crate::metrics::meteor::Meteor;
 use crate::preset::Preset;
 use crate::speaker::Style;
@@ -40,11 +40,13 @@ gate-contrastive term on the best and the worst completion (α: 0.01 with --pres
 0.05 with --preset paper). The vision tower, VTMod's encoder and its modulators' projection and
 LayerNorm are frozen; the gates (their gradient scaled by --gate-grad-scale) and the decoder
 train, or LoRA adapters on the decoder with --lora-rank (the reference is then the starting model
-with the adapters off, so one copy of the weights serves both).
+with the adapters off, so one copy of the weights serves both: what the 8B needs on one GPU).
+Parameters in bf16 are updated through f32 master copies, as a step of 1e-6 is below bf16's
+resolution.
 
 OUT/current is written at the end of every epoch (and every --save-every steps) with the
 optimiser's state for --resume; OUT/best whenever the mean reward of the last --best-window
-prompts improves. Both hold reward.png and trainer_state.json. Every step is a line of
+prompts (or of all prompts, when there are fewer) improves. Both hold reward.png and trainer_state.json. Every step is a line of
 OUT/log.jsonl (reward mean and spread per metric, KL, clip share, gate norm, tokens/s). The run
 saves and stops early when the mean log-ratio to the reference stays beyond --kl-limit for
 --kl-patience steps.";
@@ -57,7 +59,7 @@ Examples:
   vti train grpo train.jsonl --resume runs/grpo/current --out runs/grpo";
 
 #[derive(Debug, clap::Args)]
-pub(super) struct GrpoArgs {
+pub(in crate::cli) struct GrpoArgs {
     /// Record files (JSON Lines, - for stdin) with keyframes and references.
     #[arg(value_name = "DATA")]
     data: Vec<PathBuf>,
@@ -377,14 +379,14 @@ pub(super) fn run(a: GrpoArgs, g: &Globals) -> anyhow::Result<()> {
     let meteor = if options.weights.meteor == 0.0 {
         None
     } else {
-        let found = super::locate::meteor_data(a.meteor_data.as_deref());
+        let found = crate::cli::locate::meteor_data(a.meteor_data.as_deref());
         let dir = found.to_result().map_err(|e| {
             anyhow::anyhow!(
                 "METEOR is part of the reward but {e}; run scripts/setup.sh or give --meteor 0"
             )
         })?;
         let bar = Bars::spinner("loading METEOR's data");
-        let m = Meteor::load_with_cache(dir, super::locate::cache_dir().as_deref())?;
+        let m = Meteor::load_with_cache(dir, crate::cli::locate::cache_dir().as_deref())?;
         drop(bar);
         Some(Arc::new(m))
     };
