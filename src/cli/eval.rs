@@ -9,6 +9,7 @@ use super::locate;
 use crate::datasets::predictions;
 use crate::io::Output;
 use crate::metrics::corpus::{self, Report, Score};
+use crate::metrics::faithfulness;
 
 pub(super) const HELP: &str = "\
 Scores generated instructions against human references with BLEU-1..4, METEOR, ROUGE-L, CIDEr-D
@@ -33,7 +34,12 @@ Inputs: vti records (JSON Lines with `instruction` and `references`, e.g. from
 {prediction, references}). With --references, references come from an R2R-style file
 ([{path_id, instructions}]) by trajectory id instead. Several inputs are scored as one corpus.
 Follow the standard protocol by giving one item per trajectory with all of its instructions as
-references (`vti dataset import … --group trajectory`).";
+references (`vti dataset import … --group trajectory`).
+
+When every input record has events (records from vti describe do), vti's own turn faithfulness
+is reported too (Turns): for each item, 1 minus the edit distance between the turn directions the
+instruction names (left, right, around, in order) and the turns its events make (a net rotation
+of at least --min-turn-deg), over the longer sequence's length; the mean over items.";
 
 pub(super) const EXAMPLES: &str = "\
 Examples:
@@ -73,6 +79,9 @@ pub(super) struct Args {
     /// Cut every tokenised text to N words before SPICE (the authors' protocol: 100; 150 for RxR).
     #[arg(long, value_name = "N")]
     max_words: Option<usize>,
+    /// For turn faithfulness, an event turns when it rotates at least this many degrees.
+    #[arg(long, value_name = "DEG", default_value_t = 30.0)]
+    min_turn_deg: f64,
 }
 
 const NAMES: [&str; 8] = [
@@ -119,14 +128,28 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let Some(report) = corpus::evaluate(&items, &opts) else {
         bail!("nothing to evaluate: the input has no items");
     };
+    // Turn faithfulness, when every item knows its turns.
+    let turns: Option<Vec<f64>> = items
+        .iter()
+        .map(|i| {
+            let t = i.turns.as_ref()?;
+            Some(faithfulness::score(&i.candidate, t, args.min_turn_deg))
+        })
+        .collect();
+    let mean_turns = turns
+        .as_ref()
+        .map(|t| t.iter().sum::<f64>() / t.len() as f64);
 
     if let Some(path) = &args.per_item {
         let mut out = Output::create(Some(path))?;
-        for s in &report.per_item {
-            let row = json!({
+        for (k, s) in report.per_item.iter().enumerate() {
+            let mut row = json!({
                 "id": s.id, "BLEU-1": s.bleu[0], "BLEU-2": s.bleu[1], "BLEU-3": s.bleu[2], "BLEU-4": s.bleu[3],
                 "METEOR": s.meteor, "ROUGE-L": s.rouge_l, "CIDEr": s.cider, "SPICE": s.spice,
             });
+            if let Some(t) = &turns {
+                row["Turns"] = json!(t[k]);
+            }
             out.line(&row.to_string())?;
         }
         out.finish()
@@ -147,6 +170,9 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
                     }
                 };
             }
+            if let Some(t) = mean_turns {
+                obj.insert("Turns".into(), json!(t));
+            }
             obj.insert("items".into(), json!(report.items));
             obj.insert("unavailable".into(), Value::Object(unavailable));
             out.line(&Value::Object(obj).to_string())?;
@@ -159,6 +185,9 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
                         out.line(&format!("{name:<8} unavailable: {why}"))?
                     }
                 }
+            }
+            if let Some(t) = mean_turns {
+                out.line(&format!("{:<8} {t:.4}", "Turns"))?;
             }
             out.line(&format!("{:<8} {}", "items", report.items))?;
         }

@@ -55,6 +55,7 @@ struct Fields {
     source: Option<Value>,
     references: Option<Value>,
     reference: Option<Value>,
+    events: Option<Value>,
 }
 
 /// The fields of a JSON object, and only of an object (a derived struct would also take an
@@ -152,10 +153,18 @@ fn item(
             format!("item {id} has an empty reference list"),
         ));
     }
+    // A record's events give the turns it makes (its other fields need not be valid here).
+    let turns = f.events.as_ref().and_then(Value::as_array).map(|events| {
+        events
+            .iter()
+            .map(|e| e["turn_deg"].as_f64().unwrap_or(0.0))
+            .collect()
+    });
     Ok(Item {
         id,
         candidate: normalise_whitespace(candidate),
         references,
+        turns,
     })
 }
 
@@ -279,7 +288,8 @@ mod tests {
             [Item {
                 id: "x".into(),
                 candidate: "Walk on.".into(),
-                references: vec!["Go on".into()]
+                references: vec!["Go on".into()],
+                turns: None,
             }]
         );
 

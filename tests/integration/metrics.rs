@@ -30,6 +30,7 @@ fn fixture_items() -> Vec<Item> {
                 .iter()
                 .map(|r| ptb::normalise_whitespace(r.as_str().unwrap()))
                 .collect(),
+            turns: None,
         })
         .collect()
 }
@@ -174,4 +175,56 @@ fn the_grpo_reward_equals_the_per_item_scores() {
             + 0.05 * got.cider;
         assert!((reward.rewards(&[text(&item["prediction"])], refs, &[])[0] - total).abs() < 1e-12);
     }
+}
+
+/// With events in every record, `vti eval` also reports turn faithfulness (the mean of each
+/// item's score, in the table, the JSON and per item); without them it does not.
+#[test]
+fn eval_reports_turn_faithfulness_when_records_have_events() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let event = |deg: f64| {
+        serde_json::json!({"kind": if deg > 0.0 { "left" } else { "right" },
+        "count": 3, "start_step": 0, "end_step": 2, "forward_m": 0.0, "turn_deg": deg, "text": ""})
+    };
+    let records = [
+        // Both turns right: 1.
+        serde_json::json!({"vti": 2, "id": "a", "instruction": "Turn left, then turn right.",
+            "references": ["Go left and right."], "events": [event(90.0), event(-90.0)]}),
+        // One turn of two substituted, and a 15-degree event that is no turn: 0.5.
+        serde_json::json!({"vti": 2, "id": "b", "instruction": "Turn left, then left again.",
+            "references": ["Go left and right."], "events": [event(90.0), event(-15.0), event(-90.0)]}),
+    ];
+    let text: String = records.iter().map(|r| format!("{r}\n")).collect();
+    std::fs::write(d.join("p.jsonl"), &text).unwrap();
+    let table = crate::common::vti(&["eval", "p.jsonl", "--per-item", "items.jsonl"], b"", d).ok();
+    assert!(
+        table.stdout().contains("Turns    0.7500"),
+        "{}",
+        table.stdout()
+    );
+    let per_item: Vec<f64> = std::fs::read_to_string(d.join("items.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<Value>(l).unwrap()["Turns"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(per_item, [1.0, 0.5]);
+    let json = crate::common::vti(&["eval", "--format", "json", "p.jsonl"], b"", d).ok();
+    assert_eq!(json.records()[0]["Turns"], 0.75);
+    // A 100-degree threshold leaves no turns in the events: every stated turn is one too many.
+    let strict = crate::common::vti(&["eval", "--min-turn-deg", "100", "p.jsonl"], b"", d).ok();
+    assert!(
+        strict.stdout().contains("Turns    0.0000"),
+        "{}",
+        strict.stdout()
+    );
+    let mut bare = records[0].clone();
+    bare.as_object_mut().unwrap().remove("events");
+    std::fs::write(d.join("q.jsonl"), format!("{bare}\n{}\n", records[1])).unwrap();
+    let out = crate::common::vti(&["eval", "q.jsonl"], b"", d).ok();
+    assert!(!out.stdout().contains("Turns"), "{}", out.stdout());
 }
