@@ -31,7 +31,9 @@ use super::model::{Freeze, TrainModel, is_gate};
 use super::objective::{self, Objective};
 use super::optim::{Accumulated, AdamW, Group as ParamGroup, Param, cosine_factor, warmup_steps};
 use super::reward::{Extras, Reward, Weights};
-use super::sft::{EvalScores, EvalSet, epoch_order, evaluate, memory, steps_per_epoch};
+use super::sft::{
+    EvalScores, EvalSet, epoch_order, evaluate, load_moments, memory, state_json, steps_per_epoch,
+};
 use crate::record::{Event, Record};
 use crate::speaker::Style;
 use crate::speaker::vlm::{Layout, Prepared, prepare};
@@ -981,7 +983,7 @@ fn save(
     state: &GrpoState,
     dest: &Path,
 ) -> Result<(), TrainError> {
-    let json = serde_json::to_string_pretty(state).expect("the state is JSON") + "\n";
+    let json = state_json(state, dest)?;
     let moments = opt.map(AdamW::state).unwrap_or_default();
     model.save(dest, moments, vec![("trainer_state.json".into(), json)])?;
     let curve: Vec<(usize, f64)> = state.log.iter().map(|l| (l.step, l.reward.mean)).collect();
@@ -1009,17 +1011,6 @@ pub fn resume(dir: &Path, opt: &mut AdamW) -> Result<GrpoState, TrainError> {
             message: "has no optimiser state (a best/ checkpoint?): resume from current/".into(),
         });
     }
-    let tensors =
-        candle_core::safetensors::load(&moments, opt.params[0].var.device()).map_err(|e| {
-            TrainError::Io {
-                path: moments.clone(),
-                message: crate::vlm::plain(&e),
-            }
-        })?;
-    opt.restore(&tensors, state.step)
-        .map_err(|m| TrainError::Io {
-            path: moments,
-            message: m,
-        })?;
+    load_moments(dir, opt, state.step)?;
     Ok(state)
 }

@@ -477,7 +477,7 @@ pub fn save_state(
     state: &TrainerState,
     dest: &Path,
 ) -> Result<(), TrainError> {
-    let json = serde_json::to_string_pretty(state).expect("the state is JSON") + "\n";
+    let json = state_json(state, dest)?;
     model.save(dest, opt.state(), vec![("trainer_state.json".into(), json)])?;
     super::curve::write(
         &dest.join("loss.png"),
@@ -504,6 +504,12 @@ pub fn resume(dir: &Path, opt: &mut AdamW) -> Result<TrainerState, TrainError> {
     };
     let text = std::fs::read_to_string(&path).map_err(|e| bad(format!("cannot resume: {e}")))?;
     let state: TrainerState = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    load_moments(dir, opt, state.step)?;
+    Ok(state)
+}
+
+/// Restores into `opt` the optimiser state saved in checkpoint `dir`, `step` updates in.
+pub fn load_moments(dir: &Path, opt: &mut AdamW, step: usize) -> Result<(), TrainError> {
     let moments = dir.join("training_state/optimizer.safetensors");
     let tensors =
         candle_core::safetensors::load(&moments, opt.params[0].var.device()).map_err(|e| {
@@ -512,10 +518,18 @@ pub fn resume(dir: &Path, opt: &mut AdamW) -> Result<TrainerState, TrainError> {
                 message: crate::vlm::plain(&e),
             }
         })?;
-    opt.restore(&tensors, state.step)
-        .map_err(|m| TrainError::Io {
-            path: moments,
-            message: m,
-        })?;
-    Ok(state)
+    opt.restore(&tensors, step).map_err(|m| TrainError::Io {
+        path: moments,
+        message: m,
+    })
+}
+
+/// `value` as pretty JSON with a final newline, for `trainer_state.json` in `dest`.
+pub(super) fn state_json(value: &impl Serialize, dest: &Path) -> Result<String, TrainError> {
+    serde_json::to_string_pretty(value)
+        .map(|j| j + "\n")
+        .map_err(|e| TrainError::Io {
+            path: dest.join("trainer_state.json"),
+            message: e.to_string(),
+        })
 }

@@ -290,8 +290,7 @@ pub fn generate(
     sampling: &Sampling,
     stop: &[u32],
 ) -> Result<Generated, VlmError> {
-    let p = prefill(model, ids, images, after_block, sampling)?;
-    Ok(decode(model, vec![p], sampling, stop)?.remove(0))
+    Ok(rollouts(model, ids, images, after_block, sampling, stop, 1)?.remove(0))
 }
 
 #[cfg(test)]

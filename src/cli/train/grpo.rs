@@ -1,12 +1,11 @@
 //! `vti train grpo`: VT-GRPO on records with keyframes and references.
 
-use std::io::Write as _;
 use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::Context as _;
 
-use super::read_records;
+use super::{LoraArgs, StepLogFile, read_records};
 use crate::cli::args::{DTypeArg, DeviceArg, ShownArgs, device_and_dtype, recorded_dtype};
 use crate::cli::{Bars, Globals};
 use crate::metrics::meteor::Meteor;
@@ -18,7 +17,6 @@ use crate::train::grpo::{
     GrpoOptions, GrpoState, GrpoStepLog, HeldOut, Reference, Run, grpo_freeze, optimiser, prompts,
     resume, trajectory_references,
 };
-use crate::train::lora::LoraSpec;
 use crate::train::model::{Freeze, TrainModel, VtmodStart};
 use crate::train::objective::Objective;
 use crate::train::reward::{Extras, LengthWindow, Reward, Weights};
@@ -172,19 +170,8 @@ pub(in crate::cli) struct GrpoArgs {
     /// Stop after N steps (the schedule still spans every epoch).
     #[arg(long, value_name = "N")]
     max_steps: Option<usize>,
-    /// Train LoRA adapters of this rank on the decoder instead of the decoder itself.
-    #[arg(long, value_name = "R")]
-    lora_rank: Option<usize>,
-    /// LoRA's alpha [default: twice the rank].
-    #[arg(long, value_name = "A")]
-    lora_alpha: Option<f64>,
-    /// The decoder layers LoRA adapts.
-    #[arg(
-        long,
-        value_delimiter = ',',
-        default_value = "q_proj,k_proj,v_proj,o_proj,gate_proj,up_proj,down_proj"
-    )]
-    lora_targets: Vec<String>,
+    #[command(flatten)]
+    lora: LoraArgs,
     #[command(flatten)]
     shown: ShownArgs,
     /// How VTMod's mask features meet the vision tokens [default: --preset's].
@@ -258,7 +245,7 @@ impl GrpoArgs {
             save_every: Some(self.save_every).filter(|&n| n > 0),
             stop_after: self.max_steps,
             eval_every: Some(self.eval_every).filter(|_| !self.eval.is_empty()),
-            freeze: grpo_freeze(self.lora_rank.is_some()),
+            freeze: grpo_freeze(self.lora.lora_rank.is_some()),
         })
     }
 }
@@ -270,7 +257,7 @@ pub(super) fn run(a: GrpoArgs, g: &Globals) -> anyhow::Result<()> {
     if a.group < 2 {
         anyhow::bail!("--group must be at least 2: advantages compare completions of a prompt");
     }
-    if a.resume.is_some() && (a.model.is_some() || a.lora_rank.is_some()) {
+    if a.resume.is_some() && (a.model.is_some() || a.lora.lora_rank.is_some()) {
         anyhow::bail!(
             "--resume goes on with the run's own weights and adapters: leave out --model and --lora-rank"
         );
@@ -300,7 +287,7 @@ pub(super) fn run(a: GrpoArgs, g: &Globals) -> anyhow::Result<()> {
         .resume
         .clone()
         .or(a.model.clone())
-        .expect("clap requires one");
+        .context("give --model or --resume")?;
     let lora = dir.join("adapter/adapter_config.json").is_file();
     let has_vtmod = dir.join("vp_encoder.pt").is_file() && dir.join("vp_adapters.pt").is_file();
     let vtmod = if has_vtmod {
@@ -316,15 +303,8 @@ pub(super) fn run(a: GrpoArgs, g: &Globals) -> anyhow::Result<()> {
     } else {
         TrainModel::load(&dir, dtype, &device, &vtmod, order, options.freeze)?
     };
-    if let Some(rank) = a.lora_rank {
-        policy.attach_lora(
-            LoraSpec {
-                rank,
-                alpha: a.lora_alpha.unwrap_or(2.0 * rank as f64),
-                targets: a.lora_targets.clone(),
-            },
-            a.seed,
-        )?;
+    if let Some(spec) = a.lora.spec() {
+        policy.attach_lora(spec, a.seed)?;
     }
     let frozen = Freeze {
         vit: true,
@@ -454,23 +434,8 @@ pub(super) fn run(a: GrpoArgs, g: &Globals) -> anyhow::Result<()> {
             s
         }
     };
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("cannot create {}", a.out.display()))?;
-    let log_path = a.out.join("log.jsonl");
-    let mut log = std::fs::File::create(&log_path)
-        .with_context(|| format!("cannot write {}", log_path.display()))?;
-    for l in &state.log {
-        writeln!(log, "{}", serde_json::to_string(l)?)?;
-    }
-    let mut on_step = |l: &GrpoStepLog| -> Result<(), crate::train::TrainError> {
-        let line = serde_json::to_string(l).expect("the log is JSON");
-        writeln!(log, "{line}")
-            .and_then(|_| log.flush())
-            .map_err(|e| crate::train::TrainError::Io {
-                path: log_path.clone(),
-                message: e.to_string(),
-            })
-    };
+    let mut log = StepLogFile::create(&a.out, &state.log)?;
+    let mut on_step = |l: &GrpoStepLog| log.append(l);
     let bars = Bars::default();
     let run = Run {
         policy: &mut policy,

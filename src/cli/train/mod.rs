@@ -110,6 +110,67 @@ enum VtmodArg {
     Off,
 }
 
+/// LoRA on the decoder, for `sft` and `grpo`.
+#[derive(Debug, clap::Args)]
+struct LoraArgs {
+    /// Train LoRA adapters of this rank on the decoder instead of the decoder itself (its
+    /// weights are frozen; checkpoints hold the merged weights, and the adapters in adapter/).
+    #[arg(long, value_name = "R")]
+    lora_rank: Option<usize>,
+    /// LoRA's alpha (the update is scaled by alpha / rank) [default: twice the rank].
+    #[arg(long, value_name = "A")]
+    lora_alpha: Option<f64>,
+    /// The decoder layers LoRA adapts.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "q_proj,k_proj,v_proj,o_proj,gate_proj,up_proj,down_proj"
+    )]
+    lora_targets: Vec<String>,
+}
+
+impl LoraArgs {
+    /// The adapters asked for, if any.
+    fn spec(&self) -> Option<LoraSpec> {
+        self.lora_rank.map(|rank| LoraSpec {
+            rank,
+            alpha: self.lora_alpha.unwrap_or(2.0 * rank as f64),
+            targets: self.lora_targets.clone(),
+        })
+    }
+}
+
+/// `OUT/log.jsonl`: the steps of a resumed run first, then a line per step as it ends.
+struct StepLogFile {
+    file: std::fs::File,
+    path: PathBuf,
+}
+
+impl StepLogFile {
+    fn create<T: serde::Serialize>(out: &std::path::Path, earlier: &[T]) -> anyhow::Result<Self> {
+        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+        let path = out.join("log.jsonl");
+        let file = std::fs::File::create(&path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        let mut log = StepLogFile { file, path };
+        for l in earlier {
+            log.append(l)?;
+        }
+        Ok(log)
+    }
+
+    fn append(&mut self, step: &impl serde::Serialize) -> Result<(), crate::train::TrainError> {
+        let io = |message: String| crate::train::TrainError::Io {
+            path: self.path.clone(),
+            message,
+        };
+        let line = serde_json::to_string(step).map_err(|e| io(e.to_string()))?;
+        writeln!(self.file, "{line}")
+            .and_then(|_| self.file.flush())
+            .map_err(|e| io(e.to_string()))
+    }
+}
+
 #[derive(Debug, clap::Args)]
 pub(super) struct SftArgs {
     /// Record files (JSON Lines, - for stdin) with keyframes and targets.
@@ -163,20 +224,8 @@ pub(super) struct SftArgs {
     /// Parts that do not train.
     #[arg(long, value_enum, value_delimiter = ',')]
     freeze: Vec<Part>,
-    /// Train LoRA adapters of this rank on the decoder instead of the decoder itself (its
-    /// weights are frozen; checkpoints hold the merged weights, and the adapters in adapter/).
-    #[arg(long, value_name = "R")]
-    lora_rank: Option<usize>,
-    /// LoRA's alpha (the update is scaled by alpha / rank) [default: twice the rank].
-    #[arg(long, value_name = "A")]
-    lora_alpha: Option<f64>,
-    /// The decoder layers LoRA adapts.
-    #[arg(
-        long,
-        value_delimiter = ',',
-        default_value = "q_proj,k_proj,v_proj,o_proj,gate_proj,up_proj,down_proj"
-    )]
-    lora_targets: Vec<String>,
+    #[command(flatten)]
+    lora: LoraArgs,
     /// Where VTMod comes from.
     #[arg(long, value_enum, default_value = "auto")]
     vtmod: VtmodArg,
@@ -273,12 +322,12 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
         .resume
         .clone()
         .or(a.model.clone())
-        .expect("clap requires one");
+        .context("give --model or --resume")?;
     let lora_checkpoint = a
         .resume
         .as_ref()
         .is_some_and(|d| d.join("adapter/adapter_config.json").is_file());
-    if a.resume.is_some() && a.lora_rank.is_some() {
+    if a.resume.is_some() && a.lora.lora_rank.is_some() {
         anyhow::bail!("--lora-rank starts a LoRA run; a resumed one keeps the adapters it saved");
     }
     if a.resume.is_some() && a.model.is_some() && !lora_checkpoint {
@@ -303,7 +352,7 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
         Some(_) => anyhow::bail!("a resumed run keeps the parts it froze: leave out --freeze"),
         None => Freeze {
             vit: a.freeze.contains(&Part::Vit),
-            llm: a.freeze.contains(&Part::Llm) || a.lora_rank.is_some(),
+            llm: a.freeze.contains(&Part::Llm) || a.lora.lora_rank.is_some(),
             vtmod: a.freeze.contains(&Part::Vtmod),
             vtmod_but_gates: false,
         },
@@ -331,15 +380,8 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
     } else {
         TrainModel::load(&dir, dtype, &device, &vtmod, order, freeze)?
     };
-    if let Some(rank) = a.lora_rank {
-        model.attach_lora(
-            LoraSpec {
-                rank,
-                alpha: a.lora_alpha.unwrap_or(2.0 * rank as f64),
-                targets: a.lora_targets.clone(),
-            },
-            a.seed,
-        )?;
+    if let Some(spec) = a.lora.spec() {
+        model.attach_lora(spec, a.seed)?;
     }
     drop(bar);
 
@@ -457,25 +499,10 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
             }
         }
     };
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("cannot create {}", a.out.display()))?;
-    let log_path = a.out.join("log.jsonl");
-    let mut log = std::fs::File::create(&log_path)
-        .with_context(|| format!("cannot write {}", log_path.display()))?;
-    for l in &state.log {
-        writeln!(log, "{}", serde_json::to_string(l)?)?;
-    }
+    let mut log = StepLogFile::create(&a.out, &state.log)?;
     let options = state.options.clone();
     let bars = Bars::default();
-    let mut on_step = |l: &crate::train::sft::StepLog| -> Result<(), crate::train::TrainError> {
-        let line = serde_json::to_string(l).expect("the log is JSON");
-        writeln!(log, "{line}")
-            .and_then(|_| log.flush())
-            .map_err(|e| crate::train::TrainError::Io {
-                path: log_path.clone(),
-                message: e.to_string(),
-            })
-    };
+    let mut on_step = |l: &crate::train::sft::StepLog| log.append(l);
     let run = Run {
         model: &mut model,
         samples: &all,
