@@ -47,6 +47,7 @@
 
 pub mod actions;
 pub mod allocator;
+pub mod batch;
 pub mod cli;
 pub mod datasets;
 pub mod edtc;
@@ -61,6 +62,7 @@ pub mod perception;
 pub mod preset;
 pub mod record;
 pub mod rng;
+pub mod route;
 pub mod speaker;
 pub mod stage;
 pub mod synth;

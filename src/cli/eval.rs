@@ -6,10 +6,10 @@ use anyhow::{Context, bail};
 use serde_json::{Value, json};
 
 use super::locate;
-use crate::datasets::predictions;
+use crate::datasets::predictions::{self, References};
 use crate::io::Output;
 use crate::metrics::corpus::{self, Report, Score};
-use crate::metrics::faithfulness;
+use crate::metrics::faithfulness::{self, Faithfulness, Summary};
 
 pub(super) const HELP: &str = "\
 Scores generated instructions against human references with BLEU-1..4, METEOR, ROUGE-L, CIDEr-D
@@ -36,17 +36,26 @@ Inputs: vti records (JSON Lines with `instruction` and `references`, e.g. from
 Follow the standard protocol by giving one item per trajectory with all of its instructions as
 references (`vti dataset import … --group trajectory`).
 
-When every input record has events (records from vti describe do), vti's own turn faithfulness
-is reported too (Turns): for each item, 1 minus the edit distance between the turn directions the
-instruction names (left, right, around, in order) and the turns its events make (a net rotation
-of at least --min-turn-deg), over the longer sequence's length; the mean over items.";
+When every input record has events (records from vti describe do), vti's own faithfulness is
+reported too (Faithful): it reads the action content of each instruction (turns with their side
+and size — slight, turn, around —, flights of stairs up or down, distances, the stop) and aligns
+it, in order, with the route the record's events make: consecutive turns add up, route turns of
+at least --min-turn-deg must be said (smaller ones of at least 20 degrees may be), and one stated
+turn may stand for several of one side a few steps apart (\"turn around\" for two lefts). An
+item's score is its right turns and flights over everything stated or due (wrong sides, missing
+and invented turns and flights count against it); Faithful is the mean over items. It needs no
+references. --faithfulness prints the breakdown: direction accuracy (right sides of aligned
+turns), missing and invented turns, sizes, order (right turns in order over right turns in any
+order), exact items, stairs, the stop and the ratio of stated to walked distance; inputs without
+references are then scored for faithfulness alone.";
 
 pub(super) const EXAMPLES: &str = "\
 Examples:
   vti describe --format jsonl trajectories.jsonl > predictions.jsonl
   vti eval predictions.jsonl
   vti eval --format json --per-item scores.jsonl predictions.jsonl
-  vti eval --references R2R_val_unseen.json predictions.json";
+  vti eval --references R2R_val_unseen.json predictions.json
+  vti eval --faithfulness --per-item f.jsonl described.jsonl";
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum Format {
@@ -79,8 +88,11 @@ pub(super) struct Args {
     /// Cut every tokenised text to N words before SPICE (the authors' protocol: 100; 150 for RxR).
     #[arg(long, value_name = "N")]
     max_words: Option<usize>,
-    /// For turn faithfulness, an event turns when it rotates at least this many degrees.
-    #[arg(long, value_name = "DEG", default_value_t = 30.0)]
+    /// Print faithfulness in full (and score inputs without references for it alone).
+    #[arg(long)]
+    faithfulness: bool,
+    /// For faithfulness, route turns of at least this many degrees must be said.
+    #[arg(long, value_name = "DEG", default_value_t = 45.0)]
     min_turn_deg: f64,
 }
 
@@ -104,51 +116,73 @@ fn values(r: &Report) -> [Score; 8] {
 
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
     std::thread::spawn(crate::metrics::ptb::warm_up);
-    let refs = args
+    let table = args
         .references
         .as_deref()
         .map(predictions::read_references)
         .transpose()?;
-    let inputs = crate::io::or_stdin(args.inputs);
+    let refs = match (&table, args.faithfulness) {
+        (Some(t), _) => References::Table(t),
+        (None, true) => References::Optional,
+        (None, false) => References::Own,
+    };
+    let inputs = crate::io::or_stdin(args.inputs.clone());
     let mut items = Vec::new();
     for path in &inputs {
-        items.extend(predictions::read_items(path, refs.as_ref())?);
+        items.extend(predictions::read_items(path, refs)?);
     }
-    let meteor = locate::meteor_data(args.meteor_data.as_deref())
-        .to_result()
-        .map(|dir| corpus::MeteorSource::Data {
-            dir: dir.to_path_buf(),
-            cache: locate::cache_dir(),
-        });
-    let opts = corpus::Options {
-        meteor,
-        spice: locate::spice(args.spice_jar.as_deref()).setup(),
-        max_words: args.max_words,
-    };
-    let Some(report) = corpus::evaluate(&items, &opts) else {
+    if items.is_empty() {
         bail!("nothing to evaluate: the input has no items");
+    }
+    let opts = faithfulness::Options {
+        min_turn_deg: args.min_turn_deg,
+        ..faithfulness::Options::default()
     };
-    // Turn faithfulness, when every item knows its turns.
-    let turns: Option<Vec<f64>> = items
+    // Faithfulness, when every item has its route.
+    let faithful: Option<Vec<Faithfulness>> = items
         .iter()
-        .map(|i| {
-            let t = i.turns.as_ref()?;
-            Some(faithfulness::score(&i.candidate, t, args.min_turn_deg))
-        })
+        .map(|i| Some(faithfulness::assess(&i.candidate, i.route.as_ref()?, &opts)))
         .collect();
-    let mean_turns = turns
-        .as_ref()
-        .map(|t| t.iter().sum::<f64>() / t.len() as f64);
+    if args.faithfulness && faithful.is_none() {
+        let i = items
+            .iter()
+            .find(|i| i.route.is_none())
+            .map_or("", |i| &i.id);
+        bail!(
+            "item {i} has no events and action_space to check faithfulness against (records from vti keyframes or vti describe have them)"
+        );
+    }
+    let summary = faithful.as_deref().and_then(Summary::of);
+    // The n-gram metrics, unless faithfulness is all that can be scored.
+    let unreferenced = items.iter().filter(|i| i.references.is_empty()).count();
+    let report = if unreferenced == 0 {
+        Some(ngram_report(&items, &args)?)
+    } else {
+        eprintln!(
+            "vti eval: {unreferenced} of {} items have no references: faithfulness only",
+            items.len()
+        );
+        None
+    };
 
     if let Some(path) = &args.per_item {
         let mut out = Output::create(Some(path))?;
-        for (k, s) in report.per_item.iter().enumerate() {
-            let mut row = json!({
-                "id": s.id, "BLEU-1": s.bleu[0], "BLEU-2": s.bleu[1], "BLEU-3": s.bleu[2], "BLEU-4": s.bleu[3],
-                "METEOR": s.meteor, "ROUGE-L": s.rouge_l, "CIDEr": s.cider, "SPICE": s.spice,
-            });
-            if let Some(t) = &turns {
-                row["Turns"] = json!(t[k]);
+        for (k, item) in items.iter().enumerate() {
+            let mut row = match &report {
+                Some(r) => {
+                    let s = &r.per_item[k];
+                    json!({
+                        "id": s.id, "BLEU-1": s.bleu[0], "BLEU-2": s.bleu[1], "BLEU-3": s.bleu[2], "BLEU-4": s.bleu[3],
+                        "METEOR": s.meteor, "ROUGE-L": s.rouge_l, "CIDEr": s.cider, "SPICE": s.spice,
+                    })
+                }
+                None => json!({ "id": item.id }),
+            };
+            if let Some(f) = &faithful {
+                row["Faithful"] = json!(f[k].score());
+                if args.faithfulness {
+                    row["faithfulness"] = json!(f[k]);
+                }
             }
             out.line(&row.to_string())?;
         }
@@ -160,38 +194,115 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     match args.format {
         Format::Json => {
             let mut obj = serde_json::Map::new();
-            let mut unavailable = serde_json::Map::new();
-            for (name, score) in NAMES.iter().zip(values(&report)) {
-                match score {
-                    Score::Value(v) => obj.insert(name.to_string(), json!(v)),
-                    Score::Unavailable(why) => {
-                        unavailable.insert(name.to_string(), Value::String(why.to_string()));
-                        obj.insert(name.to_string(), Value::Null)
-                    }
-                };
+            if let Some(report) = &report {
+                let mut unavailable = serde_json::Map::new();
+                for (name, score) in NAMES.iter().zip(values(report)) {
+                    match score {
+                        Score::Value(v) => obj.insert(name.to_string(), json!(v)),
+                        Score::Unavailable(why) => {
+                            unavailable.insert(name.to_string(), Value::String(why.to_string()));
+                            obj.insert(name.to_string(), Value::Null)
+                        }
+                    };
+                }
+                obj.insert("unavailable".into(), Value::Object(unavailable));
             }
-            if let Some(t) = mean_turns {
-                obj.insert("Turns".into(), json!(t));
+            if let Some(s) = &summary {
+                obj.insert("Faithful".into(), json!(s.score));
+                if args.faithfulness {
+                    obj.insert("faithfulness".into(), json!(s));
+                }
             }
-            obj.insert("items".into(), json!(report.items));
-            obj.insert("unavailable".into(), Value::Object(unavailable));
+            obj.insert("items".into(), json!(items.len()));
             out.line(&Value::Object(obj).to_string())?;
         }
         Format::Table => {
-            for (name, score) in NAMES.iter().zip(values(&report)) {
-                match score {
-                    Score::Value(v) => out.line(&format!("{name:<8} {v:.4}"))?,
-                    Score::Unavailable(why) => {
-                        out.line(&format!("{name:<8} unavailable: {why}"))?
+            if let Some(report) = &report {
+                for (name, score) in NAMES.iter().zip(values(report)) {
+                    match score {
+                        Score::Value(v) => out.line(&format!("{name:<9} {v:.4}"))?,
+                        Score::Unavailable(why) => {
+                            out.line(&format!("{name:<9} unavailable: {why}"))?
+                        }
                     }
                 }
             }
-            if let Some(t) = mean_turns {
-                out.line(&format!("{:<8} {t:.4}", "Turns"))?;
+            if let Some(s) = &summary {
+                out.line(&format!("{:<9} {:.4}", "Faithful", s.score))?;
+                if args.faithfulness {
+                    for line in breakdown(s) {
+                        out.line(&line)?;
+                    }
+                }
             }
-            out.line(&format!("{:<8} {}", "items", report.items))?;
+            out.line(&format!("{:<9} {}", "items", items.len()))?;
         }
     }
     out.finish()?;
     Ok(())
+}
+
+/// BLEU, METEOR, ROUGE-L, CIDEr-D and SPICE of `items`.
+fn ngram_report(items: &[corpus::Item], args: &Args) -> anyhow::Result<Report> {
+    let meteor = locate::meteor_data(args.meteor_data.as_deref())
+        .to_result()
+        .map(|dir| corpus::MeteorSource::Data {
+            dir: dir.to_path_buf(),
+            cache: locate::cache_dir(),
+        });
+    let opts = corpus::Options {
+        meteor,
+        spice: locate::spice(args.spice_jar.as_deref()).setup(),
+        max_words: args.max_words,
+    };
+    corpus::evaluate(items, &opts).context("nothing to evaluate: the input has no items")
+}
+
+/// The lines of `vti eval --faithfulness` after Faithful.
+fn breakdown(s: &Summary) -> Vec<String> {
+    let share = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.4}"));
+    vec![
+        format!(
+            "{:<9} {}   right side, of the stated turns aligned with route turns",
+            "Direction",
+            share(s.direction)
+        ),
+        format!(
+            "{:<9} {}   of the route turns that must be said, left out",
+            "Missing",
+            share(s.missing)
+        ),
+        format!(
+            "{:<9} {}   of the stated turns, not made by the route",
+            "Invented",
+            share(s.invented)
+        ),
+        format!(
+            "{:<9} {}   right size (slight, turn, around), of the right turns",
+            "Size",
+            share(s.size)
+        ),
+        format!(
+            "{:<9} {}   right turns in order, over right turns in any order",
+            "Order",
+            share(s.order)
+        ),
+        format!(
+            "{:<9} {:.4}   items with every turn and flight right, none missing or invented",
+            "Exact", s.exact
+        ),
+        format!(
+            "{:<9} {} right, {} missing, {} invented (flights)",
+            "Stairs", s.stairs_right, s.stairs_missing, s.stairs_invented
+        ),
+        format!(
+            "{:<9} {:.4}   items that say where to stop",
+            "Stop", s.says_stop
+        ),
+        format!(
+            "{:<9} {}   median stated / walked distance, of the items that state distances",
+            "Distance",
+            share(s.distance_ratio)
+        ),
+    ]
 }

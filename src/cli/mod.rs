@@ -15,6 +15,7 @@ use crate::stage::{Context, Failure, Pipeline, Progress, Runner};
 use crate::workdir;
 
 mod args;
+mod batch;
 mod dataset;
 mod describe;
 mod doctor;
@@ -83,6 +84,9 @@ enum Command {
     /// From videos to instructions in one go: track, keyframes, prompts, speaker.
     #[command(long_about = video::HELP, after_help = video::EXAMPLES)]
     Video(video::Args),
+    /// Many videos at once: sharded, resumable, one result per video.
+    #[command(long_about = batch::HELP, after_help = batch::EXAMPLES)]
+    Batch(batch::Args),
     /// Import public navigation datasets as records.
     #[command(subcommand, after_help = dataset::IMPORT_EXAMPLES)]
     Dataset(dataset::Command),
@@ -143,6 +147,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     };
     match cli.command {
         Command::Video(args) => video::run(args, &g),
+        Command::Batch(args) => batch::run(args, &g),
         Command::Dataset(cmd) => dataset::run(cmd, &g),
         Command::Keyframes(args) => keyframes::run(args, &g),
         Command::Render(args) => render::run(args, &g),

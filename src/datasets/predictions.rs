@@ -15,9 +15,11 @@ use std::path::Path;
 use serde::Deserialize;
 use serde_json::Value;
 
+use crate::actions::ActionSpace;
 use crate::error::{Error, Result};
 use crate::metrics::corpus::Item;
 use crate::metrics::ptb::normalise_whitespace;
+use crate::record::Event;
 
 fn bad(path: &Path, line: usize, message: String) -> Error {
     Error::Record {
@@ -56,6 +58,7 @@ struct Fields {
     references: Option<Value>,
     reference: Option<Value>,
     events: Option<Value>,
+    action_space: Option<Value>,
 }
 
 /// The fields of a JSON object, and only of an object (a derived struct would also take an
@@ -93,12 +96,7 @@ impl Fields {
 }
 
 /// One item from its fields; `n` is its position (line or array index, 1-based).
-fn item(
-    path: &Path,
-    n: usize,
-    f: Fields,
-    refs: Option<&HashMap<String, Vec<String>>>,
-) -> Result<Item> {
+fn item(path: &Path, n: usize, f: Fields, refs: References) -> Result<Item> {
     let candidate = f
         .instruction
         .as_ref()
@@ -123,7 +121,7 @@ fn item(
             .or_else(|| f.trajectory_id())
             .unwrap_or_else(|| n.to_string());
     let references = match refs {
-        Some(table) => {
+        References::Table(table) => {
             let tid = f.trajectory_id().ok_or_else(|| {
                 bad(
                     path,
@@ -139,32 +137,35 @@ fn item(
                 )
             })?
         }
-        None => match (&f.references, &f.reference) {
+        References::Own | References::Optional => match (&f.references, &f.reference) {
             (Some(r), _) => strings(r)
                 .ok_or_else(|| bad(path, n, "\"references\" must be a list of strings".into()))?,
             (None, Some(Value::String(r))) => vec![normalise_whitespace(r)],
+            _ if refs == References::Optional => Vec::new(),
             _ => return Err(bad(path, n, format!("item {id} has no \"references\""))),
         },
     };
-    if references.is_empty() {
+    if references.is_empty() && refs != References::Optional {
         return Err(bad(
             path,
             n,
             format!("item {id} has an empty reference list"),
         ));
     }
-    // A record's events give the turns it makes (its other fields need not be valid here).
-    let turns = f.events.as_ref().and_then(Value::as_array).map(|events| {
-        events
-            .iter()
-            .map(|e| e["turn_deg"].as_f64().unwrap_or(0.0))
-            .collect()
-    });
+    // A record's events and action space give its route (its other fields need not be valid
+    // here; without them faithfulness is not available for the item).
+    let route = match (f.events, f.action_space) {
+        (Some(events), Some(space)) => serde_json::from_value::<Vec<Event>>(events)
+            .ok()
+            .zip(serde_json::from_value::<ActionSpace>(space).ok())
+            .map(|(events, space)| crate::route::moves(&events, space)),
+        _ => None,
+    };
     Ok(Item {
         id,
         candidate: normalise_whitespace(candidate),
         references,
-        turns,
+        route,
     })
 }
 
@@ -213,8 +214,19 @@ fn read_text(path: &Path) -> Result<String> {
     })
 }
 
+/// Where the items' references come from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum References<'a> {
+    /// Each item's own `references` (or `reference`), which it must have.
+    Own,
+    /// An R2R-style table by trajectory id ([`read_references`]).
+    Table(&'a HashMap<String, Vec<String>>),
+    /// Each item's own when it has them (for scores that need none, like faithfulness).
+    Optional,
+}
+
 /// Reads the items of one input file (`-` for stdin), in order.
-pub fn read_items(path: &Path, refs: Option<&HashMap<String, Vec<String>>>) -> Result<Vec<Item>> {
+pub fn read_items(path: &Path, refs: References) -> Result<Vec<Item>> {
     let text = read_text(path)?;
     let not_object = |n| bad(path, n, "an item must be a JSON object".into());
     let invalid = |n, e: serde_json::Error| bad(path, n, format!("not valid JSON: {e}"));
@@ -282,14 +294,14 @@ mod tests {
             "a.jsonl",
             "{\"vti\":1,\"id\":\"x\",\"instruction\":\" Walk  on. \",\"references\":[\"Go\\non\"],\"source\":{\"trajectory_id\":7}}\n\n",
         );
-        let items = read_items(&jsonl, None).unwrap();
+        let items = read_items(&jsonl, References::Own).unwrap();
         assert_eq!(
             items,
             [Item {
                 id: "x".into(),
                 candidate: "Walk on.".into(),
                 references: vec!["Go on".into()],
-                turns: None,
+                route: None,
             }]
         );
 
@@ -298,7 +310,7 @@ mod tests {
             "b.json",
             r#"[{"prediction": "a", "reference": "b", "extra": 1}, {"prediction": "c", "references": ["d", "e"], "trajectory_id": 4}]"#,
         );
-        let items = read_items(&list, None).unwrap();
+        let items = read_items(&list, References::Own).unwrap();
         assert_eq!(items[0].references, ["b"]);
         assert_eq!(items[1].id, "4");
 
@@ -308,7 +320,7 @@ mod tests {
             r#"[{"path_id": 7, "instructions": ["one", "two", "three"]}]"#,
         );
         let table = read_references(&refs).unwrap();
-        let joined = read_items(&jsonl, Some(&table)).unwrap();
+        let joined = read_items(&jsonl, References::Table(&table)).unwrap();
         assert_eq!(joined[0].references.len(), 3);
     }
 
@@ -341,24 +353,24 @@ mod tests {
         ];
         for (i, (text, want)) in cases.iter().enumerate() {
             let p = write(dir.path(), &format!("{i}.json"), text);
-            let e = read_items(&p, None).unwrap_err().to_string();
+            let e = read_items(&p, References::Own).unwrap_err().to_string();
             assert!(e.contains(want), "{text}: {e}");
         }
         let p = dir.path().join("bin.jsonl");
         std::fs::write(&p, b"{\"prediction\": \"\xff\"}").unwrap();
         assert!(
-            read_items(&p, None)
+            read_items(&p, References::Own)
                 .unwrap_err()
                 .to_string()
                 .contains("not valid UTF-8")
         );
         let p = write(dir.path(), "nort.jsonl", "{\"prediction\": \"a\"}\n");
-        let e = read_items(&p, Some(&HashMap::new()))
+        let e = read_items(&p, References::Table(&HashMap::new()))
             .unwrap_err()
             .to_string();
         assert!(e.contains("no trajectory_id"), "{e}");
         assert!(
-            read_items(&write(dir.path(), "empty.jsonl", ""), None)
+            read_items(&write(dir.path(), "empty.jsonl", ""), References::Own)
                 .unwrap()
                 .is_empty()
         );

@@ -20,9 +20,9 @@ pub struct Item {
     pub candidate: String,
     /// Human references (at least one).
     pub references: Vec<String>,
-    /// The net rotation of each of the trajectory's events (degrees, left positive), when the
-    /// input record has events: what [`super::faithfulness`] compares the turns with.
-    pub turns: Option<Vec<f64>>,
+    /// The trajectory's route, when the input record has events and an action space: what
+    /// [`super::faithfulness`] reads the instruction against.
+    pub route: Option<Vec<crate::route::Move>>,
 }
 
 /// A corpus-level score, or why there is none (never a 0 in its place).
@@ -300,7 +300,7 @@ mod tests {
 
     fn item(id: &str, c: &str, r: &[&str]) -> Item {
         Item {
-            turns: None,
+            route: None,
             id: id.into(),
             candidate: c.into(),
             references: r.iter().map(|s| s.to_string()).collect(),

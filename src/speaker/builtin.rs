@@ -17,7 +17,8 @@
 use crate::actions::ActionSpace;
 use crate::error::{Error, Result};
 use crate::geometry::wrap_degrees;
-use crate::record::{Event, EventKind, Record, SpeakerInfo};
+use crate::record::{Event, Record, SpeakerInfo};
+use crate::route::{self, Move, coalesce, moves};
 use crate::stage::Context;
 
 use super::{Speaker, Style};
@@ -25,7 +26,7 @@ use super::{Speaker, Style};
 use super::words::{about_metres, degrees, metres};
 
 /// Version of the built-in speaker's wording; bump it when the output changes.
-pub const VERSION: &str = "1";
+pub const VERSION: &str = "2";
 
 /// Allowed word counts (inclusive) and the preferred length of a style.
 fn words(style: Style) -> (usize, usize, usize) {
@@ -35,148 +36,51 @@ fn words(style: Style) -> (usize, usize, usize) {
     }
 }
 
-/// One thing a person would say: walk a distance, take stairs, or turn by a signed angle.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Move {
-    /// Walk forward this many metres on the level.
-    Walk(f64),
-    /// Walk this many metres while climbing (rise > 0) or descending this many metres.
-    Stairs(f64, f64),
-    /// Turn by this many degrees, left positive.
-    Turn(f64),
-}
-
-impl Move {
-    fn distance(&self) -> f64 {
-        match self {
-            Move::Walk(d) | Move::Stairs(d, _) => *d,
-            Move::Turn(_) => 0.0,
-        }
-    }
-}
-
-/// Walking that climbs or descends at least this steeply (rise over distance) may be stairs…
-const STAIRS_SLOPE: f64 = 0.25;
-/// …and is said to take the stairs once a flight of them changes height by this many metres.
-const STAIRS_RISE_M: f64 = 1.0;
-
 /// Turns smaller than this are not worth mentioning (a single 15° step of R2R-CE is a nudge).
 const NEGLIGIBLE_TURN_DEG: f64 = 20.0;
 
-/// Simplification levels: (smallest turn kept, shortest walk kept).
-const LEVELS: [(f64, f64); 5] = [
+/// Simplification levels: (smallest turn kept, shortest walk kept). Turns a follower must be
+/// told about are never dropped, and turns are never merged across a walk long enough to tell
+/// them apart ([`route::MUST_SAY_TURN_DEG`], [`route::MERGE_M`]), so every level stays faithful
+/// to the route (`vti eval --faithfulness`).
+const LEVELS: [(f64, f64); 4] = [
     (NEGLIGIBLE_TURN_DEG, 0.0),
     (40.0, 0.5),
-    (60.0, 1.0),
-    (100.0, 2.0),
-    (150.0, 3.0),
+    (route::MUST_SAY_TURN_DEG, 1.0),
+    (route::MUST_SAY_TURN_DEG, route::MERGE_M),
 ];
 
-/// The walks and turns of a list of events, merged.
-///
-/// Stairs are recognised from the events' height changes (`rise_m`): a flight is a stretch of
-/// steep walking in one direction, possibly with turns in between (landings, winding stairs),
-/// that changes height by at least [`STAIRS_RISE_M`]. It becomes one [`Move::Stairs`]; the turns
-/// inside it are part of taking the stairs and are not said separately.
-pub fn moves(events: &[Event], space: ActionSpace) -> Vec<Move> {
-    // Walks with their share of the event's height change.
-    let mut raw: Vec<(Move, f64)> = Vec::new();
-    for e in events {
-        let rise = e.rise_m.unwrap_or(0.0);
-        for r in e.runs() {
-            let n = r.count as f64;
-            raw.push(match r.kind {
-                EventKind::Forward => {
-                    let d = n * space.forward_m;
-                    (
-                        Move::Walk(d),
-                        if e.forward_m > 0.0 {
-                            rise * d / e.forward_m
-                        } else {
-                            0.0
-                        },
-                    )
-                }
-                EventKind::Left => (Move::Turn(n * space.turn_deg), 0.0),
-                EventKind::Right => (Move::Turn(-n * space.turn_deg), 0.0),
-                EventKind::Combo => continue,
-            });
-        }
-    }
-    let steep = |(m, rise): &(Move, f64), sign: f64| {
-        m.distance() > 0.0 && rise * sign / m.distance() >= STAIRS_SLOPE
-    };
-    let mut out = Vec::with_capacity(raw.len());
-    let mut i = 0;
-    while i < raw.len() {
-        let sign = raw[i].1.signum();
-        if !steep(&raw[i], sign) {
-            out.push(raw[i].0);
-            i += 1;
-            continue;
-        }
-        // Extend over steep walks of the same direction and the turns between them.
-        let (mut end, mut j) = (i, i + 1);
-        while j < raw.len() && (matches!(raw[j].0, Move::Turn(_)) || steep(&raw[j], sign)) {
-            if steep(&raw[j], sign) {
-                end = j;
-            }
-            j += 1;
-        }
-        let flight = &raw[i..=end];
-        let rise: f64 = flight.iter().map(|x| x.1).sum();
-        if rise.abs() >= STAIRS_RISE_M {
-            out.push(Move::Stairs(
-                flight.iter().map(|x| x.0.distance()).sum(),
-                rise,
-            ));
-        } else {
-            out.extend(flight.iter().map(|x| x.0));
-        }
-        i = end + 1;
-    }
-    coalesce(out)
-}
-
-/// Merges neighbouring moves of the same type and drops empty ones (turns that cancel out let the
-/// walks around them join up).
-fn coalesce(moves: Vec<Move>) -> Vec<Move> {
-    let zero = |m: &Move| match m {
-        Move::Walk(d) | Move::Stairs(d, _) => *d <= 1e-9,
-        Move::Turn(a) => wrap_degrees(*a).abs() <= 1e-9,
-    };
-    let mut out: Vec<Move> = Vec::with_capacity(moves.len());
-    for m in moves.into_iter().filter(|m| !zero(m)) {
-        match (out.last_mut(), m) {
-            (Some(Move::Walk(a)), Move::Walk(b)) => *a += b,
-            (Some(Move::Stairs(a, h)), Move::Stairs(b, g)) if h.signum() == g.signum() => {
-                *a += b;
-                *h += g;
-            }
-            (Some(Move::Turn(a)), Move::Turn(b)) => {
-                *a += b;
-                if out.last().is_some_and(zero) {
-                    out.pop();
-                }
-            }
-            _ => out.push(m),
-        }
-    }
-    out
-}
-
-/// Absorbs turns below `min_turn` and level walks below `min_walk` (never the longest walk, never
-/// stairs), repeating until nothing changes.
+/// Absorbs turns below `min_turn`, then level walks below `min_walk`, shortest first (never the
+/// longest walk, never stairs), repeating until nothing changes. A walk stays when the turns on
+/// either side of it would merge into one too small to say while one of them must be said (left
+/// 50, a step, right 20 is still a left turn; merged it would be a slight one).
 fn simplify(moves: Vec<Move>, min_turn: f64, min_walk: f64) -> Vec<Move> {
     let mut moves = coalesce(moves);
     loop {
+        if let Some(i) = moves
+            .iter()
+            .position(|m| matches!(m, Move::Turn(a) if wrap_degrees(*a).abs() < min_turn))
+        {
+            moves.remove(i);
+            moves = coalesce(moves);
+            continue;
+        }
         let longest = moves.iter().map(Move::distance).fold(0.0, f64::max);
-        let drop = moves.iter().position(|m| match m {
-            Move::Turn(a) => wrap_degrees(*a).abs() < min_turn,
-            Move::Walk(d) => *d < min_walk && *d < longest,
-            Move::Stairs(..) => false,
-        });
-        match drop {
+        let erases = |i: usize| {
+            let (Some(Move::Turn(a)), Some(Move::Turn(b))) = (
+                i.checked_sub(1).and_then(|p| moves.get(p)),
+                moves.get(i + 1),
+            ) else {
+                return false;
+            };
+            a.abs().max(b.abs()) >= route::MUST_SAY_TURN_DEG
+                && wrap_degrees(a + b).abs() < route::MUST_SAY_TURN_DEG
+        };
+        let shortest = (0..moves.len())
+            .filter(|&i| matches!(moves[i], Move::Walk(d) if d < min_walk && d < longest))
+            .filter(|&i| !erases(i))
+            .min_by(|&i, &j| moves[i].distance().total_cmp(&moves[j].distance()));
+        match shortest {
             Some(i) => {
                 moves.remove(i);
                 moves = coalesce(moves);
@@ -452,6 +356,8 @@ fn r2r(route: &[Move], verbosity: u8, rest_m: Option<f64>) -> String {
 const TRANSITIONS: [&str; 5] = ["Then", "After that", "Next", "Now", "From there"];
 
 fn rxr_turn(a: f64, verbosity: u8) -> String {
+    // 255 degrees left is said as 105 to the right.
+    let a = wrap_degrees(a);
     let (dir, deg) = (side(a), degrees(a));
     match (turn_size(a), verbosity) {
         (Some(TurnSize::Slight), 0) => format!("make a slight {dir}"),
@@ -538,6 +444,7 @@ fn rxr(route: &[Move], verbosity: u8, rest_m: Option<f64>) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::record::EventKind;
     use proptest::prelude::*;
 
     fn r2r() -> Writer {
@@ -742,6 +649,25 @@ mod tests {
                 check_vocabulary(&t)?;
                 // Deterministic.
                 prop_assert_eq!(&t, &Writer { style }.describe_moves(&route));
+            }
+        }
+
+        /// Every turn that must be said is said, on its side; no turn or stairs is invented.
+        #[test]
+        fn what_it_says_is_faithful_to_the_route(route in proptest::collection::vec(
+            prop_oneof![
+                3 => (1u32..40).prop_map(|n| Move::Walk(n as f64 * 0.25)),
+                1 => (4u32..40, prop_oneof![-4.0f64..-1.0, 1.0f64..4.0])
+                    .prop_map(|(n, h)| Move::Stairs(n as f64 * 0.25, h)),
+                3 => (-12i32..=12).prop_map(|n| Move::Turn(n as f64 * 15.0)),
+            ],
+            0..10,
+        )) {
+            use crate::metrics::faithfulness::{Options, assess};
+            for style in [Style::R2r, Style::Rxr] {
+                let t = Writer { style }.describe_moves(&route);
+                let f = assess(&t, &route, &Options::default());
+                prop_assert_eq!(f.score(), 1.0, "{:?}\n{}\n{:?}", route, t, f);
             }
         }
     }

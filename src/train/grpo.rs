@@ -34,7 +34,8 @@ use super::reward::{Extras, Reward, Weights};
 use super::sft::{
     EvalScores, EvalSet, epoch_order, evaluate, load_moments, memory, state_json, steps_per_epoch,
 };
-use crate::record::{Event, Record};
+use crate::record::Record;
+use crate::route::Move;
 use crate::speaker::Style;
 use crate::speaker::vlm::{Layout, Prepared, prepare};
 use crate::stage::Progress;
@@ -321,7 +322,7 @@ pub fn backward(
 // ---------------------------------------------------------------------------------------------
 // Prompts and rollouts.
 
-/// One prompt of the data: a record's inputs, its trajectory's references and events, and the
+/// One prompt of the data: a record's inputs, its trajectory's references and route, and the
 /// temperature its rollouts are sampled at.
 pub struct Prompt {
     /// The record's id.
@@ -330,8 +331,8 @@ pub struct Prompt {
     pub inputs: Prepared,
     /// The references the completions are scored against.
     pub references: Vec<String>,
-    /// The record's events (for the faithfulness term).
-    pub events: Vec<Event>,
+    /// The record's route (for the faithfulness term).
+    pub route: Vec<Move>,
     /// The rollouts' sampling temperature.
     pub temperature: f64,
 }
@@ -424,7 +425,7 @@ pub fn prompts(
                 id: r.id.clone(),
                 inputs,
                 references,
-                events: r.events.clone().unwrap_or_default(),
+                route: crate::route::of(r).unwrap_or_default(),
                 temperature: temperature.unwrap_or(temperature_for(style)),
             })
         })
@@ -713,12 +714,12 @@ pub fn optimiser(model: &TrainModel, opts: &GrpoOptions) -> Result<AdamW, TrainE
     Ok(AdamW::mixed(params, vec![group, group])?)
 }
 
-/// The held-out set with the events of each prompt (for the reward's extra terms).
+/// The held-out set with the route of each prompt (for the reward's extra terms).
 pub struct HeldOut {
     /// The prompts and references.
     pub set: EvalSet,
-    /// Each prompt's events.
-    pub events: Vec<Vec<Event>>,
+    /// Each prompt's route.
+    pub routes: Vec<Vec<Move>>,
 }
 
 /// The held-out scores of `model`, with the mean reward of its greedy instructions.
@@ -731,8 +732,8 @@ pub fn evaluate_reward(
     let rewards: Vec<f64> = texts
         .iter()
         .zip(&held.set.references)
-        .zip(&held.events)
-        .map(|((t, refs), events)| reward.rewards(std::slice::from_ref(t), refs, events)[0])
+        .zip(&held.routes)
+        .map(|((t, refs), route)| reward.rewards(std::slice::from_ref(t), refs, route)[0])
         .collect();
     scores.reward = Some(mean(&rewards));
     Ok(scores)
@@ -847,7 +848,7 @@ impl Run<'_> {
                 let texts: Vec<String> = out.iter().map(|(t, _)| t.clone()).collect();
                 tokens += out.iter().map(|(_, n)| n).sum::<usize>();
                 let scores = reward.scores(&texts, &p.references);
-                let rewards = reward.rewards(&texts, &p.references, &p.events);
+                let rewards = reward.rewards(&texts, &p.references, &p.route);
                 for (s, t) in scores.iter().zip(&texts) {
                     for (name, v) in [
                         ("bleu1", s.bleu1),
@@ -862,7 +863,7 @@ impl Run<'_> {
                         metrics
                             .entry("extra".into())
                             .or_default()
-                            .push(reward.extra(t, &p.events));
+                            .push(reward.extra(t, &p.route));
                     }
                 }
                 if objective::advantages(&rewards).iter().all(|&a| a == 0.0) {

@@ -17,7 +17,7 @@ use crate::metrics::cider::DocumentFrequency;
 use crate::metrics::corpus::score_sentence;
 use crate::metrics::meteor::Meteor;
 use crate::metrics::{faithfulness, ptb};
-use crate::record::Event;
+use crate::route::Move;
 
 /// How much each metric counts.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -52,9 +52,9 @@ impl Default for Weights {
 pub struct Extras {
     /// A length window: no penalty inside it, else the authors' (unused) length penalty.
     pub length: Option<LengthWindow>,
-    /// The weight of turn faithfulness ([`faithfulness::score`] against the record's events).
+    /// The weight of faithfulness ([`faithfulness::assess`] against the record's route).
     pub faithfulness: f64,
-    /// An event turns when it rotates at least this many degrees (for faithfulness).
+    /// Route turns of at least this many degrees must be said (for faithfulness).
     pub min_turn_deg: f64,
 }
 
@@ -191,17 +191,17 @@ impl Reward {
         &self,
         completions: &[String],
         references: &[String],
-        events: &[Event],
+        route: &[Move],
     ) -> Vec<f64> {
         self.scores(completions, references)
             .iter()
             .zip(completions)
-            .map(|(s, c)| s.total(&self.weights) + self.extra(c, events))
+            .map(|(s, c)| s.total(&self.weights) + self.extra(c, route))
             .collect()
     }
 
     /// The extra terms of `completion`.
-    pub fn extra(&self, completion: &str, events: &[Event]) -> f64 {
+    pub fn extra(&self, completion: &str, route: &[Move]) -> f64 {
         let e = &self.extras;
         let length = e
             .length
@@ -209,8 +209,11 @@ impl Reward {
         let turns = if e.faithfulness == 0.0 {
             0.0
         } else {
-            let turns: Vec<f64> = events.iter().map(|e| e.turn_deg).collect();
-            e.faithfulness * faithfulness::score(completion, &turns, e.min_turn_deg)
+            let opts = faithfulness::Options {
+                min_turn_deg: e.min_turn_deg,
+                ..faithfulness::Options::default()
+            };
+            e.faithfulness * faithfulness::assess(completion, route, &opts).score()
         };
         length + turns
     }
@@ -280,17 +283,9 @@ mod tests {
         assert!((w.penalty(50) + 0.3 * 10.0 / 40.0).abs() < 1e-12);
         assert_eq!(w.penalty(200), -0.3);
         let mut reward = Reward::new(&[texts(&["Turn left."])], None, Weights::default());
-        let event: Event = serde_json::from_value(serde_json::json!({
-            "kind": "left", "count": 6, "start_step": 0, "end_step": 5,
-            "forward_m": 0.0, "turn_deg": 90.0, "text": "turn left 90 degrees"
-        }))
-        .unwrap();
+        let route = [Move::Turn(90.0)];
         let refs = texts(&["Turn left."]);
-        let plain = reward.rewards(
-            &texts(&["Turn right."]),
-            &refs,
-            std::slice::from_ref(&event),
-        );
+        let plain = reward.rewards(&texts(&["Turn right."]), &refs, &route);
         reward.extras = Extras {
             length: Some(LengthWindow {
                 lo: 3,
@@ -300,7 +295,7 @@ mod tests {
             faithfulness: 0.5,
             min_turn_deg: 30.0,
         };
-        let got = reward.rewards(&texts(&["Turn right.", "Turn left."]), &refs, &[event]);
+        let got = reward.rewards(&texts(&["Turn right.", "Turn left."]), &refs, &route);
         // "Turn right." is one word short and states the wrong turn.
         assert!((got[0] - (plain[0] - 0.3 / 3.0)).abs() < 1e-12);
         assert!(got[1] - got[0] > 0.5);

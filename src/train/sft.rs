@@ -205,7 +205,7 @@ pub fn evaluate(
             id: s.id.clone(),
             candidate: t.clone(),
             references: refs.clone(),
-            turns: None,
+            route: None,
         })
         .collect();
     let opts = Options {

@@ -411,8 +411,8 @@ fn eval_scores_records_and_reports_what_it_cannot_compute() {
     .stdout();
     assert!(
         table.contains("BLEU-4")
-            && table.contains("METEOR   unavailable:")
-            && table.contains("items    2"),
+            && table.contains("METEOR    unavailable:")
+            && table.contains("items     2"),
         "{table}"
     );
 

@@ -30,7 +30,7 @@ fn fixture_items() -> Vec<Item> {
                 .iter()
                 .map(|r| ptb::normalise_whitespace(r.as_str().unwrap()))
                 .collect(),
-            turns: None,
+            route: None,
         })
         .collect()
 }
@@ -177,54 +177,113 @@ fn the_grpo_reward_equals_the_per_item_scores() {
     }
 }
 
-/// With events in every record, `vti eval` also reports turn faithfulness (the mean of each
-/// item's score, in the table, the JSON and per item); without them it does not.
+/// With events in every record, `vti eval` also reports faithfulness (the mean of each item's
+/// score, in the table, the JSON and per item); without them it does not. `--faithfulness` gives
+/// the breakdown and scores records that have no references.
 #[test]
-fn eval_reports_turn_faithfulness_when_records_have_events() {
+fn eval_reports_faithfulness_when_records_have_events() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let event = |deg: f64| {
-        serde_json::json!({"kind": if deg > 0.0 { "left" } else { "right" },
-        "count": 3, "start_step": 0, "end_step": 2, "forward_m": 0.0, "turn_deg": deg, "text": ""})
+    let event = |kind: &str, count: u32| {
+        let deg = match kind {
+            "left" => 15.0 * count as f64,
+            "right" => -15.0 * count as f64,
+            _ => 0.0,
+        };
+        let metres = if kind == "forward" {
+            0.25 * count as f64
+        } else {
+            0.0
+        };
+        serde_json::json!({"kind": kind, "count": count, "start_step": 0, "end_step": 0,
+            "forward_m": metres, "turn_deg": deg, "text": ""})
+    };
+    let events = serde_json::json!([event("left", 6), event("forward", 8), event("right", 6)]);
+    let record = |id: &str, text: &str| {
+        serde_json::json!({"vti": 2, "id": id, "instruction": text, "references": ["Go left and right."],
+            "action_space": {"forward_m": 0.25, "turn_deg": 15.0}, "events": events})
     };
     let records = [
         // Both turns right: 1.
-        serde_json::json!({"vti": 2, "id": "a", "instruction": "Turn left, then turn right.",
-            "references": ["Go left and right."], "events": [event(90.0), event(-90.0)]}),
-        // One turn of two substituted, and a 15-degree event that is no turn: 0.5.
-        serde_json::json!({"vti": 2, "id": "b", "instruction": "Turn left, then left again.",
-            "references": ["Go left and right."], "events": [event(90.0), event(-15.0), event(-90.0)]}),
+        record("a", "Turn left, walk two metres, then turn right."),
+        // One of two turns on the wrong side: 0.5.
+        record("b", "Turn left, then left again."),
+        // Both turns left out: 0.
+        record("c", "Walk two metres."),
     ];
     let text: String = records.iter().map(|r| format!("{r}\n")).collect();
     std::fs::write(d.join("p.jsonl"), &text).unwrap();
     let table = crate::common::vti(&["eval", "p.jsonl", "--per-item", "items.jsonl"], b"", d).ok();
     assert!(
-        table.stdout().contains("Turns    0.7500"),
+        table.stdout().contains("Faithful  0.5000"),
         "{}",
         table.stdout()
     );
+    assert!(!table.stdout().contains("Direction"), "{}", table.stdout());
     let per_item: Vec<f64> = std::fs::read_to_string(d.join("items.jsonl"))
         .unwrap()
         .lines()
         .map(|l| {
-            serde_json::from_str::<Value>(l).unwrap()["Turns"]
+            serde_json::from_str::<Value>(l).unwrap()["Faithful"]
                 .as_f64()
                 .unwrap()
         })
         .collect();
-    assert_eq!(per_item, [1.0, 0.5]);
-    let json = crate::common::vti(&["eval", "--format", "json", "p.jsonl"], b"", d).ok();
-    assert_eq!(json.records()[0]["Turns"], 0.75);
-    // A 100-degree threshold leaves no turns in the events: every stated turn is one too many.
-    let strict = crate::common::vti(&["eval", "--min-turn-deg", "100", "p.jsonl"], b"", d).ok();
-    assert!(
-        strict.stdout().contains("Turns    0.0000"),
-        "{}",
-        strict.stdout()
+    assert_eq!(per_item, [1.0, 0.5, 0.0]);
+    let json = crate::common::vti(
+        &["eval", "--format", "json", "--faithfulness", "p.jsonl"],
+        b"",
+        d,
+    )
+    .ok();
+    let json = &json.records()[0];
+    assert_eq!(json["Faithful"], 0.5);
+    let f = &json["faithfulness"];
+    // 3 right sides of 4 aligned turns; 2 of 6 route turns left out; nothing invented.
+    assert_eq!(
+        (f["direction"].as_f64(), f["missing"].as_f64()),
+        (Some(0.75), Some(2.0 / 6.0))
     );
-    let mut bare = records[0].clone();
-    bare.as_object_mut().unwrap().remove("events");
-    std::fs::write(d.join("q.jsonl"), format!("{bare}\n{}\n", records[1])).unwrap();
+    assert_eq!(
+        (f["invented"].as_f64(), f["exact"].as_f64()),
+        (Some(0.0), Some(1.0 / 3.0))
+    );
+    // Turns under 100 degrees need not be said: "walk two metres" is faithful then.
+    let lax = crate::common::vti(&["eval", "--min-turn-deg", "100", "p.jsonl"], b"", d).ok();
+    assert!(
+        lax.stdout().contains("Faithful  0.8333"),
+        "{}",
+        lax.stdout()
+    );
+    // Without references, --faithfulness scores faithfulness alone.
+    let bare: String = records
+        .iter()
+        .map(|r| {
+            let mut r = r.clone();
+            r.as_object_mut().unwrap().remove("references");
+            format!("{r}\n")
+        })
+        .collect();
+    std::fs::write(d.join("bare.jsonl"), bare).unwrap();
+    let alone = crate::common::vti(&["eval", "--faithfulness", "bare.jsonl"], b"", d).ok();
+    assert!(
+        alone.stdout().contains("Faithful  0.5000"),
+        "{}",
+        alone.stdout()
+    );
+    assert!(
+        alone.stdout().contains("Direction 0.7500"),
+        "{}",
+        alone.stdout()
+    );
+    assert!(!alone.stdout().contains("BLEU"), "{}", alone.stdout());
+    crate::common::vti(&["eval", "bare.jsonl"], b"", d).fails();
+    // Without events there is nothing to check against.
+    let mut no_events = records[0].clone();
+    no_events.as_object_mut().unwrap().remove("events");
+    std::fs::write(d.join("q.jsonl"), format!("{no_events}\n{}\n", records[1])).unwrap();
     let out = crate::common::vti(&["eval", "q.jsonl"], b"", d).ok();
-    assert!(!out.stdout().contains("Turns"), "{}", out.stdout());
+    assert!(!out.stdout().contains("Faithful"), "{}", out.stdout());
+    let err = crate::common::vti(&["eval", "--faithfulness", "q.jsonl"], b"", d).fails();
+    assert!(err.stderr().contains("no events"), "{}", err.stderr());
 }

@@ -97,8 +97,9 @@ fn sha256(data: &[u8]) -> String {
     String::from_utf8(out.stdout).unwrap()[..64].to_string()
 }
 
-/// The redesign of issue 13 changed nothing on val_seen: keyframes and instructions, both
-/// presets, hash as the vti of commit 949b76a's did (`tests/fixtures/before/val_seen.sha256`).
+/// The redesign of issue 13 changed nothing on val_seen: keyframes, both presets, hash as the vti
+/// of commit 949b76a's did (`tests/fixtures/before/val_seen.sha256`); the built-in speaker's
+/// instructions are faithful to every route.
 #[test]
 #[cfg_attr(
     not(r2r_ce_data),
@@ -127,18 +128,28 @@ fn val_seen_gives_what_it_gave_before() {
     let old = |out: Vec<u8>| {
         crate::same_results::as_version_1(&String::from_utf8(out).unwrap()).into_bytes()
     };
+    // The built-in speaker's wording changed since (issue 17: it no longer leaves out turns that
+    // must be said), so the instructions are checked for that instead of against the old bytes;
+    // describe adds nothing else to the keyframes' records.
     let mut got = String::new();
     for preset in ["reference", "paper"] {
         let kf = vti(&["keyframes", "--preset", preset], imported.clone());
         let described = vti(&["describe", "--format", "jsonl"], kf.clone());
-        let text = vti(&["describe"], kf.clone());
-        for (name, bytes) in [
-            ("kf.jsonl", old(kf)),
-            ("described.jsonl", old(described)),
-            ("described.txt", text),
-        ] {
-            got.push_str(&format!("{}  {preset}.{name}\n", sha256(&bytes)));
-        }
+        got.push_str(&format!("{}  {preset}.kf.jsonl\n", sha256(&old(kf))));
+        let eval = vti(
+            &["eval", "--faithfulness", "--meteor-data", "none"],
+            described,
+        );
+        let eval = String::from_utf8(eval).unwrap();
+        assert!(
+            eval.contains("Faithful  1.0000") && eval.contains("Exact     1.0000"),
+            "{preset}: {eval}"
+        );
     }
+    let want: String = want
+        .lines()
+        .filter(|l| l.ends_with("kf.jsonl"))
+        .map(|l| format!("{l}\n"))
+        .collect();
     assert_eq!(got, want);
 }

@@ -1,8 +1,8 @@
 //! The redesign of the stages (issue 13) changed nothing that vti computes: the outputs of
 //! `tests/fixtures/before/`, written by the vti of commit 949b76a with
 //! `scripts/fixtures/make_before_outputs.sh`, are what this vti writes, byte for byte, once its
-//! records are read back in the old schema (version 1, no `step_poses`); and `vti video` gives
-//! what the pipe of stages gives.
+//! records are read back in the old schema (version 1, no `step_poses`), but for the built-in
+//! speaker's wording, changed since; and `vti video` gives what the pipe of stages gives.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -35,6 +35,20 @@ pub fn as_version_1(jsonl: &str) -> String {
     out
 }
 
+/// Records without what the speaker wrote (`instruction`, `speaker`): the built-in speaker's
+/// wording changed in issue 17 (it no longer leaves out turns that must be said), nothing else.
+pub fn unspoken(jsonl: &str) -> String {
+    let mut out = String::new();
+    for line in jsonl.lines() {
+        let mut v: serde_json::Value = serde_json::from_str(line).unwrap();
+        let o = v.as_object_mut().unwrap();
+        o.remove("instruction");
+        o.remove("speaker");
+        out.push_str(&format!("{v}\n"));
+    }
+    out
+}
+
 /// `sha256sum` of every file under `dir`, as `make_before_outputs.sh` lists them.
 pub fn file_hashes(dir: &Path) -> String {
     let out = Command::new("sh")
@@ -49,8 +63,9 @@ pub fn file_hashes(dir: &Path) -> String {
 
 #[test]
 fn the_main_command_gives_what_it_gave_before() {
-    let r = vti(&["video", "examples/tour/tour.mp4"], b"", &root()).ok();
-    assert_eq!(r.stdout(), before("tour.txt"));
+    let text = vti(&["video", "examples/tour/tour.mp4"], b"", &root())
+        .ok()
+        .stdout();
 
     let dir = tempfile::tempdir().unwrap();
     let work = dir.path().join("work");
@@ -73,7 +88,15 @@ fn the_main_command_gives_what_it_gave_before() {
     )
     .ok()
     .stdout();
-    assert_eq!(as_version_1(&one), before("tour.jsonl"));
+    assert_eq!(
+        unspoken(&as_version_1(&one)),
+        unspoken(&before("tour.jsonl"))
+    );
+    let record: serde_json::Value = serde_json::from_str(one.lines().next().unwrap()).unwrap();
+    assert_eq!(
+        text,
+        format!("{}\n", record["instruction"].as_str().unwrap())
+    );
     assert_eq!(file_hashes(&work), before("tour.files.sha256"));
 
     // The same stages one per process.
@@ -137,8 +160,8 @@ fn the_bundled_episodes_give_what_they_gave_before() {
             .ok()
             .stdout();
         assert_eq!(
-            as_version_1(&described),
-            before(&format!("r2r-ce-tiny.{preset}.jsonl")),
+            unspoken(&as_version_1(&described)),
+            unspoken(&before(&format!("r2r-ce-tiny.{preset}.jsonl"))),
             "{preset}"
         );
     }

@@ -143,11 +143,12 @@ pub(in crate::cli) struct GrpoArgs {
     /// The largest length penalty.
     #[arg(long, default_value_t = 0.3)]
     length_weight: f64,
-    /// Reward weight of turn faithfulness: the turns the text names against the record's events.
+    /// Reward weight of faithfulness: the turns and stairs the text states against the record's
+    /// route (as `vti eval --faithfulness` scores it).
     #[arg(long, default_value_t = 0.0)]
     faithfulness: f64,
-    /// An event is a turn for faithfulness when it rotates at least this many degrees.
-    #[arg(long, default_value_t = 30.0)]
+    /// For faithfulness, route turns of at least this many degrees must be said.
+    #[arg(long, default_value_t = 45.0)]
     min_turn_deg: f64,
     /// METEOR's data [default: meteor/ in vti's data directory].
     #[arg(long, value_name = "DIR")]
@@ -406,9 +407,9 @@ pub(super) fn run(a: GrpoArgs, g: &Globals) -> anyhow::Result<()> {
                 meteor,
                 max_new_tokens: options.max_new_tokens,
             },
-            events: eval_records
+            routes: eval_records
                 .iter()
-                .map(|r| r.events.clone().unwrap_or_default())
+                .map(|r| crate::route::of(r).unwrap_or_default())
                 .collect(),
         })
     };
