@@ -22,7 +22,8 @@ use crate::record::Record;
 /// One video to process, with what the manifest says about its camera and extent.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Item {
-    /// Unique name: the video's path relative to the folder (or as given), extension dropped.
+    /// Unique name: the video's path relative to the folder (or the manifest), extension dropped,
+    /// `-` between folders.
     pub id: String,
     /// The video.
     pub video: PathBuf,
@@ -124,13 +125,14 @@ pub fn discover(inputs: &[PathBuf]) -> Result<Vec<Item>> {
     Ok(items)
 }
 
-/// A path without its extension, with `/` between components.
+/// A path without its extension, its components joined by `-` (an id names a folder of the work
+/// directory, so it has no `/`).
 fn id_of(rel: &Path) -> String {
     let s = rel.with_extension("");
     s.components()
         .map(|c| c.as_os_str().to_string_lossy().into_owned())
         .collect::<Vec<_>>()
-        .join("/")
+        .join("-")
 }
 
 fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
@@ -348,9 +350,9 @@ pub enum Outcome {
     Failed(String),
 }
 
-/// `/` in an id becomes a folder; nothing else needs escaping, since ids come from paths.
+/// An id as a file name (a manifest's ids may have any characters).
 fn file_name(id: &str) -> String {
-    id.replace(['\\', ':'], "_")
+    id.replace(['/', '\\', ':'], "_")
 }
 
 impl Store {
@@ -521,7 +523,7 @@ mod tests {
         )
         .unwrap();
         let items = manifest(&csv).unwrap();
-        assert_eq!(items[0].id, "a/x");
+        assert_eq!(items[0].id, "a-x");
         assert_eq!(items[0].video, dir.path().join("a/x.mp4"));
         assert_eq!(
             (items[0].fov, items[0].eye_height, items[0].end),

@@ -38,7 +38,7 @@ pub(super) enum Command {
     /// Import a dataset as records: VLN-CE episodes (R2R-CE, RxR-CE) or the authors' layout.
     #[command(subcommand, after_help = IMPORT_EXAMPLES)]
     Import(Import),
-    /// Export records with keyframes in the authors' layout.
+    /// Export records: generated instructions into VLN-CE episodes, or the authors' layout.
     #[command(subcommand)]
     Export(Export),
 }
@@ -61,6 +61,37 @@ pub(super) enum Export {
     /// The authors' rendered layout, for their trainer.
     #[command(long_about = AUTHORS_HELP)]
     Authors(AuthorsExport),
+    /// Generated instructions into VLN-CE episode files (augmentation data, the paper's Setting B).
+    #[command(long_about = VLNCE_EXPORT_HELP, after_help = VLNCE_EXPORT_EXAMPLES)]
+    Vlnce(VlnceExport),
+}
+
+const VLNCE_EXPORT_HELP: &str = "\
+Writes the episodes of a VLN-CE episodes file (R2R-CE, RxR-CE) with the instructions of records
+in place of the human ones, for training a navigation agent on generated instructions (the
+paper's Setting B). Each episode is copied whole but for instruction.instruction_text, replaced,
+and instruction.instruction_tokens, dropped (they index the old text's vocabulary); episodes that
+no record gives an instruction are left out. A record stands for the episodes named in its
+source.episode_id or source.episode_ids (records of `vti dataset import`, per episode or per
+trajectory), or else for every episode of its source.trajectory_id. The output is gzip-compressed
+when its name ends in .gz, and written atomically.";
+
+const VLNCE_EXPORT_EXAMPLES: &str = "\
+Examples:
+  vti dataset import r2r-ce --episodes train.json.gz | vti keyframes | vti describe \\
+    --format jsonl > described.jsonl
+  vti dataset export vlnce --template train.json.gz --out train_generated.json.gz described.jsonl";
+
+#[derive(Debug, clap::Args)]
+pub(super) struct VlnceExport {
+    /// Record files (JSON Lines, - for stdin) with instructions.
+    records: Vec<PathBuf>,
+    /// The VLN-CE episodes file whose episodes are copied.
+    #[arg(long, value_name = "FILE")]
+    template: PathBuf,
+    /// The episodes file to write (.json or .json.gz).
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
 }
 
 const AUTHORS_HELP: &str = "\
@@ -132,16 +163,20 @@ pub(super) fn run(cmd: Command, g: &super::Globals) -> anyhow::Result<()> {
             return Ok(());
         }
         Command::Export(Export::Authors(a)) => {
-            let mut records = Vec::new();
-            for path in crate::io::or_stdin(a.records) {
-                let mut reader =
-                    crate::record::RecordReader::new(crate::io::open_input(&path)?, &path);
-                while let Some((_, r)) = reader.next_record()? {
-                    records.push(r);
-                }
-            }
+            let records = read_all(a.records)?;
             let n = authors::export(&records, &g.workdir(), &a.out)?;
             eprintln!("vti: wrote {n} episodes to {}", a.out.display());
+            return Ok(());
+        }
+        Command::Export(Export::Vlnce(a)) => {
+            let records = read_all(a.records)?;
+            let done = crate::datasets::vlnce::export(&a.template, &records, &a.out)?;
+            eprintln!(
+                "vti: wrote {} episodes with generated instructions to {} ({} without one left out)",
+                done.written,
+                a.out.display(),
+                done.left_out
+            );
             return Ok(());
         }
     };
@@ -166,4 +201,16 @@ pub(super) fn run(cmd: Command, g: &super::Globals) -> anyhow::Result<()> {
     }
     out.finish()?;
     Ok(())
+}
+
+/// Every record of `paths` (stdin when none).
+fn read_all(paths: Vec<PathBuf>) -> anyhow::Result<Vec<crate::record::Record>> {
+    let mut records = Vec::new();
+    for path in crate::io::or_stdin(paths) {
+        let mut reader = crate::record::RecordReader::new(crate::io::open_input(&path)?, &path);
+        while let Some((_, r)) = reader.next_record()? {
+            records.push(r);
+        }
+    }
+    Ok(records)
 }

@@ -410,6 +410,113 @@ fn derive_steps(start: Pose, ep: &RawEpisode, space: ActionSpace) -> Vec<Step> {
     steps
 }
 
+/// How an export went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Exported {
+    /// Episodes written, each with its generated instruction.
+    pub written: usize,
+    /// Template episodes left out: no record gave them an instruction.
+    pub left_out: usize,
+}
+
+/// Writes the episodes of `template` (a VLN-CE episodes file) that `records` give an instruction
+/// to `out` (gzip-compressed when it ends in `.gz`), atomically: each episode copied whole but for
+/// `instruction.instruction_text`, which becomes the record's instruction, and
+/// `instruction.instruction_tokens`, dropped (they index the original text's vocabulary). A record
+/// stands for the episodes in its `source.episode_id` / `source.episode_ids`, or, without those,
+/// for every episode of its `source.trajectory_id` (the paper's Setting B: generated instructions
+/// as augmentation data). Two records for one episode are an error.
+pub fn export(template: &Path, records: &[Record], out: &Path) -> Result<Exported> {
+    let mut file: serde_json::Map<String, Value> = read_json(template, "episodes")?;
+    let Some(Value::Array(episodes)) = file.remove("episodes") else {
+        return Err(Error::Dataset {
+            path: template.into(),
+            message: "no \"episodes\" list".into(),
+        });
+    };
+    let (mut by_episode, mut by_trajectory) = (HashMap::new(), HashMap::new());
+    for r in records {
+        let Some(text) = r.instruction.as_deref() else {
+            continue;
+        };
+        let Some(src) = r.source.as_ref() else {
+            return Err(Error::Unusable {
+                id: r.id.clone(),
+                message: "has no source naming its episode or trajectory".into(),
+            });
+        };
+        let mut ids: Vec<String> = src.episode_ids.iter().flatten().map(id_string).collect();
+        ids.extend(src.episode_id.as_ref().map(id_string));
+        let (table, keys) = match (ids.is_empty(), src.trajectory_id.as_ref()) {
+            (false, _) => (&mut by_episode, ids),
+            (true, Some(t)) => (&mut by_trajectory, vec![id_string(t)]),
+            (true, None) => {
+                return Err(Error::Unusable {
+                    id: r.id.clone(),
+                    message: "has no source.episode_id, episode_ids or trajectory_id".into(),
+                });
+            }
+        };
+        for key in keys {
+            if table.insert(key.clone(), text.to_string()).is_some() {
+                return Err(Error::Unusable {
+                    id: r.id.clone(),
+                    message: format!("is the second record with an instruction for {key}"),
+                });
+            }
+        }
+    }
+    let mut kept = Vec::new();
+    let total = episodes.len();
+    for mut ep in episodes {
+        let text = ep
+            .get("episode_id")
+            .map(id_string)
+            .and_then(|id| by_episode.get(&id))
+            .or_else(|| {
+                ep.get("trajectory_id")
+                    .map(id_string)
+                    .and_then(|t| by_trajectory.get(&t))
+            });
+        let Some(text) = text else { continue };
+        let Some(instruction) = ep.get_mut("instruction").and_then(Value::as_object_mut) else {
+            return Err(Error::Dataset {
+                path: template.into(),
+                message: "an episode has no \"instruction\" object".into(),
+            });
+        };
+        instruction.insert("instruction_text".into(), Value::String(text.clone()));
+        instruction.remove("instruction_tokens");
+        kept.push(ep);
+    }
+    let written = kept.len();
+    let mut whole = serde_json::Map::new();
+    whole.insert("episodes".into(), Value::Array(kept));
+    // Other top-level keys (R2R-CE's instruction_vocab) are kept as they were.
+    whole.extend(file);
+    let bytes =
+        serde_json::to_vec(&Value::Object(whole)).map_err(|e| Error::Usage(e.to_string()))?;
+    let gz = out.extension().is_some_and(|e| e == "gz");
+    crate::workdir::write_file(out, |tmp| {
+        if gz {
+            use std::io::Write;
+            let mut enc = flate2::write::GzEncoder::new(
+                std::fs::File::create(tmp)?,
+                flate2::Compression::default(),
+            );
+            enc.write_all(&bytes)?;
+            enc.finish().map(|_| ())
+        } else {
+            std::fs::write(tmp, &bytes)
+        }
+    })
+    .map_err(|e| Error::io(out, e))?;
+    Ok(Exported {
+        written,
+        left_out: total - written,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

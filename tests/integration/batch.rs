@@ -1,0 +1,295 @@
+//! `vti batch`: a folder of synthetic tours of several sizes and codecs, two of them broken, run
+//! whole and in three shards with a kill in the middle, gives the same results; and generated
+//! instructions exported into VLN-CE episodes read back as those instructions.
+
+use std::path::Path;
+use std::process::Command;
+
+use serde_json::Value;
+
+use crate::common::vti;
+
+/// The records of `results.jsonl` without their timings (which differ from run to run).
+fn results(out: &Path) -> Vec<Value> {
+    std::fs::read_to_string(out.join("results.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: Value = serde_json::from_str(l).unwrap();
+            v["batch"].as_object_mut().unwrap().remove("seconds");
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn a_sharded_batch_resumed_after_a_kill_gives_the_results_of_one_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let tours = d.join("tours");
+    std::fs::create_dir_all(tours.join("more")).unwrap();
+    let sizes = ["320x240", "256x192", "192x256", "160x120"];
+    for k in 0..10 {
+        let name = if k % 3 == 0 {
+            format!("more/t{k}.mp4")
+        } else {
+            format!("t{k}.mp4")
+        };
+        let seed = (k + 1).to_string();
+        let actions = if k % 2 == 0 {
+            "1,1,1,2,2,2,1,1,1"
+        } else {
+            "1,1,3,3,3,1,1"
+        };
+        vti(
+            &[
+                "synth",
+                "--size",
+                sizes[k % 4],
+                "--fps",
+                "10",
+                "--seed",
+                &seed,
+                "--actions",
+                actions,
+                &name,
+            ],
+            b"",
+            &tours,
+        )
+        .ok();
+    }
+    // Other codecs and containers.
+    for (from, to, codec) in [
+        ("t1.mp4", "t1-vp9.webm", "libvpx-vp9"),
+        ("t2.mp4", "t2-mjpeg.avi", "mjpeg"),
+    ] {
+        let status = Command::new("ffmpeg")
+            .args(["-v", "error", "-y", "-i", from, "-c:v", codec, to])
+            .current_dir(&tours)
+            .status()
+            .expect("ffmpeg runs (scripts/setup.sh installs it)");
+        assert!(status.success(), "{to}");
+    }
+    // Two broken videos: not a video at all, and one cut short.
+    std::fs::write(tours.join("junk.mp4"), b"not a video").unwrap();
+    let whole = std::fs::read(tours.join("t4.mp4")).unwrap();
+    std::fs::write(tours.join("cut.mp4"), &whole[..whole.len() / 3]).unwrap();
+    let n_videos = 14;
+
+    // One uninterrupted run: the broken ones fail with their reason, the rest are done.
+    let one = d.join("one");
+    let run = vti(&["batch", "tours", "--out", "one", "--jobs", "2"], b"", d);
+    assert!(!run.out.status.success());
+    assert!(
+        run.stdout().is_empty(),
+        "stdout carries no data: {}",
+        run.stdout()
+    );
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(one.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(
+        (summary["items"].as_u64(), summary["failed"].as_u64()),
+        (Some(n_videos), Some(2))
+    );
+    assert_eq!(summary["done"].as_u64(), Some(n_videos - 2));
+    let failures = std::fs::read_to_string(one.join("failures.jsonl")).unwrap();
+    let failed: Vec<String> = failures
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<Value>(l).unwrap()["item"]
+                .as_str()
+                .unwrap()
+                .to_string()
+        })
+        .collect();
+    assert_eq!(failed, ["cut", "junk"]);
+    let want = results(&one);
+    assert_eq!(want.len() as u64, n_videos - 2);
+    for r in &want {
+        assert!(
+            r["instruction"].as_str().is_some_and(|t| !t.is_empty()),
+            "{r}"
+        );
+        assert!(r["faithfulness"]["score"].as_f64().is_some(), "{r}");
+        assert!(!r["camera_path"].as_array().unwrap().is_empty());
+        let kf = r["keyframes"][0]["overlay"].as_str().unwrap();
+        assert!(one.join("work").join(kf).is_file(), "{kf}");
+    }
+    let ids: Vec<&str> = want.iter().map(|r| r["id"].as_str().unwrap()).collect();
+    assert!(
+        ids.contains(&"more-t0") && ids.contains(&"t1-vp9") && ids.contains(&"t2-mjpeg"),
+        "{ids:?}"
+    );
+
+    // Three shards into one folder; the first is killed once it has stored a video, then run again.
+    let sharded = d.join("sharded");
+    let bin = env!("CARGO_BIN_EXE_vti");
+    let mut first = Command::new(bin)
+        .args([
+            "batch", "tours", "--out", "sharded", "--shard", "1/3", "--jobs", "1",
+        ])
+        .current_dir(d)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let stored = |dir: &Path| {
+        std::fs::read_dir(dir.join("items")).map_or(0, |e| {
+            e.filter(|f| f.as_ref().is_ok_and(|f| f.path().is_file()))
+                .count()
+        })
+    };
+    let started = std::time::Instant::now();
+    while stored(&sharded) == 0 && started.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let after_kill = stored(&sharded);
+    assert!(after_kill >= 1);
+    for shard in ["1/3", "2/3", "3/3"] {
+        let r = vti(
+            &["batch", "tours", "--out", "sharded", "--shard", shard],
+            b"",
+            d,
+        );
+        let err = r.stderr();
+        assert!(err.contains(&format!("batch {shard}")), "{err}");
+    }
+    assert_eq!(results(&sharded), want);
+    assert_eq!(
+        std::fs::read_to_string(sharded.join("failures.jsonl")).unwrap(),
+        failures
+    );
+    // A rerun of everything runs nothing but the failures.
+    let again = vti(&["batch", "tours", "--out", "sharded"], b"", d);
+    assert!(
+        again.stderr().contains(&format!(
+            "2 videos run (2 failed), {} already done",
+            n_videos - 2
+        )),
+        "{}",
+        again.stderr()
+    );
+
+    // Bad arguments are one-line errors.
+    let bad = vti(&["batch", "tours", "--out", "x", "--shard", "4/3"], b"", d);
+    assert!(!bad.out.status.success() && bad.stderr().contains("shards are counted from 1"));
+    vti(&["batch", "nothing-here", "--out", "x"], b"", d).fails();
+}
+
+#[test]
+fn generated_instructions_export_into_vlnce_episodes() {
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let episodes = root.join("examples/r2r-ce-tiny/episodes.json");
+    let gt = root.join("examples/r2r-ce-tiny/episodes_gt.json");
+    let imported = vti(
+        &[
+            "dataset",
+            "import",
+            "r2r-ce",
+            "--episodes",
+            episodes.to_str().unwrap(),
+            "--gt",
+            gt.to_str().unwrap(),
+        ],
+        b"",
+        d,
+    )
+    .ok()
+    .stdout();
+    let kf = vti(&["keyframes"], imported.as_bytes(), d).ok().stdout();
+    let described = vti(&["describe", "--format", "jsonl"], kf.as_bytes(), d)
+        .ok()
+        .stdout();
+    // Leave one episode without an instruction.
+    let mut lines: Vec<&str> = described.lines().collect();
+    let dropped: Value = serde_json::from_str(lines.pop().unwrap()).unwrap();
+    std::fs::write(d.join("described.jsonl"), lines.join("\n") + "\n").unwrap();
+    let r = vti(
+        &[
+            "dataset",
+            "export",
+            "vlnce",
+            "--template",
+            episodes.to_str().unwrap(),
+            "--out",
+            "gen.json.gz",
+            "described.jsonl",
+        ],
+        b"",
+        d,
+    )
+    .ok();
+    assert!(
+        r.stderr().contains("1 without one left out"),
+        "{}",
+        r.stderr()
+    );
+    // Read back: the same episodes, with the generated instructions and no tokens.
+    let back = vti(
+        &[
+            "dataset",
+            "import",
+            "r2r-ce",
+            "--episodes",
+            "gen.json.gz",
+            "--gt",
+            gt.to_str().unwrap(),
+        ],
+        b"",
+        d,
+    )
+    .ok()
+    .records();
+    assert_eq!(back.len(), lines.len());
+    for (b, line) in back.iter().zip(&lines) {
+        let a: Value = serde_json::from_str(line).unwrap();
+        assert_eq!(b["source"]["episode_id"], a["source"]["episode_id"]);
+        assert_eq!(b["references"][0], a["instruction"]);
+        assert_eq!(b["steps"], a["steps"]);
+    }
+    assert!(
+        back.iter()
+            .all(|b| b["source"]["episode_id"] != dropped["source"]["episode_id"])
+    );
+    let raw: Value = {
+        use std::io::Read;
+        let mut s = String::new();
+        flate2::read::GzDecoder::new(std::fs::File::open(d.join("gen.json.gz")).unwrap())
+            .read_to_string(&mut s)
+            .unwrap();
+        serde_json::from_str(&s).unwrap()
+    };
+    assert!(
+        raw["episodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|e| e["instruction"].get("instruction_tokens").is_none())
+    );
+    // Two records for one episode are an error, and nothing is written.
+    std::fs::write(
+        d.join("twice.jsonl"),
+        format!("{}\n{}\n", lines[0], lines[0]),
+    )
+    .unwrap();
+    vti(
+        &[
+            "dataset",
+            "export",
+            "vlnce",
+            "--template",
+            episodes.to_str().unwrap(),
+            "--out",
+            "twice.json",
+            "twice.jsonl",
+        ],
+        b"",
+        d,
+    )
+    .fails();
+    assert!(!d.join("twice.json").exists());
+}
