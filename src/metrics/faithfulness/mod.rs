@@ -580,6 +580,67 @@ mod tests {
         assert_eq!((f.stairs_invented, f.score()), (1, 0.0));
     }
 
+    /// Real instructions nobody here wrote (R2R-CE train), labelled by hand:
+    /// tests/fixtures/faithfulness/README.md.
+    #[test]
+    fn the_reader_agrees_with_hand_labels_of_human_instructions() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/faithfulness/r2r_train_annotated.jsonl"
+        );
+        let text = std::fs::read_to_string(path).unwrap();
+        let mut disagree = Vec::new();
+        let lines: Vec<&str> = text.lines().collect();
+        for line in &lines {
+            let v: serde_json::Value = serde_json::from_str(line).unwrap();
+            let labels = |k: &str| -> Vec<String> {
+                v[k].as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_str().unwrap().to_string())
+                    .collect()
+            };
+            let (mut turns, mut stairs) = (Vec::new(), Vec::new());
+            for s in read(v["text"].as_str().unwrap()) {
+                match s {
+                    Stated::Turn(t) => turns.push(
+                        match (t.size, t.side) {
+                            (Size::Around, _) => "A",
+                            (_, Some(Side::Left)) => "L",
+                            (_, Some(Side::Right)) => "R",
+                            (_, None) => "?",
+                        }
+                        .to_string(),
+                    ),
+                    Stated::Stairs(up) => stairs.push(
+                        match up {
+                            Some(true) => "up",
+                            Some(false) => "down",
+                            None => "either",
+                        }
+                        .to_string(),
+                    ),
+                    _ => {}
+                }
+            }
+            if turns != labels("turns") || stairs != labels("stairs") {
+                disagree.push(format!(
+                    "{}: read {turns:?} {stairs:?}, labelled {:?} {:?}",
+                    v["text"],
+                    labels("turns"),
+                    labels("stairs")
+                ));
+            }
+        }
+        assert_eq!(lines.len(), 30);
+        assert!(
+            disagree.len() <= 3,
+            "{} of 30 disagree:\n{}",
+            disagree.len(),
+            disagree.join("\n")
+        );
+    }
+
     #[test]
     fn the_summary_pools_counts() {
         let opts = Options::default();

@@ -316,12 +316,27 @@ fn read_clause(words: &[&str], out: &mut Vec<Stated>) {
                     || (matches!(next, "side" | "hand") && !governed);
                 // The side of a turn this clause already stated ("turn around to your left").
                 let same_turn = stated.filter(|&(_, at)| only(&words[at + 1..i], &FILLERS));
-                if not_a_side || landmark {
+                // Where to go, farther from its verb: "take the first hallway to the left", "go
+                // out the door to your right".
+                let heading = verb.is_some()
+                    && matches!(previous, "the" | "your")
+                    && i >= 2
+                    && words[i - 2] == "to";
+                // A turn whose side is its landmark's: "turn into the last door on your right".
+                let turning_into = stated.is_none()
+                    && verb.is_some_and(|(_, strong)| strong)
+                    && words[i.saturating_sub(2)..i].contains(&"on")
+                    && next != "of";
+                if turning_into {
+                    out.push(turn(Some(side), Size::Turn, false));
+                    stated = Some((out.len() - 1, i));
+                } else if not_a_side || landmark {
                 } else if let Some((k, _)) = same_turn {
                     if let Stated::Turn(t) = &mut out[k] {
                         t.side.get_or_insert(side);
                     }
                 } else if governed
+                    || heading
                     || matches!(next, "turn" | "turns")
                     || only(&words[..i], &OPENERS)
                 {
@@ -357,7 +372,10 @@ fn read_clause(words: &[&str], out: &mut Vec<Stated>) {
                 let taken = verb.is_some_and(|(v, _)| {
                     i - v <= 3 && only(&words[v + 1..i], &["the", "a", "some", "those", "these"])
                 });
-                let counted = number_word(previous).is_some();
+                // "ten steps", "a few steps": paces, not stairs.
+                let counted = w == "steps"
+                    && (number_word(previous).is_some()
+                        || matches!(previous, "few" | "several" | "couple" | "of" | "a" | "some"));
                 if (up || down || taken) && !counted {
                     out.push(Stated::Stairs(match (up, down) {
                         (true, false) => Some(true),
