@@ -584,10 +584,22 @@ mod tests {
     /// tests/fixtures/faithfulness/README.md.
     #[test]
     fn the_reader_agrees_with_hand_labels_of_human_instructions() {
-        let path = concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/fixtures/faithfulness/r2r_train_annotated.jsonl"
-        );
+        // The reader was revised after reading the first set; the second was labelled after
+        // that and has not been used to change the reader.
+        let sets = [
+            ("r2r_train_annotated.jsonl", 30, 1),
+            ("r2r_train_heldout.jsonl", 20, HELD_OUT_DISAGREEING),
+        ];
+        for (file, n, most) in sets {
+            let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/faithfulness");
+            agrees_with_labels(&format!("{dir}/{file}"), n, most);
+        }
+    }
+
+    /// Of the 20 held-out instructions, how many the reader reads otherwise than labelled.
+    const HELD_OUT_DISAGREEING: usize = 3;
+
+    fn agrees_with_labels(path: &str, n: usize, most: usize) {
         let text = std::fs::read_to_string(path).unwrap();
         let mut disagree = Vec::new();
         let lines: Vec<&str> = text.lines().collect();
@@ -632,13 +644,14 @@ mod tests {
                 ));
             }
         }
-        assert_eq!(lines.len(), 30);
-        assert!(
-            disagree.len() <= 3,
-            "{} of 30 disagree:\n{}",
+        assert_eq!(lines.len(), n);
+        let report = format!(
+            "{path}: {} of {n} disagree:\n{}",
             disagree.len(),
             disagree.join("\n")
         );
+        assert!(disagree.len() <= most, "{report}");
+        eprintln!("{report}");
     }
 
     #[test]

@@ -309,7 +309,10 @@ fn read_clause(words: &[&str], out: &mut Vec<Stated>) {
                     verb.is_some_and(|(v, _)| i - v <= 5 && only(&words[v + 1..i], &FILLERS));
                 // "walk right into the kitchen" is straight in; "turn right into it" is a turn.
                 let turned = governed && verb.is_some_and(|(_, strong)| strong);
+                // "make a right at the rug": a right is a turn, whatever follows.
+                let noun = previous == "a" && verb.is_some();
                 let not_a_side = w == "right"
+                    && !noun
                     && (previous == "all" || (NOT_A_SIDE_AFTER_RIGHT.contains(&next) && !turned));
                 let landmark = words[i.saturating_sub(2)..i].contains(&"on")
                     || next == "of"
@@ -367,8 +370,12 @@ fn read_clause(words: &[&str], out: &mut Vec<Stated>) {
                 // a landmark ("at the top of the stairs") nor a count ("ten steps").
                 let before = &words[i.saturating_sub(3)..i];
                 let after = &words[i + 1..(i + 3).min(words.len())];
-                let up = before.iter().chain(after).any(|f| UP.contains(f));
-                let down = before.iter().chain(after).any(|f| DOWN.contains(f));
+                // "climb up to the top of the stairs": a verb of climbing anywhere before.
+                let climbed = |verbs: &[&str]| words[..i].iter().any(|f| verbs.contains(f));
+                let up = before.iter().chain(after).any(|f| UP.contains(f))
+                    || climbed(&["climb", "climbing", "ascend", "ascending"]);
+                let down = before.iter().chain(after).any(|f| DOWN.contains(f))
+                    || climbed(&["descend", "descending"]);
                 let taken = verb.is_some_and(|(v, _)| {
                     i - v <= 3 && only(&words[v + 1..i], &["the", "a", "some", "those", "these"])
                 });
