@@ -36,6 +36,15 @@ pub enum Error {
         /// What is wrong with it.
         message: String,
     },
+    /// A file a command reads beside records (a failures list, a poses file, a human-evaluation
+    /// key or ratings) has content the command cannot use.
+    #[error("{}: {message}", path.display())]
+    Input {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it (with the line, for JSON Lines).
+        message: String,
+    },
     /// A record is well-formed but cannot be processed by a stage (e.g. it has no actions).
     #[error("record {id}: {message}")]
     Unusable {

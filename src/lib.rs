@@ -18,6 +18,7 @@
 //!        ──render (VTP)──▶ keyframes[].overlay, .mask              vtp/
 //!        ──describe──▶ instruction, speaker                        speaker/ (builtin, vlm/)
 //!        ──eval──▶ BLEU, METEOR, ROUGE-L, CIDEr-D, SPICE           metrics/
+//!        ──report, humaneval──▶ static HTML pages for people       report/
 //! ```
 //!
 //! | stage | type | where |
@@ -30,6 +31,7 @@
 //! | simulator views | [`views::AttachViews`] | `src/views.rs` |
 //! | prompts | [`vtp::Render`] | `src/vtp/` |
 //! | instructions | [`speaker::Describe`] with a [`speaker::Speaker`] | `src/speaker/`, the model in `src/vlm/` |
+//! | HTML report, human-evaluation sheet (not stages: they read finished records) | [`report::write`], [`report::humaneval`] | `src/report/`, `vti report`, `vti humaneval` |
 //! | training the model (not a stage: it reads all records at once) | [`train::sft::Run`] | `src/train/`, `vti train` |
 //!
 //! The [`stage::Runner`] reads inputs in order (record files, or videos as seed records),
@@ -60,6 +62,7 @@ pub mod parallel;
 pub mod perception;
 pub mod preset;
 pub mod record;
+pub mod report;
 pub mod rng;
 pub mod speaker;
 pub mod stage;

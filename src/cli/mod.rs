@@ -19,9 +19,11 @@ mod dataset;
 mod describe;
 mod doctor;
 mod eval;
+mod humaneval;
 mod keyframes;
 mod locate;
 mod render;
+mod report;
 mod synth;
 mod tokenize;
 mod track;
@@ -101,6 +103,12 @@ enum Command {
     /// Score instructions against references (BLEU, METEOR, ROUGE-L, CIDEr, SPICE).
     #[command(long_about = eval::HELP, after_help = eval::EXAMPLES)]
     Eval(eval::Args),
+    /// Write a static HTML report of records: keyframes, path plot, events, instruction.
+    #[command(long_about = report::HELP, after_help = report::EXAMPLES)]
+    Report(report::Args),
+    /// Human evaluation: a blinded rating sheet, and the summary of raters' scores.
+    #[command(subcommand, long_about = humaneval::HELP, after_help = humaneval::EXAMPLES)]
+    Humaneval(humaneval::Command),
     /// Render a synthetic room tour to video, with its ground truth.
     #[command(long_about = synth::HELP, after_help = synth::EXAMPLES)]
     Synth(synth::Args),
@@ -148,6 +156,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Render(args) => render::run(args, &g),
         Command::Describe(args) => describe::run(args, &g),
         Command::Eval(args) => eval::run(args),
+        Command::Report(args) => report::run(args, &g),
+        Command::Humaneval(cmd) => humaneval::run(cmd, &g),
         Command::Synth(args) => synth::run(args),
         Command::Track(args) => track::run(args, &g),
         Command::Tokenize(args) => tokenize::run(args),

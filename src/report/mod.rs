@@ -1,0 +1,222 @@
+//! Static HTML for people: the report of a batch of records (`vti report`) and the sheet raters
+//! fill in for the human evaluation of §4.6 ([`humaneval`]).
+//!
+//! A report is a folder: `index.html` (one row per record, then the items that failed) and
+//! `records/NAME/index.html` for each record, with copies of its keyframes and their overlays
+//! beside it, so the folder can be moved, mailed or opened from disk on a machine with no
+//! network. Pages use no script and fetch nothing. The folder is built under a temporary name
+//! and renamed into place when complete.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use serde_json::Value;
+
+use crate::error::{Error, Result};
+use crate::geometry::Pose;
+use crate::record::{Record, RecordReader};
+
+pub mod files;
+pub mod html;
+pub mod humaneval;
+pub mod page;
+pub mod plot;
+
+/// An item of a batch that failed, as a batch folder's `failures.jsonl` lists it.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct Failed {
+    /// The video or record that failed.
+    pub item: String,
+    /// Why.
+    pub error: String,
+}
+
+/// One sampled frame of a tracked camera path (`vti track --poses`, or a record's
+/// `camera_path`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct CameraPoint {
+    /// Time in the video, seconds.
+    #[serde(default)]
+    pub t: Option<f64>,
+    /// Frame index.
+    #[serde(default)]
+    pub frame: Option<u64>,
+    /// The camera's pose.
+    pub pose: Pose,
+    /// How the pose was estimated (`pnp`, `essential`, `rotation`, …).
+    #[serde(default)]
+    pub method: Option<String>,
+}
+
+/// What a report is made from besides the records.
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    /// The work directory the records' artefact paths are relative to.
+    pub workdir: PathBuf,
+    /// Tracked camera paths by record id (from `vti track --poses`); they take precedence over
+    /// a record's own `camera_path`.
+    pub poses: BTreeMap<String, Vec<CameraPoint>>,
+    /// Items that failed, listed on the index page.
+    pub failures: Vec<Failed>,
+    /// The input files, named on the index page.
+    pub inputs: Vec<String>,
+}
+
+/// What a written report holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Written {
+    /// Record pages.
+    pub pages: usize,
+    /// Image files copied.
+    pub images: usize,
+}
+
+/// Reads every record of a JSON Lines file (plain or gzip).
+pub fn read_records(path: &Path) -> Result<Vec<Record>> {
+    RecordReader::new(crate::io::open_input(path)?, path).collect()
+}
+
+/// Reads a batch's failures list: JSON Lines of `{"item", "error"}` (other keys are ignored).
+pub fn read_failures(path: &Path) -> Result<Vec<Failed>> {
+    json_lines(path, |v| serde_json::from_value::<Failed>(v).map_err(|e| e.to_string()))
+}
+
+/// Reads `vti track --poses` output: one JSON line per frame, `{video, frame, t, pose, method}`,
+/// grouped by video (the record's id), in file order.
+pub fn read_poses(path: &Path) -> Result<BTreeMap<String, Vec<CameraPoint>>> {
+    #[derive(Deserialize)]
+    struct Line {
+        video: String,
+        #[serde(flatten)]
+        point: CameraPoint,
+    }
+    let lines = json_lines(path, |v| {
+        serde_json::from_value::<Line>(v).map_err(|e| e.to_string())
+    })?;
+    let mut by_video: BTreeMap<String, Vec<CameraPoint>> = BTreeMap::new();
+    for l in lines {
+        by_video.entry(l.video).or_default().push(l.point);
+    }
+    Ok(by_video)
+}
+
+/// A record's own tracked camera path, `camera_path`: an array of `{t, frame, pose, method}`.
+/// `None` when it has none; an error naming the record when it is malformed.
+pub fn camera_path(record: &Record) -> Result<Option<Vec<CameraPoint>>> {
+    let Some(v) = record.extra.get("camera_path") else {
+        return Ok(None);
+    };
+    serde_json::from_value(v.clone())
+        .map(Some)
+        .map_err(|e| Error::Unusable {
+            id: record.id.clone(),
+            message: format!("camera_path: {e}"),
+        })
+}
+
+/// Parses each non-blank line of a JSON Lines file with `parse`, naming file and line in errors.
+fn json_lines<T>(
+    path: &Path,
+    parse: impl Fn(Value) -> std::result::Result<T, String>,
+) -> Result<Vec<T>> {
+    let reader = crate::io::open_input(path)?;
+    let mut out = Vec::new();
+    for (k, line) in reader.lines().enumerate() {
+        let line = line.map_err(|e| Error::io(path, e))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let bad = |message: String| Error::Input {
+            path: path.to_path_buf(),
+            message: format!("line {}: {message}", k + 1),
+        };
+        let value: Value =
+            serde_json::from_str(&line).map_err(|e| bad(format!("not valid JSON: {e}")))?;
+        out.push(parse(value).map_err(bad)?);
+    }
+    Ok(out)
+}
+
+/// Writes the report of `records` to the folder `out`, replacing a report written there before
+/// (any other non-empty folder is refused). Images are copied from `options.workdir`; a
+/// keyframe image that is missing is an error naming the record and the file.
+pub fn write(records: &[Record], options: &Options, out: &Path) -> Result<Written> {
+    files::check_replaceable(out)?;
+    let mut written = Written {
+        pages: 0,
+        images: 0,
+    };
+    crate::workdir::write_folder(
+        out,
+        |root| {
+            let mut taken = BTreeSet::new();
+            let mut rows = Vec::with_capacity(records.len());
+            for record in records {
+                let name = files::unique_name(&record.id, &mut taken);
+                let dir = root.join("records").join(&name);
+                let images = copy_keyframes(record, &options.workdir, &dir)?;
+                written.images += images
+                    .iter()
+                    .map(|k| k.image.is_some() as usize + k.overlay.is_some() as usize)
+                    .sum::<usize>();
+                let track = match options.poses.get(&record.id) {
+                    Some(p) => Some(p.clone()),
+                    None => camera_path(record)?,
+                };
+                let html = page::record(record, &images, track.as_deref());
+                write_text(&dir.join("index.html"), &html)?;
+                rows.push(page::Row {
+                    record,
+                    href: format!("records/{name}/index.html"),
+                    thumb: images
+                        .iter()
+                        .find_map(|k| k.overlay.as_ref().or(k.image.as_ref()))
+                        .map(|f| format!("records/{name}/{f}")),
+                });
+                written.pages += 1;
+            }
+            let index = page::index(&rows, &options.failures, &options.inputs);
+            write_text(&root.join("index.html"), &index)?;
+            write_text(&root.join(files::MARKER), "vti report\n")
+        },
+        |p, e| Error::io(p, e),
+    )?;
+    Ok(written)
+}
+
+/// A keyframe's copies in its record's folder, by file name (`None`: the record names none).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct KeyframeFiles {
+    /// The plain view.
+    pub image: Option<String>,
+    /// The view with the prompts drawn on it.
+    pub overlay: Option<String>,
+}
+
+/// Copies each keyframe's image and overlay into `dir` as `kfNN.EXT` and `kfNN.overlay.EXT`.
+fn copy_keyframes(record: &Record, workdir: &Path, dir: &Path) -> Result<Vec<KeyframeFiles>> {
+    let mut out = Vec::new();
+    for (k, kf) in record.keyframes.iter().flatten().enumerate() {
+        let copy = |src: &Option<String>, suffix: &str, what: &str| -> Result<Option<String>> {
+            let Some(src) = src else { return Ok(None) };
+            let name = format!("kf{k:02}{suffix}.{}", files::extension(src));
+            let what = format!("keyframe {k}'s {what}");
+            files::copy_artefact(workdir, src, &dir.join(&name), &record.id, &what)?;
+            Ok(Some(name))
+        };
+        let image = copy(&kf.image, "", "image")?;
+        let overlay = copy(&kf.overlay, ".overlay", "overlay")?;
+        out.push(KeyframeFiles { image, overlay });
+    }
+    Ok(out)
+}
+
+/// Writes `text` to `path`, creating its folder.
+pub(crate) fn write_text(path: &Path, text: &str) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    std::fs::write(path, text).map_err(|e| Error::io(path, e))
+}
