@@ -6,9 +6,10 @@ set -euo pipefail
 
 # System packages: a C toolchain for crates with C parts, Python for the scripts/ harnesses,
 # FFmpeg's and OpenCV's development files with clang for their bindings, and the ffmpeg
-# command, which tests use to make unusual videos.
+# command, which tests use to make unusual videos; Chromium and its WebDriver, in which the tests
+# of `vti report` and `vti humaneval` open the pages they write (with a font for its screenshots).
 packages=(build-essential pkg-config ca-certificates curl python3 python3-venv
-  clang libclang-dev libopencv-dev ffmpeg
+  clang libclang-dev libopencv-dev ffmpeg chromium chromium-driver fonts-dejavu-core
   libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libswresample-dev
   libavfilter-dev libavdevice-dev)
 

@@ -81,11 +81,9 @@ pub fn copy_artefact(workdir: &Path, path: &str, dest: &Path, id: &str, what: &s
     if let Some(dir) = dest.parent() {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
-    std::fs::copy(&src, dest).map_err(|e| {
-        Error::Unusable {
-            id: id.to_string(),
-            message: format!("{what} {}: {e}", src.display()),
-        }
+    std::fs::copy(&src, dest).map_err(|e| Error::Unusable {
+        id: id.to_string(),
+        message: format!("{what} {}: {e}", src.display()),
     })?;
     Ok(())
 }

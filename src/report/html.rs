@@ -101,7 +101,11 @@ pub fn key_values(obj: &serde_json::Map<String, Value>, class: &str) -> String {
     out
 }
 
-fn flatten<'a>(prefix: &str, obj: &'a serde_json::Map<String, Value>, rows: &mut Vec<(String, &'a Value)>) {
+fn flatten<'a>(
+    prefix: &str,
+    obj: &'a serde_json::Map<String, Value>,
+    rows: &mut Vec<(String, &'a Value)>,
+) {
     for (k, v) in obj {
         let key = if prefix.is_empty() {
             k.clone()
@@ -135,7 +139,10 @@ mod tests {
     fn json_in_a_script_cannot_close_it_and_reads_back() {
         let v = json!({"t": "</script><script>alert(1)</script> & more"});
         let s = script_json(&v);
-        assert!(!s.contains('<') && !s.contains('>') && !s.contains('&'), "{s}");
+        assert!(
+            !s.contains('<') && !s.contains('>') && !s.contains('&'),
+            "{s}"
+        );
         assert_eq!(serde_json::from_str::<Value>(&s).unwrap(), v);
     }
 
@@ -155,7 +162,10 @@ mod tests {
     fn nested_objects_become_dotted_rows() {
         let obj = json!({"score": 0.5, "turns": {"named": 2, "made": 3}, "note": "<ok>"});
         let t = key_values(obj.as_object().unwrap(), "faith");
-        assert!(t.contains("<th scope=\"row\">turns.named</th><td>2</td>"), "{t}");
+        assert!(
+            t.contains("<th scope=\"row\">turns.named</th><td>2</td>"),
+            "{t}"
+        );
         assert!(t.contains("<td>&lt;ok&gt;</td>"), "{t}");
         let order: Vec<_> = ["score", "turns.named", "turns.made", "note"]
             .iter()

@@ -136,7 +136,11 @@ pub fn write_sheet(systems: &[System], workdir: &Path, seed: u64, out: &Path) ->
     // another sheet (or of this one after its inputs changed) are refused.
     let mut parts = vec![seed_text.clone()];
     for (id, (k, r)) in &items {
-        parts.extend([id.clone(), k.system.clone(), r.instruction.clone().unwrap_or_default()]);
+        parts.extend([
+            id.clone(),
+            k.system.clone(),
+            r.instruction.clone().unwrap_or_default(),
+        ]);
     }
     let refs: Vec<&str> = parts.iter().map(String::as_str).collect();
     let sheet = format!("s{:012x}", digest(&refs) >> 16);
@@ -145,7 +149,10 @@ pub fn write_sheet(systems: &[System], workdir: &Path, seed: u64, out: &Path) ->
         sheet: sheet.clone(),
         seed,
         systems: systems.iter().map(|s| s.name.clone()).collect(),
-        items: items.iter().map(|(id, (k, _))| (id.clone(), k.clone())).collect(),
+        items: items
+            .iter()
+            .map(|(id, (k, _))| (id.clone(), k.clone()))
+            .collect(),
     };
     crate::workdir::write_folder(
         out,
@@ -197,7 +204,9 @@ pub fn write_sheet(systems: &[System], workdir: &Path, seed: u64, out: &Path) ->
 /// and no record id twice.
 fn validate(systems: &[System]) -> Result<()> {
     if systems.is_empty() {
-        return Err(Error::Usage("give at least one --system NAME=RECORDS".into()));
+        return Err(Error::Usage(
+            "give at least one --system NAME=RECORDS".into(),
+        ));
     }
     let mut names = BTreeSet::new();
     for s in systems {
@@ -217,7 +226,9 @@ fn validate(systems: &[System]) -> Result<()> {
                 return Err(bad("has no instruction (run vti describe)"));
             }
             if !r.keyframes.iter().flatten().any(|k| k.image.is_some()) {
-                return Err(bad("has no keyframe images (run vti keyframes on the video)"));
+                return Err(bad(
+                    "has no keyframe images (run vti keyframes on the video)",
+                ));
             }
         }
     }
@@ -248,7 +259,12 @@ fn sheet_page(data: &Value, n: usize) -> String {
     }
     let mut dims = String::new();
     for d in DIMENSIONS {
-        let _ = write!(dims, "<li><b>{}</b>: {}</li>", escape(d.name), escape(d.what));
+        let _ = write!(
+            dims,
+            "<li><b>{}</b>: {}</li>",
+            escape(d.name),
+            escape(d.what)
+        );
     }
     let body = format!(
         "<div class=\"sheet\">\n<h1>Rating navigation instructions</h1>\n\
@@ -301,11 +317,18 @@ pub fn read_key(path: &Path) -> Result<Key> {
         message: format!("not a vti humaneval key: {m}"),
     };
     check_format(&v).map_err(|m| bad(&m))?;
-    let sheet = v["sheet"].as_str().ok_or_else(|| bad("no \"sheet\""))?.to_string();
+    let sheet = v["sheet"]
+        .as_str()
+        .ok_or_else(|| bad("no \"sheet\""))?
+        .to_string();
     let seed = v["seed"].as_u64().ok_or_else(|| bad("no \"seed\""))?;
     let systems = v["systems"]
         .as_array()
-        .and_then(|a| a.iter().map(|s| s.as_str().map(String::from)).collect::<Option<Vec<_>>>())
+        .and_then(|a| {
+            a.iter()
+                .map(|s| s.as_str().map(String::from))
+                .collect::<Option<Vec<_>>>()
+        })
         .ok_or_else(|| bad("\"systems\" is not a list of names"))?;
     let mut items = BTreeMap::new();
     for (id, it) in v["items"].as_object().ok_or_else(|| bad("no \"items\""))? {
@@ -313,11 +336,24 @@ pub fn read_key(path: &Path) -> Result<Key> {
             return Err(bad(&format!("item {id} lacks system or record")));
         };
         if !systems.iter().any(|s| s == system) {
-            return Err(bad(&format!("item {id}'s system {system} is not among \"systems\"")));
+            return Err(bad(&format!(
+                "item {id}'s system {system} is not among \"systems\""
+            )));
         }
-        items.insert(id.clone(), KeyItem { system: system.into(), record: record.into() });
+        items.insert(
+            id.clone(),
+            KeyItem {
+                system: system.into(),
+                record: record.into(),
+            },
+        );
     }
-    Ok(Key { sheet, seed, systems, items })
+    Ok(Key {
+        sheet,
+        seed,
+        systems,
+        items,
+    })
 }
 
 /// One rater's downloaded ratings, checked against the key.
@@ -335,7 +371,10 @@ pub struct Ratings {
 /// item rated twice, and scores that are not whole numbers from 1 to 5.
 pub fn read_ratings(path: &Path, key: &Key) -> Result<Ratings> {
     let v = read_json(path)?;
-    let bad = |m: String| Error::Input { path: path.to_path_buf(), message: m };
+    let bad = |m: String| Error::Input {
+        path: path.to_path_buf(),
+        message: m,
+    };
     check_format(&v).map_err(|m| bad(format!("not vti humaneval ratings: {m}")))?;
     let sheet = v["sheet"].as_str().unwrap_or_default();
     if sheet != key.sheet {
@@ -378,7 +417,11 @@ pub fn read_ratings(path: &Path, key: &Key) -> Result<Ratings> {
             return Err(bad(format!("item {item} is rated twice")));
         }
     }
-    Ok(Ratings { path: path.to_path_buf(), rater, scores })
+    Ok(Ratings {
+        path: path.to_path_buf(),
+        rater,
+        scores,
+    })
 }
 
 fn read_json(path: &Path) -> Result<Value> {
@@ -433,7 +476,11 @@ pub fn summarize(key: &Key, ratings: &[Ratings]) -> Result<Vec<SystemSummary>> {
         if let Some(first) = seen.insert(r.rater.as_str(), &r.path) {
             return Err(Error::Input {
                 path: r.path.clone(),
-                message: format!("rater {:?} also rated in {}: one file per rater", r.rater, first.display()),
+                message: format!(
+                    "rater {:?} also rated in {}: one file per rater",
+                    r.rater,
+                    first.display()
+                ),
             });
         }
     }
@@ -470,7 +517,12 @@ pub fn summarize(key: &Key, ratings: &[Ratings]) -> Result<Vec<SystemSummary>> {
 
 /// The summary as a table like the paper's Table 7 (two decimals, `mean ± std`).
 pub fn table(summary: &[SystemSummary]) -> String {
-    let width = summary.iter().map(|s| s.system.chars().count()).max().unwrap_or(0).max(6);
+    let width = summary
+        .iter()
+        .map(|s| s.system.chars().count())
+        .max()
+        .unwrap_or(0)
+        .max(6);
     let cell = |(m, s): (Option<f64>, Option<f64>)| match (m, s) {
         (Some(m), Some(s)) => format!("{m:.2} ± {s:.2}"),
         (Some(m), None) => format!("{m:.2} ± n/a"),
@@ -478,7 +530,15 @@ pub fn table(summary: &[SystemSummary]) -> String {
     };
     let mut out = format!("{:<width$}", "system");
     for d in DIMENSIONS {
-        let _ = write!(out, "  {:<11}", if d.key == "followability" { "Follow." } else { d.name });
+        let _ = write!(
+            out,
+            "  {:<11}",
+            if d.key == "followability" {
+                "Follow."
+            } else {
+                d.name
+            }
+        );
     }
     out.push_str("  raters  items\n");
     for s in summary {
@@ -519,9 +579,20 @@ mod tests {
     fn key() -> Key {
         let mut items = BTreeMap::new();
         for (id, system) in [("ia", "vti"), ("ib", "vti"), ("ic", "gpt")] {
-            items.insert(id.to_string(), KeyItem { system: system.into(), record: id.into() });
+            items.insert(
+                id.to_string(),
+                KeyItem {
+                    system: system.into(),
+                    record: id.into(),
+                },
+            );
         }
-        Key { sheet: "s1".into(), seed: 7, systems: vec!["vti".into(), "gpt".into()], items }
+        Key {
+            sheet: "s1".into(),
+            seed: 7,
+            systems: vec!["vti".into(), "gpt".into()],
+            items,
+        }
     }
 
     fn rater(name: &str, scores: &[(&str, [u8; 4])]) -> Ratings {
@@ -545,7 +616,14 @@ mod tests {
     #[test]
     fn raters_are_averaged_first_then_across_raters() {
         // Alice rates vti's two items 4 and 5 on Action (her mean 4.5), Bob rates one vti item 2.
-        let a = rater("alice", &[("ia", [4, 3, 5, 1]), ("ib", [5, 3, 3, 1]), ("ic", [1, 1, 1, 1])]);
+        let a = rater(
+            "alice",
+            &[
+                ("ia", [4, 3, 5, 1]),
+                ("ib", [5, 3, 3, 1]),
+                ("ic", [1, 1, 1, 1]),
+            ],
+        );
         let b = rater("bob", &[("ib", [2, 5, 4, 3])]);
         let s = summarize(&key(), &[a, b]).unwrap();
         assert_eq!(s[0].system, "vti");
@@ -560,7 +638,13 @@ mod tests {
         assert_eq!((s[1].raters, s[1].items), (1, 1));
         assert_eq!(s[1].stats[3], (Some(1.0), None));
         let t = table(&s);
-        assert!(t.lines().nth(1).unwrap().starts_with("vti     3.25 ± 1.77  4.00 ± 1.41  4.00 ± 0.00  2.00 ± 1.41"), "{t}");
+        assert!(
+            t.lines()
+                .nth(1)
+                .unwrap()
+                .starts_with("vti     3.25 ± 1.77  4.00 ± 1.41  4.00 ± 0.00  2.00 ± 1.41"),
+            "{t}"
+        );
         assert!(t.contains("1.00 ± n/a"), "{t}");
         assert!(t.lines().next().unwrap().contains("Follow."), "{t}");
     }
@@ -571,7 +655,10 @@ mod tests {
         let mut again = a.clone();
         again.path = PathBuf::from("copy.json");
         let e = summarize(&key(), &[a, again]).unwrap_err().to_string();
-        assert!(e.contains("copy.json") && e.contains("also rated in alice.json"), "{e}");
+        assert!(
+            e.contains("copy.json") && e.contains("also rated in alice.json"),
+            "{e}"
+        );
     }
 
     #[test]

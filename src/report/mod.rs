@@ -80,7 +80,9 @@ pub fn read_records(path: &Path) -> Result<Vec<Record>> {
 
 /// Reads a batch's failures list: JSON Lines of `{"item", "error"}` (other keys are ignored).
 pub fn read_failures(path: &Path) -> Result<Vec<Failed>> {
-    json_lines(path, |v| serde_json::from_value::<Failed>(v).map_err(|e| e.to_string()))
+    json_lines(path, |v| {
+        serde_json::from_value::<Failed>(v).map_err(|e| e.to_string())
+    })
 }
 
 /// Reads `vti track --poses` output: one JSON line per frame, `{video, frame, t, pose, method}`,

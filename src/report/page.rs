@@ -67,14 +67,22 @@ pub fn record(record: &Record, images: &[KeyframeFiles], track: Option<&[CameraP
         "<nav><a href=\"../../index.html\">← all records</a></nav>\n<h1>{}</h1>",
         escape(&record.id)
     );
-    let _ = writeln!(b, "<p class=\"muted\">{}</p>", escape(&describe_source(record)));
+    let _ = writeln!(
+        b,
+        "<p class=\"muted\">{}</p>",
+        escape(&describe_source(record))
+    );
 
     b.push_str("<h2 id=\"instruction\">Instruction</h2>\n");
     match &record.instruction {
         Some(text) => {
             let _ = writeln!(b, "<p class=\"instruction\">{}</p>", escape(text));
             if let Some(s) = &record.speaker {
-                let style = s.style.as_deref().map(|x| format!(", style {x}")).unwrap_or_default();
+                let style = s
+                    .style
+                    .as_deref()
+                    .map(|x| format!(", style {x}"))
+                    .unwrap_or_default();
                 let _ = writeln!(
                     b,
                     "<p class=\"muted\">speaker: {} {}{}</p>",
@@ -158,7 +166,10 @@ fn describe_source(record: &Record) -> String {
             what.push_str(&format!(", {split}"));
         }
         if let Some(e) = &s.episode_id {
-            what.push_str(&format!(", episode {}", e.as_str().map(String::from).unwrap_or(e.to_string())));
+            what.push_str(&format!(
+                ", episode {}",
+                e.as_str().map(String::from).unwrap_or(e.to_string())
+            ));
         }
         parts.push(what);
     }
@@ -185,7 +196,7 @@ fn keyframes_section(b: &mut String, record: &Record, images: &[KeyframeFiles]) 
             if let Some(f) = file {
                 let _ = writeln!(
                     b,
-                    "<img src=\"{}\" alt=\"keyframe {k}, {what}\" loading=\"lazy\">",
+                    "<img src=\"{}\" alt=\"keyframe {k}, {what}\">",
                     escape(f)
                 );
             }
@@ -198,7 +209,13 @@ fn keyframes_section(b: &mut String, record: &Record, images: &[KeyframeFiles]) 
             .event
             .and_then(|e| Some((e, record.events.as_ref()?.get(e)?)))
             .map(|(e, ev)| format!(" · end of event {e}: {}", ev.text))
-            .unwrap_or_else(|| if kf.event.is_none() { " · start".to_string() } else { String::new() });
+            .unwrap_or_else(|| {
+                if kf.event.is_none() {
+                    " · start".to_string()
+                } else {
+                    String::new()
+                }
+            });
         let _ = writeln!(
             b,
             "<figcaption><b>keyframe {k}</b> · step {}{}</figcaption>\n</figure>",
@@ -298,7 +315,10 @@ fn kind_text(e: &Event) -> String {
     };
     match &e.parts {
         Some(parts) if e.kind == EventKind::Combo => {
-            let p: Vec<String> = parts.iter().map(|p| format!("{}×{}", name(p.kind), p.count)).collect();
+            let p: Vec<String> = parts
+                .iter()
+                .map(|p| format!("{}×{}", name(p.kind), p.count))
+                .collect();
             format!("combo: {}", p.join(" "))
         }
         _ => name(e.kind).to_string(),
@@ -318,7 +338,11 @@ pub struct Row<'a> {
 /// The index page: a summary, one row per record, and the failed items with their reasons.
 pub fn index(rows: &[Row], failures: &[Failed], inputs: &[String]) -> String {
     let mut b = String::from("<h1>vti report</h1>\n");
-    let events: usize = rows.iter().filter_map(|r| r.record.events.as_ref()).map(Vec::len).sum();
+    let events: usize = rows
+        .iter()
+        .filter_map(|r| r.record.events.as_ref())
+        .map(Vec::len)
+        .sum();
     let _ = writeln!(
         b,
         "<p class=\"muted\">{} records, {} events, {} failed{}</p>",
@@ -354,7 +378,11 @@ pub fn index(rows: &[Row], failures: &[Failed], inputs: &[String]) -> String {
         let events = match &r.record.events {
             Some(e) => {
                 let texts: Vec<&str> = e.iter().map(|e| e.text.as_str()).collect();
-                format!("<span title=\"{}\">{}</span>", escape(&texts.join("; ")), e.len())
+                format!(
+                    "<span title=\"{}\">{}</span>",
+                    escape(&texts.join("; ")),
+                    e.len()
+                )
             }
             None => "—".to_string(),
         };
@@ -369,7 +397,9 @@ pub fn index(rows: &[Row], failures: &[Failed], inputs: &[String]) -> String {
                 .as_deref()
                 .map(escape)
                 .unwrap_or_else(|| "<span class=\"none\">none</span>".to_string()),
-            total_seconds(r.record).map(|t| number(t, 2)).unwrap_or_else(|| "—".into())
+            total_seconds(r.record)
+                .map(|t| number(t, 2))
+                .unwrap_or_else(|| "—".into())
         );
     }
     b.push_str("</tbody>\n</table>\n");
@@ -377,7 +407,9 @@ pub fn index(rows: &[Row], failures: &[Failed], inputs: &[String]) -> String {
     if failures.is_empty() {
         b.push_str("<p class=\"none\">none</p>\n");
     } else {
-        b.push_str("<table class=\"failures\">\n<thead><tr><th>item</th><th>error</th></tr></thead>\n");
+        b.push_str(
+            "<table class=\"failures\">\n<thead><tr><th>item</th><th>error</th></tr></thead>\n",
+        );
         for f in failures {
             let _ = writeln!(
                 b,
@@ -408,7 +440,12 @@ mod tests {
             Pose::from_yaw([0.0, 0.0, -0.5], 0.0),
             Pose::from_yaw([0.0, 0.0, -0.5], std::f64::consts::FRAC_PI_2),
         ];
-        for (p, a) in poses.iter().zip([Action::Forward, Action::Forward, Action::Left, Action::Forward]) {
+        for (p, a) in poses.iter().zip([
+            Action::Forward,
+            Action::Forward,
+            Action::Left,
+            Action::Forward,
+        ]) {
             let mut s = Step::new(a);
             s.pose = Some(*p);
             r.steps.push(s);
@@ -423,7 +460,10 @@ mod tests {
         assert_eq!(path[0], [0.0, 0.0]);
         assert_eq!(path[3], [0.0, -0.5]);
         // The last step walks 0.25 m towards -x (facing left of -z).
-        assert!((path[4][0] + 0.25).abs() < 1e-12 && (path[4][1] + 0.5).abs() < 1e-12, "{path:?}");
+        assert!(
+            (path[4][0] + 0.25).abs() < 1e-12 && (path[4][1] + 0.5).abs() < 1e-12,
+            "{path:?}"
+        );
         let mut gap = walk();
         gap.steps[1].pose = None;
         assert!(action_path(&gap).is_empty());
@@ -434,11 +474,18 @@ mod tests {
         let mut r = walk();
         assert_eq!(total_seconds(&r), None);
         assert_eq!(faithfulness_score(&r), None);
-        r.extra.insert("batch".into(), json!({"seconds": {"track": 1.5, "describe": 0.25, "note": "x"}}));
-        r.extra.insert("faithfulness".into(), json!({"method": "turns", "turns": 0.75}));
+        r.extra.insert(
+            "batch".into(),
+            json!({"seconds": {"track": 1.5, "describe": 0.25, "note": "x"}}),
+        );
+        r.extra.insert(
+            "faithfulness".into(),
+            json!({"method": "turns", "turns": 0.75}),
+        );
         assert_eq!(total_seconds(&r), Some(1.75));
         assert_eq!(faithfulness_score(&r), Some(("turns".into(), 0.75)));
-        r.extra.insert("faithfulness".into(), json!({"turns": 0.75, "score": 0.5}));
+        r.extra
+            .insert("faithfulness".into(), json!({"turns": 0.75, "score": 0.5}));
         assert_eq!(faithfulness_score(&r), Some(("score".into(), 0.5)));
     }
 
@@ -447,8 +494,10 @@ mod tests {
         let mut r = walk();
         r.instruction = Some("Go <b>left</b> & stop".into());
         r.references = vec!["ref \"one\"".into()];
-        r.extra.insert("faithfulness".into(), json!({"score": 0.5, "why": "<i>"}));
-        r.extra.insert("segment".into(), json!({"start_s": 1.0, "end_s": 9.5}));
+        r.extra
+            .insert("faithfulness".into(), json!({"score": 0.5, "why": "<i>"}));
+        r.extra
+            .insert("segment".into(), json!({"start_s": 1.0, "end_s": 9.5}));
         let html = record(&r, &[], None);
         assert!(html.contains("<h1>w&lt;1&gt;</h1>"));
         assert!(html.contains("Go &lt;b&gt;left&lt;/b&gt; &amp; stop"));
@@ -456,20 +505,41 @@ mod tests {
         assert!(html.contains("<td>&lt;i&gt;</td>"));
         assert!(html.contains("<th scope=\"row\">end_s</th><td>9.5</td>"));
         assert!(!html.contains("<b>left"));
-        for id in ["instruction", "keyframes", "plot", "events", "references", "faithfulness", "timings", "segment"] {
+        for id in [
+            "instruction",
+            "keyframes",
+            "plot",
+            "events",
+            "references",
+            "faithfulness",
+            "timings",
+            "segment",
+        ] {
             assert!(html.contains(&format!("<h2 id=\"{id}\">")), "{id}");
         }
         assert!(html.contains("<svg"));
-        assert!(!html.contains("http://") || html.matches("http://").count() == html.matches("xmlns=\"http://www.w3.org/2000/svg\"").count());
+        assert!(
+            !html.contains("http://")
+                || html.matches("http://").count()
+                    == html.matches("xmlns=\"http://www.w3.org/2000/svg\"").count()
+        );
     }
 
     #[test]
     fn the_index_lists_records_and_failures() {
         let mut r = walk();
         r.instruction = Some("walk".into());
-        r.extra.insert("batch".into(), json!({"seconds": {"track": 2.0}}));
-        let rows = [Row { record: &r, href: "records/w_1_/index.html".into(), thumb: None }];
-        let failed = [Failed { item: "bad.mp4".into(), error: "cannot decode <x>".into() }];
+        r.extra
+            .insert("batch".into(), json!({"seconds": {"track": 2.0}}));
+        let rows = [Row {
+            record: &r,
+            href: "records/w_1_/index.html".into(),
+            thumb: None,
+        }];
+        let failed = [Failed {
+            item: "bad.mp4".into(),
+            error: "cannot decode <x>".into(),
+        }];
         let html = index(&rows, &failed, &["in.jsonl".into()]);
         assert!(html.contains("1 records, 0 events, 1 failed · from in.jsonl"));
         assert!(html.contains("<a href=\"records/w_1_/index.html\">w&lt;1&gt;</a>"));

@@ -68,7 +68,9 @@ impl Frame {
         let dx = (hi[0] - lo[0]).max(MIN_EXTENT_M);
         let dz = (hi[1] - lo[1]).max(MIN_EXTENT_M);
         let inner_w = WIDTH - 2.0 * MARGIN;
-        let height = (inner_w * dz / dx + 2.0 * MARGIN).clamp(MIN_HEIGHT, MAX_HEIGHT).round();
+        let height = (inner_w * dz / dx + 2.0 * MARGIN)
+            .clamp(MIN_HEIGHT, MAX_HEIGHT)
+            .round();
         let scale = (inner_w / dx).min((height - 2.0 * MARGIN) / dz);
         Some(Frame {
             scale,
@@ -111,7 +113,10 @@ pub fn grid_step(extent_m: f64) -> f64 {
 
 /// The SVG of `lines` and `marks`; a plot saying "no poses" when there is nothing to draw.
 pub fn svg(lines: &[Line], marks: &[Mark]) -> String {
-    let mut all: Vec<[f64; 2]> = lines.iter().flat_map(|l| l.points.iter().copied()).collect();
+    let mut all: Vec<[f64; 2]> = lines
+        .iter()
+        .flat_map(|l| l.points.iter().copied())
+        .collect();
     all.extend(marks.iter().map(|m| m.at));
     let Some(frame) = Frame::fit(&all) else {
         return format!(
@@ -124,7 +129,7 @@ pub fn svg(lines: &[Line], marks: &[Mark]) -> String {
     };
     let (w, h) = (frame.width, frame.height);
     let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 {w} {h}\" role=\"img\" \
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 {w} {h}\" class=\"path-plot\" role=\"img\" \
          aria-label=\"top-down view of the trajectory\">\n\
          <title>Top-down view (x right, z down; metres)</title>\n"
     );
@@ -174,14 +179,16 @@ pub fn svg(lines: &[Line], marks: &[Mark]) -> String {
             escape(&m.label)
         );
     }
+    // A style inside an inline SVG applies to the whole page: every rule is scoped to the plot.
     s.push_str(
-        "<style>polyline{fill:none;stroke-linejoin:round;stroke-linecap:round}\
-         .action{stroke:#d9480f;stroke-width:6;opacity:.45}\
-         .track{stroke:#2458c6;stroke-width:2}\
-         .grid line{stroke:#e3e7ee;stroke-width:1}.grid text{fill:#8a93a3;font-size:11px}\
-         .start{fill:#2b8a3e}.end{fill:#1d2330}\
-         .mark circle{fill:#fff;stroke:#1d2330;stroke-width:1.5}\
-         .mark text{font-size:12px;fill:#1d2330;paint-order:stroke;stroke:#fff;stroke-width:3px}\
+        "<style>.path-plot polyline{fill:none;stroke-linejoin:round;stroke-linecap:round}\
+         .path-plot .action{stroke:#d9480f;stroke-width:6;opacity:.45}\
+         .path-plot .track{stroke:#2458c6;stroke-width:2}\
+         .path-plot .grid line{stroke:#e3e7ee;stroke-width:1}\
+         .path-plot .grid text{fill:#8a93a3;font-size:11px}\
+         .path-plot .start{fill:#2b8a3e}.path-plot .end{fill:#1d2330}\
+         .path-plot .mark circle{fill:#fff;stroke:#1d2330;stroke-width:1.5}\
+         .path-plot .mark text{font-size:12px;fill:#1d2330;paint-order:stroke;stroke:#fff;stroke-width:3px}\
          </style>\n</svg>",
     );
     s
@@ -250,7 +257,10 @@ mod tests {
         let span_z = f.to_svg([0.0, 9.5])[1] - f.to_svg([0.0, -4.0])[1];
         let span_x = f.to_svg([5.0, 0.0])[0] - f.to_svg([-3.0, 0.0])[0];
         assert_eq!(f.height, MAX_HEIGHT);
-        assert!((span_z - (MAX_HEIGHT - 2.0 * MARGIN)).abs() < 1e-9, "{span_z}");
+        assert!(
+            (span_z - (MAX_HEIGHT - 2.0 * MARGIN)).abs() < 1e-9,
+            "{span_z}"
+        );
         assert!(span_x < WIDTH - 2.0 * MARGIN);
         // Centred.
         let c = f.to_svg([1.0, 2.75]);
@@ -294,14 +304,29 @@ mod tests {
     #[test]
     fn the_svg_draws_each_line_and_mark_and_escapes_labels() {
         let lines = [
-            Line { label: "tracked".into(), class: "track", points: vec![[0.0, 0.0], [1.0, 0.0], [1.0, -2.0]] },
-            Line { label: "actions".into(), class: "action", points: vec![[0.0, 0.0], [1.0, -2.0]] },
+            Line {
+                label: "tracked".into(),
+                class: "track",
+                points: vec![[0.0, 0.0], [1.0, 0.0], [1.0, -2.0]],
+            },
+            Line {
+                label: "actions".into(),
+                class: "action",
+                points: vec![[0.0, 0.0], [1.0, -2.0]],
+            },
         ];
-        let marks = [Mark { at: [1.0, -2.0], label: "2".into(), title: "<end>".into() }];
+        let marks = [Mark {
+            at: [1.0, -2.0],
+            label: "2".into(),
+            title: "<end>".into(),
+        }];
         let s = svg(&lines, &marks);
         assert!(s.starts_with("<svg") && s.ends_with("</svg>"));
         assert_eq!(s.matches("<polyline class=\"track\"").count(), 1);
-        let track = s.split("<polyline class=\"track\" points=\"").nth(1).unwrap();
+        let track = s
+            .split("<polyline class=\"track\" points=\"")
+            .nth(1)
+            .unwrap();
         let pts = track.split('"').next().unwrap();
         assert_eq!(pts.split(' ').count(), 3, "{pts}");
         assert!(s.contains("<title>&lt;end&gt;</title>"));
