@@ -37,7 +37,7 @@ Examples:
 
 #[derive(Debug, clap::Args)]
 pub(super) struct Args {
-    /// Record files (JSON Lines, plain or gzip), or batch folders.
+    /// Record files (JSON Lines, plain or gzip; `-` for stdin), or batch folders.
     #[arg(value_name = "RECORDS", required = true)]
     inputs: Vec<PathBuf>,
     /// The folder to write the report to.
@@ -67,7 +67,7 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
             if failures.is_file() {
                 options.failures.extend(report::read_failures(&failures)?);
             }
-        } else if input.exists() {
+        } else if input.exists() || input.as_os_str() == "-" {
             records.extend(report::read_records(input)?);
         } else {
             bail!("{}: no such file or folder", input.display());

@@ -693,6 +693,22 @@ mod tests {
     }
 
     #[test]
+    fn keys_are_read_back_and_checked() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("key.json");
+        std::fs::write(&p, key_json(&key()).to_string()).unwrap();
+        assert_eq!(read_key(&p).unwrap(), key());
+        let mut v = key_json(&key());
+        v["items"]["ia"]["system"] = json!("nobody");
+        std::fs::write(&p, v.to_string()).unwrap();
+        let e = read_key(&p).unwrap_err().to_string();
+        assert!(e.contains("item ia's system nobody is not among"), "{e}");
+        std::fs::write(&p, "{\"sheet\": \"s1\"}").unwrap();
+        let e = read_key(&p).unwrap_err().to_string();
+        assert!(e.contains("not a vti humaneval key"), "{e}");
+    }
+
+    #[test]
     fn digests_are_stable_and_separate_their_parts() {
         assert_eq!(digest(&["a", "b"]), digest(&["a", "b"]));
         assert_ne!(digest(&["ab", "c"]), digest(&["a", "bc"]));

@@ -222,3 +222,48 @@ pub(crate) fn write_text(path: &Path, text: &str) -> Result<()> {
     }
     std::fs::write(path, text).map_err(|e| Error::io(path, e))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn poses_are_grouped_by_video_and_bad_lines_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("poses.jsonl");
+        let pose = r#""pose": {"t": [1, 0, 2], "q": [0, 0, 0, 1]}"#;
+        let text = format!(
+            "{{\"video\": \"a\", \"frame\": 0, \"t\": 0.0, {pose}, \"method\": \"pnp\"}}\n\n\
+             {{\"video\": \"b\", {pose}}}\n{{\"video\": \"a\", \"frame\": 3, {pose}}}\n"
+        );
+        std::fs::write(&p, text).unwrap();
+        let by = read_poses(&p).unwrap();
+        assert_eq!(by["a"].len(), 2);
+        assert_eq!(by["a"][1].frame, Some(3));
+        assert_eq!(by["b"][0].pose.t, [1.0, 0.0, 2.0]);
+        std::fs::write(&p, "{\"video\": \"a\"}\n").unwrap();
+        let e = read_poses(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("poses.jsonl: line 1: missing field `pose`"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_malformed_camera_path_names_its_record() {
+        let mut r = Record::new("t1");
+        assert_eq!(camera_path(&r).unwrap(), None);
+        r.extra
+            .insert("camera_path".into(), serde_json::json!([{"t": 0.0}]));
+        let e = camera_path(&r).unwrap_err().to_string();
+        assert!(
+            e.starts_with("record t1: camera_path: missing field `pose`"),
+            "{e}"
+        );
+        r.extra.insert(
+            "camera_path".into(),
+            serde_json::json!([{"t": 0.5, "frame": 5, "pose": {"t": [0, 0, 0], "q": [0, 0, 0, 1]}}]),
+        );
+        assert_eq!(camera_path(&r).unwrap().unwrap()[0].frame, Some(5));
+    }
+}

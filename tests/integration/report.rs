@@ -438,6 +438,10 @@ fn two_scripted_raters_fill_the_blinded_sheet_and_summarize_to_their_scores() {
     let mut ids: Vec<String> = key["items"].as_object().unwrap().keys().cloned().collect();
     ids.sort();
     assert_eq!(sorted, ids, "every item once");
+    assert_ne!(
+        alice_order, bob_order,
+        "each rater has an order of their own"
+    );
     // Alice again: her own order and ratings come back (the shuffle is seeded by her id).
     browser.goto(&url);
     browser.type_into("#rater", "alice");
