@@ -269,9 +269,10 @@ fn sheet_page(data: &Value, n: usize) -> String {
     let body = format!(
         "<div class=\"sheet\">\n<h1>Rating navigation instructions</h1>\n\
 <section id=\"intro\">\n\
-<p>Each of the {n} routes below was walked through a building. You see views along the way and one \
-instruction describing the route. Rate how well the instruction describes the route on four \
-scales, from 1 (not at all) to 5 (completely):</p>\n<ul>{dims}</ul>\n\
+<p>Each of the {n} routes on this sheet was walked through a building. You see views along the way \
+and one instruction describing the route; a route may come more than once, with different \
+instructions: rate each instruction on its own. Rate how well the instruction describes the route \
+on four scales, from 1 (not at all) to 5 (completely):</p>\n<ul>{dims}</ul>\n\
 <p>Routes come in an order of their own for each rater. Your ratings stay in this browser until \
 you press <b>Download ratings</b>, which saves a file to send back.</p>\n\
 <p><label>Your name or rater id: <input id=\"rater\" autocomplete=\"off\"></label> \

@@ -205,17 +205,13 @@ fn keyframes_section(b: &mut String, record: &Record, images: &[KeyframeFiles]) 
             b.push_str("<p class=\"none\">no image</p>\n");
         }
         b.push_str("</div>\n");
-        let event = kf
-            .event
-            .and_then(|e| Some((e, record.events.as_ref()?.get(e)?)))
-            .map(|(e, ev)| format!(" · end of event {e}: {}", ev.text))
-            .unwrap_or_else(|| {
-                if kf.event.is_none() {
-                    " · start".to_string()
-                } else {
-                    String::new()
-                }
-            });
+        let event = match kf.event {
+            None => " · start".to_string(),
+            Some(e) => match record.events.as_ref().and_then(|events| events.get(e)) {
+                Some(ev) => format!(" · end of event {e}: {}", ev.text),
+                None => format!(" · end of event {e}"),
+            },
+        };
         let _ = writeln!(
             b,
             "<figcaption><b>keyframe {k}</b> · step {}{}</figcaption>\n</figure>",

@@ -81,7 +81,7 @@ impl Frame {
     }
 
     /// A floor point (x, z) in SVG coordinates.
-    pub fn to_svg(&self, p: [f64; 2]) -> [f64; 2] {
+    pub fn to_svg(self, p: [f64; 2]) -> [f64; 2] {
         [
             self.width / 2.0 + (p[0] - self.centre[0]) * self.scale,
             self.height / 2.0 + (p[1] - self.centre[1]) * self.scale,
@@ -89,7 +89,7 @@ impl Frame {
     }
 
     /// The floor point at an SVG point (the inverse of [`Frame::to_svg`]).
-    fn to_floor(&self, s: [f64; 2]) -> [f64; 2] {
+    fn to_floor(self, s: [f64; 2]) -> [f64; 2] {
         [
             self.centre[0] + (s[0] - self.width / 2.0) / self.scale,
             self.centre[1] + (s[1] - self.height / 2.0) / self.scale,

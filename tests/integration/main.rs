@@ -1,8 +1,9 @@
 //! The integration tests, one module per area, in one test binary (each binary links the whole
 //! native stack, FFmpeg, OpenCV and candle, so one links once). They run the `vti` binary on
 //! inputs the project makes itself: synthetic tours with exact truth, tiny ONNX models, a tiny
-//! random Qwen3-VL checkpoint, the metric toolkit's golden numbers. The Qwen3-VL parity tests,
-//! which have a CUDA-only part, are the separate target `qwen3vl_parity`.
+//! random Qwen3-VL checkpoint, the metric toolkit's golden numbers; the pages `vti report` and
+//! `vti humaneval` write are opened in a real headless Chromium (`webdriver`). The Qwen3-VL
+//! parity tests, which have a CUDA-only part, are the separate target `qwen3vl_parity`.
 
 mod common;
 
