@@ -641,3 +641,82 @@ fn bad_inputs_get_one_line_errors() {
     let e = run(&["humaneval", "summarize", "--key", "nokey.json", "r.json"]);
     assert!(e.contains("nokey.json"), "{e}");
 }
+
+#[test]
+fn a_batch_folder_gives_its_records_and_failures_and_outputs_are_deterministic() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    std::fs::create_dir_all(d.join("w/r1")).unwrap();
+    std::fs::write(d.join("w/r1/kf00.png"), b"plain").unwrap();
+    std::fs::write(d.join("w/r1/kf00.overlay.png"), b"overlay").unwrap();
+    let record = |id: &str| {
+        json!({"vti": 2, "id": id, "instruction": format!("Walk & stop at {id}."),
+               "keyframes": [{"step": 0, "image": "r1/kf00.png", "overlay": "r1/kf00.overlay.png"}]})
+    };
+    std::fs::create_dir(d.join("batch")).unwrap();
+    write_jsonl(&d.join("batch/shard-1.jsonl"), &[record("r2")]);
+    write_jsonl(&d.join("batch/shard-0.jsonl"), &[record("r1")]);
+    std::fs::write(
+        d.join("batch/failures.jsonl"),
+        "{\"item\": \"v3.mp4\", \"error\": \"no frames <x>\"}\n",
+    )
+    .unwrap();
+    for out in ["one", "two"] {
+        vti(&["--workdir", "w", "report", "batch", "--out", out], b"", d).ok();
+    }
+    let index = std::fs::read_to_string(d.join("one/index.html")).unwrap();
+    let (r1, r2) = (
+        index.find(">r1</a>").unwrap(),
+        index.find(">r2</a>").unwrap(),
+    );
+    assert!(r1 < r2, "shards are read in name order");
+    assert!(index.contains("Walk &amp; stop at r1."));
+    assert!(index.contains("<td>v3.mp4</td><td class=\"error\">no frames &lt;x&gt;</td>"));
+    assert_eq!(
+        std::fs::read(d.join("one/records/r2/kf00.overlay.png")).unwrap(),
+        b"overlay"
+    );
+    for page in ["index.html", "records/r1/index.html"] {
+        assert_eq!(
+            std::fs::read(d.join("one").join(page)).unwrap(),
+            std::fs::read(d.join("two").join(page)).unwrap(),
+            "{page} differs between two runs"
+        );
+    }
+    // The sheet: the same seed gives the same ids and page; another seed other ids.
+    let sheet = |out: &str, seed: &str| {
+        vti(
+            &[
+                "--workdir",
+                "w",
+                "humaneval",
+                "sheet",
+                "--system",
+                "x=batch/shard-0.jsonl",
+                "--system",
+                "y=batch/shard-1.jsonl",
+                "--seed",
+                seed,
+                "--out",
+                out,
+            ],
+            b"",
+            d,
+        )
+        .ok();
+        (
+            std::fs::read_to_string(d.join(out).join("key.json")).unwrap(),
+            std::fs::read_to_string(d.join(out).join("index.html")).unwrap(),
+        )
+    };
+    let (k1, p1) = sheet("s1", "3");
+    let (k2, p2) = sheet("s2", "3");
+    let (k3, _) = sheet("s3", "4");
+    assert_eq!((&k1, &p1), (&k2, &p2));
+    assert_ne!(k1, k3);
+    // One image file, the plain view, shared by both systems' items.
+    let images: Vec<_> = std::fs::read_dir(d.join("s1/images")).unwrap().collect();
+    assert_eq!(images.len(), 1);
+    let image = images.into_iter().next().unwrap().unwrap().path();
+    assert_eq!(std::fs::read(image).unwrap(), b"plain");
+}
