@@ -30,6 +30,14 @@ pub trait Stage {
     fn apply_batch(&mut self, records: &mut [&mut Record], cx: &Context) -> Vec<Result<()>> {
         records.iter_mut().map(|r| self.apply(r, cx)).collect()
     }
+
+    /// Fills this stage's fields, possibly splitting the record into several: tracking makes
+    /// one record per shot of an edited video. The later stages go on with each. By default,
+    /// [`Stage::apply`]: the one record.
+    fn split(&mut self, mut record: Record, cx: &Context) -> Result<Vec<Record>> {
+        self.apply(&mut record, cx)?;
+        Ok(vec![record])
+    }
 }
 
 /// Reports the progress of long work (tracking a video, rendering a tour, decoding with a model).
@@ -111,18 +119,34 @@ impl Pipeline {
         self
     }
 
-    fn apply(stages: &mut [Box<dyn Stage>], record: &mut Record, cx: &Context) -> Result<()> {
+    /// Applies `stages` to `record` and to every record a stage splits it into: the records
+    /// that came through, and each one that failed with its error.
+    fn apply(
+        stages: &mut [Box<dyn Stage>],
+        record: Record,
+        cx: &Context,
+    ) -> Vec<std::result::Result<Record, (Record, Error)>> {
+        let mut live = vec![record];
+        let mut failed = Vec::new();
         for stage in stages {
-            stage.apply(record, cx)?;
+            let mut next = Vec::with_capacity(live.len());
+            for r in live {
+                match stage.split(r.clone(), cx) {
+                    Ok(parts) => next.extend(parts),
+                    Err(e) => failed.push((r, e)),
+                }
+            }
+            live = next;
         }
-        Ok(())
+        live.into_iter().map(Ok).chain(failed.into_iter().map(Err)).collect()
     }
 }
 
 /// How a run went.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 pub struct Summary {
-    /// Inputs (records and videos) seen.
+    /// Records made: one per input (record or video) seen, and one more for every extra segment
+    /// a video was split into at its shot cuts.
     pub total: usize,
     /// Of those, how many were videos.
     pub videos: usize,
@@ -249,18 +273,24 @@ impl<'a> Runner<'a> {
 
     fn one(
         &mut self,
-        mut record: Record,
+        record: Record,
         (at, video): (String, bool),
         stages: &mut [Box<dyn Stage>],
         cx: &Context,
         sink: &mut dyn FnMut(&Record) -> Result<()>,
         summary: &mut Summary,
     ) -> Result<()> {
-        summary.total += 1;
-        match Pipeline::apply(stages, &mut record, cx) {
-            Ok(()) => sink(&record),
-            Err(error) => self.failed(&record, (at, video), error, summary),
+        let results = Pipeline::apply(stages, record, cx);
+        summary.total += results.len();
+        for result in results {
+            match result {
+                Ok(record) => sink(&record)?,
+                Err((record, error)) => {
+                    self.failed(&record, (at.clone(), video), error, summary)?
+                }
+            }
         }
+        Ok(())
     }
 
     /// Reports a record that failed, or stops the run with it under --fail-fast.
@@ -385,6 +415,49 @@ mod tests {
         let err = result.unwrap_err();
         assert_eq!(out, ["a"]);
         assert!(err.to_string().contains("in.jsonl:2"), "{err}");
+    }
+
+    /// Splits every record into two, `ID#1` and `ID#2`.
+    struct Halves;
+
+    impl Stage for Halves {
+        fn apply(&mut self, _: &mut Record, _: &Context) -> Result<()> {
+            Err(Error::Usage("splits, never applies alone".into()))
+        }
+
+        fn split(&mut self, record: Record, _: &Context) -> Result<Vec<Record>> {
+            Ok((1..=2)
+                .map(|k| Record::new(&format!("{}#{k}", record.id)))
+                .collect())
+        }
+    }
+
+    #[test]
+    fn a_stage_that_splits_a_record_hands_on_every_part() {
+        let dir = tempfile::tempdir().unwrap();
+        let inputs = [input(dir.path())];
+        let mut pipeline =
+            Pipeline::records(vec![Box::new(Halves), Box::new(FailOn("b#2"))]);
+        let (mut out, mut failures) = (Vec::new(), Vec::new());
+        let mut report = |f: &Failure| failures.push(f.id.clone());
+        let summary = Runner::new(&mut report)
+            .run(
+                &inputs,
+                &mut pipeline,
+                &Context::new(dir.path(), &Quiet),
+                &mut |r| {
+                    out.push((r.id.clone(), r.instruction.clone()));
+                    Ok(())
+                },
+            )
+            .unwrap();
+        let ids: Vec<&str> = out.iter().map(|(id, _)| id.as_str()).collect();
+        assert_eq!(ids, ["a#1", "a#2", "b#1", "c#1", "c#2"]);
+        // The later stages ran on each part.
+        assert_eq!(out[0].1.as_deref(), Some("seen a#1"));
+        assert_eq!(failures, ["b#2"]);
+        assert_eq!(summary.total, 6);
+        assert_eq!(summary.failed, 1);
     }
 
     #[test]

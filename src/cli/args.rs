@@ -14,7 +14,7 @@ use crate::preset::Preset;
 use crate::record::Record;
 use crate::speaker::Style;
 use crate::speaker::vlm::{Frames, Layout, UseVtmod, VlmOptions, VlmSpeaker};
-use crate::track::{self, Depth, Intrinsics};
+use crate::track::{self, Cuts, Depth, Intrinsics};
 use crate::video::Sampling;
 use crate::vlm::generate::Sampling as Decoding;
 use crate::vlm::vtmod::Order;
@@ -109,6 +109,28 @@ pub(super) struct VideoArgs {
     /// Degrees per turn step of the pseudo-actions.
     #[arg(long, value_name = "DEG", default_value_t = 30.0)]
     turn_deg: f64,
+    /// At a shot cut (an edited video jumping to another shot): split tracks each shot as a
+    /// record of its own (ID#1, ID#2, ...), ignore tracks across it, fail makes the video an
+    /// error naming the cut's time.
+    #[arg(long, value_enum, default_value = "split")]
+    cuts: CutsArg,
+    /// Track from this time on, seconds of video.
+    #[arg(long, value_name = "SECONDS")]
+    start: Option<f64>,
+    /// Track up to this time, seconds of video.
+    #[arg(long, value_name = "SECONDS")]
+    end: Option<f64>,
+}
+
+/// What to do at a shot cut.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(super) enum CutsArg {
+    /// Each shot is tracked on its own and becomes its own record.
+    Split,
+    /// Tracked across as one shot (the cuts are listed in extra.segment.cuts_ignored).
+    Ignore,
+    /// The video is an error naming the time of the cut.
+    Fail,
 }
 
 impl VideoArgs {
@@ -140,6 +162,13 @@ impl VideoArgs {
                 forward_m: 0.25,
                 turn_deg: self.turn_deg,
             },
+            cuts: match self.cuts {
+                CutsArg::Split => Cuts::Split,
+                CutsArg::Ignore => Cuts::Ignore,
+                CutsArg::Fail => Cuts::Fail,
+            },
+            start: self.start,
+            end: self.end,
         }
     }
 }

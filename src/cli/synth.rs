@@ -9,7 +9,7 @@ use crate::geometry::camera::DEFAULT_HFOV_DEG;
 use crate::io::Output;
 use crate::record::{Record, Source, SourceKind};
 use crate::stage::{Context, Stage};
-use crate::synth::{Motion, Spec, Synthesize, Tour};
+use crate::synth::{Footage, Motion, Spec, Synthesize, Tour};
 
 use super::args::stem;
 
@@ -25,14 +25,22 @@ and the centre's depth) in the layout `vti render --views DIR` reads (see `vti r
 
 The true trajectory is printed as a record (one JSON line), so that it can go straight through
 the pipeline: `vti synth tour.mp4 | vti keyframes | vti describe`. Everything is determined by
---seed.";
+--seed.
+
+Real footage has more than a clean walk: --still SECONDS films from one spot instead of walking,
+--shake DEG adds a hand-held camera's shake (smooth random rotation about every axis up to DEG
+degrees, and displacement up to --shake-m metres), and --mover carries a large tiled crate
+across the view and back, 1.6 m in front of the camera's start. The ground truth has the shaken
+poses; tracking should find no walking and no turns in a still, shaky or mover video.";
 
 pub(super) const EXAMPLES: &str = "\
 Examples:
   vti synth tour.mp4 > truth.jsonl
   vti synth --seed 7 --rooms 5 --size 320x240 --depth small.mp4 | vti describe
   vti synth --actions 1,1,1,2,2,1,1,3,1 --fps 15 walk.mkv
-  vti synth --size 256x384 --hfov 90 --views views t.mp4 | vti keyframes | vti render --views views";
+  vti synth --size 256x384 --hfov 90 --views views t.mp4 | vti keyframes | vti render --views views
+  vti synth --still 6 --mover --shake 1.5 handheld.mp4
+  vti synth --walking-speed 1.0 --eye-height 1.25 --hfov 90 fast.mp4";
 
 #[derive(Debug, clap::Args)]
 pub(super) struct Args {
@@ -70,6 +78,19 @@ pub(super) struct Args {
     /// separated by commas.
     #[arg(long, value_name = "IDS", value_parser = parse_actions)]
     actions: Option<ActionList>,
+    /// A still camera for this many seconds instead of a walk (at the first room's centre).
+    #[arg(long, value_name = "SECONDS", conflicts_with = "actions")]
+    still: Option<f64>,
+    /// Hand-held shake: the largest rotation about each axis, degrees.
+    #[arg(long, value_name = "DEG", default_value_t = 0.0)]
+    shake: f64,
+    /// Hand-held shake: the largest displacement along each axis, metres [default: 0.01 per
+    /// degree of --shake].
+    #[arg(long, value_name = "M")]
+    shake_m: Option<f64>,
+    /// A large tiled crate is carried across the view and back, 1.6 m in front of the start.
+    #[arg(long)]
+    mover: bool,
     /// Also write each frame's depth (VIDEO.depth/).
     #[arg(long)]
     depth: bool,
@@ -114,7 +135,32 @@ fn parse_actions(s: &str) -> Result<ActionList, String> {
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let (w, h) = args.size;
     let camera = Camera::from_hfov(w, h, args.hfov).map_err(Error::Parameter)?;
-    let tour = Tour::new(Spec {
+    let shake_m = args.shake_m.unwrap_or(0.01 * args.shake);
+    if !(args.shake.is_finite() && (0.0..=20.0).contains(&args.shake))
+        || !(shake_m.is_finite() && (0.0..=0.5).contains(&shake_m))
+    {
+        anyhow::bail!("--shake must be 0-20 degrees and --shake-m 0-0.5 m");
+    }
+    if let Some(s) = args.still
+        && !(s.is_finite() && s > 0.0 && s <= 3600.0)
+    {
+        anyhow::bail!("--still must be a positive number of seconds (at most 3600), not {s}");
+    }
+    let mut motion = Motion {
+        speed_mps: args.walking_speed,
+        turn_dps: args.turn_speed,
+        ..Motion::default()
+    };
+    let actions = match args.still {
+        // Standing still is a lone stop that lasts the whole video.
+        Some(seconds) => {
+            motion.lead_s = 0.0;
+            motion.stop_s = seconds;
+            Some(vec![Action::Stop])
+        }
+        None => args.actions.clone().map(|a| a.0),
+    };
+    let mut tour = Tour::new(Spec {
         seed: args.seed,
         rooms: args.rooms,
         camera,
@@ -124,14 +170,15 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             forward_m: 0.25,
             turn_deg: args.turn_deg,
         },
-        motion: Motion {
-            speed_mps: args.walking_speed,
-            turn_dps: args.turn_speed,
-            ..Motion::default()
-        },
-        actions: args.actions.clone().map(|a| a.0),
+        motion,
+        actions,
     })
     .map_err(Error::Parameter)?;
+    tour.footage = Footage {
+        shake_deg: args.shake,
+        shake_m,
+        mover: args.mover,
+    };
     if !tour.is_clear() {
         eprintln!("vti: warning: the given actions walk into walls or furniture");
     }

@@ -51,7 +51,8 @@ pub(super) struct Args {
     #[command(flatten)]
     video: VideoArgs,
     /// Also write every sampled frame's pose to this file, one JSON line per frame
-    /// ({video, frame, t, pose, method}).
+    /// ({video, frame, t, pose, method, change}: change is how much the view changed since the
+    /// previous sampled frame, the shot-cut detector's score).
     #[arg(long, value_name = "FILE")]
     poses: Option<PathBuf>,
     /// Write to this file (atomically) instead of stdout.
@@ -73,7 +74,7 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
                 out.line(
                     &serde_json::json!({
                         "video": record.id, "frame": f.index, "t": f.t, "pose": f.pose,
-                        "method": format!("{:?}", f.method).to_lowercase(),
+                        "method": format!("{:?}", f.method).to_lowercase(), "change": f.change,
                     })
                     .to_string(),
                 )?;

@@ -147,6 +147,13 @@ impl PoseModel {
         out
     }
 
+    /// Starts again from nothing, as at a shot cut: the next frame is a first frame, at the
+    /// origin.
+    pub fn restart(&mut self) {
+        self.previous = None;
+        self.world = Motion::identity();
+    }
+
     /// Takes the next frame (RGB, `camera`'s size) at time `t` seconds and returns its pose.
     pub fn push(&mut self, rgb: &[u8], camera: &Camera, t: f64) -> Result<Pose, OnnxError> {
         let (w, h) = (camera.width, camera.height);

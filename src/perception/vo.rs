@@ -32,6 +32,12 @@ pub fn opencv_version() -> String {
     opencv::core::get_version_string().unwrap_or_else(|e| format!("unknown ({e})"))
 }
 
+/// Metres walked on the floor after which a new keyframe is taken. The floor's corners near
+/// the camera, which carry its scale, slide fast and out of view as it walks; a fresh keyframe
+/// every short stretch measures each stretch while they are still many, instead of leaving the
+/// end of a long one to the walking-speed prior.
+const FLOOR_BASELINE: f64 = 0.3;
+
 /// Settings of the odometry.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Options {
@@ -69,6 +75,9 @@ pub enum Method {
     Keyframe,
     /// One rotation explained every track.
     Rotation,
+    /// The background stood still (most of the image, all over it, did not move): whatever
+    /// moved was in front of the camera, not the camera.
+    Still,
     /// PnP on the keyframe's depth.
     Pnp,
     /// Essential matrix, scaled by the floor-height prior.
@@ -191,6 +200,8 @@ struct PureRotation {
     residual: f64,
     /// The residual, pixels, under which a rotation alone explains the tracks.
     tolerance: f64,
+    /// Which tracks it explains (to within two pixels).
+    inlier: Vec<bool>,
 }
 
 /// What the essential matrix between the keyframe and the current frame gives.
@@ -229,6 +240,9 @@ pub struct Odometry {
     last_t: f64,
     /// Seconds since the keyframe in which the view changed (for the walking-speed prior).
     moving: f64,
+    /// Walking speeds the floor measured lately, m/s: the pace the walking-speed prior takes
+    /// once there are a few, instead of the assumed one.
+    pace: std::collections::VecDeque<f64>,
 }
 
 fn gray(rgb: &[u8], w: u32, h: u32) -> Result<Mat, VoError> {
@@ -329,6 +343,7 @@ impl Odometry {
             last: Motion::identity(),
             last_t: 0.0,
             moving: 0.0,
+            pace: std::collections::VecDeque::new(),
         })
     }
 
@@ -352,6 +367,12 @@ impl Odometry {
         }
         self.follow(&image, t)?;
         let (mut motion, mut method) = self.relative(t)?;
+        if method == Method::Floor && motion.t.norm() > 0.05 && self.moving > 0.2 {
+            if self.pace.len() == 30 {
+                self.pace.pop_front();
+            }
+            self.pace.push_back(motion.t.norm() / self.moving);
+        }
         let kf_world = self
             .keyframe
             .as_ref()
@@ -390,6 +411,7 @@ impl Odometry {
             || matches!(method, Method::Kept | Method::Shift)
             || shift > self.opts.max_shift * w as f64
             || turned > self.opts.max_turn_deg
+            || (method == Method::Floor && motion.t.norm() > FLOOR_BASELINE)
         {
             self.start_keyframe(&image, depth, world, t)?;
         } else {
@@ -572,10 +594,23 @@ impl Odometry {
         if pairs.len() < 8 {
             return Ok(self.kept(kf));
         }
+        // A camera that stands still while a hand, a box or a person moves in front of it: the
+        // background's corners stay put all over the image, however many corners move.
+        let stayed = self.stayed(&pairs);
+        let still = self.coverage(&pairs, |i| stayed[i]);
+        if still >= 0.5 {
+            return Ok((Motion::identity(), Method::Still));
+        }
         let c = &self.camera;
         let a: Vec<Vector3<f64>> = pairs.iter().map(|p| bearing(c, p.1)).collect();
         let b: Vec<Vector3<f64>> = pairs.iter().map(|p| bearing(c, p.2)).collect();
         let pure = self.pure_rotation(&pairs, &a, &b);
+        // The camera's own motion moves the whole background; a motion that fewer parts of the
+        // image agree with than stood still is something moving in front of a still camera
+        // (the corners on it may be most of the corners).
+        if self.background_disagrees(&pairs, &stayed, &pure.inlier) {
+            return Ok((Motion::identity(), Method::Still));
+        }
         if pure.residual < pure.tolerance {
             return Ok((pure.motion, Method::Rotation));
         }
@@ -585,6 +620,16 @@ impl Odometry {
         // Without depth: too little parallax for the essential matrix to be trusted yet; take
         // the rotation for now (the distance since the keyframe is measured once it is).
 
+        // The floor near the camera shows a walk long before the far view has the parallax the
+        // essential matrix needs: measure it there first, with the rotation as found (a walk
+        // that is not measured before the next keyframe is lost).
+        let longest = 0.15 + 1.2 * (t - kf.t).max(0.0);
+        let all = vec![true; pairs.len()];
+        if let Some(m) = self.floor_translation(kf, &pairs, &all, &pure.motion.r, longest)
+            && m.t.norm() > 0.0
+        {
+            return Ok((m, Method::Floor));
+        }
         // Tracking errors grow with how far corners moved, so a fast turn needs more parallax.
         if pure.residual < (4.0 * pure.tolerance).max(0.1 * self.median_shift()) {
             return Ok((pure.motion, Method::Rotation));
@@ -593,10 +638,81 @@ impl Odometry {
         let Some(essential) = self.essential(&pairs)? else {
             return Ok(self.kept(kf));
         };
+        if self.background_disagrees(&pairs, &stayed, &essential.inlier) {
+            return Ok((Motion::identity(), Method::Still));
+        }
         if let Some(m) = self.floor(kf, &pairs, &essential, t) {
             return Ok((m, Method::Floor));
         }
         self.speed(&a, &b, &pure, &essential)
+    }
+
+    /// The walking speed the prior assumes: the median the floor measured (from five
+    /// measurements on), else the one given.
+    fn walking_speed(&self) -> f64 {
+        if self.pace.len() < 5 {
+            return self.opts.walking_speed;
+        }
+        median(self.pace.iter().copied().collect())
+            .unwrap_or(self.opts.walking_speed)
+            .clamp(0.2, 2.5)
+    }
+
+    /// The cell of a 4×4 grid over the image that pixel `p` falls in.
+    fn cell(&self, p: Point2f) -> usize {
+        let (w, h) = (self.camera.width as f32, self.camera.height as f32);
+        let x = ((p.x / w * 4.0).floor() as i64).clamp(0, 3) as usize;
+        let y = ((p.y / h * 4.0).floor() as i64).clamp(0, 3) as usize;
+        4 * y + x
+    }
+
+    /// How much of the image the tracks for which `pick` holds cover: the share of the grid
+    /// cells with two or more tracks in which at least half pick out (0 with none).
+    fn coverage(&self, pairs: &[Pair], pick: impl Fn(usize) -> bool) -> f64 {
+        let (mut all, mut picked) = ([0usize; 16], [0usize; 16]);
+        for (i, p) in pairs.iter().enumerate() {
+            let c = self.cell(p.1);
+            all[c] += 1;
+            picked[c] += pick(i) as usize;
+        }
+        let occupied = all.iter().filter(|&&n| n >= 2).count();
+        let covered = (0..16)
+            .filter(|&c| all[c] >= 2 && 2 * picked[c] >= all[c])
+            .count();
+        if occupied == 0 {
+            0.0
+        } else {
+            covered as f64 / occupied as f64
+        }
+    }
+
+    /// Which tracks stayed where they were in the keyframe (to within a pixel); none unless 8
+    /// or more did. When they cover half of the image's grid cells or more the camera stood
+    /// still: one that turns or walks moves every corner but those near the point it heads
+    /// for, which fill a cell or four of the sixteen, while something moving in front of a
+    /// still camera moves only the corners on it.
+    fn stayed(&self, pairs: &[Pair]) -> Vec<bool> {
+        let tol = (self.camera.width as f64 / 640.0).max(1.0);
+        let stayed: Vec<bool> = pairs
+            .iter()
+            .map(|(_, a, b)| (((a.x - b.x) as f64).hypot((a.y - b.y) as f64)) < tol)
+            .collect();
+        if stayed.iter().filter(|&&s| s).count() < 8 {
+            return vec![false; pairs.len()];
+        }
+        stayed
+    }
+
+    /// Whether a camera motion that the tracks `inlier` agree with is contradicted by the
+    /// background: the corners that stayed put and that it does not explain cover a quarter of
+    /// the image, or more of it than the motion's own corners do. The camera's own motion moves
+    /// the whole background; a motion that only the corners on something moving in front of a
+    /// still camera agree with leaves the rest of the image where it was (the corners on the
+    /// mover may be most of the corners). Corners that stay put near where a walking camera
+    /// heads agree with its motion, and do not count against it.
+    fn background_disagrees(&self, pairs: &[Pair], stayed: &[bool], inlier: &[bool]) -> bool {
+        let against = self.coverage(pairs, |i| stayed[i] && !inlier[i]);
+        against >= 0.25 || against > self.coverage(pairs, |i| inlier[i])
     }
 
     /// The keyframe's corners still tracked: (index, where in the keyframe, where now).
@@ -655,7 +771,9 @@ impl Odometry {
         } else {
             best.0
         };
-        let residual = median(reprojection(&r)).unwrap_or(f64::INFINITY);
+        let errors = reprojection(&r);
+        let inlier = errors.iter().map(|&e| e < agree).collect();
+        let residual = median(errors).unwrap_or(f64::INFINITY);
         let tolerance = 0.75 * (c.width as f64 / 640.0).max(1.0);
         PureRotation {
             motion: Motion {
@@ -664,6 +782,7 @@ impl Odometry {
             },
             residual,
             tolerance,
+            inlier,
         }
     }
 
@@ -769,11 +888,16 @@ impl Odometry {
         let inlier: Vec<bool> = (0..pairs.len())
             .map(|i| mask.at::<u8>(i as i32).is_ok_and(|&m| m != 0))
             .collect();
+        // The camera's motion moves the whole background: a motion that only the corners in
+        // one part of the image agree with is something moving in front of the camera.
+        if self.coverage(pairs, |i| inlier[i]) < 0.4 {
+            return Ok(None);
+        }
         Ok(Some(Essential { e, r, dir, inlier }))
     }
 
-    /// The essential matrix's motion scaled by the floor-height prior; `None` when no floor is
-    /// seen.
+    /// The motion the floor gives, in metres, from the essential matrix's rotation; `None` when
+    /// no floor is seen.
     fn floor(
         &self,
         kf: &Keyframe,
@@ -782,15 +906,7 @@ impl Odometry {
         t: f64,
     ) -> Option<Motion> {
         let longest = 0.15 + 1.2 * (t - kf.t).max(0.0);
-        self.floor_scale(
-            kf,
-            pairs,
-            &essential.inlier,
-            &essential.r,
-            &essential.dir,
-            longest,
-        )
-        .map(|s| essential.scaled(s))
+        self.floor_translation(kf, pairs, &essential.inlier, &essential.r, longest)
     }
 
     /// The essential matrix's motion scaled by the walking-speed prior, or the pure rotation
@@ -809,74 +925,191 @@ impl Odometry {
         if pure.residual < 3.0 * sampson + pure.tolerance {
             return Ok((pure.motion, Method::Rotation));
         }
+        // The prior is a walking speed: it scales walking ahead, not the jitter of a hand-held
+        // camera, whose tiny translations point anywhere (the camera centre moves by −Rᵀt).
+        let centre = -(essential.r.inverse() * essential.dir);
+        if centre.z < 0.8 * centre.norm() {
+            return Ok((pure.motion, Method::Rotation));
+        }
         Ok((
-            essential.scaled(self.opts.walking_speed * self.moving),
+            essential.scaled(self.walking_speed() * self.moving),
             Method::Speed,
         ))
     }
 
-    /// Metres per unit of the essential matrix's translation, from the floor: corners below
-    /// the horizon are put on a floor `eye_height` below the keyframe's camera, and the distance
-    /// (up to `longest` metres) that carries most of them to where they were tracked to within
-    /// a pixel or two is the one taken (zero when no distance does clearly better than none).
-    /// Pixels, not triangulated heights, are compared, so that a short baseline (a walk that
-    /// has just begun) does not make the floor seem near.
-    fn floor_scale(
+    /// The motion (OpenCV: x_current = R x_keyframe + t, metres) that carries the corners on
+    /// the floor, `eye_height` below the keyframe's camera, to where they were tracked, from
+    /// the rotation `r` (refined on the floor); `None` when no floor is seen, `r` without
+    /// translation when standing still explains the floor as well as any motion up to
+    /// `longest` metres does.
+    ///
+    /// A floor point seen along bearing `a` lies at `a · h / (a · down)`; with the rotation
+    /// known, its image in the current frame is linear in `t`, two equations a point, so `t` is
+    /// found by least squares on the floor points, inside a consensus (RANSAC over pairs of
+    /// corners below the horizon, since walls and furniture there are not on the floor).
+    /// Fitting all of `t` to the floor, rather than only a length along the essential matrix's
+    /// direction, keeps a slightly wrong direction (short baselines, a turn under way) from
+    /// making the floor seem absent, which left the distance to the walking-speed prior.
+    fn floor_translation(
         &self,
         kf: &Keyframe,
-        pairs: &[(usize, Point2f, Point2f)],
+        pairs: &[Pair],
         inlier: &[bool],
         r: &Rotation3<f64>,
-        dir: &Vector3<f64>,
         longest: f64,
-    ) -> Option<f64> {
+    ) -> Option<Motion> {
         let c = &self.camera;
         // World down (OpenCV world y) in the keyframe's camera frame.
         let down = kf.world.r.inverse() * Vector3::new(0.0, 1.0, 0.0);
-        // (the corner on the floor, rotated into the current camera; where it was tracked to)
-        let floor: Vec<(Vector3<f64>, Point2f)> = pairs
+        // (the corner on the floor in the keyframe's camera; where it was tracked to, in
+        // normalised image coordinates)
+        let raw: Vec<(Vector3<f64>, [f64; 2])> = pairs
             .iter()
             .zip(inlier)
             .filter(|(_, ok)| **ok)
             .filter_map(|((_, p, q), _)| {
                 let a = bearing(c, *p);
-                // Only corners well below the horizon can be on the floor.
+                // Only corners well below the horizon can be on the floor (near the horizon
+                // the floor is too far for its distance to be measured).
                 let below = a.dot(&down);
-                (below > 0.15 * a.z).then(|| (r * (a * (self.opts.eye_height / below)), *q))
+                (below > 0.15 * a.norm()).then(|| {
+                    (
+                        a * (self.opts.eye_height / below),
+                        [(q.x as f64 - c.cx) / c.fx, (q.y as f64 - c.cy) / c.fy],
+                    )
+                })
             })
             .collect();
-        if floor.len() < 15 {
+        if raw.len() < 15 {
             return None;
         }
-        let tolerance = 1.5 * (c.width as f64 / 640.0).max(1.0);
-        let on_floor = |s: f64| {
-            floor
-                .iter()
-                .filter(|(x, q)| {
-                    let y = x + dir * s;
-                    y.z > 0.0
-                        && (c.cx + c.fx * y.x / y.z - q.x as f64)
-                            .hypot(c.cy + c.fy * y.y / y.z - q.y as f64)
-                            < tolerance
-                })
-                .count()
+        let turned = |rot: &Rotation3<f64>| -> Vec<(Vector3<f64>, [f64; 2])> {
+            raw.iter().map(|(x, q)| (rot * x, *q)).collect()
         };
-        let steps = 300;
-        let (best, count) = (0..=steps)
-            .map(|i| {
-                let s = longest * i as f64 / steps as f64;
-                (s, on_floor(s))
-            })
-            .fold((0.0, 0), |b, x| if x.1 > b.1 { x } else { b });
-        // A floor needs corners on it; when standing still explains them about as well as
-        // any distance, the camera only turned.
-        let need = 15.max(floor.len() / 5);
-        let still = on_floor(0.0);
-        if count > still + 5.max(floor.len() / 10) && count >= need {
-            Some(best)
-        } else {
-            (still >= need).then_some(0.0)
+        let tolerance = 1.5 * (c.width as f64 / 640.0).max(1.0);
+        let error = |(x, q): &(Vector3<f64>, [f64; 2]), t: &Vector3<f64>| {
+            let y = x + t;
+            if y.z <= 1e-6 {
+                return f64::INFINITY;
+            }
+            (c.fx * (y.x / y.z - q[0])).hypot(c.fy * (y.y / y.z - q[1]))
+        };
+        let on_floor = |floor: &[(Vector3<f64>, [f64; 2])], t: &Vector3<f64>| {
+            floor.iter().filter(|f| error(f, t) < tolerance).count()
+        };
+        let floor = turned(r);
+        // Least squares for t on the given points: (X + t) projects to q, i.e.
+        // t.x − u t.z = u X.z − X.x and t.y − v t.z = v X.z − X.y.
+        let solve = |idx: &mut dyn Iterator<Item = usize>| -> Option<Vector3<f64>> {
+            let (mut ata, mut atb) = (Matrix3::zeros(), Vector3::zeros());
+            for i in idx {
+                let (x, [u, v]) = &floor[i];
+                for (row, rhs) in [
+                    (Vector3::new(1.0, 0.0, -u), u * x.z - x.x),
+                    (Vector3::new(0.0, 1.0, -v), v * x.z - x.y),
+                ] {
+                    // Weighted by the point's nearness, so that the error is about pixels.
+                    let w = 1.0 / (x.z * x.z).max(1e-6);
+                    ata += w * row * row.transpose();
+                    atb += w * row * rhs;
+                }
+            }
+            ata.try_inverse().map(|m| m * atb)
+        };
+        // Consensus over pairs of floor corners, drawn the same way every time.
+        let mut rng = crate::rng::Rng::new(0x5eed ^ floor.len() as u64);
+        let mut best: Option<(Vector3<f64>, usize)> = None;
+        for _ in 0..120 {
+            let (i, j) = (rng.below(floor.len()), rng.below(floor.len()));
+            if i == j {
+                continue;
+            }
+            let Some(t) = solve(&mut [i, j].into_iter()) else {
+                continue;
+            };
+            if !(t.norm() <= longest) {
+                continue;
+            }
+            let n = on_floor(&floor, &t);
+            if best.is_none_or(|(_, m)| n > m) {
+                best = Some((t, n));
+            }
         }
+        // Refitted on the corners it explains, twice (the refit may gain some).
+        let mut best = best?;
+        for _ in 0..2 {
+            let keep: Vec<usize> = (0..floor.len())
+                .filter(|&i| error(&floor[i], &best.0) < tolerance)
+                .collect();
+            if keep.len() < 3 {
+                break;
+            }
+            match solve(&mut keep.into_iter()) {
+                Some(t) if t.norm() <= longest && on_floor(&floor, &t) >= best.1 => {
+                    best = (t, on_floor(&floor, &t));
+                }
+                _ => break,
+            }
+        }
+        // A floor needs corners on it; when standing still explains them about as well as
+        // the motion does, the camera only turned.
+        let need = 15.max(floor.len() / 5);
+        let still = on_floor(&floor, &Vector3::zeros());
+        let (t, count) = best;
+        if !(count > still + 5.max(floor.len() / 10) && count >= need) {
+            return (still >= need).then(|| Motion {
+                r: *r,
+                t: Vector3::zeros(),
+            });
+        }
+        // The rotation came from all the corners (or the essential matrix), and may have
+        // taken up part of the walk (floor corners sliding down the image look like a nod):
+        // refine it together with the translation on the floor's own corners. With the
+        // rotation corrected by a small ω, X ↦ X + ω × X + t, which is linear in (ω, t).
+        let (mut rot, mut t, mut count) = (*r, t, count);
+        for _ in 0..2 {
+            let floor = turned(&rot);
+            let keep: Vec<usize> = (0..floor.len())
+                .filter(|&i| error(&floor[i], &t) < tolerance)
+                .collect();
+            if keep.len() < need {
+                break;
+            }
+            let (mut ata, mut atb) = (nalgebra::Matrix6::zeros(), nalgebra::Vector6::zeros());
+            for &i in &keep {
+                let (z, [u, v]) = &floor[i];
+                let rows = [
+                    (
+                        nalgebra::Vector6::new(-u * z.y, z.z + u * z.x, -z.y, 1.0, 0.0, -u),
+                        u * z.z - z.x,
+                    ),
+                    (
+                        nalgebra::Vector6::new(-z.z - v * z.y, v * z.x, z.x, 0.0, 1.0, -v),
+                        v * z.z - z.y,
+                    ),
+                ];
+                let w = 1.0 / (z.z * z.z).max(1e-6);
+                for (row, rhs) in rows {
+                    ata += w * row * row.transpose();
+                    atb += w * row * rhs;
+                }
+            }
+            let Some(x) = ata.try_inverse().map(|m| m * atb) else {
+                break;
+            };
+            let (omega, t2) = (Vector3::new(x[0], x[1], x[2]), Vector3::new(x[3], x[4], x[5]));
+            // A correction of a few degrees at most: more is not the small slip it models.
+            if omega.norm() > 3f64.to_radians() || !(t2.norm() <= longest) {
+                break;
+            }
+            let rot2 = Rotation3::new(omega) * rot;
+            let n = on_floor(&turned(&rot2), &t2);
+            if n < count {
+                break;
+            }
+            (rot, t, count) = (rot2, t2, n);
+        }
+        Some(Motion { r: rot, t })
     }
 }
 

@@ -5,11 +5,13 @@
 //! against the actions the tour was made from, estimated depth and poses against the renderer's.
 
 pub mod files;
+pub mod footage;
 pub mod layout;
 pub mod render;
 pub mod tour;
 
 pub use files::Synthesize;
+pub use footage::Footage;
 pub use layout::Layout;
 pub use render::{View, render};
 pub use tour::{FramePose, Motion, animate, plan_route};
@@ -57,6 +59,8 @@ pub struct Tour {
     pub frames: Vec<FramePose>,
     /// What was asked for.
     pub spec: Spec,
+    /// Shake and movers added to the clean tour (none by default).
+    pub footage: Footage,
 }
 
 impl Tour {
@@ -103,6 +107,7 @@ impl Tour {
             actions,
             frames,
             spec,
+            footage: Footage::default(),
         })
     }
 
@@ -113,15 +118,17 @@ impl Tour {
             .all(|&p| self.layout.walkable(p, 0.2))
     }
 
-    /// The camera's world pose at frame `k`: the agent's, raised to eye height.
+    /// The camera's world pose at frame `k`: the agent's, raised to eye height (and shaken,
+    /// with [`Footage::shake_deg`]).
     pub fn camera_pose(&self, k: usize) -> Pose {
-        let mut p = self.frames[k].pose;
-        p.t[1] = self.spec.eye_height;
-        p
+        footage::camera_pose(self, k)
     }
 
     /// Renders frame `k`.
     pub fn render(&self, k: usize) -> View {
+        if !self.footage.is_plain() {
+            return footage::render_frame(self, k);
+        }
         render(
             &self.layout,
             &self.spec.camera,

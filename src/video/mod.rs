@@ -1,9 +1,11 @@
-//! Video files through FFmpeg: decoding to upright RGB frames, and encoding (for synthetic
-//! tours).
+//! Video files through FFmpeg: decoding to upright RGB frames, finding shot cuts, and encoding
+//! (for synthetic tours).
 
+pub mod cuts;
 pub mod decode;
 pub mod encode;
 
+pub use cuts::{Change, CutDetector};
 pub use decode::{Frame, Info, Reader, Sampling};
 pub use encode::Writer;
 

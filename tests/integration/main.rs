@@ -7,6 +7,7 @@
 mod common;
 
 mod cli;
+mod footage;
 mod grpo;
 mod layering;
 mod metrics;

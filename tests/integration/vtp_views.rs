@@ -203,6 +203,7 @@ fn behind_the_partition(dir: &Path) -> Value {
         actions,
         frames: Vec::new(),
         spec,
+        footage: Default::default(),
     };
     assert!(tour.is_clear());
     let folder = dir.join("views/partition");

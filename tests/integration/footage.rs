@@ -1,0 +1,216 @@
+//! Integration tests: what real footage has and clean tours lack. Edited videos with shot cuts,
+//! a still camera filming something that moves, a shaky hand-held camera, walking faster than
+//! the walking-speed prior, and trimming. The videos are made with `vti synth` (and ffmpeg to
+//! join two tours at a hard cut).
+
+use std::path::Path;
+use std::process::Command;
+
+use crate::common::vti;
+use serde_json::Value;
+
+fn actions(record: &Value) -> Vec<u64> {
+    record["steps"]
+        .as_array()
+        .expect("steps")
+        .iter()
+        .map(|s| s["action"].as_u64().expect("action id"))
+        .collect()
+}
+
+fn count(ids: &[u64], action: u64) -> usize {
+    ids.iter().filter(|&&a| a == action).count()
+}
+
+fn synth(dir: &Path, name: &str, extra: &[&str]) -> Value {
+    let mut args = vec!["synth", "--size", "320x240", "--fps", "10", name];
+    args.extend_from_slice(extra);
+    vti(&args, b"", dir).ok().records().pop().expect("the true record")
+}
+
+/// Joins videos end to end (a hard cut between each) into `out`.
+fn concat(dir: &Path, parts: &[&str], out: &str) {
+    let list: String = parts.iter().map(|p| format!("file '{p}'\n")).collect();
+    std::fs::write(dir.join("list.txt"), list).unwrap();
+    let status = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-f", "concat", "-safe", "0", "-i", "list.txt"])
+        .args(["-c", "copy", out])
+        .current_dir(dir)
+        .status()
+        .expect("ffmpeg runs (scripts/setup.sh installs it)");
+    assert!(status.success(), "ffmpeg concat {parts:?}");
+}
+
+/// The duration of a synthetic tour, from its ground truth.
+fn duration(dir: &Path, video: &str) -> f64 {
+    let gt: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{video}.gt.json"))).unwrap())
+            .unwrap();
+    let frames = gt["frames"].as_array().unwrap();
+    frames.last().unwrap()["t"].as_f64().unwrap() + 1.0 / gt["fps"].as_f64().unwrap()
+}
+
+/// The largest height change of any step pose of a record (stairs, if big).
+fn climb(record: &Value) -> f64 {
+    record["steps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|s| s["pose"]["t"][1].as_f64())
+        .fold(0.0, |m, y: f64| m.max(y.abs()))
+}
+
+#[test]
+fn a_hard_cut_splits_a_video_into_shots_and_fast_turns_are_no_cut() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // Two different walks in two different buildings, joined at a hard cut.
+    let walk_a = "1,1,1,1,1,1,2,2,1,1,1,1";
+    let walk_b = "3,3,1,1,1,1,1,1,1,1";
+    let a = synth(d, "a.mp4", &["--seed", "3", "--actions", walk_a]);
+    let b = synth(d, "b.mp4", &["--seed", "8", "--actions", walk_b]);
+    concat(d, &["a.mp4", "b.mp4"], "cut.mp4");
+    let cut_at = duration(d, "a.mp4");
+
+    let r = vti(&["track", "cut.mp4"], b"", d).ok();
+    let shots = r.records();
+    assert_eq!(shots.len(), 2, "{}", r.stdout());
+    assert_eq!(shots[0]["id"], "cut#1");
+    assert_eq!(shots[1]["id"], "cut#2");
+    let (s1, s2) = (&shots[0]["segment"], &shots[1]["segment"]);
+    assert_eq!(s1["index"], 1);
+    assert_eq!(s2["index"], 2);
+    assert_eq!(s1["cut_before"], false);
+    assert_eq!(s2["cut_before"], true);
+    let start2 = s2["start_t"].as_f64().unwrap();
+    assert!((start2 - cut_at).abs() <= 0.15, "cut at {start2} s, made at {cut_at} s");
+    assert!(s1["end_t"].as_f64().unwrap() < start2);
+    // Each shot gives back its own walk, and nothing climbs across the cut.
+    for (shot, truth) in shots.iter().zip([&a, &b]) {
+        let (got, want) = (actions(shot), actions(truth));
+        let (g, w) = (count(&got, 1) as f64, count(&want, 1) as f64);
+        assert!((g - w).abs() <= 0.2 * w, "{} vs {} forward steps", g, w);
+        assert_eq!(count(&got, 2), count(&want, 2), "{got:?} vs {want:?}");
+        assert_eq!(count(&got, 3), count(&want, 3), "{got:?} vs {want:?}");
+        assert!(climb(shot) < 0.3, "climbs {} m", climb(shot));
+    }
+
+    // --cuts fail: one line naming the time of the cut.
+    let r = vti(&["track", "--cuts", "fail", "cut.mp4"], b"", d).fails();
+    let err = r.stderr();
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    let at: f64 = err
+        .split("shot cut at ")
+        .nth(1)
+        .and_then(|rest| rest.split(" s").next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no time in {err}"));
+    assert!((at - cut_at).abs() <= 0.15, "{err}");
+    // --cuts ignore: one record, the cut listed.
+    let r = vti(&["track", "--cuts", "ignore", "cut.mp4"], b"", d).ok();
+    let one = r.records();
+    assert_eq!(one.len(), 1);
+    assert_eq!(one[0]["id"], "cut");
+    assert_eq!(one[0]["segment"]["cuts_ignored"].as_array().unwrap().len(), 1);
+
+    // keyframes and video give every shot its own record too.
+    let r = vti(&["--workdir", "w", "keyframes", "cut.mp4"], b"", d).ok();
+    let ids: Vec<Value> = r.records().iter().map(|r| r["id"].clone()).collect();
+    assert_eq!(ids, ["cut#1", "cut#2"]);
+    let r = vti(&["video", "cut.mp4"], b"", d).ok();
+    assert_eq!(r.stdout().lines().count(), 2, "{}", r.stdout());
+
+    // An uncut tour that turns fast (120 degrees a second) and walks is one shot.
+    synth(d, "fast.mp4", &["--seed", "5", "--rooms", "3", "--turn-speed", "120"]);
+    let r = vti(&["track", "fast.mp4"], b"", d).ok();
+    let recs = r.records();
+    assert_eq!(recs.len(), 1, "{}", r.stdout());
+    assert_eq!(recs[0]["id"], "fast");
+    assert_eq!(recs[0]["segment"]["count"], 1);
+}
+
+#[test]
+fn a_still_camera_filming_a_mover_stays_put() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    synth(d, "mover.mp4", &["--seed", "2", "--still", "8", "--mover"]);
+    let r = vti(&["track", "mover.mp4"], b"", d).ok();
+    let recs = r.records();
+    assert_eq!(recs.len(), 1, "the crate crossing the view is no cut");
+    let got = actions(&recs[0]);
+    assert_eq!(got, [0], "a still camera walks and turns nowhere: {got:?}");
+    let scale = &recs[0]["segment"]["scale"];
+    assert!(scale["still"].as_u64().unwrap() > 0, "{scale}");
+}
+
+#[test]
+fn a_shaky_still_camera_stays_put() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for (seed, shake) in [("4", "1.5"), ("6", "3")] {
+        let name = format!("shaky{seed}.mp4");
+        synth(d, &name, &["--seed", seed, "--still", "8", "--shake", shake]);
+        let r = vti(&["track", &name], b"", d).ok();
+        let recs = r.records();
+        assert_eq!(recs.len(), 1, "shake is no cut");
+        let got = actions(&recs[0]);
+        assert_eq!(got, [0], "shake {shake} degrees walks and turns nowhere: {got:?}");
+    }
+}
+
+#[test]
+fn walking_faster_than_the_prior_is_measured_on_the_floor() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // (speed m/s, eye height m, field of view degrees, seed): the prior is 0.6 m/s throughout.
+    for (speed, eye, fov, seed) in [("1.0", "1.25", "90", "7"), ("1.4", "1.6", "60", "9")] {
+        let name = format!("walk{seed}.mp4");
+        let truth = synth(
+            d,
+            &name,
+            &["--seed", seed, "--rooms", "3", "--walking-speed", speed, "--eye-height", eye, "--hfov", fov],
+        );
+        let r = vti(&["track", "--eye-height", eye, "--hfov", fov, &name], b"", d).ok();
+        let rec = r.records().pop().unwrap();
+        let (got, want) = (count(&actions(&rec), 1) as f64, count(&actions(&truth), 1) as f64);
+        let case = format!("{speed} m/s, {eye} m, {fov} deg");
+        assert!(want >= 12.0, "{case}: a walk of {want} steps");
+        assert!(
+            (got - want).abs() <= 0.1 * want,
+            "{case}: {got} forward steps for {want}"
+        );
+        let scale = &rec["segment"]["scale"];
+        assert!(
+            scale["floor"].as_u64() > scale["prior"].as_u64(),
+            "{case}: the floor scales most frames: {scale}"
+        );
+    }
+}
+
+#[test]
+fn start_and_end_trim_the_video() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    synth(d, "walk.mp4", &["--seed", "3", "--actions", "1,1,1,1,1,1,1,1,1,1,1,1"]);
+    let r = vti(&["track", "--start", "1.5", "--end", "3.5", "walk.mp4"], b"", d).ok();
+    let rec = r.records().pop().unwrap();
+    let seg = &rec["segment"];
+    assert!(seg["start_t"].as_f64().unwrap() >= 1.5 - 1e-6, "{seg}");
+    assert!(seg["end_t"].as_f64().unwrap() <= 3.5 + 1e-6, "{seg}");
+    assert!(seg["frames"].as_u64().unwrap() >= 19, "{seg}");
+    for s in rec["steps"].as_array().unwrap() {
+        let t = s["t"].as_f64().unwrap();
+        assert!((1.5 - 1e-6..=3.5 + 1e-6).contains(&t), "a step at {t} s");
+    }
+    // Two seconds at 0.6 m/s: about five forward steps, not the whole walk's twelve.
+    let fwd = count(&actions(&rec), 1);
+    assert!((3..=6).contains(&fwd), "{fwd} forward steps");
+    for bad in [
+        &["track", "--start", "3", "--end", "2", "walk.mp4"][..],
+        &["track", "--start", "-1", "walk.mp4"],
+        &["track", "--start", "100", "walk.mp4"],
+    ] {
+        let r = vti(bad, b"", d).fails();
+        assert_eq!(r.stderr().trim().lines().count(), 1, "{bad:?}: {}", r.stderr());
+    }
+}
