@@ -138,7 +138,10 @@ impl Pipeline {
             }
             live = next;
         }
-        live.into_iter().map(Ok).chain(failed.into_iter().map(Err)).collect()
+        live.into_iter()
+            .map(Ok)
+            .chain(failed.into_iter().map(Err))
+            .collect()
     }
 }
 
@@ -436,8 +439,7 @@ mod tests {
     fn a_stage_that_splits_a_record_hands_on_every_part() {
         let dir = tempfile::tempdir().unwrap();
         let inputs = [input(dir.path())];
-        let mut pipeline =
-            Pipeline::records(vec![Box::new(Halves), Box::new(FailOn("b#2"))]);
+        let mut pipeline = Pipeline::records(vec![Box::new(Halves), Box::new(FailOn("b#2"))]);
         let (mut out, mut failures) = (Vec::new(), Vec::new());
         let mut report = |f: &Failure| failures.push(f.id.clone());
         let summary = Runner::new(&mut report)

@@ -433,7 +433,9 @@ pub fn segment_info(
     ignored: &[f64],
 ) -> serde_json::Value {
     let mut scale = serde_json::Map::new();
-    for cue in ["depth", "floor", "prior", "still", "rotation", "kept", "learned"] {
+    for cue in [
+        "depth", "floor", "prior", "still", "rotation", "kept", "learned",
+    ] {
         let n = frames.iter().filter(|f| scale_cue(f.method) == cue).count();
         scale.insert(cue.into(), n.into());
     }

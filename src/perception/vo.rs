@@ -160,6 +160,19 @@ pub(crate) fn nearest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
     Rotation3::from_matrix_unchecked(u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt)
 }
 
+/// `m` with its rotation turned level: the same heading (the camera's forward axis on the floor
+/// plane, OpenCV's world y being down), no pitch or roll.
+fn level(m: &Motion) -> Motion {
+    let f = m.r * Vector3::z();
+    if f.x.hypot(f.z) < 1e-6 {
+        return *m;
+    }
+    Motion {
+        r: Rotation3::from_axis_angle(&Vector3::y_axis(), f.x.atan2(f.z)),
+        t: m.t,
+    }
+}
+
 /// OpenCV camera axes to Habitat's: y and z flip.
 fn flip() -> Rotation3<f64> {
     Rotation3::from_matrix_unchecked(Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0))
@@ -472,6 +485,15 @@ impl Odometry {
         )?;
         let points: Vec<Point2f> = corners.to_vec();
         let (w, h) = (self.camera.width as i64, self.camera.height as i64);
+        // Without depth, the camera is taken to stay level (as the first frame is taken to
+        // be): each keyframe keeps its heading and drops the pitch and roll the chained
+        // estimates have drifted into. The floor it measures distance on is the level plane
+        // below it, so a few degrees of drifted pitch would tilt that floor and shrink or
+        // stretch every distance, and tilt the walk into a climb.
+        let world = match depth {
+            Some(_) => world,
+            None => level(&world),
+        };
         // A corner's depth, unless it sits on a depth edge (where the corner's 3-D point is
         // ambiguous between the near and the far surface).
         let depth_at = |p: &Point2f| {
@@ -490,7 +512,7 @@ impl Odometry {
             let centre = values[4];
             (centre.is_finite() && lo > 0.0 && hi < 1.05 * lo).then_some(centre)
         };
-        let depth = points.iter().map(depth_at).collect();
+        let depth: Vec<Option<f64>> = points.iter().map(depth_at).collect();
         self.tracks = points.iter().map(|&p| Some(p)).collect();
         self.keyframe = Some(Keyframe {
             points,
@@ -972,12 +994,11 @@ impl Odometry {
                 // Only corners well below the horizon can be on the floor (near the horizon
                 // the floor is too far for its distance to be measured).
                 let below = a.dot(&down);
-                (below > 0.15 * a.norm()).then(|| {
-                    (
-                        a * (self.opts.eye_height / below),
-                        [(q.x as f64 - c.cx) / c.fx, (q.y as f64 - c.cy) / c.fy],
-                    )
-                })
+                // Nor can a corner whose floor point would lie beyond 8 m: it is more likely on
+                // a wall, in front of that point, and would make the walk seem longer.
+                let x = a * (self.opts.eye_height / below.max(1e-9));
+                (below > 0.15 * a.norm() && x.norm() < 8.0)
+                    .then(|| (x, [(q.x as f64 - c.cx) / c.fx, (q.y as f64 - c.cy) / c.fy]))
             })
             .collect();
         if raw.len() < 15 {
@@ -998,44 +1019,67 @@ impl Odometry {
             floor.iter().filter(|f| error(f, t) < tolerance).count()
         };
         let floor = turned(r);
-        // Least squares for t on the given points: (X + t) projects to q, i.e.
+        // A walking camera keeps its height: the translation lies along the floor, in the plane
+        // across the world's vertical as the current camera sees it (the camera centre moves
+        // by −Rᵀt, level when t ⟂ R·down). That leaves two unknowns, and keeps the height
+        // from soaking up what does not fit (a wall ahead taken for floor).
+        let level = |rot: &Rotation3<f64>| -> [Vector3<f64>; 2] {
+            let d = (rot * down).normalize();
+            let side = d
+                .cross(&Vector3::z())
+                .try_normalize(1e-9)
+                .unwrap_or(Vector3::x());
+            [side, d.cross(&side)]
+        };
+        let [e1, e2] = level(r);
+        // Least squares for t = α e1 + β e2 on the given points: (X + t) projects to q, i.e.
         // t.x − u t.z = u X.z − X.x and t.y − v t.z = v X.z − X.y.
         let solve = |idx: &mut dyn Iterator<Item = usize>| -> Option<Vector3<f64>> {
-            let (mut ata, mut atb) = (Matrix3::zeros(), Vector3::zeros());
+            let (mut ata, mut atb) = (nalgebra::Matrix2::zeros(), nalgebra::Vector2::zeros());
             for i in idx {
                 let (x, [u, v]) = &floor[i];
                 for (row, rhs) in [
                     (Vector3::new(1.0, 0.0, -u), u * x.z - x.x),
                     (Vector3::new(0.0, 1.0, -v), v * x.z - x.y),
                 ] {
+                    let row = nalgebra::Vector2::new(row.dot(&e1), row.dot(&e2));
                     // Weighted by the point's nearness, so that the error is about pixels.
                     let w = 1.0 / (x.z * x.z).max(1e-6);
                     ata += w * row * row.transpose();
                     atb += w * row * rhs;
                 }
             }
-            ata.try_inverse().map(|m| m * atb)
+            ata.try_inverse()
+                .map(|m| m * atb)
+                .map(|ab| e1 * ab.x + e2 * ab.y)
         };
-        // Consensus over pairs of floor corners, drawn the same way every time.
+        // Consensus over single floor corners (each fixes both unknowns), drawn the same way
+        // every time. A short walk
+        // moves the floor's corners by little more than the tolerance, so many motions explain
+        // as many corners: they are told apart by how closely they do (MSAC's truncated
+        // squared error), not only by how many.
+        let cost = |floor: &[(Vector3<f64>, [f64; 2])], t: &Vector3<f64>| -> f64 {
+            floor
+                .iter()
+                .map(|f| error(f, t).min(tolerance).powi(2))
+                .sum()
+        };
         let mut rng = crate::rng::Rng::new(0x5eed ^ floor.len() as u64);
-        let mut best: Option<(Vector3<f64>, usize)> = None;
-        for _ in 0..120 {
-            let (i, j) = (rng.below(floor.len()), rng.below(floor.len()));
-            if i == j {
-                continue;
-            }
-            let Some(t) = solve(&mut [i, j].into_iter()) else {
+        let mut best: Option<(Vector3<f64>, f64)> = None;
+        for _ in 0..150 {
+            let i = rng.below(floor.len());
+            let Some(t) = solve(&mut [i].into_iter()) else {
                 continue;
             };
             if !(t.norm() <= longest) {
                 continue;
             }
-            let n = on_floor(&floor, &t);
-            if best.is_none_or(|(_, m)| n > m) {
-                best = Some((t, n));
+            let e = cost(&floor, &t);
+            if best.is_none_or(|(_, b)| e < b) {
+                best = Some((t, e));
             }
         }
-        // Refitted on the corners it explains, twice (the refit may gain some).
+        // Refitted on the corners it explains, twice (the refit may fit them better).
         let mut best = best?;
         for _ in 0..2 {
             let keep: Vec<usize> = (0..floor.len())
@@ -1045,12 +1089,13 @@ impl Odometry {
                 break;
             }
             match solve(&mut keep.into_iter()) {
-                Some(t) if t.norm() <= longest && on_floor(&floor, &t) >= best.1 => {
-                    best = (t, on_floor(&floor, &t));
+                Some(t) if t.norm() <= longest && cost(&floor, &t) <= best.1 => {
+                    best = (t, cost(&floor, &t));
                 }
                 _ => break,
             }
         }
+        let best = (best.0, on_floor(&floor, &best.0));
         // A floor needs corners on it; when standing still explains them about as well as
         // the motion does, the camera only turned.
         let need = 15.max(floor.len() / 5);
@@ -1065,8 +1110,9 @@ impl Odometry {
         // The rotation came from all the corners (or the essential matrix), and may have
         // taken up part of the walk (floor corners sliding down the image look like a nod):
         // refine it together with the translation on the floor's own corners. With the
-        // rotation corrected by a small ω, X ↦ X + ω × X + t, which is linear in (ω, t).
-        let (mut rot, mut t, mut count) = (*r, t, count);
+        // rotation corrected by a small ω, X ↦ X + ω × X + t, which is linear in (ω, t). (The
+        // level directions are taken from the rotation before its correction.)
+        let (mut rot, mut t) = (*r, t);
         for _ in 0..2 {
             let floor = turned(&rot);
             let keep: Vec<usize> = (0..floor.len())
@@ -1075,21 +1121,28 @@ impl Odometry {
             if keep.len() < need {
                 break;
             }
-            let (mut ata, mut atb) = (nalgebra::Matrix6::zeros(), nalgebra::Vector6::zeros());
+            type V5 = nalgebra::SVector<f64, 5>;
+            let [e1, e2] = level(&rot);
+            let (mut ata, mut atb) = (nalgebra::SMatrix::<f64, 5, 5>::zeros(), V5::zeros());
             for &i in &keep {
                 let (z, [u, v]) = &floor[i];
+                // (ω, t) coefficients of each equation, t then taken along e1 and e2.
                 let rows = [
                     (
-                        nalgebra::Vector6::new(-u * z.y, z.z + u * z.x, -z.y, 1.0, 0.0, -u),
+                        [-u * z.y, z.z + u * z.x, -z.y],
+                        Vector3::new(1.0, 0.0, -u),
                         u * z.z - z.x,
                     ),
                     (
-                        nalgebra::Vector6::new(-z.z - v * z.y, v * z.x, z.x, 0.0, 1.0, -v),
+                        [-z.z - v * z.y, v * z.x, z.x],
+                        Vector3::new(0.0, 1.0, -v),
                         v * z.z - z.y,
                     ),
                 ];
                 let w = 1.0 / (z.z * z.z).max(1e-6);
-                for (row, rhs) in rows {
+                for (om, tr, rhs) in rows {
+                    let row =
+                        V5::from_column_slice(&[om[0], om[1], om[2], tr.dot(&e1), tr.dot(&e2)]);
                     ata += w * row * row.transpose();
                     atb += w * row * rhs;
                 }
@@ -1097,19 +1150,93 @@ impl Odometry {
             let Some(x) = ata.try_inverse().map(|m| m * atb) else {
                 break;
             };
-            let (omega, t2) = (Vector3::new(x[0], x[1], x[2]), Vector3::new(x[3], x[4], x[5]));
+            let (omega, t2) = (Vector3::new(x[0], x[1], x[2]), e1 * x[3] + e2 * x[4]);
             // A correction of a few degrees at most: more is not the small slip it models.
             if omega.norm() > 3f64.to_radians() || !(t2.norm() <= longest) {
                 break;
             }
             let rot2 = Rotation3::new(omega) * rot;
-            let n = on_floor(&turned(&rot2), &t2);
-            if n < count {
+            let (before, after) = (turned(&rot), turned(&rot2));
+            if cost(&after, &t2) > cost(&before, &t) {
                 break;
             }
-            (rot, t, count) = (rot2, t2, n);
+            (rot, t) = (rot2, t2);
+        }
+        // A wall ahead, filling the lower view, passes for floor: its corners, put on a floor
+        // farther away than the wall is, seem to have moved for a long walk. A wall (a vertical
+        // plane, of any heading) fits a wall's corners better than the floor does, and a
+        // floor's worse; when one does clearly better, the floor is not what is seen.
+        let floor_cost = cost(&turned(&rot), &t);
+        let wall_cost = (-3..=3)
+            .map(|k| {
+                let a = (k as f64 * 20.0).to_radians();
+                let n = Vector3::new(a.sin(), 0.0, a.cos());
+                // Each corner on the wall at unit distance (the walk's length is then the
+                // ratio to the wall's distance, which does not matter here).
+                let wall: Vec<(Vector3<f64>, [f64; 2])> = raw
+                    .iter()
+                    .map(|(x, q)| (rot * (x / x.dot(&n).max(1e-6)), *q))
+                    .collect();
+                self.plane_cost(&wall, tolerance)
+            })
+            .fold(f64::INFINITY, f64::min);
+        if wall_cost < 0.8 * floor_cost {
+            return None;
         }
         Some(Motion { r: rot, t })
+    }
+
+    /// The truncated squared error (MSAC, pixels², `tolerance` at most per corner) of the best
+    /// translation that carries the 3-D corners `points` (with where they were tracked to, in
+    /// normalised coordinates) to where they were seen, by least squares refitted twice on the
+    /// corners it explains.
+    fn plane_cost(&self, points: &[(Vector3<f64>, [f64; 2])], tolerance: f64) -> f64 {
+        let c = &self.camera;
+        let error = |(x, q): &(Vector3<f64>, [f64; 2]), t: &Vector3<f64>| {
+            let y = x + t;
+            if y.z <= 1e-6 {
+                return tolerance;
+            }
+            (c.fx * (y.x / y.z - q[0]))
+                .hypot(c.fy * (y.y / y.z - q[1]))
+                .min(tolerance)
+        };
+        let cost = |t: &Vector3<f64>| points.iter().map(|p| error(p, t).powi(2)).sum::<f64>();
+        let solve = |keep: &[usize]| -> Option<Vector3<f64>> {
+            let (mut ata, mut atb) = (Matrix3::zeros(), Vector3::zeros());
+            for &i in keep {
+                let (x, [u, v]) = &points[i];
+                let w = 1.0 / (x.z * x.z).max(1e-6);
+                for (row, rhs) in [
+                    (Vector3::new(1.0, 0.0, -u), u * x.z - x.x),
+                    (Vector3::new(0.0, 1.0, -v), v * x.z - x.y),
+                ] {
+                    ata += w * row * row.transpose();
+                    atb += w * row * rhs;
+                }
+            }
+            ata.try_inverse().map(|m| m * atb)
+        };
+        let all: Vec<usize> = (0..points.len()).collect();
+        let Some(mut t) = solve(&all) else {
+            return f64::INFINITY;
+        };
+        let mut best = cost(&t);
+        for _ in 0..2 {
+            let keep: Vec<usize> = all
+                .iter()
+                .copied()
+                .filter(|&i| error(&points[i], &t) < tolerance)
+                .collect();
+            match solve(&keep) {
+                Some(t2) if cost(&t2) < best => {
+                    best = cost(&t2);
+                    t = t2;
+                }
+                _ => break,
+            }
+        }
+        best
     }
 }
 

@@ -4,9 +4,11 @@
 //! (a flight of stairs, a spin). Each sampled frame is compared with the one before on a small
 //! grey thumbnail, after the best sideways/vertical alignment of the two, so that a pan or a
 //! fast turn (the view slides) scores low while a new shot (nothing lines up) scores high; the
-//! colour histograms must change too. The threshold adapts to the video: a score counts as a cut
-//! only when it is far above the recent typical score, so that a shaky or fast-moving video
-//! does not cut itself to pieces while a calm one still catches a cut between similar shots.
+//! colour histograms are compared too, since buildings (and synthetic tours) reuse their grey
+//! textures across shots while the colours change. The threshold adapts to the video: a score
+//! counts as a cut only when it is well above the recent typical score, so that a shaky or
+//! fast-moving video does not cut itself to pieces while a calm one still catches a cut. Two
+//! shots of the same room in the same light may not be told apart: the cut then goes unseen.
 
 use std::collections::VecDeque;
 
@@ -50,7 +52,11 @@ impl Thumb {
                 hist[(bin(p[0]) * BINS + bin(p[1])) * BINS + bin(p[2])] += 1.0;
             }
         }
-        let mut grey: Vec<f32> = sum.iter().zip(&count).map(|(s, c)| s / c.max(1.0)).collect();
+        let mut grey: Vec<f32> = sum
+            .iter()
+            .zip(&count)
+            .map(|(s, c)| s / c.max(1.0))
+            .collect();
         let mean = grey.iter().sum::<f32>() / grey.len() as f32;
         grey.iter_mut().for_each(|g| *g -= mean);
         let n = (fw * fh) as f32;
@@ -74,7 +80,8 @@ impl Thumb {
                 for y in 0.max(-dy)..h.min(h - dy) {
                     let (ra, rb) = ((y * w) as usize, ((y + dy) * w) as usize);
                     for x in 0.max(-dx)..w.min(w - dx) {
-                        total += (self.grey[ra + x as usize] - o.grey[rb + (x + dx) as usize]).abs();
+                        total +=
+                            (self.grey[ra + x as usize] - o.grey[rb + (x + dx) as usize]).abs();
                         n += 1;
                     }
                 }
@@ -88,7 +95,12 @@ impl Thumb {
 
     /// Half the L1 distance of the colour histograms: 0 (the same colours) to 1 (none shared).
     fn histogram_distance(&self, o: &Thumb) -> f32 {
-        0.5 * self.hist.iter().zip(&o.hist).map(|(a, b)| (a - b).abs()).sum::<f32>()
+        0.5 * self
+            .hist
+            .iter()
+            .zip(&o.hist)
+            .map(|(a, b)| (a - b).abs())
+            .sum::<f32>()
     }
 }
 
@@ -113,13 +125,20 @@ pub struct CutDetector {
 
 /// Scores kept for the adaptive threshold.
 const HISTORY: usize = 30;
-/// Below this aligned difference (grey levels) two frames are one shot, however calm the video.
-const MIN_DIFFERENCE: f32 = 14.0;
-/// A cut scores this many times the recent median difference, at least.
-const RATIO: f32 = 4.0;
-/// And the colours change by at least this much (histogram distance), unless the picture
-/// changes so much that nothing else can explain it.
-const MIN_COLOURS: f32 = 0.2;
+/// How far above the recent typical (median) aligned difference a cut's is, at least.
+const RATIO: f32 = 2.5;
+/// A cut by colour: the colours change at least this much (histogram distance), and the
+/// aligned difference is at least `MIN_DIFFERENCE` grey levels (and `RATIO` times the usual).
+/// Synthetic tours, and real buildings, reuse their textures, so grey structure alone can look
+/// alike across a cut while the colours do not.
+const CUT_COLOURS: f32 = 0.35;
+const MIN_DIFFERENCE: f32 = 6.0;
+/// A cut by picture: nothing lines up (this many grey levels, and 4 × the usual) and the
+/// colours change somewhat.
+const CUT_DIFFERENCE: f32 = 14.0;
+const SOME_COLOURS: f32 = 0.2;
+/// A cut whatever the colours: nothing lines up at all.
+const HUGE_DIFFERENCE: f32 = 35.0;
 
 impl CutDetector {
     /// A detector that has seen no frame yet.
@@ -149,9 +168,10 @@ impl CutDetector {
         let difference = prev.aligned_difference(&thumb);
         let colours = prev.histogram_distance(&thumb);
         let typical = median(&self.recent);
-        let cut = difference >= MIN_DIFFERENCE
-            && difference >= RATIO * typical
-            && (colours >= MIN_COLOURS || difference >= 2.5 * MIN_DIFFERENCE);
+        let above = |floor: f32, ratio: f32| difference >= floor && difference >= ratio * typical;
+        let cut = (above(MIN_DIFFERENCE, RATIO) && colours >= CUT_COLOURS)
+            || (above(CUT_DIFFERENCE, 4.0) && colours >= SOME_COLOURS)
+            || above(HUGE_DIFFERENCE, 4.0);
         if cut {
             // The new shot's own pace is learnt afresh.
             self.recent.clear();
