@@ -21,7 +21,21 @@ variable frame rates timed by timestamps) and sampled at --fps, scaled to at mos
 pixels. Poses come from classical visual odometry on OpenCV: corner tracking, a pure-rotation
 test (panning on the spot), PnP on depth when depth is given (--depth-dir), otherwise the
 essential matrix with a prior for distance: the camera is taken to be --eye-height above the
-floor it sees, or to walk at --walking-speed when the floor is not in view.
+level floor it sees, and the walk along that floor that carries the floor's corners to where they
+went is measured (a wall ahead is not taken for floor); when the floor is not in view it walks at
+the pace the floor measured so far, or --walking-speed before that, and only forward. When most
+of the image, all over it, stands still, the camera stood still, whatever moves in front of it
+(a hand, a box, a person).
+
+Shot cuts (an edited video jumping to another shot: a change of the whole picture and its colours
+that no pan explains) split the video by default: each shot is tracked on its own and printed as
+its own record, ID#1, ID#2, ... (one shot keeps ID). --cuts ignore tracks across them, --cuts fail
+makes such a video an error naming the cut's time. --start and --end track only that stretch of
+the video. Every record has `segment`: {index, count, start_t, end_t (seconds of video), cut_before
+(a cut right before it), frames, scale: frames by the cue that scaled them: depth (depth maps or a
+depth model), floor (the floor below the camera), prior (the walking pace), still (the background
+stood still), rotation (a turn on the spot), kept (the first frame, or too little to go on),
+learned (--pose-model)}, and with --cuts ignore cuts_ignored (their times).
 
 --depth-model runs Metric3D v2, Depth-Anything-V2 (relative: its scale is fitted to the floor
 below a camera --eye-height above it) or Depth Anything 3 metric in ONNX on every frame.
@@ -41,7 +55,9 @@ pub(super) const EXAMPLES: &str = "\
 Examples:
   vti track tour.mp4 > tour.jsonl
   vti track --fps 15 --intrinsics 525,525,319.5,239.5 rgbd.mkv --depth-dir rgbd.depth
-  vti synth --depth t.mp4 > truth.jsonl && vti track --depth-dir t.mp4.depth t.mp4";
+  vti synth --depth t.mp4 > truth.jsonl && vti track --depth-dir t.mp4.depth t.mp4
+  vti track --cuts fail --start 12.5 --end 40 edited.mp4
+  vti track --eye-height 1.25 --hfov 90 walk.mp4";
 
 #[derive(Debug, clap::Args)]
 pub(super) struct Args {

@@ -145,18 +145,47 @@ fn a_hard_cut_splits_a_video_into_shots_and_fast_turns_are_no_cut() {
     assert_eq!(recs[0]["segment"]["count"], 1);
 }
 
+/// The farthest a `vti track --poses` file's camera gets from where it started on the floor,
+/// metres, and the largest heading change, degrees.
+fn wander(poses: &Path) -> (f64, f64) {
+    let text = std::fs::read_to_string(poses).unwrap();
+    let (mut far, mut turn) = (0.0f64, 0.0f64);
+    for line in text.lines() {
+        let f: Value = serde_json::from_str(line).unwrap();
+        let t = &f["pose"]["t"];
+        let (x, z) = (t[0].as_f64().unwrap(), t[2].as_f64().unwrap());
+        far = far.max(x.hypot(z));
+        let q: Vec<f64> = (0..4).map(|i| f["pose"]["q"][i].as_f64().unwrap()).collect();
+        // The forward axis (−z) turned by q, on the floor plane.
+        let (fx, fz) = (
+            -2.0 * (q[0] * q[2] + q[3] * q[1]),
+            -(1.0 - 2.0 * (q[0] * q[0] + q[1] * q[1])),
+        );
+        turn = turn.max((-fx).atan2(-fz).to_degrees().abs());
+    }
+    (far, turn)
+}
+
 #[test]
 fn a_still_camera_filming_a_mover_stays_put() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    synth(d, "mover.mp4", &["--seed", "2", "--still", "8", "--mover"]);
-    let r = vti(&["track", "mover.mp4"], b"", d).ok();
-    let recs = r.records();
-    assert_eq!(recs.len(), 1, "the crate crossing the view is no cut");
-    let got = actions(&recs[0]);
-    assert_eq!(got, [0], "a still camera walks and turns nowhere: {got:?}");
-    let scale = &recs[0]["segment"]["scale"];
-    assert!(scale["still"].as_u64().unwrap() > 0, "{scale}");
+    // A crate half as wide as the view crosses it and comes back, 1 m from the camera.
+    for seed in ["2", "5"] {
+        let name = format!("mover{seed}.mp4");
+        synth(d, &name, &["--seed", seed, "--still", "8", "--mover"]);
+        let poses = d.join(format!("{seed}.poses"));
+        let r = vti(&["track", "--poses", poses.to_str().unwrap(), &name], b"", d).ok();
+        let recs = r.records();
+        assert_eq!(recs.len(), 1, "the crate crossing the view is no cut");
+        let got = actions(&recs[0]);
+        assert_eq!(got, [0], "a still camera walks and turns nowhere: {got:?}");
+        let scale = &recs[0]["segment"]["scale"];
+        assert!(scale["still"].as_u64().unwrap() > 0, "{scale}");
+        let (far, turn) = wander(&poses);
+        assert!(far < 0.05, "seed {seed}: the camera moved {far:.2} m");
+        assert!(turn < 15.0, "seed {seed}: the camera turned {turn:.1} degrees");
+    }
 }
 
 #[test]
