@@ -32,6 +32,12 @@ pub fn opencv_version() -> String {
     opencv::core::get_version_string().unwrap_or_else(|e| format!("unknown ({e})"))
 }
 
+/// Metres walked on the floor after which a new keyframe is taken. The floor's corners near
+/// the camera, which carry its scale, slide fast and out of view as it walks; a fresh keyframe
+/// every short stretch measures each stretch while they are still many, instead of leaving the
+/// end of a long one to the walking-speed prior.
+const FLOOR_BASELINE: f64 = 0.3;
+
 /// Settings of the odometry.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Options {
@@ -69,6 +75,9 @@ pub enum Method {
     Keyframe,
     /// One rotation explained every track.
     Rotation,
+    /// The background stood still (most of the image, all over it, did not move): whatever
+    /// moved was in front of the camera, not the camera.
+    Still,
     /// PnP on the keyframe's depth.
     Pnp,
     /// Essential matrix, scaled by the floor-height prior.
@@ -151,6 +160,19 @@ pub(crate) fn nearest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
     Rotation3::from_matrix_unchecked(u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt)
 }
 
+/// `m` with its rotation turned level: the same heading (the camera's forward axis on the floor
+/// plane, OpenCV's world y being down), no pitch or roll.
+fn level(m: &Motion) -> Motion {
+    let f = m.r * Vector3::z();
+    if f.x.hypot(f.z) < 1e-6 {
+        return *m;
+    }
+    Motion {
+        r: Rotation3::from_axis_angle(&Vector3::y_axis(), f.x.atan2(f.z)),
+        t: m.t,
+    }
+}
+
 /// OpenCV camera axes to Habitat's: y and z flip.
 fn flip() -> Rotation3<f64> {
     Rotation3::from_matrix_unchecked(Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0))
@@ -191,6 +213,8 @@ struct PureRotation {
     residual: f64,
     /// The residual, pixels, under which a rotation alone explains the tracks.
     tolerance: f64,
+    /// Which tracks it explains (to within two pixels).
+    inlier: Vec<bool>,
 }
 
 /// What the essential matrix between the keyframe and the current frame gives.
@@ -229,6 +253,9 @@ pub struct Odometry {
     last_t: f64,
     /// Seconds since the keyframe in which the view changed (for the walking-speed prior).
     moving: f64,
+    /// Walking speeds the floor measured lately, m/s: the pace the walking-speed prior takes
+    /// once there are a few, instead of the assumed one.
+    pace: std::collections::VecDeque<f64>,
 }
 
 fn gray(rgb: &[u8], w: u32, h: u32) -> Result<Mat, VoError> {
@@ -329,6 +356,7 @@ impl Odometry {
             last: Motion::identity(),
             last_t: 0.0,
             moving: 0.0,
+            pace: std::collections::VecDeque::new(),
         })
     }
 
@@ -352,6 +380,12 @@ impl Odometry {
         }
         self.follow(&image, t)?;
         let (mut motion, mut method) = self.relative(t)?;
+        if method == Method::Floor && motion.t.norm() > 0.05 && self.moving > 0.2 {
+            if self.pace.len() == 30 {
+                self.pace.pop_front();
+            }
+            self.pace.push_back(motion.t.norm() / self.moving);
+        }
         let kf_world = self
             .keyframe
             .as_ref()
@@ -390,6 +424,7 @@ impl Odometry {
             || matches!(method, Method::Kept | Method::Shift)
             || shift > self.opts.max_shift * w as f64
             || turned > self.opts.max_turn_deg
+            || (method == Method::Floor && motion.t.norm() > FLOOR_BASELINE)
         {
             self.start_keyframe(&image, depth, world, t)?;
         } else {
@@ -450,6 +485,15 @@ impl Odometry {
         )?;
         let points: Vec<Point2f> = corners.to_vec();
         let (w, h) = (self.camera.width as i64, self.camera.height as i64);
+        // Without depth, the camera is taken to stay level (as the first frame is taken to
+        // be): each keyframe keeps its heading and drops the pitch and roll the chained
+        // estimates have drifted into. The floor it measures distance on is the level plane
+        // below it, so a few degrees of drifted pitch would tilt that floor and shrink or
+        // stretch every distance, and tilt the walk into a climb.
+        let world = match depth {
+            Some(_) => world,
+            None => level(&world),
+        };
         // A corner's depth, unless it sits on a depth edge (where the corner's 3-D point is
         // ambiguous between the near and the far surface).
         let depth_at = |p: &Point2f| {
@@ -468,7 +512,7 @@ impl Odometry {
             let centre = values[4];
             (centre.is_finite() && lo > 0.0 && hi < 1.05 * lo).then_some(centre)
         };
-        let depth = points.iter().map(depth_at).collect();
+        let depth: Vec<Option<f64>> = points.iter().map(depth_at).collect();
         self.tracks = points.iter().map(|&p| Some(p)).collect();
         self.keyframe = Some(Keyframe {
             points,
@@ -572,10 +616,23 @@ impl Odometry {
         if pairs.len() < 8 {
             return Ok(self.kept(kf));
         }
+        // A camera that stands still while a hand, a box or a person moves in front of it: the
+        // background's corners stay put all over the image, however many corners move.
+        let stayed = self.stayed(&pairs);
+        let still = self.coverage(&pairs, |i| stayed[i]);
+        if still >= 0.5 {
+            return Ok((Motion::identity(), Method::Still));
+        }
         let c = &self.camera;
         let a: Vec<Vector3<f64>> = pairs.iter().map(|p| bearing(c, p.1)).collect();
         let b: Vec<Vector3<f64>> = pairs.iter().map(|p| bearing(c, p.2)).collect();
         let pure = self.pure_rotation(&pairs, &a, &b);
+        // The camera's own motion moves the whole background; a motion that fewer parts of the
+        // image agree with than stood still is something moving in front of a still camera
+        // (the corners on it may be most of the corners).
+        if self.background_disagrees(&pairs, &stayed, &pure.inlier) {
+            return Ok((Motion::identity(), Method::Still));
+        }
         if pure.residual < pure.tolerance {
             return Ok((pure.motion, Method::Rotation));
         }
@@ -585,6 +642,16 @@ impl Odometry {
         // Without depth: too little parallax for the essential matrix to be trusted yet; take
         // the rotation for now (the distance since the keyframe is measured once it is).
 
+        // The floor near the camera shows a walk long before the far view has the parallax the
+        // essential matrix needs: measure it there first, with the rotation as found (a walk
+        // that is not measured before the next keyframe is lost).
+        let longest = 0.15 + 1.2 * (t - kf.t).max(0.0);
+        let all = vec![true; pairs.len()];
+        if let Some(m) = self.floor_translation(kf, &pairs, &all, &pure.motion.r, longest)
+            && m.t.norm() > 0.0
+        {
+            return Ok((m, Method::Floor));
+        }
         // Tracking errors grow with how far corners moved, so a fast turn needs more parallax.
         if pure.residual < (4.0 * pure.tolerance).max(0.1 * self.median_shift()) {
             return Ok((pure.motion, Method::Rotation));
@@ -593,10 +660,81 @@ impl Odometry {
         let Some(essential) = self.essential(&pairs)? else {
             return Ok(self.kept(kf));
         };
+        if self.background_disagrees(&pairs, &stayed, &essential.inlier) {
+            return Ok((Motion::identity(), Method::Still));
+        }
         if let Some(m) = self.floor(kf, &pairs, &essential, t) {
             return Ok((m, Method::Floor));
         }
         self.speed(&a, &b, &pure, &essential)
+    }
+
+    /// The walking speed the prior assumes: the median the floor measured (from five
+    /// measurements on), else the one given.
+    fn walking_speed(&self) -> f64 {
+        if self.pace.len() < 5 {
+            return self.opts.walking_speed;
+        }
+        median(self.pace.iter().copied().collect())
+            .unwrap_or(self.opts.walking_speed)
+            .clamp(0.2, 2.5)
+    }
+
+    /// The cell of a 4×4 grid over the image that pixel `p` falls in.
+    fn cell(&self, p: Point2f) -> usize {
+        let (w, h) = (self.camera.width as f32, self.camera.height as f32);
+        let x = ((p.x / w * 4.0).floor() as i64).clamp(0, 3) as usize;
+        let y = ((p.y / h * 4.0).floor() as i64).clamp(0, 3) as usize;
+        4 * y + x
+    }
+
+    /// How much of the image the tracks for which `pick` holds cover: the share of the grid
+    /// cells with two or more tracks in which at least half pick out (0 with none).
+    fn coverage(&self, pairs: &[Pair], pick: impl Fn(usize) -> bool) -> f64 {
+        let (mut all, mut picked) = ([0usize; 16], [0usize; 16]);
+        for (i, p) in pairs.iter().enumerate() {
+            let c = self.cell(p.1);
+            all[c] += 1;
+            picked[c] += pick(i) as usize;
+        }
+        let occupied = all.iter().filter(|&&n| n >= 2).count();
+        let covered = (0..16)
+            .filter(|&c| all[c] >= 2 && 2 * picked[c] >= all[c])
+            .count();
+        if occupied == 0 {
+            0.0
+        } else {
+            covered as f64 / occupied as f64
+        }
+    }
+
+    /// Which tracks stayed where they were in the keyframe (to within a pixel); none unless 8
+    /// or more did. When they cover half of the image's grid cells or more the camera stood
+    /// still: one that turns or walks moves every corner but those near the point it heads
+    /// for, which fill a cell or four of the sixteen, while something moving in front of a
+    /// still camera moves only the corners on it.
+    fn stayed(&self, pairs: &[Pair]) -> Vec<bool> {
+        let tol = (self.camera.width as f64 / 640.0).max(1.0);
+        let stayed: Vec<bool> = pairs
+            .iter()
+            .map(|(_, a, b)| (((a.x - b.x) as f64).hypot((a.y - b.y) as f64)) < tol)
+            .collect();
+        if stayed.iter().filter(|&&s| s).count() < 8 {
+            return vec![false; pairs.len()];
+        }
+        stayed
+    }
+
+    /// Whether a camera motion that the tracks `inlier` agree with is contradicted by the
+    /// background: the corners that stayed put and that it does not explain cover a quarter of
+    /// the image, or more of it than the motion's own corners do. The camera's own motion moves
+    /// the whole background; a motion that only the corners on something moving in front of a
+    /// still camera agree with leaves the rest of the image where it was (the corners on the
+    /// mover may be most of the corners). Corners that stay put near where a walking camera
+    /// heads agree with its motion, and do not count against it.
+    fn background_disagrees(&self, pairs: &[Pair], stayed: &[bool], inlier: &[bool]) -> bool {
+        let against = self.coverage(pairs, |i| stayed[i] && !inlier[i]);
+        against >= 0.25 || against > self.coverage(pairs, |i| inlier[i])
     }
 
     /// The keyframe's corners still tracked: (index, where in the keyframe, where now).
@@ -655,7 +793,9 @@ impl Odometry {
         } else {
             best.0
         };
-        let residual = median(reprojection(&r)).unwrap_or(f64::INFINITY);
+        let errors = reprojection(&r);
+        let inlier = errors.iter().map(|&e| e < agree).collect();
+        let residual = median(errors).unwrap_or(f64::INFINITY);
         let tolerance = 0.75 * (c.width as f64 / 640.0).max(1.0);
         PureRotation {
             motion: Motion {
@@ -664,6 +804,7 @@ impl Odometry {
             },
             residual,
             tolerance,
+            inlier,
         }
     }
 
@@ -769,11 +910,16 @@ impl Odometry {
         let inlier: Vec<bool> = (0..pairs.len())
             .map(|i| mask.at::<u8>(i as i32).is_ok_and(|&m| m != 0))
             .collect();
+        // The camera's motion moves the whole background: a motion that only the corners in
+        // one part of the image agree with is something moving in front of the camera.
+        if self.coverage(pairs, |i| inlier[i]) < 0.4 {
+            return Ok(None);
+        }
         Ok(Some(Essential { e, r, dir, inlier }))
     }
 
-    /// The essential matrix's motion scaled by the floor-height prior; `None` when no floor is
-    /// seen.
+    /// The motion the floor gives, in metres, from the essential matrix's rotation; `None` when
+    /// no floor is seen.
     fn floor(
         &self,
         kf: &Keyframe,
@@ -782,15 +928,7 @@ impl Odometry {
         t: f64,
     ) -> Option<Motion> {
         let longest = 0.15 + 1.2 * (t - kf.t).max(0.0);
-        self.floor_scale(
-            kf,
-            pairs,
-            &essential.inlier,
-            &essential.r,
-            &essential.dir,
-            longest,
-        )
-        .map(|s| essential.scaled(s))
+        self.floor_translation(kf, pairs, &essential.inlier, &essential.r, longest)
     }
 
     /// The essential matrix's motion scaled by the walking-speed prior, or the pure rotation
@@ -809,74 +947,296 @@ impl Odometry {
         if pure.residual < 3.0 * sampson + pure.tolerance {
             return Ok((pure.motion, Method::Rotation));
         }
+        // The prior is a walking speed: it scales walking ahead, not the jitter of a hand-held
+        // camera, whose tiny translations point anywhere (the camera centre moves by −Rᵀt).
+        let centre = -(essential.r.inverse() * essential.dir);
+        if centre.z < 0.8 * centre.norm() {
+            return Ok((pure.motion, Method::Rotation));
+        }
         Ok((
-            essential.scaled(self.opts.walking_speed * self.moving),
+            essential.scaled(self.walking_speed() * self.moving),
             Method::Speed,
         ))
     }
 
-    /// Metres per unit of the essential matrix's translation, from the floor: corners below
-    /// the horizon are put on a floor `eye_height` below the keyframe's camera, and the distance
-    /// (up to `longest` metres) that carries most of them to where they were tracked to within
-    /// a pixel or two is the one taken (zero when no distance does clearly better than none).
-    /// Pixels, not triangulated heights, are compared, so that a short baseline (a walk that
-    /// has just begun) does not make the floor seem near.
-    fn floor_scale(
+    /// The motion (OpenCV: x_current = R x_keyframe + t, metres) that carries the corners on
+    /// the floor, `eye_height` below the keyframe's camera, to where they were tracked, from
+    /// the rotation `r` (refined on the floor); `None` when no floor is seen, `r` without
+    /// translation when standing still explains the floor as well as any motion up to
+    /// `longest` metres does.
+    ///
+    /// A floor point seen along bearing `a` lies at `a · h / (a · down)`; with the rotation
+    /// known, its image in the current frame is linear in `t`, two equations a point, so `t` is
+    /// found by least squares on the floor points, inside a consensus (RANSAC over pairs of
+    /// corners below the horizon, since walls and furniture there are not on the floor).
+    /// Fitting all of `t` to the floor, rather than only a length along the essential matrix's
+    /// direction, keeps a slightly wrong direction (short baselines, a turn under way) from
+    /// making the floor seem absent, which left the distance to the walking-speed prior.
+    fn floor_translation(
         &self,
         kf: &Keyframe,
-        pairs: &[(usize, Point2f, Point2f)],
+        pairs: &[Pair],
         inlier: &[bool],
         r: &Rotation3<f64>,
-        dir: &Vector3<f64>,
         longest: f64,
-    ) -> Option<f64> {
+    ) -> Option<Motion> {
         let c = &self.camera;
         // World down (OpenCV world y) in the keyframe's camera frame.
         let down = kf.world.r.inverse() * Vector3::new(0.0, 1.0, 0.0);
-        // (the corner on the floor, rotated into the current camera; where it was tracked to)
-        let floor: Vec<(Vector3<f64>, Point2f)> = pairs
+        // (the corner on the floor in the keyframe's camera; where it was tracked to, in
+        // normalised image coordinates)
+        let raw: Vec<(Vector3<f64>, [f64; 2])> = pairs
             .iter()
             .zip(inlier)
             .filter(|(_, ok)| **ok)
             .filter_map(|((_, p, q), _)| {
                 let a = bearing(c, *p);
-                // Only corners well below the horizon can be on the floor.
+                // Only corners well below the horizon can be on the floor (near the horizon
+                // the floor is too far for its distance to be measured).
                 let below = a.dot(&down);
-                (below > 0.15 * a.z).then(|| (r * (a * (self.opts.eye_height / below)), *q))
+                // Nor can a corner whose floor point would lie beyond 8 m: it is more likely on
+                // a wall, in front of that point, and would make the walk seem longer.
+                let x = a * (self.opts.eye_height / below.max(1e-9));
+                (below > 0.15 * a.norm() && x.norm() < 8.0)
+                    .then(|| (x, [(q.x as f64 - c.cx) / c.fx, (q.y as f64 - c.cy) / c.fy]))
             })
             .collect();
-        if floor.len() < 15 {
+        if raw.len() < 15 {
             return None;
         }
+        let turned = |rot: &Rotation3<f64>| -> Vec<(Vector3<f64>, [f64; 2])> {
+            raw.iter().map(|(x, q)| (rot * x, *q)).collect()
+        };
         let tolerance = 1.5 * (c.width as f64 / 640.0).max(1.0);
-        let on_floor = |s: f64| {
+        let error = |(x, q): &(Vector3<f64>, [f64; 2]), t: &Vector3<f64>| {
+            let y = x + t;
+            if y.z <= 1e-6 {
+                return f64::INFINITY;
+            }
+            (c.fx * (y.x / y.z - q[0])).hypot(c.fy * (y.y / y.z - q[1]))
+        };
+        let on_floor = |floor: &[(Vector3<f64>, [f64; 2])], t: &Vector3<f64>| {
+            floor.iter().filter(|f| error(f, t) < tolerance).count()
+        };
+        let floor = turned(r);
+        // A walking camera keeps its height: the translation lies along the floor, in the plane
+        // across the world's vertical as the current camera sees it (the camera centre moves
+        // by −Rᵀt, level when t ⟂ R·down). That leaves two unknowns, and keeps the height
+        // from soaking up what does not fit (a wall ahead taken for floor).
+        let level = |rot: &Rotation3<f64>| -> [Vector3<f64>; 2] {
+            let d = (rot * down).normalize();
+            let side = d
+                .cross(&Vector3::z())
+                .try_normalize(1e-9)
+                .unwrap_or(Vector3::x());
+            [side, d.cross(&side)]
+        };
+        let [e1, e2] = level(r);
+        // Least squares for t = α e1 + β e2 on the given points: (X + t) projects to q, i.e.
+        // t.x − u t.z = u X.z − X.x and t.y − v t.z = v X.z − X.y.
+        let solve = |idx: &mut dyn Iterator<Item = usize>| -> Option<Vector3<f64>> {
+            let (mut ata, mut atb) = (nalgebra::Matrix2::zeros(), nalgebra::Vector2::zeros());
+            for i in idx {
+                let (x, [u, v]) = &floor[i];
+                for (row, rhs) in [
+                    (Vector3::new(1.0, 0.0, -u), u * x.z - x.x),
+                    (Vector3::new(0.0, 1.0, -v), v * x.z - x.y),
+                ] {
+                    let row = nalgebra::Vector2::new(row.dot(&e1), row.dot(&e2));
+                    // Weighted by the point's nearness, so that the error is about pixels.
+                    let w = 1.0 / (x.z * x.z).max(1e-6);
+                    ata += w * row * row.transpose();
+                    atb += w * row * rhs;
+                }
+            }
+            ata.try_inverse()
+                .map(|m| m * atb)
+                .map(|ab| e1 * ab.x + e2 * ab.y)
+        };
+        // Consensus over single floor corners (each fixes both unknowns), drawn the same way
+        // every time. A short walk
+        // moves the floor's corners by little more than the tolerance, so many motions explain
+        // as many corners: they are told apart by how closely they do (MSAC's truncated
+        // squared error), not only by how many.
+        let cost = |floor: &[(Vector3<f64>, [f64; 2])], t: &Vector3<f64>| -> f64 {
             floor
                 .iter()
-                .filter(|(x, q)| {
-                    let y = x + dir * s;
-                    y.z > 0.0
-                        && (c.cx + c.fx * y.x / y.z - q.x as f64)
-                            .hypot(c.cy + c.fy * y.y / y.z - q.y as f64)
-                            < tolerance
-                })
-                .count()
+                .map(|f| error(f, t).min(tolerance).powi(2))
+                .sum()
         };
-        let steps = 300;
-        let (best, count) = (0..=steps)
-            .map(|i| {
-                let s = longest * i as f64 / steps as f64;
-                (s, on_floor(s))
-            })
-            .fold((0.0, 0), |b, x| if x.1 > b.1 { x } else { b });
-        // A floor needs corners on it; when standing still explains them about as well as
-        // any distance, the camera only turned.
-        let need = 15.max(floor.len() / 5);
-        let still = on_floor(0.0);
-        if count > still + 5.max(floor.len() / 10) && count >= need {
-            Some(best)
-        } else {
-            (still >= need).then_some(0.0)
+        let mut rng = crate::rng::Rng::new(0x5eed ^ floor.len() as u64);
+        let mut best: Option<(Vector3<f64>, f64)> = None;
+        for _ in 0..150 {
+            let i = rng.below(floor.len());
+            let Some(t) = solve(&mut [i].into_iter()) else {
+                continue;
+            };
+            if !(t.norm() <= longest) {
+                continue;
+            }
+            let e = cost(&floor, &t);
+            if best.is_none_or(|(_, b)| e < b) {
+                best = Some((t, e));
+            }
         }
+        // Refitted on the corners it explains, twice (the refit may fit them better).
+        let mut best = best?;
+        for _ in 0..2 {
+            let keep: Vec<usize> = (0..floor.len())
+                .filter(|&i| error(&floor[i], &best.0) < tolerance)
+                .collect();
+            if keep.len() < 3 {
+                break;
+            }
+            match solve(&mut keep.into_iter()) {
+                Some(t) if t.norm() <= longest && cost(&floor, &t) <= best.1 => {
+                    best = (t, cost(&floor, &t));
+                }
+                _ => break,
+            }
+        }
+        let best = (best.0, on_floor(&floor, &best.0));
+        // A floor needs corners on it; when standing still explains them about as well as
+        // the motion does, the camera only turned.
+        let need = 15.max(floor.len() / 5);
+        let still = on_floor(&floor, &Vector3::zeros());
+        let (t, count) = best;
+        if !(count > still + 5.max(floor.len() / 10) && count >= need) {
+            return (still >= need).then(|| Motion {
+                r: *r,
+                t: Vector3::zeros(),
+            });
+        }
+        // The rotation came from all the corners (or the essential matrix), and may have
+        // taken up part of the walk (floor corners sliding down the image look like a nod):
+        // refine it together with the translation on the floor's own corners. With the
+        // rotation corrected by a small ω, X ↦ X + ω × X + t, which is linear in (ω, t). (The
+        // level directions are taken from the rotation before its correction.)
+        let (mut rot, mut t) = (*r, t);
+        for _ in 0..2 {
+            let floor = turned(&rot);
+            let keep: Vec<usize> = (0..floor.len())
+                .filter(|&i| error(&floor[i], &t) < tolerance)
+                .collect();
+            if keep.len() < need {
+                break;
+            }
+            type V5 = nalgebra::SVector<f64, 5>;
+            let [e1, e2] = level(&rot);
+            let (mut ata, mut atb) = (nalgebra::SMatrix::<f64, 5, 5>::zeros(), V5::zeros());
+            for &i in &keep {
+                let (z, [u, v]) = &floor[i];
+                // (ω, t) coefficients of each equation, t then taken along e1 and e2.
+                let rows = [
+                    (
+                        [-u * z.y, z.z + u * z.x, -z.y],
+                        Vector3::new(1.0, 0.0, -u),
+                        u * z.z - z.x,
+                    ),
+                    (
+                        [-z.z - v * z.y, v * z.x, z.x],
+                        Vector3::new(0.0, 1.0, -v),
+                        v * z.z - z.y,
+                    ),
+                ];
+                let w = 1.0 / (z.z * z.z).max(1e-6);
+                for (om, tr, rhs) in rows {
+                    let row =
+                        V5::from_column_slice(&[om[0], om[1], om[2], tr.dot(&e1), tr.dot(&e2)]);
+                    ata += w * row * row.transpose();
+                    atb += w * row * rhs;
+                }
+            }
+            let Some(x) = ata.try_inverse().map(|m| m * atb) else {
+                break;
+            };
+            let (omega, t2) = (Vector3::new(x[0], x[1], x[2]), e1 * x[3] + e2 * x[4]);
+            // A correction of a few degrees at most: more is not the small slip it models.
+            if omega.norm() > 3f64.to_radians() || !(t2.norm() <= longest) {
+                break;
+            }
+            let rot2 = Rotation3::new(omega) * rot;
+            let (before, after) = (turned(&rot), turned(&rot2));
+            if cost(&after, &t2) > cost(&before, &t) {
+                break;
+            }
+            (rot, t) = (rot2, t2);
+        }
+        // A wall ahead, filling the lower view, passes for floor: its corners, put on a floor
+        // farther away than the wall is, seem to have moved for a long walk. A wall (a vertical
+        // plane, of any heading) fits a wall's corners better than the floor does, and a
+        // floor's worse; when one does clearly better, the floor is not what is seen.
+        let floor_cost = cost(&turned(&rot), &t);
+        let wall_cost = (-3..=3)
+            .map(|k| {
+                let a = (k as f64 * 20.0).to_radians();
+                let n = Vector3::new(a.sin(), 0.0, a.cos());
+                // Each corner on the wall at unit distance (the walk's length is then the
+                // ratio to the wall's distance, which does not matter here).
+                let wall: Vec<(Vector3<f64>, [f64; 2])> = raw
+                    .iter()
+                    .map(|(x, q)| (rot * (x / x.dot(&n).max(1e-6)), *q))
+                    .collect();
+                self.plane_cost(&wall, tolerance)
+            })
+            .fold(f64::INFINITY, f64::min);
+        if wall_cost < 0.8 * floor_cost {
+            return None;
+        }
+        Some(Motion { r: rot, t })
+    }
+
+    /// The truncated squared error (MSAC, pixels², `tolerance` at most per corner) of the best
+    /// translation that carries the 3-D corners `points` (with where they were tracked to, in
+    /// normalised coordinates) to where they were seen, by least squares refitted twice on the
+    /// corners it explains.
+    fn plane_cost(&self, points: &[(Vector3<f64>, [f64; 2])], tolerance: f64) -> f64 {
+        let c = &self.camera;
+        let error = |(x, q): &(Vector3<f64>, [f64; 2]), t: &Vector3<f64>| {
+            let y = x + t;
+            if y.z <= 1e-6 {
+                return tolerance;
+            }
+            (c.fx * (y.x / y.z - q[0]))
+                .hypot(c.fy * (y.y / y.z - q[1]))
+                .min(tolerance)
+        };
+        let cost = |t: &Vector3<f64>| points.iter().map(|p| error(p, t).powi(2)).sum::<f64>();
+        let solve = |keep: &[usize]| -> Option<Vector3<f64>> {
+            let (mut ata, mut atb) = (Matrix3::zeros(), Vector3::zeros());
+            for &i in keep {
+                let (x, [u, v]) = &points[i];
+                let w = 1.0 / (x.z * x.z).max(1e-6);
+                for (row, rhs) in [
+                    (Vector3::new(1.0, 0.0, -u), u * x.z - x.x),
+                    (Vector3::new(0.0, 1.0, -v), v * x.z - x.y),
+                ] {
+                    ata += w * row * row.transpose();
+                    atb += w * row * rhs;
+                }
+            }
+            ata.try_inverse().map(|m| m * atb)
+        };
+        let all: Vec<usize> = (0..points.len()).collect();
+        let Some(mut t) = solve(&all) else {
+            return f64::INFINITY;
+        };
+        let mut best = cost(&t);
+        for _ in 0..2 {
+            let keep: Vec<usize> = all
+                .iter()
+                .copied()
+                .filter(|&i| error(&points[i], &t) < tolerance)
+                .collect();
+            match solve(&keep) {
+                Some(t2) if cost(&t2) < best => {
+                    best = cost(&t2);
+                    t = t2;
+                }
+                _ => break,
+            }
+        }
+        best
     }
 }
 

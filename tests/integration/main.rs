@@ -9,6 +9,7 @@ mod common;
 
 mod batch;
 mod cli;
+mod footage;
 mod grpo;
 mod layering;
 mod metrics;
