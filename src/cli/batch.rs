@@ -88,10 +88,13 @@ fn options_for(base: &track::Options, item: &Item) -> track::Options {
     if let Some(h) = item.eye_height {
         opts.odometry.eye_height = h;
     }
+    opts.start = item.start.or(opts.start);
+    opts.end = item.end.or(opts.end);
     opts
 }
 
-/// One job's stages: the speaker is made once, the rest per video.
+/// One job's stages: the speaker is made once, the rest per video. A video with shot cuts gives
+/// one record per segment (`--cuts`), each described on its own.
 struct Job<'a> {
     args: &'a Args,
     base: track::Options,
@@ -104,45 +107,52 @@ impl Job<'_> {
         let cx = Context::new(&workdir, &Quiet);
         let opts = options_for(&self.base, item);
         let clock = Instant::now();
-        let tracked = track::track(&item.video, &item.id, &opts, &Quiet)?;
-        let track_s = clock.elapsed().as_secs_f64();
-        let mut record = tracked.record;
-        record.extra.insert(
-            "camera_path".into(),
-            json!(
-                tracked
-                    .frames
-                    .iter()
-                    .map(|f| json!({"t": f.t, "frame": f.index, "pose": f.pose,
-                    "method": format!("{:?}", f.method).to_lowercase()}))
-                    .collect::<Vec<_>>()
-            ),
-        );
-        let mut seconds = BTreeMap::from([("track".to_string(), track_s)]);
-        let edtc = edtc::Preset::from(self.args.preset);
-        let mut stages: Vec<(&str, Box<dyn Stage>)> = vec![
-            ("keyframes", Box::new(Compress::new(edtc))),
-            ("frames", Box::new(KeyframeImages { opts })),
-            (
-                "render",
-                Box::new(Render {
-                    opts: vtp::Options {
-                        preset: self.args.preset,
-                        ..vtp::Options::default()
-                    },
-                }),
-            ),
-        ];
-        for (name, stage) in &mut stages {
+        let segments = track::track_segments(&item.video, &item.id, &opts, &Quiet)?;
+        // Tracking is one pass over the video: its time is shared by the segments.
+        let track_s = clock.elapsed().as_secs_f64() / segments.len().max(1) as f64;
+        let mut records = Vec::with_capacity(segments.len());
+        for tracked in segments {
+            let mut record = tracked.record;
+            record.extra.insert(
+                "camera_path".into(),
+                json!(
+                    tracked
+                        .frames
+                        .iter()
+                        .map(|f| json!({"t": f.t, "frame": f.index, "pose": f.pose,
+                        "method": format!("{:?}", f.method).to_lowercase()}))
+                        .collect::<Vec<_>>()
+                ),
+            );
+            let mut seconds = BTreeMap::from([("track".to_string(), track_s)]);
+            let mut stages: Vec<(&str, Box<dyn Stage>)> = vec![
+                (
+                    "keyframes",
+                    Box::new(Compress::new(edtc::Preset::from(self.args.preset))),
+                ),
+                ("frames", Box::new(KeyframeImages { opts: opts.clone() })),
+                (
+                    "render",
+                    Box::new(Render {
+                        opts: vtp::Options {
+                            preset: self.args.preset,
+                            ..vtp::Options::default()
+                        },
+                    }),
+                ),
+            ];
+            for (name, stage) in &mut stages {
+                let clock = Instant::now();
+                stage.apply(&mut record, &cx)?;
+                seconds.insert(name.to_string(), clock.elapsed().as_secs_f64());
+            }
             let clock = Instant::now();
-            stage.apply(&mut record, &cx)?;
-            seconds.insert(name.to_string(), clock.elapsed().as_secs_f64());
+            self.describe.apply(&mut record, &cx)?;
+            seconds.insert("describe".into(), clock.elapsed().as_secs_f64());
+            batch::annotate(&mut record, item, &seconds);
+            records.push(record);
         }
-        let clock = Instant::now();
-        self.describe.apply(&mut record, &cx)?;
-        seconds.insert("describe".into(), clock.elapsed().as_secs_f64());
-        batch::annotate(&mut record, item, &seconds);
-        Ok(vec![record])
+        Ok(records)
     }
 }
 

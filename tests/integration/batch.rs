@@ -71,11 +71,30 @@ fn a_sharded_batch_resumed_after_a_kill_gives_the_results_of_one_run() {
             .expect("ffmpeg runs (scripts/setup.sh installs it)");
         assert!(status.success(), "{to}");
     }
+    // Two tours joined at a hard cut: tracked and described as two segments.
+    std::fs::write(tours.join("join.txt"), "file t5.mp4\nfile t6.mp4\n").unwrap();
+    let status = Command::new("ffmpeg")
+        .args([
+            "-v",
+            "error",
+            "-y",
+            "-f",
+            "concat",
+            "-i",
+            "join.txt",
+            "-c",
+            "copy",
+            "spliced.mp4",
+        ])
+        .current_dir(&tours)
+        .status()
+        .unwrap();
+    assert!(status.success());
     // Two broken videos: not a video at all, and one cut short.
     std::fs::write(tours.join("junk.mp4"), b"not a video").unwrap();
     let whole = std::fs::read(tours.join("t4.mp4")).unwrap();
     std::fs::write(tours.join("cut.mp4"), &whole[..whole.len() / 3]).unwrap();
-    let n_videos = 14;
+    let n_videos = 15;
 
     // One uninterrupted run: the broken ones fail with their reason, the rest are done.
     let one = d.join("one");
@@ -105,7 +124,17 @@ fn a_sharded_batch_resumed_after_a_kill_gives_the_results_of_one_run() {
         .collect();
     assert_eq!(failed, ["cut", "junk"]);
     let want = results(&one);
-    assert_eq!(want.len() as u64, n_videos - 2);
+    assert_eq!(want.len() as u64, n_videos - 2 + 1);
+    let spliced: Vec<&Value> = want
+        .iter()
+        .filter(|r| r["batch"]["item"] == "spliced")
+        .collect();
+    assert_eq!(spliced.len(), 2);
+    assert_eq!(
+        (spliced[0]["id"].as_str(), spliced[1]["id"].as_str()),
+        (Some("spliced#1"), Some("spliced#2"))
+    );
+    assert_eq!(spliced[1]["segment"]["cut_before"], true);
     for r in &want {
         assert!(
             r["instruction"].as_str().is_some_and(|t| !t.is_empty()),
