@@ -72,7 +72,7 @@ fn a_sharded_batch_resumed_after_a_kill_gives_the_results_of_one_run() {
         assert!(status.success(), "{to}");
     }
     // Two tours joined at a hard cut: tracked and described as two segments.
-    std::fs::write(tours.join("join.txt"), "file t5.mp4\nfile t6.mp4\n").unwrap();
+    std::fs::write(tours.join("join.txt"), "file t4.mp4\nfile t8.mp4\n").unwrap();
     let status = Command::new("ffmpeg")
         .args([
             "-v",
