@@ -191,6 +191,8 @@ impl Browser {
                 "args": ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
                          "--no-first-run", "--disable-background-networking",
                          "--disable-component-update", "--disable-sync",
+                         // Containers often have a tiny /dev/shm, which crashes renderers.
+                         "--disable-dev-shm-usage",
                          format!("--user-data-dir={}", browser._profile.path().display()),
                          "--window-size=1280,900"],
                 "prefs": {"download.default_directory": downloads,
