@@ -154,10 +154,13 @@ pub fn write(records: &[Record], options: &Options, out: &Path) -> Result<Writte
         out,
         |root| {
             let mut taken = BTreeSet::new();
+            let names: Vec<String> = records
+                .iter()
+                .map(|r| files::unique_name(&r.id, &mut taken))
+                .collect();
             let mut rows = Vec::with_capacity(records.len());
-            for record in records {
-                let name = files::unique_name(&record.id, &mut taken);
-                let dir = root.join("records").join(&name);
+            for (k, (record, name)) in records.iter().zip(&names).enumerate() {
+                let dir = root.join("records").join(name);
                 let images = copy_keyframes(record, &options.workdir, &dir)?;
                 written.images += images
                     .iter()
@@ -167,7 +170,16 @@ pub fn write(records: &[Record], options: &Options, out: &Path) -> Result<Writte
                     Some(p) => Some(p.clone()),
                     None => camera_path(record)?,
                 };
-                let html = page::record(record, &images, track.as_deref());
+                // The records before and after this one, for paging through a batch.
+                let neighbour = |j: Option<usize>| {
+                    let j = j?;
+                    Some((names.get(j)?.as_str(), records.get(j)?.id.as_str()))
+                };
+                let nav = page::Neighbours {
+                    previous: neighbour(k.checked_sub(1)),
+                    next: neighbour(Some(k + 1)),
+                };
+                let html = page::record(record, &images, track.as_deref(), &nav);
                 write_text(&dir.join("index.html"), &html)?;
                 rows.push(page::Row {
                     record,

@@ -58,15 +58,35 @@ pub fn faithfulness_score(record: &Record) -> Option<(String, f64)> {
         .find_map(|(k, v)| v.as_f64().map(|x| (k.clone(), x)))
 }
 
+/// The records beside one in the report, as (folder name, id), for its page's links.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Neighbours<'a> {
+    /// The record before it.
+    pub previous: Option<(&'a str, &'a str)>,
+    /// The record after it.
+    pub next: Option<(&'a str, &'a str)>,
+}
+
 /// The page of one record; `images` are its keyframes' copies (beside the page), `track` the
-/// tracked camera path when known.
-pub fn record(record: &Record, images: &[KeyframeFiles], track: Option<&[CameraPoint]>) -> String {
-    let mut b = String::new();
-    let _ = writeln!(
-        b,
-        "<nav><a href=\"../../index.html\">← all records</a></nav>\n<h1>{}</h1>",
-        escape(&record.id)
-    );
+/// tracked camera path when known, `nav` the records before and after it.
+pub fn record(
+    record: &Record,
+    images: &[KeyframeFiles],
+    track: Option<&[CameraPoint]>,
+    nav: &Neighbours,
+) -> String {
+    let mut b = String::from("<nav><a href=\"../../index.html\">↑ all records</a>");
+    for (label, n) in [("← previous", nav.previous), ("next →", nav.next)] {
+        if let Some((folder, id)) = n {
+            let _ = write!(
+                b,
+                " · <a href=\"../{}/index.html\">{label}: {}</a>",
+                escape(folder),
+                escape(id)
+            );
+        }
+    }
+    let _ = writeln!(b, "</nav>\n<h1>{}</h1>", escape(&record.id));
     let _ = writeln!(
         b,
         "<p class=\"muted\">{}</p>",
@@ -494,7 +514,14 @@ mod tests {
             .insert("faithfulness".into(), json!({"score": 0.5, "why": "<i>"}));
         r.extra
             .insert("segment".into(), json!({"start_s": 1.0, "end_s": 9.5}));
-        let html = record(&r, &[], None);
+        let html = record(&r, &[], None, &Neighbours::default());
+        assert!(!html.contains("previous"));
+        let nav = Neighbours {
+            previous: Some(("p_1", "p<1>")),
+            next: None,
+        };
+        let linked = record(&r, &[], None, &nav);
+        assert!(linked.contains("<a href=\"../p_1/index.html\">← previous: p&lt;1&gt;</a>"));
         assert!(html.contains("<h1>w&lt;1&gt;</h1>"));
         assert!(html.contains("Go &lt;b&gt;left&lt;/b&gt; &amp; stop"));
         assert!(html.contains("ref &quot;one&quot;"));

@@ -238,8 +238,13 @@ fn a_report_opens_from_disk_with_its_images_plot_and_failures() {
             "{id}: a row per event"
         );
     }
-    // Record a's page shows what the other stages added.
+    // The pages link to each other: a's "next" is b, b's "previous" is a.
     browser.goto(&links[0]);
+    browser.click("nav a:last-child");
+    browser.wait_for("location.pathname.endsWith('/records/b/index.html')");
+    browser.click("nav a:last-child");
+    browser.wait_for("location.pathname.endsWith('/records/a/index.html')");
+    // Record a's page shows what the other stages added.
     let text = browser.exec("return document.body.innerText;");
     let text = text.as_str().unwrap();
     for want in [
