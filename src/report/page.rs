@@ -76,11 +76,14 @@ pub fn record(
     nav: &Neighbours,
 ) -> String {
     let mut b = String::from("<nav><a href=\"../../index.html\">↑ all records</a>");
-    for (label, n) in [("← previous", nav.previous), ("next →", nav.next)] {
+    for (before, after, n) in [
+        ("← previous: ", "", nav.previous),
+        ("next: ", " →", nav.next),
+    ] {
         if let Some((folder, id)) = n {
             let _ = write!(
                 b,
-                " · <a href=\"../{}/index.html\">{label}: {}</a>",
+                " · <a href=\"../{}/index.html\">{before}{}{after}</a>",
                 escape(folder),
                 escape(id)
             );
