@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 
-use crate::report::{self, Options};
+use crate::report::{self, Entry, Options};
 
 pub(super) const HELP: &str = "\
 Writes a static HTML report of records to the folder --out: index.html with one row per record
@@ -23,9 +23,11 @@ The pages need no server and no network: open index.html from disk. The folder i
 or not at all, and replaces a report written there before; any other folder that is not empty
 is refused.
 
-A RECORDS argument that is a folder is a batch folder: its *.jsonl files other than
-failures.jsonl are read as records (in name order), and its failures.jsonl (lines
-{\"item\", \"error\"}) lists the items that failed. --failures names such a list directly.";
+A RECORDS argument that is a folder is a batch folder (`vti batch --out`): its *.jsonl files
+other than failures.jsonl are read as records (in name order: results.jsonl), its
+failures.jsonl (lines {\"item\", \"error\"}) lists the items that failed, and its work/ is the
+work directory of its records unless --workdir is given. --failures names a failures list
+directly.";
 
 pub(super) const EXAMPLES: &str = "\
 Examples:
@@ -33,7 +35,7 @@ Examples:
   vti --workdir w report described.jsonl --out report && xdg-open report/index.html
   vti track --poses poses.jsonl tour.mp4 > /dev/null
   vti --workdir w report described.jsonl --poses poses.jsonl --out report
-  vti --workdir batch/work report batch/ --out batch-report";
+  vti report batch/ --out batch-report     # batch/results.jsonl, failures.jsonl, work/";
 
 #[derive(Debug, clap::Args)]
 pub(super) struct Args {
@@ -52,23 +54,32 @@ pub(super) struct Args {
 }
 
 pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
-    let mut options = Options {
-        workdir: g.workdir(),
-        ..Options::default()
+    let mut options = Options::default();
+    let mut entries = Vec::new();
+    let mut add = |records: Vec<crate::record::Record>, workdir: &Path| {
+        entries.extend(records.into_iter().map(|record| Entry {
+            record,
+            workdir: workdir.to_path_buf(),
+        }));
     };
-    let mut records = Vec::new();
     for input in &args.inputs {
         if input.is_dir() {
-            let files = batch_files(input)?;
-            for f in &files {
-                records.extend(report::read_records(f)?);
+            // A batch folder keeps its artefacts in its own work/ (what `vti batch` writes),
+            // unless --workdir says otherwise.
+            let workdir = match &g.workdir {
+                Some(w) => w.clone(),
+                None if input.join("work").is_dir() => input.join("work"),
+                None => g.workdir(),
+            };
+            for f in &batch_files(input)? {
+                add(report::read_records(f)?, &workdir);
             }
             let failures = input.join("failures.jsonl");
             if failures.is_file() {
                 options.failures.extend(report::read_failures(&failures)?);
             }
         } else if input.exists() || input.as_os_str() == "-" {
-            records.extend(report::read_records(input)?);
+            add(report::read_records(input)?, &g.workdir());
         } else {
             bail!("{}: no such file or folder", input.display());
         }
@@ -80,7 +91,7 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
     if let Some(p) = &args.poses {
         options.poses = report::read_poses(p)?;
     }
-    let written = report::write(&records, &options, &args.out)
+    let written = report::write(&entries, &options, &args.out)
         .with_context(|| format!("writing the report to {}", args.out.display()))?;
     eprintln!(
         "vti: report of {} records ({} images, {} failed items): {}",

@@ -50,11 +50,19 @@ pub struct CameraPoint {
     pub method: Option<String>,
 }
 
+/// A record to report, with the work directory its artefact paths are relative to (a batch's
+/// records have their own).
+#[derive(Debug, Clone)]
+pub struct Entry {
+    /// The record.
+    pub record: Record,
+    /// Its work directory.
+    pub workdir: PathBuf,
+}
+
 /// What a report is made from besides the records.
 #[derive(Debug, Clone, Default)]
 pub struct Options {
-    /// The work directory the records' artefact paths are relative to.
-    pub workdir: PathBuf,
     /// Tracked camera paths by record id (from `vti track --poses`); they take precedence over
     /// a record's own `camera_path`.
     pub poses: BTreeMap<String, Vec<CameraPoint>>,
@@ -141,10 +149,10 @@ fn json_lines<T>(
     Ok(out)
 }
 
-/// Writes the report of `records` to the folder `out`, replacing a report written there before
-/// (any other non-empty folder is refused). Images are copied from `options.workdir`; a
-/// keyframe image that is missing is an error naming the record and the file.
-pub fn write(records: &[Record], options: &Options, out: &Path) -> Result<Written> {
+/// Writes the report of `entries` to the folder `out`, replacing a report written there before
+/// (any other non-empty folder is refused). Images are copied from each entry's work directory;
+/// a keyframe image that is missing is an error naming the record and the file.
+pub fn write(entries: &[Entry], options: &Options, out: &Path) -> Result<Written> {
     files::check_replaceable(out)?;
     let mut written = Written {
         pages: 0,
@@ -154,14 +162,15 @@ pub fn write(records: &[Record], options: &Options, out: &Path) -> Result<Writte
         out,
         |root| {
             let mut taken = BTreeSet::new();
-            let names: Vec<String> = records
+            let names: Vec<String> = entries
                 .iter()
-                .map(|r| files::unique_name(&r.id, &mut taken))
+                .map(|e| files::unique_name(&e.record.id, &mut taken))
                 .collect();
-            let mut rows = Vec::with_capacity(records.len());
-            for (k, (record, name)) in records.iter().zip(&names).enumerate() {
+            let mut rows = Vec::with_capacity(entries.len());
+            for (k, (entry, name)) in entries.iter().zip(&names).enumerate() {
+                let record = &entry.record;
                 let dir = root.join("records").join(name);
-                let images = copy_keyframes(record, &options.workdir, &dir)?;
+                let images = copy_keyframes(record, &entry.workdir, &dir)?;
                 written.images += images
                     .iter()
                     .map(|k| k.image.is_some() as usize + k.overlay.is_some() as usize)
@@ -173,7 +182,7 @@ pub fn write(records: &[Record], options: &Options, out: &Path) -> Result<Writte
                 // The records before and after this one, for paging through a batch.
                 let neighbour = |j: Option<usize>| {
                     let j = j?;
-                    Some((names.get(j)?.as_str(), records.get(j)?.id.as_str()))
+                    Some((names.get(j)?.as_str(), entries.get(j)?.record.id.as_str()))
                 };
                 let nav = page::Neighbours {
                     previous: neighbour(k.checked_sub(1)),

@@ -651,14 +651,14 @@ fn bad_inputs_get_one_line_errors() {
 fn a_batch_folder_gives_its_records_and_failures_and_outputs_are_deterministic() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    std::fs::create_dir_all(d.join("w/r1")).unwrap();
-    std::fs::write(d.join("w/r1/kf00.png"), b"plain").unwrap();
-    std::fs::write(d.join("w/r1/kf00.overlay.png"), b"overlay").unwrap();
+    // As `vti batch --out batch` leaves it: records, failures, artefacts in work/.
+    std::fs::create_dir_all(d.join("batch/work/r1")).unwrap();
+    std::fs::write(d.join("batch/work/r1/kf00.png"), b"plain").unwrap();
+    std::fs::write(d.join("batch/work/r1/kf00.overlay.png"), b"overlay").unwrap();
     let record = |id: &str| {
         json!({"vti": 2, "id": id, "instruction": format!("Walk & stop at {id}."),
                "keyframes": [{"step": 0, "image": "r1/kf00.png", "overlay": "r1/kf00.overlay.png"}]})
     };
-    std::fs::create_dir(d.join("batch")).unwrap();
     write_jsonl(&d.join("batch/shard-1.jsonl"), &[record("r2")]);
     write_jsonl(&d.join("batch/shard-0.jsonl"), &[record("r1")]);
     std::fs::write(
@@ -666,9 +666,14 @@ fn a_batch_folder_gives_its_records_and_failures_and_outputs_are_deterministic()
         "{\"item\": \"v3.mp4\", \"error\": \"no frames <x>\"}\n",
     )
     .unwrap();
-    for out in ["one", "two"] {
-        vti(&["--workdir", "w", "report", "batch", "--out", out], b"", d).ok();
-    }
+    // Its own work/, or the one --workdir names.
+    vti(&["report", "batch", "--out", "one"], b"", d).ok();
+    vti(
+        &["--workdir", "batch/work", "report", "batch", "--out", "two"],
+        b"",
+        d,
+    )
+    .ok();
     let index = std::fs::read_to_string(d.join("one/index.html")).unwrap();
     let (r1, r2) = (
         index.find(">r1</a>").unwrap(),
@@ -693,7 +698,7 @@ fn a_batch_folder_gives_its_records_and_failures_and_outputs_are_deterministic()
         vti(
             &[
                 "--workdir",
-                "w",
+                "batch/work",
                 "humaneval",
                 "sheet",
                 "--system",
