@@ -115,10 +115,10 @@ pub(super) struct VideoArgs {
     #[arg(long, value_enum, default_value = "split")]
     cuts: CutsArg,
     /// Track from this time on, seconds of video.
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     start: Option<f64>,
     /// Track up to this time, seconds of video.
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     end: Option<f64>,
 }
 
