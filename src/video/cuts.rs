@@ -232,10 +232,16 @@ mod tests {
             }
         }
         assert!(cuts.is_empty(), "{cuts:?}");
-        // Another scene.
-        assert!(d.push(&frame(7, 0), 160, 120).cut);
+        // Another scene, in other colours (the blue of the first one's red, inverted).
+        let other = |dx| -> Vec<u8> {
+            let f = frame(7, dx);
+            f.chunks(3)
+                .flat_map(|p| [255 - p[2], p[0], 255 - p[1]])
+                .collect()
+        };
+        assert!(d.push(&other(0), 160, 120).cut);
         // And on from there.
-        assert!(!d.push(&frame(7, 5), 160, 120).cut);
+        assert!(!d.push(&other(5), 160, 120).cut);
     }
 
     #[test]

@@ -155,7 +155,9 @@ fn wander(poses: &Path) -> (f64, f64) {
         let t = &f["pose"]["t"];
         let (x, z) = (t[0].as_f64().unwrap(), t[2].as_f64().unwrap());
         far = far.max(x.hypot(z));
-        let q: Vec<f64> = (0..4).map(|i| f["pose"]["q"][i].as_f64().unwrap()).collect();
+        let q: Vec<f64> = (0..4)
+            .map(|i| f["pose"]["q"][i].as_f64().unwrap())
+            .collect();
         // The forward axis (−z) turned by q, on the floor plane.
         let (fx, fz) = (
             -2.0 * (q[0] * q[2] + q[3] * q[1]),
@@ -175,7 +177,12 @@ fn a_still_camera_filming_a_mover_stays_put() {
         let name = format!("mover{seed}.mp4");
         synth(d, &name, &["--seed", seed, "--still", "8", "--mover"]);
         let poses = d.join(format!("{seed}.poses"));
-        let r = vti(&["track", "--poses", poses.to_str().unwrap(), &name], b"", d).ok();
+        let r = vti(
+            &["track", "--poses", poses.to_str().unwrap(), &name],
+            b"",
+            d,
+        )
+        .ok();
         let recs = r.records();
         assert_eq!(recs.len(), 1, "the crate crossing the view is no cut");
         let got = actions(&recs[0]);
@@ -184,7 +191,10 @@ fn a_still_camera_filming_a_mover_stays_put() {
         assert!(scale["still"].as_u64().unwrap() > 0, "{scale}");
         let (far, turn) = wander(&poses);
         assert!(far < 0.05, "seed {seed}: the camera moved {far:.2} m");
-        assert!(turn < 15.0, "seed {seed}: the camera turned {turn:.1} degrees");
+        assert!(
+            turn < 15.0,
+            "seed {seed}: the camera turned {turn:.1} degrees"
+        );
     }
 }
 

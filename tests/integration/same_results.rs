@@ -2,7 +2,9 @@
 //! `tests/fixtures/before/`, written by the vti of commit 949b76a with
 //! `scripts/fixtures/make_before_outputs.sh`, are what this vti writes, byte for byte, once its
 //! records are read back in the old schema (version 1, no `step_poses`); and `vti video` gives
-//! what the pipe of stages gives.
+//! what the pipe of stages gives. The bundled tour's three files (`tour.*`) were written again
+//! when tracking changed on purpose (issue 17: the floor scale, the level walk, `segment`): its
+//! third walk is now "about three metres", as in the tour's truth, where it was four.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -384,6 +384,9 @@ fn rendered_keyframes_have_masks_that_match_their_overlays() {
             "keyframes",
             "--depth-dir",
             "auto",
+            // These actions walk through a wall, which a video shows as a shot cut.
+            "--cuts",
+            "ignore",
             "walk.mp4",
         ],
         b"",
@@ -428,7 +431,7 @@ fn rendered_keyframes_have_masks_that_match_their_overlays() {
     }
     assert_eq!(arrows, 1);
     // A record without keyframes is a one-line error.
-    let plain = vti(&["track", "walk.mp4"], b"", d).ok();
+    let plain = vti(&["track", "--cuts", "ignore", "walk.mp4"], b"", d).ok();
     let r = vti(&["--workdir", "w", "render"], plain.stdout().as_bytes(), d).fails();
     assert!(r.stderr().contains("no keyframes"), "{}", r.stderr());
 }
