@@ -430,10 +430,10 @@ impl Store {
             let (ok, bad) = (self.done_path(&item.id), self.failed_path(&item.id));
             if ok.is_file() {
                 let text = read(&ok)?;
-                for line in text.lines().filter(|l| !l.is_empty()) {
+                for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.is_empty()) {
                     let r: Value = serde_json::from_str(line).map_err(|e| Error::Record {
                         path: ok.clone(),
-                        line: 1,
+                        line: n + 1,
                         message: e.to_string(),
                     })?;
                     if let Some(s) = r["batch"]["seconds"].as_object() {
