@@ -35,7 +35,7 @@ tries failed ones again, so a killed batch resumes where it stopped. After each 
 OUT/results.jsonl (every finished video's records, by id), OUT/failures.jsonl ({item, video,
 error}) and OUT/summary.json are rebuilt from all stored videos, whichever shards ran: the same
 as one uninterrupted run, but for the timings. Keyframes and overlays go to OUT/work/ (the
-records' paths are relative to it: `vti report OUT/results.jsonl --workdir OUT/work`).
+records' paths are relative to it: `vti report OUT --out OUT/report`).
 
 Each record has `batch` ({item, video, seconds per stage}), `faithfulness` (how the instruction
 agrees with the route: see `vti eval --help`, with its score) and `camera_path` (every tracked
