@@ -485,7 +485,7 @@ pub fn annotate(record: &mut Record, item: &Item, seconds: &BTreeMap<String, f64
         "batch".into(),
         json!({"item": item.id, "video": item.video, "seconds": seconds}),
     );
-    if let (Some(route), Some(text)) = (crate::route::of(record), record.instruction.as_deref()) {
+    if let (Some(route), Some(text)) = (record.route(), record.instruction.as_deref()) {
         let f = faithfulness::assess(text, &route, &faithfulness::Options::default());
         let mut v = json!(f);
         v["score"] = json!(f.score());

@@ -33,6 +33,7 @@ use serde_json::{Map, Value};
 use crate::actions::{Action, ActionSpace};
 use crate::error::{Error, Result};
 use crate::geometry::{Camera, Pose};
+use crate::route::{Move, coalesce};
 
 /// The record schema version this program writes and the newest it reads.
 pub const SCHEMA_VERSION: u64 = 2;
@@ -532,6 +533,84 @@ pub fn to_line(record: &Record) -> String {
     // Records contain only strings, numbers and maps with string keys, so this cannot fail.
     serde_json::to_string(record)
         .unwrap_or_else(|e| unreachable!("record serialisation failed: {e}"))
+}
+
+/// Walking that climbs or descends at least this steeply (rise over distance) may be stairs…
+const STAIRS_SLOPE: f64 = 0.25;
+/// …and is said to take the stairs once a flight of them changes height by this many metres.
+const STAIRS_RISE_M: f64 = 1.0;
+
+/// The route of a list of events: their walks and turns, merged ([`crate::route`]).
+///
+/// Stairs are recognised from the events' height changes (`rise_m`): a flight is a stretch of
+/// steep walking in one direction, possibly with turns in between (landings, winding stairs),
+/// that changes height by at least [`STAIRS_RISE_M`]. It becomes one [`Move::Stairs`]; the turns
+/// inside it are part of taking the stairs and are not said separately.
+pub fn moves(events: &[Event], space: ActionSpace) -> Vec<Move> {
+    // Walks with their share of the event's height change.
+    let mut raw: Vec<(Move, f64)> = Vec::new();
+    for e in events {
+        let rise = e.rise_m.unwrap_or(0.0);
+        for r in e.runs() {
+            let n = r.count as f64;
+            raw.push(match r.kind {
+                EventKind::Forward => {
+                    let d = n * space.forward_m;
+                    (
+                        Move::Walk(d),
+                        if e.forward_m > 0.0 {
+                            rise * d / e.forward_m
+                        } else {
+                            0.0
+                        },
+                    )
+                }
+                EventKind::Left => (Move::Turn(n * space.turn_deg), 0.0),
+                EventKind::Right => (Move::Turn(-n * space.turn_deg), 0.0),
+                EventKind::Combo => continue,
+            });
+        }
+    }
+    let steep = |(m, rise): &(Move, f64), sign: f64| {
+        m.distance() > 0.0 && rise * sign / m.distance() >= STAIRS_SLOPE
+    };
+    let mut out = Vec::with_capacity(raw.len());
+    let mut i = 0;
+    while i < raw.len() {
+        let sign = raw[i].1.signum();
+        if !steep(&raw[i], sign) {
+            out.push(raw[i].0);
+            i += 1;
+            continue;
+        }
+        // Extend over steep walks of the same direction and the turns between them.
+        let (mut end, mut j) = (i, i + 1);
+        while j < raw.len() && (matches!(raw[j].0, Move::Turn(_)) || steep(&raw[j], sign)) {
+            if steep(&raw[j], sign) {
+                end = j;
+            }
+            j += 1;
+        }
+        let flight = &raw[i..=end];
+        let rise: f64 = flight.iter().map(|x| x.1).sum();
+        if rise.abs() >= STAIRS_RISE_M {
+            out.push(Move::Stairs(
+                flight.iter().map(|x| x.0.distance()).sum(),
+                rise,
+            ));
+        } else {
+            out.extend(flight.iter().map(|x| x.0));
+        }
+        i = end + 1;
+    }
+    coalesce(out)
+}
+
+impl Record {
+    /// The route of a record that has events and an action space (`None` otherwise).
+    pub fn route(&self) -> Option<Vec<Move>> {
+        Some(moves(self.events.as_deref()?, self.action_space?))
+    }
 }
 
 #[cfg(test)]

@@ -158,7 +158,7 @@ fn item(path: &Path, n: usize, f: Fields, refs: References) -> Result<Item> {
         (Some(events), Some(space)) => serde_json::from_value::<Vec<Event>>(events)
             .ok()
             .zip(serde_json::from_value::<ActionSpace>(space).ok())
-            .map(|(events, space)| crate::route::moves(&events, space)),
+            .map(|(events, space)| crate::record::moves(&events, space)),
         _ => None,
     };
     Ok(Item {

@@ -17,8 +17,9 @@
 use crate::actions::ActionSpace;
 use crate::error::{Error, Result};
 use crate::geometry::wrap_degrees;
+use crate::record::moves;
 use crate::record::{Event, Record, SpeakerInfo};
-use crate::route::{self, Move, coalesce, moves};
+use crate::route::{self, Move, coalesce};
 use crate::stage::Context;
 
 use super::{Speaker, Style};

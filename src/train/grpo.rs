@@ -425,7 +425,7 @@ pub fn prompts(
                 id: r.id.clone(),
                 inputs,
                 references,
-                route: crate::route::of(r).unwrap_or_default(),
+                route: r.route().unwrap_or_default(),
                 temperature: temperature.unwrap_or(temperature_for(style)),
             })
         })

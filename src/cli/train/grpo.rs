@@ -409,7 +409,7 @@ pub(super) fn run(a: GrpoArgs, g: &Globals) -> anyhow::Result<()> {
             },
             routes: eval_records
                 .iter()
-                .map(|r| crate::route::of(r).unwrap_or_default())
+                .map(|r| r.route().unwrap_or_default())
                 .collect(),
         })
     };

@@ -208,7 +208,7 @@ enum Step {
     Matched(usize),
 }
 
-/// Aligns `text` with `route` (the record's route, see [`crate::route::of`]).
+/// Aligns `text` with `route` (the record's route, see [`crate::record::Record::route`]).
 pub fn assess(text: &str, route: &[Move], opts: &Options) -> Faithfulness {
     let stated = read(text);
     let said: Vec<StatedTurn> = stated
