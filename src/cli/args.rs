@@ -8,12 +8,15 @@ use anyhow::Context as _;
 use crate::actions::ActionSpace;
 use crate::geometry::camera::{DEFAULT_HFOV_DEG, parse_intrinsics};
 use crate::io::Output;
+use crate::openai::cache::Cache;
+use crate::openai::client;
 use crate::perception::depth::Kind;
 use crate::perception::vo;
 use crate::preset::Preset;
 use crate::record::Record;
-use crate::speaker::Style;
+use crate::speaker::api::{ApiOptions, ApiSpeaker, ImageFormat, PromptKind};
 use crate::speaker::vlm::{Frames, Layout, UseVtmod, VlmOptions, VlmSpeaker};
+use crate::speaker::{BuiltinSpeaker, Speaker, Style};
 use crate::track::{self, Cuts, Depth, Intrinsics};
 use crate::video::Sampling;
 use crate::vlm::generate::Sampling as Decoding;
@@ -67,6 +70,8 @@ pub(super) enum SpeakerArg {
     Builtin,
     /// A Qwen3-VL checkpoint (--model), with VTMod when it has one.
     Vlm,
+    /// A model behind an OpenAI-compatible server (--endpoint, --api-model).
+    Api,
 }
 
 /// How videos are read and tracked (`track`, `keyframes`, `video`).
@@ -220,7 +225,9 @@ impl ShownArgs {
 
 /// The instruction model's options (`describe`, `video`).
 #[derive(Debug, Clone, clap::Args)]
-#[command(next_help_heading = "Instruction model (--speaker vlm)")]
+#[command(
+    next_help_heading = "Instruction model (--speaker vlm; the prompt and decoding also --speaker api)"
+)]
 pub(super) struct VlmArgs {
     /// The checkpoint folder.
     #[arg(long, value_name = "DIR")]
@@ -271,15 +278,7 @@ impl VlmArgs {
             .model
             .as_ref()
             .context("--speaker vlm needs --model DIR, a Qwen3-VL checkpoint folder")?;
-        if !(self.top_p > 0.0 && self.top_p <= 1.0 && self.temperature.is_finite()) {
-            anyhow::bail!("--top-p must be in (0, 1] and --temperature a number");
-        }
-        if self.max_new_tokens == 0 {
-            anyhow::bail!("--max-new-tokens must be at least 1");
-        }
-        if self.max_pixels.is_some_and(|n| n < 1024) {
-            anyhow::bail!("--max-pixels must be at least 1024 (32x32)");
-        }
+        self.check()?;
         let (device, dtype) = device_and_dtype(self.device, self.dtype)?;
         let prompt = self.shown.prompt()?;
         let opts = VlmOptions {
@@ -304,6 +303,199 @@ impl VlmArgs {
         drop(bar);
         Ok(speaker?)
     }
+}
+
+impl VlmArgs {
+    /// Refuses decoding options that mean nothing.
+    fn check(&self) -> anyhow::Result<()> {
+        if !(self.top_p > 0.0 && self.top_p <= 1.0 && self.temperature.is_finite()) {
+            anyhow::bail!("--top-p must be in (0, 1] and --temperature a number");
+        }
+        if self.max_new_tokens == 0 {
+            anyhow::bail!("--max-new-tokens must be at least 1");
+        }
+        if self.max_pixels.is_some_and(|n| n < 1024) {
+            anyhow::bail!("--max-pixels must be at least 1024 (32x32)");
+        }
+        Ok(())
+    }
+}
+
+/// An OpenAI-compatible server and how to talk to it (`--speaker api`, `vti filter`).
+#[derive(Debug, Clone, clap::Args)]
+#[command(next_help_heading = "OpenAI-compatible server")]
+pub(super) struct EndpointArgs {
+    /// The server's base URL (http://127.0.0.1:8000/v1), or its chat-completions URL.
+    #[arg(long, value_name = "URL")]
+    endpoint: Option<String>,
+    /// The model's name on the server.
+    #[arg(long, value_name = "NAME")]
+    api_model: Option<String>,
+    /// The environment variable that holds the API key, sent as a bearer token (never printed,
+    /// logged or written). Without it, no key is sent.
+    #[arg(long, value_name = "VAR")]
+    api_key_env: Option<String>,
+    /// Requests in flight at once.
+    #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=256))]
+    concurrency: u32,
+    /// Attempts after the first, on 429, 5xx, connection errors, stalls and malformed answers.
+    #[arg(long, value_name = "N", default_value_t = 5)]
+    retries: u32,
+    /// The wait before the first retry, seconds; it doubles with each retry (with jitter, up to
+    /// 30 s) unless the server's Retry-After says how long.
+    #[arg(long, value_name = "S", default_value_t = 1.0)]
+    backoff: f64,
+    /// The longest one request may take, seconds.
+    #[arg(long, value_name = "S", default_value_t = 120.0)]
+    request_timeout: f64,
+    /// The longest all requests may take together, seconds.
+    #[arg(long, value_name = "S")]
+    total_timeout: Option<f64>,
+    /// The most HTTP requests to send, retries included (records past it are reported; a rerun
+    /// goes on, the answers so far coming from the cache).
+    #[arg(long, value_name = "N")]
+    request_budget: Option<u64>,
+    /// Where answers are cached by a hash of the request [default: $XDG_CACHE_HOME/vti/api].
+    #[arg(long, value_name = "DIR", conflicts_with = "no_api_cache")]
+    api_cache: Option<PathBuf>,
+    /// Neither read nor keep cached answers.
+    #[arg(long)]
+    no_api_cache: bool,
+}
+
+impl EndpointArgs {
+    /// The client's options and the model's name; `what` names the command in errors.
+    pub(super) fn options(&self, what: &str) -> anyhow::Result<(client::Options, String)> {
+        let endpoint = self
+            .endpoint
+            .clone()
+            .with_context(|| format!("{what} needs --endpoint URL, an OpenAI-compatible server"))?;
+        if !(endpoint.starts_with("http://") || endpoint.starts_with("https://")) {
+            anyhow::bail!("--endpoint must be an http:// or https:// URL, not {endpoint:?}");
+        }
+        let model = self.api_model.clone().with_context(|| {
+            format!("{what} needs --api-model NAME, the model's name on the server")
+        })?;
+        let key = match &self.api_key_env {
+            None => None,
+            Some(var) => match std::env::var(var) {
+                Ok(k) if !k.trim().is_empty() => Some(k.trim().to_string()),
+                _ => anyhow::bail!("the environment variable {var} (--api-key-env) is not set"),
+            },
+        };
+        let seconds = |flag: &str, s: f64| {
+            if s.is_finite() && s > 0.0 && s < 1e7 {
+                Ok(std::time::Duration::from_secs_f64(s))
+            } else {
+                Err(anyhow::anyhow!(
+                    "{flag} must be a positive number of seconds"
+                ))
+            }
+        };
+        let cache = if self.no_api_cache {
+            None
+        } else {
+            self.api_cache
+                .clone()
+                .or_else(|| super::locate::cache_dir().map(|d| d.join("api")))
+                .map(Cache::new)
+        };
+        let mut opts = client::Options::new(endpoint);
+        opts.key = key;
+        opts.retries = self.retries;
+        opts.backoff = seconds("--backoff", self.backoff)?;
+        opts.timeout = seconds("--request-timeout", self.request_timeout)?;
+        opts.total_timeout = self
+            .total_timeout
+            .map(|s| seconds("--total-timeout", s))
+            .transpose()?;
+        opts.budget = self.request_budget;
+        opts.cache = cache;
+        Ok((opts, model))
+    }
+
+    /// Requests in flight at once.
+    pub(super) fn concurrency(&self) -> usize {
+        self.concurrency as usize
+    }
+}
+
+/// What `--speaker api` sends besides the instruction model's options.
+#[derive(Debug, Clone, clap::Args)]
+#[command(next_help_heading = "OpenAI-compatible server")]
+pub(super) struct ApiArgs {
+    #[command(flatten)]
+    endpoint: EndpointArgs,
+    /// Which of vti's prompts the model gets (--prompt-file overrides both): few-shot for
+    /// general chat models, model for vti's instruction model under `vti serve`.
+    #[arg(long, value_enum, default_value = "few-shot")]
+    api_prompt: PromptKind,
+    /// How frames are sent (png is lossless; jpeg is smaller).
+    #[arg(long, value_enum, default_value = "png")]
+    image_format: ImageFormat,
+    /// Send each keyframe's VTMod mask in the request's `vti` field (only `vti serve` reads it;
+    /// other servers refuse unknown fields).
+    #[arg(long)]
+    send_masks: bool,
+}
+
+impl ApiArgs {
+    /// The API speaker, with the prompt, frames and decoding of `vlm`.
+    pub(super) fn load(&self, vlm: &VlmArgs) -> anyhow::Result<std::sync::Arc<ApiSpeaker>> {
+        vlm.check()?;
+        let (client, model) = self.endpoint.options("--speaker api")?;
+        Ok(std::sync::Arc::new(ApiSpeaker::new(ApiOptions {
+            client,
+            model,
+            layout: vlm.shown.layout(),
+            image_format: self.image_format,
+            max_pixels: vlm.max_pixels,
+            masks: self.send_masks,
+            prompt: self.api_prompt,
+            custom_prompt: vlm.shown.prompt()?,
+            temperature: vlm.temperature,
+            top_p: vlm.top_p,
+            seed: vlm.seed,
+            max_tokens: vlm.max_new_tokens,
+            concurrency: self.endpoint.concurrency(),
+        })))
+    }
+
+    /// Records handed to the speaker at once: enough to keep `--concurrency` requests going.
+    pub(super) fn batch(&self, batch_size: u32) -> usize {
+        (batch_size as usize).max(self.endpoint.concurrency() * 4)
+    }
+}
+
+/// The speaker `kind` names: a new built-in or instruction-model speaker, or a handle on `api`
+/// (which must be given for `--speaker api`; one API speaker serves every job of a batch).
+pub(super) fn speaker(
+    kind: SpeakerArg,
+    vlm: &VlmArgs,
+    api: Option<&std::sync::Arc<ApiSpeaker>>,
+    preset: Preset,
+) -> anyhow::Result<Box<dyn Speaker>> {
+    Ok(match (kind, api) {
+        (SpeakerArg::Builtin, _) => Box::new(BuiltinSpeaker),
+        (SpeakerArg::Vlm, _) => Box::new(vlm.load(preset)?),
+        (SpeakerArg::Api, Some(a)) => Box::new(a.clone()),
+        (SpeakerArg::Api, None) => anyhow::bail!("--speaker api has no server"),
+    })
+}
+
+/// The summary line of an API speaker's run, for stderr.
+pub(super) fn api_summary(api: &ApiSpeaker) -> String {
+    let t = api.tally();
+    format!(
+        "vti: api: {} described ({} from the cache), {} failed, {} requests sent, {} tokens ({} prompt, {} answer)",
+        t.answered,
+        t.cached,
+        t.failed,
+        api.requests_sent(),
+        t.usage.total_tokens,
+        t.usage.prompt_tokens,
+        t.usage.completion_tokens
+    )
 }
 
 /// The device, and the dtype asked for or the device's default (f32 on the CPU, bf16 on CUDA).

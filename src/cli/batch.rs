@@ -13,12 +13,12 @@ use crate::edtc::{self, Compress};
 use crate::keyframe_images::KeyframeImages;
 use crate::preset::Preset;
 use crate::record::Record;
-use crate::speaker::{BuiltinSpeaker, Describe, Speaker};
+use crate::speaker::Describe;
 use crate::stage::{Context, Quiet, Stage};
 use crate::track::{self, Intrinsics};
 use crate::vtp::{self, Render};
 
-use super::args::{SpeakerArg, StyleArg, VideoArgs, VlmArgs};
+use super::args::{ApiArgs, SpeakerArg, StyleArg, VideoArgs, VlmArgs, api_summary, speaker};
 
 pub(super) const HELP: &str = "\
 Runs `vti video` over many videos: every video below a folder, the files a glob names (quote it:
@@ -75,6 +75,8 @@ pub(super) struct Args {
     video: VideoArgs,
     #[command(flatten)]
     vlm: VlmArgs,
+    #[command(flatten)]
+    api: ApiArgs,
 }
 
 /// The track options for `item`: the command line's, with the manifest's camera and extent.
@@ -189,6 +191,10 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
         .progress_chars("=> "),
     );
     bar.set_prefix(format!("batch {}/{}", args.shard.index, args.shard.count));
+    let api = match args.speaker {
+        SpeakerArg::Api => Some(args.api.load(&args.vlm)?),
+        _ => None,
+    };
     let clock = Instant::now();
     let next = AtomicUsize::new(0);
     let (tx, rx) = std::sync::mpsc::channel::<(&Item, Outcome)>();
@@ -196,12 +202,10 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
     let stored: anyhow::Result<()> = std::thread::scope(|scope| {
         let mut handles = Vec::new();
         for _ in 0..jobs {
-            let (tx, next, todo, store, args) = (tx.clone(), &next, &todo, &store, &args);
+            let (tx, next, todo, store, args, api) =
+                (tx.clone(), &next, &todo, &store, &args, &api);
             handles.push(scope.spawn(move || -> anyhow::Result<()> {
-                let speaker: Box<dyn Speaker> = match args.speaker {
-                    SpeakerArg::Builtin => Box::new(BuiltinSpeaker),
-                    SpeakerArg::Vlm => Box::new(args.vlm.load(args.preset)?),
-                };
+                let speaker = speaker(args.speaker, &args.vlm, api.as_ref(), args.preset)?;
                 let mut job = Job {
                     args,
                     base: args.video.options(),
@@ -246,6 +250,9 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
         Ok(())
     });
     bar.finish_and_clear();
+    if let Some(a) = &api {
+        eprintln!("{}", api_summary(a));
+    }
     stored?;
     let summary = store.collect(&items)?;
     let ran = todo.len();

@@ -4,10 +4,10 @@ use std::path::PathBuf;
 
 use crate::edtc::{self, Compress};
 use crate::preset::Preset;
-use crate::speaker::{BuiltinSpeaker, Describe, Speaker};
+use crate::speaker::Describe;
 use crate::stage::Pipeline;
 
-use super::args::{Format, SpeakerArg, StyleArg, VlmArgs};
+use super::args::{ApiArgs, Format, SpeakerArg, StyleArg, VlmArgs, api_summary, speaker};
 
 pub(super) const HELP: &str = "\
 Writes a navigation instruction for each record and prints it, one line per record, or the whole
@@ -67,26 +67,36 @@ pub(super) struct Args {
     batch_size: u32,
     #[command(flatten)]
     vlm: VlmArgs,
+    #[command(flatten)]
+    api: ApiArgs,
 }
 
 pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
-    let speaker: Box<dyn Speaker> = match args.speaker {
-        SpeakerArg::Builtin => Box::new(BuiltinSpeaker),
-        SpeakerArg::Vlm => Box::new(args.vlm.load(args.preset)?),
+    let api = match args.speaker {
+        SpeakerArg::Api => Some(args.api.load(&args.vlm)?),
+        _ => None,
     };
+    let speaker = speaker(args.speaker, &args.vlm, api.as_ref(), args.preset)?;
     let mut pipeline = Pipeline::records(vec![Box::new(Describe {
         speaker,
         style: args.style.style(),
         compress: Some(Compress::new(edtc::Preset::from(args.preset))),
     })])
-    .batched(args.batch_size as usize);
+    .batched(match api {
+        Some(_) => args.api.batch(args.batch_size),
+        None => args.batch_size as usize,
+    });
     let format = args.format;
-    super::run_pipeline(
+    let ran = super::run_pipeline(
         g,
         &g.workdir(),
         &args.inputs,
         &mut pipeline,
         args.output.as_deref(),
         &|out, r| format.write(out, r),
-    )
+    );
+    if let Some(a) = &api {
+        eprintln!("{}", api_summary(a));
+    }
+    ran
 }

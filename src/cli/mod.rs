@@ -20,6 +20,7 @@ mod dataset;
 mod describe;
 mod doctor;
 mod eval;
+mod filter;
 mod humaneval;
 mod keyframes;
 mod locate;
@@ -107,6 +108,9 @@ enum Command {
     /// Score instructions against references (BLEU, METEOR, ROUGE-L, CIDEr, SPICE).
     #[command(long_about = eval::HELP, after_help = eval::EXAMPLES)]
     Eval(eval::Args),
+    /// Score instructions with a judge model and keep the good ones (quality filtering).
+    #[command(long_about = filter::HELP, after_help = filter::EXAMPLES)]
+    Filter(filter::Args),
     /// Write a static HTML report of records: keyframes, path plot, events, instruction.
     #[command(long_about = report::HELP, after_help = report::EXAMPLES)]
     Report(report::Args),
@@ -161,6 +165,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Render(args) => render::run(args, &g),
         Command::Describe(args) => describe::run(args, &g),
         Command::Eval(args) => eval::run(args),
+        Command::Filter(args) => filter::run(args, &g),
         Command::Report(args) => report::run(args, &g),
         Command::Humaneval(cmd) => humaneval::run(cmd, &g),
         Command::Synth(args) => synth::run(args),

@@ -5,12 +5,14 @@ use std::path::PathBuf;
 use crate::edtc::{self, Compress};
 use crate::keyframe_images::KeyframeImages;
 use crate::preset::Preset;
-use crate::speaker::{BuiltinSpeaker, Describe, Speaker};
+use crate::speaker::Describe;
 use crate::stage::Pipeline;
 use crate::track::Track;
 use crate::vtp::{self, Render};
 
-use super::args::{Format, SpeakerArg, StyleArg, VideoArgs, VlmArgs};
+use super::args::{
+    ApiArgs, Format, SpeakerArg, StyleArg, VideoArgs, VlmArgs, api_summary, speaker,
+};
 
 pub(super) const HELP: &str = "\
 Runs the whole method on each video and prints one instruction per video: tracking (camera path
@@ -64,6 +66,8 @@ pub(super) struct Args {
     video: VideoArgs,
     #[command(flatten)]
     vlm: VlmArgs,
+    #[command(flatten)]
+    api: ApiArgs,
 }
 
 /// A directory removed when dropped.
@@ -84,10 +88,11 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
         }
     };
     std::fs::create_dir_all(&work).map_err(|e| crate::Error::io(&work, e))?;
-    let speaker: Box<dyn Speaker> = match args.speaker {
-        SpeakerArg::Builtin => Box::new(BuiltinSpeaker),
-        SpeakerArg::Vlm => Box::new(args.vlm.load(args.preset)?),
+    let api = match args.speaker {
+        SpeakerArg::Api => Some(args.api.load(&args.vlm)?),
+        _ => None,
     };
+    let speaker = speaker(args.speaker, &args.vlm, api.as_ref(), args.preset)?;
     let opts = args.video.options();
     let edtc = args.edtc.unwrap_or(edtc::Preset::from(args.preset));
     let mut pipeline = Pipeline::videos(vec![
@@ -107,12 +112,16 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
         }),
     ]);
     let format = args.format;
-    super::run_pipeline(
+    let ran = super::run_pipeline(
         g,
         &work,
         &args.videos,
         &mut pipeline,
         args.output.as_deref(),
         &|out, r| format.write(out, r),
-    )
+    );
+    if let Some(a) = &api {
+        eprintln!("{}", api_summary(a));
+    }
+    ran
 }

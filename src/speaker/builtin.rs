@@ -22,7 +22,7 @@ use crate::record::{Event, Record, SpeakerInfo};
 use crate::route::{self, Move, coalesce};
 use crate::stage::Context;
 
-use super::{Speaker, Style};
+use super::{Said, Speaker, Style};
 
 use super::words::{about_metres, degrees, metres};
 
@@ -137,14 +137,14 @@ impl BuiltinSpeaker {
 }
 
 impl Speaker for BuiltinSpeaker {
-    fn describe(&mut self, record: &Record, style: Style, _: &Context) -> Result<String> {
+    fn describe(&mut self, record: &Record, style: Style, _: &Context) -> Result<Said> {
         let space = record.action_space.ok_or_else(|| Error::Unusable {
             id: record.id.clone(),
             message: "has events but no action_space (step sizes are needed to describe them)"
                 .into(),
         })?;
         let events = record.events.as_deref().unwrap_or_default();
-        Ok(self.describe_events(events, space, style))
+        Ok(self.describe_events(events, space, style).into())
     }
 
     fn info(&self, style: Style) -> SpeakerInfo {

@@ -1,9 +1,11 @@
 //! Speakers: whatever turns a compressed trajectory into an instruction.
 //!
 //! Every speaker implements [`Speaker`]: the built-in one ([`builtin`]), which writes from the
-//! events alone and needs no model weights, and the instruction model ([`vlm`]), which reads the
-//! keyframes `vti render` prepared. The [`Describe`] stage applies any of them to records.
+//! events alone and needs no model weights, the instruction model ([`vlm`]), which reads the
+//! keyframes `vti render` prepared, and any model behind an OpenAI-compatible API ([`api`]),
+//! shown the same keyframes. The [`Describe`] stage applies any of them to records.
 
+pub mod api;
 pub mod builtin;
 pub mod vlm;
 pub mod words;
@@ -14,6 +16,7 @@ use crate::edtc;
 use crate::error::{Error, Result};
 use crate::record::{Record, SourceKind, SpeakerInfo};
 use crate::stage::{Context, Stage};
+use serde_json::{Map, Value};
 
 /// Instruction style.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -42,11 +45,30 @@ impl Style {
     }
 }
 
+/// What a speaker said for one record.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Said {
+    /// The instruction.
+    pub text: String,
+    /// Facts about this answer alone (an API's token usage), added to [`Speaker::info`]'s in
+    /// the record's `speaker` field.
+    pub details: Map<String, Value>,
+}
+
+impl From<String> for Said {
+    fn from(text: String) -> Said {
+        Said {
+            text,
+            details: Map::new(),
+        }
+    }
+}
+
 /// Something that writes an instruction for a trajectory.
 pub trait Speaker {
     /// The instruction for `record` in `style`. The record has been through EDTC (it has
     /// `events` and `keyframes`); artefacts it names are resolved against the work directory.
-    fn describe(&mut self, record: &Record, style: Style, cx: &Context) -> Result<String>;
+    fn describe(&mut self, record: &Record, style: Style, cx: &Context) -> Result<Said>;
 
     /// Instructions for several records at once, one result each, in order (the instruction
     /// model decodes them together). By default, one after another.
@@ -55,7 +77,7 @@ pub trait Speaker {
         records: &[&Record],
         styles: &[Style],
         cx: &Context,
-    ) -> Vec<Result<String>> {
+    ) -> Vec<Result<Said>> {
         records
             .iter()
             .zip(styles)
@@ -82,8 +104,8 @@ impl Stage for Describe {
     fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
         self.compressed(record, cx)?;
         let style = self.style.unwrap_or_else(|| Style::for_record(record));
-        record.instruction = Some(self.speaker.describe(record, style, cx)?);
-        record.speaker = Some(self.speaker.info(style));
+        let said = self.speaker.describe(record, style, cx)?;
+        self.fill(record, style, said);
         Ok(())
     }
 
@@ -100,16 +122,21 @@ impl Stage for Describe {
             self.speaker.describe_batch(&shown, &styles, cx)
         };
         for ((&i, style), text) in ready.iter().zip(styles).zip(texts) {
-            results[i] = text.map(|t| {
-                records[i].instruction = Some(t);
-                records[i].speaker = Some(self.speaker.info(style));
-            });
+            results[i] = text.map(|said| self.fill(records[i], style, said));
         }
         results
     }
 }
 
 impl Describe {
+    /// Writes what was said into `record`.
+    fn fill(&self, record: &mut Record, style: Style, said: Said) {
+        let mut info = self.speaker.info(style);
+        info.extra.extend(said.details);
+        record.instruction = Some(said.text);
+        record.speaker = Some(info);
+    }
+
     /// Gives `record` events and keyframes with EDTC when it has none (or refuses it).
     fn compressed(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
         if record.events.is_none() {

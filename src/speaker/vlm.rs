@@ -7,7 +7,7 @@ use std::path::Path;
 use candle_core::{DType, Device, Tensor};
 use image::RgbImage;
 
-use super::{Speaker, Style};
+use super::{Said, Speaker, Style};
 use crate::error::{Error, Result};
 use crate::record::{Record, SpeakerInfo};
 use crate::stage::Context;
@@ -15,7 +15,7 @@ use crate::vlm::checkpoint::Checkpoint;
 pub use crate::vlm::checkpoint::UseVtmod;
 use crate::vlm::generate::{self, Prefilled, Sampling, Timing};
 use crate::vlm::processor::ImageProcessor;
-use crate::vlm::prompt::{Tokenizer, interleave};
+use crate::vlm::prompt::{Part, Tokenizer};
 use crate::vlm::vtmod::{Order, VtMod};
 use crate::vlm::{Config, Image, Qwen3Vl, VlmError};
 use crate::vtp::panorama;
@@ -219,15 +219,30 @@ impl<'a> Inputs<'a> {
     }
 }
 
+/// One piece of what the model is shown: text, or a frame with its trajectory-prompt mask.
+/// The instruction model reads it here; `--speaker api` sends the same pieces as a chat
+/// request's parts, and `vti serve` turns a request's parts back into them, so both give the
+/// same model the same inputs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Shown {
+    /// Text, as it is.
+    Text(String),
+    /// A frame, with its mask when it has one (red, green, blue: VTMod's three masks).
+    Frame {
+        /// The frame.
+        image: RgbImage,
+        /// Its mask, the frame's size.
+        mask: Option<RgbImage>,
+    },
+}
+
 /// The frame and mask of keyframe `k`.
 fn keyframe(
-    inputs: Inputs,
-    device: &Device,
     record: &Record,
     k: usize,
     frames: Frames,
     work: &Path,
-) -> Result<(RgbImage, Option<Tensor>)> {
+) -> Result<(RgbImage, Option<RgbImage>)> {
     let kf = &record.keyframes.as_deref().unwrap_or_default()[k];
     let unusable = |message: String| Error::Unusable {
         id: record.id.clone(),
@@ -253,7 +268,7 @@ fn keyframe(
         }
     };
     let mask = match path(&kf.mask) {
-        Some(m) if inputs.vtmod => {
+        Some(m) => {
             let img = read_rgb(&m)?;
             if img.dimensions() != frame.dimensions() {
                 return Err(unusable(format!(
@@ -262,18 +277,90 @@ fn keyframe(
                     frame.dimensions()
                 )));
             }
-            let (w, h) = img.dimensions();
-            let mut v = vec![0f32; 3 * (w * h) as usize];
-            for (i, p) in img.pixels().enumerate() {
-                for c in 0..3 {
-                    v[c * (w * h) as usize + i] = f32::from(p[c] > 127);
-                }
-            }
-            Some(Tensor::from_vec(v, (3, h as usize, w as usize), device).map_err(VlmError::from)?)
+            Some(img)
         }
-        _ => None,
+        None => None,
     };
     Ok((frame, mask))
+}
+
+/// What the model is shown of `record` (with keyframes from `vti render`) under `prompt`, in
+/// the paper's layout: the prompt, frame 0, then `[Action i: …]` and frame i for each event.
+/// Masks are read only when `masks` is set.
+pub fn shown(
+    record: &Record,
+    prompt: &str,
+    layout: Layout,
+    masks: bool,
+    work: &Path,
+) -> Result<Vec<Shown>> {
+    let keyframes = record.keyframes.as_deref().unwrap_or_default();
+    if keyframes.is_empty() {
+        return Err(Error::Unusable {
+            id: record.id.clone(),
+            message: "has no keyframes; run vti keyframes and vti render first".into(),
+        });
+    }
+    let events = record.events.as_deref().unwrap_or_default();
+    let mut out = vec![Shown::Text(prompt.to_string())];
+    for (k, kf) in keyframes.iter().enumerate() {
+        let (image, mask) = keyframe(record, k, layout.frames, work)?;
+        if k > 0 && layout.action_text {
+            let text = kf
+                .event
+                .and_then(|e| events.get(e))
+                .map(|e| e.text.as_str())
+                .unwrap_or_default();
+            out.push(Shown::Text(format!("[Action {k}: {text}]")));
+        }
+        out.push(Shown::Frame {
+            image,
+            mask: mask.filter(|_| masks),
+        });
+    }
+    Ok(out)
+}
+
+/// A mask image as VTMod's (3, height, width) tensor of 0 and 1.
+fn mask_tensor(img: &RgbImage, device: &Device) -> Result<Tensor> {
+    let (w, h) = img.dimensions();
+    let n = (w * h) as usize;
+    let mut v = vec![0f32; 3 * n];
+    for (i, p) in img.pixels().enumerate() {
+        for c in 0..3 {
+            v[c * n + i] = f32::from(p[c] > 127);
+        }
+    }
+    Ok(Tensor::from_vec(v, (3, h as usize, w as usize), device).map_err(VlmError::from)?)
+}
+
+/// The model's inputs for `shown` as one user turn opened for the answer: the chat prompt's
+/// ids, the processed frames and (when the checkpoint has VTMod) each frame's mask, an empty
+/// one for a frame without, as the authors do.
+pub fn prepare_shown(inputs: Inputs, device: &Device, shown: &[Shown]) -> Result<Prepared> {
+    let mut parts = Vec::with_capacity(shown.len());
+    let mut images: Vec<Image> = Vec::new();
+    let mut masks = Vec::new();
+    for s in shown {
+        match s {
+            Shown::Text(t) => parts.push(Part::Text(t.clone())),
+            Shown::Frame { image, mask } => {
+                let processed = inputs.processor.process(image, device)?;
+                parts.push(Part::Image(inputs.config.tokens_of(processed.grid)));
+                images.push(processed);
+                if inputs.vtmod {
+                    let (w, h) = image.dimensions();
+                    masks.push(match mask {
+                        Some(m) => mask_tensor(m, device)?,
+                        None => Tensor::zeros((3, h as usize, w as usize), DType::F32, device)
+                            .map_err(VlmError::from)?,
+                    });
+                }
+            }
+        }
+    }
+    let ids = inputs.tokenizer.chat(&parts)?;
+    Ok(Prepared { ids, images, masks })
 }
 
 /// What `ckpt` is given for `record` (with keyframes from `vti render`) under `prompt`: the
@@ -305,46 +392,8 @@ fn prepare_on(
     layout: Layout,
     work: &Path,
 ) -> Result<Prepared> {
-    let keyframes = record.keyframes.as_deref().unwrap_or_default();
-    if keyframes.is_empty() {
-        return Err(Error::Unusable {
-            id: record.id.clone(),
-            message: "has no keyframes; run vti keyframes and vti render first".into(),
-        });
-    }
-    let events = record.events.as_deref().unwrap_or_default();
-    let mut images: Vec<Image> = Vec::with_capacity(keyframes.len());
-    let mut masks = Vec::with_capacity(keyframes.len());
-    let mut actions = Vec::new();
-    for (k, kf) in keyframes.iter().enumerate() {
-        let (frame, mask) = keyframe(inputs, device, record, k, layout.frames, work)?;
-        images.push(inputs.processor.process(&frame, device)?);
-        if inputs.vtmod {
-            // A keyframe without a mask gets an empty one, as the authors do.
-            let (w, h) = frame.dimensions();
-            masks.push(match mask {
-                Some(m) => m,
-                None => Tensor::zeros((3, h as usize, w as usize), DType::F32, device)
-                    .map_err(VlmError::from)?,
-            });
-        }
-        if k > 0 && layout.action_text {
-            let text = kf
-                .event
-                .and_then(|e| events.get(e))
-                .map(|e| e.text.clone())
-                .unwrap_or_default();
-            actions.push(text);
-        }
-    }
-    let tokens: Vec<usize> = images
-        .iter()
-        .map(|i| inputs.config.tokens_of(i.grid))
-        .collect();
-    let ids = inputs
-        .tokenizer
-        .chat(&interleave(prompt, &actions, &tokens))?;
-    Ok(Prepared { ids, images, masks })
+    let shown = shown(record, prompt, layout, inputs.vtmod, work)?;
+    prepare_shown(inputs, device, &shown)
 }
 
 impl VlmSpeaker {
@@ -487,14 +536,14 @@ pub fn prompt_for(custom: Option<&str>, style: Style) -> &str {
 }
 
 impl Speaker for VlmSpeaker {
-    fn describe(&mut self, record: &Record, style: Style, cx: &Context) -> Result<String> {
+    fn describe(&mut self, record: &Record, style: Style, cx: &Context) -> Result<Said> {
         cx.progress.start(&format!("describing {}", record.id), 0);
         let prompt = self.prompt(style).to_string();
         let answer = self.answer(record, &prompt, cx.workdir);
         cx.progress.finish();
         let (text, t) = answer?;
         self.say_timing(&record.id, &t, cx);
-        Ok(text)
+        Ok(text.into())
     }
 
     fn describe_batch(
@@ -502,10 +551,10 @@ impl Speaker for VlmSpeaker {
         records: &[&Record],
         styles: &[Style],
         cx: &Context,
-    ) -> Vec<Result<String>> {
+    ) -> Vec<Result<Said>> {
         cx.progress
             .start(&format!("describing {} records together", records.len()), 0);
-        let mut out: Vec<Option<Result<String>>> = records.iter().map(|_| None).collect();
+        let mut out: Vec<Option<Result<Said>>> = records.iter().map(|_| None).collect();
         let texts: Vec<String> = styles.iter().map(|&s| self.prompt(s).to_string()).collect();
         let (mut at, mut prompts) = (Vec::new(), Vec::new());
         for (i, p) in self
@@ -525,7 +574,7 @@ impl Speaker for VlmSpeaker {
             Ok(answers) => {
                 for (i, (text, t)) in at.into_iter().zip(answers) {
                     self.say_timing(&records[i].id, &t, cx);
-                    out[i] = Some(Ok(text));
+                    out[i] = Some(Ok(text.into()));
                 }
             }
             Err(e) => {

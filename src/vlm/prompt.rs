@@ -15,21 +15,6 @@ pub enum Part {
     Image(usize),
 }
 
-/// The paper's layout: the instruction-writer prompt, frame 0, then `[Action i: …]` and frame i
-/// for each event (`tokens[i]` is frame i's token count).
-pub fn interleave(prompt: &str, actions: &[String], tokens: &[usize]) -> Vec<Part> {
-    let mut parts = vec![Part::Text(prompt.to_string())];
-    for (i, &n) in tokens.iter().enumerate() {
-        if i > 0
-            && let Some(a) = actions.get(i - 1)
-        {
-            parts.push(Part::Text(format!("[Action {i}: {a}]")));
-        }
-        parts.push(Part::Image(n));
-    }
-    parts
-}
-
 /// A tokenizer with the special tokens the prompt needs.
 pub struct Tokenizer {
     inner: tokenizers::Tokenizer,
@@ -160,15 +145,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn frames_and_actions_interleave_after_the_prompt() {
-        let parts = interleave(
-            "Write it.",
-            &[
-                "go forward for 2m".into(),
-                "turn left for 90 degrees".into(),
-            ],
-            &[2, 1, 1],
-        );
+    fn images_become_their_placeholders_between_the_texts() {
+        let parts = [
+            Part::Text("Write it.".into()),
+            Part::Image(2),
+            Part::Text("[Action 1: go forward for 2m]".into()),
+            Part::Image(1),
+            Part::Text("[Action 2: turn left for 90 degrees]".into()),
+            Part::Image(1),
+        ];
         assert_eq!(
             render_chat(&parts),
             "<|im_start|>user\nWrite it.<|vision_start|><|image_pad|><|image_pad|><|vision_end|>\
