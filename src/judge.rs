@@ -48,6 +48,17 @@ pub enum Input {
     Images,
 }
 
+/// Which text of a record is judged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Judged {
+    /// `instruction`: what a speaker wrote.
+    #[default]
+    Instruction,
+    /// The one entry of `references`: a dataset's human instruction (records imported one per
+    /// episode), as the authors filter R2R-CE's training instructions.
+    Reference,
+}
+
 /// A judge's reading of one answer.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Verdict {
@@ -128,6 +139,8 @@ pub struct Judge {
     pub model: String,
     /// What the judge is shown.
     pub input: Input,
+    /// Which text is judged.
+    pub judged: Judged,
     /// The judge's sampling temperature (the authors use 0.1).
     pub temperature: f64,
     /// The sampler's seed.
@@ -147,11 +160,24 @@ impl Judge {
             id: record.id.clone(),
             message: message.into(),
         };
-        let instruction = record
-            .instruction
-            .as_deref()
-            .filter(|t| !t.trim().is_empty())
-            .ok_or_else(|| unusable("has no instruction to judge"))?;
+        let instruction = match self.judged {
+            Judged::Instruction => record.instruction.as_deref(),
+            Judged::Reference => match record.references.as_slice() {
+                [one] => Some(one.as_str()),
+                [] => None,
+                many => {
+                    return Err(unusable(&format!(
+                        "has {} references; judge one per record (vti dataset import --group episode)",
+                        many.len()
+                    )));
+                }
+            },
+        }
+        .filter(|t| !t.trim().is_empty())
+        .ok_or_else(|| match self.judged {
+            Judged::Instruction => unusable("has no instruction to judge"),
+            Judged::Reference => unusable("has no reference to judge"),
+        })?;
         let mut text = String::new();
         if self.input != Input::Instruction {
             let events = record

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 
 use crate::io::Output;
-use crate::judge::{self, Input, Judge};
+use crate::judge::{self, Input, Judge, Judged};
 use crate::openai::client::Client;
 use crate::stage::Pipeline;
 
@@ -35,7 +35,9 @@ Examples:
   vti filter --endpoint http://127.0.0.1:8080/v1 --api-model judge described.jsonl > scored.jsonl
   vti filter --endpoint https://api.openai.com/v1 --api-model gpt-5.4 \\
     --api-key-env OPENAI_API_KEY --threshold 6 --rejected dropped.jsonl train.jsonl > kept.jsonl
-  vti filter --judge-input instruction --threshold 6 ... # the authors' text-only reading";
+  # The authors' reading: R2R-CE's human training instructions, text only, keep 6 and up:
+  vti dataset import r2r-ce --episodes train.json.gz | vti filter --judge-text reference \
+    --judge-input instruction --threshold 6 --endpoint URL --api-model qwen3-max > kept.jsonl";
 
 #[derive(Debug, clap::Args)]
 pub(super) struct Args {
@@ -51,6 +53,10 @@ pub(super) struct Args {
     /// What the judge is shown.
     #[arg(long, value_enum, default_value = "route")]
     judge_input: Input,
+    /// Which text is judged: a speaker's instruction, or the record's one reference (a
+    /// dataset's human instruction, from `vti dataset import --group episode`).
+    #[arg(long, value_enum, default_value = "instruction")]
+    judge_text: Judged,
     /// The judge's sampling temperature (the authors use 0.1).
     #[arg(long, value_name = "T", default_value_t = 0.1)]
     temperature: f64,
@@ -90,6 +96,7 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
         client: Client::new(client),
         model,
         input: args.judge_input,
+        judged: args.judge_text,
         temperature: args.temperature,
         seed: args.seed,
         max_tokens: args.max_tokens,

@@ -82,7 +82,7 @@ pub enum ApiError {
     Budget(u64),
     /// The total timeout passed before an answer came.
     #[error("the total timeout of {0} s passed")]
-    TotalTimeout(u64),
+    TotalTimeout(f64),
     /// The request could not be written.
     #[error("cannot write the request: {0}")]
     Request(String),
@@ -229,7 +229,7 @@ impl Client {
     }
 
     fn total_timeout(&self) -> ApiError {
-        ApiError::TotalTimeout(self.opts.total_timeout.unwrap_or_default().as_secs())
+        ApiError::TotalTimeout(self.opts.total_timeout.unwrap_or_default().as_secs_f64())
     }
 
     fn take_from_budget(&self) -> Result<(), ApiError> {

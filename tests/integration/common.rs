@@ -56,8 +56,14 @@ impl Run {
 /// Runs `vti ARGS` in `dir` with `stdin`, as a user who set none of vti's variables would: the
 /// binary finds METEOR's data and ONNX Runtime by itself.
 pub fn vti(args: &[&str], stdin: &[u8], dir: &Path) -> Run {
+    vti_with_env(args, stdin, dir, &[])
+}
+
+/// [`vti`] with these environment variables set.
+pub fn vti_with_env(args: &[&str], stdin: &[u8], dir: &Path, env: &[(&str, &str)]) -> Run {
     let mut child = Command::new(env!("CARGO_BIN_EXE_vti"))
         .args(args)
+        .envs(env.iter().copied())
         .env_remove("VTI_METEOR_DATA")
         .env_remove("VTI_SPICE_JAR")
         .env_remove("ORT_DYLIB_PATH")

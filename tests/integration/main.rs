@@ -7,6 +7,7 @@
 
 mod common;
 
+mod api;
 mod batch;
 mod cli;
 mod footage;
