@@ -15,7 +15,7 @@ use crate::vlm::checkpoint::Checkpoint;
 pub use crate::vlm::checkpoint::UseVtmod;
 use crate::vlm::generate::{self, Prefilled, Sampling, Timing};
 use crate::vlm::processor::ImageProcessor;
-use crate::vlm::prompt::{Part, Tokenizer};
+use crate::vlm::prompt::{Part, Role, Tokenizer, Turn};
 use crate::vlm::vtmod::{Order, VtMod};
 use crate::vlm::{Config, Image, Qwen3Vl, VlmError};
 use crate::vtp::panorama;
@@ -217,6 +217,23 @@ impl<'a> Inputs<'a> {
             vtmod: ckpt.vtmod.is_some(),
         }
     }
+
+    /// What a checkpoint with this `processor`, `tokenizer` and `config` reads its records with,
+    /// with VTMod's masks when `vtmod` (`vti serve` keeps copies of them outside the checkpoint,
+    /// which the model's thread owns, so that its HTTP threads prepare requests meanwhile).
+    pub fn new(
+        processor: &'a ImageProcessor,
+        tokenizer: &'a Tokenizer,
+        config: &'a Config,
+        vtmod: bool,
+    ) -> Inputs<'a> {
+        Inputs {
+            processor,
+            tokenizer,
+            config,
+            vtmod,
+        }
+    }
 }
 
 /// One piece of what the model is shown: text, or a frame with its trajectory-prompt mask.
@@ -334,33 +351,69 @@ fn mask_tensor(img: &RgbImage, device: &Device) -> Result<Tensor> {
     Ok(Tensor::from_vec(v, (3, h as usize, w as usize), device).map_err(VlmError::from)?)
 }
 
+/// One turn of a conversation as the model is shown it (`vti serve`'s requests).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShownTurn {
+    /// Who speaks (frames only in user turns).
+    pub role: Role,
+    /// What is shown, in order.
+    pub shown: Vec<Shown>,
+}
+
 /// The model's inputs for `shown` as one user turn opened for the answer: the chat prompt's
 /// ids, the processed frames and (when the checkpoint has VTMod) each frame's mask, an empty
 /// one for a frame without, as the authors do.
 pub fn prepare_shown(inputs: Inputs, device: &Device, shown: &[Shown]) -> Result<Prepared> {
-    let mut parts = Vec::with_capacity(shown.len());
+    prepare_chat(inputs, device, &[(Role::User, shown)])
+}
+
+/// The model's inputs for a conversation, opened for the assistant's answer (see
+/// [`prepare_shown`], which is the conversation of one user turn).
+pub fn prepare_turns(inputs: Inputs, device: &Device, turns: &[ShownTurn]) -> Result<Prepared> {
+    let turns: Vec<(Role, &[Shown])> = turns.iter().map(|t| (t.role, &t.shown[..])).collect();
+    prepare_chat(inputs, device, &turns)
+}
+
+/// [`prepare_turns`] of borrowed turns.
+fn prepare_chat(inputs: Inputs, device: &Device, turns: &[(Role, &[Shown])]) -> Result<Prepared> {
+    let mut chat = Vec::with_capacity(turns.len());
     let mut images: Vec<Image> = Vec::new();
     let mut masks = Vec::new();
-    for s in shown {
-        match s {
-            Shown::Text(t) => parts.push(Part::Text(t.clone())),
-            Shown::Frame { image, mask } => {
-                let processed = inputs.processor.process(image, device)?;
-                parts.push(Part::Image(inputs.config.tokens_of(processed.grid)));
-                images.push(processed);
-                if inputs.vtmod {
-                    let (w, h) = image.dimensions();
-                    masks.push(match mask {
-                        Some(m) => mask_tensor(m, device)?,
-                        None => Tensor::zeros((3, h as usize, w as usize), DType::F32, device)
-                            .map_err(VlmError::from)?,
-                    });
+    for &(role, shown) in turns {
+        let mut parts = Vec::with_capacity(shown.len());
+        for s in shown {
+            match s {
+                Shown::Text(t) => parts.push(Part::Text(t.clone())),
+                Shown::Frame { image, mask } => {
+                    let processed = inputs.processor.process(image, device)?;
+                    parts.push(Part::Image(inputs.config.tokens_of(processed.grid)));
+                    images.push(processed);
+                    if inputs.vtmod {
+                        let (w, h) = image.dimensions();
+                        masks.push(match mask {
+                            Some(m) => mask_tensor(m, device)?,
+                            None => Tensor::zeros((3, h as usize, w as usize), DType::F32, device)
+                                .map_err(VlmError::from)?,
+                        });
+                    }
                 }
             }
         }
+        chat.push(Turn { role, parts });
     }
-    let ids = inputs.tokenizer.chat(&parts)?;
+    let ids = inputs.tokenizer.chat_turns(&chat)?;
     Ok(Prepared { ids, images, masks })
+}
+
+/// Reads `p` (prepared on any device) into `ckpt`'s model, through VTMod when it has it, ready
+/// for [`generate::decode_each`]: what `vti serve`'s model thread does with each request.
+pub fn prefill_prepared(
+    ckpt: &mut Checkpoint,
+    p: Prepared,
+    sampling: &Sampling,
+) -> Result<Prefilled> {
+    let p = p.into_device(&ckpt.model.device())?;
+    read_prompt(&mut ckpt.model, ckpt.vtmod.as_ref(), &p, sampling)
 }
 
 /// What `ckpt` is given for `record` (with keyframes from `vti render`) under `prompt`: the

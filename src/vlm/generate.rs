@@ -195,6 +195,7 @@ pub fn prefill(
 struct Decoding {
     seq: Sequence,
     row: Vec<f32>,
+    sampling: Sampling,
     rng: Rng,
     out: Generated,
     done: bool,
@@ -211,11 +212,26 @@ pub fn decode(
     sampling: &Sampling,
     stop: &[u32],
 ) -> Result<Vec<Generated>, VlmError> {
+    decode_each(
+        model,
+        prompts.into_iter().map(|p| (p, *sampling)).collect(),
+        stop,
+    )
+}
+
+/// [`decode`] with each prompt's own sampling (`vti serve` decodes requests that ask for
+/// different temperatures, seeds and lengths together); each answer is the one it gets alone.
+pub fn decode_each(
+    model: &mut Qwen3Vl,
+    prompts: Vec<(Prefilled, Sampling)>,
+    stop: &[u32],
+) -> Result<Vec<Generated>, VlmError> {
     let mut all: Vec<Decoding> = prompts
         .into_iter()
-        .map(|p| Decoding {
+        .map(|(p, sampling)| Decoding {
             seq: p.seq,
             row: p.logits,
+            sampling,
             rng: sampler(sampling.seed, p.stream),
             out: Generated {
                 tokens: Vec::new(),
@@ -229,13 +245,14 @@ pub fn decode(
     loop {
         let mut feed: Vec<(usize, u32)> = Vec::new();
         for (i, d) in all.iter_mut().enumerate().filter(|(_, d)| !d.done) {
-            let token = choose(&d.row, sampling, &mut d.rng);
-            let stopped = stop.contains(&token) && d.out.tokens.len() >= sampling.min_new_tokens;
+            let s = d.sampling;
+            let token = choose(&d.row, &s, &mut d.rng);
+            let stopped = stop.contains(&token) && d.out.tokens.len() >= s.min_new_tokens;
             if !stopped {
                 d.out.tokens.push(token);
                 d.out.logprobs.push(logprob(&d.row, token));
             }
-            if stopped || d.out.tokens.len() == sampling.max_new_tokens {
+            if stopped || d.out.tokens.len() >= s.max_new_tokens {
                 d.done = true;
                 d.out.timing.decode_s = start.elapsed().as_secs_f64();
                 d.seq = Sequence::default();

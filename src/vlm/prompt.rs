@@ -1,5 +1,6 @@
-//! The checkpoint's tokenizer (`tokenizer.json`) and the chat prompt: Qwen3-VL's template with
-//! a single user turn and no system turn, the paper's interleaved layout inside it.
+//! The checkpoint's tokenizer (`tokenizer.json`) and the chat prompt: Qwen3-VL's ChatML template,
+//! for vti's own prompt a single user turn and no system turn, the paper's interleaved layout
+//! inside it; `vti serve` renders a client's whole conversation with the same template.
 
 use std::path::Path;
 
@@ -15,7 +16,39 @@ pub enum Part {
     Image(usize),
 }
 
+/// Who speaks a turn of the conversation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// Instructions to the model.
+    System,
+    /// The person asking (the only role whose turns may hold images).
+    User,
+    /// The model's earlier answers.
+    Assistant,
+}
+
+impl Role {
+    /// The role's name in the template (`system`, `user`, `assistant`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::System => "system",
+            Role::User => "user",
+            Role::Assistant => "assistant",
+        }
+    }
+}
+
+/// One turn of a conversation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Turn {
+    /// Who speaks.
+    pub role: Role,
+    /// What is said, in order.
+    pub parts: Vec<Part>,
+}
+
 /// A tokenizer with the special tokens the prompt needs.
+#[derive(Clone)]
 pub struct Tokenizer {
     inner: tokenizers::Tokenizer,
     /// Ids that end an answer (`<|im_end|>`, `<|endoftext|>`).
@@ -79,6 +112,11 @@ impl Tokenizer {
         self.encode(&render_chat(parts))
     }
 
+    /// The ids of a whole conversation, then the assistant's turn opened for generation.
+    pub fn chat_turns(&self, turns: &[Turn]) -> Result<Vec<u32>, VlmError> {
+        self.encode(&render_turns(turns))
+    }
+
     /// The ids of the assistant's `answer` after a prompt, closed as the chat template closes a
     /// turn (`<|im_end|>` and a newline), as training appends it.
     pub fn answer(&self, answer: &str) -> Result<Vec<u32>, VlmError> {
@@ -123,9 +161,31 @@ fn check_chat_template(dir: &Path) -> Result<(), VlmError> {
     Ok(())
 }
 
-/// The text of the chat prompt, with each image's placeholder repeated for its tokens.
+/// The text of the chat prompt of one user turn made of `parts`, with each image's placeholder
+/// repeated for its tokens.
 pub fn render_chat(parts: &[Part]) -> String {
-    let mut s = String::from("<|im_start|>user\n");
+    let mut s = String::new();
+    push_turn(&mut s, Role::User, parts);
+    s.push_str("<|im_start|>assistant\n");
+    s
+}
+
+/// The text of the chat prompt of `turns` (as Qwen3-VL's template writes them: each turn
+/// `<|im_start|>ROLE\n…<|im_end|>\n`, no system turn added), then the assistant's turn opened.
+pub fn render_turns(turns: &[Turn]) -> String {
+    let mut s = String::new();
+    for t in turns {
+        push_turn(&mut s, t.role, &t.parts);
+    }
+    s.push_str("<|im_start|>assistant\n");
+    s
+}
+
+/// Appends one closed turn.
+fn push_turn(s: &mut String, role: Role, parts: &[Part]) {
+    s.push_str("<|im_start|>");
+    s.push_str(role.name());
+    s.push('\n');
     for p in parts {
         match p {
             Part::Text(t) => s.push_str(t),
@@ -136,8 +196,7 @@ pub fn render_chat(parts: &[Part]) -> String {
             }
         }
     }
-    s.push_str("<|im_end|>\n<|im_start|>assistant\n");
-    s
+    s.push_str("<|im_end|>\n");
 }
 
 #[cfg(test)]
@@ -160,6 +219,40 @@ mod tests {
              [Action 1: go forward for 2m]<|vision_start|><|image_pad|><|vision_end|>\
              [Action 2: turn left for 90 degrees]<|vision_start|><|image_pad|><|vision_end|>\
              <|im_end|>\n<|im_start|>assistant\n"
+        );
+    }
+
+    #[test]
+    fn a_conversation_of_one_user_turn_is_vtis_prompt_and_others_take_their_roles() {
+        let parts = vec![Part::Text("Go.".into()), Part::Image(1)];
+        let one = [Turn {
+            role: Role::User,
+            parts: parts.clone(),
+        }];
+        assert_eq!(render_turns(&one), render_chat(&parts));
+        let turns = [
+            Turn {
+                role: Role::System,
+                parts: vec![Part::Text("Be brief.".into())],
+            },
+            Turn {
+                role: Role::User,
+                parts: vec![Part::Text("Hi".into())],
+            },
+            Turn {
+                role: Role::Assistant,
+                parts: vec![Part::Text("Hello.".into())],
+            },
+            Turn {
+                role: Role::User,
+                parts,
+            },
+        ];
+        assert_eq!(
+            render_turns(&turns),
+            "<|im_start|>system\nBe brief.<|im_end|>\n<|im_start|>user\nHi<|im_end|>\n\
+             <|im_start|>assistant\nHello.<|im_end|>\n<|im_start|>user\nGo.\
+             <|vision_start|><|image_pad|><|vision_end|><|im_end|>\n<|im_start|>assistant\n"
         );
     }
 }

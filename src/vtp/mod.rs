@@ -89,6 +89,112 @@ pub fn panorama(parts: [&RgbImage; 3]) -> RgbImage {
     out
 }
 
+/// What drawing the prompts of one record needs, worked out once: its steps as camera poses and
+/// where the floor is. `vti render` draws each keyframe's overlay and mask with it; `vti serve`
+/// draws the masks of a record a client sends instead of its masks.
+pub struct Drawing<'a> {
+    record: &'a Record,
+    view_record: Record,
+    below: prompt::FloorBelow,
+    opts: Options,
+}
+
+impl<'a> Drawing<'a> {
+    /// Drawing `record`'s prompts with `opts`.
+    pub fn new(record: &'a Record, opts: &Options) -> Drawing<'a> {
+        let eye_height = opts
+            .eye_height
+            .or(record.camera_height)
+            .unwrap_or(DEFAULT_CAMERA_HEIGHT_M);
+        Drawing {
+            record,
+            view_record: with_camera_poses(record, eye_height),
+            below: prompt::FloorBelow(eye_height),
+            opts: *opts,
+        }
+    }
+
+    fn unusable(&self, message: String) -> Error {
+        Error::Unusable {
+            id: self.record.id.clone(),
+            message,
+        }
+    }
+
+    /// The overlay and the mask of keyframe `k` drawn on `frame` (its centre view), with the
+    /// occlusion tests on `depth` (metres, the frame's size) when given. The mask depends on
+    /// the frame's size only, not on its pixels.
+    pub fn keyframe(
+        &self,
+        k: usize,
+        frame: &RgbImage,
+        depth: Option<&[f32]>,
+    ) -> Result<(RgbImage, RgbImage)> {
+        let pose = self
+            .view_record
+            .steps
+            .get(self.keyframe_step(k)?)
+            .and_then(|s| s.pose)
+            .ok_or_else(|| self.unusable(format!("keyframe {k}'s step has no pose")))?;
+        let (w, h) = frame.dimensions();
+        let view_camera = match &self.record.camera {
+            Some(c) => c.resized(w, h),
+            None => Camera::from_hfov(w, h, self.opts.hfov_deg).map_err(Error::Parameter)?,
+        };
+        let view = prompt::View {
+            camera: &view_camera,
+            pose,
+            depth,
+        };
+        let cues = prompt::cues(&self.view_record, k, &view, self.below, self.opts.preset);
+        let (overlay, mask) =
+            draw::draw(frame.as_raw(), w, h, &cues).map_err(|e| self.unusable(e.to_string()))?;
+        let image = |data| {
+            RgbImage::from_raw(w, h, data)
+                .ok_or_else(|| self.unusable("drawing gave an image of the wrong size".into()))
+        };
+        Ok((image(overlay)?, image(mask)?))
+    }
+
+    /// The mask of keyframe `k` for a frame of `width`×`height` as the model is shown it, without
+    /// occlusion tests: a keyframe with side views (`left` and `right`) is a panorama three
+    /// views wide, its mask drawn on the centre view and blank on the sides, as `vti render`
+    /// lays it out.
+    pub fn mask(&self, k: usize, width: u32, height: u32) -> Result<RgbImage> {
+        let kf = self.keyframe_of(k)?;
+        let panorama_layout = kf.left.is_some() && kf.right.is_some();
+        let centre_w = if panorama_layout { width / 3 } else { width };
+        if centre_w == 0 || height == 0 || (panorama_layout && width % 3 != 0) {
+            return Err(self.unusable(format!(
+                "keyframe {k}'s frame of {width}x{height} cannot be its view{}",
+                if panorama_layout {
+                    " (a panorama of three views side by side)"
+                } else {
+                    ""
+                }
+            )));
+        }
+        let (_, mask) = self.keyframe(k, &RgbImage::new(centre_w, height), None)?;
+        if !panorama_layout {
+            return Ok(mask);
+        }
+        let blank = RgbImage::new(centre_w, height);
+        Ok(panorama([&blank, &mask, &blank]))
+    }
+
+    fn keyframe_of(&self, k: usize) -> Result<&crate::record::Keyframe> {
+        self.record
+            .keyframes
+            .as_deref()
+            .and_then(|kfs| kfs.get(k))
+            .ok_or_else(|| self.unusable(format!("has no keyframe {k}")))
+    }
+
+    fn keyframe_step(&self, k: usize) -> Result<usize> {
+        Ok(self.keyframe_of(k)?.step)
+    }
+}
+
 /// Draws the prompts on every keyframe of `record` that has an image (`keyframes[].image`;
 /// `keyframes[].depth`, a 16-bit millimetre PNG, enables the occlusion tests), writing
 /// `ID/kfNN.mask.png` and `ID/kfNN.overlay.png` under the work directory and naming them in the
@@ -105,12 +211,7 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
         .ok_or_else(|| unusable("has no keyframes; run vti keyframes first".into()))?;
     // Outputs go to ID/ in the work directory: refuse ids that would write elsewhere.
     crate::views::folder(work, &record.id)?;
-    let eye_height = opts
-        .eye_height
-        .or(record.camera_height)
-        .unwrap_or(DEFAULT_CAMERA_HEIGHT_M);
-    let view_record = with_camera_poses(record, eye_height);
-    let below = prompt::FloorBelow(eye_height);
+    let drawing = Drawing::new(record, opts);
     let read = |p: &Option<String>| -> Result<Option<image::RgbImage>> {
         match p {
             Some(p) => Ok(Some(workdir::read_rgb(&workdir::resolve(work, p))?)),
@@ -125,33 +226,12 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
                  vti render --views DIR takes a simulator's)"
             ))
         })?;
-        let pose = view_record
-            .steps
-            .get(kf.step)
-            .and_then(|s| s.pose)
-            .ok_or_else(|| unusable(format!("keyframe {k}'s step has no pose")))?;
         let (w, h) = frame.dimensions();
-        let view_camera = match &record.camera {
-            Some(c) => c.resized(w, h),
-            None => Camera::from_hfov(w, h, opts.hfov_deg).map_err(Error::Parameter)?,
-        };
         let depth = match &kf.depth {
             Some(d) => Some(workdir::read_depth(&workdir::resolve(work, d), w, h)?),
             None => None,
         };
-        let view = prompt::View {
-            camera: &view_camera,
-            pose,
-            depth: depth.as_deref(),
-        };
-        let cues = prompt::cues(&view_record, k, &view, below, opts.preset);
-        let (overlay, mask) =
-            draw::draw(frame.as_raw(), w, h, &cues).map_err(|e| unusable(e.to_string()))?;
-        let image = |data| {
-            RgbImage::from_raw(w, h, data)
-                .ok_or_else(|| unusable("drawing gave an image of the wrong size".into()))
-        };
-        let (mut overlay, mut mask) = (image(overlay)?, image(mask)?);
+        let (mut overlay, mut mask) = drawing.keyframe(k, &frame, depth.as_deref())?;
         if let (Some(left), Some(right)) = (read(&kf.left)?, read(&kf.right)?) {
             if left.dimensions() != (w, h) || right.dimensions() != (w, h) {
                 return Err(unusable(format!(
@@ -170,6 +250,7 @@ pub fn render_record(record: &mut Record, work: &Path, opts: &Options) -> Result
         };
         written.push((save("overlay", overlay)?, save("mask", mask)?));
     }
+    drop(drawing);
     if let Some(kfs) = record.keyframes.as_mut() {
         for (kf, (overlay, mask)) in kfs.iter_mut().zip(written) {
             kf.overlay = Some(overlay);
