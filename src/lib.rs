@@ -33,6 +33,7 @@
 //! | instructions | [`speaker::Describe`] with a [`speaker::Speaker`] | `src/speaker/`, the model in `src/vlm/` |
 //! | HTML report, human-evaluation sheet (not stages: they read finished records) | [`report::write`], [`report::humaneval`] | `src/report/`, `vti report`, `vti humaneval` |
 //! | training the model (not a stage: it reads all records at once) | [`train::sft::Run`] | `src/train/`, `vti train` |
+//! | serving the model over an OpenAI-compatible API (not a stage: it answers requests) | [`serve::run`] | `src/serve/`, `vti serve` |
 //!
 //! The [`stage::Runner`] reads inputs in order (record files, or videos as seed records),
 //! applies a [`stage::Pipeline`] to each, and reports a record that fails without stopping the
@@ -68,6 +69,7 @@ pub mod record;
 pub mod report;
 pub mod rng;
 pub mod route;
+pub mod serve;
 pub mod speaker;
 pub mod stage;
 pub mod synth;

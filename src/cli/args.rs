@@ -229,9 +229,26 @@ impl ShownArgs {
     next_help_heading = "Instruction model (--speaker vlm; the prompt and decoding also --speaker api)"
 )]
 pub(super) struct VlmArgs {
+    #[command(flatten)]
+    pub(super) checkpoint: ModelArgs,
+    #[command(flatten)]
+    shown: ShownArgs,
+    #[command(flatten)]
+    pub(super) decoding: DecodingArgs,
+    /// Pass over stop tokens until this many are out (to time a fixed length).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    min_new_tokens: usize,
+    /// Say on stderr, for each record, the prefill's and the decoding's tokens and seconds.
+    #[arg(long)]
+    timings: bool,
+}
+
+/// Which checkpoint, where and how it runs (`describe`, `video`, `serve`).
+#[derive(Debug, Clone, clap::Args)]
+pub(super) struct ModelArgs {
     /// The checkpoint folder.
     #[arg(long, value_name = "DIR")]
-    model: Option<PathBuf>,
+    pub(super) model: Option<PathBuf>,
     /// Where the model runs.
     #[arg(long, value_enum, default_value = "cpu")]
     device: DeviceArg,
@@ -244,8 +261,15 @@ pub(super) struct VlmArgs {
     /// How VTMod's mask features meet the vision tokens [default: --preset's].
     #[arg(long, value_enum)]
     token_order: Option<Order>,
-    #[command(flatten)]
-    shown: ShownArgs,
+    /// Resize frames to at most this many pixels (default: the checkpoint's limit, 4096x4096 for
+    /// Qwen3-VL). The authors' panoramas have 294912 (768x384).
+    #[arg(long, value_name = "N")]
+    max_pixels: Option<usize>,
+}
+
+/// How tokens are chosen (`describe`, `video`; `serve`'s defaults for requests).
+#[derive(Debug, Clone, clap::Args)]
+pub(super) struct DecodingArgs {
     /// Sampling temperature; 0 decodes greedily.
     #[arg(long, value_name = "T", default_value_t = 0.0)]
     temperature: f64,
@@ -258,63 +282,85 @@ pub(super) struct VlmArgs {
     /// The most tokens of an instruction.
     #[arg(long, value_name = "N", default_value_t = 150)]
     max_new_tokens: usize,
-    /// Pass over stop tokens until this many are out (to time a fixed length).
-    #[arg(long, value_name = "N", default_value_t = 0)]
-    min_new_tokens: usize,
-    /// Say on stderr, for each record, the prefill's and the decoding's tokens and seconds.
-    #[arg(long)]
-    timings: bool,
-    /// Resize frames to at most this many pixels (default: the checkpoint's limit, 4096x4096 for
-    /// Qwen3-VL). The authors' panoramas have 294912 (768x384).
-    #[arg(long, value_name = "N")]
-    max_pixels: Option<usize>,
 }
 
-impl VlmArgs {
-    /// Loads the model named by --model, with VTMod's token order from `preset` unless
-    /// --token-order says otherwise.
-    pub(super) fn load(&self, preset: Preset) -> anyhow::Result<VlmSpeaker> {
-        let dir = self
-            .model
-            .as_ref()
-            .context("--speaker vlm needs --model DIR, a Qwen3-VL checkpoint folder")?;
-        self.check()?;
-        let (device, dtype) = device_and_dtype(self.device, self.dtype)?;
-        let prompt = self.shown.prompt()?;
-        let opts = VlmOptions {
-            dtype,
-            device,
-            vtmod: self.vtmod,
-            order: self.token_order.unwrap_or(Order::from(preset)),
-            layout: self.shown.layout(),
-            sampling: Decoding {
-                temperature: self.temperature,
-                top_p: self.top_p,
-                seed: self.seed,
-                max_new_tokens: self.max_new_tokens,
-                min_new_tokens: self.min_new_tokens.min(self.max_new_tokens),
-            },
-            max_pixels: self.max_pixels,
-            prompt,
-            timings: self.timings,
-        };
-        let bar = super::Bars::spinner(&format!("loading {}", dir.display()));
-        let speaker = VlmSpeaker::load(dir, opts);
-        drop(bar);
-        Ok(speaker?)
-    }
-}
-
-impl VlmArgs {
-    /// Refuses decoding options that mean nothing.
-    fn check(&self) -> anyhow::Result<()> {
+impl DecodingArgs {
+    /// The sampling these flags ask for, refusing values that mean nothing.
+    pub(super) fn sampling(&self, min_new_tokens: usize) -> anyhow::Result<Decoding> {
         if !(self.top_p > 0.0 && self.top_p <= 1.0 && self.temperature.is_finite()) {
             anyhow::bail!("--top-p must be in (0, 1] and --temperature a number");
         }
         if self.max_new_tokens == 0 {
             anyhow::bail!("--max-new-tokens must be at least 1");
         }
+        Ok(Decoding {
+            temperature: self.temperature,
+            top_p: self.top_p,
+            seed: self.seed,
+            max_new_tokens: self.max_new_tokens,
+            min_new_tokens: min_new_tokens.min(self.max_new_tokens),
+        })
+    }
+}
+
+impl ModelArgs {
+    /// The checkpoint folder and the options of loading it (VTMod's token order from `preset`
+    /// unless --token-order says otherwise), the rest of the options at their defaults; `what`
+    /// names the command in errors.
+    pub(super) fn options(
+        &self,
+        preset: Preset,
+        what: &str,
+    ) -> anyhow::Result<(PathBuf, VlmOptions)> {
+        let dir = self
+            .model
+            .clone()
+            .with_context(|| format!("{what} needs --model DIR, a Qwen3-VL checkpoint folder"))?;
         if self.max_pixels.is_some_and(|n| n < 1024) {
+            anyhow::bail!("--max-pixels must be at least 1024 (32x32)");
+        }
+        let (device, dtype) = device_and_dtype(self.device, self.dtype)?;
+        Ok((
+            dir,
+            VlmOptions {
+                dtype,
+                device,
+                vtmod: self.vtmod,
+                order: self.token_order.unwrap_or(Order::from(preset)),
+                max_pixels: self.max_pixels,
+                ..VlmOptions::default()
+            },
+        ))
+    }
+}
+
+/// Loads the checkpoint in `dir` with `opts`, with a spinner while it loads.
+pub(super) fn load_vlm(dir: &Path, opts: VlmOptions) -> anyhow::Result<VlmSpeaker> {
+    let bar = super::Bars::spinner(&format!("loading {}", dir.display()));
+    let speaker = VlmSpeaker::load(dir, opts);
+    drop(bar);
+    Ok(speaker?)
+}
+
+impl VlmArgs {
+    /// Loads the model named by --model, with VTMod's token order from `preset` unless
+    /// --token-order says otherwise.
+    pub(super) fn load(&self, preset: Preset) -> anyhow::Result<VlmSpeaker> {
+        let (dir, base) = self.checkpoint.options(preset, "--speaker vlm")?;
+        let opts = VlmOptions {
+            layout: self.shown.layout(),
+            sampling: self.decoding.sampling(self.min_new_tokens)?,
+            prompt: self.shown.prompt()?,
+            timings: self.timings,
+            ..base
+        };
+        load_vlm(&dir, opts)
+    }
+
+    /// Refuses decoding options that mean nothing.
+    fn check(&self) -> anyhow::Result<()> {
+        self.decoding.sampling(self.min_new_tokens)?;
+        if self.checkpoint.max_pixels.is_some_and(|n| n < 1024) {
             anyhow::bail!("--max-pixels must be at least 1024 (32x32)");
         }
         Ok(())
@@ -449,14 +495,14 @@ impl ApiArgs {
             model,
             layout: vlm.shown.layout(),
             image_format: self.image_format,
-            max_pixels: vlm.max_pixels,
+            max_pixels: vlm.checkpoint.max_pixels,
             masks: self.send_masks,
             prompt: self.api_prompt,
             custom_prompt: vlm.shown.prompt()?,
-            temperature: vlm.temperature,
-            top_p: vlm.top_p,
-            seed: vlm.seed,
-            max_tokens: vlm.max_new_tokens,
+            temperature: vlm.decoding.temperature,
+            top_p: vlm.decoding.top_p,
+            seed: vlm.decoding.seed,
+            max_tokens: vlm.decoding.max_new_tokens,
             concurrency: self.endpoint.concurrency(),
         })))
     }

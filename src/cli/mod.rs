@@ -26,6 +26,7 @@ mod keyframes;
 mod locate;
 mod render;
 mod report;
+mod serve;
 mod synth;
 mod tokenize;
 mod track;
@@ -117,6 +118,9 @@ enum Command {
     /// Human evaluation: a blinded rating sheet, and the summary of raters' scores.
     #[command(subcommand, long_about = humaneval::HELP, after_help = humaneval::EXAMPLES)]
     Humaneval(humaneval::Command),
+    /// Serve the instruction model over an OpenAI-compatible HTTP API, batching requests.
+    #[command(long_about = serve::HELP, after_help = serve::EXAMPLES)]
+    Serve(serve::Args),
     /// Render a synthetic room tour to video, with its ground truth.
     #[command(long_about = synth::HELP, after_help = synth::EXAMPLES)]
     Synth(synth::Args),
@@ -168,6 +172,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Filter(args) => filter::run(args, &g),
         Command::Report(args) => report::run(args, &g),
         Command::Humaneval(cmd) => humaneval::run(cmd, &g),
+        Command::Serve(args) => serve::run(args),
         Command::Synth(args) => synth::run(args),
         Command::Track(args) => track::run(args, &g),
         Command::Tokenize(args) => tokenize::run(args),

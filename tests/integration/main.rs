@@ -17,6 +17,7 @@ mod onnx_models;
 mod r2r_ce_data;
 mod report;
 mod same_results;
+mod serve;
 mod train;
 mod video;
 mod vlm_speaker;
