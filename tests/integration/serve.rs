@@ -194,6 +194,10 @@ fn instructions(dir: &Path, records: &str, args: &[&str]) -> Vec<String> {
         .collect()
 }
 
+fn args(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
 fn api(server: &Server, name: &str, more: &[&str]) -> Vec<String> {
     let mut v: Vec<String> = [
         "--speaker", "api", "--endpoint", &server.endpoint(), "--api-model", name,
@@ -225,11 +229,22 @@ fn describe_through_the_server_writes_exactly_what_the_model_writes() {
         &records,
         &[&["--speaker", "vlm", "--model", ck][..], &sampled[..]].concat(),
     );
-    assert_ne!(local, local_off, "VTMod's masks change the text");
+    assert_ne!(local, local_off, "VTMod changes the text");
+    // The tiny random model's greedy text does not depend on the masks' content, its sampled
+    // text does: so the sampled comparisons below show the masks arrive.
+    let mut unmasked: Value = serde_json::from_str(records.trim()).unwrap();
+    for k in unmasked["keyframes"].as_array_mut().unwrap() {
+        k.as_object_mut().unwrap().remove("mask");
+    }
+    let unmasked_sampled = instructions(
+        d,
+        &format!("{unmasked}\n"),
+        &[&["--speaker", "vlm", "--model", ck][..], &sampled[..]].concat(),
+    );
+    assert_ne!(local_sampled, unmasked_sampled, "the masks change the sampled text");
 
     let server = Server::start(&ckpt, &["--max-batch", "8", "--batch-wait-ms", "200"], &[]);
     let with_masks = api(&server, "ckpt", &["--send-masks"]);
-    let args = |v: &[String]| v.iter().map(String::as_str).collect::<Vec<_>>().to_vec();
     assert_eq!(instructions(d, &records, &args(&with_masks)), local);
     // Two records at once (batched together on the server), each as alone.
     let mut both = with_masks.clone();
@@ -287,21 +302,45 @@ fn masks_drawn_from_a_record_are_those_vti_render_draws_without_depth() {
     let d = dir.path();
     let (records, ckpt) = setup(d, false);
     let record: Value = serde_json::from_str(records.trim()).unwrap();
+    // The masks the server draws are, pixel for pixel, those vti render wrote.
+    let r: vti::record::Record = serde_json::from_value(record.clone()).unwrap();
+    let drawing = vti::vtp::Drawing::new(&r, &vti::vtp::Options::default());
+    let mut drawn_any = false;
+    for (k, kf) in r.keyframes.as_deref().unwrap().iter().enumerate() {
+        let written = image::open(d.join("w").join(kf.mask.as_deref().unwrap()))
+            .unwrap()
+            .to_rgb8();
+        let (w, h) = written.dimensions();
+        let drawn = drawing.mask(k, w, h).unwrap();
+        drawn_any |= drawn.pixels().any(|p| p.0 != [0, 0, 0]);
+        assert!(drawn == written, "keyframe {k}'s mask differs from vti render's");
+    }
+    assert!(drawn_any, "every mask is empty");
     let server = Server::start(&ckpt, &[], &[]);
-    let sent = request_of(d, &record, true);
-    let (status, with_masks) = server.post(&sent, &[]);
+    // Sampled and longer: the tiny random model's greedy text does not depend on its masks.
+    let sampled = |masks: bool| {
+        let mut v = request_of(d, &record, masks);
+        v["temperature"] = 1.into();
+        v["seed"] = 5.into();
+        v["max_tokens"] = 30.into();
+        v
+    };
+    let (status, with_masks) = server.post(&sampled(true), &[]);
     assert_eq!(status, 200, "{with_masks}");
-    let mut by_record = request_of(d, &record, false);
+    let mut by_record = sampled(false);
     by_record["vti"] = json!({ "record": record });
     let (status, drawn) = server.post(&by_record, &[]);
     assert_eq!(status, 200, "{drawn}");
     let text = |v: &Value| v["choices"][0]["message"]["content"].clone();
     assert_eq!(text(&drawn), text(&with_masks));
-    let (_, none) = server.post(&request_of(d, &record, false), &[]);
+    let (_, none) = server.post(&sampled(false), &[]);
     assert_ne!(text(&none), text(&with_masks), "the masks matter");
-    assert_eq!(drawn["usage"]["completion_tokens"], 12);
-    assert_eq!(drawn["choices"][0]["finish_reason"], "length");
-    assert_eq!(drawn["model"], "ckpt");
+    let mut greedy = request_of(d, &record, false);
+    greedy["vti"] = json!({ "record": record });
+    let (_, greedy) = server.post(&greedy, &[]);
+    assert_eq!(greedy["usage"]["completion_tokens"], 12);
+    assert_eq!(greedy["choices"][0]["finish_reason"], "length");
+    assert_eq!(greedy["model"], "ckpt");
     // A record without poses cannot be drawn: 400, said.
     let mut bare = record.clone();
     for s in bare["steps"].as_array_mut().unwrap() {
