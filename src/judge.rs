@@ -33,8 +33,8 @@ sentences rather than fragments or a bare list.
 Scale: 1-3 wrong or unusable (contradicts the route, fewer than eight words, no direction); 4-5 \
 vague (few landmarks, parts of the walk missing); 6-7 usable but plain; 8-10 fluent, concrete, \
 faithful to the route, with a clear place to stop.
-Reply with one JSON object and nothing else: {\"score\": <integer 1-10>, \"reason\": \"<one short \
-sentence>\"}.";
+Reply with one JSON object and nothing else: {\"reason\": \"<one short sentence>\", \"score\": \
+<integer 1-10>}.";
 
 /// What the judge is shown.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
@@ -57,6 +57,55 @@ pub enum Judged {
     /// The one entry of `references`: a dataset's human instruction (records imported one per
     /// episode), as the authors filter R2R-CE's training instructions.
     Reference,
+}
+
+/// How the judge is asked to shape its answer (the request's `response_format`). Servers that
+/// honour a schema constrain the answer to it, which small judges need to give a score at all;
+/// servers spell it differently.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Format {
+    /// Nothing asked: the rubric's words alone (every server).
+    #[default]
+    None,
+    /// `{"type": "json_object"}`: any JSON object (OpenAI, vLLM, llama.cpp).
+    JsonObject,
+    /// `{"type": "json_schema", "json_schema": {...}}`: the verdict's schema, strictly (OpenAI's
+    /// structured outputs, vLLM, SGLang, llama.cpp's own server).
+    JsonSchema,
+    /// `{"type": "json_object", "schema": {...}}`: the verdict's schema as llama-cpp-python's
+    /// server (and Anyscale's) reads it.
+    JsonObjectSchema,
+}
+
+impl Format {
+    /// The verdict's JSON schema: a reason, then an integer score from 1 to 10 (a server that
+    /// constrains the answer writes the fields in this order: the score follows the reason).
+    fn schema() -> Value {
+        json!({
+            "type": "object",
+            "properties": {
+                "reason": {"type": "string"},
+                "score": {"type": "integer", "enum": [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]},
+            },
+            "required": ["reason", "score"],
+            "additionalProperties": false,
+        })
+    }
+
+    /// The request's `response_format`.
+    pub fn body(self) -> Option<Value> {
+        match self {
+            Format::None => None,
+            Format::JsonObject => Some(json!({"type": "json_object"})),
+            Format::JsonSchema => Some(json!({
+                "type": "json_schema",
+                "json_schema": {"name": "verdict", "strict": true, "schema": Format::schema()},
+            })),
+            Format::JsonObjectSchema => {
+                Some(json!({"type": "json_object", "schema": Format::schema()}))
+            }
+        }
+    }
 }
 
 /// A judge's reading of one answer.
@@ -149,6 +198,8 @@ pub struct Judge {
     pub max_tokens: usize,
     /// The rubric, instead of vti's.
     pub rubric: Option<String>,
+    /// The answer's form asked for.
+    pub format: Format,
     /// Requests in flight at once.
     pub concurrency: usize,
 }
@@ -247,6 +298,7 @@ impl Judge {
             max_completion_tokens: None,
             n: None,
             stream: None,
+            response_format: self.format.body(),
             vti: None,
         })
     }
@@ -369,6 +421,30 @@ mod tests {
             "7 or 8",
         ] {
             assert!(verdict(bad).is_err(), "{bad:?} gave a score");
+        }
+    }
+
+    #[test]
+    fn each_format_spells_the_verdicts_schema_as_its_servers_read_it() {
+        assert_eq!(Format::None.body(), None);
+        assert_eq!(
+            Format::JsonObject.body(),
+            Some(json!({"type": "json_object"}))
+        );
+        let strict = Format::JsonSchema.body().unwrap();
+        assert_eq!(strict["type"], "json_schema");
+        assert_eq!(strict["json_schema"]["strict"], true);
+        let llama = Format::JsonObjectSchema.body().unwrap();
+        assert_eq!(llama["type"], "json_object");
+        for schema in [&strict["json_schema"]["schema"], &llama["schema"]] {
+            let scores: Vec<u64> = schema["properties"]["score"]["enum"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter_map(Value::as_u64)
+                .collect();
+            assert_eq!(scores, (1..=10).collect::<Vec<_>>());
+            assert_eq!(schema["required"], json!(["reason", "score"]));
         }
     }
 }

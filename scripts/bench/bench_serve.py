@@ -7,9 +7,17 @@ for a bounded time each, every request carrying two PNG frames and their masks. 
 runs, a side thread sends malformed and oversized requests and checks that each gets a 4xx and
 that the server stays up. Prints a Markdown table. Python's standard library only.
 
+With --width W (and --layers L), the text model is widened to W (heads of 64, an MLP of 3W,
+L layers) with random weights: on a model that small, decoding is dominated by per-request
+work, not by reading weights, which is what batching saves; a wider one shows it (VTMod's files,
+whose shapes follow the width, are left out, so masks are ignored there).
+
 Usage: python3 scripts/bench/bench_serve.py [--vti target/release/vti] [--seconds 20]
-       [--clients 1,4,8] [--max-tokens 16]
+       [--clients 1,4,8] [--max-tokens 16] [--width 512 --layers 8]
 """
+
+import array
+import random
 
 import argparse
 import base64
@@ -87,10 +95,93 @@ def checkpoint(tmp):
     return ckpt
 
 
+def read_safetensors(path):
+    with open(path, "rb") as f:
+        data = f.read()
+    n = struct.unpack("<Q", data[:8])[0]
+    header = json.loads(data[8:8 + n])
+    header.pop("__metadata__", None)
+    return header, data[8 + n:]
+
+
+def wide_checkpoint(tmp, width, layers):
+    """The tiny checkpoint with its text model widened to `width` and `layers` deep (random
+    weights from one seeded block, repeated: the values do not matter to a speed test)."""
+    src = os.path.join(ROOT, "tests/fixtures/qwen3vl/model")
+    ckpt = os.path.join(tmp, "wide")
+    os.makedirs(ckpt)
+    for name in ("tokenizer.json", "preprocessor_config.json"):
+        shutil.copy(os.path.join(src, name), ckpt)
+    with open(os.path.join(src, "config.json")) as f:
+        cfg = json.load(f)
+    tc = cfg["text_config"]
+    hd, heads = 64, max(1, width // 64)
+    kv = max(1, heads // 2)
+    inter, vocab = 3 * width, tc["vocab_size"]
+    tc.update(hidden_size=width, intermediate_size=inter, num_attention_heads=heads,
+              num_key_value_heads=kv, head_dim=hd, num_hidden_layers=layers)
+    tc["rope_scaling"]["mrope_section"] = [16, 8, 8]
+    cfg["vision_config"]["out_hidden_size"] = width
+    with open(os.path.join(ckpt, "config.json"), "w") as f:
+        json.dump(cfg, f)
+    header, blob = read_safetensors(os.path.join(src, "model.safetensors"))
+    rng = random.Random(0)
+    block = array.array("f", (rng.gauss(0, 0.02) for _ in range(4099)))
+    tensors = {}
+
+    def random_tensor(shape):
+        n = 1
+        for d in shape:
+            n *= d
+        return shape, (block * (n // len(block) + 1))[:n].tobytes()
+
+    def ones(n):
+        return [n], array.array("f", [1.0]).tobytes() * n
+
+    t = "model.language_model."
+    tensors["lm_head.weight"] = random_tensor([vocab, width])
+    tensors[t + "embed_tokens.weight"] = random_tensor([vocab, width])
+    tensors[t + "norm.weight"] = ones(width)
+    for i in range(layers):
+        l = f"{t}layers.{i}."
+        tensors[l + "input_layernorm.weight"] = ones(width)
+        tensors[l + "post_attention_layernorm.weight"] = ones(width)
+        tensors[l + "self_attn.q_proj.weight"] = random_tensor([heads * hd, width])
+        tensors[l + "self_attn.k_proj.weight"] = random_tensor([kv * hd, width])
+        tensors[l + "self_attn.v_proj.weight"] = random_tensor([kv * hd, width])
+        tensors[l + "self_attn.o_proj.weight"] = random_tensor([width, heads * hd])
+        tensors[l + "self_attn.q_norm.weight"] = ones(hd)
+        tensors[l + "self_attn.k_norm.weight"] = ones(hd)
+        tensors[l + "mlp.gate_proj.weight"] = random_tensor([inter, width])
+        tensors[l + "mlp.up_proj.weight"] = random_tensor([inter, width])
+        tensors[l + "mlp.down_proj.weight"] = random_tensor([width, inter])
+    for name, info in header.items():
+        if name.startswith("model.visual."):
+            if "linear_fc2" in name and ("merger." in name or "deepstack_merger_list" in name):
+                shape = [width] + info["shape"][1:]
+                tensors[name] = random_tensor(shape)
+            else:
+                a, b = info["data_offsets"]
+                tensors[name] = (info["shape"], blob[a:b])
+    out_header, offset = {}, 0
+    for name, (shape, data) in tensors.items():
+        out_header[name] = {"dtype": "F32", "shape": shape,
+                            "data_offsets": [offset, offset + len(data)]}
+        offset += len(data)
+    head = json.dumps(out_header).encode()
+    head += b" " * (-len(head) % 8)
+    with open(os.path.join(ckpt, "model.safetensors"), "wb") as f:
+        f.write(struct.pack("<Q", len(head)) + head)
+        for _, data in tensors.values():
+            f.write(data)
+    return ckpt
+
+
 class Server:
     def __init__(self, vti, ckpt, max_batch):
         self.proc = subprocess.Popen(
-            [vti, "serve", "--model", ckpt, "--bind", "127.0.0.1:0", "--max-batch",
+            [vti, "serve", "--model", ckpt, "--served-model-name", "tiny", "--bind",
+             "127.0.0.1:0", "--max-batch",
              str(max_batch), "--max-request-bytes", str(4 << 20), "--max-tokens-limit", "256"],
             stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
         self.lines = []
@@ -203,10 +294,17 @@ def main():
     ap.add_argument("--seconds", type=float, default=20)
     ap.add_argument("--clients", default="1,4,8")
     ap.add_argument("--max-tokens", type=int, default=16)
+    ap.add_argument("--width", type=int, help="widen the text model to this hidden size")
+    ap.add_argument("--layers", type=int, default=8, help="its layers (with --width)")
     args = ap.parse_args()
     tmp = tempfile.mkdtemp(prefix="vti-bench-serve-")
     try:
-        ckpt = checkpoint(tmp)
+        if args.width:
+            ckpt = wide_checkpoint(tmp, args.width, args.layers)
+            print(f"text model {args.width} wide, {args.layers} layers, random weights, no VTMod",
+                  file=sys.stderr)
+        else:
+            ckpt = checkpoint(tmp)
         rows = []
         for clients in [int(c) for c in args.clients.split(",")]:
             for max_batch in (1, 8):

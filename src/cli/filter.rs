@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 
 use crate::io::Output;
-use crate::judge::{self, Input, Judge, Judged};
+use crate::judge::{self, Format, Input, Judge, Judged};
 use crate::openai::client::Client;
 use crate::stage::Pipeline;
 
@@ -66,6 +66,11 @@ pub(super) struct Args {
     /// The most tokens of an answer.
     #[arg(long, value_name = "N", default_value_t = 512)]
     max_tokens: usize,
+    /// The answer's form asked of the server (`response_format`): a schema makes a small judge
+    /// give a score; json-schema is OpenAI's, vLLM's and SGLang's spelling, json-object-schema
+    /// llama-cpp-python's.
+    #[arg(long, value_enum, default_value = "none")]
+    response_format: Format,
     /// The rubric (the judge's system message), from a file, instead of vti's.
     #[arg(long, value_name = "FILE")]
     rubric_file: Option<PathBuf>,
@@ -101,6 +106,7 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
         seed: args.seed,
         max_tokens: args.max_tokens,
         rubric,
+        format: args.response_format,
         concurrency: args.endpoint.concurrency(),
     };
     let mut pipeline =

@@ -41,6 +41,10 @@ pub struct ChatRequest {
     /// Streaming, which vti does not use (`vti serve` refuses `true`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stream: Option<bool>,
+    /// The answer's form (`{"type": "json_object"}`, a JSON schema, …), as the server spells
+    /// it: servers differ ([`crate::judge::Format`]); `vti serve` takes only `text`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub response_format: Option<serde_json::Value>,
     /// vti's extension (VTMod's masks, or the record to draw them from).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vti: Option<VtiExtension>,
@@ -288,6 +292,7 @@ mod tests {
             max_completion_tokens: None,
             n: None,
             stream: None,
+            response_format: None,
             vti: Some(VtiExtension {
                 masks: Some(vec![None]),
                 record: None,

@@ -42,6 +42,15 @@ pub fn parse(body: &[u8], shared: &Shared) -> Result<Parsed, Refusal> {
     if req.stream == Some(true) {
         return Err(Refusal::bad("streaming (stream: true) is not supported"));
     }
+    if req
+        .response_format
+        .as_ref()
+        .is_some_and(|f| f.get("type").and_then(|t| t.as_str()) != Some("text"))
+    {
+        return Err(Refusal::bad(
+            "response_format other than {\"type\": \"text\"} is not supported",
+        ));
+    }
     if req.n.is_some_and(|n| n != 1) {
         return Err(Refusal::bad("only one choice (n: 1) is supported"));
     }

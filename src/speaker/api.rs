@@ -259,6 +259,7 @@ impl ApiSpeaker {
             max_completion_tokens: None,
             n: None,
             stream: None,
+            response_format: None,
             vti: self.opts.masks.then(|| VtiExtension {
                 masks: Some(masks),
                 record: None,

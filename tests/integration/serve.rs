@@ -21,8 +21,18 @@ fn fixtures() -> PathBuf {
 fn setup(dir: &Path, depth: bool) -> (String, PathBuf) {
     let truth = vti(
         &[
-            "synth", "--size", "128x192", "--fov", "90", "--fps", "2", "--actions",
-            "1,1,1,1,2,2,2,1,1,1,3,1,1", "--views", "v", "t.mp4",
+            "synth",
+            "--size",
+            "128x192",
+            "--fov",
+            "90",
+            "--fps",
+            "2",
+            "--actions",
+            "1,1,1,1,2,2,2,1,1,1,3,1,1",
+            "--views",
+            "v",
+            "t.mp4",
         ],
         b"",
         dir,
@@ -63,7 +73,10 @@ fn setup(dir: &Path, depth: bool) -> (String, PathBuf) {
     }
     let ckpt = dir.join("ckpt");
     std::fs::create_dir_all(&ckpt).unwrap();
-    for f in std::fs::read_dir(fixtures().join("model")).unwrap().flatten() {
+    for f in std::fs::read_dir(fixtures().join("model"))
+        .unwrap()
+        .flatten()
+    {
         std::fs::copy(f.path(), ckpt.join(f.file_name())).unwrap();
     }
     for f in ["vp_encoder.pt", "vp_adapters.pt"] {
@@ -82,11 +95,17 @@ struct Server {
 impl Server {
     fn start(ckpt: &Path, extra: &[&str], env: &[(&str, &str)]) -> Server {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_vti"));
-        cmd.args(["serve", "--model", ckpt.to_str().unwrap(), "--bind", "127.0.0.1:0"])
-            .args(extra)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped());
+        cmd.args([
+            "serve",
+            "--model",
+            ckpt.to_str().unwrap(),
+            "--bind",
+            "127.0.0.1:0",
+        ])
+        .args(extra)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
         for (k, v) in env {
             cmd.env(k, v);
         }
@@ -184,7 +203,15 @@ impl Drop for Server {
 }
 
 fn instructions(dir: &Path, records: &str, args: &[&str]) -> Vec<String> {
-    let mut all = vec!["--workdir", "w", "describe", "--format", "jsonl", "--max-new-tokens", "12"];
+    let mut all = vec![
+        "--workdir",
+        "w",
+        "describe",
+        "--format",
+        "jsonl",
+        "--max-new-tokens",
+        "12",
+    ];
     all.extend_from_slice(args);
     vti(&all, records.as_bytes(), dir)
         .ok()
@@ -200,8 +227,17 @@ fn args(v: &[String]) -> Vec<&str> {
 
 fn api(server: &Server, name: &str, more: &[&str]) -> Vec<String> {
     let mut v: Vec<String> = [
-        "--speaker", "api", "--endpoint", &server.endpoint(), "--api-model", name,
-        "--api-prompt", "model", "--no-api-cache", "--retries", "0",
+        "--speaker",
+        "api",
+        "--endpoint",
+        &server.endpoint(),
+        "--api-model",
+        name,
+        "--api-prompt",
+        "model",
+        "--no-api-cache",
+        "--retries",
+        "0",
     ]
     .iter()
     .map(|s| s.to_string())
@@ -222,7 +258,11 @@ fn describe_through_the_server_writes_exactly_what_the_model_writes() {
         records.trim_end().replace("\"id\":\"t\"", "\"id\":\"t2\"")
     );
     let local = instructions(d, &records, &["--speaker", "vlm", "--model", ck]);
-    let local_off = instructions(d, &records, &["--speaker", "vlm", "--model", ck, "--vtmod", "off"]);
+    let local_off = instructions(
+        d,
+        &records,
+        &["--speaker", "vlm", "--model", ck, "--vtmod", "off"],
+    );
     let sampled = ["--temperature", "1", "--seed", "3"];
     let local_sampled: Vec<String> = instructions(
         d,
@@ -241,7 +281,10 @@ fn describe_through_the_server_writes_exactly_what_the_model_writes() {
         &format!("{unmasked}\n"),
         &[&["--speaker", "vlm", "--model", ck][..], &sampled[..]].concat(),
     );
-    assert_ne!(local_sampled, unmasked_sampled, "the masks change the sampled text");
+    assert_ne!(
+        local_sampled, unmasked_sampled,
+        "the masks change the sampled text"
+    );
 
     let server = Server::start(&ckpt, &["--max-batch", "8", "--batch-wait-ms", "200"], &[]);
     let with_masks = api(&server, "ckpt", &["--send-masks"]);
@@ -313,7 +356,10 @@ fn masks_drawn_from_a_record_are_those_vti_render_draws_without_depth() {
         let (w, h) = written.dimensions();
         let drawn = drawing.mask(k, w, h).unwrap();
         drawn_any |= drawn.pixels().any(|p| p.0 != [0, 0, 0]);
-        assert!(drawn == written, "keyframe {k}'s mask differs from vti render's");
+        assert!(
+            drawn == written,
+            "keyframe {k}'s mask differs from vti render's"
+        );
     }
     assert!(drawn_any, "every mask is empty");
     let server = Server::start(&ckpt, &[], &[]);
@@ -349,7 +395,10 @@ fn masks_drawn_from_a_record_are_those_vti_render_draws_without_depth() {
     by_record["vti"] = json!({ "record": bare });
     let (status, err) = server.post(&by_record, &[]);
     assert_eq!(status, 400, "{err}");
-    assert!(err["error"]["message"].as_str().unwrap().contains("pose"), "{err}");
+    assert!(
+        err["error"]["message"].as_str().unwrap().contains("pose"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -361,7 +410,14 @@ fn bad_requests_get_json_errors_and_the_server_stays_up() {
     let good = request_of(d, &record, true);
     let server = Server::start(
         &ckpt,
-        &["--api-key-env", "VTI_TEST_KEY", "--max-request-bytes", "2000000", "--served-model-name", "m"],
+        &[
+            "--api-key-env",
+            "VTI_TEST_KEY",
+            "--max-request-bytes",
+            "2000000",
+            "--served-model-name",
+            "m",
+        ],
         &[("VTI_TEST_KEY", "s3cret")],
     );
     let auth = "Authorization: Bearer s3cret";
@@ -376,27 +432,46 @@ fn bad_requests_get_json_errors_and_the_server_stays_up() {
     is_error(server.post(&good, &["Authorization: Bearer wrong"]), 401);
     let (status, ok) = server.post(&good, &[auth]);
     assert_eq!(status, 200, "{ok}");
-    assert!(!ok["choices"][0]["message"]["content"].as_str().unwrap().is_empty());
+    assert!(
+        !ok["choices"][0]["message"]["content"]
+            .as_str()
+            .unwrap()
+            .is_empty()
+    );
     // Models and health.
     let (status, models) = server.call("GET", "/v1/models", b"", &[auth]);
     assert_eq!((status, models["data"][0]["id"].clone()), (200, json!("m")));
     is_error(server.call("GET", "/v1/models", b"", &[]), 401);
     let (status, health) = server.call("GET", "/health", b"", &[]);
-    assert_eq!((status, health["status"].clone(), health["model"].clone()), (200, json!("ready"), json!("m")));
+    assert_eq!(
+        (status, health["status"].clone(), health["model"].clone()),
+        (200, json!("ready"), json!("m"))
+    );
     // Paths and methods.
     is_error(server.call("GET", "/v2/nothing", b"", &[auth]), 404);
-    is_error(server.call("GET", "/v1/chat/completions", b"", &[auth]), 405);
+    is_error(
+        server.call("GET", "/v1/chat/completions", b"", &[auth]),
+        405,
+    );
     // Bodies.
     is_error(
         server.call("POST", "/v1/chat/completions", b"{not json", &[auth]),
         400,
     );
     is_error(
-        server.call("POST", "/v1/chat/completions", b"{\"model\":\"m\",\"messages\":3}", &[auth]),
+        server.call(
+            "POST",
+            "/v1/chat/completions",
+            b"{\"model\":\"m\",\"messages\":3}",
+            &[auth],
+        ),
         400,
     );
     let big = vec![b' '; 2_100_000];
-    is_error(server.call("POST", "/v1/chat/completions", &big, &[auth]), 413);
+    is_error(
+        server.call("POST", "/v1/chat/completions", &big, &[auth]),
+        413,
+    );
     let with = |f: &dyn Fn(&mut Value)| {
         let mut v = good.clone();
         f(&mut v);
@@ -405,11 +480,33 @@ fn bad_requests_get_json_errors_and_the_server_stays_up() {
     let cases: Vec<(Value, u16)> = vec![
         (with(&|v| v["stream"] = true.into()), 400),
         (with(&|v| v["n"] = 2.into()), 400),
+        (
+            with(&|v| v["response_format"] = json!({"type": "json_object"})),
+            400,
+        ),
         (with(&|v| v["model"] = "other".into()), 404),
         (with(&|v| v["max_tokens"] = 100000.into()), 400),
-        (with(&|v| v["messages"][0]["content"][1]["image_url"]["url"] = "https://example.com/a.png".into()), 400),
-        (with(&|v| v["messages"][0]["content"][1]["image_url"]["url"] = "data:image/png;base64,AAAA".into()), 400),
-        (with(&|v| v["messages"][0]["content"][1]["image_url"]["url"] = "data:image/gif;base64,AAAA".into()), 400),
+        (
+            with(&|v| {
+                v["messages"][0]["content"][1]["image_url"]["url"] =
+                    "https://example.com/a.png".into()
+            }),
+            400,
+        ),
+        (
+            with(&|v| {
+                v["messages"][0]["content"][1]["image_url"]["url"] =
+                    "data:image/png;base64,AAAA".into()
+            }),
+            400,
+        ),
+        (
+            with(&|v| {
+                v["messages"][0]["content"][1]["image_url"]["url"] =
+                    "data:image/gif;base64,AAAA".into()
+            }),
+            400,
+        ),
         (with(&|v| v["messages"][0]["role"] = "tool".into()), 400),
         (with(&|v| v["vti"]["masks"] = json!([null])), 400),
         (with(&|v| v["messages"] = json!([])), 400),
@@ -423,11 +520,18 @@ fn bad_requests_get_json_errors_and_the_server_stays_up() {
     drop(TcpStream::connect(("127.0.0.1", server.port)).unwrap());
     let (status, again) = server.post(&good, &[auth]);
     assert_eq!(status, 200, "{again}");
-    assert_eq!(again["choices"][0]["message"]["content"], ok["choices"][0]["message"]["content"]);
+    assert_eq!(
+        again["choices"][0]["message"]["content"],
+        ok["choices"][0]["message"]["content"]
+    );
     // The key is never logged.
     let log: Vec<String> = server.log.try_iter().collect();
     assert!(log.iter().all(|l| !l.contains("s3cret")), "{log:?}");
-    assert!(log.iter().any(|l| l.contains("POST /v1/chat/completions 200")), "{log:?}");
+    assert!(
+        log.iter()
+            .any(|l| l.contains("POST /v1/chat/completions 200")),
+        "{log:?}"
+    );
 }
 
 #[test]
