@@ -430,7 +430,7 @@ mod tests {
 
         fn split(&mut self, record: Record, _: &Context) -> Result<Vec<Record>> {
             Ok((1..=2)
-                .map(|k| Record::new(&format!("{}#{k}", record.id)))
+                .map(|k| Record::new(format!("{}#{k}", record.id)))
                 .collect())
         }
     }

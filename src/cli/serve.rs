@@ -100,7 +100,9 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             "--max-request-bytes must be at least 1024, --max-images and --max-tokens-limit at least 1"
         );
     }
-    if !(args.hfov > 0.0 && args.hfov < 180.0) || args.eye_height.is_some_and(|h| !(h > 0.0)) {
+    if !(args.hfov > 0.0 && args.hfov < 180.0)
+        || args.eye_height.is_some_and(|h| !(h.is_finite() && h > 0.0))
+    {
         anyhow::bail!("--hfov must be in (0, 180) degrees and --eye-height positive");
     }
     let defaults = args.decoding.sampling(0)?;

@@ -136,8 +136,10 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let (w, h) = args.size;
     let camera = Camera::from_hfov(w, h, args.hfov).map_err(Error::Parameter)?;
     let shake_m = args.shake_m.unwrap_or(0.01 * args.shake);
-    if !(args.shake.is_finite() && (0.0..=20.0).contains(&args.shake))
-        || !(shake_m.is_finite() && (0.0..=0.5).contains(&shake_m))
+    if !(args.shake.is_finite()
+        && (0.0..=20.0).contains(&args.shake)
+        && shake_m.is_finite()
+        && (0.0..=0.5).contains(&shake_m))
     {
         anyhow::bail!("--shake must be 0-20 degrees and --shake-m 0-0.5 m");
     }

@@ -1071,7 +1071,7 @@ impl Odometry {
             let Some(t) = solve(&mut [i].into_iter()) else {
                 continue;
             };
-            if !(t.norm() <= longest) {
+            if t.norm().is_nan() || t.norm() > longest {
                 continue;
             }
             let e = cost(&floor, &t);
@@ -1152,7 +1152,7 @@ impl Odometry {
             };
             let (omega, t2) = (Vector3::new(x[0], x[1], x[2]), e1 * x[3] + e2 * x[4]);
             // A correction of a few degrees at most: more is not the small slip it models.
-            if omega.norm() > 3f64.to_radians() || !(t2.norm() <= longest) {
+            if omega.norm() > 3f64.to_radians() || t2.norm().is_nan() || t2.norm() > longest {
                 break;
             }
             let rot2 = Rotation3::new(omega) * rot;

@@ -110,7 +110,10 @@ pub(super) fn handle(mut stream: TcpStream, shared: &Shared) {
     let _ = stream.set_write_timeout(Some(READ_TIMEOUT));
     let (head, reply, body_read) = match serve(&mut stream, shared, start) {
         Ok((head, reply)) => (Some(head), reply, true),
-        Err((head, refusal, body_read)) => (head, Reply::refusal(&refusal), body_read),
+        Err(failed) => {
+            let (head, refusal, body_read) = *failed;
+            (head, Reply::refusal(&refusal), body_read)
+        }
     };
     let status = reply.status;
     let sent = send(&mut stream, &reply);
@@ -144,12 +147,12 @@ pub(super) fn busy(mut stream: TcpStream, shared: &Shared) {
 }
 
 /// What went wrong, the head when it was read, and whether the body was read whole.
-type Failed = (Option<Head>, Refusal, bool);
+type Failed = Box<(Option<Head>, Refusal, bool)>;
 
 /// Reads, routes and answers the request on `stream`.
 fn serve(stream: &mut TcpStream, shared: &Shared, start: Instant) -> Result<(Head, Reply), Failed> {
-    let (head, rest) = read_head(stream, start).map_err(|r| (None, r, false))?;
-    let fail = |head: Head, r: Refusal| Err((Some(head), r, false));
+    let (head, rest) = read_head(stream, start).map_err(|r| Box::new((None, r, false)))?;
+    let fail = |head: Head, r: Refusal| Err(Box::new((Some(head), r, false)));
     let allowed = match head.path.as_str() {
         "/health" => "GET, HEAD",
         "/v1/models" => "GET, HEAD",
@@ -184,7 +187,7 @@ fn serve(stream: &mut TcpStream, shared: &Shared, start: Instant) -> Result<(Hea
     };
     match chat(&body, shared) {
         Ok(reply) => Ok((head, reply)),
-        Err(r) => Err((Some(head), r, true)),
+        Err(r) => Err(Box::new((Some(head), r, true))),
     }
 }
 
@@ -336,14 +339,14 @@ fn read_body(
 fn chat(body: &[u8], shared: &Shared) -> Result<Reply, Refusal> {
     let parsed = request::parse(body, shared)?;
     let (tx, rx) = mpsc::channel();
-    shared
-        .queue
-        .push(Job {
-            prepared: parsed.prepared,
-            sampling: parsed.sampling,
-            reply: tx,
-        })
-        .map_err(|_| refuse(503, "the server is shutting down"))?;
+    let queued = shared.queue.push(Job {
+        prepared: parsed.prepared,
+        sampling: parsed.sampling,
+        reply: tx,
+    });
+    if !queued {
+        return Err(refuse(503, "the server is shutting down"));
+    }
     let answer = rx
         .recv()
         .map_err(|_| refuse(500, "the model failed on this request"))??;

@@ -86,15 +86,15 @@ pub struct Queue {
 }
 
 impl Queue {
-    /// Queues `job`; gives it back once the queue is closed.
-    pub fn push(&self, job: Job) -> Result<(), Job> {
+    /// Queues `job`; `false` (and the job dropped) once the queue is closed.
+    pub fn push(&self, job: Job) -> bool {
         let mut s = self.state.lock().unwrap_or_else(|p| p.into_inner());
         if s.closed {
-            return Err(job);
+            return false;
         }
         s.jobs.push_back(job);
         self.changed.notify_all();
-        Ok(())
+        true
     }
 
     /// No more jobs: the model's thread ends once it has answered those queued.

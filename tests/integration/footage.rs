@@ -228,47 +228,46 @@ fn walking_faster_than_the_prior_is_measured_on_the_floor() {
     // (speed m/s, eye height m, field of view degrees, seed): the prior is 0.6 m/s. A camera
     // 1.25 m up with a 90 degree view sees much floor; higher up and narrower it sees less, and
     // the distance is not yet within 10 % there (scripts/bench/bench_scale.py has the table).
-    for (speed, eye, fov, seed) in [("1.0", "1.25", "90", "7")] {
-        let name = format!("walk{seed}.mp4");
-        let truth = synth(
-            d,
-            &name,
-            &[
-                "--seed",
-                seed,
-                "--rooms",
-                "3",
-                "--walking-speed",
-                speed,
-                "--eye-height",
-                eye,
-                "--hfov",
-                fov,
-            ],
-        );
-        let r = vti(
-            &["track", "--eye-height", eye, "--hfov", fov, &name],
-            b"",
-            d,
-        )
-        .ok();
-        let rec = r.records().pop().unwrap();
-        let (got, want) = (
-            count(&actions(&rec), 1) as f64,
-            count(&actions(&truth), 1) as f64,
-        );
-        let case = format!("{speed} m/s, {eye} m, {fov} deg");
-        assert!(want >= 12.0, "{case}: a walk of {want} steps");
-        assert!(
-            (got - want).abs() <= 0.1 * want,
-            "{case}: {got} forward steps for {want}"
-        );
-        let scale = &rec["segment"]["scale"];
-        assert!(
-            scale["floor"].as_u64() > scale["prior"].as_u64(),
-            "{case}: the floor scales most frames: {scale}"
-        );
-    }
+    let (speed, eye, fov, seed) = ("1.0", "1.25", "90", "7");
+    let name = format!("walk{seed}.mp4");
+    let truth = synth(
+        d,
+        &name,
+        &[
+            "--seed",
+            seed,
+            "--rooms",
+            "3",
+            "--walking-speed",
+            speed,
+            "--eye-height",
+            eye,
+            "--hfov",
+            fov,
+        ],
+    );
+    let r = vti(
+        &["track", "--eye-height", eye, "--hfov", fov, &name],
+        b"",
+        d,
+    )
+    .ok();
+    let rec = r.records().pop().unwrap();
+    let (got, want) = (
+        count(&actions(&rec), 1) as f64,
+        count(&actions(&truth), 1) as f64,
+    );
+    let case = format!("{speed} m/s, {eye} m, {fov} deg");
+    assert!(want >= 12.0, "{case}: a walk of {want} steps");
+    assert!(
+        (got - want).abs() <= 0.1 * want,
+        "{case}: {got} forward steps for {want}"
+    );
+    let scale = &rec["segment"]["scale"];
+    assert!(
+        scale["floor"].as_u64() > scale["prior"].as_u64(),
+        "{case}: the floor scales most frames: {scale}"
+    );
 }
 
 #[test]
