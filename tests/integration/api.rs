@@ -670,3 +670,132 @@ fn the_judge_scores_keeps_drops_and_never_guesses() {
         kept.stderr()
     );
 }
+
+#[test]
+fn a_batch_shares_one_request_limit_across_its_jobs_and_reruns_from_the_cache() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let tours = d.join("tours");
+    std::fs::create_dir_all(&tours).unwrap();
+    for (k, size) in ["160x120", "192x128", "128x160"].iter().enumerate() {
+        let seed = (k + 1).to_string();
+        vti(
+            &[
+                "synth",
+                "--size",
+                size,
+                "--fps",
+                "10",
+                "--seed",
+                &seed,
+                "--actions",
+                "1,1,2,2,1,1",
+                &format!("t{k}.mp4"),
+            ],
+            b"",
+            &tours,
+        )
+        .ok();
+    }
+    std::fs::write(tours.join("broken.mp4"), b"not a video").unwrap();
+    // The first request of all gets a 500 and is retried.
+    let server = FakeServer::start(
+        &[("", &[Act::Error500, Act::Answer])],
+        Duration::from_millis(150),
+        |_| "Walk ahead, turn right and stop.".into(),
+    );
+    let url = server.url();
+    let batch = |out: &str| {
+        vti_with_env(
+            &[
+                "batch",
+                "tours",
+                "--out",
+                out,
+                "--jobs",
+                "3",
+                "--speaker",
+                "api",
+                "--endpoint",
+                &url,
+                "--api-model",
+                "fake",
+                "--api-key-env",
+                "FAKE_KEY",
+                "--concurrency",
+                "1",
+                "--backoff",
+                "0.05",
+                "--api-cache",
+                "cache",
+            ],
+            b"",
+            d,
+            &[("FAKE_KEY", KEY)],
+        )
+    };
+    let first = batch("one");
+    let results = |out: &str| -> Vec<Value> {
+        std::fs::read_to_string(d.join(out).join("results.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    let one = results("one");
+    let described: Vec<&Value> = one
+        .iter()
+        .filter(|r| r["instruction"].is_string())
+        .collect();
+    assert_eq!(described.len(), 3, "{}", first.stderr());
+    for r in &described {
+        assert_eq!(r["instruction"], "Walk ahead, turn right and stop.");
+        assert_eq!(r["speaker"]["kind"], "api");
+        assert_eq!(r["speaker"]["usage"]["total_tokens"], 107);
+    }
+    assert_eq!(one.len(), 3);
+    let failures = std::fs::read_to_string(d.join("one/failures.jsonl")).unwrap();
+    assert!(failures.contains("broken"), "the broken video is reported: {failures}");
+    assert_eq!(
+        server.state.most_in_flight.load(Ordering::SeqCst),
+        1,
+        "--concurrency holds across the batch's jobs"
+    );
+    let sent = server.requests_for("");
+    assert_eq!(sent, 4, "three answers and one retry");
+    assert!(
+        first.stderr().contains("3 described (0 from the cache)"),
+        "{}",
+        first.stderr()
+    );
+    // A fresh batch over the same videos asks nothing again.
+    let again = batch("two");
+    assert_eq!(server.requests_for(""), sent, "{}", again.stderr());
+    let instructions = |rs: &[Value]| {
+        let mut v: Vec<(String, Value)> = rs
+            .iter()
+            .map(|r| {
+                (
+                    r["id"].as_str().unwrap_or_default().to_string(),
+                    r["instruction"].clone(),
+                )
+            })
+            .collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    };
+    assert_eq!(instructions(&results("two")), instructions(&one));
+    assert!(
+        again.stderr().contains("3 described (3 from the cache)"),
+        "{}",
+        again.stderr()
+    );
+    for (path, bytes) in all_files(d) {
+        assert!(
+            !String::from_utf8_lossy(&bytes).contains(KEY),
+            "the key is in {}",
+            path.display()
+        );
+    }
+    assert!(!first.stderr().contains(KEY) && !again.stderr().contains(KEY));
+}
