@@ -16,7 +16,7 @@ use std::sync::{Arc, Condvar, Mutex};
 use image::{ImageEncoder, RgbImage};
 use serde_json::{Map, Value, json};
 
-use super::vlm::{self, Frames, Layout, Shown};
+use super::vlm::{self, Layout, Shown};
 use super::{Said, Speaker, Style};
 use crate::error::{Error, Result};
 use crate::openai::client::{self, Client};
@@ -401,14 +401,7 @@ impl Speaker for Arc<ApiSpeaker> {
     fn info(&self, style: Style) -> SpeakerInfo {
         let mut extra = Map::new();
         extra.insert("endpoint".into(), self.client.url().into());
-        extra.insert(
-            "frames".into(),
-            match self.opts.layout.frames {
-                Frames::Overlay => "overlay",
-                Frames::Clean => "clean",
-            }
-            .into(),
-        );
+        extra.insert("frames".into(), self.opts.layout.frames.name().into());
         extra.insert("masks".into(), self.opts.masks.into());
         extra.insert(
             "prompt".into(),

@@ -52,6 +52,16 @@ pub enum Frames {
     Clean,
 }
 
+impl Frames {
+    /// Its name in records' speaker field (`overlay`, `clean`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Frames::Overlay => "overlay",
+            Frames::Clean => "clean",
+        }
+    }
+}
+
 /// What the model is shown of a record.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Layout {
@@ -656,14 +666,7 @@ impl Speaker for VlmSpeaker {
     fn info(&self, style: Style) -> SpeakerInfo {
         let mut extra = serde_json::Map::new();
         extra.insert("vtmod".into(), self.has_vtmod().into());
-        extra.insert(
-            "frames".into(),
-            match self.opts.layout.frames {
-                Frames::Overlay => "overlay",
-                Frames::Clean => "clean",
-            }
-            .into(),
-        );
+        extra.insert("frames".into(), self.opts.layout.frames.name().into());
         SpeakerInfo {
             kind: "vlm".into(),
             version: self.checkpoint.name(),

@@ -14,7 +14,7 @@ use std::time::Duration;
 
 use serde_json::Value;
 
-use crate::common::{vti, vti_with_env};
+use crate::common::{rendered_tour, vti, vti_with_env};
 
 const KEY: &str = "sk-test-5f1e0c9a-never-written";
 
@@ -212,33 +212,8 @@ fn serve(mut conn: TcpStream, s: &State) {
 /// A rendered synthetic tour's record copied `n` times, copy k with id `tour-k` and `(rk)` in
 /// its first event's text, so that each copy asks its own request.
 fn records(dir: &Path, n: usize) -> String {
-    let truth = vti(
-        &[
-            "synth",
-            "--size",
-            "96x128",
-            "--fov",
-            "90",
-            "--fps",
-            "2",
-            "--actions",
-            "1,1,2,2,1,1,3,1",
-            "--views",
-            "v",
-            "t.mp4",
-        ],
-        b"",
-        dir,
-    )
-    .ok();
-    let kf = vti(&["keyframes"], truth.stdout().as_bytes(), dir).ok();
-    let rendered = vti(
-        &["--workdir", "w", "render", "--views", "v"],
-        kf.stdout().as_bytes(),
-        dir,
-    )
-    .ok();
-    let base: Value = serde_json::from_str(rendered.stdout().lines().next().unwrap()).unwrap();
+    let rendered = rendered_tour(dir, "1,1,2,2,1,1,3,1");
+    let base: Value = serde_json::from_str(rendered.lines().next().unwrap()).unwrap();
     (1..=n)
         .map(|k| {
             let mut r = base.clone();
@@ -755,7 +730,10 @@ fn a_batch_shares_one_request_limit_across_its_jobs_and_reruns_from_the_cache() 
     }
     assert_eq!(one.len(), 3);
     let failures = std::fs::read_to_string(d.join("one/failures.jsonl")).unwrap();
-    assert!(failures.contains("broken"), "the broken video is reported: {failures}");
+    assert!(
+        failures.contains("broken"),
+        "the broken video is reported: {failures}"
+    );
     assert_eq!(
         server.state.most_in_flight.load(Ordering::SeqCst),
         1,

@@ -138,3 +138,50 @@ pub fn max_abs(t: &candle_core::Tensor) -> f32 {
         .to_scalar::<f32>()
         .unwrap()
 }
+
+/// A synthetic tour taking `actions` (128x192, 90 degree view, 2 fps, with side views), its
+/// keyframes rendered by `vti render` into the work directory `w` of `dir`: the record's line.
+pub fn rendered_tour(dir: &Path, actions: &str) -> String {
+    let truth = vti(
+        &[
+            "synth",
+            "--size",
+            "128x192",
+            "--fov",
+            "90",
+            "--fps",
+            "2",
+            "--actions",
+            actions,
+            "--views",
+            "v",
+            "t.mp4",
+        ],
+        b"",
+        dir,
+    )
+    .ok();
+    let kf = vti(&["keyframes"], truth.stdout().as_bytes(), dir).ok();
+    vti(
+        &["--workdir", "w", "render", "--views", "v"],
+        kf.stdout().as_bytes(),
+        dir,
+    )
+    .ok()
+    .stdout()
+}
+
+/// The tiny random Qwen3-VL checkpoint of tests/fixtures/qwen3vl with VTMod, copied into
+/// `dir/ckpt`.
+pub fn tiny_checkpoint(dir: &Path) -> std::path::PathBuf {
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/qwen3vl");
+    let ckpt = dir.join("ckpt");
+    std::fs::create_dir_all(&ckpt).unwrap();
+    for f in std::fs::read_dir(fixtures.join("model")).unwrap().flatten() {
+        std::fs::copy(f.path(), ckpt.join(f.file_name())).unwrap();
+    }
+    for f in ["vp_encoder.pt", "vp_adapters.pt"] {
+        std::fs::copy(fixtures.join("vtmod").join(f), ckpt.join(f)).unwrap();
+    }
+    ckpt
+}

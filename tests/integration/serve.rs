@@ -10,50 +10,17 @@ use std::sync::mpsc;
 
 use serde_json::{Value, json};
 
-use crate::common::vti;
+use crate::common::{rendered_tour, tiny_checkpoint, vti};
 
-fn fixtures() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/qwen3vl")
-}
-
-/// A rendered synthetic tour in `dir` (work directory `w`; `depth: false` renders it without
-/// the depth maps, as the server draws masks), and a checkpoint folder `ckpt` with VTMod.
+/// A rendered synthetic tour in `dir` (work directory `w`; `depth: false` renders it again
+/// without the depth maps, as the server draws masks), and a checkpoint folder with VTMod.
 fn setup(dir: &Path, depth: bool) -> (String, PathBuf) {
-    let truth = vti(
-        &[
-            "synth",
-            "--size",
-            "128x192",
-            "--fov",
-            "90",
-            "--fps",
-            "2",
-            "--actions",
-            "1,1,1,1,2,2,2,1,1,1,3,1,1",
-            "--views",
-            "v",
-            "t.mp4",
-        ],
-        b"",
-        dir,
-    )
-    .ok();
-    let mut kf = vti(&["keyframes"], truth.stdout().as_bytes(), dir)
-        .ok()
-        .stdout();
+    let mut rendered = rendered_tour(dir, "1,1,1,1,2,2,2,1,1,1,3,1,1");
     if !depth {
-        let mut rendered = vti(
-            &["--workdir", "w", "render", "--views", "v"],
-            kf.as_bytes(),
-            dir,
-        )
-        .ok()
-        .stdout();
         let mut r: Value = serde_json::from_str(rendered.trim()).unwrap();
         for k in r["keyframes"].as_array_mut().unwrap() {
             k.as_object_mut().unwrap().remove("depth");
         }
-        // Render again without depth: the masks the server would draw.
         rendered = vti(
             &["--workdir", "w", "render"],
             format!("{r}\n").as_bytes(),
@@ -61,28 +28,8 @@ fn setup(dir: &Path, depth: bool) -> (String, PathBuf) {
         )
         .ok()
         .stdout();
-        kf = rendered;
-    } else {
-        kf = vti(
-            &["--workdir", "w", "render", "--views", "v"],
-            kf.as_bytes(),
-            dir,
-        )
-        .ok()
-        .stdout();
     }
-    let ckpt = dir.join("ckpt");
-    std::fs::create_dir_all(&ckpt).unwrap();
-    for f in std::fs::read_dir(fixtures().join("model"))
-        .unwrap()
-        .flatten()
-    {
-        std::fs::copy(f.path(), ckpt.join(f.file_name())).unwrap();
-    }
-    for f in ["vp_encoder.pt", "vp_adapters.pt"] {
-        std::fs::copy(fixtures().join("vtmod").join(f), ckpt.join(f)).unwrap();
-    }
-    (kf, ckpt)
+    (rendered, tiny_checkpoint(dir))
 }
 
 /// A running `vti serve`, killed when dropped.

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::common::vti;
+use crate::common::{rendered_tour, tiny_checkpoint, vti};
 use serde_json::Value;
 
 fn fixtures() -> PathBuf {
@@ -13,44 +13,10 @@ fn fixtures() -> PathBuf {
 
 /// A rendered synthetic tour in `dir` (work directory `w`), and a checkpoint folder with VTMod.
 fn setup(dir: &Path) -> (String, PathBuf) {
-    let truth = vti(
-        &[
-            "synth",
-            "--size",
-            "128x192",
-            "--fov",
-            "90",
-            "--fps",
-            "2",
-            "--actions",
-            "1,1,1,1,2,2,2,1,1,1,3,1,1",
-            "--views",
-            "v",
-            "t.mp4",
-        ],
-        b"",
-        dir,
+    (
+        rendered_tour(dir, "1,1,1,1,2,2,2,1,1,1,3,1,1"),
+        tiny_checkpoint(dir),
     )
-    .ok();
-    let kf = vti(&["keyframes"], truth.stdout().as_bytes(), dir).ok();
-    let rendered = vti(
-        &["--workdir", "w", "render", "--views", "v"],
-        kf.stdout().as_bytes(),
-        dir,
-    )
-    .ok();
-    let ckpt = dir.join("ckpt");
-    std::fs::create_dir_all(&ckpt).unwrap();
-    for f in std::fs::read_dir(fixtures().join("model"))
-        .unwrap()
-        .flatten()
-    {
-        std::fs::copy(f.path(), ckpt.join(f.file_name())).unwrap();
-    }
-    for f in ["vp_encoder.pt", "vp_adapters.pt"] {
-        std::fs::copy(fixtures().join("vtmod").join(f), ckpt.join(f)).unwrap();
-    }
-    (rendered.stdout(), ckpt)
 }
 
 fn describe(dir: &Path, records: &str, extra: &[&str]) -> Value {
