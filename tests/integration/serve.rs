@@ -260,6 +260,21 @@ fn describe_through_the_server_writes_exactly_what_the_model_writes() {
         instructions(d, &records, &args(&api(&off, "ckpt", &[]))),
         local_off
     );
+    drop(off);
+
+    // Frames scaled down by the server's processor, as --speaker vlm --max-pixels scales them
+    // (the panoramas have 384x128 pixels), sampled so that the masks count.
+    let small = ["--max-pixels", "8192"];
+    let local_small = instructions(
+        d,
+        &records,
+        &[&["--speaker", "vlm", "--model", ck][..], &small[..], &sampled[..]].concat(),
+    );
+    assert_ne!(local_small, local_sampled, "the frames were scaled");
+    let scaled = Server::start(&ckpt, &small, &[]);
+    let mut s = api(&scaled, "ckpt", &["--send-masks"]);
+    s.extend(sampled.iter().map(|x| x.to_string()));
+    assert_eq!(instructions(d, &records, &args(&s)), local_small);
 }
 
 /// The request `vti describe --speaker api --send-masks` sends for the first record, as the
