@@ -268,7 +268,12 @@ fn describe_through_the_server_writes_exactly_what_the_model_writes() {
     let local_small = instructions(
         d,
         &records,
-        &[&["--speaker", "vlm", "--model", ck][..], &small[..], &sampled[..]].concat(),
+        &[
+            &["--speaker", "vlm", "--model", ck][..],
+            &small[..],
+            &sampled[..],
+        ]
+        .concat(),
     );
     assert_ne!(local_small, local_sampled, "the frames were scaled");
     let scaled = Server::start(&ckpt, &small, &[]);
