@@ -116,7 +116,9 @@ pub(super) fn handle(mut stream: TcpStream, shared: &Shared) {
         }
     };
     let status = reply.status;
-    let sent = send(&mut stream, &reply);
+    // A HEAD answer has the GET answer's headers and no body.
+    let with_body = head.as_ref().is_none_or(|h| h.method != "HEAD");
+    let sent = send(&mut stream, &reply, with_body);
     if status >= 400 || !body_read {
         linger(&mut stream);
     }
@@ -141,7 +143,7 @@ pub(super) fn busy(mut stream: TcpStream, shared: &Shared) {
     let r = refuse(503, "the server is busy; try again");
     let mut reply = Reply::refusal(&r);
     reply.headers.push(("Retry-After", "1".to_string()));
-    let _ = send(&mut stream, &reply);
+    let _ = send(&mut stream, &reply, true);
     let _ = stream.shutdown(Shutdown::Both);
     (shared.log)("vti serve: (connection refused: busy) 503");
 }
@@ -375,8 +377,8 @@ fn chat(body: &[u8], shared: &Shared) -> Result<Reply, Refusal> {
     Ok(Reply::json(200, &response))
 }
 
-/// Writes `reply` with `Connection: close`.
-fn send(stream: &mut TcpStream, reply: &Reply) -> std::io::Result<()> {
+/// Writes `reply` (its body only `with_body`) with `Connection: close`.
+fn send(stream: &mut TcpStream, reply: &Reply, with_body: bool) -> std::io::Result<()> {
     let mut head = format!(
         "HTTP/1.1 {} {}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n",
         reply.status,
@@ -388,7 +390,9 @@ fn send(stream: &mut TcpStream, reply: &Reply) -> std::io::Result<()> {
     }
     head.push_str("\r\n");
     stream.write_all(head.as_bytes())?;
-    stream.write_all(&reply.body)?;
+    if with_body {
+        stream.write_all(&reply.body)?;
+    }
     stream.flush()
 }
 

@@ -414,6 +414,8 @@ fn bad_requests_get_json_errors_and_the_server_stays_up() {
         (status, health["status"].clone(), health["model"].clone()),
         (200, json!("ready"), json!("m"))
     );
+    // HEAD: the headers alone.
+    assert_eq!(server.call("HEAD", "/health", b"", &[]), (200, Value::Null));
     // Paths and methods.
     is_error(server.call("GET", "/v2/nothing", b"", &[auth]), 404);
     is_error(
