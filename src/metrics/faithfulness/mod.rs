@@ -54,6 +54,8 @@ fn route_turns(route: &[Move], opts: &Options) -> (Vec<RouteTurn>, Vec<bool>, f6
     let mut turns = Vec::new();
     let mut stairs = Vec::new();
     let (mut walked, mut total) = (0.0, 0.0);
+    // Stairs that go on the same way after a turn too small to notice are the same flight.
+    let mut on_stairs = false;
     for m in crate::route::coalesce(route.to_vec()) {
         match m {
             Move::Turn(deg) => {
@@ -65,16 +67,21 @@ fn route_turns(route: &[Move], opts: &Options) -> (Vec<RouteTurn>, Vec<bool>, f6
                         required: deg.abs() >= opts.min_turn_deg,
                     });
                     walked = 0.0;
+                    on_stairs = false;
                 }
             }
             Move::Walk(d) => {
                 walked += d;
                 total += d;
+                on_stairs = false;
             }
             Move::Stairs(d, rise) => {
                 walked += d;
                 total += d;
-                stairs.push(rise > 0.0);
+                if !(on_stairs && stairs.last() == Some(&(rise > 0.0))) {
+                    stairs.push(rise > 0.0);
+                }
+                on_stairs = true;
             }
         }
     }
@@ -510,6 +517,30 @@ mod tests {
             super::reading::read("walk 1.5 m then stop.")[0],
             Stated::Walk(1.5)
         );
+    }
+
+    #[test]
+    fn stairs_on_after_a_turn_too_small_to_notice_are_one_flight() {
+        let opts = Options::default();
+        // Left 30 then right 15 on the stairs: 15 degrees in all, not a turn anyone says.
+        let route = [
+            Stairs(1.0, -1.0),
+            Turn(30.0),
+            Turn(-15.0),
+            Stairs(1.0, -1.0),
+        ];
+        let f = assess(
+            "Walk down the stairs for about two metres and stop.",
+            &route,
+            &opts,
+        );
+        assert_eq!((f.stairs_right, f.stairs_missing), (1, 0), "{f:?}");
+        // A walk, or a turn one notices, between them: two flights.
+        for between in [Walk(2.0), Turn(90.0)] {
+            let route = [Stairs(1.0, -1.0), between, Stairs(1.0, -1.0)];
+            let f = assess("Walk down the stairs and stop.", &route, &opts);
+            assert_eq!((f.stairs_right, f.stairs_missing), (1, 1), "{between:?}");
+        }
     }
 
     #[test]
