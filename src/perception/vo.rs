@@ -669,15 +669,9 @@ impl Odometry {
         self.speed(&a, &b, &pure, &essential)
     }
 
-    /// The walking speed the prior assumes: the median the floor measured (from five
-    /// measurements on), else the one given.
+    /// The walking speed the prior assumes ([`prior_pace`] of the paces the floor measured).
     fn walking_speed(&self) -> f64 {
-        if self.pace.len() < 5 {
-            return self.opts.walking_speed;
-        }
-        median(self.pace.iter().copied().collect())
-            .unwrap_or(self.opts.walking_speed)
-            .clamp(0.2, 2.5)
+        prior_pace(self.pace.iter().copied().collect(), self.opts.walking_speed)
     }
 
     /// The cell of a 4×4 grid over the image that pixel `p` falls in.
@@ -1240,9 +1234,33 @@ impl Odometry {
     }
 }
 
+/// The walking speed the prior assumes: the median of the paces the floor measured (from five
+/// on); with fewer, that median weighed against the `given` pace as though it were two
+/// measurements (a narrow view sees the floor only now and then, and a walk twice the given
+/// pace would otherwise be taken at the given one throughout).
+fn prior_pace(measured: Vec<f64>, given: f64) -> f64 {
+    let n = measured.len() as f64;
+    let Some(m) = median(measured) else {
+        return given;
+    };
+    let w = if n >= 5.0 { 1.0 } else { n / (n + 2.0) };
+    (w * m + (1.0 - w) * given).clamp(0.2, 2.5)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn few_floor_paces_move_the_prior_part_way_and_five_decide_it() {
+        assert_eq!(prior_pace(vec![], 0.6), 0.6);
+        // One measurement counts a third, three count three fifths.
+        assert!((prior_pace(vec![1.2], 0.6) - 0.8).abs() < 1e-12);
+        assert!((prior_pace(vec![1.0, 1.4, 1.2], 0.6) - 0.96).abs() < 1e-12);
+        // From five on, the median alone (an outlier does not move it).
+        assert!((prior_pace(vec![1.2, 1.1, 1.3, 9.0, 1.2], 0.6) - 1.2).abs() < 1e-12);
+        assert_eq!(prior_pace(vec![0.01; 6], 0.6), 0.2);
+    }
 
     #[test]
     fn kabsch_recovers_a_rotation() {
