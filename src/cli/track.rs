@@ -23,7 +23,8 @@ test (panning on the spot), PnP on depth when depth is given (--depth-dir), othe
 essential matrix with a prior for distance: the camera is taken to be --eye-height above the
 level floor it sees, and the walk along that floor that carries the floor's corners to where they
 went is measured (a wall ahead is not taken for floor); when the floor is not in view it walks at
-the pace the floor measured so far, or --walking-speed before that, and only forward. When most
+the pace the floor measured so far (with fewer than five measurements, weighed against
+--walking-speed as though it were two), and only forward. When most
 of the image, all over it, stands still, the camera stood still, whatever moves in front of it
 (a hand, a box, a person).
 
