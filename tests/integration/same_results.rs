@@ -5,7 +5,9 @@
 //! speaker's wording, changed since; and `vti video` gives what the pipe of stages gives. The
 //! bundled tour's three files (`tour.*`) were written again when tracking changed on purpose
 //! (issue 17: the floor scale, the level walk, `segment`): its third walk is now "about three
-//! metres", as in the tour's truth, where it was four.
+//! metres", as in the tour's truth, where it was four. `tour.jsonl` was written once more when
+//! few floor paces began to move the walking-speed prior: its step poses moved by millimetres,
+//! its events and instruction stayed.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
