@@ -38,6 +38,11 @@ pub fn opencv_version() -> String {
 /// end of a long one to the walking-speed prior.
 const FLOOR_BASELINE: f64 = 0.3;
 
+/// The fastest walk, m/s, that a floor or prior measurement may show since its keyframe (plus
+/// 0.15 m of slack) before it is taken for a bad fit: a brisk walk is 1.4–1.5 m/s, and a lower
+/// bound (it was 1.2) cut the floor's lengths of such walks short.
+const FASTEST_WALK: f64 = 2.0;
+
 /// Settings of the odometry.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Options {
@@ -445,8 +450,10 @@ impl Odometry {
         // Without depth, translation is only measured once the view has shifted enough, so it
         // arrives all at once: bound it by the time since the keyframe instead.
         let travelled = match method {
-            Method::Floor | Method::Speed => m.t.norm() <= 0.15 + 1.2 * (t - kf.t).max(0.0),
-            _ => step.t.norm() <= 0.15 + 1.2 * dt,
+            Method::Floor | Method::Speed => {
+                m.t.norm() <= 0.15 + FASTEST_WALK * (t - kf.t).max(0.0)
+            }
+            _ => step.t.norm() <= 0.15 + FASTEST_WALK * dt,
         };
         world.t.iter().all(|x| x.is_finite())
             && turn_deg(&world.r).is_finite()
@@ -645,7 +652,7 @@ impl Odometry {
         // The floor near the camera shows a walk long before the far view has the parallax the
         // essential matrix needs: measure it there first, with the rotation as found (a walk
         // that is not measured before the next keyframe is lost).
-        let longest = 0.15 + 1.2 * (t - kf.t).max(0.0);
+        let longest = 0.15 + FASTEST_WALK * (t - kf.t).max(0.0);
         let all = vec![true; pairs.len()];
         if let Some(m) = self.floor_translation(kf, &pairs, &all, &pure.motion.r, longest)
             && m.t.norm() > 0.0
@@ -921,7 +928,7 @@ impl Odometry {
         essential: &Essential,
         t: f64,
     ) -> Option<Motion> {
-        let longest = 0.15 + 1.2 * (t - kf.t).max(0.0);
+        let longest = 0.15 + FASTEST_WALK * (t - kf.t).max(0.0);
         self.floor_translation(kf, pairs, &essential.inlier, &essential.r, longest)
     }
 
@@ -1026,27 +1033,7 @@ impl Odometry {
             [side, d.cross(&side)]
         };
         let [e1, e2] = level(r);
-        // Least squares for t = α e1 + β e2 on the given points: (X + t) projects to q, i.e.
-        // t.x − u t.z = u X.z − X.x and t.y − v t.z = v X.z − X.y.
-        let solve = |idx: &mut dyn Iterator<Item = usize>| -> Option<Vector3<f64>> {
-            let (mut ata, mut atb) = (nalgebra::Matrix2::zeros(), nalgebra::Vector2::zeros());
-            for i in idx {
-                let (x, [u, v]) = &floor[i];
-                for (row, rhs) in [
-                    (Vector3::new(1.0, 0.0, -u), u * x.z - x.x),
-                    (Vector3::new(0.0, 1.0, -v), v * x.z - x.y),
-                ] {
-                    let row = nalgebra::Vector2::new(row.dot(&e1), row.dot(&e2));
-                    // Weighted by the point's nearness, so that the error is about pixels.
-                    let w = 1.0 / (x.z * x.z).max(1e-6);
-                    ata += w * row * row.transpose();
-                    atb += w * row * rhs;
-                }
-            }
-            ata.try_inverse()
-                .map(|m| m * atb)
-                .map(|ab| e1 * ab.x + e2 * ab.y)
-        };
+        let solve = |idx: &mut dyn Iterator<Item = usize>| fit_level(&floor, idx, [e1, e2]);
         // Consensus over single floor corners (each fixes both unknowns), drawn the same way
         // every time. A short walk
         // moves the floor's corners by little more than the tolerance, so many motions explain
@@ -1159,7 +1146,9 @@ impl Odometry {
         // A wall ahead, filling the lower view, passes for floor: its corners, put on a floor
         // farther away than the wall is, seem to have moved for a long walk. A wall (a vertical
         // plane, of any heading) fits a wall's corners better than the floor does, and a
-        // floor's worse; when one does clearly better, the floor is not what is seen.
+        // floor's worse; when one does clearly better, the floor is not what is seen. The wall
+        // is given the same level walk as the floor: with a free height it had one unknown
+        // more, fitted the noise of a short walk better, and threw away floors truly seen.
         let floor_cost = cost(&turned(&rot), &t);
         let wall_cost = (-3..=3)
             .map(|k| {
@@ -1171,7 +1160,7 @@ impl Odometry {
                     .iter()
                     .map(|(x, q)| (rot * (x / x.dot(&n).max(1e-6)), *q))
                     .collect();
-                self.plane_cost(&wall, tolerance)
+                self.plane_cost(&wall, tolerance, level(&rot))
             })
             .fold(f64::INFINITY, f64::min);
         if wall_cost < 0.8 * floor_cost {
@@ -1181,10 +1170,15 @@ impl Odometry {
     }
 
     /// The truncated squared error (MSAC, pixels², `tolerance` at most per corner) of the best
-    /// translation that carries the 3-D corners `points` (with where they were tracked to, in
-    /// normalised coordinates) to where they were seen, by least squares refitted twice on the
-    /// corners it explains.
-    fn plane_cost(&self, points: &[(Vector3<f64>, [f64; 2])], tolerance: f64) -> f64 {
+    /// level translation (along `level`) that carries the 3-D corners `points` (with where they
+    /// were tracked to, in normalised coordinates) to where they were seen, by least squares
+    /// refitted twice on the corners it explains.
+    fn plane_cost(
+        &self,
+        points: &[(Vector3<f64>, [f64; 2])],
+        tolerance: f64,
+        level: [Vector3<f64>; 2],
+    ) -> f64 {
         let c = &self.camera;
         let error = |(x, q): &(Vector3<f64>, [f64; 2]), t: &Vector3<f64>| {
             let y = x + t;
@@ -1196,33 +1190,13 @@ impl Odometry {
                 .min(tolerance)
         };
         let cost = |t: &Vector3<f64>| points.iter().map(|p| error(p, t).powi(2)).sum::<f64>();
-        let solve = |keep: &[usize]| -> Option<Vector3<f64>> {
-            let (mut ata, mut atb) = (Matrix3::zeros(), Vector3::zeros());
-            for &i in keep {
-                let (x, [u, v]) = &points[i];
-                let w = 1.0 / (x.z * x.z).max(1e-6);
-                for (row, rhs) in [
-                    (Vector3::new(1.0, 0.0, -u), u * x.z - x.x),
-                    (Vector3::new(0.0, 1.0, -v), v * x.z - x.y),
-                ] {
-                    ata += w * row * row.transpose();
-                    atb += w * row * rhs;
-                }
-            }
-            ata.try_inverse().map(|m| m * atb)
-        };
-        let all: Vec<usize> = (0..points.len()).collect();
-        let Some(mut t) = solve(&all) else {
+        let Some(mut t) = fit_level(points, &mut (0..points.len()), level) else {
             return f64::INFINITY;
         };
         let mut best = cost(&t);
         for _ in 0..2 {
-            let keep: Vec<usize> = all
-                .iter()
-                .copied()
-                .filter(|&i| error(&points[i], &t) < tolerance)
-                .collect();
-            match solve(&keep) {
+            let mut keep = (0..points.len()).filter(|&i| error(&points[i], &t) < tolerance);
+            match fit_level(points, &mut keep, level) {
                 Some(t2) if cost(&t2) < best => {
                     best = cost(&t2);
                     t = t2;
@@ -1232,6 +1206,34 @@ impl Odometry {
         }
         best
     }
+}
+
+/// The translation t = α e1 + β e2 (`level`: a walking camera keeps its height) that carries
+/// the 3-D corners `points[i]`, `i` from `idx`, to where they were tracked (normalised image
+/// coordinates), by least squares: (X + t) projects to q, i.e. t.x − u t.z = u X.z − X.x and
+/// t.y − v t.z = v X.z − X.y, each weighted by the corner's nearness so that the error is about
+/// pixels.
+fn fit_level(
+    points: &[(Vector3<f64>, [f64; 2])],
+    idx: &mut dyn Iterator<Item = usize>,
+    [e1, e2]: [Vector3<f64>; 2],
+) -> Option<Vector3<f64>> {
+    let (mut ata, mut atb) = (nalgebra::Matrix2::zeros(), nalgebra::Vector2::zeros());
+    for i in idx {
+        let (x, [u, v]) = &points[i];
+        for (row, rhs) in [
+            (Vector3::new(1.0, 0.0, -u), u * x.z - x.x),
+            (Vector3::new(0.0, 1.0, -v), v * x.z - x.y),
+        ] {
+            let row = nalgebra::Vector2::new(row.dot(&e1), row.dot(&e2));
+            let w = 1.0 / (x.z * x.z).max(1e-6);
+            ata += w * row * row.transpose();
+            atb += w * row * rhs;
+        }
+    }
+    ata.try_inverse()
+        .map(|m| m * atb)
+        .map(|ab| e1 * ab.x + e2 * ab.y)
 }
 
 /// The walking speed the prior assumes: the median of the paces the floor measured (from five
@@ -1271,6 +1273,37 @@ mod tests {
         let b: Vec<Vector3<f64>> = a.iter().map(|x| r * x).collect();
         let fit = fit_rotation(&a, &b);
         assert!((fit.inverse() * r).angle() < 1e-9);
+    }
+
+    #[test]
+    fn a_level_walk_is_fitted_exactly_and_a_height_change_is_not_taken_up() {
+        // Floor corners 1.6 m below a camera (OpenCV: y down) walking 0.3 m ahead and 0.1 m
+        // aside; with level directions x and z, the fit finds that walk from the projections.
+        let level = [Vector3::x(), Vector3::z()];
+        let floor: Vec<Vector3<f64>> = (0..30)
+            .map(|i| Vector3::new(-2.0 + 0.13 * i as f64, 1.6, 3.0 + 0.17 * i as f64))
+            .collect();
+        let seen = |t: Vector3<f64>| -> Vec<(Vector3<f64>, [f64; 2])> {
+            floor
+                .iter()
+                .map(|x| {
+                    let y = x + t;
+                    (*x, [y.x / y.z, y.y / y.z])
+                })
+                .collect()
+        };
+        let walk = Vector3::new(0.1, 0.0, -0.3);
+        let fit = fit_level(&seen(walk), &mut (0..30), level).unwrap();
+        assert!((fit - walk).norm() < 1e-9, "{fit:?}");
+        // A rise of the camera is not a level walk: the fit stays in the floor's plane.
+        let fit = fit_level(
+            &seen(walk + Vector3::new(0.0, -0.2, 0.0)),
+            &mut (0..30),
+            level,
+        );
+        assert!(fit.unwrap().y.abs() < 1e-12);
+        // Too few corners to fix two unknowns.
+        assert!(fit_level(&seen(walk), &mut std::iter::empty(), level).is_none());
     }
 
     #[test]

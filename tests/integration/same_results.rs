@@ -6,7 +6,8 @@
 //! bundled tour's three files (`tour.*`) were written again when tracking changed on purpose
 //! (issue 17: the floor scale, the level walk, `segment`): its third walk is now "about three
 //! metres", as in the tour's truth, where it was four. `tour.jsonl` was written once more when
-//! few floor paces began to move the walking-speed prior: its step poses moved by millimetres,
+//! few floor paces began to move the walking-speed prior and the floor test began to give a
+//! wall the same level walk: its poses moved by millimetres and more frames are floor-scaled;
 //! its events and instruction stayed.
 
 use std::path::{Path, PathBuf};
