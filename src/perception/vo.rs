@@ -38,10 +38,14 @@ pub fn opencv_version() -> String {
 /// end of a long one to the walking-speed prior.
 const FLOOR_BASELINE: f64 = 0.3;
 
-/// The fastest walk, m/s, that a floor or prior measurement may show since its keyframe (plus
-/// 0.15 m of slack) before it is taken for a bad fit: a brisk walk is 1.4–1.5 m/s, and a lower
-/// bound (it was 1.2) cut the floor's lengths of such walks short.
+/// The fastest walk, m/s, an estimate may show before it is taken for a bad fit: a brisk walk is
+/// 1.4–1.5 m/s, and a lower bound (it was 1.2) cut the floor's lengths of such walks short.
 const FASTEST_WALK: f64 = 2.0;
+
+/// The farthest a camera can have walked in `seconds`: [`FASTEST_WALK`] plus 0.15 m of slack.
+fn farthest(seconds: f64) -> f64 {
+    0.15 + FASTEST_WALK * seconds.max(0.0)
+}
 
 /// Settings of the odometry.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -450,10 +454,8 @@ impl Odometry {
         // Without depth, translation is only measured once the view has shifted enough, so it
         // arrives all at once: bound it by the time since the keyframe instead.
         let travelled = match method {
-            Method::Floor | Method::Speed => {
-                m.t.norm() <= 0.15 + FASTEST_WALK * (t - kf.t).max(0.0)
-            }
-            _ => step.t.norm() <= 0.15 + FASTEST_WALK * dt,
+            Method::Floor | Method::Speed => m.t.norm() <= farthest(t - kf.t),
+            _ => step.t.norm() <= farthest(dt),
         };
         world.t.iter().all(|x| x.is_finite())
             && turn_deg(&world.r).is_finite()
@@ -652,7 +654,7 @@ impl Odometry {
         // The floor near the camera shows a walk long before the far view has the parallax the
         // essential matrix needs: measure it there first, with the rotation as found (a walk
         // that is not measured before the next keyframe is lost).
-        let longest = 0.15 + FASTEST_WALK * (t - kf.t).max(0.0);
+        let longest = farthest(t - kf.t);
         let all = vec![true; pairs.len()];
         if let Some(m) = self.floor_translation(kf, &pairs, &all, &pure.motion.r, longest)
             && m.t.norm() > 0.0
@@ -928,7 +930,7 @@ impl Odometry {
         essential: &Essential,
         t: f64,
     ) -> Option<Motion> {
-        let longest = 0.15 + FASTEST_WALK * (t - kf.t).max(0.0);
+        let longest = farthest(t - kf.t);
         self.floor_translation(kf, pairs, &essential.inlier, &essential.r, longest)
     }
 
@@ -1035,10 +1037,9 @@ impl Odometry {
         let [e1, e2] = level(r);
         let solve = |idx: &mut dyn Iterator<Item = usize>| fit_level(&floor, idx, [e1, e2]);
         // Consensus over single floor corners (each fixes both unknowns), drawn the same way
-        // every time. A short walk
-        // moves the floor's corners by little more than the tolerance, so many motions explain
-        // as many corners: they are told apart by how closely they do (MSAC's truncated
-        // squared error), not only by how many.
+        // every time. A short walk moves the floor's corners by little more than the
+        // tolerance, so many motions explain as many corners: they are told apart by how
+        // closely they do (MSAC's truncated squared error), not only by how many.
         let cost = |floor: &[(Vector3<f64>, [f64; 2])], t: &Vector3<f64>| -> f64 {
             floor
                 .iter()
@@ -1150,6 +1151,7 @@ impl Odometry {
         // is given the same level walk as the floor: with a free height it had one unknown
         // more, fitted the noise of a short walk better, and threw away floors truly seen.
         let floor_cost = cost(&turned(&rot), &t);
+        let walk = level(&rot);
         let wall_cost = (-3..=3)
             .map(|k| {
                 let a = (k as f64 * 20.0).to_radians();
@@ -1160,7 +1162,7 @@ impl Odometry {
                     .iter()
                     .map(|(x, q)| (rot * (x / x.dot(&n).max(1e-6)), *q))
                     .collect();
-                self.plane_cost(&wall, tolerance, level(&rot))
+                self.plane_cost(&wall, tolerance, walk)
             })
             .fold(f64::INFINITY, f64::min);
         if wall_cost < 0.8 * floor_cost {
