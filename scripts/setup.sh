@@ -19,11 +19,13 @@ done
 # System packages: a C toolchain for crates with C parts, Python for the scripts/ harnesses,
 # FFmpeg's and OpenCV's development files with clang for their bindings, and the ffmpeg
 # command, which tests use to make unusual videos; Chromium and its WebDriver, in which the tests
-# of `vti report` and `vti humaneval` open the pages they write (with a font for its screenshots).
+# of `vti report` and `vti humaneval` open the pages they write (with a font for its screenshots);
+# Slurm and munge, whose daemons a test of `vti batch --shard auto` starts on this machine alone
+# (scripts/slurm/start.sh: one node, no cgroups, every file in a temporary folder).
 packages=(build-essential pkg-config ca-certificates curl python3 python3-venv
   clang libclang-dev libopencv-dev ffmpeg chromium chromium-driver fonts-dejavu-core
   libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libswresample-dev
-  libavfilter-dev libavdevice-dev)
+  libavfilter-dev libavdevice-dev slurm-wlm munge)
 
 as_root() {
   if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi
@@ -68,6 +70,11 @@ if [ ! -e "$root/.deps/lib/libonnxruntime.so" ] || ! "$venv/bin/python" -c "impo
   mkdir -p "$root/.deps/lib"
   cp "$(ls "$venv"/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.1.* | head -1)" \
     "$root/.deps/lib/libonnxruntime.so"
+fi
+# The official OpenAI client, with which a test drives `vti serve` as users' scripts do.
+if ! "$venv/bin/python" -c "import openai" 2>/dev/null; then
+  echo "setup: installing openai 3.75.0 into .deps/venv" >&2
+  "$venv/bin/pip" install --quiet --disable-pip-version-check openai==3.75.0 >&2
 fi
 # vti's per-user data directory: copies of METEOR's data and of libonnxruntime.so, so that an
 # installed vti (cargo install) works without this checkout.

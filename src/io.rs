@@ -10,7 +10,7 @@ use std::io::{self, BufRead, BufReader, BufWriter, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::record::{Record, to_line};
+use crate::record::{Record, RecordReader, to_line};
 use crate::workdir::Pending;
 
 /// Opens an input for reading; `-` is stdin.
@@ -49,6 +49,18 @@ pub fn or_stdin(inputs: Vec<PathBuf>) -> Vec<PathBuf> {
     } else {
         inputs
     }
+}
+
+/// Every record of the files `paths` (stdin when none, or for `-`), in order.
+pub fn read_records(paths: &[PathBuf]) -> Result<Vec<Record>> {
+    let mut records = Vec::new();
+    for path in or_stdin(paths.to_vec()) {
+        let mut reader = RecordReader::new(open_input(&path)?, &path);
+        while let Some((_, r)) = reader.next_record()? {
+            records.push(r);
+        }
+    }
+    Ok(records)
 }
 
 /// Where a stage writes its output.

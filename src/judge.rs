@@ -250,6 +250,7 @@ impl Judge {
                 .as_deref()
                 .filter(|k| !k.is_empty())
                 .ok_or_else(|| unusable("has no keyframes to show the judge"))?;
+            record.keyframe_events().map_err(|why| unusable(&why))?;
             parts.push(ContentPart::Text {
                 text: "The keyframes of the walk, in order:".into(),
             });
@@ -298,6 +299,7 @@ impl Judge {
             max_completion_tokens: None,
             n: None,
             stream: None,
+            stream_options: None,
             response_format: self.format.body(),
             vti: None,
         })
@@ -324,50 +326,35 @@ pub fn score_of(record: &Record) -> Option<u8> {
 
 impl Stage for Judge {
     fn apply(&mut self, record: &mut Record, cx: &Context) -> Result<()> {
-        self.judge(record, cx.workdir)
+        let quality = self.quality(record, cx.workdir)?;
+        record.extra.insert("quality".into(), quality);
+        Ok(())
     }
 
     /// Up to `concurrency` records judged at once.
     fn apply_batch(&mut self, records: &mut [&mut Record], cx: &Context) -> Vec<Result<()>> {
         let this: &Judge = self;
-        let work = cx.workdir;
-        let queue = std::sync::Mutex::new(records.iter_mut().enumerate());
-        let out: Vec<std::sync::Mutex<Option<Result<()>>>> =
-            (0..queue.lock().map(|q| q.len()).unwrap_or(0))
-                .map(|_| std::sync::Mutex::new(None))
-                .collect();
-        std::thread::scope(|scope| {
-            for _ in 0..this.concurrency.clamp(1, out.len().max(1)) {
-                scope.spawn(|| {
-                    loop {
-                        let next = queue.lock().unwrap_or_else(|p| p.into_inner()).next();
-                        let Some((i, r)) = next else { break };
-                        let done = this.judge(r, work);
-                        *out[i].lock().unwrap_or_else(|p| p.into_inner()) = Some(done);
-                    }
-                });
-            }
-        });
-        out.into_iter()
-            .map(|o| {
-                o.into_inner()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .unwrap_or(Ok(()))
-            })
+        let qualities =
+            crate::parallel::map_on(records, this.concurrency, |r| this.quality(r, cx.workdir));
+        records
+            .iter_mut()
+            .zip(qualities)
+            .map(|(r, q)| q.map(|q| drop(r.extra.insert("quality".into(), q))))
             .collect()
     }
 }
 
 impl Judge {
-    /// Writes the judge's score of `record` into it.
-    fn judge(&self, record: &mut Record, work: &Path) -> Result<()> {
+    /// The judge's verdict on `record`, its `quality` field: a score and a reason, or no score
+    /// and why.
+    fn quality(&self, record: &Record, work: &Path) -> Result<Value> {
         let req = self.request(record, work)?;
         let answer = self
             .client
             .complete(&req, &|a: &ChatResponse| verdict(a.text()?).map(|_| ()));
         let judge =
             json!({"model": self.model, "endpoint": self.client.url(), "input": self.input_name()});
-        let quality = match answer {
+        Ok(match answer {
             Ok(done) => {
                 let v = done
                     .response
@@ -380,9 +367,7 @@ impl Judge {
                 }
             }
             Err(e) => json!({"score": null, "error": e.to_string(), "judge": judge}),
-        };
-        record.extra.insert("quality".into(), quality);
-        Ok(())
+        })
     }
 }
 

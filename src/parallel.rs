@@ -1,6 +1,10 @@
-//! Splitting independent work over the machine's cores.
+//! Splitting independent work over threads: the thread count (`--threads`) and the one bounded
+//! worker pool everything uses, for work on the cores (metrics, tokenising) and for work that
+//! waits (requests to an API, videos of a batch).
 
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc;
 
 /// Threads asked for (`--threads`); 0: all cores.
 static THREADS: AtomicUsize = AtomicUsize::new(0);
@@ -21,9 +25,94 @@ pub fn threads() -> usize {
     }
 }
 
-/// Maps `f` over `items` on all cores, keeping the order. The items are handed out in small
-/// batches as threads come free, so that a thread with easy items, or a core that other work
-/// releases, does not sit idle while another thread finishes a large share.
+/// Runs `work` over `items` on at most `workers` threads, handing out one item at a time as a
+/// thread comes free. Each thread first makes its own state with `init` (a speaker that loads a
+/// model, say), on that thread; an error there ends the pool and is returned. `done(i, result)`
+/// is called on the calling thread for item `i` as each finishes, in the order they finish;
+/// when it returns `false` no further item is handed out (the ones under way still finish).
+pub fn pool<T, S, R, E>(
+    items: &[T],
+    workers: usize,
+    init: impl Fn() -> Result<S, E> + Sync,
+    work: impl Fn(&mut S, &T) -> R + Sync,
+    mut done: impl FnMut(usize, R) -> bool,
+) -> Result<(), E>
+where
+    T: Sync,
+    R: Send,
+    E: Send,
+{
+    let workers = workers.clamp(1, items.len().max(1));
+    let next = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
+    let failed: Mutex<Option<E>> = Mutex::new(None);
+    std::thread::scope(|scope| {
+        // A worker hands over each result before it takes the next item, so that a `done` that
+        // says stop leaves at most one item under way per worker.
+        let (tx, rx) = mpsc::sync_channel::<(usize, R)>(0);
+        for _ in 0..workers {
+            let tx = tx.clone();
+            let (next, stop, failed, init, work) = (&next, &stop, &failed, &init, &work);
+            scope.spawn(move || {
+                let mut state = match init() {
+                    Ok(s) => s,
+                    Err(e) => {
+                        stop.store(true, Ordering::SeqCst);
+                        failed
+                            .lock()
+                            .unwrap_or_else(|p| p.into_inner())
+                            .get_or_insert(e);
+                        return;
+                    }
+                };
+                while !stop.load(Ordering::SeqCst) {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(item) = items.get(i) else { break };
+                    if tx.send((i, work(&mut state, item))).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        for (i, result) in rx {
+            if !done(i, result) {
+                stop.store(true, Ordering::SeqCst);
+            }
+        }
+    });
+    match failed.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+/// `f` of every item on at most `workers` threads, in the items' order.
+pub fn map_on<T: Sync, R: Send>(
+    items: &[T],
+    workers: usize,
+    f: impl Fn(&T) -> R + Sync,
+) -> Vec<R> {
+    let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
+    let finished = pool(
+        items,
+        workers,
+        || Ok::<(), std::convert::Infallible>(()),
+        |_, item| f(item),
+        |i, r| {
+            out[i] = Some(r);
+            true
+        },
+    );
+    let Ok(()) = finished;
+    out.into_iter()
+        .map(|r| r.expect("the pool runs every item when nothing stops it"))
+        .collect()
+}
+
+/// Maps `f` over `items` on [`threads`] threads, keeping the order. The items are handed out in
+/// small batches as threads come free, so that a thread with easy items, or a core that other
+/// work releases, does not sit idle while another thread finishes a large share.
 pub fn map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
     let threads = threads().min(items.len().max(1));
     if threads == 1 {
@@ -31,37 +120,81 @@ pub fn map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> 
     }
     let batch = items.len().div_ceil(16 * threads).max(1);
     let batches: Vec<&[T]> = items.chunks(batch).collect();
-    let next = AtomicUsize::new(0);
-    let work = || {
-        let mut done = Vec::new();
-        loop {
-            let b = next.fetch_add(1, Ordering::Relaxed);
-            let Some(chunk) = batches.get(b) else { break };
-            done.push((b, chunk.iter().map(&f).collect::<Vec<R>>()));
-        }
-        done
-    };
-    let mut done: Vec<(usize, Vec<R>)> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..threads).map(|_| s.spawn(work)).collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
-            .collect()
-    });
-    done.sort_unstable_by_key(|(b, _)| *b);
-    done.into_iter().flat_map(|(_, r)| r).collect()
+    map_on(&batches, threads, |chunk| chunk.iter().map(&f).collect::<Vec<R>>())
+        .into_iter()
+        .flatten()
+        .collect()
 }
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
     #[test]
     fn results_keep_the_order_of_the_items() {
         for n in [0, 1, 5, 100, 1001] {
             let items: Vec<usize> = (0..n).collect();
-            assert_eq!(
-                super::map(&items, |x| x * 2),
-                items.iter().map(|x| x * 2).collect::<Vec<_>>()
-            );
+            let twice: Vec<usize> = items.iter().map(|x| x * 2).collect();
+            assert_eq!(map(&items, |x| x * 2), twice);
+            for workers in [1, 3, 64] {
+                assert_eq!(map_on(&items, workers, |x| x * 2), twice);
+            }
         }
+    }
+
+    #[test]
+    fn the_pool_runs_at_most_its_workers_at_once_each_with_its_own_state() {
+        let busy = AtomicUsize::new(0);
+        let most = AtomicUsize::new(0);
+        let states = AtomicUsize::new(0);
+        let items: Vec<usize> = (0..40).collect();
+        let mut seen = Vec::new();
+        pool(
+            &items,
+            3,
+            || Ok::<usize, ()>(states.fetch_add(1, Ordering::SeqCst)),
+            |_, &i| {
+                let now = busy.fetch_add(1, Ordering::SeqCst) + 1;
+                most.fetch_max(now, Ordering::SeqCst);
+                std::thread::sleep(std::time::Duration::from_millis(2));
+                busy.fetch_sub(1, Ordering::SeqCst);
+                i
+            },
+            |i, r| {
+                assert_eq!(i, r);
+                seen.push(i);
+                true
+            },
+        )
+        .unwrap();
+        seen.sort_unstable();
+        assert_eq!(seen, items);
+        assert!(most.load(Ordering::SeqCst) <= 3);
+        assert_eq!(states.load(Ordering::SeqCst), 3);
+    }
+
+    #[test]
+    fn the_pool_stops_handing_out_items_when_told_and_reports_a_failed_start() {
+        let items: Vec<usize> = (0..100).collect();
+        let mut finished = 0;
+        pool(&items, 2, || Ok::<(), ()>(()), |_, &i| i, |_, _| {
+            finished += 1;
+            finished < 5
+        })
+        .unwrap();
+        // The two workers may each have one item under way when told to stop.
+        assert!((5..=7).contains(&finished), "{finished}");
+        let started = AtomicUsize::new(0);
+        let e = pool(
+            &items,
+            4,
+            || match started.fetch_add(1, Ordering::SeqCst) {
+                0 => Err("no model"),
+                _ => Ok(()),
+            },
+            |_, &i| i,
+            |_, _| true,
+        );
+        assert_eq!(e, Err("no model"));
     }
 }

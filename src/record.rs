@@ -611,11 +611,79 @@ impl Record {
     pub fn route(&self) -> Option<Vec<Move>> {
         Some(moves(self.events.as_deref()?, self.action_space?))
     }
+
+    /// The event each keyframe closes (`None` for the start), one per keyframe. Keyframes
+    /// written by `vti keyframes` name it in `event`; where that field is missing (records
+    /// written by hand, by other tools or by an older vti) the layout's rule gives it:
+    /// keyframe 0 is the start and keyframe i+1 closes event i, which needs exactly one
+    /// keyframe more than events. A record without events closes none. The error says why the
+    /// keyframes do not fit the events.
+    pub fn keyframe_events(&self) -> std::result::Result<Vec<Option<usize>>, String> {
+        let keyframes = self.keyframes.as_deref().unwrap_or_default();
+        let Some(events) = self.events.as_deref() else {
+            return Ok(keyframes.iter().map(|k| k.event).collect());
+        };
+        let fits = keyframes.len() == events.len() + 1;
+        keyframes
+            .iter()
+            .enumerate()
+            .map(|(k, kf)| match kf.event {
+                Some(e) if e < events.len() => Ok(Some(e)),
+                Some(e) => Err(format!(
+                    "keyframe {k} closes event {e}, but the record has {} events",
+                    events.len()
+                )),
+                None if k == 0 => Ok(None),
+                None if fits => Ok(Some(k - 1)),
+                None => Err(format!(
+                    "keyframe {k} names no event, and its {} keyframes do not fit its {} events \
+                     (keyframe i+1 closes event i: one keyframe more than events); give each \
+                     keyframe its event, or run vti keyframes again",
+                    keyframes.len(),
+                    events.len()
+                )),
+            })
+            .collect()
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn keyframes_without_event_close_the_events_in_order() {
+        let event = |text: &str| {
+            serde_json::from_value::<Event>(serde_json::json!(
+                {"kind": "forward", "count": 2, "start_step": 0, "end_step": 1,
+                 "forward_m": 0.5, "turn_deg": 0.0, "text": text}
+            ))
+            .unwrap()
+        };
+        let mut r = Record::new("r");
+        r.events = Some(vec![event("a"), event("b")]);
+        r.keyframes = Some(vec![
+            Keyframe::new(0, None),
+            Keyframe::new(2, None),
+            Keyframe::new(4, None),
+        ]);
+        assert_eq!(r.keyframe_events(), Ok(vec![None, Some(0), Some(1)]));
+        // Named events win over the rule.
+        r.keyframes.as_mut().unwrap()[2].event = Some(0);
+        assert_eq!(r.keyframe_events(), Ok(vec![None, Some(0), Some(0)]));
+        // One keyframe too many: the rule places none of those without an event.
+        r.keyframes.as_mut().unwrap().push(Keyframe::new(6, None));
+        let e = r.keyframe_events().unwrap_err();
+        assert!(e.contains("keyframe 1 names no event") && e.contains("4 keyframes"), "{e}");
+        for k in 1..3 {
+            r.keyframes.as_mut().unwrap()[k].event = Some(k - 1);
+        }
+        r.keyframes.as_mut().unwrap()[3].event = Some(2);
+        let e = r.keyframe_events().unwrap_err();
+        assert!(e.contains("closes event 2, but the record has 2 events"), "{e}");
+        r.events = None;
+        assert_eq!(r.keyframe_events().unwrap().len(), 4);
+    }
 
     #[test]
     fn unknown_fields_survive_a_round_trip_at_every_level() {

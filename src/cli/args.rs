@@ -15,7 +15,8 @@ use crate::perception::vo;
 use crate::preset::Preset;
 use crate::record::Record;
 use crate::speaker::api::{ApiOptions, ApiSpeaker, ImageFormat, PromptKind};
-use crate::speaker::vlm::{Frames, Layout, UseVtmod, VlmOptions, VlmSpeaker};
+use crate::model_inputs::{Frames, Layout};
+use crate::speaker::vlm::{UseVtmod, VlmOptions, VlmSpeaker};
 use crate::speaker::{BuiltinSpeaker, Speaker, Style};
 use crate::track::{self, Cuts, Depth, Intrinsics};
 use crate::video::Sampling;
@@ -544,35 +545,38 @@ pub(super) fn api_summary(api: &ApiSpeaker) -> String {
     )
 }
 
+impl DeviceArg {
+    /// The device (the first GPU for `cuda`).
+    pub(super) fn device(self) -> anyhow::Result<candle_core::Device> {
+        Ok(match self {
+            DeviceArg::Cpu => candle_core::Device::Cpu,
+            DeviceArg::Cuda => candle_core::Device::new_cuda(0).context(
+                "cannot use CUDA (vti must be built with --features cuda, on a machine with a GPU)",
+            )?,
+        })
+    }
+}
+
+impl DTypeArg {
+    /// The candle dtype.
+    pub(super) fn dtype(self) -> candle_core::DType {
+        match self {
+            DTypeArg::F32 => candle_core::DType::F32,
+            DTypeArg::Bf16 => candle_core::DType::BF16,
+        }
+    }
+}
+
 /// The device, and the dtype asked for or the device's default (f32 on the CPU, bf16 on CUDA).
 pub(super) fn device_and_dtype(
     device: DeviceArg,
     dtype: Option<DTypeArg>,
 ) -> anyhow::Result<(candle_core::Device, candle_core::DType)> {
-    let d = match device {
-        DeviceArg::Cpu => candle_core::Device::Cpu,
-        DeviceArg::Cuda => candle_core::Device::new_cuda(0).context(
-            "cannot use CUDA (vti must be built with --features cuda, on a machine with a GPU)",
-        )?,
-    };
-    let t = match dtype.unwrap_or(match device {
+    let t = dtype.unwrap_or(match device {
         DeviceArg::Cpu => DTypeArg::F32,
         DeviceArg::Cuda => DTypeArg::Bf16,
-    }) {
-        DTypeArg::F32 => candle_core::DType::F32,
-        DTypeArg::Bf16 => candle_core::DType::BF16,
-    };
-    Ok((d, t))
-}
-
-/// The precision a checkpoint's `trainer_state.json` records (`f32`, `bf16`), for a resumed run
-/// to keep.
-pub(super) fn recorded_dtype(name: Option<&str>) -> Option<DTypeArg> {
-    match name {
-        Some("bf16") => Some(DTypeArg::Bf16),
-        Some("f32") => Some(DTypeArg::F32),
-        _ => None,
-    }
+    });
+    Ok((device.device()?, t.dtype()))
 }
 
 /// The text of a `--prompt-file`, trailing whitespace removed; an empty one is an error.

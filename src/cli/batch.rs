@@ -1,24 +1,14 @@
 //! `vti batch`: many videos, sharded and resumable.
 
-use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::Instant;
 
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use serde_json::json;
-
-use crate::batch::{self, Item, Outcome, Shard, Store};
-use crate::edtc::{self, Compress};
-use crate::keyframe_images::KeyframeImages;
+use crate::batch::{self, Batch, Shard, Store};
+use crate::edtc;
+use crate::method::Method;
 use crate::preset::Preset;
-use crate::record::Record;
-use crate::speaker::Describe;
-use crate::stage::{Context, Quiet, Stage};
-use crate::track::{self, Intrinsics};
-use crate::vtp::{self, Render};
 
 use super::args::{ApiArgs, SpeakerArg, StyleArg, VideoArgs, VlmArgs, api_summary, speaker};
+use super::{Bars, Globals};
 
 pub(super) const HELP: &str = "\
 Runs `vti video` over many videos: every video below a folder, the files a glob names (quote it:
@@ -28,7 +18,11 @@ paths are relative to the manifest.
 
 --shard I/N takes the I-th of N shares (counted from 1; by a hash of each video's id, so adding
 videos does not move the others), so that the jobs of a Slurm array or a Kubernetes indexed job
-split the work with no coordination; they may share one --out folder. Each finished video is
+split the work with no coordination; they may share one --out folder. --shard auto reads the
+share from the scheduler: a Slurm array task's SLURM_ARRAY_TASK_ID among SLURM_ARRAY_TASK_COUNT
+(from SLURM_ARRAY_TASK_MIN), or a Kubernetes indexed job's JOB_COMPLETION_INDEX among --shards N
+(the job's completions, which Kubernetes does not tell its pods); examples/slurm/ and
+examples/k8s/ hold a job script and a job for each. Each finished video is
 stored at once and atomically in OUT/items/ (its records, one per segment of the video; a video
 that fails is stored with its reason and the others go on); a rerun skips finished videos and
 tries failed ones again, so a killed batch resumes where it stopped. After each run
@@ -46,7 +40,8 @@ pub(super) const EXAMPLES: &str = "\
 Examples:
   vti batch tours/ --out runs/tours
   vti batch 'tours/*.mp4' --out runs/tours --jobs 4
-  vti batch manifest.csv --out runs/yt --shard $SLURM_ARRAY_TASK_ID/16";
+  vti batch manifest.csv --out runs/yt --shard 3/16
+  sbatch --array=0-15 examples/slurm/batch.sbatch      (runs vti batch ... --shard auto)";
 
 #[derive(Debug, clap::Args)]
 pub(super) struct Args {
@@ -56,15 +51,26 @@ pub(super) struct Args {
     /// The output folder (created; shared by all shards and reruns).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// Take the I-th of N shares of the videos.
-    #[arg(long, value_name = "I/N", default_value = "1/1")]
-    shard: Shard,
-    /// Videos processed at once [default: half the cores, at least one].
+    /// Take the I-th of N shares of the videos, or `auto`: the share a Slurm array task or a
+    /// Kubernetes indexed job is.
+    #[arg(long, value_name = "I/N|auto", default_value = "1/1")]
+    shard: ShardArg,
+    /// The number of shares for --shard auto in a Kubernetes indexed job (its completions); in
+    /// a Slurm array, if given, the array's size.
+    #[arg(long, value_name = "N")]
+    shards: Option<u64>,
+    /// Videos processed at once [default: half of --threads or the cores, at least one].
     #[arg(long, value_name = "N")]
     jobs: Option<usize>,
     /// The reading of the method every stage follows.
     #[arg(long, value_enum, default_value = "reference")]
     preset: Preset,
+    /// EDTC's preset, instead of --preset's.
+    #[arg(long, value_enum, value_name = "PRESET")]
+    edtc: Option<edtc::Preset>,
+    /// How the prompts are drawn, instead of --preset's.
+    #[arg(long, value_enum, value_name = "PRESET")]
+    prompts: Option<Preset>,
     /// Instruction style.
     #[arg(long, value_enum, default_value = "auto")]
     style: StyleArg,
@@ -79,86 +85,44 @@ pub(super) struct Args {
     api: ApiArgs,
 }
 
-/// The track options for `item`: the command line's, with the manifest's camera and extent.
-fn options_for(base: &track::Options, item: &Item) -> track::Options {
-    let mut opts = base.clone();
-    if let Some(k) = item.intrinsics {
-        opts.intrinsics = Intrinsics::Explicit(k);
-    } else if let Some(f) = item.fov {
-        opts.intrinsics = Intrinsics::Fov(f);
-    }
-    if let Some(h) = item.eye_height {
-        opts.odometry.eye_height = h;
-    }
-    opts.start = item.start.or(opts.start);
-    opts.end = item.end.or(opts.end);
-    opts
+/// `--shard`: a share, or the scheduler's.
+#[derive(Debug, Clone, Copy)]
+enum ShardArg {
+    Auto,
+    Given(Shard),
 }
 
-/// One job's stages: the speaker is made once, the rest per video. A video with shot cuts gives
-/// one record per segment (`--cuts`), each described on its own.
-struct Job<'a> {
-    args: &'a Args,
-    base: track::Options,
-    describe: Describe,
-}
-
-impl Job<'_> {
-    fn run(&mut self, item: &Item, store: &Store) -> crate::Result<Vec<Record>> {
-        let workdir = store.workdir();
-        let cx = Context::new(&workdir, &Quiet);
-        let opts = options_for(&self.base, item);
-        let clock = Instant::now();
-        let segments = track::track_segments(&item.video, &item.id, &opts, &Quiet)?;
-        // Tracking is one pass over the video: its time is shared by the segments.
-        let track_s = clock.elapsed().as_secs_f64() / segments.len().max(1) as f64;
-        let mut records = Vec::with_capacity(segments.len());
-        for tracked in segments {
-            let mut record = tracked.record;
-            record.extra.insert(
-                "camera_path".into(),
-                json!(
-                    tracked
-                        .frames
-                        .iter()
-                        .map(|f| json!({"t": f.t, "frame": f.index, "pose": f.pose,
-                        "method": format!("{:?}", f.method).to_lowercase()}))
-                        .collect::<Vec<_>>()
-                ),
-            );
-            let mut seconds = BTreeMap::from([("track".to_string(), track_s)]);
-            let mut stages: Vec<(&str, Box<dyn Stage>)> = vec![
-                (
-                    "keyframes",
-                    Box::new(Compress::new(edtc::Preset::from(self.args.preset))),
-                ),
-                ("frames", Box::new(KeyframeImages { opts: opts.clone() })),
-                (
-                    "render",
-                    Box::new(Render {
-                        opts: vtp::Options {
-                            preset: self.args.preset,
-                            ..vtp::Options::default()
-                        },
-                    }),
-                ),
-            ];
-            for (name, stage) in &mut stages {
-                let clock = Instant::now();
-                stage.apply(&mut record, &cx)?;
-                seconds.insert(name.to_string(), clock.elapsed().as_secs_f64());
-            }
-            let clock = Instant::now();
-            self.describe.apply(&mut record, &cx)?;
-            seconds.insert("describe".into(), clock.elapsed().as_secs_f64());
-            batch::annotate(&mut record, item, &seconds);
-            records.push(record);
+impl std::str::FromStr for ShardArg {
+    type Err = String;
+    fn from_str(s: &str) -> Result<ShardArg, String> {
+        match s {
+            "auto" => Ok(ShardArg::Auto),
+            _ => s.parse().map(ShardArg::Given),
         }
-        Ok(records)
     }
 }
 
-pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
+impl Args {
+    /// This job's share of the videos.
+    fn shard(&self) -> anyhow::Result<Shard> {
+        match self.shard {
+            ShardArg::Given(s) if self.shards.is_some_and(|n| n != s.count) => anyhow::bail!(
+                "--shards {} does not fit --shard {}/{}",
+                self.shards.unwrap_or_default(),
+                s.index,
+                s.count
+            ),
+            ShardArg::Given(s) => Ok(s),
+            ShardArg::Auto => {
+                let var = |name: &str| std::env::var(name).ok();
+                Shard::from_scheduler(&var, self.shards).map_err(anyhow::Error::msg)
+            }
+        }
+    }
+}
+
+pub(super) fn run(args: Args, g: &Globals) -> anyhow::Result<()> {
+    let shard = args.shard()?;
     let items = batch::discover(&args.inputs)?;
     if items.is_empty() {
         anyhow::bail!(
@@ -171,110 +135,67 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
         );
     }
     let store = Store::open(&args.out)?;
-    let mine: Vec<&Item> = items.iter().filter(|i| args.shard.takes(&i.id)).collect();
-    let todo: Vec<&Item> = mine
-        .iter()
-        .copied()
-        .filter(|i| !store.is_done(&i.id))
-        .collect();
-    let skipped = mine.len() - todo.len();
-    let jobs = args
-        .jobs
-        .unwrap_or_else(|| (std::thread::available_parallelism().map_or(1, |n| n.get()) / 2).max(1))
-        .clamp(1, todo.len().max(1));
-    let bar = ProgressBar::with_draw_target(Some(todo.len() as u64), ProgressDrawTarget::stderr());
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} videos, {elapsed} (ETA {eta}) {msg}",
-        )
-        .map_err(|e| anyhow::anyhow!("{e}"))?
-        .progress_chars("=> "),
-    );
-    bar.set_prefix(format!("batch {}/{}", args.shard.index, args.shard.count));
     let api = match args.speaker {
         SpeakerArg::Api => Some(args.api.load(&args.vlm)?),
         _ => None,
     };
-    let clock = Instant::now();
-    let next = AtomicUsize::new(0);
-    let (tx, rx) = std::sync::mpsc::channel::<(&Item, Outcome)>();
-    let mut failed_now = 0;
-    let stored: anyhow::Result<()> = std::thread::scope(|scope| {
-        let mut handles = Vec::new();
-        for _ in 0..jobs {
-            let (tx, next, todo, store, args, api) =
-                (tx.clone(), &next, &todo, &store, &args, &api);
-            handles.push(scope.spawn(move || -> anyhow::Result<()> {
-                let speaker = speaker(args.speaker, &args.vlm, api.as_ref(), args.preset)?;
-                let mut job = Job {
-                    args,
-                    base: args.video.options(),
-                    describe: Describe {
-                        speaker,
-                        style: args.style.style(),
-                        compress: None,
-                    },
-                };
-                loop {
-                    let k = next.fetch_add(1, Ordering::SeqCst);
-                    let Some(item) = todo.get(k) else {
-                        return Ok(());
-                    };
-                    let outcome = match job.run(item, store) {
-                        Ok(records) => Outcome::Done(records),
-                        Err(e) => Outcome::Failed(e.to_string()),
-                    };
-                    if tx.send((item, outcome)).is_err() {
-                        return Ok(());
-                    }
-                }
-            }));
-        }
-        drop(tx);
-        for (item, outcome) in rx {
-            if let Outcome::Failed(why) = &outcome {
-                failed_now += 1;
-                bar.suspend(|| eprintln!("vti: {why}"));
-                if g.fail_fast {
-                    store.put(item, &outcome)?;
-                    anyhow::bail!("stopped at the first failure (--fail-fast)");
-                }
-            }
-            store.put(item, &outcome)?;
-            bar.inc(1);
-        }
-        for h in handles {
-            h.join()
-                .map_err(|_| anyhow::anyhow!("a batch job stopped unexpectedly"))??;
-        }
-        Ok(())
-    });
-    bar.finish_and_clear();
+    let job = Batch {
+        items: &items,
+        shard,
+        jobs: args
+            .jobs
+            .unwrap_or_else(|| (crate::parallel::threads() / 2).max(1)),
+        method: Method {
+            track: args.video.options(),
+            edtc: args.edtc.unwrap_or(edtc::Preset::from(args.preset)),
+            prompts: args.prompts.unwrap_or(args.preset),
+        },
+        style: args.style.style(),
+        fail_fast: g.fail_fast,
+    };
+    let make_speaker = || {
+        speaker(args.speaker, &args.vlm, api.as_ref(), args.preset)
+            .map_err(|e| crate::Error::Usage(format!("{e:#}")))
+    };
+    let bars = Bars::default();
+    let report = batch::run(&job, &store, &make_speaker, &bars);
+    drop(bars);
     if let Some(a) = &api {
         eprintln!("{}", api_summary(a));
     }
-    stored?;
-    let summary = store.collect(&items)?;
-    let ran = todo.len();
-    let took = clock.elapsed().as_secs_f64();
-    eprintln!(
-        "batch {}/{}: {ran} videos run ({failed_now} failed), {skipped} already done, in {took:.1} s{}; \
+    let report = report?;
+    eprintln!("{}", said(shard, &report, &args.out));
+    if report.failed > 0 {
+        return Err(super::Reported.into());
+    }
+    Ok(())
+}
+
+/// The run's line on stderr: this shard's videos, and where all shards stand.
+fn said(shard: Shard, report: &batch::Report, out: &std::path::Path) -> String {
+    let summary = &report.summary;
+    let rate = if report.ran > 0 {
+        format!(
+            " ({:.2} s per video, {} jobs)",
+            report.seconds / report.ran as f64,
+            report.jobs
+        )
+    } else {
+        String::new()
+    };
+    format!(
+        "batch {}/{}: {} videos run ({} failed), {} already done, in {:.1} s{rate}; \
          all shards: {} of {} done, {} failed, {} pending ({})",
-        args.shard.index,
-        args.shard.count,
-        if ran > 0 {
-            format!(" ({:.2} s per video, {jobs} jobs)", took / ran as f64)
-        } else {
-            String::new()
-        },
+        shard.index,
+        shard.count,
+        report.ran,
+        report.failed,
+        report.skipped,
+        report.seconds,
         summary["done"],
         summary["items"],
         summary["failed"],
         summary["pending"],
-        args.out.join("summary.json").display(),
-    );
-    if failed_now > 0 {
-        return Err(super::Reported.into());
-    }
-    Ok(())
+        out.join("summary.json").display(),
+    )
 }

@@ -163,13 +163,13 @@ pub(super) fn run(cmd: Command, g: &super::Globals) -> anyhow::Result<()> {
             return Ok(());
         }
         Command::Export(Export::Authors(a)) => {
-            let records = read_all(a.records)?;
+            let records = crate::io::read_records(&a.records)?;
             let n = authors::export(&records, &g.workdir(), &a.out)?;
             eprintln!("vti: wrote {n} episodes to {}", a.out.display());
             return Ok(());
         }
         Command::Export(Export::Vlnce(a)) => {
-            let records = read_all(a.records)?;
+            let records = crate::io::read_records(&a.records)?;
             let done = crate::datasets::vlnce::export(&a.template, &records, &a.out)?;
             eprintln!(
                 "vti: wrote {} episodes with generated instructions to {} ({} without one left out)",
@@ -201,16 +201,4 @@ pub(super) fn run(cmd: Command, g: &super::Globals) -> anyhow::Result<()> {
     }
     out.finish()?;
     Ok(())
-}
-
-/// Every record of `paths` (stdin when none).
-fn read_all(paths: Vec<PathBuf>) -> anyhow::Result<Vec<crate::record::Record>> {
-    let mut records = Vec::new();
-    for path in crate::io::or_stdin(paths) {
-        let mut reader = crate::record::RecordReader::new(crate::io::open_input(&path)?, &path);
-        while let Some((_, r)) = reader.next_record()? {
-            records.push(r);
-        }
-    }
-    Ok(records)
 }

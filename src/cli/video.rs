@@ -2,13 +2,11 @@
 
 use std::path::PathBuf;
 
-use crate::edtc::{self, Compress};
-use crate::keyframe_images::KeyframeImages;
+use crate::edtc;
+use crate::method::Method;
 use crate::preset::Preset;
 use crate::speaker::Describe;
 use crate::stage::Pipeline;
-use crate::track::Track;
-use crate::vtp::{self, Render};
 
 use super::args::{
     ApiArgs, Format, SpeakerArg, StyleArg, VideoArgs, VlmArgs, api_summary, speaker,
@@ -93,24 +91,16 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
         _ => None,
     };
     let speaker = speaker(args.speaker, &args.vlm, api.as_ref(), args.preset)?;
-    let opts = args.video.options();
-    let edtc = args.edtc.unwrap_or(edtc::Preset::from(args.preset));
-    let mut pipeline = Pipeline::videos(vec![
-        Box::new(Track::new(opts.clone())),
-        Box::new(Compress::new(edtc)),
-        Box::new(KeyframeImages { opts }),
-        Box::new(Render {
-            opts: vtp::Options {
-                preset: args.prompts.unwrap_or(args.preset),
-                ..vtp::Options::default()
-            },
-        }),
-        Box::new(Describe {
-            speaker,
-            style: args.style.style(),
-            compress: None,
-        }),
-    ]);
+    let method = Method {
+        track: args.video.options(),
+        edtc: args.edtc.unwrap_or(edtc::Preset::from(args.preset)),
+        prompts: args.prompts.unwrap_or(args.preset),
+    };
+    let mut pipeline = Pipeline::videos(method.stages(Describe {
+        speaker,
+        style: args.style.style(),
+        compress: None,
+    }));
     let format = args.format;
     let ran = super::run_pipeline(
         g,

@@ -736,11 +736,7 @@ mod span_tests {
     }
 }
 
-fn cores() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
-}
-
-/// Runs `each` over spans of whole lines on all cores and joins the results in order. A token
+/// Runs `each` over spans of whole lines on vti's threads and joins the results in order. A token
 /// starts at every line's start (the previous line ends with a newline token) unless a token
 /// spans the line break: then a span does not end where the next begins, and the text is
 /// processed in one go.
@@ -831,7 +827,7 @@ pub fn tokenize_captions<S: AsRef<str>>(captions: &[S]) -> Vec<String> {
         }
         push_normalised(&mut joined, c.as_ref());
     }
-    let spans = in_line_spans(&joined, cores(), |a, b| {
+    let spans = in_line_spans(&joined, crate::parallel::threads(), |a, b| {
         let mut lines = vec![Line::default()];
         let mut lower = String::new();
         let end = scan(&joined, a, b, |t| {

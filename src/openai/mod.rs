@@ -35,12 +35,15 @@ pub struct ChatRequest {
     /// The most tokens of the answer (OpenAI's newer name).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_completion_tokens: Option<usize>,
-    /// How many answers; vti asks for one.
+    /// How many answers (choices); vti asks for one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub n: Option<usize>,
-    /// Streaming, which vti does not use (`vti serve` refuses `true`).
+    /// Streaming: the answer as server-sent events of chunks (vti's clients do not ask for it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stream: Option<bool>,
+    /// Streaming's options (`{"include_usage": true}` adds a last chunk with the usage).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stream_options: Option<serde_json::Value>,
     /// The answer's form (`{"type": "json_object"}`, a JSON schema, …), as the server spells
     /// it: servers differ ([`crate::judge::Format`]); `vti serve` takes only `text`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -292,6 +295,7 @@ mod tests {
             max_completion_tokens: None,
             n: None,
             stream: None,
+            stream_options: None,
             response_format: None,
             vti: Some(VtiExtension {
                 masks: Some(vec![None]),

@@ -213,6 +213,9 @@ fn keyframes_section(b: &mut String, record: &Record, images: &[KeyframeFiles]) 
         return;
     };
     b.push_str("<div class=\"keyframes\">\n");
+    let closes = record
+        .keyframe_events()
+        .unwrap_or_else(|_| keyframes.iter().map(|k| k.event).collect());
     for (k, (kf, files)) in keyframes.iter().zip(images).enumerate() {
         b.push_str("<figure class=\"keyframe\">\n<div class=\"pair\">\n");
         for (file, what) in [(&files.image, "view"), (&files.overlay, "with prompts")] {
@@ -228,7 +231,7 @@ fn keyframes_section(b: &mut String, record: &Record, images: &[KeyframeFiles]) 
             b.push_str("<p class=\"none\">no image</p>\n");
         }
         b.push_str("</div>\n");
-        let event = match kf.event {
+        let event = match closes[k] {
             None => " · start".to_string(),
             Some(e) => match record.events.as_ref().and_then(|events| events.get(e)) {
                 Some(ev) => format!(" · end of event {e}: {}", ev.text),

@@ -54,6 +54,7 @@ impl Head {
 /// An answer to send.
 struct Reply {
     status: u16,
+    content_type: &'static str,
     body: Vec<u8>,
     headers: Vec<(&'static str, String)>,
 }
@@ -62,6 +63,7 @@ impl Reply {
     fn json(status: u16, value: &impl serde::Serialize) -> Reply {
         Reply {
             status,
+            content_type: "application/json",
             body: serde_json::to_vec(value).unwrap_or_default(),
             headers: Vec::new(),
         }
@@ -337,52 +339,116 @@ fn read_body(
     Ok(body)
 }
 
-/// A chat completion for `body`: checked and prepared here, answered by the model's thread.
+/// A chat completion for `body`: checked and prepared here, answered by the model's thread
+/// (each of `n` choices a request of its own, choice i sampled with the seed plus i, so that
+/// they are batched together and each is what it would be alone).
 fn chat(body: &[u8], shared: &Shared) -> Result<Reply, Refusal> {
     let parsed = request::parse(body, shared)?;
-    let (tx, rx) = mpsc::channel();
-    let queued = shared.queue.push(Job {
-        prepared: parsed.prepared,
-        sampling: parsed.sampling,
-        reply: tx,
-    });
-    if !queued {
-        return Err(refuse(503, "the server is shutting down"));
+    let mut waiting = Vec::with_capacity(parsed.choices);
+    for i in 0..parsed.choices {
+        let (tx, rx) = mpsc::channel();
+        let mut sampling = parsed.sampling;
+        sampling.seed = sampling.seed.wrapping_add(i as u64);
+        let queued = shared.queue.push(Job {
+            prepared: parsed.prepared.clone(),
+            sampling,
+            reply: tx,
+        });
+        if !queued {
+            return Err(refuse(503, "the server is shutting down"));
+        }
+        waiting.push(rx);
     }
-    let answer = rx
-        .recv()
-        .map_err(|_| refuse(500, "the model failed on this request"))??;
+    let mut answers = Vec::with_capacity(waiting.len());
+    for rx in waiting {
+        answers.push(
+            rx.recv()
+                .map_err(|_| refuse(500, "the model failed on this request"))??,
+        );
+    }
     let n = COMPLETIONS.fetch_add(1, Ordering::Relaxed);
     let created = super::unix_now();
-    let (p, c) = (answer.prompt_tokens as u64, answer.completion_tokens as u64);
+    let p = answers.first().map_or(0, |a| a.prompt_tokens as u64);
+    let c: u64 = answers.iter().map(|a| a.completion_tokens as u64).sum();
+    let finish = |a: &super::queue::Answer| if a.hit_limit { "length" } else { "stop" };
     let response = ChatResponse {
         id: format!("chatcmpl-vti-{created:x}-{n}"),
         object: "chat.completion".into(),
         created,
         model: shared.config.served_name.clone(),
-        choices: vec![Choice {
-            index: 0,
-            message: AnswerMessage {
-                role: "assistant".into(),
-                content: Some(answer.text),
-            },
-            finish_reason: Some(if answer.hit_limit { "length" } else { "stop" }.into()),
-        }],
+        choices: answers
+            .iter()
+            .enumerate()
+            .map(|(i, a)| Choice {
+                index: i,
+                message: AnswerMessage {
+                    role: "assistant".into(),
+                    content: Some(a.text.clone()),
+                },
+                finish_reason: Some(finish(a).into()),
+            })
+            .collect(),
         usage: Some(Usage {
             prompt_tokens: p,
             completion_tokens: c,
             total_tokens: p + c,
         }),
     };
-    Ok(Reply::json(200, &response))
+    Ok(match parsed.stream {
+        None => Reply::json(200, &response),
+        Some(s) => events(&response, s),
+    })
+}
+
+/// `response` as the server-sent events of a streamed answer: for each choice a chunk with the
+/// role, one with its text and one with why it ended, then the usage when asked for, then
+/// `[DONE]`. The answer is decoded whole first, so the events come together.
+fn events(response: &ChatResponse, s: request::Streaming) -> Reply {
+    let chunk = |choices: serde_json::Value| {
+        serde_json::json!({
+            "id": response.id, "object": "chat.completion.chunk", "created": response.created,
+            "model": response.model, "choices": choices,
+        })
+    };
+    let mut events = Vec::new();
+    for c in &response.choices {
+        let i = c.index;
+        let text = c.message.content.clone().unwrap_or_default();
+        events.push(chunk(serde_json::json!([
+            {"index": i, "delta": {"role": "assistant", "content": ""}, "finish_reason": null}
+        ])));
+        events.push(chunk(serde_json::json!([
+            {"index": i, "delta": {"content": text}, "finish_reason": null}
+        ])));
+        events.push(chunk(serde_json::json!([
+            {"index": i, "delta": {}, "finish_reason": c.finish_reason}
+        ])));
+    }
+    if s.include_usage {
+        let mut last = chunk(serde_json::json!([]));
+        last["usage"] = serde_json::json!(response.usage);
+        events.push(last);
+    }
+    let mut body = String::new();
+    for e in events {
+        body.push_str(&format!("data: {e}\n\n"));
+    }
+    body.push_str("data: [DONE]\n\n");
+    Reply {
+        status: 200,
+        content_type: "text/event-stream",
+        body: body.into_bytes(),
+        headers: vec![("Cache-Control", "no-cache".to_string())],
+    }
 }
 
 /// Writes `reply` (its body only `with_body`) with `Connection: close`.
 fn send(stream: &mut TcpStream, reply: &Reply, with_body: bool) -> std::io::Result<()> {
     let mut head = format!(
-        "HTTP/1.1 {} {}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n",
+        "HTTP/1.1 {} {}\r\nContent-Type: {}\r\nContent-Length: {}\r\nConnection: close\r\n",
         reply.status,
         reason(reply.status),
+        reply.content_type,
         reply.body.len()
     );
     for (name, value) in &reply.headers {

@@ -38,8 +38,8 @@
 //! Without either, every frame gets an empty mask, as `--speaker vlm` gives a frame without one.
 //! A checkpoint without VTMod ignores both.
 //!
-//! [`Shown`]: crate::speaker::vlm::Shown
-//! [`prepare_turns`]: crate::speaker::vlm::prepare_turns
+//! [`Shown`]: crate::model_inputs::Shown
+//! [`prepare_turns`]: crate::model_inputs::prepare_turns
 //! [`generate::decode_each`]: crate::vlm::generate::decode_each
 
 mod http;

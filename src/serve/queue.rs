@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use super::Config;
 use crate::error::Error;
-use crate::speaker::vlm::{Prepared, prefill_prepared};
+use crate::model_inputs::{Prepared, prefill_prepared};
 use crate::vlm::VlmError;
 use crate::vlm::checkpoint::Checkpoint;
 use crate::vlm::generate::{self, Sampling};

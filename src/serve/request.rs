@@ -11,17 +11,32 @@ use super::queue::Refusal;
 use super::{Limits, Shared};
 use crate::openai::{ChatRequest, Content, ContentPart, VtiExtension, parse_data_url};
 use crate::record::Record;
-use crate::speaker::vlm::{Inputs, Prepared, Shown, ShownTurn, prepare_turns};
+use crate::model_inputs::{Inputs, Prepared, Shown, ShownTurn, prepare_turns};
 use crate::vlm::generate::Sampling;
 use crate::vlm::prompt::Role;
 use crate::vtp::Drawing;
+
+/// The most choices (`n`) one request may ask for.
+pub const MAX_CHOICES: usize = 8;
 
 /// A checked request, ready for the model.
 pub struct Parsed {
     /// The model's inputs, on the CPU.
     pub prepared: Prepared,
-    /// How its tokens are chosen.
+    /// How its tokens are chosen (choice i samples with the seed plus i).
     pub sampling: Sampling,
+    /// How many answers.
+    pub choices: usize,
+    /// Whether the answer goes as server-sent events, and then whether a last chunk carries the
+    /// usage.
+    pub stream: Option<Streaming>,
+}
+
+/// How a streamed answer is sent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Streaming {
+    /// A last chunk with the usage (`stream_options.include_usage`).
+    pub include_usage: bool,
 }
 
 /// Reads and checks the body of a `POST /v1/chat/completions` and prepares its inputs.
@@ -39,9 +54,6 @@ pub fn parse(body: &[u8], shared: &Shared) -> Result<Parsed, Refusal> {
             code: Some("model_not_found"),
         });
     }
-    if req.stream == Some(true) {
-        return Err(Refusal::bad("streaming (stream: true) is not supported"));
-    }
     if req
         .response_format
         .as_ref()
@@ -51,9 +63,20 @@ pub fn parse(body: &[u8], shared: &Shared) -> Result<Parsed, Refusal> {
             "response_format other than {\"type\": \"text\"} is not supported",
         ));
     }
-    if req.n.is_some_and(|n| n != 1) {
-        return Err(Refusal::bad("only one choice (n: 1) is supported"));
+    let choices = req.n.unwrap_or(1);
+    if !(1..=MAX_CHOICES).contains(&choices) {
+        return Err(Refusal::bad(format!(
+            "n must be between 1 and {MAX_CHOICES} (this server's limit)"
+        )));
     }
+    let stream = (req.stream == Some(true)).then(|| Streaming {
+        include_usage: req
+            .stream_options
+            .as_ref()
+            .and_then(|o| o.get("include_usage"))
+            .and_then(serde_json::Value::as_bool)
+            .unwrap_or(false),
+    });
     let sampling = sampling(&req, &config.defaults, &config.limits)?;
     let mut turns = turns(&req, &config.limits)?;
     attach_masks(&mut turns, req.vti.as_ref(), shared)?;
@@ -65,7 +88,12 @@ pub fn parse(body: &[u8], shared: &Shared) -> Result<Parsed, Refusal> {
     );
     // On the CPU: the model's thread moves the tensors to its device.
     let prepared = prepare_turns(inputs, &Device::Cpu, &turns).map_err(|e| Refusal::of(&e))?;
-    Ok(Parsed { prepared, sampling })
+    Ok(Parsed {
+        prepared,
+        sampling,
+        choices,
+        stream,
+    })
 }
 
 /// The request's sampling, the server's defaults for the fields it leaves out.

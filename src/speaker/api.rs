@@ -3,20 +3,19 @@
 //! vti's own instruction model under `vti serve`.
 //!
 //! The model is shown what [`super::vlm`] shows the instruction model (the same pieces from
-//! [`vlm::shown`]: prompt, frames, `[Action i: …]` between them), as one user message of text and
-//! image parts, the frames as base64 PNG or JPEG `data:` URLs. Sent with `masks`, each frame's
+//! [`model_inputs::shown`]: prompt, frames, `[Action i: …]` between them), as one user message
+//! of text and image parts, the frames as base64 PNG or JPEG `data:` URLs. Sent with `masks`, each frame's
 //! trajectory-prompt mask goes in vti's extension field, so `vti serve` runs VTMod exactly as
 //! `--speaker vlm` would.
 
 use std::io::Cursor;
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 
 use image::{ImageEncoder, RgbImage};
 use serde_json::{Map, Value, json};
 
-use super::vlm::{self, Layout, Shown};
+use crate::model_inputs::{self, Layout, Shown};
 use super::{Said, Speaker, Style};
 use crate::error::{Error, Result};
 use crate::openai::client::{self, Client};
@@ -188,7 +187,7 @@ impl ApiSpeaker {
             return p;
         }
         match (self.opts.prompt, style) {
-            (PromptKind::Model, s) => vlm::prompt_for(None, s),
+            (PromptKind::Model, s) => model_inputs::prompt_for(None, s),
             (PromptKind::FewShot, Style::R2r) => R2R_FEW_SHOT,
             (PromptKind::FewShot, Style::Rxr) => RXR_FEW_SHOT,
         }
@@ -196,7 +195,7 @@ impl ApiSpeaker {
 
     /// The request for `record` in `style` (artefacts resolved against `work`).
     pub fn request(&self, record: &Record, style: Style, work: &Path) -> Result<ChatRequest> {
-        let shown = vlm::shown(
+        let shown = model_inputs::shown(
             record,
             self.prompt(style),
             self.opts.layout,
@@ -259,6 +258,7 @@ impl ApiSpeaker {
             max_completion_tokens: None,
             n: None,
             stream: None,
+            stream_options: None,
             response_format: None,
             vti: self.opts.masks.then(|| VtiExtension {
                 masks: Some(masks),
@@ -364,38 +364,11 @@ impl Speaker for Arc<ApiSpeaker> {
         styles: &[Style],
         cx: &Context,
     ) -> Vec<Result<Said>> {
-        let next = AtomicUsize::new(0);
-        let out: Vec<Mutex<Option<Result<Said>>>> =
-            records.iter().map(|_| Mutex::new(None)).collect();
         let this: &ApiSpeaker = self;
-        let work = cx.workdir;
-        std::thread::scope(|scope| {
-            for _ in 0..this.opts.concurrency.clamp(1, records.len().max(1)) {
-                scope.spawn(|| {
-                    loop {
-                        let i = next.fetch_add(1, Ordering::Relaxed);
-                        if i >= records.len() {
-                            break;
-                        }
-                        let said = this.ask(records[i], styles[i], work);
-                        *out[i].lock().unwrap_or_else(|p| p.into_inner()) = Some(said);
-                    }
-                });
-            }
-        });
-        out.into_iter()
-            .zip(records)
-            .map(|(o, r)| {
-                o.into_inner()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .unwrap_or_else(|| {
-                        Err(Error::Unusable {
-                            id: r.id.clone(),
-                            message: "was not described".into(),
-                        })
-                    })
-            })
-            .collect()
+        let asks: Vec<(&Record, Style)> = records.iter().copied().zip(styles.iter().copied()).collect();
+        crate::parallel::map_on(&asks, this.opts.concurrency, |&(r, style)| {
+            this.ask(r, style, cx.workdir)
+        })
     }
 
     fn info(&self, style: Style) -> SpeakerInfo {

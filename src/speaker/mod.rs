@@ -10,40 +10,14 @@ pub mod builtin;
 pub mod vlm;
 pub mod words;
 
+pub use crate::style::Style;
 pub use builtin::BuiltinSpeaker;
 
 use crate::edtc;
 use crate::error::{Error, Result};
-use crate::record::{Record, SourceKind, SpeakerInfo};
+use crate::record::{Record, SpeakerInfo};
 use crate::stage::{Context, Stage};
 use serde_json::{Map, Value};
-
-/// Instruction style.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Style {
-    /// R2R: concise, 15–45 words.
-    R2r,
-    /// RxR: step by step, 50–120 words.
-    Rxr,
-}
-
-impl Style {
-    /// The style's name in records.
-    pub fn name(self) -> &'static str {
-        match self {
-            Style::R2r => "r2r",
-            Style::Rxr => "rxr",
-        }
-    }
-
-    /// The style a record's dataset calls for: rxr for RxR-CE, r2r for everything else.
-    pub fn for_record(record: &Record) -> Style {
-        match record.source.as_ref().map(|s| &s.kind) {
-            Some(SourceKind::RxrCe) => Style::Rxr,
-            _ => Style::R2r,
-        }
-    }
-}
 
 /// What a speaker said for one record.
 #[derive(Debug, Clone, PartialEq, Default)]

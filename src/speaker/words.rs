@@ -1,54 +1,6 @@
 //! Numbers, distances and angles as words.
 
-const ONES: [&str; 20] = [
-    "zero",
-    "one",
-    "two",
-    "three",
-    "four",
-    "five",
-    "six",
-    "seven",
-    "eight",
-    "nine",
-    "ten",
-    "eleven",
-    "twelve",
-    "thirteen",
-    "fourteen",
-    "fifteen",
-    "sixteen",
-    "seventeen",
-    "eighteen",
-    "nineteen",
-];
-const TENS: [&str; 10] = [
-    "", "", "twenty", "thirty", "forty", "fifty", "sixty", "seventy", "eighty", "ninety",
-];
-
-/// British English number words for 0–999; larger numbers as digits.
-pub fn number(n: u32) -> String {
-    match n {
-        0..=19 => ONES[n as usize].to_string(),
-        20..=99 => {
-            let (t, o) = (n / 10, n % 10);
-            if o == 0 {
-                TENS[t as usize].to_string()
-            } else {
-                format!("{}-{}", TENS[t as usize], ONES[o as usize])
-            }
-        }
-        100..=999 => {
-            let (h, rest) = (n / 100, n % 100);
-            if rest == 0 {
-                format!("{} hundred", ONES[h as usize])
-            } else {
-                format!("{} hundred and {}", ONES[h as usize], number(rest))
-            }
-        }
-        _ => n.to_string(),
-    }
-}
+pub use crate::number_words::words as number;
 
 /// A walking distance of at least half a metre, rounded the way people say it: to the half metre
 /// below 3 m, to the metre above. `2.6` → `two and a half metres`.

@@ -1,5 +1,5 @@
 //! Training samples from records: the prompt the speaker would be given for the record (one
-//! code path, [`crate::speaker::vlm::prepare`]) followed by the target instruction, with labels
+//! code path, [`crate::model_inputs::prepare`]) followed by the target instruction, with labels
 //! only on the target.
 
 use std::path::Path;
@@ -8,8 +8,8 @@ use candle_core::{D, Tensor};
 
 use super::TrainError;
 use crate::record::Record;
-use crate::speaker::Style;
-use crate::speaker::vlm::{Layout, prepare};
+use crate::model_inputs::{Layout, prepare};
+use crate::style::Style;
 use crate::vlm::Image;
 use crate::vlm::checkpoint::Checkpoint;
 use crate::vlm::text::TextModel;

@@ -9,14 +9,18 @@
 //! - [`data`]: training samples from records (the inference prompt plus the target);
 //! - [`optim`]: AdamW with parameter groups, the learning-rate schedule, gradient clipping;
 //! - [`save`]: checkpoints (sharded safetensors, the configuration files, VTMod's `.pt` files);
+//! - [`checkpoint`]: what a training run adds to them (probing, trainer state, the optimiser's
+//!   moments, the step log), for both trainers;
 //! - [`pt`]: PyTorch state-dict files;
 //! - [`sft`]: the training loop;
 //! - [`recompute`]: the backward pass block by block, recomputing activations;
 //! - [`curve`]: the loss curve as a picture;
 //! - [`reward`]: VT-GRPO's reward, the weighted metrics of a completion;
 //! - [`objective`]: VT-GRPO's loss for a group of completions;
-//! - [`grpo`]: VT-GRPO: rollouts, one group's update completion by completion, the run.
+//! - [`grpo`]: VT-GRPO: rollouts, one group's update completion by completion, the run;
+//! - [`run`]: a whole run of either trainer from resolved options (what `vti train` calls).
 
+pub mod checkpoint;
 pub mod curve;
 pub mod data;
 pub mod grpo;
@@ -28,6 +32,7 @@ pub mod optim;
 pub mod pt;
 pub mod recompute;
 pub mod reward;
+pub mod run;
 pub mod save;
 pub mod sft;
 pub mod weights;
@@ -59,6 +64,9 @@ pub enum TrainError {
         /// What went wrong.
         message: String,
     },
+    /// Records or their keyframes could not be read.
+    #[error(transparent)]
+    Input(#[from] crate::Error),
     /// The model failed.
     #[error(transparent)]
     Model(#[from] crate::vlm::VlmError),

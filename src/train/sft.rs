@@ -121,6 +121,9 @@ pub struct EvalScores {
     /// METEOR, when its data was found.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub meteor: Option<f64>,
+    /// Why there is no METEOR, when its data was not found.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub meteor_unavailable: Option<String>,
     /// CIDEr-D.
     pub cider: f64,
     /// VT-GRPO's mean reward of the instructions.
@@ -136,8 +139,9 @@ pub struct EvalSet {
     pub prompts: Vec<Sample>,
     /// Each prompt's references.
     pub references: Vec<Vec<String>>,
-    /// METEOR's scorer, when its data was found.
-    pub meteor: Option<std::sync::Arc<crate::metrics::meteor::Meteor>>,
+    /// METEOR's scorer, or why there is none (its data was not found): the scores go on
+    /// without METEOR and say why.
+    pub meteor: Result<std::sync::Arc<crate::metrics::meteor::Meteor>, String>,
     /// The most tokens of an instruction.
     pub max_new_tokens: usize,
 }
@@ -213,7 +217,7 @@ pub fn evaluate(
             .meteor
             .clone()
             .map(MeteorSource::Loaded)
-            .ok_or(crate::metrics::MetricsError::NotRequested("METEOR")),
+            .map_err(|_| crate::metrics::MetricsError::NotRequested("METEOR")),
         ..Options::default()
     };
     let report = corpus::evaluate(&items, &opts)
@@ -222,6 +226,7 @@ pub fn evaluate(
         items: report.items,
         bleu4: report.bleu[3],
         meteor: report.meteor.value(),
+        meteor_unavailable: set.meteor.as_ref().err().cloned(),
         cider: report.cider,
         reward: None,
         example: texts.first().cloned().unwrap_or_default(),
@@ -462,7 +467,7 @@ impl Run<'_> {
                 } else {
                     out.join(format!("checkpoint-{}", state.step))
                 };
-                save_state(model, &opt, &state, &dest)?;
+                save(model, &opt, &state, &dest)?;
             }
         }
         progress.finish();
@@ -470,66 +475,18 @@ impl Run<'_> {
     }
 }
 
-/// Writes the model with the optimiser state and `trainer_state.json`, for resuming.
-pub fn save_state(
+/// Writes the model with the optimiser state and `trainer_state.json`, for resuming, and the
+/// loss curve.
+fn save(
     model: &TrainModel,
     opt: &AdamW,
     state: &TrainerState,
     dest: &Path,
 ) -> Result<(), TrainError> {
-    let json = state_json(state, dest)?;
-    model.save(dest, opt.state(), vec![("trainer_state.json".into(), json)])?;
-    super::curve::write(
-        &dest.join("loss.png"),
-        &state
-            .log
-            .iter()
-            .map(|l| (l.step, l.loss))
-            .collect::<Vec<_>>(),
-        "loss",
-    )
-    .map_err(|e| TrainError::Io {
-        path: dest.join("loss.png"),
-        message: e.to_string(),
-    })
-}
-
-/// The state and optimiser moments saved in checkpoint `dir`, for `opt` (built for the same
-/// model).
-pub fn resume(dir: &Path, opt: &mut AdamW) -> Result<TrainerState, TrainError> {
-    let path = dir.join("trainer_state.json");
-    let bad = |message: String| TrainError::Io {
-        path: path.clone(),
-        message,
+    let curve = super::checkpoint::Curve {
+        file: "loss.png",
+        label: "loss",
+        points: state.log.iter().map(|l| (l.step, l.loss)).collect(),
     };
-    let text = std::fs::read_to_string(&path).map_err(|e| bad(format!("cannot resume: {e}")))?;
-    let state: TrainerState = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
-    load_moments(dir, opt, state.step)?;
-    Ok(state)
-}
-
-/// Restores into `opt` the optimiser state saved in checkpoint `dir`, `step` updates in.
-pub fn load_moments(dir: &Path, opt: &mut AdamW, step: usize) -> Result<(), TrainError> {
-    let moments = dir.join("training_state/optimizer.safetensors");
-    let tensors =
-        candle_core::safetensors::load(&moments, opt.params[0].var.device()).map_err(|e| {
-            TrainError::Io {
-                path: moments.clone(),
-                message: crate::vlm::plain(&e),
-            }
-        })?;
-    opt.restore(&tensors, step).map_err(|m| TrainError::Io {
-        path: moments,
-        message: m,
-    })
-}
-
-/// `value` as pretty JSON with a final newline, for `trainer_state.json` in `dest`.
-pub(super) fn state_json(value: &impl Serialize, dest: &Path) -> Result<String, TrainError> {
-    serde_json::to_string_pretty(value)
-        .map(|j| j + "\n")
-        .map_err(|e| TrainError::Io {
-            path: dest.join("trainer_state.json"),
-            message: e.to_string(),
-        })
+    super::checkpoint::write(model, dest, Some(opt), state, &curve)
 }

@@ -48,15 +48,18 @@ impl Checkpoint {
         order: Order,
     ) -> Result<Checkpoint, VlmError> {
         let model = Qwen3Vl::load(dir, dtype, device)?;
-        let has_vtmod = dir.join("vp_encoder.pt").is_file();
-        let vtmod = match (vtmod, has_vtmod) {
-            (UseVtmod::Off, _) | (UseVtmod::Auto, false) => None,
-            (UseVtmod::On | UseVtmod::Auto, _) => {
-                let v = &model.config().vision_config;
-                let mut vt = VtMod::load(dir, v.hidden_size, v.depth, dtype, device)?;
-                vt.order = order;
-                Some(vt)
-            }
+        let wanted = match vtmod {
+            UseVtmod::Off => false,
+            UseVtmod::On => true,
+            UseVtmod::Auto => VtMod::in_folder(dir)?,
+        };
+        let vtmod = if wanted {
+            let v = &model.config().vision_config;
+            let mut vt = VtMod::load(dir, v.hidden_size, v.depth, dtype, device)?;
+            vt.order = order;
+            Some(vt)
+        } else {
+            None
         };
         Self::assemble(dir, model, vtmod)
     }

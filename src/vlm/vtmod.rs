@@ -256,6 +256,31 @@ fn pt_names(path: &Path) -> Result<BTreeSet<String>, VlmError> {
 }
 
 impl VtMod {
+    /// VTMod's files in a checkpoint folder: the encoder's and the modulators' state dicts.
+    pub const FILES: [&'static str; 2] = ["vp_encoder.pt", "vp_adapters.pt"];
+
+    /// Whether the checkpoint folder `dir` holds VTMod: both of [`VtMod::FILES`], or neither;
+    /// one without the other is an error naming the missing one (the speaker, the server and
+    /// both trainers probe folders this one way).
+    pub fn in_folder(dir: &Path) -> Result<bool, VlmError> {
+        let [encoder, adapters] = Self::FILES.map(|f| dir.join(f).is_file());
+        match (encoder, adapters) {
+            (true, true) => Ok(true),
+            (false, false) => Ok(false),
+            _ => {
+                let (has, lacks) = if encoder { (0, 1) } else { (1, 0) };
+                Err(VlmError::Weights {
+                    dir: dir.into(),
+                    message: format!(
+                        "has {} but not {}: VTMod needs both",
+                        Self::FILES[has],
+                        Self::FILES[lacks]
+                    ),
+                })
+            }
+        }
+    }
+
     /// Loads `vp_encoder.pt` and `vp_adapters.pt` from `dir` for a tower of width `hidden` and
     /// `depth` blocks. Keys must match exactly, as the authors load them.
     pub fn load(
@@ -265,7 +290,7 @@ impl VtMod {
         dtype: DType,
         device: &Device,
     ) -> Result<VtMod, VlmError> {
-        let (enc_path, ad_path) = (dir.join("vp_encoder.pt"), dir.join("vp_adapters.pt"));
+        let [enc_path, ad_path] = Self::FILES.map(|f| dir.join(f));
         let weights = |path: &Path, message: String| VlmError::Weights {
             dir: path.into(),
             message,

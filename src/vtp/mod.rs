@@ -94,7 +94,11 @@ pub fn panorama(parts: [&RgbImage; 3]) -> RgbImage {
 /// draws the masks of a record a client sends instead of its masks.
 pub struct Drawing<'a> {
     record: &'a Record,
+    /// The record with camera poses, and each keyframe's event filled in where the record
+    /// leaves it out ([`Record::keyframe_events`]).
     view_record: Record,
+    /// Why the keyframes do not fit the events, when they do not.
+    misfit: Option<String>,
     below: prompt::FloorBelow,
     opts: Options,
 }
@@ -106,9 +110,20 @@ impl<'a> Drawing<'a> {
             .eye_height
             .or(record.camera_height)
             .unwrap_or(DEFAULT_CAMERA_HEIGHT_M);
+        let mut view_record = with_camera_poses(record, eye_height);
+        let misfit = match record.keyframe_events() {
+            Ok(events) => {
+                for (kf, e) in view_record.keyframes.iter_mut().flatten().zip(events) {
+                    kf.event = e;
+                }
+                None
+            }
+            Err(why) => Some(why),
+        };
         Drawing {
             record,
-            view_record: with_camera_poses(record, eye_height),
+            view_record,
+            misfit,
             below: prompt::FloorBelow(eye_height),
             opts: *opts,
         }
@@ -130,6 +145,9 @@ impl<'a> Drawing<'a> {
         frame: &RgbImage,
         depth: Option<&[f32]>,
     ) -> Result<(RgbImage, RgbImage)> {
+        if let Some(why) = &self.misfit {
+            return Err(self.unusable(why.clone()));
+        }
         let pose = self
             .view_record
             .steps

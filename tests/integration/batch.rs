@@ -322,3 +322,102 @@ fn generated_instructions_export_into_vlnce_episodes() {
     .fails();
     assert!(!d.join("twice.json").exists());
 }
+
+/// A single-node Slurm cluster of `scripts/slurm/start.sh` in `dir` (all its files there),
+/// stopped when dropped.
+struct Slurm {
+    dir: std::path::PathBuf,
+    conf: String,
+}
+
+impl Slurm {
+    fn start(dir: &Path) -> Slurm {
+        let scripts = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/slurm");
+        let out = Command::new("bash")
+            .arg(scripts.join("start.sh"))
+            .arg(dir)
+            .output()
+            .expect("bash runs");
+        assert!(
+            out.status.success(),
+            "Slurm did not start (scripts/setup.sh installs slurm-wlm and munge): {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let said = String::from_utf8_lossy(&out.stdout);
+        let conf = said
+            .lines()
+            .find_map(|l| l.strip_prefix("export SLURM_CONF="))
+            .expect("start.sh says where slurm.conf is")
+            .to_string();
+        Slurm {
+            dir: dir.to_path_buf(),
+            conf,
+        }
+    }
+}
+
+impl Drop for Slurm {
+    fn drop(&mut self) {
+        let scripts = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/slurm");
+        let _ = Command::new("bash")
+            .arg(scripts.join("stop.sh"))
+            .arg(&self.dir)
+            .status();
+    }
+}
+
+/// `vti batch --shard auto` as the tasks of a real Slurm job array (a single-node cluster
+/// started here, without cgroups): the array's results are those of one uninterrupted run.
+#[test]
+fn a_slurm_array_with_shard_auto_gives_the_results_of_one_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let tours = d.join("tours");
+    std::fs::create_dir_all(&tours).unwrap();
+    for k in 0..5 {
+        let seed = (k + 20).to_string();
+        let actions = ["1,1,2,2,1,1", "1,3,3,1,1,1", "1,1,1,1"][k % 3];
+        vti(
+            &["synth", "--size", "160x120", "--fps", "5", "--seed", &seed, "--actions", actions,
+              &format!("t{k}.mp4")],
+            b"",
+            &tours,
+        )
+        .ok();
+    }
+    vti(&["batch", "tours", "--out", "one"], b"", d).ok();
+    let want = results(&d.join("one"));
+    assert_eq!(want.len(), 5);
+
+    // Outside a scheduler, --shard auto says what it needs.
+    let outside = vti(&["batch", "tours", "--out", "x", "--shard", "auto"], b"", d).fails();
+    assert!(outside.stderr().contains("not a task of a Slurm job array"), "{}", outside.stderr());
+
+    let slurm = Slurm::start(&d.join("slurm"));
+    let job = d.join("job.sh");
+    std::fs::write(
+        &job,
+        format!(
+            "#!/bin/bash\nset -e\ncd {}\nexec {} batch tours --out array --shard auto\n",
+            d.display(),
+            env!("CARGO_BIN_EXE_vti")
+        ),
+    )
+    .unwrap();
+    let status = Command::new("timeout")
+        .args(["600", "sbatch", "--wait", "--array=0-2", "--cpus-per-task=1", "--quiet"])
+        .arg(format!("--output={}/task-%a.log", d.display()))
+        .arg(&job)
+        .env("SLURM_CONF", &slurm.conf)
+        .status()
+        .expect("sbatch runs");
+    let logs: String = (0..3)
+        .map(|t| std::fs::read_to_string(d.join(format!("task-{t}.log"))).unwrap_or_default())
+        .collect();
+    assert!(status.success(), "{status:?}: {logs}");
+    for shard in ["1/3", "2/3", "3/3"] {
+        assert!(logs.contains(&format!("batch {shard}:")), "{logs}");
+    }
+    drop(slurm);
+    assert_eq!(results(&d.join("array")), want);
+}

@@ -33,14 +33,55 @@ fn module_of(src: &Path, file: &Path) -> Vec<String> {
     parts
 }
 
-/// The code of a file without its tests and comments.
+/// The code of a file without its comments and without the items marked `#[cfg(test)]` (test
+/// modules and test helpers), wherever they stand: code after a test module is read too.
 fn code(file: &Path) -> String {
-    let text = std::fs::read_to_string(file).unwrap();
-    let text = text.split("#[cfg(test)]").next().unwrap_or_default();
-    text.lines()
+    without_tests(&std::fs::read_to_string(file).unwrap())
+}
+
+fn without_tests(text: &str) -> String {
+    let text: String = text
+        .lines()
         .filter(|l| !l.trim_start().starts_with("//"))
         .collect::<Vec<_>>()
-        .join("\n")
+        .join("\n");
+    let mut out = String::new();
+    let mut rest = text.as_str();
+    while let Some(at) = rest.find("#[cfg(test)]") {
+        out.push_str(&rest[..at]);
+        rest = &rest[at + "#[cfg(test)]".len()..];
+        rest = &rest[item_end(rest)..];
+    }
+    out.push_str(rest);
+    out
+}
+
+/// Where the item at the start of `code` ends: after its `;`, or after the brace that closes
+/// its body (braces in string literals do not count).
+fn item_end(code: &str) -> usize {
+    let bytes = code.as_bytes();
+    let (mut depth, mut i) = (0usize, 0);
+    while i < bytes.len() {
+        match bytes[i] {
+            b'"' => {
+                i += 1;
+                while i < bytes.len() && bytes[i] != b'"' {
+                    i += if bytes[i] == b'\\' { 2 } else { 1 };
+                }
+            }
+            b';' if depth == 0 => return i + 1,
+            b'{' => depth += 1,
+            b'}' => {
+                depth -= 1;
+                if depth == 0 {
+                    return i + 1;
+                }
+            }
+            _ => {}
+        }
+        i += 1;
+    }
+    bytes.len()
 }
 
 /// The modules a file's code names: `crate::a::b` and `super::x` (resolved), as full paths.
@@ -163,6 +204,11 @@ fn a_cycle_is_found() {
         cycle(&g(&[("a", "b"), ("b", "c"), ("c", "a")])),
         Some(vec!["a".to_string(), "b".into(), "c".into()])
     );
+    let code = without_tests(
+        "use crate::a::X;\n#[cfg(test)]\nmod tests {\n    use crate::b::{Y, Z};\n    const S: &str = \"}\";\n}\nfn f() { crate::c::g() }\n#[cfg(test)]\nuse crate::d::W;\n",
+    );
+    assert!(code.contains("crate::a") && code.contains("crate::c"), "{code}");
+    assert!(!code.contains("crate::b") && !code.contains("crate::d"), "{code}");
     let found = references(
         &["cli".into(), "video".into()],
         false,
@@ -172,4 +218,73 @@ fn a_cycle_is_found() {
         found.contains(&vec!["cli".to_string(), "track".into()]),
         "{found:?}"
     );
+}
+
+/// The lines of each function in `code`, by name (a function runs from its `fn` line to the
+/// brace that closes its body).
+fn function_lengths(code: &str) -> Vec<(String, usize)> {
+    let lines: Vec<&str> = code.lines().collect();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < lines.len() {
+        let t = lines[i].trim_start();
+        let signature = t
+            .strip_prefix("pub(super) ")
+            .or(t.strip_prefix("pub(crate) "))
+            .or(t.strip_prefix("pub "))
+            .unwrap_or(t);
+        if let Some(rest) = signature.strip_prefix("fn ") {
+            let name: String = rest.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+            let (mut depth, mut opened, mut j) = (0i64, false, i);
+            while j < lines.len() {
+                depth += lines[j].matches('{').count() as i64 - lines[j].matches('}').count() as i64;
+                opened |= lines[j].contains('{');
+                if (opened && depth <= 0) || (!opened && lines[j].trim_end().ends_with(';')) {
+                    break;
+                }
+                j += 1;
+            }
+            out.push((name, j - i + 1));
+            i = j;
+        }
+        i += 1;
+    }
+    out
+}
+
+#[test]
+fn training_and_batch_commands_parse_and_call_the_library() {
+    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    sources(&src.join("cli"), &mut files);
+    let mut found = Vec::new();
+    for file in &files {
+        let code = code(file);
+        // Checkpoint probing, trainer state and worker pools live in the library (help texts
+        // may name the files).
+        for marker in [
+            "join(\"trainer_state",
+            "join(\"vp_",
+            "join(\"adapter",
+            "TrainerState",
+            "GrpoState",
+            "thread::scope",
+            "AtomicUsize",
+        ] {
+            if code.contains(marker) {
+                found.push(format!("{} has {marker}", file.display()));
+            }
+        }
+        let name = file.strip_prefix(&src).unwrap().to_string_lossy().into_owned();
+        if name.starts_with("cli/train/") || name == "cli/batch.rs" {
+            for (f, n) in function_lengths(&code) {
+                if n > 60 {
+                    found.push(format!("{name}: fn {f} has {n} lines"));
+                }
+            }
+        }
+    }
+    assert!(found.is_empty(), "{found:#?}");
+    let lengths = function_lengths("fn a() {\n    x;\n}\npub fn b(\n    y: u8,\n) -> u8 {\n    if y > 0 { 1 } else { 0 }\n}\n");
+    assert_eq!(lengths, [("a".to_string(), 3), ("b".to_string(), 5)]);
 }

@@ -447,8 +447,8 @@ fn bad_requests_get_json_errors_and_the_server_stays_up() {
         v
     };
     let cases: Vec<(Value, u16)> = vec![
-        (with(&|v| v["stream"] = true.into()), 400),
-        (with(&|v| v["n"] = 2.into()), 400),
+        (with(&|v| v["n"] = 0.into()), 400),
+        (with(&|v| v["n"] = 9.into()), 400),
         (
             with(&|v| v["response_format"] = json!({"type": "json_object"})),
             400,
@@ -541,4 +541,54 @@ fn sigterm_lets_the_request_in_flight_finish_then_exits_0() {
     assert!(body["usage"]["completion_tokens"].as_u64().unwrap() > 0);
     let status = server.wait();
     assert!(status.success(), "{status:?}");
+}
+
+/// The project venv's Python, with the `openai` package `scripts/setup.sh` installs.
+fn venv_python() -> PathBuf {
+    let python = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".deps/venv/bin/python");
+    let has_openai = Command::new(&python)
+        .args(["-c", "import openai"])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        has_openai,
+        "{} cannot import openai: run scripts/setup.sh",
+        python.display()
+    );
+    python
+}
+
+#[test]
+fn the_official_openai_client_is_answered_as_the_api_documents() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (rendered, ckpt) = setup(d, true);
+    let record: Value = serde_json::from_str(rendered.trim()).unwrap();
+    let image = d.join("w").join(record["keyframes"][1]["overlay"].as_str().unwrap());
+    let server = Server::start(
+        &ckpt,
+        &["--api-key-env", "VTI_TEST_KEY", "--served-model-name", "tour-model"],
+        &[("VTI_TEST_KEY", "s3cret")],
+    );
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/openai_client.py");
+    let out = Command::new(venv_python())
+        .arg(&script)
+        .args(["--base-url", &server.endpoint(), "--key", "s3cret"])
+        .args(["--model", "tour-model", "--image", image.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+    // A text-only request to a checkpoint with VTMod is answered (it was a 500).
+    assert!(!report["text_only"].as_str().unwrap().is_empty(), "{report}");
+    assert_eq!(report["stream"], report["with_image"], "{report}");
+    assert_eq!(report["n"].as_array().unwrap().len(), 3, "{report}");
+    assert!(
+        report["too_many_choices"]
+            .as_str()
+            .unwrap()
+            .contains("between 1 and 8"),
+        "{report}"
+    );
 }

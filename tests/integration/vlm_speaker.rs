@@ -201,7 +201,8 @@ fn bad_model_arguments_are_one_line_errors() {
 #[test]
 fn the_model_is_given_the_chosen_frames_and_masks() {
     use candle_core::{DType, Device};
-    use vti::speaker::vlm::{Frames, UseVtmod, VlmOptions, VlmSpeaker};
+    use vti::model_inputs::Frames;
+    use vti::speaker::vlm::{UseVtmod, VlmOptions, VlmSpeaker};
     use vti::vlm::processor::ImageProcessor;
     use vti::vlm::vtmod::Order;
     let dir = tempfile::tempdir().unwrap();
@@ -214,7 +215,7 @@ fn the_model_is_given_the_chosen_frames_and_masks() {
         VlmSpeaker::load(
             &ckpt,
             VlmOptions {
-                layout: vti::speaker::vlm::Layout {
+                layout: vti::model_inputs::Layout {
                     frames,
                     action_text: true,
                 },
@@ -446,7 +447,7 @@ fn rollouts_read_the_prompt_once_and_give_each_answer_its_own() {
 /// differentiable ops agree, VTMod included.
 #[test]
 fn decoding_and_training_give_the_same_token_logprobs() {
-    use vti::speaker::vlm::{Layout, prepare};
+    use vti::model_inputs::{Layout, prepare};
     use vti::train::data::Sample;
     use vti::train::model::{Freeze, TrainModel, VtmodStart};
     use vti::vlm::generate::{self, Sampling};
@@ -512,7 +513,7 @@ fn decoding_and_training_give_the_same_token_logprobs() {
 /// loss and KL are the objective's.
 #[test]
 fn the_grpo_update_has_the_gradient_of_the_whole_objective() {
-    use vti::speaker::vlm::{Layout, prepare};
+    use vti::model_inputs::{Layout, prepare};
     use vti::train::grpo::Reference;
     use vti::train::model::{Freeze, TrainModel, VtmodStart};
     use vti::train::objective::{self, Objective};
@@ -639,7 +640,7 @@ fn the_grpo_update_has_the_gradient_of_the_whole_objective() {
 /// frozen copy's), and the policy is itself again afterwards.
 #[test]
 fn the_reference_of_a_lora_run_is_the_starting_model() {
-    use vti::speaker::vlm::{Layout, prepare};
+    use vti::model_inputs::{Layout, prepare};
     use vti::train::grpo::{Reference, answered, grpo_freeze};
     use vti::train::lora::LoraSpec;
     use vti::train::model::{Freeze, TrainModel, VtmodStart};
@@ -713,4 +714,72 @@ fn the_reference_of_a_lora_run_is_the_starting_model() {
     }
     let again = sample_logprobs(&mut policy, &samples[0]).unwrap();
     assert_eq!(crate::common::max_abs(&(again - &own[0]).unwrap()), 0.0);
+}
+
+/// Keyframes without `event` (records written by hand, by other tools or by an older vti) get
+/// their events from the layout's rule: the model is shown the same action texts, `vti render`
+/// draws the same masks, `vti describe` and `vti train sft` write what they write for the
+/// record with the fields. Keyframes that do not fit the events are a one-line error.
+#[test]
+fn keyframes_without_event_are_shown_their_action_texts() {
+    use vti::model_inputs::{Layout, Shown, shown};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (records, ckpt) = setup(d);
+    let full: Value = serde_json::from_str(records.trim()).unwrap();
+    let mut bare = full.clone();
+    for k in bare["keyframes"].as_array_mut().unwrap() {
+        k.as_object_mut().unwrap().remove("event");
+    }
+    bare["id"] = "bare".into();
+    let as_record = |v: &Value| serde_json::from_value::<vti::record::Record>(v.clone()).unwrap();
+    let texts = |v: &Value| -> Vec<String> {
+        shown(&as_record(v), "p", Layout::default(), true, &d.join("w"))
+            .unwrap()
+            .into_iter()
+            .filter_map(|s| match s {
+                Shown::Text(t) => Some(t),
+                Shown::Frame { .. } => None,
+            })
+            .collect()
+    };
+    let want = texts(&full);
+    assert!(want.len() > 2 && want[1].starts_with("[Action 1: ") && !want[1].ends_with(": ]"));
+    assert_eq!(texts(&bare), want);
+
+    // The same masks from vti render, and the same instruction from the model.
+    let rendered = vti(&["--workdir", "w", "render", "--views", "v"], format!("{bare}\n").as_bytes(), d)
+        .ok()
+        .records()
+        .remove(0);
+    for (a, b) in rendered["keyframes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(full["keyframes"].as_array().unwrap())
+    {
+        let read = |v: &Value| std::fs::read(d.join("w").join(v["mask"].as_str().unwrap())).unwrap();
+        assert!(read(a) == read(b), "{} and {} differ", a["mask"], b["mask"]);
+    }
+    let model = ["--model", ckpt.to_str().unwrap()];
+    let with = describe(d, &format!("{full}\n"), &model);
+    let without = describe(d, &format!("{rendered}\n"), &model);
+    assert_eq!(with["instruction"], without["instruction"]);
+
+    // One keyframe too many for the events: refused, in one line, by each command.
+    let mut misfit = bare.clone();
+    let extra = misfit["keyframes"][1].clone();
+    misfit["keyframes"].as_array_mut().unwrap().push(extra);
+    misfit["instruction"] = "Walk ahead and stop.".into();
+    let line = format!("{misfit}\n");
+    let fail = |args: &[&str]| {
+        let err = vti(args, line.as_bytes(), d).fails().stderr();
+        assert!(err.contains("do not fit its"), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+    };
+    let ckpt = ckpt.to_str().unwrap();
+    fail(&["--workdir", "w", "describe", "--speaker", "vlm", "--model", ckpt]);
+    fail(&["--workdir", "w", "render", "--views", "v"]);
+    let sft = ["--workdir", "w", "train", "sft", "--model", ckpt, "--out", "runs"];
+    fail(&[&sft[..], &["--batch", "1", "--epochs", "1"]].concat());
 }

@@ -11,7 +11,7 @@ use candle_core::{DType, Device, Tensor};
 
 use super::{argmax, max_diff};
 use vti::record::{Event, EventKind, Keyframe, Record};
-use vti::speaker::vlm::{Layout, prepare};
+use vti::model_inputs::{Layout, prepare};
 use vti::vlm::Image;
 use vti::vlm::checkpoint::{Checkpoint, UseVtmod};
 use vti::vlm::vtmod::Order;

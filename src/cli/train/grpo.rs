@@ -1,27 +1,16 @@
 //! `vti train grpo`: VT-GRPO on records with keyframes and references.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 
-use anyhow::Context as _;
-
-use super::{LoraArgs, StepLogFile, read_records};
-use crate::cli::args::{DTypeArg, DeviceArg, ShownArgs, device_and_dtype, recorded_dtype};
+use super::{LoraArgs, SetupFlags};
+use crate::cli::args::{DTypeArg, DeviceArg, ShownArgs};
 use crate::cli::{Bars, Globals};
-use crate::metrics::meteor::Meteor;
 use crate::preset::Preset;
-use crate::speaker::Style;
-use crate::speaker::vlm::prompt_for;
-use crate::train::data::{Target, samples};
-use crate::train::grpo::{
-    GrpoOptions, GrpoState, GrpoStepLog, HeldOut, Reference, Run, grpo_freeze, optimiser, prompts,
-    resume, trajectory_references,
-};
-use crate::train::model::{Freeze, TrainModel, VtmodStart};
+use crate::train::grpo::{GrpoOptions, grpo_freeze};
 use crate::train::objective::Objective;
-use crate::train::reward::{Extras, LengthWindow, Reward, Weights};
-use crate::train::sft::EvalSet;
-use crate::vlm::vtmod::{Order, VtMod};
+use crate::train::reward::{Extras, LengthWindow, Weights};
+use crate::train::run::GrpoJob;
+use crate::vlm::vtmod::Order;
 
 pub(super) const HELP: &str = "\
 VT-GRPO, the paper's stage 2, as the authors run it, on one machine and without Java.
@@ -194,8 +183,31 @@ pub(in crate::cli) struct GrpoArgs {
 }
 
 impl GrpoArgs {
+    /// The job these flags ask for.
+    fn options(&self, g: &Globals) -> anyhow::Result<GrpoJob> {
+        let setup = SetupFlags {
+            data: &self.data,
+            model: &self.model,
+            resume: &self.resume,
+            out: &self.out,
+            lora: &self.lora,
+            shown: &self.shown,
+            order: self.token_order.unwrap_or(Order::from(self.preset)),
+            eval: &self.eval,
+            meteor_data: self.meteor_data.as_deref(),
+            device: self.device,
+            dtype: self.dtype,
+            max_steps: self.max_steps,
+        };
+        Ok(GrpoJob {
+            setup: setup.setup(g)?,
+            recipe: self.recipe()?,
+            reference: self.reference.clone(),
+        })
+    }
+
     /// The recipe of a new run.
-    fn options(&self) -> anyhow::Result<GrpoOptions> {
+    fn recipe(&self) -> anyhow::Result<GrpoOptions> {
         let base = match self.preset {
             Preset::Reference => Objective::reference(),
             Preset::Paper => Objective::paper(),
@@ -252,201 +264,9 @@ impl GrpoArgs {
 }
 
 pub(super) fn run(a: GrpoArgs, g: &Globals) -> anyhow::Result<()> {
-    if a.batch == 0 || a.epochs == 0 {
-        anyhow::bail!("--batch and --epochs must be at least 1");
-    }
-    if a.group < 2 {
-        anyhow::bail!("--group must be at least 2: advantages compare completions of a prompt");
-    }
-    if a.resume.is_some() && (a.model.is_some() || a.lora.lora_rank.is_some()) {
-        anyhow::bail!(
-            "--resume goes on with the run's own weights and adapters: leave out --model and --lora-rank"
-        );
-    }
-    let saved: Option<GrpoState> = match &a.resume {
-        Some(dir) => Some(
-            serde_json::from_str(
-                &std::fs::read_to_string(dir.join("trainer_state.json")).with_context(|| {
-                    format!("{} is not a checkpoint of vti train grpo", dir.display())
-                })?,
-            )
-            .with_context(|| format!("{} is not a checkpoint of vti train grpo", dir.display()))?,
-        ),
-        None => None,
-    };
-    // A resumed run keeps its precision unless told otherwise.
-    let recorded = recorded_dtype(saved.as_ref().and_then(|s| s.dtype.as_deref()));
-    let (device, dtype) = device_and_dtype(a.device, a.dtype.or(recorded))?;
-    let mut options = match &saved {
-        Some(s) => s.options.clone(),
-        None => a.options()?,
-    };
-    if saved.is_some() {
-        options.stop_after = a.max_steps;
-    }
-    let dir = a
-        .resume
-        .clone()
-        .or(a.model.clone())
-        .context("give --model or --resume")?;
-    let lora = dir.join("adapter/adapter_config.json").is_file();
-    let has_vtmod = dir.join("vp_encoder.pt").is_file() && dir.join("vp_adapters.pt").is_file();
-    let vtmod = if has_vtmod {
-        VtmodStart::Checkpoint
-    } else {
-        VtmodStart::Off
-    };
-    let order = a.token_order.unwrap_or(Order::from(a.preset));
-
-    let bar = Bars::spinner(&format!("loading {}", dir.display()));
-    let mut policy = if lora {
-        TrainModel::resume_lora(&dir, None, dtype, &device, &vtmod, order, options.freeze)?
-    } else {
-        TrainModel::load(&dir, dtype, &device, &vtmod, order, options.freeze)?
-    };
-    if let Some(spec) = a.lora.spec() {
-        policy.attach_lora(spec, a.seed)?;
-    }
-    let frozen = Freeze {
-        vit: true,
-        llm: true,
-        vtmod: true,
-        vtmod_but_gates: false,
-    };
-    let mut reference = if policy.lora.is_some() && a.reference.is_none() {
-        // The adapters' base, with VTMod as it started.
-        let start = if lora {
-            policy.lora_base.clone()
-        } else {
-            dir.clone()
-        };
-        let vt = match has_vtmod {
-            true => {
-                let c = policy.checkpoint.model.config();
-                let (hidden, depth) = (c.vision_config.hidden_size, c.vision_config.depth);
-                let mut vt = VtMod::load(&start, hidden, depth, dtype, &device)?;
-                vt.order = order;
-                Some(vt)
-            }
-            false => None,
-        };
-        Reference::Base { vtmod: vt }
-    } else {
-        let from = match (&a.reference, &saved) {
-            (Some(r), _) => r.clone(),
-            (None, Some(s)) => s.reference.clone().ok_or_else(|| {
-                anyhow::anyhow!(
-                    "the resumed run does not say its reference model: give --reference"
-                )
-            })?,
-            (None, None) => dir.clone(),
-        };
-        let vt = if from.join("vp_encoder.pt").is_file() {
-            VtmodStart::Checkpoint
-        } else {
-            VtmodStart::Off
-        };
-        Reference::Copy(Box::new(TrainModel::load(
-            &from, dtype, &device, &vt, order, frozen,
-        )?))
-    };
-    drop(bar);
-
-    let records = read_records(a.data.clone())?;
-    if records.is_empty() {
-        anyhow::bail!("no records to train on");
-    }
-    let (references, corpus) = trajectory_references(&records)?;
-    let meteor = if options.weights.meteor == 0.0 {
-        None
-    } else {
-        let found = crate::cli::locate::meteor_data(a.meteor_data.as_deref());
-        let dir = found.to_result().map_err(|e| {
-            anyhow::anyhow!(
-                "METEOR is part of the reward but {e}; run scripts/setup.sh or give --meteor 0"
-            )
-        })?;
-        let bar = Bars::spinner("loading METEOR's data");
-        let m = Meteor::load_with_cache(dir, crate::cli::locate::cache_dir().as_deref())?;
-        drop(bar);
-        Some(Arc::new(m))
-    };
-    let mut reward = Reward::new(&corpus, meteor.clone(), options.weights);
-    reward.extras = options.extras;
-
-    let custom = a.shown.prompt()?;
-    let prompt = |style: Style| prompt_for(custom.as_deref(), style).to_string();
-    let work = g.workdir();
-    let layout = a.shown.layout();
-    let bar = Bars::spinner("preparing prompts");
-    let all = prompts(
-        &policy,
-        &records,
-        references,
-        layout,
-        &prompt,
-        &work,
-        options.temperature,
-    )?;
-    drop(bar);
-
-    let held = if a.eval.is_empty() {
-        None
-    } else {
-        let eval_records = read_records(a.eval.clone())?;
-        let (refs, _) = trajectory_references(&eval_records)?;
-        let mut prompts_ = Vec::new();
-        for r in &eval_records {
-            let mut s = samples(&policy.checkpoint, r, Target::Auto, layout, &prompt, &work)?;
-            prompts_.push(s.remove(0));
-        }
-        Some(HeldOut {
-            set: EvalSet {
-                prompts: prompts_,
-                references: refs,
-                meteor,
-                max_new_tokens: options.max_new_tokens,
-            },
-            routes: eval_records
-                .iter()
-                .map(|r| r.route().unwrap_or_default())
-                .collect(),
-        })
-    };
-
-    let mut opt = optimiser(&policy, &options)?;
-    let state = match &a.resume {
-        Some(dir) => {
-            let mut state = resume(dir, &mut opt)?;
-            if state.prompts != all.len() {
-                anyhow::bail!(
-                    "the run was trained on {} prompts, these data give {}",
-                    state.prompts,
-                    all.len()
-                );
-            }
-            state.options.stop_after = a.max_steps;
-            state
-        }
-        None => {
-            let mut s = GrpoState::new(all.len(), options);
-            s.reference = Some(std::path::absolute(a.reference.as_ref().unwrap_or(&dir))?);
-            s.dtype = Some(dtype.as_str().to_string());
-            s
-        }
-    };
-    let mut log = StepLogFile::create(&a.out, &state.log)?;
-    let mut on_step = |l: &GrpoStepLog| log.append(l);
+    let job = a.options(g)?;
     let bars = Bars::default();
-    let run = Run {
-        policy: &mut policy,
-        reference: &mut reference,
-        prompts: &all,
-        reward: &reward,
-        out: a.out.clone(),
-        eval: held.as_ref(),
-    };
-    let end = run.train(opt, state, &bars, &mut on_step)?;
+    let end = crate::train::run::grpo(job, &bars)?;
     drop(bars);
     if let Some(before) = &end.before
         && let Some(after) = end.log.iter().rev().find_map(|l| l.eval.as_ref())

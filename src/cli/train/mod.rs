@@ -3,24 +3,20 @@
 
 mod grpo;
 
-use std::io::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Context as _;
 use clap::Subcommand;
 
-use super::args::{DTypeArg, DeviceArg, ShownArgs, device_and_dtype, recorded_dtype};
+use super::args::{DTypeArg, DeviceArg, ShownArgs};
 use super::{Bars, Globals};
-use crate::io::{open_input, or_stdin};
 use crate::preset::Preset;
-use crate::record::{Record, RecordReader};
-use crate::speaker::Style;
-use crate::speaker::vlm::prompt_for;
-use crate::train::data::{Sample, Target, samples};
+use crate::train::data::Target;
 use crate::train::init::{PIXELS, TokenizerFrom, init};
 use crate::train::lora::LoraSpec;
-use crate::train::model::{Freeze, TrainModel, VtmodStart, default_block};
-use crate::train::sft::{EvalSet, Run, SftOptions, TrainerState, optimiser, resume};
+use crate::train::model::Freeze;
+use crate::train::run::{MeteorData, Setup, SftJob, VtmodFrom};
+use crate::train::sft::SftOptions;
 use crate::vlm::vtmod::Order;
 
 pub(super) const HELP: &str = "\
@@ -100,16 +96,6 @@ enum Part {
     Vtmod,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum VtmodArg {
-    /// The checkpoint's VTMod when it has one, else a new one.
-    Auto,
-    /// A new VTMod (gate 0.002), replacing the checkpoint's.
-    New,
-    /// No VTMod: frames only.
-    Off,
-}
-
 /// LoRA on the decoder, for `sft` and `grpo`.
 #[derive(Debug, clap::Args)]
 struct LoraArgs {
@@ -137,37 +123,6 @@ impl LoraArgs {
             alpha: self.lora_alpha.unwrap_or(2.0 * rank as f64),
             targets: self.lora_targets.clone(),
         })
-    }
-}
-
-/// `OUT/log.jsonl`: the steps of a resumed run first, then a line per step as it ends.
-struct StepLogFile {
-    file: std::fs::File,
-    path: PathBuf,
-}
-
-impl StepLogFile {
-    fn create<T: serde::Serialize>(out: &std::path::Path, earlier: &[T]) -> anyhow::Result<Self> {
-        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-        let path = out.join("log.jsonl");
-        let file = std::fs::File::create(&path)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        let mut log = StepLogFile { file, path };
-        for l in earlier {
-            log.append(l)?;
-        }
-        Ok(log)
-    }
-
-    fn append(&mut self, step: &impl serde::Serialize) -> Result<(), crate::train::TrainError> {
-        let io = |message: String| crate::train::TrainError::Io {
-            path: self.path.clone(),
-            message,
-        };
-        let line = serde_json::to_string(step).map_err(|e| io(e.to_string()))?;
-        writeln!(self.file, "{line}")
-            .and_then(|_| self.file.flush())
-            .map_err(|e| io(e.to_string()))
     }
 }
 
@@ -228,7 +183,7 @@ pub(super) struct SftArgs {
     lora: LoraArgs,
     /// Where VTMod comes from.
     #[arg(long, value_enum, default_value = "auto")]
-    vtmod: VtmodArg,
+    vtmod: VtmodFrom,
     /// The tower block a new VTMod modulates (0-based) [default: 7, or as deep for small towers].
     #[arg(long, value_name = "N")]
     vtmod_block: Option<usize>,
@@ -272,18 +227,6 @@ pub(super) fn run(cmd: Command, g: &Globals) -> anyhow::Result<()> {
     }
 }
 
-/// Every record of `paths`, in order.
-pub(super) fn read_records(paths: Vec<PathBuf>) -> anyhow::Result<Vec<Record>> {
-    let mut out = Vec::new();
-    for path in or_stdin(paths) {
-        let mut reader = RecordReader::new(open_input(&path)?, &path);
-        while let Some((_, r)) = reader.next_record()? {
-            out.push(r);
-        }
-    }
-    Ok(out)
-}
-
 fn run_init(a: InitArgs) -> anyhow::Result<()> {
     let text = std::fs::read_to_string(&a.config)
         .with_context(|| format!("cannot read {}", a.config.display()))?;
@@ -293,7 +236,7 @@ fn run_init(a: InitArgs) -> anyhow::Result<()> {
     let from = match (&a.tokenizer_from, a.train_tokenizer.is_empty()) {
         (Some(dir), true) => TokenizerFrom::Checkpoint(dir),
         (None, false) => {
-            texts = read_records(a.train_tokenizer.clone())?
+            texts = crate::io::read_records(&a.train_tokenizer)?
                 .into_iter()
                 .flat_map(|r| r.instruction.into_iter().chain(r.references))
                 .collect();
@@ -314,203 +257,104 @@ fn run_init(a: InitArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
-    if a.batch == 0 || a.epochs == 0 {
-        anyhow::bail!("--batch and --epochs must be at least 1");
-    }
-    let dir = a
-        .resume
-        .clone()
-        .or(a.model.clone())
-        .context("give --model or --resume")?;
-    let lora_checkpoint = a
-        .resume
-        .as_ref()
-        .is_some_and(|d| d.join("adapter/adapter_config.json").is_file());
-    if a.resume.is_some() && a.lora.lora_rank.is_some() {
-        anyhow::bail!("--lora-rank starts a LoRA run; a resumed one keeps the adapters it saved");
-    }
-    if a.resume.is_some() && a.model.is_some() && !lora_checkpoint {
-        anyhow::bail!(
-            "--resume goes on from the checkpoint's own weights; --model goes with it only for a LoRA run's base model"
-        );
-    }
-    let saved: Option<TrainerState> = match &a.resume {
-        Some(dir) => Some(serde_json::from_str(
-            &std::fs::read_to_string(dir.join("trainer_state.json")).with_context(|| {
-                format!("{} is not a checkpoint of vti train sft", dir.display())
-            })?,
-        )?),
-        None => None,
-    };
-    // A resumed run keeps its precision unless told otherwise.
-    let recorded = recorded_dtype(saved.as_ref().and_then(|s| s.dtype.as_deref()));
-    let (device, dtype) = device_and_dtype(a.device, a.dtype.or(recorded))?;
-    let freeze = match &saved {
-        // A resumed run trains what it trained.
-        Some(s) if a.freeze.is_empty() => s.options.freeze,
-        Some(_) => anyhow::bail!("a resumed run keeps the parts it froze: leave out --freeze"),
-        None => Freeze {
-            vit: a.freeze.contains(&Part::Vit),
-            llm: a.freeze.contains(&Part::Llm) || a.lora.lora_rank.is_some(),
-            vtmod: a.freeze.contains(&Part::Vtmod),
-            vtmod_but_gates: false,
-        },
-    };
-    let config = crate::vlm::Config::from_file(&dir.join("config.json"))?;
-    let depth = config.vision_config.depth;
-    let has_vtmod = dir.join("vp_encoder.pt").is_file() && dir.join("vp_adapters.pt").is_file();
-    let vtmod = match (a.vtmod, a.resume.is_some()) {
-        (VtmodArg::Off, _) => VtmodStart::Off,
-        // A resumed run goes on with what it saved.
-        (_, true) if has_vtmod => VtmodStart::Checkpoint,
-        (_, true) => VtmodStart::Off,
-        (VtmodArg::Auto, false) if has_vtmod => VtmodStart::Checkpoint,
-        (VtmodArg::Auto | VtmodArg::New, false) => VtmodStart::New {
-            blocks: vec![a.vtmod_block.unwrap_or_else(|| default_block(depth))],
-            gate: 0.002,
-            seed: a.seed,
-        },
-    };
-    let order = a.token_order.unwrap_or(Order::from(a.preset));
-    let bar = Bars::spinner(&format!("loading {}", dir.display()));
-    let mut model = if lora_checkpoint {
-        let base = a.model.as_deref();
-        TrainModel::resume_lora(&dir, base, dtype, &device, &vtmod, order, freeze)?
-    } else {
-        TrainModel::load(&dir, dtype, &device, &vtmod, order, freeze)?
-    };
-    if let Some(spec) = a.lora.spec() {
-        model.attach_lora(spec, a.seed)?;
-    }
-    drop(bar);
+/// What both trainers are given besides their recipe, from their shared flags.
+struct SetupFlags<'a> {
+    data: &'a [PathBuf],
+    model: &'a Option<PathBuf>,
+    resume: &'a Option<PathBuf>,
+    out: &'a PathBuf,
+    lora: &'a LoraArgs,
+    shown: &'a ShownArgs,
+    order: Order,
+    eval: &'a [PathBuf],
+    meteor_data: Option<&'a std::path::Path>,
+    device: DeviceArg,
+    dtype: Option<DTypeArg>,
+    max_steps: Option<usize>,
+}
 
-    let records = read_records(a.data.clone())?;
-    let custom = a.shown.prompt()?;
-    let prompt = |style: Style| prompt_for(custom.as_deref(), style).to_string();
-    let work = g.workdir();
-    let layout = a.shown.layout();
-    let limit = a.max_length.or(model
-        .checkpoint
-        .model
-        .config()
-        .text_config
-        .max_position_embeddings);
-    let mut all: Vec<Sample> = Vec::new();
-    let (mut long, bar) = (0, Bars::default());
-    crate::stage::Progress::start(&bar, "preparing samples", records.len() as u64);
-    for (i, r) in records.iter().enumerate() {
-        for s in samples(&model.checkpoint, r, a.target, layout, &prompt, &work)? {
-            if limit.is_some_and(|l| s.ids.len() > l) {
-                long += 1;
-            } else {
-                all.push(s);
-            }
-        }
-        crate::stage::Progress::set(&bar, i as u64 + 1);
-    }
-    drop(bar);
-    if long > 0 {
-        eprintln!(
-            "vti: left out {long} samples longer than {} tokens",
-            limit.unwrap_or_default()
-        );
-    }
-    if all.is_empty() {
-        anyhow::bail!("no samples to train on");
-    }
-
-    let eval_set = if a.eval.is_empty() {
-        None
-    } else {
-        let mut prompts = Vec::new();
-        let mut references = Vec::new();
-        for r in read_records(a.eval.clone())? {
-            let refs: Vec<String> = match (r.references.is_empty(), &r.instruction) {
-                (false, _) => r.references.clone(),
-                (true, Some(i)) => vec![i.clone()],
-                (true, None) => {
-                    anyhow::bail!("held-out record {} has no references or instruction", r.id)
-                }
-            };
-            let mut s = samples(&model.checkpoint, &r, Target::Auto, layout, &prompt, &work)?;
-            prompts.push(s.remove(0));
-            references.push(refs);
-        }
-        let meteor = super::locate::meteor_data(a.meteor_data.as_deref())
-            .to_result()
-            .ok()
-            .and_then(|dir| {
-                crate::metrics::meteor::Meteor::load_with_cache(
-                    dir,
-                    super::locate::cache_dir().as_deref(),
-                )
-                .ok()
-            })
-            .map(std::sync::Arc::new);
-        Some(EvalSet {
-            prompts,
-            references,
-            meteor,
-            max_new_tokens: 150,
+impl SetupFlags<'_> {
+    fn setup(self, g: &Globals) -> anyhow::Result<Setup> {
+        let found = super::locate::meteor_data(self.meteor_data);
+        Ok(Setup {
+            data: self.data.to_vec(),
+            model: self.model.clone(),
+            resume: self.resume.clone(),
+            out: self.out.clone(),
+            lora: self.lora.spec(),
+            layout: self.shown.layout(),
+            prompt: self.shown.prompt()?,
+            order: self.order,
+            eval: self.eval.to_vec(),
+            meteor: MeteorData {
+                found: found
+                    .to_result()
+                    .map(std::path::Path::to_path_buf)
+                    .map_err(|e| e.to_string()),
+                cache: super::locate::cache_dir(),
+            },
+            device: self.device.device()?,
+            dtype: self.dtype.map(DTypeArg::dtype),
+            workdir: g.workdir(),
+            max_steps: self.max_steps,
         })
-    };
-    let mut opt;
-    let state = match (&a.resume, saved) {
-        (Some(dir), Some(saved)) => {
-            opt = optimiser(&model, &saved.options)?;
-            let mut state = resume(dir, &mut opt)?;
-            if state.samples != all.len() {
-                anyhow::bail!(
-                    "the checkpoint was trained on {} samples, these data give {}",
-                    state.samples,
-                    all.len()
-                );
-            }
-            state.options.stop_after = a.max_steps;
-            state.options.recompute = a.recompute;
-            state
-        }
-        _ => {
-            let options = SftOptions {
-                epochs: a.epochs,
-                batch: a.batch,
-                lr: a.lr,
-                vtmod_lr: a.vtmod_lr,
-                weight_decay: a.weight_decay,
-                warmup_ratio: a.warmup_ratio,
-                max_grad_norm: a.max_grad_norm,
-                seed: a.seed,
-                save_every: Some(a.save_every).filter(|&n| n > 0),
-                stop_after: a.max_steps,
-                eval_every: Some(a.eval_every).filter(|_| !a.eval.is_empty()),
-                recompute: a.recompute,
-                freeze,
-            };
-            opt = optimiser(&model, &options)?;
-            let spe = crate::train::sft::steps_per_epoch(all.len(), options.batch);
-            TrainerState {
-                step: 0,
-                total_steps: spe * options.epochs,
-                samples: all.len(),
-                options,
-                dtype: Some(dtype.as_str().to_string()),
-                log: Vec::new(),
-            }
-        }
-    };
-    let mut log = StepLogFile::create(&a.out, &state.log)?;
-    let options = state.options.clone();
+    }
+}
+
+impl SftArgs {
+    /// The job these flags ask for.
+    fn options(&self, g: &Globals) -> anyhow::Result<SftJob> {
+        let lora = self.lora.lora_rank.is_some();
+        let freeze = (!self.freeze.is_empty() || lora).then(|| Freeze {
+            vit: self.freeze.contains(&Part::Vit),
+            llm: self.freeze.contains(&Part::Llm) || lora,
+            vtmod: self.freeze.contains(&Part::Vtmod),
+            vtmod_but_gates: false,
+        });
+        let setup = SetupFlags {
+            data: &self.data,
+            model: &self.model,
+            resume: &self.resume,
+            out: &self.out,
+            lora: &self.lora,
+            shown: &self.shown,
+            order: self.token_order.unwrap_or(Order::from(self.preset)),
+            eval: &self.eval,
+            meteor_data: self.meteor_data.as_deref(),
+            device: self.device,
+            dtype: self.dtype,
+            max_steps: self.max_steps,
+        };
+        Ok(SftJob {
+            setup: setup.setup(g)?,
+            recipe: SftOptions {
+                epochs: self.epochs,
+                batch: self.batch,
+                lr: self.lr,
+                vtmod_lr: self.vtmod_lr,
+                weight_decay: self.weight_decay,
+                warmup_ratio: self.warmup_ratio,
+                max_grad_norm: self.max_grad_norm,
+                seed: self.seed,
+                save_every: Some(self.save_every).filter(|&n| n > 0),
+                stop_after: self.max_steps,
+                eval_every: Some(self.eval_every).filter(|_| !self.eval.is_empty()),
+                recompute: self.recompute,
+                freeze: freeze.unwrap_or_default(),
+            },
+            freeze,
+            vtmod: self.vtmod,
+            vtmod_block: self.vtmod_block,
+            target: self.target,
+            max_length: self.max_length,
+        })
+    }
+}
+
+fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
+    let job = a.options(g)?;
     let bars = Bars::default();
-    let mut on_step = |l: &crate::train::sft::StepLog| log.append(l);
-    let run = Run {
-        model: &mut model,
-        samples: &all,
-        opts: options,
-        out: a.out.clone(),
-        eval: eval_set.as_ref(),
-    };
-    let end = run.train(opt, state, &bars, &mut on_step)?;
+    let end = crate::train::run::sft(job, &bars)?;
     drop(bars);
     if let Some(last) = end.log.last() {
         eprintln!(

@@ -15,6 +15,8 @@
 //! - Stairs are a flight only when the text moves the follower on them ("go up the stairs", "walk
 //!   downstairs", "climb the steps"); "at the top of the stairs" is a landmark.
 
+use crate::number_words;
+
 /// Which way.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Side {
@@ -120,47 +122,6 @@ const BREAKS: [&str; 8] = [
     "then", "and", "until", "once", "when", "after", "before", "where",
 ];
 
-const ONES: [&str; 20] = [
-    "zero",
-    "one",
-    "two",
-    "three",
-    "four",
-    "five",
-    "six",
-    "seven",
-    "eight",
-    "nine",
-    "ten",
-    "eleven",
-    "twelve",
-    "thirteen",
-    "fourteen",
-    "fifteen",
-    "sixteen",
-    "seventeen",
-    "eighteen",
-    "nineteen",
-];
-const TENS: [&str; 8] = [
-    "twenty", "thirty", "forty", "fifty", "sixty", "seventy", "eighty", "ninety",
-];
-
-fn number_word(w: &str) -> Option<f64> {
-    if let Ok(v) = w.parse::<f64>() {
-        return v.is_finite().then_some(v);
-    }
-    if let Some(i) = ONES.iter().position(|o| *o == w) {
-        return Some(i as f64);
-    }
-    if let Some(i) = TENS.iter().position(|t| *t == w) {
-        return Some(20.0 + 10.0 * i as f64);
-    }
-    // "forty-five"
-    let (t, o) = w.split_once('-')?;
-    Some(number_word(t)? + number_word(o)?)
-}
-
 /// The lower-case words of `text`, in clauses: split at punctuation and at words that start a
 /// new action ("then", "and" — but not the "and" of "one and a half" or "a hundred and twenty").
 fn clauses(text: &str) -> Vec<Vec<String>> {
@@ -193,8 +154,8 @@ fn clauses(text: &str) -> Vec<Vec<String>> {
             Some("and") => {
                 let before = k.checked_sub(1).and_then(|b| pieces[b].as_deref());
                 let after = pieces.get(k + 1).and_then(|a| a.as_deref());
-                let numeric = before.is_some_and(|b| number_word(b).is_some() || b == "hundred");
-                !(numeric && after.is_some_and(|a| a == "a" || number_word(a).is_some()))
+                let numeric = before.is_some_and(|b| number_words::value(b).is_some() || b == "hundred");
+                !(numeric && after.is_some_and(|a| a == "a" || number_words::value(a).is_some()))
             }
             Some(w) => BREAKS.contains(&w),
         };
@@ -214,17 +175,17 @@ fn number_at(words: &[&str], i: usize) -> Option<(f64, usize)> {
     if words.get(i..i + 2) == Some(&["half", "a"][..]) {
         return Some((0.5, i + 2));
     }
-    let mut value = number_word(words.get(i)?)?;
+    let mut value = number_words::value(words.get(i)?)?;
     let mut j = i + 1;
     if words.get(j) == Some(&"hundred") {
         value *= 100.0;
         j += 1;
         if words.get(j) == Some(&"and") {
-            if let Some(rest) = words.get(j + 1).and_then(|w| number_word(w)) {
+            if let Some(rest) = words.get(j + 1).and_then(|w| number_words::value(w)) {
                 value += rest;
                 j += 2;
             }
-        } else if let Some(rest) = words.get(j).and_then(|w| number_word(w)) {
+        } else if let Some(rest) = words.get(j).and_then(|w| number_words::value(w)) {
             value += rest;
             j += 1;
         }
@@ -381,7 +342,7 @@ fn read_clause(words: &[&str], out: &mut Vec<Stated>) {
                 });
                 // "ten steps", "a few steps": paces, not stairs.
                 let counted = w == "steps"
-                    && (number_word(previous).is_some()
+                    && (number_words::value(previous).is_some()
                         || matches!(previous, "few" | "several" | "couple" | "of" | "a" | "some"));
                 if (up || down || taken) && !counted {
                     out.push(Stated::Stairs(match (up, down) {

@@ -1,23 +1,13 @@
-//! Many videos at once: the items of a folder, a glob or a manifest, split into shards that
-//! independent jobs run with no coordination (a Slurm array, a Kubernetes indexed job), each
-//! item's result stored atomically so that a killed run resumes where it stopped.
-//!
-//! The output folder holds, per item, `items/<id>.jsonl` (its records, one per video segment) or
-//! `items/<id>.failed.json` (`{item, video, error}`), each written to a temporary file and
-//! renamed. After every run, `results.jsonl` (every finished item's records, by id),
-//! `failures.jsonl` and `summary.json` are rebuilt from the item files, so they are the same
-//! whichever shards ran, in whatever order, and however often they were interrupted. Artefacts
-//! (keyframes, overlays) go to `work/`, which the records' paths are relative to.
+//! The videos of a batch: every video below a folder, the files a glob names, or the rows of a
+//! manifest with their camera and extent.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use serde_json::{Value, json};
+use serde_json::Value;
 
 use crate::error::{Error, Result};
 use crate::io::is_video;
-use crate::metrics::faithfulness;
-use crate::record::Record;
 
 /// One video to process, with what the manifest says about its camera and extent.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -39,52 +29,6 @@ pub struct Item {
     pub end: Option<f64>,
 }
 
-/// `i/n`: the i-th of n shards, counted from 1.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Shard {
-    /// Which one, 1 to `count`.
-    pub index: u64,
-    /// How many.
-    pub count: u64,
-}
-
-impl Default for Shard {
-    fn default() -> Self {
-        Shard { index: 1, count: 1 }
-    }
-}
-
-impl std::str::FromStr for Shard {
-    type Err = String;
-    fn from_str(s: &str) -> std::result::Result<Shard, String> {
-        let (i, n) = s
-            .split_once('/')
-            .ok_or_else(|| format!("shard {s:?}: expected I/N, e.g. 3/16"))?;
-        let (index, count) = (i.trim().parse::<u64>(), n.trim().parse::<u64>());
-        match (index, count) {
-            (Ok(index), Ok(count)) if count >= 1 && (1..=count).contains(&index) => {
-                Ok(Shard { index, count })
-            }
-            _ => Err(format!(
-                "shard {s:?}: expected I/N with 1 <= I <= N (shards are counted from 1)"
-            )),
-        }
-    }
-}
-
-impl Shard {
-    /// Whether item `id` is this shard's. By a hash of the id, not its position, so that adding
-    /// videos to a folder does not move the others to other shards.
-    pub fn takes(&self, id: &str) -> bool {
-        // FNV-1a: stable across platforms and versions, unlike the standard library's hasher.
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for b in id.bytes() {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-        h % self.count == self.index - 1
-    }
-}
 
 /// The items of `inputs`: folders (every video below them), manifests (`.csv` or `.jsonl`) and
 /// videos; a path with `*` or `?` in its file name is a glob over its folder. Sorted by id; two
@@ -335,183 +279,9 @@ fn item_of(row: &BTreeMap<String, Value>, base: &Path) -> std::result::Result<It
     })
 }
 
-/// The output folder of a batch.
-#[derive(Debug, Clone)]
-pub struct Store {
-    root: PathBuf,
-}
-
-/// A finished item, as stored.
-#[derive(Debug, Clone)]
-pub enum Outcome {
-    /// Its records, one per segment of the video.
-    Done(Vec<Record>),
-    /// Why it failed.
-    Failed(String),
-}
-
-/// An id as a file name (a manifest's ids may have any characters).
-fn file_name(id: &str) -> String {
-    id.replace(['/', '\\', ':'], "_")
-}
-
-impl Store {
-    /// The store in `root`, created if needed.
-    pub fn open(root: &Path) -> Result<Store> {
-        for dir in [root.join("items"), root.join("work")] {
-            std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-        }
-        Ok(Store { root: root.into() })
-    }
-
-    /// Where the artefacts go (the records' paths are relative to it).
-    pub fn workdir(&self) -> PathBuf {
-        self.root.join("work")
-    }
-
-    fn done_path(&self, id: &str) -> PathBuf {
-        self.root
-            .join("items")
-            .join(format!("{}.jsonl", file_name(id)))
-    }
-
-    fn failed_path(&self, id: &str) -> PathBuf {
-        self.root
-            .join("items")
-            .join(format!("{}.failed.json", file_name(id)))
-    }
-
-    /// Whether `id` finished in an earlier run (a failed item is tried again).
-    pub fn is_done(&self, id: &str) -> bool {
-        self.done_path(id).is_file()
-    }
-
-    /// Stores the outcome of `item`, atomically.
-    pub fn put(&self, item: &Item, outcome: &Outcome) -> Result<()> {
-        let write = |dest: &Path, text: String| {
-            if let Some(dir) = dest.parent() {
-                std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-            }
-            crate::workdir::write_file(dest, |tmp| std::fs::write(tmp, text))
-                .map_err(|e| Error::io(dest, e))
-        };
-        match outcome {
-            Outcome::Done(records) => {
-                let mut text = String::new();
-                for r in records {
-                    text.push_str(
-                        &serde_json::to_string(r).map_err(|e| Error::Usage(e.to_string()))?,
-                    );
-                    text.push('\n');
-                }
-                write(&self.done_path(&item.id), text)?;
-                let failed = self.failed_path(&item.id);
-                if failed.exists() {
-                    std::fs::remove_file(&failed).map_err(|e| Error::io(&failed, e))?;
-                }
-            }
-            Outcome::Failed(error) => {
-                let line = json!({"item": item.id, "video": item.video, "error": error});
-                write(&self.failed_path(&item.id), format!("{line}\n"))?;
-            }
-        }
-        Ok(())
-    }
-
-    /// Rebuilds `results.jsonl`, `failures.jsonl` and `summary.json` from every stored item of
-    /// `items` (all shards'), and returns the summary.
-    pub fn collect(&self, items: &[Item]) -> Result<Value> {
-        let (mut results, mut failures) = (String::new(), String::new());
-        let (mut done, mut failed, mut segments) = (0usize, 0usize, 0usize);
-        let mut seconds: BTreeMap<String, f64> = BTreeMap::new();
-        let mut faithful = Vec::new();
-        let read = |p: &Path| std::fs::read_to_string(p).map_err(|e| Error::io(p, e));
-        for item in items {
-            let (ok, bad) = (self.done_path(&item.id), self.failed_path(&item.id));
-            if ok.is_file() {
-                let text = read(&ok)?;
-                for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.is_empty()) {
-                    let r: Value = serde_json::from_str(line).map_err(|e| Error::Record {
-                        path: ok.clone(),
-                        line: n + 1,
-                        message: e.to_string(),
-                    })?;
-                    if let Some(s) = r["batch"]["seconds"].as_object() {
-                        for (k, v) in s {
-                            *seconds.entry(k.clone()).or_default() += v.as_f64().unwrap_or(0.0);
-                        }
-                    }
-                    if let Ok(f) = serde_json::from_value::<faithfulness::Faithfulness>(
-                        r["faithfulness"].clone(),
-                    ) {
-                        faithful.push(f);
-                    }
-                    segments += 1;
-                }
-                results.push_str(&text);
-                done += 1;
-            } else if bad.is_file() {
-                failures.push_str(&read(&bad)?);
-                failed += 1;
-            }
-        }
-        let total: f64 = seconds.values().sum();
-        let summary = json!({
-            "items": items.len(),
-            "done": done,
-            "failed": failed,
-            "pending": items.len() - done - failed,
-            "segments": segments,
-            "seconds": seconds,
-            "seconds_per_video": if done > 0 { total / done as f64 } else { 0.0 },
-            "faithfulness": faithfulness::Summary::of(&faithful),
-        });
-        let put = |name: &str, text: String| {
-            let dest = self.root.join(name);
-            crate::workdir::write_file(&dest, |tmp| std::fs::write(tmp, text))
-                .map_err(|e| Error::io(&dest, e))
-        };
-        put("results.jsonl", results)?;
-        put("failures.jsonl", failures)?;
-        put("summary.json", format!("{summary:#}\n"))?;
-        Ok(summary)
-    }
-}
-
-/// Fills what a batch adds to each record of an item: its item id and stage timings (`batch`),
-/// and how faithful its instruction is to its route (`faithfulness`, with its `score`).
-pub fn annotate(record: &mut Record, item: &Item, seconds: &BTreeMap<String, f64>) {
-    record.extra.insert(
-        "batch".into(),
-        json!({"item": item.id, "video": item.video, "seconds": seconds}),
-    );
-    if let (Some(route), Some(text)) = (record.route(), record.instruction.as_deref()) {
-        let f = faithfulness::assess(text, &route, &faithfulness::Options::default());
-        let mut v = json!(f);
-        v["score"] = json!(f.score());
-        record.extra.insert("faithfulness".into(), v);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn shards_split_every_item_once() {
-        let ids: Vec<String> = (0..200).map(|i| format!("tours/t{i}")).collect();
-        let shards: Vec<Shard> = (1..=3).map(|i| format!("{i}/3").parse().unwrap()).collect();
-        let mut sizes = [0; 3];
-        for id in &ids {
-            let owners: Vec<usize> = (0..3).filter(|&k| shards[k].takes(id)).collect();
-            assert_eq!(owners.len(), 1, "{id}");
-            sizes[owners[0]] += 1;
-        }
-        assert!(sizes.iter().all(|&s| s > 40), "{sizes:?}");
-        for bad in ["0/3", "4/3", "1/0", "3", "a/b"] {
-            assert!(bad.parse::<Shard>().is_err(), "{bad}");
-        }
-    }
 
     #[test]
     fn manifests_give_items_with_their_camera() {

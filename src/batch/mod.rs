@@ -1,0 +1,187 @@
+//! Many videos at once: the items of a folder, a glob or a manifest, split into shards that
+//! independent jobs run with no coordination (a Slurm array, a Kubernetes indexed job), each
+//! item's result stored atomically so that a killed run resumes where it stopped.
+//!
+//! The output folder holds, per item, `items/<id>.jsonl` (its records, one per video segment) or
+//! `items/<id>.failed.json` (`{item, video, error}`), each written to a temporary file and
+//! renamed. After every run, `results.jsonl` (every finished item's records, by id),
+//! `failures.jsonl` and `summary.json` are rebuilt from the item files, so they are the same
+//! whichever shards ran, in whatever order, and however often they were interrupted. Artefacts
+//! (keyframes, overlays) go to `work/`, which the records' paths are relative to.
+
+mod items;
+mod shard;
+mod store;
+
+pub use items::{Item, discover, manifest};
+pub use shard::Shard;
+pub use store::{Outcome, Store, annotate};
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use serde_json::{Value, json};
+
+use crate::error::{Error, Result};
+use crate::method::Method;
+use crate::record::Record;
+use crate::speaker::{Describe, Speaker, Style};
+use crate::stage::{Context, Progress, Quiet};
+use crate::track::{self, Intrinsics};
+
+/// One run of a batch: this shard's share of the items, the method, and how many at once.
+pub struct Batch<'a> {
+    /// Every item of the batch (all shards').
+    pub items: &'a [Item],
+    /// This job's share.
+    pub shard: Shard,
+    /// Items processed at once, each job with a speaker of its own.
+    pub jobs: usize,
+    /// How each stage reads the method (the manifest's camera overrides `track`'s per item).
+    pub method: Method,
+    /// The instruction style; `None` picks it per record.
+    pub style: Option<Style>,
+    /// Stop at the first item that fails.
+    pub fail_fast: bool,
+}
+
+/// How a run of a batch went.
+#[derive(Debug, Clone)]
+pub struct Report {
+    /// Items run now.
+    pub ran: usize,
+    /// Of which failed.
+    pub failed: usize,
+    /// This shard's items finished in earlier runs.
+    pub skipped: usize,
+    /// Jobs that ran them.
+    pub jobs: usize,
+    /// Wall time of the run.
+    pub seconds: f64,
+    /// `summary.json`, over every shard's stored items.
+    pub summary: Value,
+}
+
+/// The track options for `item`: `base`, with the manifest's camera and extent.
+fn options_for(base: &track::Options, item: &Item) -> track::Options {
+    let mut opts = base.clone();
+    if let Some(k) = item.intrinsics {
+        opts.intrinsics = Intrinsics::Explicit(k);
+    } else if let Some(f) = item.fov {
+        opts.intrinsics = Intrinsics::Fov(f);
+    }
+    if let Some(h) = item.eye_height {
+        opts.odometry.eye_height = h;
+    }
+    opts.start = item.start.or(opts.start);
+    opts.end = item.end.or(opts.end);
+    opts
+}
+
+/// The method applied to one item: tracking (one record per shot of the video), then every
+/// later stage on each record, timed per stage.
+fn run_item(
+    method: &Method,
+    describe: &mut Describe,
+    item: &Item,
+    store: &Store,
+) -> Result<Vec<Record>> {
+    let workdir = store.workdir();
+    let cx = Context::new(&workdir, &Quiet);
+    let opts = options_for(&method.track, item);
+    let clock = Instant::now();
+    let segments = track::track_segments(&item.video, &item.id, &opts, &Quiet)?;
+    // Tracking is one pass over the video: its time is shared by the segments.
+    let track_s = clock.elapsed().as_secs_f64() / segments.len().max(1) as f64;
+    let mut records = Vec::with_capacity(segments.len());
+    for tracked in segments {
+        let mut record = tracked.record;
+        let path: Vec<Value> = tracked
+            .frames
+            .iter()
+            .map(|f| {
+                json!({"t": f.t, "frame": f.index, "pose": f.pose,
+                       "method": format!("{:?}", f.method).to_lowercase()})
+            })
+            .collect();
+        record.extra.insert("camera_path".into(), json!(path));
+        let mut seconds = BTreeMap::from([("track".to_string(), track_s)]);
+        for (name, mut stage) in method.after_tracking(&opts) {
+            let clock = Instant::now();
+            stage.apply(&mut record, &cx)?;
+            seconds.insert(name.to_string(), clock.elapsed().as_secs_f64());
+        }
+        let clock = Instant::now();
+        crate::stage::Stage::apply(describe, &mut record, &cx)?;
+        seconds.insert("describe".into(), clock.elapsed().as_secs_f64());
+        annotate(&mut record, item, &seconds);
+        records.push(record);
+    }
+    Ok(records)
+}
+
+/// Runs `batch`'s share of the items not yet done in `store`, `batch.jobs` at a time, each job
+/// with a speaker from `speaker`; stores each item's outcome as it finishes, then rebuilds the
+/// store's results and summary. A failed item is said on `progress` and the others go on
+/// (unless `fail_fast`).
+pub fn run(
+    batch: &Batch,
+    store: &Store,
+    speaker: &(dyn Fn() -> Result<Box<dyn Speaker>> + Sync),
+    progress: &dyn Progress,
+) -> Result<Report> {
+    let mine: Vec<&Item> = batch.items.iter().filter(|i| batch.shard.takes(&i.id)).collect();
+    let todo: Vec<&Item> = mine.iter().copied().filter(|i| !store.is_done(&i.id)).collect();
+    let jobs = batch.jobs.clamp(1, todo.len().max(1));
+    let clock = Instant::now();
+    progress.start(
+        &format!("batch {}/{}: videos", batch.shard.index, batch.shard.count),
+        todo.len() as u64,
+    );
+    let (mut finished, mut failed) = (0, 0);
+    let mut stored: Result<()> = Ok(());
+    let ran = crate::parallel::pool(
+        &todo,
+        jobs,
+        || {
+            Ok::<_, Error>(Describe {
+                speaker: speaker()?,
+                style: batch.style,
+                compress: None,
+            })
+        },
+        |describe, item| match run_item(&batch.method, describe, item, store) {
+            Ok(records) => Outcome::Done(records),
+            Err(e) => Outcome::Failed(e.to_string()),
+        },
+        |i, outcome| {
+            if let Outcome::Failed(why) = &outcome {
+                failed += 1;
+                progress.say(&format!("vti: {why}"));
+            }
+            if stored.is_ok() {
+                stored = store.put(todo[i], &outcome);
+            }
+            finished += 1;
+            progress.set(finished);
+            let stop = batch.fail_fast && failed > 0;
+            stored.is_ok() && !stop
+        },
+    );
+    progress.finish();
+    ran?;
+    stored?;
+    if batch.fail_fast && failed > 0 {
+        return Err(Error::Usage(
+            "stopped at the first failure (--fail-fast)".into(),
+        ));
+    }
+    Ok(Report {
+        ran: todo.len(),
+        failed,
+        skipped: mine.len() - todo.len(),
+        jobs,
+        seconds: clock.elapsed().as_secs_f64(),
+        summary: store.collect(batch.items)?,
+    })
+}
