@@ -16,7 +16,8 @@
 //!        ──keyframe images──▶ keyframes[].image, .depth            keyframe_images.rs
 //!        ──views──▶ keyframes[].image, .depth, .left, .right        views.rs (simulator frames)
 //!        ──render (VTP)──▶ keyframes[].overlay, .mask              vtp/
-//!        ──describe──▶ instruction, speaker                        speaker/ (builtin, vlm/)
+//!        ──describe──▶ instruction, speaker                        speaker/ (builtin, vlm/, api)
+//!        ──filter──▶ quality (a judge's score)                     judge.rs
 //!        ──eval──▶ BLEU, METEOR, ROUGE-L, CIDEr-D, SPICE           metrics/
 //!        ──report, humaneval──▶ static HTML pages for people       report/
 //! ```
@@ -30,10 +31,17 @@
 //! | keyframe images | [`keyframe_images::KeyframeImages`] | `src/keyframe_images.rs` |
 //! | simulator views | [`views::AttachViews`] | `src/views.rs` |
 //! | prompts | [`vtp::Render`] | `src/vtp/` |
-//! | instructions | [`speaker::Describe`] with a [`speaker::Speaker`] | `src/speaker/`, the model in `src/vlm/` |
+//! | instructions | [`speaker::Describe`] with a [`speaker::Speaker`] | `src/speaker/`, the model in `src/vlm/`, its inputs in `src/model_inputs.rs` |
+//! | quality filtering (a judge model's scores) | [`judge::Judge`] | `src/judge.rs`, `vti filter` |
+//! | the method's chain, video to instruction | [`method::Method`] | `src/method.rs`, `vti video` |
+//! | many videos, sharded and resumable (not a stage: it runs the chain per item) | [`batch::run`] | `src/batch/`, `vti batch` |
 //! | HTML report, human-evaluation sheet (not stages: they read finished records) | [`report::write`], [`report::humaneval`] | `src/report/`, `vti report`, `vti humaneval` |
-//! | training the model (not a stage: it reads all records at once) | [`train::sft::Run`] | `src/train/`, `vti train` |
+//! | supervised fine-tuning (not a stage: it reads all records at once) | [`train::run::sft`] | `src/train/` (`sft.rs`, `run.rs`, `checkpoint.rs`), `vti train sft` |
+//! | VT-GRPO | [`train::run::grpo`] | `src/train/grpo/`, `vti train grpo` |
 //! | serving the model over an OpenAI-compatible API (not a stage: it answers requests) | [`serve::run`] | `src/serve/`, `vti serve` |
+//!
+//! Work that spreads over threads (metrics, API requests, a batch's videos) goes through the one
+//! bounded pool of [`parallel`], sized by `--threads`.
 //!
 //! The [`stage::Runner`] reads inputs in order (record files, or videos as seed records),
 //! applies a [`stage::Pipeline`] to each, and reports a record that fails without stopping the

@@ -312,13 +312,13 @@ pub fn shown(
         }
         record.keyframe_events().map_err(unusable)?
     } else {
-        Vec::new()
+        vec![None; keyframes.len()]
     };
     let mut out = vec![Shown::Text(prompt.to_string())];
-    for k in 0..keyframes.len() {
+    for (k, closes) in closes.into_iter().enumerate() {
         let (image, mask) = keyframe(record, k, layout.frames, work)?;
         if k > 0 && layout.action_text {
-            let text = closes[k].map_or("", |e| events[e].text.as_str());
+            let text = closes.map_or("", |e| events[e].text.as_str());
             out.push(Shown::Text(format!("[Action {k}: {text}]")));
         }
         out.push(Shown::Frame {

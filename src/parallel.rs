@@ -88,11 +88,7 @@ where
 }
 
 /// `f` of every item on at most `workers` threads, in the items' order.
-pub fn map_on<T: Sync, R: Send>(
-    items: &[T],
-    workers: usize,
-    f: impl Fn(&T) -> R + Sync,
-) -> Vec<R> {
+pub fn map_on<T: Sync, R: Send>(items: &[T], workers: usize, f: impl Fn(&T) -> R + Sync) -> Vec<R> {
     let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
     let finished = pool(
         items,
@@ -120,10 +116,12 @@ pub fn map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> 
     }
     let batch = items.len().div_ceil(16 * threads).max(1);
     let batches: Vec<&[T]> = items.chunks(batch).collect();
-    map_on(&batches, threads, |chunk| chunk.iter().map(&f).collect::<Vec<R>>())
-        .into_iter()
-        .flatten()
-        .collect()
+    map_on(&batches, threads, |chunk| {
+        chunk.iter().map(&f).collect::<Vec<R>>()
+    })
+    .into_iter()
+    .flatten()
+    .collect()
 }
 
 #[cfg(test)]
@@ -177,10 +175,16 @@ mod tests {
     fn the_pool_stops_handing_out_items_when_told_and_reports_a_failed_start() {
         let items: Vec<usize> = (0..100).collect();
         let mut finished = 0;
-        pool(&items, 2, || Ok::<(), ()>(()), |_, &i| i, |_, _| {
-            finished += 1;
-            finished < 5
-        })
+        pool(
+            &items,
+            2,
+            || Ok::<(), ()>(()),
+            |_, &i| i,
+            |_, _| {
+                finished += 1;
+                finished < 5
+            },
+        )
         .unwrap();
         // The two workers may each have one item under way when told to stop.
         assert!((5..=7).contains(&finished), "{finished}");

@@ -674,13 +674,19 @@ mod tests {
         // One keyframe too many: the rule places none of those without an event.
         r.keyframes.as_mut().unwrap().push(Keyframe::new(6, None));
         let e = r.keyframe_events().unwrap_err();
-        assert!(e.contains("keyframe 1 names no event") && e.contains("4 keyframes"), "{e}");
+        assert!(
+            e.contains("keyframe 1 names no event") && e.contains("4 keyframes"),
+            "{e}"
+        );
         for k in 1..3 {
             r.keyframes.as_mut().unwrap()[k].event = Some(k - 1);
         }
         r.keyframes.as_mut().unwrap()[3].event = Some(2);
         let e = r.keyframe_events().unwrap_err();
-        assert!(e.contains("closes event 2, but the record has 2 events"), "{e}");
+        assert!(
+            e.contains("closes event 2, but the record has 2 events"),
+            "{e}"
+        );
         r.events = None;
         assert_eq!(r.keyframe_events().unwrap().len(), 4);
     }

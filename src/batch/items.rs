@@ -29,7 +29,6 @@ pub struct Item {
     pub end: Option<f64>,
 }
 
-
 /// The items of `inputs`: folders (every video below them), manifests (`.csv` or `.jsonl`) and
 /// videos; a path with `*` or `?` in its file name is a glob over its folder. Sorted by id; two
 /// items with one id are an error.

@@ -130,8 +130,16 @@ pub fn run(
     speaker: &(dyn Fn() -> Result<Box<dyn Speaker>> + Sync),
     progress: &dyn Progress,
 ) -> Result<Report> {
-    let mine: Vec<&Item> = batch.items.iter().filter(|i| batch.shard.takes(&i.id)).collect();
-    let todo: Vec<&Item> = mine.iter().copied().filter(|i| !store.is_done(&i.id)).collect();
+    let mine: Vec<&Item> = batch
+        .items
+        .iter()
+        .filter(|i| batch.shard.takes(&i.id))
+        .collect();
+    let todo: Vec<&Item> = mine
+        .iter()
+        .copied()
+        .filter(|i| !store.is_done(&i.id))
+        .collect();
     let jobs = batch.jobs.clamp(1, todo.len().max(1));
     let clock = Instant::now();
     progress.start(

@@ -48,7 +48,6 @@ impl Shard {
     }
 }
 
-
 impl Shard {
     /// This job's shard as the scheduler that started it says (`var` reads its variables): a
     /// task of a Slurm job array (`SLURM_ARRAY_TASK_ID` counted from `SLURM_ARRAY_TASK_MIN` in
@@ -70,10 +69,12 @@ impl Shard {
             }
         };
         if let Some(id) = number("SLURM_ARRAY_TASK_ID")? {
-            let missing = |name: &str| format!("--shard auto: Slurm set SLURM_ARRAY_TASK_ID but not {name}");
-            let min = number("SLURM_ARRAY_TASK_MIN")?.ok_or_else(|| missing("SLURM_ARRAY_TASK_MIN"))?;
-            let count =
-                number("SLURM_ARRAY_TASK_COUNT")?.ok_or_else(|| missing("SLURM_ARRAY_TASK_COUNT"))?;
+            let missing =
+                |name: &str| format!("--shard auto: Slurm set SLURM_ARRAY_TASK_ID but not {name}");
+            let min =
+                number("SLURM_ARRAY_TASK_MIN")?.ok_or_else(|| missing("SLURM_ARRAY_TASK_MIN"))?;
+            let count = number("SLURM_ARRAY_TASK_COUNT")?
+                .ok_or_else(|| missing("SLURM_ARRAY_TASK_COUNT"))?;
             let step = number("SLURM_ARRAY_TASK_STEP")?.unwrap_or(1).max(1);
             if shards.is_some_and(|n| n != count) {
                 return Err(format!(
@@ -108,9 +109,11 @@ impl Shard {
                 count,
             });
         }
-        Err("--shard auto: this is not a task of a Slurm job array (no SLURM_ARRAY_TASK_ID) or of \
+        Err(
+            "--shard auto: this is not a task of a Slurm job array (no SLURM_ARRAY_TASK_ID) or of \
              a Kubernetes indexed job (no JOB_COMPLETION_INDEX); give --shard I/N"
-            .into())
+                .into(),
+        )
     }
 }
 
@@ -137,8 +140,10 @@ mod tests {
     #[test]
     fn a_scheduler_says_which_shard_a_job_is() {
         let env = |vars: &[(&str, &str)]| {
-            let vars: Vec<(String, String)> =
-                vars.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+            let vars: Vec<(String, String)> = vars
+                .iter()
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect();
             move |k: &str| vars.iter().find(|(n, _)| n == k).map(|(_, v)| v.clone())
         };
         let slurm = |id: &str, min: &str, step: &str, count: &str| {
@@ -150,10 +155,22 @@ mod tests {
             ])
         };
         let at = |index, count| Ok(Shard { index, count });
-        assert_eq!(Shard::from_scheduler(&slurm("0", "0", "1", "16"), None), at(1, 16));
-        assert_eq!(Shard::from_scheduler(&slurm("15", "0", "1", "16"), None), at(16, 16));
-        assert_eq!(Shard::from_scheduler(&slurm("7", "5", "1", "3"), None), at(3, 3));
-        assert_eq!(Shard::from_scheduler(&slurm("6", "0", "2", "4"), Some(4)), at(4, 4));
+        assert_eq!(
+            Shard::from_scheduler(&slurm("0", "0", "1", "16"), None),
+            at(1, 16)
+        );
+        assert_eq!(
+            Shard::from_scheduler(&slurm("15", "0", "1", "16"), None),
+            at(16, 16)
+        );
+        assert_eq!(
+            Shard::from_scheduler(&slurm("7", "5", "1", "3"), None),
+            at(3, 3)
+        );
+        assert_eq!(
+            Shard::from_scheduler(&slurm("6", "0", "2", "4"), Some(4)),
+            at(4, 4)
+        );
         let k8s = env(&[("JOB_COMPLETION_INDEX", "2")]);
         assert_eq!(Shard::from_scheduler(&k8s, Some(3)), at(3, 3));
         for (vars, shards, says) in [
@@ -161,7 +178,11 @@ mod tests {
             (slurm("9", "0", "1", "4"), None, "cannot be placed"),
             (slurm("1", "0", "1", "4"), Some(8), "has 4 tasks"),
             (slurm("x", "0", "1", "4"), None, "not a whole number"),
-            (env(&[("SLURM_ARRAY_TASK_ID", "1")]), None, "not SLURM_ARRAY_TASK_MIN"),
+            (
+                env(&[("SLURM_ARRAY_TASK_ID", "1")]),
+                None,
+                "not SLURM_ARRAY_TASK_MIN",
+            ),
             (k8s.clone(), None, "give --shards N"),
             (k8s.clone(), Some(2), "counts 0 to 1"),
             (env(&[]), Some(2), "not a task of a Slurm job array"),

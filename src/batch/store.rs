@@ -154,7 +154,6 @@ impl Store {
     }
 }
 
-
 /// Fills what a batch adds to each record of an item: its item id and stage timings (`batch`),
 /// and how faithful its instruction is to its route (`faithfulness`, with its `score`).
 pub fn annotate(record: &mut Record, item: &Item, seconds: &BTreeMap<String, f64>) {
@@ -169,4 +168,3 @@ pub fn annotate(record: &mut Record, item: &Item, seconds: &BTreeMap<String, f64
         record.extra.insert("faithfulness".into(), v);
     }
 }
-

@@ -8,6 +8,7 @@ use anyhow::Context as _;
 use crate::actions::ActionSpace;
 use crate::geometry::camera::{DEFAULT_HFOV_DEG, parse_intrinsics};
 use crate::io::Output;
+use crate::model_inputs::{Frames, Layout};
 use crate::openai::cache::Cache;
 use crate::openai::client;
 use crate::perception::depth::Kind;
@@ -15,7 +16,6 @@ use crate::perception::vo;
 use crate::preset::Preset;
 use crate::record::Record;
 use crate::speaker::api::{ApiOptions, ApiSpeaker, ImageFormat, PromptKind};
-use crate::model_inputs::{Frames, Layout};
 use crate::speaker::vlm::{UseVtmod, VlmOptions, VlmSpeaker};
 use crate::speaker::{BuiltinSpeaker, Speaker, Style};
 use crate::track::{self, Cuts, Depth, Intrinsics};
@@ -193,6 +193,31 @@ pub(super) enum DeviceArg {
     Cpu,
     /// The first CUDA GPU (a build with `--features cuda`).
     Cuda,
+}
+
+/// How each stage reads the method (`video`, `batch`).
+#[derive(Debug, Clone, clap::Args)]
+pub(super) struct MethodArgs {
+    /// The reading of the method every stage follows.
+    #[arg(long, value_enum, default_value = "reference")]
+    pub(super) preset: Preset,
+    /// EDTC's preset, instead of --preset's.
+    #[arg(long, value_enum, value_name = "PRESET")]
+    edtc: Option<crate::edtc::Preset>,
+    /// How the prompts are drawn, instead of --preset's.
+    #[arg(long, value_enum, value_name = "PRESET")]
+    prompts: Option<Preset>,
+}
+
+impl MethodArgs {
+    /// The method with tracking as `track` says.
+    pub(super) fn method(&self, track: crate::track::Options) -> crate::method::Method {
+        crate::method::Method {
+            track,
+            edtc: self.edtc.unwrap_or(crate::edtc::Preset::from(self.preset)),
+            prompts: self.prompts.unwrap_or(self.preset),
+        }
+    }
 }
 
 /// What the instruction model is shown of a record (`describe`, `video`, `train sft`).

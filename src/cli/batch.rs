@@ -3,11 +3,10 @@
 use std::path::PathBuf;
 
 use crate::batch::{self, Batch, Shard, Store};
-use crate::edtc;
-use crate::method::Method;
-use crate::preset::Preset;
 
-use super::args::{ApiArgs, SpeakerArg, StyleArg, VideoArgs, VlmArgs, api_summary, speaker};
+use super::args::{
+    ApiArgs, MethodArgs, SpeakerArg, StyleArg, VideoArgs, VlmArgs, api_summary, speaker,
+};
 use super::{Bars, Globals};
 
 pub(super) const HELP: &str = "\
@@ -62,15 +61,8 @@ pub(super) struct Args {
     /// Videos processed at once [default: half of --threads or the cores, at least one].
     #[arg(long, value_name = "N")]
     jobs: Option<usize>,
-    /// The reading of the method every stage follows.
-    #[arg(long, value_enum, default_value = "reference")]
-    preset: Preset,
-    /// EDTC's preset, instead of --preset's.
-    #[arg(long, value_enum, value_name = "PRESET")]
-    edtc: Option<edtc::Preset>,
-    /// How the prompts are drawn, instead of --preset's.
-    #[arg(long, value_enum, value_name = "PRESET")]
-    prompts: Option<Preset>,
+    #[command(flatten)]
+    method: MethodArgs,
     /// Instruction style.
     #[arg(long, value_enum, default_value = "auto")]
     style: StyleArg,
@@ -145,16 +137,12 @@ pub(super) fn run(args: Args, g: &Globals) -> anyhow::Result<()> {
         jobs: args
             .jobs
             .unwrap_or_else(|| (crate::parallel::threads() / 2).max(1)),
-        method: Method {
-            track: args.video.options(),
-            edtc: args.edtc.unwrap_or(edtc::Preset::from(args.preset)),
-            prompts: args.prompts.unwrap_or(args.preset),
-        },
+        method: args.method.method(args.video.options()),
         style: args.style.style(),
         fail_fast: g.fail_fast,
     };
     let make_speaker = || {
-        speaker(args.speaker, &args.vlm, api.as_ref(), args.preset)
+        speaker(args.speaker, &args.vlm, api.as_ref(), args.method.preset)
             .map_err(|e| crate::Error::Usage(format!("{e:#}")))
     };
     let bars = Bars::default();

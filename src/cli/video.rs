@@ -2,14 +2,11 @@
 
 use std::path::PathBuf;
 
-use crate::edtc;
-use crate::method::Method;
-use crate::preset::Preset;
 use crate::speaker::Describe;
 use crate::stage::Pipeline;
 
 use super::args::{
-    ApiArgs, Format, SpeakerArg, StyleArg, VideoArgs, VlmArgs, api_summary, speaker,
+    ApiArgs, Format, MethodArgs, SpeakerArg, StyleArg, VideoArgs, VlmArgs, api_summary, speaker,
 };
 
 pub(super) const HELP: &str = "\
@@ -39,15 +36,8 @@ pub(super) struct Args {
     /// Videos to describe.
     #[arg(value_name = "VIDEO", required = true)]
     videos: Vec<PathBuf>,
-    /// The reading of the method every stage follows.
-    #[arg(long, value_enum, default_value = "reference")]
-    preset: Preset,
-    /// EDTC's preset, instead of --preset's.
-    #[arg(long, value_enum, value_name = "PRESET")]
-    edtc: Option<edtc::Preset>,
-    /// How the prompts are drawn, instead of --preset's.
-    #[arg(long, value_enum, value_name = "PRESET")]
-    prompts: Option<Preset>,
+    #[command(flatten)]
+    method: MethodArgs,
     /// Instruction style.
     #[arg(long, value_enum, default_value = "auto")]
     style: StyleArg,
@@ -90,12 +80,8 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
         SpeakerArg::Api => Some(args.api.load(&args.vlm)?),
         _ => None,
     };
-    let speaker = speaker(args.speaker, &args.vlm, api.as_ref(), args.preset)?;
-    let method = Method {
-        track: args.video.options(),
-        edtc: args.edtc.unwrap_or(edtc::Preset::from(args.preset)),
-        prompts: args.prompts.unwrap_or(args.preset),
-    };
+    let speaker = speaker(args.speaker, &args.vlm, api.as_ref(), args.method.preset)?;
+    let method = args.method.method(args.video.options());
     let mut pipeline = Pipeline::videos(method.stages(Describe {
         speaker,
         style: args.style.style(),

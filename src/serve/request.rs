@@ -9,9 +9,9 @@ use image::RgbImage;
 
 use super::queue::Refusal;
 use super::{Limits, Shared};
+use crate::model_inputs::{Inputs, Prepared, Shown, ShownTurn, prepare_turns};
 use crate::openai::{ChatRequest, Content, ContentPart, VtiExtension, parse_data_url};
 use crate::record::Record;
-use crate::model_inputs::{Inputs, Prepared, Shown, ShownTurn, prepare_turns};
 use crate::vlm::generate::Sampling;
 use crate::vlm::prompt::Role;
 use crate::vtp::Drawing;

@@ -15,9 +15,9 @@ use std::sync::{Arc, Condvar, Mutex};
 use image::{ImageEncoder, RgbImage};
 use serde_json::{Map, Value, json};
 
-use crate::model_inputs::{self, Layout, Shown};
 use super::{Said, Speaker, Style};
 use crate::error::{Error, Result};
+use crate::model_inputs::{self, Layout, Shown};
 use crate::openai::client::{self, Client};
 use crate::openai::{
     ChatRequest, ChatResponse, Content, ContentPart, ImageUrl, Message, Usage, VtiExtension,
@@ -365,7 +365,11 @@ impl Speaker for Arc<ApiSpeaker> {
         cx: &Context,
     ) -> Vec<Result<Said>> {
         let this: &ApiSpeaker = self;
-        let asks: Vec<(&Record, Style)> = records.iter().copied().zip(styles.iter().copied()).collect();
+        let asks: Vec<(&Record, Style)> = records
+            .iter()
+            .copied()
+            .zip(styles.iter().copied())
+            .collect();
         crate::parallel::map_on(&asks, this.opts.concurrency, |&(r, style)| {
             this.ask(r, style, cx.workdir)
         })

@@ -50,7 +50,10 @@ impl Probe {
     /// Probes the checkpoint folder `dir`, which must at least have a `config.json`.
     pub fn of(dir: &Path) -> Result<Probe, TrainError> {
         if !dir.join("config.json").is_file() {
-            return Err(io(dir, "is not a checkpoint folder (it has no config.json)"));
+            return Err(io(
+                dir,
+                "is not a checkpoint folder (it has no config.json)",
+            ));
         }
         Ok(Probe {
             vtmod: VtMod::in_folder(dir)?,
@@ -66,7 +69,8 @@ pub fn read_state<T: DeserializeOwned>(dir: &Path, trainer: &str) -> Result<T, T
     let path = dir.join(TRAINER_STATE);
     let text = std::fs::read_to_string(&path)
         .map_err(|e| io(&path, format!("not a checkpoint of {trainer}: {e}")))?;
-    serde_json::from_str(&text).map_err(|e| io(&path, format!("not a checkpoint of {trainer}: {e}")))
+    serde_json::from_str(&text)
+        .map_err(|e| io(&path, format!("not a checkpoint of {trainer}: {e}")))
 }
 
 /// A run's curve of one number per step, drawn beside its checkpoints (`loss.png`, …).
@@ -164,7 +168,10 @@ mod tests {
         );
         std::fs::write(d.join("vp_encoder.pt"), "").unwrap();
         let e = Probe::of(d).unwrap_err().to_string();
-        assert!(e.contains("has vp_encoder.pt but not vp_adapters.pt"), "{e}");
+        assert!(
+            e.contains("has vp_encoder.pt but not vp_adapters.pt"),
+            "{e}"
+        );
         std::fs::write(d.join("vp_adapters.pt"), "").unwrap();
         std::fs::create_dir_all(d.join("adapter")).unwrap();
         std::fs::write(d.join(ADAPTER_CONFIG), "{}").unwrap();
@@ -176,7 +183,10 @@ mod tests {
     fn the_state_names_the_trainer_when_it_is_not_one_of_its_own() {
         let dir = tempfile::tempdir().unwrap();
         let e = read_state::<serde_json::Value>(dir.path(), "vti train grpo").unwrap_err();
-        assert!(e.to_string().contains("not a checkpoint of vti train grpo"), "{e}");
+        assert!(
+            e.to_string().contains("not a checkpoint of vti train grpo"),
+            "{e}"
+        );
         std::fs::write(dir.path().join(TRAINER_STATE), "{\"step\": 3}").unwrap();
         let v: serde_json::Value = read_state(dir.path(), "vti train sft").unwrap();
         assert_eq!(v["step"], 3);

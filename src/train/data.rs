@@ -7,8 +7,8 @@ use std::path::Path;
 use candle_core::{D, Tensor};
 
 use super::TrainError;
-use crate::record::Record;
 use crate::model_inputs::{Layout, prepare};
+use crate::record::Record;
 use crate::style::Style;
 use crate::vlm::Image;
 use crate::vlm::checkpoint::Checkpoint;

@@ -4,8 +4,8 @@
 //! left out), the held-out set with METEOR when its data is there, the optimiser (restored on
 //! resume), the step log, and the loop of [`super::sft`] or [`super::grpo`].
 //!
-//! The command line resolves its flags into an [`SftJob`] or a [`GrpoJob`] and calls [`sft`] or
-//! [`grpo`]; nothing here looks at flags, the environment or the terminal.
+//! The command line resolves its flags into an [`SftJob`] or a [`GrpoJob`] and calls [`sft()`] or
+//! [`grpo()`]; nothing here looks at flags, the environment or the terminal.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -132,13 +132,10 @@ fn dtype(setup: &Setup, recorded: Option<&str>) -> DType {
         Some("f32") => Some(DType::F32),
         _ => None,
     };
-    setup
-        .dtype
-        .or(recorded)
-        .unwrap_or(match setup.device {
-            Device::Cpu => DType::F32,
-            _ => DType::BF16,
-        })
+    setup.dtype.or(recorded).unwrap_or(match setup.device {
+        Device::Cpu => DType::F32,
+        _ => DType::BF16,
+    })
 }
 
 /// How a run loads the checkpoint it starts from.
@@ -215,7 +212,14 @@ fn held_out_prompts(
     records
         .iter()
         .map(|r| {
-            let mut s = samples(&model.checkpoint, r, Target::Auto, setup.layout, &prompt, &setup.workdir)?;
+            let mut s = samples(
+                &model.checkpoint,
+                r,
+                Target::Auto,
+                setup.layout,
+                &prompt,
+                &setup.workdir,
+            )?;
             Ok(s.remove(0))
         })
         .collect()
@@ -310,7 +314,14 @@ pub fn sft(job: SftJob, progress: &dyn Progress) -> Result<TrainerState, TrainEr
     let mut long = 0;
     progress.start("preparing samples", records.len() as u64);
     for (i, r) in records.iter().enumerate() {
-        for s in samples(&model.checkpoint, r, job.target, setup.layout, &prompt, &setup.workdir)? {
+        for s in samples(
+            &model.checkpoint,
+            r,
+            job.target,
+            setup.layout,
+            &prompt,
+            &setup.workdir,
+        )? {
             if limit.is_some_and(|l| s.ids.len() > l) {
                 long += 1;
             } else {
@@ -526,7 +537,10 @@ pub fn grpo(job: GrpoJob, progress: &dyn Progress) -> Result<GrpoState, TrainErr
                 meteor,
                 max_new_tokens: options.max_new_tokens,
             },
-            routes: records.iter().map(|r| r.route().unwrap_or_default()).collect(),
+            routes: records
+                .iter()
+                .map(|r| r.route().unwrap_or_default())
+                .collect(),
         })
     };
 

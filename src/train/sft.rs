@@ -100,12 +100,9 @@ pub struct StepLog {
     pub seconds: f64,
     /// Samples left out of this step because their loss was not finite.
     pub skipped: usize,
-    /// Resident memory of the process, bytes (Linux).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub rss_bytes: Option<u64>,
-    /// The most resident memory the process has had so far, bytes (Linux).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub peak_rss_bytes: Option<u64>,
+    /// The process's memory after the step.
+    #[serde(flatten)]
+    pub memory: Memory,
     /// The held-out set's scores, on the steps it was decoded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eval: Option<EvalScores>,
@@ -267,6 +264,64 @@ pub fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
     order
 }
 
+/// The steps of a run over `n` items: which items each optimiser step takes (a seeded shuffle
+/// per epoch), its learning-rate factor, and where the run stops. Both trainers step this way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Schedule {
+    n: usize,
+    batch: usize,
+    seed: u64,
+    per_epoch: usize,
+    warmup: usize,
+    /// Steps of the whole run.
+    pub total: usize,
+    /// The step the run stops after (`stop_after`, at most `total`).
+    pub stop: usize,
+}
+
+impl Schedule {
+    /// The schedule of `epochs` over `n` items in batches of `batch`, warming up for
+    /// `warmup_ratio` of the steps and stopping after `stop_after` if given.
+    pub fn new(
+        n: usize,
+        batch: usize,
+        epochs: usize,
+        warmup_ratio: f64,
+        stop_after: Option<usize>,
+        seed: u64,
+    ) -> Schedule {
+        let per_epoch = steps_per_epoch(n, batch);
+        let total = per_epoch * epochs;
+        Schedule {
+            n,
+            batch: batch.max(1),
+            seed,
+            per_epoch,
+            warmup: warmup_steps(total, warmup_ratio),
+            total,
+            stop: stop_after.unwrap_or(total).min(total),
+        }
+    }
+
+    /// The epoch of `step` (0-based) and the items of its batch.
+    pub fn batch(&self, step: usize) -> (usize, Vec<usize>) {
+        let (epoch, k) = (step / self.per_epoch, step % self.per_epoch);
+        let order = epoch_order(self.n, self.seed, epoch);
+        let items = order[k * self.batch..((k + 1) * self.batch).min(self.n)].to_vec();
+        (epoch, items)
+    }
+
+    /// The learning rate's factor at `step` (warm-up, then cosine decay).
+    pub fn factor(&self, step: usize) -> f64 {
+        cosine_factor(step, self.total, self.warmup)
+    }
+
+    /// Whether `steps` done end an epoch.
+    pub fn ends_epoch(&self, steps: usize) -> bool {
+        steps % self.per_epoch == 0
+    }
+}
+
 /// The summed cross-entropy of `sample`'s answer tokens under `model`.
 pub fn sample_loss(model: &mut TrainModel, sample: &Sample) -> Result<Tensor, TrainError> {
     Ok(sample_logprobs(model, sample)?.neg()?.sum_all()?)
@@ -315,12 +370,31 @@ pub fn sample_backward(
     Ok(value)
 }
 
-/// A memory figure of this process from `/proc/self/status` (`VmRSS`, `VmHWM`), bytes.
-pub(super) fn memory(field: &str) -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with(field))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
+/// The process's memory (Linux), as each logged step of either trainer ends with it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Memory {
+    /// Resident memory of the process, bytes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rss_bytes: Option<u64>,
+    /// The most resident memory the process has had so far, bytes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub peak_rss_bytes: Option<u64>,
+}
+
+impl Memory {
+    /// The figures now, from `/proc/self/status` (`VmRSS`, `VmHWM`).
+    pub fn now() -> Memory {
+        let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+        let field = |name: &str| {
+            let line = status.lines().find(|l| l.starts_with(name))?;
+            let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+            Some(kb * 1024)
+        };
+        Memory {
+            rss_bytes: field("VmRSS:"),
+            peak_rss_bytes: field("VmHWM:"),
+        }
+    }
 }
 
 /// The optimiser for `model` under `opts`: the model's group and VTMod's.
@@ -382,20 +456,21 @@ impl Run<'_> {
         if n == 0 {
             return Err(TrainError::Data("there are no samples to train on".into()));
         }
-        let spe = steps_per_epoch(n, opts.batch);
-        let total = spe * opts.epochs;
-        let warmup = warmup_steps(total, opts.warmup_ratio);
-        let stop = opts.stop_after.unwrap_or(total).min(total);
+        let schedule = Schedule::new(
+            n,
+            opts.batch,
+            opts.epochs,
+            opts.warmup_ratio,
+            opts.stop_after,
+            opts.seed,
+        );
+        let (total, stop) = (schedule.total, schedule.stop);
         let begin = state.step;
         progress.start("training", (stop.saturating_sub(begin)) as u64);
         while state.step < stop {
             let started = Instant::now();
-            let (epoch, k) = (state.step / spe, state.step % spe);
-            let order = epoch_order(n, opts.seed, epoch);
-            let batch: Vec<&Sample> = order[k * opts.batch..((k + 1) * opts.batch).min(n)]
-                .iter()
-                .map(|&i| &samples[i])
-                .collect();
+            let (epoch, items) = schedule.batch(state.step);
+            let batch: Vec<&Sample> = items.iter().map(|&i| &samples[i]).collect();
             let tokens: usize = batch.iter().map(|s| s.answer_len()).sum();
             let mut acc = Accumulated::new(opt.params.len());
             let (mut loss, mut skipped, mut read) = (0f64, 0, 0);
@@ -422,7 +497,7 @@ impl Run<'_> {
                 });
             }
             let grad_norm = acc.clip(opts.max_grad_norm)?;
-            let factor = cosine_factor(state.step, total, warmup);
+            let factor = schedule.factor(state.step);
             opt.step(&acc.grads, factor)?;
             state.step += 1;
             let seconds = started.elapsed().as_secs_f64();
@@ -446,8 +521,7 @@ impl Run<'_> {
                 tokens_per_s: read as f64 / seconds.max(1e-9),
                 seconds,
                 skipped,
-                rss_bytes: memory("VmRSS:"),
-                peak_rss_bytes: memory("VmHWM:"),
+                memory: Memory::now(),
                 eval: scores,
             };
             on_step(&log)?;

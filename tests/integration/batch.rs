@@ -378,8 +378,18 @@ fn a_slurm_array_with_shard_auto_gives_the_results_of_one_run() {
         let seed = (k + 20).to_string();
         let actions = ["1,1,2,2,1,1", "1,3,3,1,1,1", "1,1,1,1"][k % 3];
         vti(
-            &["synth", "--size", "160x120", "--fps", "5", "--seed", &seed, "--actions", actions,
-              &format!("t{k}.mp4")],
+            &[
+                "synth",
+                "--size",
+                "160x120",
+                "--fps",
+                "5",
+                "--seed",
+                &seed,
+                "--actions",
+                actions,
+                &format!("t{k}.mp4"),
+            ],
             b"",
             &tours,
         )
@@ -391,7 +401,11 @@ fn a_slurm_array_with_shard_auto_gives_the_results_of_one_run() {
 
     // Outside a scheduler, --shard auto says what it needs.
     let outside = vti(&["batch", "tours", "--out", "x", "--shard", "auto"], b"", d).fails();
-    assert!(outside.stderr().contains("not a task of a Slurm job array"), "{}", outside.stderr());
+    assert!(
+        outside.stderr().contains("not a task of a Slurm job array"),
+        "{}",
+        outside.stderr()
+    );
 
     let slurm = Slurm::start(&d.join("slurm"));
     let job = d.join("job.sh");
@@ -405,7 +419,14 @@ fn a_slurm_array_with_shard_auto_gives_the_results_of_one_run() {
     )
     .unwrap();
     let status = Command::new("timeout")
-        .args(["600", "sbatch", "--wait", "--array=0-2", "--cpus-per-task=1", "--quiet"])
+        .args([
+            "600",
+            "sbatch",
+            "--wait",
+            "--array=0-2",
+            "--cpus-per-task=1",
+            "--quiet",
+        ])
         .arg(format!("--output={}/task-%a.log", d.display()))
         .arg(&job)
         .env("SLURM_CONF", &slurm.conf)

@@ -207,8 +207,14 @@ fn a_cycle_is_found() {
     let code = without_tests(
         "use crate::a::X;\n#[cfg(test)]\nmod tests {\n    use crate::b::{Y, Z};\n    const S: &str = \"}\";\n}\nfn f() { crate::c::g() }\n#[cfg(test)]\nuse crate::d::W;\n",
     );
-    assert!(code.contains("crate::a") && code.contains("crate::c"), "{code}");
-    assert!(!code.contains("crate::b") && !code.contains("crate::d"), "{code}");
+    assert!(
+        code.contains("crate::a") && code.contains("crate::c"),
+        "{code}"
+    );
+    assert!(
+        !code.contains("crate::b") && !code.contains("crate::d"),
+        "{code}"
+    );
     let found = references(
         &["cli".into(), "video".into()],
         false,
@@ -234,10 +240,14 @@ fn function_lengths(code: &str) -> Vec<(String, usize)> {
             .or(t.strip_prefix("pub "))
             .unwrap_or(t);
         if let Some(rest) = signature.strip_prefix("fn ") {
-            let name: String = rest.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+            let name: String = rest
+                .chars()
+                .take_while(|c| c.is_alphanumeric() || *c == '_')
+                .collect();
             let (mut depth, mut opened, mut j) = (0i64, false, i);
             while j < lines.len() {
-                depth += lines[j].matches('{').count() as i64 - lines[j].matches('}').count() as i64;
+                depth +=
+                    lines[j].matches('{').count() as i64 - lines[j].matches('}').count() as i64;
                 opened |= lines[j].contains('{');
                 if (opened && depth <= 0) || (!opened && lines[j].trim_end().ends_with(';')) {
                     break;
@@ -275,7 +285,11 @@ fn training_and_batch_commands_parse_and_call_the_library() {
                 found.push(format!("{} has {marker}", file.display()));
             }
         }
-        let name = file.strip_prefix(&src).unwrap().to_string_lossy().into_owned();
+        let name = file
+            .strip_prefix(&src)
+            .unwrap()
+            .to_string_lossy()
+            .into_owned();
         if name.starts_with("cli/train/") || name == "cli/batch.rs" {
             for (f, n) in function_lengths(&code) {
                 if n > 60 {
@@ -285,6 +299,8 @@ fn training_and_batch_commands_parse_and_call_the_library() {
         }
     }
     assert!(found.is_empty(), "{found:#?}");
-    let lengths = function_lengths("fn a() {\n    x;\n}\npub fn b(\n    y: u8,\n) -> u8 {\n    if y > 0 { 1 } else { 0 }\n}\n");
+    let lengths = function_lengths(
+        "fn a() {\n    x;\n}\npub fn b(\n    y: u8,\n) -> u8 {\n    if y > 0 { 1 } else { 0 }\n}\n",
+    );
     assert_eq!(lengths, [("a".to_string(), 3), ("b".to_string(), 5)]);
 }

@@ -564,10 +564,17 @@ fn the_official_openai_client_is_answered_as_the_api_documents() {
     let d = dir.path();
     let (rendered, ckpt) = setup(d, true);
     let record: Value = serde_json::from_str(rendered.trim()).unwrap();
-    let image = d.join("w").join(record["keyframes"][1]["overlay"].as_str().unwrap());
+    let image = d
+        .join("w")
+        .join(record["keyframes"][1]["overlay"].as_str().unwrap());
     let server = Server::start(
         &ckpt,
-        &["--api-key-env", "VTI_TEST_KEY", "--served-model-name", "tour-model"],
+        &[
+            "--api-key-env",
+            "VTI_TEST_KEY",
+            "--served-model-name",
+            "tour-model",
+        ],
         &[("VTI_TEST_KEY", "s3cret")],
     );
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/openai_client.py");
@@ -581,7 +588,10 @@ fn the_official_openai_client_is_answered_as_the_api_documents() {
     assert!(out.status.success(), "{stderr}");
     let report: Value = serde_json::from_slice(&out.stdout).unwrap();
     // A text-only request to a checkpoint with VTMod is answered (it was a 500).
-    assert!(!report["text_only"].as_str().unwrap().is_empty(), "{report}");
+    assert!(
+        !report["text_only"].as_str().unwrap().is_empty(),
+        "{report}"
+    );
     assert_eq!(report["stream"], report["with_image"], "{report}");
     assert_eq!(report["n"].as_array().unwrap().len(), 3, "{report}");
     assert!(

@@ -748,17 +748,22 @@ fn keyframes_without_event_are_shown_their_action_texts() {
     assert_eq!(texts(&bare), want);
 
     // The same masks from vti render, and the same instruction from the model.
-    let rendered = vti(&["--workdir", "w", "render", "--views", "v"], format!("{bare}\n").as_bytes(), d)
-        .ok()
-        .records()
-        .remove(0);
+    let rendered = vti(
+        &["--workdir", "w", "render", "--views", "v"],
+        format!("{bare}\n").as_bytes(),
+        d,
+    )
+    .ok()
+    .records()
+    .remove(0);
     for (a, b) in rendered["keyframes"]
         .as_array()
         .unwrap()
         .iter()
         .zip(full["keyframes"].as_array().unwrap())
     {
-        let read = |v: &Value| std::fs::read(d.join("w").join(v["mask"].as_str().unwrap())).unwrap();
+        let read =
+            |v: &Value| std::fs::read(d.join("w").join(v["mask"].as_str().unwrap())).unwrap();
         assert!(read(a) == read(b), "{} and {} differ", a["mask"], b["mask"]);
     }
     let model = ["--model", ckpt.to_str().unwrap()];
@@ -778,8 +783,25 @@ fn keyframes_without_event_are_shown_their_action_texts() {
         assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
     };
     let ckpt = ckpt.to_str().unwrap();
-    fail(&["--workdir", "w", "describe", "--speaker", "vlm", "--model", ckpt]);
+    fail(&[
+        "--workdir",
+        "w",
+        "describe",
+        "--speaker",
+        "vlm",
+        "--model",
+        ckpt,
+    ]);
     fail(&["--workdir", "w", "render", "--views", "v"]);
-    let sft = ["--workdir", "w", "train", "sft", "--model", ckpt, "--out", "runs"];
+    let sft = [
+        "--workdir",
+        "w",
+        "train",
+        "sft",
+        "--model",
+        ckpt,
+        "--out",
+        "runs",
+    ];
     fail(&[&sft[..], &["--batch", "1", "--epochs", "1"]].concat());
 }

@@ -10,8 +10,8 @@ use std::path::{Path, PathBuf};
 use candle_core::{DType, Device, Tensor};
 
 use super::{argmax, max_diff};
-use vti::record::{Event, EventKind, Keyframe, Record};
 use vti::model_inputs::{Layout, prepare};
+use vti::record::{Event, EventKind, Keyframe, Record};
 use vti::vlm::Image;
 use vti::vlm::checkpoint::{Checkpoint, UseVtmod};
 use vti::vlm::vtmod::Order;

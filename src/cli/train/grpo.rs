@@ -2,15 +2,13 @@
 
 use std::path::PathBuf;
 
-use super::{LoraArgs, SetupFlags};
-use crate::cli::args::{DTypeArg, DeviceArg, ShownArgs};
+use super::RunArgs;
 use crate::cli::{Bars, Globals};
 use crate::preset::Preset;
 use crate::train::grpo::{GrpoOptions, grpo_freeze};
 use crate::train::objective::Objective;
 use crate::train::reward::{Extras, LengthWindow, Weights};
 use crate::train::run::GrpoJob;
-use crate::vlm::vtmod::Order;
 
 pub(super) const HELP: &str = "\
 VT-GRPO, the paper's stage 2, as the authors run it, on one machine and without Java.
@@ -47,9 +45,8 @@ Examples:
 
 #[derive(Debug, clap::Args)]
 pub(in crate::cli) struct GrpoArgs {
-    /// Record files (JSON Lines, - for stdin) with keyframes and references.
-    #[arg(value_name = "DATA")]
-    data: Vec<PathBuf>,
+    #[command(flatten)]
+    run: RunArgs,
     /// The checkpoint to start from (stage 1's); also the reference model.
     #[arg(long, value_name = "DIR", required_unless_present = "resume")]
     model: Option<PathBuf>,
@@ -59,9 +56,6 @@ pub(in crate::cli) struct GrpoArgs {
     /// The reference model [default: --model, or the resumed run's].
     #[arg(long, value_name = "DIR")]
     reference: Option<PathBuf>,
-    /// Where checkpoints and the log go.
-    #[arg(long, value_name = "DIR")]
-    out: PathBuf,
     /// Which reading of the method: the gate-contrastive weight (reference 0.01, paper 0.05)
     /// and VTMod's token order.
     #[arg(long, value_enum, default_value = "reference")]
@@ -139,9 +133,6 @@ pub(in crate::cli) struct GrpoArgs {
     /// For faithfulness, route turns of at least this many degrees must be said.
     #[arg(long, default_value_t = 45.0)]
     min_turn_deg: f64,
-    /// METEOR's data [default: meteor/ in vti's data directory].
-    #[arg(long, value_name = "DIR")]
-    meteor_data: Option<PathBuf>,
     /// Seeds the prompt order and the rollouts.
     #[arg(long, default_value_t = 42)]
     seed: u64,
@@ -157,16 +148,6 @@ pub(in crate::cli) struct GrpoArgs {
     /// Also write OUT/current every N steps (0: at the end of each epoch only).
     #[arg(long, value_name = "N", default_value_t = 0)]
     save_every: usize,
-    /// Stop after N steps (the schedule still spans every epoch).
-    #[arg(long, value_name = "N")]
-    max_steps: Option<usize>,
-    #[command(flatten)]
-    lora: LoraArgs,
-    #[command(flatten)]
-    shown: ShownArgs,
-    /// How VTMod's mask features meet the vision tokens [default: --preset's].
-    #[arg(long, value_enum)]
-    token_order: Option<Order>,
     /// A held-out set of records, greedy-decoded and scored (BLEU-4, METEOR, CIDEr-D and the
     /// mean reward) before training, every --eval-every steps and at the end.
     #[arg(long, value_name = "FILE")]
@@ -174,33 +155,15 @@ pub(in crate::cli) struct GrpoArgs {
     /// Decode the held-out set every N steps.
     #[arg(long, value_name = "N", default_value_t = 50)]
     eval_every: usize,
-    /// Where the model trains.
-    #[arg(long, value_enum, default_value = "cpu")]
-    device: DeviceArg,
-    /// Weights' precision [cpu: f32, cuda: bf16].
-    #[arg(long, value_enum)]
-    dtype: Option<DTypeArg>,
 }
 
 impl GrpoArgs {
     /// The job these flags ask for.
     fn options(&self, g: &Globals) -> anyhow::Result<GrpoJob> {
-        let setup = SetupFlags {
-            data: &self.data,
-            model: &self.model,
-            resume: &self.resume,
-            out: &self.out,
-            lora: &self.lora,
-            shown: &self.shown,
-            order: self.token_order.unwrap_or(Order::from(self.preset)),
-            eval: &self.eval,
-            meteor_data: self.meteor_data.as_deref(),
-            device: self.device,
-            dtype: self.dtype,
-            max_steps: self.max_steps,
-        };
         Ok(GrpoJob {
-            setup: setup.setup(g)?,
+            setup: self
+                .run
+                .setup(&self.model, &self.resume, &self.eval, self.preset, g)?,
             recipe: self.recipe()?,
             reference: self.reference.clone(),
         })
@@ -256,9 +219,9 @@ impl GrpoArgs {
             kl_patience: self.kl_patience,
             best_window: self.best_window,
             save_every: Some(self.save_every).filter(|&n| n > 0),
-            stop_after: self.max_steps,
+            stop_after: self.run.max_steps,
             eval_every: Some(self.eval_every).filter(|_| !self.eval.is_empty()),
-            freeze: grpo_freeze(self.lora.lora_rank.is_some()),
+            freeze: grpo_freeze(self.run.lora.lora_rank.is_some()),
         })
     }
 }
@@ -289,7 +252,7 @@ pub(super) fn run(a: GrpoArgs, g: &Globals) -> anyhow::Result<()> {
             last.reward.mean,
             end.recent.len(),
             last.moving_reward,
-            a.out.join("current").display()
+            a.run.out.join("current").display()
         );
     }
     Ok(())

@@ -128,9 +128,8 @@ impl LoraArgs {
 
 #[derive(Debug, clap::Args)]
 pub(super) struct SftArgs {
-    /// Record files (JSON Lines, - for stdin) with keyframes and targets.
-    #[arg(value_name = "DATA")]
-    data: Vec<PathBuf>,
+    #[command(flatten)]
+    run: RunArgs,
     /// The checkpoint to start from (Hub layout; with or without VTMod). With --resume of a
     /// LoRA run: its base model, if it is no longer where the run recorded it.
     #[arg(long, value_name = "DIR", required_unless_present = "resume")]
@@ -139,9 +138,6 @@ pub(super) struct SftArgs {
     /// run, its adapters on the base model it recorded).
     #[arg(long, value_name = "DIR")]
     resume: Option<PathBuf>,
-    /// Where checkpoints and the log go.
-    #[arg(long, value_name = "DIR")]
-    out: PathBuf,
     /// Passes over the data.
     #[arg(long, default_value_t = 3)]
     epochs: usize,
@@ -169,9 +165,6 @@ pub(super) struct SftArgs {
     /// A checkpoint every N steps (0: only at the end).
     #[arg(long, value_name = "N", default_value_t = 200)]
     save_every: usize,
-    /// Stop after N steps (the schedule still spans every epoch).
-    #[arg(long, value_name = "N")]
-    max_steps: Option<usize>,
     /// Keep only each block's input and recompute its activations in the backward pass: the
     /// memory of one block for a second forward pass (what the 8B with 32 frames needs).
     #[arg(long)]
@@ -179,8 +172,6 @@ pub(super) struct SftArgs {
     /// Parts that do not train.
     #[arg(long, value_enum, value_delimiter = ',')]
     freeze: Vec<Part>,
-    #[command(flatten)]
-    lora: LoraArgs,
     /// Where VTMod comes from.
     #[arg(long, value_enum, default_value = "auto")]
     vtmod: VtmodFrom,
@@ -190,14 +181,9 @@ pub(super) struct SftArgs {
     /// Which texts are targets.
     #[arg(long, value_enum, default_value = "auto")]
     target: Target,
-    #[command(flatten)]
-    shown: ShownArgs,
     /// Which reading of the method: VTMod's token order.
     #[arg(long, value_enum, default_value = "reference")]
     preset: Preset,
-    /// How VTMod's mask features meet the vision tokens [default: --preset's].
-    #[arg(long, value_enum)]
-    token_order: Option<Order>,
     /// A held-out set of records, greedy-decoded and scored (BLEU-4, METEOR, CIDEr-D) every
     /// --eval-every steps and at the end.
     #[arg(long, value_name = "FILE")]
@@ -205,18 +191,9 @@ pub(super) struct SftArgs {
     /// Decode the held-out set every N steps.
     #[arg(long, value_name = "N", default_value_t = 100)]
     eval_every: usize,
-    /// METEOR's data for the held-out scores [default: meteor/ in vti's data directory].
-    #[arg(long, value_name = "DIR")]
-    meteor_data: Option<PathBuf>,
     /// Leave out samples longer than this many tokens.
     #[arg(long, value_name = "N")]
     max_length: Option<usize>,
-    /// Where the model trains.
-    #[arg(long, value_enum, default_value = "cpu")]
-    device: DeviceArg,
-    /// Weights' precision [cpu: f32, cuda: bf16].
-    #[arg(long, value_enum)]
-    dtype: Option<DTypeArg>,
 }
 
 pub(super) fn run(cmd: Command, g: &Globals) -> anyhow::Result<()> {
@@ -257,35 +234,60 @@ fn run_init(a: InitArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// What both trainers are given besides their recipe, from their shared flags.
-struct SetupFlags<'a> {
-    data: &'a [PathBuf],
-    model: &'a Option<PathBuf>,
-    resume: &'a Option<PathBuf>,
-    out: &'a PathBuf,
-    lora: &'a LoraArgs,
-    shown: &'a ShownArgs,
-    order: Order,
-    eval: &'a [PathBuf],
-    meteor_data: Option<&'a std::path::Path>,
-    device: DeviceArg,
-    dtype: Option<DTypeArg>,
+/// The flags both trainers take.
+#[derive(Debug, clap::Args)]
+struct RunArgs {
+    /// Record files (JSON Lines, - for stdin) with keyframes from vti render, and targets (sft)
+    /// or references (grpo).
+    #[arg(value_name = "DATA")]
+    data: Vec<PathBuf>,
+    /// Where checkpoints and the log go.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Stop after N steps (the schedule still spans every epoch).
+    #[arg(long, value_name = "N")]
     max_steps: Option<usize>,
+    #[command(flatten)]
+    lora: LoraArgs,
+    #[command(flatten)]
+    shown: ShownArgs,
+    /// How VTMod's mask features meet the vision tokens [default: --preset's].
+    #[arg(long, value_enum)]
+    token_order: Option<Order>,
+    /// METEOR's data, for the held-out scores and VT-GRPO's reward [default: meteor/ in vti's
+    /// data directory].
+    #[arg(long, value_name = "DIR")]
+    meteor_data: Option<PathBuf>,
+    /// Where the model trains.
+    #[arg(long, value_enum, default_value = "cpu")]
+    device: DeviceArg,
+    /// Weights' precision [cpu: f32, cuda: bf16].
+    #[arg(long, value_enum)]
+    dtype: Option<DTypeArg>,
 }
 
-impl SetupFlags<'_> {
-    fn setup(self, g: &Globals) -> anyhow::Result<Setup> {
-        let found = super::locate::meteor_data(self.meteor_data);
+impl RunArgs {
+    /// What a run of either trainer is given, with its start (`model`, `resume`), held-out set
+    /// and `preset`.
+    fn setup(
+        &self,
+        model: &Option<PathBuf>,
+        resume: &Option<PathBuf>,
+        eval: &[PathBuf],
+        preset: Preset,
+        g: &Globals,
+    ) -> anyhow::Result<Setup> {
+        let found = super::locate::meteor_data(self.meteor_data.as_deref());
         Ok(Setup {
-            data: self.data.to_vec(),
-            model: self.model.clone(),
-            resume: self.resume.clone(),
+            data: self.data.clone(),
+            model: model.clone(),
+            resume: resume.clone(),
             out: self.out.clone(),
             lora: self.lora.spec(),
             layout: self.shown.layout(),
             prompt: self.shown.prompt()?,
-            order: self.order,
-            eval: self.eval.to_vec(),
+            order: self.token_order.unwrap_or(Order::from(preset)),
+            eval: eval.to_vec(),
             meteor: MeteorData {
                 found: found
                     .to_result()
@@ -304,29 +306,17 @@ impl SetupFlags<'_> {
 impl SftArgs {
     /// The job these flags ask for.
     fn options(&self, g: &Globals) -> anyhow::Result<SftJob> {
-        let lora = self.lora.lora_rank.is_some();
+        let lora = self.run.lora.lora_rank.is_some();
         let freeze = (!self.freeze.is_empty() || lora).then(|| Freeze {
             vit: self.freeze.contains(&Part::Vit),
             llm: self.freeze.contains(&Part::Llm) || lora,
             vtmod: self.freeze.contains(&Part::Vtmod),
             vtmod_but_gates: false,
         });
-        let setup = SetupFlags {
-            data: &self.data,
-            model: &self.model,
-            resume: &self.resume,
-            out: &self.out,
-            lora: &self.lora,
-            shown: &self.shown,
-            order: self.token_order.unwrap_or(Order::from(self.preset)),
-            eval: &self.eval,
-            meteor_data: self.meteor_data.as_deref(),
-            device: self.device,
-            dtype: self.dtype,
-            max_steps: self.max_steps,
-        };
         Ok(SftJob {
-            setup: setup.setup(g)?,
+            setup: self
+                .run
+                .setup(&self.model, &self.resume, &self.eval, self.preset, g)?,
             recipe: SftOptions {
                 epochs: self.epochs,
                 batch: self.batch,
@@ -337,7 +327,7 @@ impl SftArgs {
                 max_grad_norm: self.max_grad_norm,
                 seed: self.seed,
                 save_every: Some(self.save_every).filter(|&n| n > 0),
-                stop_after: self.max_steps,
+                stop_after: self.run.max_steps,
                 eval_every: Some(self.eval_every).filter(|_| !self.eval.is_empty()),
                 recompute: self.recompute,
                 freeze: freeze.unwrap_or_default(),
@@ -361,7 +351,7 @@ fn run_sft(a: SftArgs, g: &Globals) -> anyhow::Result<()> {
             "vti: {} steps, loss {:.4}; the model is in {}",
             end.step,
             last.loss,
-            a.out.join("final").display()
+            a.run.out.join("final").display()
         );
     }
     Ok(())

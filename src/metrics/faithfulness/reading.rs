@@ -154,7 +154,8 @@ fn clauses(text: &str) -> Vec<Vec<String>> {
             Some("and") => {
                 let before = k.checked_sub(1).and_then(|b| pieces[b].as_deref());
                 let after = pieces.get(k + 1).and_then(|a| a.as_deref());
-                let numeric = before.is_some_and(|b| number_words::value(b).is_some() || b == "hundred");
+                let numeric =
+                    before.is_some_and(|b| number_words::value(b).is_some() || b == "hundred");
                 !(numeric && after.is_some_and(|a| a == "a" || number_words::value(a).is_some()))
             }
             Some(w) => BREAKS.contains(&w),

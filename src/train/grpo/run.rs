@@ -19,9 +19,9 @@ use crate::stage::Progress;
 use crate::train::TrainError;
 use crate::train::model::{TrainModel, is_gate};
 use crate::train::objective;
-use crate::train::optim::{Accumulated, AdamW, Param, cosine_factor, warmup_steps};
+use crate::train::optim::{Accumulated, AdamW, Param};
 use crate::train::reward::Reward;
-use crate::train::sft::{EvalScores, EvalSet, epoch_order, evaluate, memory, steps_per_epoch};
+use crate::train::sft::{EvalScores, EvalSet, Memory, Schedule, evaluate};
 use crate::vlm::generate::Sampling;
 
 /// The held-out set with the route of each prompt (for the reward's extra terms).
@@ -116,10 +116,8 @@ impl Run<'_> {
                 "a group needs at least 2 completions".into(),
             ));
         }
-        let spe = steps_per_epoch(n, o.batch);
-        let total = spe * o.epochs;
-        let warmup = warmup_steps(total, o.warmup_ratio);
-        let stop = o.stop_after.unwrap_or(total).min(total);
+        let schedule = Schedule::new(n, o.batch, o.epochs, o.warmup_ratio, o.stop_after, o.seed);
+        let (total, stop) = (schedule.total, schedule.stop);
         let window = o.best_window.clamp(1, n);
         let mut recent: VecDeque<f64> = state.recent.iter().copied().collect();
         let begin = state.step;
@@ -135,15 +133,13 @@ impl Run<'_> {
         progress.start("VT-GRPO", stop.saturating_sub(begin) as u64);
         while state.step < stop {
             let started = Instant::now();
-            let (epoch, k) = (state.step / spe, state.step % spe);
-            let order = epoch_order(n, o.seed, epoch);
-            let batch = &order[k * o.batch..((k + 1) * o.batch).min(n)];
+            let (epoch, batch) = schedule.batch(state.step);
             let mut acc = Accumulated::new(opt.params.len());
             let mut all_rewards = Vec::new();
             let mut metrics: BTreeMap<String, Vec<f64>> = BTreeMap::new();
             let (mut loss, mut kl, mut clipped) = (0.0, 0.0, 0.0);
             let (mut flat, mut skipped, mut tokens, mut rollout_s) = (0, 0, 0, 0.0);
-            for &i in batch {
+            for &i in &batch {
                 let p = &prompts[i];
                 let sampling = Sampling {
                     temperature: p.temperature,
@@ -208,7 +204,7 @@ impl Run<'_> {
             }
             acc.scale(&opt.params, |p| is_gate(&p.name), o.gate_grad_scale)?;
             let grad_norm = acc.clip(o.max_grad_norm)?;
-            let factor = cosine_factor(state.step, total, warmup);
+            let factor = schedule.factor(state.step);
             opt.step(&acc.grads, factor)?;
             state.step += 1;
             state.kl_streak = if kl.abs() > o.kl_limit {
@@ -250,8 +246,7 @@ impl Run<'_> {
                 tokens_per_s: tokens as f64 / rollout_s.max(1e-9),
                 rollout_s,
                 seconds,
-                rss_bytes: memory("VmRSS:"),
-                peak_rss_bytes: memory("VmHWM:"),
+                memory: Memory::now(),
                 eval: scores,
             };
             on_step(&log)?;
@@ -272,7 +267,7 @@ impl Run<'_> {
                 state.best = Some(moving);
                 save(policy, None, &state, &out.join("best"))?;
             }
-            let epoch_end = state.step % spe == 0;
+            let epoch_end = schedule.ends_epoch(state.step);
             let due = o.save_every.is_some_and(|e| e > 0 && state.step % e == 0);
             if epoch_end || last || due {
                 save(policy, Some(&opt), &state, &out.join("current"))?;

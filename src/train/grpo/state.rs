@@ -12,7 +12,7 @@ use crate::train::model::{Freeze, TrainModel};
 use crate::train::objective::Objective;
 use crate::train::optim::{AdamW, Group as ParamGroup};
 use crate::train::reward::{Extras, Weights};
-use crate::train::sft::{EvalScores, steps_per_epoch};
+use crate::train::sft::{EvalScores, Memory, steps_per_epoch};
 
 /// The recipe (the authors' `run_grpo.sh` by default).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -167,12 +167,9 @@ pub struct GrpoStepLog {
     pub rollout_s: f64,
     /// Seconds of the step.
     pub seconds: f64,
-    /// Resident memory of the process, bytes (Linux).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub rss_bytes: Option<u64>,
-    /// The most resident memory the process has had so far, bytes (Linux).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub peak_rss_bytes: Option<u64>,
+    /// The process's memory after the step.
+    #[serde(flatten)]
+    pub memory: Memory,
     /// The held-out set's scores, on the steps it was decoded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eval: Option<EvalScores>,

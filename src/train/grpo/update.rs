@@ -10,12 +10,12 @@
 use candle_core::{DType, Tensor, Var};
 
 use super::mean;
+use crate::model_inputs::Prepared;
 use crate::train::TrainError;
 use crate::train::data::{Sample, answer_logprobs};
 use crate::train::model::TrainModel;
 use crate::train::objective::{self, Objective};
 use crate::train::optim::{Accumulated, Param};
-use crate::model_inputs::Prepared;
 use crate::vlm::chunked::{Mode, SCORE_BUDGET};
 use crate::vlm::vtmod::VtMod;
 
@@ -181,7 +181,6 @@ pub fn answered(
 fn values(t: &Tensor) -> Result<Vec<f64>, TrainError> {
     Ok(t.to_dtype(DType::F64)?.to_vec1()?)
 }
-
 
 /// The completions of one prompt, as samples, and their rewards.
 #[derive(Clone, Copy)]
