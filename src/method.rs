@@ -55,3 +55,23 @@ impl Method {
         stages
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tracking_is_followed_by_keyframes_their_images_and_the_prompts() {
+        let m = Method {
+            track: track::Options::default(),
+            edtc: edtc::Preset::Paper,
+            prompts: Preset::Reference,
+        };
+        let names: Vec<&str> = m
+            .after_tracking(&m.track)
+            .into_iter()
+            .map(|(n, _)| n)
+            .collect();
+        assert_eq!(names, ["keyframes", "frames", "render"]);
+    }
+}

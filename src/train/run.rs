@@ -580,3 +580,172 @@ pub fn grpo(job: GrpoJob, progress: &dyn Progress) -> Result<GrpoState, TrainErr
     };
     run.train(opt, state, progress, &mut |l| log.append(l))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::cell::RefCell;
+
+    /// Progress that keeps the lines said.
+    #[derive(Default)]
+    struct Said(RefCell<Vec<String>>);
+
+    impl Progress for Said {
+        fn start(&self, _: &str, _: u64) {}
+        fn set(&self, _: u64) {}
+        fn say(&self, line: &str) {
+            self.0.borrow_mut().push(line.to_string());
+        }
+        fn finish(&self) {}
+    }
+
+    fn setup() -> Setup {
+        Setup {
+            data: Vec::new(),
+            model: Some("nowhere".into()),
+            resume: None,
+            out: "out".into(),
+            lora: None,
+            layout: Layout::default(),
+            prompt: None,
+            order: Order::Reference,
+            eval: Vec::new(),
+            meteor: MeteorData {
+                found: Err("no meteor/ in the data directory".into()),
+                cache: None,
+            },
+            device: Device::Cpu,
+            dtype: None,
+            workdir: "w".into(),
+            max_steps: None,
+        }
+    }
+
+    #[test]
+    fn missing_meteor_data_is_said_once_unless_the_reward_needs_it() {
+        let said = Said::default();
+        let data = setup().meteor;
+        let Err(e) = meteor(&data, true, &said) else {
+            panic!("the reward needs METEOR")
+        };
+        assert!(
+            e.to_string()
+                .contains("METEOR is part of the reward but no meteor/"),
+            "{e}"
+        );
+        let Ok(Err(why)) = meteor(&data, false, &said) else {
+            panic!("the held-out scores go on without METEOR")
+        };
+        assert_eq!(why, "no meteor/ in the data directory");
+        let lines = said.0.borrow();
+        assert_eq!(lines.len(), 1);
+        assert!(
+            lines[0].contains("left out of the held-out scores"),
+            "{lines:?}"
+        );
+    }
+
+    #[test]
+    fn the_precision_is_the_one_asked_for_else_the_runs_else_the_devices() {
+        let mut s = setup();
+        assert_eq!(dtype(&s, None), DType::F32);
+        assert_eq!(dtype(&s, Some("bf16")), DType::BF16);
+        s.dtype = Some(DType::F32);
+        assert_eq!(dtype(&s, Some("bf16")), DType::F32);
+    }
+
+    #[test]
+    fn a_new_sft_run_gets_a_new_vtmod_unless_the_checkpoint_has_one() {
+        let job = |vtmod, resume: bool| SftJob {
+            setup: Setup {
+                resume: resume.then(|| "ckpt".into()),
+                ..setup()
+            },
+            recipe: SftOptions::default(),
+            freeze: None,
+            vtmod,
+            vtmod_block: None,
+            target: Target::Auto,
+            max_length: None,
+        };
+        let probe = |vtmod| Probe {
+            vtmod,
+            lora: false,
+            moments: true,
+            state: true,
+        };
+        let new = VtmodStart::New {
+            blocks: vec![7],
+            gate: 0.002,
+            seed: 42,
+        };
+        assert_eq!(
+            sft_vtmod(&job(VtmodFrom::Auto, false), &probe(true), 27),
+            VtmodStart::Checkpoint
+        );
+        assert_eq!(
+            sft_vtmod(&job(VtmodFrom::Auto, false), &probe(false), 27),
+            new
+        );
+        assert_eq!(
+            sft_vtmod(&job(VtmodFrom::New, false), &probe(true), 27),
+            new
+        );
+        assert_eq!(
+            sft_vtmod(&job(VtmodFrom::Off, false), &probe(true), 27),
+            VtmodStart::Off
+        );
+        // A resumed run goes on with what it saved, whatever is asked.
+        assert_eq!(
+            sft_vtmod(&job(VtmodFrom::New, true), &probe(false), 27),
+            VtmodStart::Off
+        );
+        assert_eq!(
+            sft_vtmod(&job(VtmodFrom::New, true), &probe(true), 27),
+            VtmodStart::Checkpoint
+        );
+    }
+
+    #[test]
+    fn recipes_that_cannot_run_are_refused_before_anything_is_read() {
+        let sft_job = SftJob {
+            setup: setup(),
+            recipe: SftOptions {
+                batch: 0,
+                ..SftOptions::default()
+            },
+            freeze: None,
+            vtmod: VtmodFrom::Auto,
+            vtmod_block: None,
+            target: Target::Auto,
+            max_length: None,
+        };
+        let e = sft(sft_job, &Said::default()).unwrap_err().to_string();
+        assert!(e.contains("--batch and --epochs must be at least 1"), "{e}");
+        let grpo_job = GrpoJob {
+            setup: setup(),
+            recipe: GrpoOptions {
+                group: 1,
+                ..GrpoOptions::default()
+            },
+            reference: None,
+        };
+        let e = grpo(grpo_job, &Said::default()).unwrap_err().to_string();
+        assert!(e.contains("--group must be at least 2"), "{e}");
+        let e = sft(
+            SftJob {
+                setup: setup(),
+                recipe: SftOptions::default(),
+                freeze: None,
+                vtmod: VtmodFrom::Auto,
+                vtmod_block: None,
+                target: Target::Auto,
+                max_length: None,
+            },
+            &Said::default(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("nowhere: is not a checkpoint folder"), "{e}");
+    }
+}

@@ -564,3 +564,30 @@ fn save(
     };
     super::checkpoint::write(model, dest, Some(opt), state, &curve)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_epoch_takes_every_item_once_in_its_own_order() {
+        let s = Schedule::new(5, 2, 2, 0.0, None, 7);
+        // 3 steps an epoch (the last batch has one item), 6 in all.
+        assert_eq!((s.total, s.stop), (6, 6));
+        for epoch in 0..2 {
+            let mut seen: Vec<usize> = (0..3)
+                .flat_map(|k| {
+                    let (e, items) = s.batch(epoch * 3 + k);
+                    assert_eq!(e, epoch);
+                    items
+                })
+                .collect();
+            seen.sort_unstable();
+            assert_eq!(seen, [0, 1, 2, 3, 4]);
+        }
+        assert_ne!(s.batch(0).1, s.batch(3).1, "each epoch is shuffled anew");
+        assert!(s.ends_epoch(3) && !s.ends_epoch(4));
+        assert_eq!(Schedule::new(5, 2, 2, 0.0, Some(4), 7).stop, 4);
+        assert_eq!(Schedule::new(5, 2, 2, 0.0, Some(40), 7).stop, 6);
+    }
+}

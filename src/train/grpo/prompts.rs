@@ -167,3 +167,52 @@ pub fn rollout(
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(id: &str, trajectory: Option<u64>, texts: &[&str]) -> Record {
+        let mut r = Record::new(id);
+        if let Some(t) = trajectory {
+            let mut s = crate::record::Source::new(crate::record::SourceKind::R2rCe, None);
+            s.trajectory_id = Some(t.into());
+            r.source = Some(s);
+        }
+        r.references = texts.iter().map(|t| t.to_string()).collect();
+        r
+    }
+
+    #[test]
+    fn records_of_one_trajectory_share_its_references() {
+        let mut alone = record("c", None, &[]);
+        alone.instruction = Some("Stop here.".into());
+        let records = [
+            record("a", Some(7), &["Go left.", "Turn left."]),
+            record("b", Some(7), &["Turn left.", "Walk left."]),
+            alone,
+            record("d", Some(8), &["Go up."]),
+        ];
+        let (each, corpus) = trajectory_references(&records).unwrap();
+        let seven = ["Go left.", "Turn left.", "Walk left."]
+            .map(String::from)
+            .to_vec();
+        assert_eq!(each[0], seven);
+        assert_eq!(each[1], seven);
+        assert_eq!(each[2], ["Stop here."]);
+        // One document per trajectory, in order of first appearance.
+        assert_eq!(
+            corpus,
+            [seven, vec!["Stop here.".into()], vec!["Go up.".into()]]
+        );
+        let bare = record("e", None, &[]);
+        let e = trajectory_references(&[bare]).unwrap_err().to_string();
+        assert!(e.contains("e: has no references or instruction"), "{e}");
+    }
+
+    #[test]
+    fn rxr_style_rollouts_are_sampled_hotter() {
+        assert_eq!(temperature_for(Style::R2r), 0.5);
+        assert_eq!(temperature_for(Style::Rxr), 1.0);
+    }
+}

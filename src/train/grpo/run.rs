@@ -296,3 +296,42 @@ fn save(
     };
     crate::train::checkpoint::write(model, dest, opt, state, &curve)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Tensor, Var};
+
+    #[test]
+    fn rollout_seeds_differ_by_prompt_and_epoch_and_repeat() {
+        let seeds = [(0, 0), (0, 1), (1, 0), (1, 1)].map(|(e, i)| rollout_seed(42, e, i));
+        for (i, a) in seeds.iter().enumerate() {
+            assert!(seeds[i + 1..].iter().all(|b| b != a), "{seeds:?}");
+        }
+        assert_eq!(rollout_seed(42, 1, 0), seeds[2]);
+    }
+
+    #[test]
+    fn the_gate_norm_is_over_the_gates_alone() {
+        let param = |name: &str, value: f32| {
+            let var = Var::from_tensor(&Tensor::new(&[value], &Device::Cpu).unwrap()).unwrap();
+            (name.to_string(), var, 0)
+        };
+        let group = crate::train::optim::Group {
+            lr: 1.0,
+            weight_decay: 0.0,
+        };
+        let opt = AdamW::new(
+            vec![
+                param("vp_adapters.7.gate", 3.0),
+                param("vp_adapters.9.gate", 4.0),
+                param("vp_adapters.7.vp_proj.weight", 100.0),
+            ],
+            vec![group],
+        )
+        .unwrap();
+        let params = &opt.params;
+        assert_eq!(gate_norm(params).unwrap(), Some(5.0));
+        assert_eq!(gate_norm(&params[2..]).unwrap(), None);
+    }
+}

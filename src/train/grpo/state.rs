@@ -246,3 +246,42 @@ pub fn optimiser(model: &TrainModel, opts: &GrpoOptions) -> Result<AdamW, TrainE
     };
     Ok(AdamW::mixed(params, vec![group, group])?)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_new_run_spans_every_epoch_and_trains_the_gates_and_the_decoder() {
+        let options = GrpoOptions {
+            batch: 4,
+            epochs: 3,
+            ..GrpoOptions::default()
+        };
+        let s = GrpoState::new(10, options);
+        // 10 prompts in batches of 4: 3 steps an epoch.
+        assert_eq!((s.step, s.total_steps, s.prompts), (0, 9, 10));
+        let full = grpo_freeze(false);
+        assert!(full.vit && !full.llm && full.vtmod_but_gates && !full.vtmod);
+        assert!(
+            grpo_freeze(true).llm,
+            "LoRA trains adapters on a frozen decoder"
+        );
+    }
+
+    #[test]
+    fn stats_are_the_mean_and_the_population_spread() {
+        let s = Stat::of(&[1.0, 3.0]);
+        assert_eq!((s.mean, s.std), (2.0, 1.0));
+        assert_eq!(Stat::of(&[]), Stat::default());
+    }
+
+    #[test]
+    fn a_state_reads_back_as_written() {
+        let mut s = GrpoState::new(3, GrpoOptions::default());
+        s.recent = vec![0.5, 0.25];
+        s.best = Some(0.375);
+        let back: GrpoState = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
+        assert_eq!(back, s);
+    }
+}
