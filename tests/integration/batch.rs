@@ -399,6 +399,20 @@ fn a_slurm_array_with_shard_auto_gives_the_results_of_one_run() {
     let want = results(&d.join("one"));
     assert_eq!(want.len(), 5);
 
+    // --edtc and --prompts choose one stage's reading of the method, as for vti video.
+    vti(
+        &["batch", "tours", "--out", "paper", "--edtc", "paper"],
+        b"",
+        d,
+    )
+    .ok();
+    let paper = results(&d.join("paper"));
+    assert!(
+        paper.iter().all(|r| r["edtc"]["preset"] == "paper"),
+        "{paper:?}"
+    );
+    assert!(want.iter().all(|r| r["edtc"]["preset"] == "reference"));
+
     // Outside a scheduler, --shard auto says what it needs.
     let outside = vti(&["batch", "tours", "--out", "x", "--shard", "auto"], b"", d).fails();
     assert!(
