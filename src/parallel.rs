@@ -89,21 +89,20 @@ where
 
 /// `f` of every item on at most `workers` threads, in the items' order.
 pub fn map_on<T: Sync, R: Send>(items: &[T], workers: usize, f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
+    let mut done: Vec<(usize, R)> = Vec::with_capacity(items.len());
     let finished = pool(
         items,
         workers,
         || Ok::<(), std::convert::Infallible>(()),
         |_, item| f(item),
         |i, r| {
-            out[i] = Some(r);
+            done.push((i, r));
             true
         },
     );
     let Ok(()) = finished;
-    out.into_iter()
-        .map(|r| r.expect("the pool runs every item when nothing stops it"))
-        .collect()
+    done.sort_unstable_by_key(|(i, _)| *i);
+    done.into_iter().map(|(_, r)| r).collect()
 }
 
 /// Maps `f` over `items` on [`threads`] threads, keeping the order. The items are handed out in

@@ -26,7 +26,7 @@ use crate::error::{Error, Result};
 use crate::method::Method;
 use crate::record::Record;
 use crate::speaker::{Describe, Speaker, Style};
-use crate::stage::{Context, Progress, Quiet};
+use crate::stage::{Context, Progress, Quiet, Stage};
 use crate::track::{self, Intrinsics};
 
 /// One run of a batch: this shard's share of the items, the method, and how many at once.
@@ -112,7 +112,7 @@ fn run_item(
             seconds.insert(name.to_string(), clock.elapsed().as_secs_f64());
         }
         let clock = Instant::now();
-        crate::stage::Stage::apply(describe, &mut record, &cx)?;
+        describe.apply(&mut record, &cx)?;
         seconds.insert("describe".into(), clock.elapsed().as_secs_f64());
         annotate(&mut record, item, &seconds);
         records.push(record);

@@ -112,7 +112,8 @@ pub struct GrpoJob {
     pub reference: Option<PathBuf>,
 }
 
-fn options(message: impl Into<String>) -> TrainError {
+/// A refusal of options that do not fit together.
+fn refused(message: impl Into<String>) -> TrainError {
     TrainError::Options(message.into())
 }
 
@@ -122,7 +123,7 @@ fn start(setup: &Setup) -> Result<PathBuf, TrainError> {
         .resume
         .clone()
         .or(setup.model.clone())
-        .ok_or_else(|| options("give --model or --resume"))
+        .ok_or_else(|| refused("give --model or --resume"))
 }
 
 /// The precision: the one asked for, else the one a resumed run `recorded`, else the device's.
@@ -190,7 +191,7 @@ fn meteor(
     });
     match loaded {
         Ok(m) => Ok(Ok(Arc::new(m))),
-        Err(why) if needs => Err(options(format!(
+        Err(why) if needs => Err(refused(format!(
             "METEOR is part of the reward but {why}; run scripts/setup.sh or give --meteor 0"
         ))),
         Err(why) => {
@@ -258,11 +259,11 @@ fn sft_vtmod(job: &SftJob, probe: &Probe, depth: usize) -> VtmodStart {
 pub fn sft(job: SftJob, progress: &dyn Progress) -> Result<TrainerState, TrainError> {
     let setup = &job.setup;
     if job.recipe.batch == 0 || job.recipe.epochs == 0 {
-        return Err(options("--batch and --epochs must be at least 1"));
+        return Err(refused("--batch and --epochs must be at least 1"));
     }
     let dir = start(setup)?;
     if setup.resume.is_some() && setup.lora.is_some() {
-        return Err(options(
+        return Err(refused(
             "--lora-rank starts a LoRA run; a resumed one keeps the adapters it saved",
         ));
     }
@@ -272,7 +273,7 @@ pub fn sft(job: SftJob, progress: &dyn Progress) -> Result<TrainerState, TrainEr
     };
     let probe = Probe::of(&dir)?;
     if setup.resume.is_some() && setup.model.is_some() && !probe.lora {
-        return Err(options(
+        return Err(refused(
             "--resume goes on from the checkpoint's own weights; --model goes with it only for a LoRA run's base model",
         ));
     }
@@ -281,7 +282,7 @@ pub fn sft(job: SftJob, progress: &dyn Progress) -> Result<TrainerState, TrainEr
         // A resumed run trains what it trained.
         (Some(s), None) => s.options.freeze,
         (Some(_), Some(_)) => {
-            return Err(options(
+            return Err(refused(
                 "a resumed run keeps the parts it froze: leave out --freeze",
             ));
         }
@@ -425,7 +426,7 @@ fn reference(
     let from = match (&job.reference, saved) {
         (Some(r), _) => r.clone(),
         (None, Some(s)) => s.reference.clone().ok_or_else(|| {
-            options("the resumed run does not say its reference model: give --reference")
+            refused("the resumed run does not say its reference model: give --reference")
         })?,
         (None, None) => dir.to_path_buf(),
     };
@@ -451,15 +452,15 @@ fn reference(
 pub fn grpo(job: GrpoJob, progress: &dyn Progress) -> Result<GrpoState, TrainError> {
     let setup = &job.setup;
     if job.recipe.batch == 0 || job.recipe.epochs == 0 {
-        return Err(options("--batch and --epochs must be at least 1"));
+        return Err(refused("--batch and --epochs must be at least 1"));
     }
     if job.recipe.group < 2 {
-        return Err(options(
+        return Err(refused(
             "--group must be at least 2: advantages compare completions of a prompt",
         ));
     }
     if setup.resume.is_some() && (setup.model.is_some() || setup.lora.is_some()) {
-        return Err(options(
+        return Err(refused(
             "--resume goes on with the run's own weights and adapters: leave out --model and --lora-rank",
         ));
     }
