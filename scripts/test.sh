@@ -4,7 +4,7 @@
 set -euo pipefail
 trap 'echo "test: $SECONDS s" >&2' EXIT
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+bash scripts/setup.sh --cuda
 source scripts/setup/env.sh
 data="${VTI_R2R_CE_DIR:-../shared/data/r2r-ce}"
 if [ ! -e "$data/val_seen_gt.json.gz" ]; then
@@ -17,4 +17,16 @@ rm -rf "$check"
 for f in tests/fixtures/onnx/*.onnx; do
   cmp -s "$f" "$check/$(basename "$f")" || { echo "test: $f differs from what scripts/fixtures/make_onnx_models.py writes" >&2; exit 1; }
 done
-cargo test --locked
+# Everything is built with CUDA (on the CPU, against its link stubs), so that CUDA code cannot
+# rot; every test runs on the CPU, the CUDA build's default device.
+cargo test --locked --features cuda --no-run
+# The GPU bundle (its lean CUDA build shares every dependency just compiled); tests/integration's
+# gpu_bundle module checks it and runs its check on the CPU.
+bash scripts/gpu/bundle.sh --profile dev
+cargo test --locked --features cuda
+# The model's and training's tests again through the code path a GPU takes: candle's plain ops
+# instead of vti's own CPU kernels.
+export VTI_PLAIN_OPS=1
+cargo test --locked --features cuda --test qwen3vl_parity
+cargo test --locked --features cuda --lib -- vlm:: train::
+cargo test --locked --features cuda --test integration -- train:: grpo:: vlm_speaker::

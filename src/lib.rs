@@ -59,6 +59,7 @@
 pub mod actions;
 pub mod allocator;
 pub mod batch;
+pub mod build_info;
 pub mod cli;
 pub mod datasets;
 pub mod edtc;

@@ -453,6 +453,17 @@ fn prompts_beyond_the_position_limit_are_refused() {
     assert!(err.contains("max_position_embeddings of 4096"), "{err}");
 }
 
+/// scripts/test.sh runs these tests twice: with vti's own CPU kernels, and with
+/// `VTI_PLAIN_OPS=1`, through the plain candle ops that CUDA runs. This says which run it is,
+/// so that a misspelt switch cannot leave the second run on the first's path.
+#[test]
+fn the_plain_ops_switch_is_read_from_the_environment() {
+    let asked = std::env::var("VTI_PLAIN_OPS").is_ok_and(|v| v == "1");
+    assert_eq!(vti::vlm::nn::plain_ops(), asked);
+    assert_eq!(vti::vlm::nn::own_kernels(&Device::Cpu), !asked);
+    eprintln!("parity: {}", if asked { "candle's plain ops (the CUDA path)" } else { "vti's CPU kernels" });
+}
+
 /// bfloat16 weights and activations, as on a GPU: the same model to bf16's precision.
 #[test]
 fn bf16_follows_f32() {
@@ -533,10 +544,13 @@ fn sharded_and_tied_checkpoints_load() {
     assert!(max_diff(&t, &c["single.logits"]) > 0.01);
 }
 
-/// On a GPU (a build with `--features cuda`, run by scripts/gpu_check.sh): the same results as
-/// the reference in f32, and bf16 close to them.
+/// On a GPU: the same results as the reference in f32, and bf16 close to them. Listed as ignored
+/// in the test command's CUDA build, which runs on machines without a GPU; on one, run
+/// `cargo test --features cuda --test qwen3vl_parity -- --ignored`. The GPU bundle's check
+/// (scripts/gpu/check.sh, parts 1 and 2) covers the same ground where there is no cargo.
 #[cfg(feature = "cuda")]
 #[test]
+#[ignore = "needs an NVIDIA GPU"]
 fn cuda_matches_the_reference() {
     let c = cases();
     let device = Device::new_cuda(0).unwrap();

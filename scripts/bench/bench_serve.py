@@ -13,7 +13,8 @@ work, not by reading weights, which is what batching saves; a wider one shows it
 whose shapes follow the width, are left out, so masks are ignored there).
 
 Usage: python3 scripts/bench/bench_serve.py [--vti target/release/vti] [--seconds 20]
-       [--clients 1,4,8] [--max-tokens 16] [--width 512 --layers 8]
+       [--clients 1,4,8] [--max-tokens 16] [--width 512 --layers 8] [--device cpu|cuda]
+       [--max-batch 1,8]
 """
 
 import array
@@ -178,9 +179,9 @@ def wide_checkpoint(tmp, width, layers):
 
 
 class Server:
-    def __init__(self, vti, ckpt, max_batch):
+    def __init__(self, vti, ckpt, max_batch, device):
         self.proc = subprocess.Popen(
-            [vti, "serve", "--model", ckpt, "--served-model-name", "tiny", "--bind",
+            [vti, "serve", "--model", ckpt, "--device", device, "--served-model-name", "tiny", "--bind",
              "127.0.0.1:0", "--max-batch",
              str(max_batch), "--max-request-bytes", str(4 << 20), "--max-tokens-limit", "256"],
             stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
@@ -233,8 +234,8 @@ def abuse(port, stop, results):
         time.sleep(0.2)
 
 
-def run(vti, ckpt, max_batch, clients, seconds, max_tokens):
-    server = Server(vti, ckpt, max_batch)
+def run(vti, ckpt, max_batch, clients, seconds, max_tokens, device):
+    server = Server(vti, ckpt, max_batch, device)
     latencies, failures = [], []
     lock = threading.Lock()
     deadline = time.monotonic() + seconds
@@ -296,6 +297,8 @@ def main():
     ap.add_argument("--max-tokens", type=int, default=16)
     ap.add_argument("--width", type=int, help="widen the text model to this hidden size")
     ap.add_argument("--layers", type=int, default=8, help="its layers (with --width)")
+    ap.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    ap.add_argument("--max-batch", default="1,8", help="the server's --max-batch settings to compare")
     args = ap.parse_args()
     tmp = tempfile.mkdtemp(prefix="vti-bench-serve-")
     try:
@@ -307,8 +310,8 @@ def main():
             ckpt = checkpoint(tmp)
         rows = []
         for clients in [int(c) for c in args.clients.split(",")]:
-            for max_batch in (1, 8):
-                r = run(args.vti, ckpt, max_batch, clients, args.seconds, args.max_tokens)
+            for max_batch in [int(b) for b in args.max_batch.split(",")]:
+                r = run(args.vti, ckpt, max_batch, clients, args.seconds, args.max_tokens, args.device)
                 print(json.dumps(r), file=sys.stderr)
                 rows.append(r)
         print("| clients | --max-batch | requests | requests/s | p50 latency (s) | p99 latency (s) "

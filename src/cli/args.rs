@@ -267,6 +267,10 @@ pub(super) struct VlmArgs {
     /// Say on stderr, for each record, the prefill's and the decoding's tokens and seconds.
     #[arg(long)]
     timings: bool,
+    /// Put each generated token's log-probability in the record's `speaker` field (`logprobs`,
+    /// with --format jsonl): to compare one device, precision or build with another.
+    #[arg(long)]
+    logprobs: bool,
 }
 
 /// Which checkpoint, where and how it runs (`describe`, `video`, `serve`).
@@ -378,6 +382,7 @@ impl VlmArgs {
             sampling: self.decoding.sampling(self.min_new_tokens)?,
             prompt: self.shown.prompt()?,
             timings: self.timings,
+            logprobs: self.logprobs,
             ..base
         };
         load_vlm(&dir, opts)

@@ -3,7 +3,8 @@
 use super::locate;
 
 pub(super) const HELP: &str = "\
-Says, one line each, what this vti can use and where it found it: the FFmpeg and OpenCV it was
+Says, one line each, what this vti can use and where it found it: the cargo features it was built
+with (`video`: FFmpeg, OpenCV and ONNX Runtime; `cuda`: NVIDIA GPUs), the FFmpeg and OpenCV it was
 built with, ONNX Runtime (for --depth-model and --pose-model), METEOR's data (for vti eval), the
 SPICE jar and Java, and CUDA (for --speaker vlm --device cuda).
 
@@ -46,16 +47,65 @@ struct Line {
 }
 
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
+    let mut missing = Vec::new();
+    let mut out = crate::io::Output::create(None)?;
+    for l in &report(&args) {
+        let text = match &l.found {
+            Ok(s) => format!("{:<15} {s}", l.what),
+            Err(why) => format!("{:<15} missing: {why}", l.what),
+        };
+        out.line(&text)?;
+        if l.found.is_err() && l.required {
+            missing.push(l.what);
+        }
+    }
+    out.finish()?;
+    if !missing.is_empty() {
+        anyhow::bail!("missing what was asked for: {}", missing.join(", "));
+    }
+    Ok(())
+}
+
+/// The build's features, e.g. "video, cuda", and those it lacks.
+fn features() -> String {
+    let lacks: Vec<&str> = crate::build_info::FEATURES
+        .iter()
+        .filter(|f| !f.enabled)
+        .map(|f| f.name)
+        .collect();
+    let mut s = crate::build_info::enabled();
+    if !lacks.is_empty() {
+        s += &format!(" (built without: {})", lacks.join(", "));
+    }
+    s
+}
+
+/// What the video feature brings, or why it is not there.
+fn video_part(version: fn() -> String) -> Result<String, String> {
+    if cfg!(feature = "video") {
+        Ok(version())
+    } else {
+        Err(format!("this vti {}", crate::build_info::missing("video")))
+    }
+}
+
+/// The report's lines.
+fn report(args: &Args) -> Vec<Line> {
     let needs = |n: Need| args.need.contains(&n);
     let mut lines = vec![
         Line {
+            what: "features",
+            found: Ok(features()),
+            required: false,
+        },
+        Line {
             what: "FFmpeg",
-            found: Ok(crate::video::ffmpeg_version()),
+            found: video_part(crate::video::ffmpeg_version),
             required: false,
         },
         Line {
             what: "OpenCV",
-            found: Ok(crate::perception::vo::opencv_version()),
+            found: video_part(crate::perception::vo::opencv_version),
             required: false,
         },
     ];
@@ -102,24 +152,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             .ok_or_else(|| "none (neither XDG_DATA_HOME nor HOME is an absolute path)".to_string()),
         required: false,
     });
-
-    let mut missing = Vec::new();
-    let mut out = crate::io::Output::create(None)?;
-    for l in &lines {
-        let text = match &l.found {
-            Ok(s) => format!("{:<15} {s}", l.what),
-            Err(why) => format!("{:<15} missing: {why}", l.what),
-        };
-        out.line(&text)?;
-        if l.found.is_err() && l.required {
-            missing.push(l.what);
-        }
-    }
-    out.finish()?;
-    if !missing.is_empty() {
-        anyhow::bail!("missing what was asked for: {}", missing.join(", "));
-    }
-    Ok(())
+    lines
 }
 
 fn cuda() -> Result<String, String> {

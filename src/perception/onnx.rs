@@ -4,10 +4,14 @@
 //! runs where no ONNX Runtime exists as long as no model is asked for. Where the library is
 //! looked for is the caller's to say ([`set_library_candidates`]).
 
-use std::path::{Path, PathBuf};
+#[cfg(feature = "video")]
+use std::path::Path;
+use std::path::PathBuf;
 use std::sync::OnceLock;
 
+#[cfg(feature = "video")]
 use ort::session::Session;
+#[cfg(feature = "video")]
 use ort::value::{Tensor, ValueType};
 
 /// The ImageNet mean and standard deviation of RGB in 0..1, with which most vision models
@@ -35,9 +39,11 @@ pub fn set_library_candidates(paths: Vec<PathBuf>) {
     let _ = CANDIDATES.set(paths);
 }
 
+#[cfg(feature = "video")]
 /// The loaded environment and the library it came from.
 type Loaded = (ort::environment::Environment, PathBuf);
 
+#[cfg(feature = "video")]
 /// The process's ONNX Runtime environment, loaded on first use.
 fn environment() -> Result<&'static Loaded, OnnxError> {
     static ENV: OnceLock<Result<Loaded, String>> = OnceLock::new();
@@ -68,6 +74,7 @@ fn environment() -> Result<&'static Loaded, OnnxError> {
     .map_err(|e| OnnxError(e.clone()))
 }
 
+#[cfg(feature = "video")]
 /// Loads ONNX Runtime now, and says from where.
 pub fn runtime() -> Result<PathBuf, OnnxError> {
     environment().map(|(_, path)| path.clone())
@@ -85,6 +92,7 @@ pub struct Port {
     pub shape: Vec<i64>,
 }
 
+#[cfg(feature = "video")]
 /// An opened ONNX model.
 pub struct Model {
     path: PathBuf,
@@ -95,6 +103,7 @@ pub struct Model {
     pub outputs: Vec<Port>,
 }
 
+#[cfg(feature = "video")]
 impl std::fmt::Debug for Model {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Model")
@@ -105,6 +114,7 @@ impl std::fmt::Debug for Model {
     }
 }
 
+#[cfg(feature = "video")]
 fn ports<'a>(outlets: impl Iterator<Item = (&'a str, &'a ValueType)>) -> Vec<Port> {
     outlets
         .map(|(name, ty)| Port {
@@ -121,6 +131,7 @@ fn ports<'a>(outlets: impl Iterator<Item = (&'a str, &'a ValueType)>) -> Vec<Por
         .collect()
 }
 
+#[cfg(feature = "video")]
 impl Model {
     /// Opens the model at `path`, running on `threads` CPU threads (0: ONNX Runtime's choice).
     pub fn open(path: &Path, threads: usize) -> Result<Model, OnnxError> {
@@ -182,6 +193,57 @@ impl Model {
             out.push((shape.iter().copied().collect(), data.to_vec()));
         }
         Ok(out)
+    }
+}
+
+#[cfg(not(feature = "video"))]
+pub use without_ort::{Model, runtime};
+
+#[cfg(not(feature = "video"))]
+mod without_ort {
+    use std::path::{Path, PathBuf};
+
+    use super::{Array, OnnxError, Port};
+
+    fn missing(what: &str) -> OnnxError {
+        OnnxError(format!("{what} {}", crate::build_info::missing("video")))
+    }
+
+    /// No ONNX Runtime in this build.
+    pub fn runtime() -> Result<PathBuf, OnnxError> {
+        Err(missing("ONNX Runtime"))
+    }
+
+    /// An opened ONNX model: none in this build.
+    #[derive(Debug)]
+    pub struct Model {
+        /// The graph's inputs (as in a build with ONNX Runtime).
+        pub inputs: Vec<Port>,
+        /// The graph's outputs.
+        pub outputs: Vec<Port>,
+        never: std::convert::Infallible,
+    }
+
+    impl Model {
+        /// Refuses: this build has no ONNX Runtime.
+        pub fn open(path: &Path, _: usize) -> Result<Model, OnnxError> {
+            Err(missing(&format!("{}: running an ONNX model", path.display())))
+        }
+
+        /// Never called: no model exists.
+        pub fn path(&self) -> &Path {
+            match self.never {}
+        }
+
+        /// Never called.
+        pub fn metadata(&self, _: &str) -> Option<String> {
+            match self.never {}
+        }
+
+        /// Never called.
+        pub fn run(&mut self, _: Vec<(String, Array)>) -> Result<Vec<Array>, OnnxError> {
+            match self.never {}
+        }
     }
 }
 

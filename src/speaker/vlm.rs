@@ -13,7 +13,7 @@ use crate::record::{Record, SpeakerInfo};
 use crate::stage::Context;
 use crate::vlm::checkpoint::Checkpoint;
 pub use crate::vlm::checkpoint::UseVtmod;
-use crate::vlm::generate::{self, Prefilled, Sampling, Timing};
+use crate::vlm::generate::{self, Generated, Prefilled, Sampling, Timing};
 use crate::vlm::vtmod::Order;
 
 /// How the speaker runs.
@@ -37,6 +37,8 @@ pub struct VlmOptions {
     pub prompt: Option<String>,
     /// Whether each answer's timing is said on the progress channel (stderr).
     pub timings: bool,
+    /// Give each answer's token log-probabilities (in [`Said::details`], `logprobs`).
+    pub logprobs: bool,
 }
 
 impl Default for VlmOptions {
@@ -51,6 +53,7 @@ impl Default for VlmOptions {
             max_pixels: None,
             prompt: None,
             timings: false,
+            logprobs: false,
         }
     }
 }
@@ -91,13 +94,14 @@ impl VlmSpeaker {
         Ok(self.answer(record, prompt, work)?.0)
     }
 
-    /// The instruction for `record` under `prompt`, and where its time went.
+    /// The instruction for `record` under `prompt`, with its tokens, their log-probabilities
+    /// and where the time went.
     pub fn answer(
         &mut self,
         record: &Record,
         prompt: &str,
         work: &Path,
-    ) -> Result<(String, Timing)> {
+    ) -> Result<(String, Generated)> {
         let p = self.prefill(record, prompt, work)?;
         let mut answers = self.decode(vec![p])?;
         Ok(answers.remove(0))
@@ -153,14 +157,14 @@ impl VlmSpeaker {
         })
     }
 
-    /// Decodes read prompts together: their instructions and timings, in order.
-    fn decode(&mut self, prompts: Vec<Prefilled>) -> Result<Vec<(String, Timing)>> {
+    /// Decodes read prompts together: their instructions and answers, in order.
+    fn decode(&mut self, prompts: Vec<Prefilled>) -> Result<Vec<(String, Generated)>> {
         let ckpt = &mut self.checkpoint;
         let stop = ckpt.tokenizer.stop.clone();
         let answers = generate::decode(&mut ckpt.model, prompts, &self.opts.sampling, &stop)?;
         answers
             .into_iter()
-            .map(|a| Ok((ckpt.tokenizer.decode(&a.tokens)?, a.timing)))
+            .map(|a| Ok((ckpt.tokenizer.decode(&a.tokens)?, a)))
             .collect()
     }
 
@@ -181,6 +185,16 @@ impl VlmSpeaker {
         ));
     }
 
+    /// What the speaker says of an answer: its text, and its tokens' log-probabilities when
+    /// asked for.
+    fn said(&self, text: String, a: &Generated) -> Said {
+        let mut said = Said::from(text);
+        if self.opts.logprobs {
+            said.details.insert("logprobs".into(), a.logprobs.clone().into());
+        }
+        said
+    }
+
     /// The prompt for `style`: the one given in the options, else vti's own.
     pub fn prompt(&self, style: Style) -> &str {
         prompt_for(self.opts.prompt.as_deref(), style)
@@ -193,9 +207,9 @@ impl Speaker for VlmSpeaker {
         let prompt = self.prompt(style).to_string();
         let answer = self.answer(record, &prompt, cx.workdir);
         cx.progress.finish();
-        let (text, t) = answer?;
-        self.say_timing(&record.id, &t, cx);
-        Ok(text.into())
+        let (text, a) = answer?;
+        self.say_timing(&record.id, &a.timing, cx);
+        Ok(self.said(text, &a))
     }
 
     fn describe_batch(
@@ -224,9 +238,9 @@ impl Speaker for VlmSpeaker {
         }
         match self.decode(prompts) {
             Ok(answers) => {
-                for (i, (text, t)) in at.into_iter().zip(answers) {
-                    self.say_timing(&records[i].id, &t, cx);
-                    out[i] = Some(Ok(text.into()));
+                for (i, (text, a)) in at.into_iter().zip(answers) {
+                    self.say_timing(&records[i].id, &a.timing, cx);
+                    out[i] = Some(Ok(self.said(text, &a)));
                 }
             }
             Err(e) => {

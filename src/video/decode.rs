@@ -10,52 +10,11 @@ use std::path::{Path, PathBuf};
 use ffmpeg::{format, frame, media, software::scaling};
 use ffmpeg_next as ffmpeg;
 
-use super::{VideoError, ffmpeg_init};
+use super::{Frame, Info, Sampling, VideoError, ffmpeg_init};
 
 /// The most pixels a sampled frame may have: 8K video (33 megapixels) at full size, and no
 /// more, since every stage after decoding holds a few copies of each frame.
 const MAX_PIXELS: u64 = 36_000_000;
-
-/// What to take from a video.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sampling {
-    /// Frames per second to keep (`None`: every frame).
-    pub fps: Option<f64>,
-    /// Longest side of the frames, in pixels (`None`: the video's size). Never enlarges.
-    pub max_side: Option<u32>,
-}
-
-/// A decoded, upright frame.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Frame {
-    /// Index of the frame among all the video's decoded frames.
-    pub index: u64,
-    /// Presentation time in seconds from the first frame.
-    pub t: f64,
-    /// Width in pixels.
-    pub width: u32,
-    /// Height in pixels.
-    pub height: u32,
-    /// RGB, 8 bits per channel, rows top to bottom.
-    pub rgb: Vec<u8>,
-}
-
-/// About a video stream.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Info {
-    /// Upright width of the decoded frames, before scaling.
-    pub width: u32,
-    /// Upright height.
-    pub height: u32,
-    /// Clockwise rotation applied to make frames upright: 0, 90, 180 or 270.
-    pub rotation: u32,
-    /// Average frame rate, if known.
-    pub fps: Option<f64>,
-    /// Duration in seconds, if known.
-    pub duration: Option<f64>,
-    /// The codec's name.
-    pub codec: String,
-}
 
 /// An open video.
 pub struct Reader {

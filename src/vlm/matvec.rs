@@ -19,7 +19,7 @@ const ROWS_PER_TASK: usize = 64;
 /// `x · weightᵀ` for `x` (rows, in) with at most [`MAX_ROWS`] rows and a contiguous f32 or bf16
 /// `weight` (out, in), both on the CPU, in f32; `None` when the product is not of that kind.
 pub fn matvec(x: &Tensor, weight: &Tensor) -> Result<Option<Tensor>> {
-    if !matches!(x.device(), Device::Cpu) || !matches!(weight.device(), Device::Cpu) {
+    if !super::nn::own_kernels(x.device()) || !weight.device().is_cpu() {
         return Ok(None);
     }
     let (Ok((rows, inp)), Ok((out, w_in))) = (x.dims2(), weight.dims2()) else {

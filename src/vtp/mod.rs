@@ -11,6 +11,7 @@
 pub mod draw;
 pub mod project;
 pub mod prompt;
+pub mod raster;
 pub mod ribbon;
 pub mod smooth;
 

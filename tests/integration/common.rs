@@ -61,7 +61,12 @@ pub fn vti(args: &[&str], stdin: &[u8], dir: &Path) -> Run {
 
 /// [`vti`] with these environment variables set.
 pub fn vti_with_env(args: &[&str], stdin: &[u8], dir: &Path, env: &[(&str, &str)]) -> Run {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_vti"))
+    run_binary(Path::new(env!("CARGO_BIN_EXE_vti")), args, stdin, dir, env)
+}
+
+/// [`vti_with_env`] for another build of vti, at `bin`.
+pub fn run_binary(bin: &Path, args: &[&str], stdin: &[u8], dir: &Path, env: &[(&str, &str)]) -> Run {
+    let mut child = Command::new(bin)
         .args(args)
         .envs(env.iter().copied())
         .env_remove("VTI_METEOR_DATA")

@@ -11,6 +11,7 @@ mod api;
 mod batch;
 mod cli;
 mod footage;
+mod gpu_bundle;
 mod grpo;
 mod layering;
 mod metrics;

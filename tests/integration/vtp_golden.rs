@@ -1,7 +1,9 @@
 //! Golden images of the visual trajectory prompts: a fixed scene drawn by `vti::vtp` must match
-//! `tests/fixtures/vtp/*.png` within a small tolerance (anti-aliasing may differ by a level or
-//! two between OpenCV builds). `VTI_BLESS=1 cargo test --test integration vtp_golden` rewrites them after a
-//! deliberate change; look at them before committing.
+//! `tests/fixtures/vtp/*.png` within a small tolerance. `VTI_BLESS=1 cargo test --test integration
+//! vtp_golden` rewrites them after a deliberate change; look at them before committing.
+//!
+//! `opencv_authors_*.png` are the same scene as OpenCV drew it, before vti drew with its own
+//! rasteriser (`vti::vtp::raster`): the prompts must still look as they did then.
 
 use std::path::PathBuf;
 
@@ -43,7 +45,7 @@ fn scene(preset: Preset) -> (Vec<u8>, Vec<u8>) {
 
 fn check(name: &str, got: &[u8], w: u32, h: u32, max_mean: f64) {
     let path = fixture(name);
-    if std::env::var_os("VTI_BLESS").is_some() {
+    if std::env::var_os("VTI_BLESS").is_some() && !name.starts_with("opencv_") {
         image::RgbImage::from_raw(w, h, got.to_vec())
             .unwrap()
             .save(&path)
@@ -74,4 +76,14 @@ fn the_prompts_match_their_golden_images() {
         // Masks are binary and drawn without anti-aliasing: allow 0.2% of values to differ.
         check(&format!("{tag}_mask.png"), &mask, 256, 384, 0.002 * 255.0);
     }
+}
+
+#[test]
+fn the_prompts_look_as_opencv_drew_them() {
+    let (overlay, mask) = scene(Preset::Reference);
+    // Within a few levels on average: the ribbon's and the arrow's anti-aliased edges and the
+    // label's letters (OpenCV's Hershey font there, vti's stroke font here) differ a little.
+    check("opencv_authors_overlay.png", &overlay, 256, 384, 3.0);
+    // The masks' shapes: at most 1% of values differ.
+    check("opencv_authors_mask.png", &mask, 256, 384, 0.01 * 255.0);
 }
