@@ -48,6 +48,22 @@ pub fn missing(name: &str) -> String {
     )
 }
 
+/// The first CUDA GPU, or why there is none, in one line (candle's errors carry a backtrace when
+/// `RUST_BACKTRACE` is set, and a driver's code says little on its own).
+pub fn first_gpu() -> Result<candle_core::Device, String> {
+    if !cfg!(feature = "cuda") {
+        return Err(format!("this vti {}", missing("cuda")));
+    }
+    candle_core::Device::new_cuda(0).map_err(|e| {
+        let first = e.to_string().lines().next().unwrap_or_default().to_string();
+        if first.contains("CUDA_ERROR_NO_DEVICE") {
+            "this machine has no CUDA GPU (CUDA_ERROR_NO_DEVICE)".to_string()
+        } else {
+            first
+        }
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -459,8 +459,8 @@ fn prompts_beyond_the_position_limit_are_refused() {
 #[test]
 fn the_plain_ops_switch_is_read_from_the_environment() {
     let asked = std::env::var("VTI_PLAIN_OPS").is_ok_and(|v| v == "1");
-    assert_eq!(vti::vlm::nn::plain_ops(), asked);
-    assert_eq!(vti::vlm::nn::own_kernels(&Device::Cpu), !asked);
+    assert_eq!(vti::vlm::fast_paths::plain_ops(), asked);
+    assert_eq!(vti::vlm::fast_paths::own_kernels(&Device::Cpu), !asked);
     eprintln!("parity: {}", if asked { "candle's plain ops (the CUDA path)" } else { "vti's CPU kernels" });
 }
 

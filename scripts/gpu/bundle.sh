@@ -14,6 +14,7 @@
 #                        machine (its driver, its PyTorch's CUDA 13 libraries)
 #   stubs/               the link-time stubs of those libraries, used only by `--device cpu`
 #                        on a machine that has no CUDA libraries at all (CI)
+#   curand/              libcurand.so.10 for GPU machines without one (PyTorch brings none)
 #   records/             synthetic tours, keyframes and masks rendered by the full vti
 #   tests/fixtures/qwen3vl/  the tiny random Qwen3-VL checkpoint with VTMod
 #   scripts/             the transformers side and the serving benchmark, at their paths in the
@@ -58,18 +59,25 @@ cargo build --locked --quiet --profile "$profile" --features cuda
 gzip -6 -n -c "$tmp/vti-lean" > "$tmp/bundle/vti.gz"
 
 b="$tmp/bundle"
-# Records: two synthetic tours of different sizes and routes, keyframed and rendered with their
-# masks, described by the built-in speaker (their instruction is what training fits).
+# Records: two synthetic tours of different sizes and routes with the simulator's views,
+# keyframed and rendered with their masks, described by the built-in speaker (their instruction
+# is what training fits). Paths in records are relative to the work folder, which holds the views.
 mkdir -p "$b/records/work"
 (
-  cd "$tmp"
-  ./vti-full synth --seed 3 --rooms 5 --size 256x384 --hfov 90 --fps 2 --actions 1,1,1,2,2,2,1,1,0 a.mp4 2>/dev/null > a.jsonl
-  ./vti-full synth --seed 8 --rooms 6 --size 320x240 --hfov 100 --fps 2 --actions 1,3,3,3,1,1,1,2,1,0 b.mp4 2>/dev/null > b.jsonl
-  cat a.jsonl b.jsonl | ./vti-full --workdir bundle/records/work keyframes 2>/dev/null \
-    | ./vti-full --workdir bundle/records/work  render 2>/dev/null \
-    | ./vti-full --workdir bundle/records/work describe --speaker builtin --format jsonl 2>/dev/null \
-    > bundle/records/tours.jsonl
-)
+  cd "$b/records/work"
+  "$tmp/vti-full" synth --seed 3 --rooms 5 --size 256x384 --hfov 90 --fps 2 --actions 1,1,1,2,2,2,1,1,0 \
+    --views v a.mp4 > "$tmp/a.jsonl"
+  "$tmp/vti-full" synth --seed 8 --rooms 6 --size 320x240 --hfov 100 --fps 2 --actions 1,3,3,3,1,1,1,2,1,0 \
+    --views v b.mp4 > "$tmp/b.jsonl"
+  cat "$tmp/a.jsonl" "$tmp/b.jsonl" | "$tmp/vti-full" --workdir . keyframes \
+    | "$tmp/vti-full" --workdir . render --views v \
+    | "$tmp/vti-full" --workdir . describe --speaker builtin --format jsonl \
+    | sed "s#\"$PWD/#\"#g" > ../tours.jsonl
+) 2> "$tmp/records.err" || { cat "$tmp/records.err" >&2; exit 1; }
+if grep -q "\"/" "$b/records/tours.jsonl"; then
+  echo "bundle: the records still name absolute paths" >&2
+  exit 1
+fi
 [ "$(wc -l < "$b/records/tours.jsonl")" = 2 ] || { echo "bundle: the records were not made" >&2; exit 1; }
 
 mkdir -p "$b/tests/fixtures/qwen3vl" "$b/scripts/bench" "$b/scripts/fixtures" "$b/stubs"
@@ -78,6 +86,14 @@ cp scripts/bench/bench_vlm_hf.py scripts/bench/bench_serve.py "$b/scripts/bench/
 cp scripts/fixtures/make_qwen3vl_matrix.py scripts/fixtures/make_qwen3vl_fixtures.py "$b/scripts/fixtures/"
 cp -P "$CUDA_ROOT"/lib/stubs/*.so* "$b/stubs/"
 cp "$CUDA_ROOT/lib/libcudart.so.13" "$b/stubs/"
+# cuRAND for GPU machines without it (scripts/gpu/curand_standin.c says why four functions do).
+wanted="$(nm -D --undefined-only "$tmp/vti-lean" | awk '$2 ~ /^curand/ {print $2}' | sort | tr '\n' ' ')"
+if [ "$wanted" != "curandCreateGenerator curandDestroyGenerator curandSetPseudoRandomGeneratorSeed curandSetStream " ]; then
+  echo "bundle: vti now calls cuRAND for $wanted: scripts/gpu/curand_standin.c must provide them" >&2
+  exit 1
+fi
+mkdir -p "$b/curand"
+gcc -shared -fPIC -O2 -Wall -Werror -Wl,-soname,libcurand.so.10 -o "$b/curand/libcurand.so.10" scripts/gpu/curand_standin.c
 cp scripts/gpu/check.sh scripts/gpu/README.md "$b/"
 cat > "$b/BUILD" <<INFO
 vti $(git describe --always --dirty 2>/dev/null || echo unknown), profile $profile, features: cuda (no video)

@@ -39,11 +39,16 @@ records="$here/records/tours.jsonl"
 recwork="$here/records/work"
 threads="$(nproc)"
 
-# Part limits, seconds: 7.5 minutes in all, so that the whole check ends within eight.
+# Part limits, seconds: 7.5 minutes in all, so that the whole check ends within eight on a GPU.
+# On the CPU with --quick (a CI machine, busy with other tests) each part may take four times as
+# long: the limits are there to stop a hang, not to time the CPU.
 limit_of() {
+  local s
   case "$1" in
-    1) echo 45 ;; 2) echo 75 ;; 3) echo 170 ;; 4) echo 110 ;; 5) echo 50 ;;
+    1) s=45 ;; 2) s=75 ;; 3) s=170 ;; 4) s=110 ;; 5) s=50 ;;
   esac
+  if [ "$device" = cpu ] && $quick; then s=$((4 * s)); fi
+  echo "$s"
 }
 
 row() { printf '| %s | %s | %s |\n' "$1" "$2" "$3"; }
@@ -218,7 +223,7 @@ libraries() {
   local dirs=() site
   if [ "$device" = cuda ]; then
     site="$("$python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])' 2>/dev/null || true)"
-    for d in "$site"/nvidia/*/lib "$site"/nvidia/cu13/lib "$site"/torch/lib; do
+    for d in "$site"/nvidia/*/lib "$site"/torch/lib /usr/local/cuda/lib64 /usr/local/cuda/targets/x86_64-linux/lib; do
       [ -d "$d" ] && dirs+=("$d")
     done
   fi
@@ -226,6 +231,11 @@ libraries() {
   export LD_LIBRARY_PATH
   if [ "$device" = cpu ] && ldd "$vti" | grep -q "not found"; then
     export LD_LIBRARY_PATH="$here/stubs${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+  fi
+  # PyTorch's CUDA 13 wheels have no cuRAND: the bundle's stand-in, only where none is found.
+  if ldd "$vti" | grep -q "libcurand.so.10 => not found"; then
+    export LD_LIBRARY_PATH="$LD_LIBRARY_PATH:$here/curand"
+    curand="the bundle's stand-in (curand/; no libcurand.so.10 on this machine)"
   fi
   local missing
   missing="$(ldd "$vti" | grep "not found" | awk '{print $1}' | tr '\n' ' ')"
@@ -237,8 +247,11 @@ libraries() {
     echo "check: vti would load a stub instead of the GPU's own libraries" >&2
     return 1
   fi
+  # Which libraries it will run on, for the table's header.
+  libs="$(ldd "$vti" | awk '/libcuda\.so|libcublas\.so|libcudart\.so|libcurand\.so/ {print $1 " " $3}' | tr '\n' ';' | sed 's/;$//; s/;/; /g')"
 }
 
+curand=""
 work="$(mktemp -d "${TMPDIR:-/tmp}/vti-check.XXXXXX")"
 trap 'rm -rf "$work"' EXIT
 vti="$work/vti"
@@ -250,6 +263,8 @@ started=$SECONDS
   echo "# vti device check"
   echo
   echo "$(sed -n 1p "$here/BUILD"); $(date -u +%Y-%m-%d) on $(if [ "$device" = cuda ]; then nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader 2>/dev/null | head -1; else echo "the CPU ($threads threads)"; fi)$($quick && echo ", --quick")"
+  echo
+  echo "CUDA libraries: $libs${curand:+ (cuRAND: $curand)}"
   echo
   echo "| part | result | verdict |"
   echo "|---|---|---|"

@@ -580,9 +580,8 @@ impl DeviceArg {
     pub(super) fn device(self) -> anyhow::Result<candle_core::Device> {
         Ok(match self {
             DeviceArg::Cpu => candle_core::Device::Cpu,
-            DeviceArg::Cuda => candle_core::Device::new_cuda(0).context(
-                "cannot use CUDA (vti must be built with --features cuda, on a machine with a GPU)",
-            )?,
+            DeviceArg::Cuda => crate::build_info::first_gpu()
+                .map_err(|e| anyhow::anyhow!("cannot use CUDA: {e}"))?,
         })
     }
 }

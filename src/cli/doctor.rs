@@ -156,10 +156,7 @@ fn report(args: &Args) -> Vec<Line> {
 }
 
 fn cuda() -> Result<String, String> {
-    if !cfg!(feature = "cuda") {
-        return Err("this vti was built without CUDA (cargo build --features cuda)".into());
-    }
-    candle_core::Device::new_cuda(0)
+    crate::build_info::first_gpu()
         .map(|_| "GPU 0 usable".to_string())
-        .map_err(|e| format!("no usable GPU ({e})"))
+        .map_err(|e| format!("no usable GPU: {e}"))
 }

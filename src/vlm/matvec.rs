@@ -19,7 +19,7 @@ const ROWS_PER_TASK: usize = 64;
 /// `x · weightᵀ` for `x` (rows, in) with at most [`MAX_ROWS`] rows and a contiguous f32 or bf16
 /// `weight` (out, in), both on the CPU, in f32; `None` when the product is not of that kind.
 pub fn matvec(x: &Tensor, weight: &Tensor) -> Result<Option<Tensor>> {
-    if !super::nn::own_kernels(x.device()) || !weight.device().is_cpu() {
+    if !super::fast_paths::own_kernels(x.device()) || !weight.device().is_cpu() {
         return Ok(None);
     }
     let (Ok((rows, inp)), Ok((out, w_in))) = (x.dims2(), weight.dims2()) else {
@@ -186,7 +186,8 @@ mod tests {
     use super::*;
 
     /// The product equals candle's for f32 and bf16 weights, odd widths (vector tails) and
-    /// several rows; shapes outside the path are declined.
+    /// several rows; shapes outside the path are declined, and so is everything when the
+    /// plain-ops switch is on.
     #[test]
     fn matches_candle_matmul() {
         let dev = Device::Cpu;
@@ -194,6 +195,11 @@ mod tests {
             let x = Tensor::randn(0f32, 1.0, (rows, inp), &dev).unwrap();
             let w = Tensor::randn(0f32, 1.0, (out, inp), &dev).unwrap();
             let want = x.matmul(&w.t().unwrap()).unwrap();
+            if crate::vlm::fast_paths::plain_ops() {
+                // VTI_PLAIN_OPS=1: the product is left to candle, as on CUDA.
+                assert!(matvec(&x, &w).unwrap().is_none());
+                continue;
+            }
             let got = matvec(&x, &w).unwrap().expect("taken");
             assert!(crate::vlm::max_diff(&got, &want) < 1e-3 * (inp as f32).sqrt());
             let wb = w.to_dtype(DType::BF16).unwrap();

@@ -17,6 +17,7 @@ pub mod checkpoint;
 pub mod chunked;
 pub mod config;
 pub mod elementwise;
+pub mod fast_paths;
 pub mod generate;
 pub mod matvec;
 pub mod model;

@@ -91,25 +91,11 @@ pub fn softmax(x: &Tensor) -> Result<Tensor> {
     }
 }
 
-/// Whether vti's own CPU kernels (the vectorised GELU, SiLU and rotary embedding, and the
-/// matrix-vector product of decoding) may run for tensors on `device`. On CUDA the plain candle
-/// ops run instead; `VTI_PLAIN_OPS=1` (read once) makes the CPU run those too, so that the GPU's
-/// code path is tested on machines without one.
-pub fn own_kernels(device: &candle_core::Device) -> bool {
-    device.is_cpu() && !plain_ops()
-}
-
-/// Whether `VTI_PLAIN_OPS=1` asked for candle's plain ops on the CPU.
-pub fn plain_ops() -> bool {
-    static PLAIN: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *PLAIN.get_or_init(|| std::env::var_os("VTI_PLAIN_OPS").is_some_and(|v| v == "1"))
-}
-
 /// GELU in its tanh form (`gelu_pytorch_tanh`). At inference on the CPU half-precision values
 /// are computed in f32 and rounded back, as PyTorch does.
 pub fn gelu_tanh(x: &Tensor) -> Result<Tensor> {
     if !x.track_op()
-        && own_kernels(x.device())
+        && super::fast_paths::own_kernels(x.device())
         && let Some(y) = super::elementwise::gelu_tanh(&x.to_dtype(DType::F32)?)?
     {
         return y.to_dtype(x.dtype());
@@ -121,7 +107,7 @@ pub fn gelu_tanh(x: &Tensor) -> Result<Tensor> {
 pub fn silu_mul(gate: &Tensor, up: &Tensor) -> Result<Tensor> {
     if !gate.track_op()
         && !up.track_op()
-        && own_kernels(gate.device())
+        && super::fast_paths::own_kernels(gate.device())
         && let Some(y) =
             super::elementwise::silu_mul(&gate.to_dtype(DType::F32)?, &up.to_dtype(DType::F32)?)?
     {
@@ -147,7 +133,7 @@ pub fn rotate_half(x: &Tensor) -> Result<Tensor> {
 /// Rotary embedding `x·cos + rotate_half(x)·sin` (cos and sin broadcast against `x`).
 pub fn apply_rotary(x: &Tensor, cos: &Tensor, sin: &Tensor) -> Result<Tensor> {
     if !x.track_op()
-        && own_kernels(x.device())
+        && super::fast_paths::own_kernels(x.device())
         && let Some(y) = super::elementwise::rotary(x, cos, sin)?
     {
         return Ok(y);

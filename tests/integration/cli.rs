@@ -516,7 +516,14 @@ fn doctor_lists_what_it_found() {
         line("SPICE").contains("missing:") || line("SPICE").contains("spice"),
         "{out}"
     );
-    assert!(line("CUDA").contains("built without CUDA"), "{out}");
+    if cfg!(feature = "cuda") {
+        let cuda = line("CUDA");
+        assert!(cuda.contains("no usable GPU") || cuda.contains("GPU 0 usable"), "{out}");
+        assert!(line("features").contains("video, cuda"), "{out}");
+    } else {
+        assert!(line("CUDA").contains("`cuda` feature"), "{out}");
+        assert!(line("features").contains("video (built without: cuda)"), "{out}");
+    }
 
     let need = vti(&["doctor", "--need", "onnx,meteor"], b"", dir.path()).ok();
     assert_eq!(need.stdout(), out);

@@ -8,7 +8,9 @@
 //! metres", as in the tour's truth, where it was four. `tour.jsonl` was written once more when
 //! few floor paces began to move the walking-speed prior and the floor test began to give a
 //! wall the same level walk: its poses moved by millimetres and more frames are floor-scaled;
-//! its events and instruction stayed.
+//! its events and instruction stayed. `tour.files.sha256` was written again when the prompts began
+//! to be drawn by vti's own rasteriser instead of OpenCV (issue 31): the masks and overlays
+//! changed, the frames did not.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
