@@ -18,8 +18,8 @@
 #                  plain ops (VTI_PLAIN_OPS=1), the code path CUDA takes; with --quick, parts 3
 #                  and 4 use the tiny shapes instead of the 8B's. CI runs `--device cpu --quick`.
 #   --out          the table's file (default check-table.md beside this script)
-#   --python       the Python with torch and transformers (default python3); without them parts
-#                  2 and 3 say "not run", and part 4 falls back on the tiny checkpoint
+#   --python       the Python with torch, torchvision and transformers (default python3);
+#                  without them parts 2 and 3 say "not run", and so does part 4 unless --quick
 # Needs nothing but this folder, a driver (for --device cuda), that Python and nvidia-smi.
 set -uo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
@@ -53,11 +53,12 @@ limit_of() {
 
 row() { printf '| %s | %s | %s |\n' "$1" "$2" "$3"; }
 
+# Whether --python can run the transformers side (its Qwen3-VL processor needs torchvision).
 has_torch() {
   if [ "$device" = cuda ]; then
-    "$python" -c 'import torch, transformers, sys; sys.exit(0 if torch.cuda.is_available() else 1)' 2>/dev/null
+    "$python" -c 'import torch, torchvision, transformers, sys; sys.exit(0 if torch.cuda.is_available() else 1)' 2>/dev/null
   else
-    "$python" -c 'import torch, transformers' 2>/dev/null
+    "$python" -c 'import torch, torchvision, transformers' 2>/dev/null
   fi
 }
 
@@ -104,7 +105,7 @@ PY
 # Part 2: vti against transformers on the device, the same tiny checkpoint.
 part2() {
   if ! has_torch; then
-    row "2. vti vs transformers" "not run: $python has no torch and transformers$([ "$device" = cuda ] && echo " with CUDA")" "not run"
+    row "2. vti vs transformers" "not run: $python has no torch, torchvision and transformers$([ "$device" = cuda ] && echo " with CUDA")" "not run"
     return 0
   fi
   for dtype in f32 bf16; do
@@ -119,20 +120,36 @@ part2() {
   done
 }
 
-# Part 3: speed on the 8B's shapes (the tiny ones with --quick), beside transformers.
+# The shapes of parts 3 and 4: the 8B's, or the tiny ones with --quick.
+shapes() { if $quick; then echo tiny; else echo 8b; fi; }
+
+# Part 3: speed on those shapes, beside transformers.
 part3() {
   if ! has_torch; then
-    row "3. prefill and decode" "not run: $python has no torch and transformers to draw the checkpoint and run the other side" "not run"
+    row "3. prefill and decode" "not run: $python has no torch, torchvision and transformers to draw the checkpoint and run the other side" "not run"
     return 0
   fi
-  local shapes=8b args=(--dtype bf16 --images 32 --size 768x384)
-  if $quick; then shapes=tiny args=(--dtype f32 --images 3 --size 256); fi
+  local shapes args=(--dtype bf16 --images 32 --size 768x384)
+  shapes="$(shapes)"
+  $quick && args=(--dtype f32 --images 3 --size 256)
   "$python" "$here/scripts/bench/bench_vlm_hf.py" --vti "$vti" --device "$device" --shapes "$shapes" "${args[@]}" \
     --new-tokens 32 --repeat 1 --rounds 1 --batch 1 --threads "$threads" --keep "$work/shapes" \
     > "$work/p3.out" 2> "$work/p3.err" || { tail -3 "$work/p3.err" >&2; return 1; }
   grep "^| $shapes |" "$work/p3.out" | while IFS='|' read -r _ _ side prefill decode command peak _; do
-    row "3. $shapes shapes, $device: $(echo $side)" "prefill $(echo $prefill) s, decode $(echo $decode) tokens/s, command $(echo $command) s, peak RSS $(echo $peak) MiB" "measured"
+    side="$(echo $side)"
+    if [ "$side" = "vti / transformers" ]; then
+      row "3. $shapes shapes, $device: $side" "prefill $(echo $prefill), decode $(echo $decode), command $(echo $command)" "measured"
+    else
+      row "3. $shapes shapes, $device: $side" "prefill $(echo $prefill) s, decode $(echo $decode) tokens/s, command $(echo $command) s, peak RSS $(echo $peak) MiB" "measured"
+    fi
   done
+}
+
+# The GPU's name, driver and memory, as nvidia-smi says them.
+gpu_name() {
+  local name
+  name="$(nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader 2>/dev/null | head -1)"
+  echo "${name:-a GPU nvidia-smi did not name}"
 }
 
 # Polls the GPU's used memory into $1 until killed.
@@ -142,30 +159,32 @@ poll_gpu() {
   done
 }
 
-# Part 4: one SFT step and one VT-GRPO step.
+# Part 4: one SFT step and one VT-GRPO step, on part 3's checkpoint and its frames (no VTMod),
+# or with --quick and no torch on the tiny checkpoint with VTMod and the bundle's tours.
 part4() {
-  local model data dtype=bf16 what
-  if [ -f "$work/shapes/8b/model/config.json" ] && ! $quick; then
-    model="$work/shapes/8b/model" what="8B shapes, 32 frames of 768x384"
-    data="$work/shapes/8b/train.jsonl"
-    python3 - "$work/shapes/8b/record.jsonl" "$data" <<'PY'
+  local model data dtype=bf16 what shapes vtmod=()
+  shapes="$(shapes)"
+  if [ -f "$work/shapes/$shapes/model/config.json" ]; then
+    model="$work/shapes/$shapes/model" data="$work/shapes/$shapes/train.jsonl" vtmod=(--vtmod off)
+    what="$shapes shapes, $($quick && echo "3 frames of 256x256" || echo "32 frames of 768x384")"
+    python3 - "$work/shapes/$shapes/record.jsonl" "$data" <<'PY'
 import json, sys
 r = json.loads(open(sys.argv[1]).readline())
 r["instruction"] = "Walk ahead past the sofa, turn left at the hall and stop by the stairs."
 open(sys.argv[2], "w").write(json.dumps(r) + "\n")
 PY
-  elif ! $quick; then
+  elif $quick; then
+    model="$(tiny_checkpoint)" data="$records" what="tiny checkpoint with VTMod, the bundle's tours"
+  else
     row "4. train sft / grpo" "not run: the 8B-shape checkpoint comes from part 3, which did not make it" "not run"
     return 0
-  else
-    model="$(tiny_checkpoint)" data="$records" what="tiny checkpoint with VTMod, the bundle's tours"
   fi
   [ "$device" = cpu ] && dtype=f32
   local gpu="$work/gpu-sft.txt" poll
   : > "$gpu"
   [ "$device" = cuda ] && { poll_gpu "$gpu" & poll=$!; }
   "$vti" --workdir "$recwork" train sft "$data" --model "$model" --out "$work/sft" --batch 1 --epochs 1 --max-steps 1 \
-    --save-every 0 --device "$device" --dtype "$dtype" --recompute 2> "$work/p4-sft.err"
+    --save-every 0 --device "$device" --dtype "$dtype" --recompute "${vtmod[@]}" 2> "$work/p4-sft.err"
   local rc=$?
   [ -n "${poll:-}" ] && kill "$poll"
   [ $rc = 0 ] || { tail -3 "$work/p4-sft.err" >&2; return 1; }
@@ -262,7 +281,7 @@ started=$SECONDS
 {
   echo "# vti device check"
   echo
-  echo "$(sed -n 1p "$here/BUILD"); $(date -u +%Y-%m-%d) on $(if [ "$device" = cuda ]; then nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader 2>/dev/null | head -1; else echo "the CPU ($threads threads)"; fi)$($quick && echo ", --quick")"
+  echo "$(sed -n 1p "$here/BUILD"); $(date -u +%Y-%m-%d) on $(if [ "$device" = cuda ]; then gpu_name; else echo "the CPU ($threads threads)"; fi)$($quick && echo ", --quick")"
   echo
   echo "CUDA libraries: $libs${curand:+ (cuRAND: $curand)}"
   echo

@@ -805,3 +805,39 @@ fn keyframes_without_event_are_shown_their_action_texts() {
     ];
     fail(&[&sft[..], &["--batch", "1", "--epochs", "1"]].concat());
 }
+
+/// `--logprobs` puts each generated token's log-probability in the record's `speaker` field:
+/// one per token of the fixed-length answer, each a log-probability, the same whether records
+/// are decoded alone or together, and absent without the flag.
+#[test]
+fn logprobs_are_given_per_token_when_asked_for() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (records, ckpt) = setup(d);
+    let ckpt = ckpt.to_str().unwrap();
+    let two = format!("{records}{}", records.replace("\"id\":\"", "\"id\":\"again-"));
+    let run = |batch: &str| {
+        let args = [
+            "--workdir", "w", "describe", "--speaker", "vlm", "--model", ckpt, "--format", "jsonl",
+            "--max-new-tokens", "9", "--min-new-tokens", "9", "--logprobs", "--batch-size", batch,
+        ];
+        vti(&args, two.as_bytes(), d).ok().records()
+    };
+    let alone = run("1");
+    assert_eq!(alone.len(), 2);
+    for r in &alone {
+        let lp = r["speaker"]["logprobs"].as_array().unwrap();
+        assert_eq!(lp.len(), 9, "{r}");
+        assert!(lp.iter().all(|v| v.as_f64().unwrap() <= 0.0 && v.as_f64().unwrap() > -50.0), "{lp:?}");
+    }
+    assert_eq!(alone[0]["speaker"]["logprobs"], alone[1]["speaker"]["logprobs"]);
+    let together = run("2");
+    for (a, b) in alone.iter().zip(&together) {
+        let (a, b) = (a["speaker"]["logprobs"].as_array().unwrap(), b["speaker"]["logprobs"].as_array().unwrap());
+        for (x, y) in a.iter().zip(b) {
+            assert!((x.as_f64().unwrap() - y.as_f64().unwrap()).abs() < 1e-4, "{x} {y}");
+        }
+    }
+    let plain = describe(d, &records, &["--model", ckpt]);
+    assert!(plain["speaker"].get("logprobs").is_none(), "{plain}");
+}
