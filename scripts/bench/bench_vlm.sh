@@ -10,8 +10,8 @@
 # On a GPU, pass --device cuda (a build with --features cuda) to run the full 36 layers too.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-# Needs only cargo, not the venv or ONNX Runtime, so it skips scripts/setup/env.sh's check:
-# scripts/gpu_check.sh runs it on GPU machines where set-up has not been run.
+# Needs only cargo, not the venv or ONNX Runtime, so it skips scripts/setup/env.sh's check: it
+# can run on a GPU machine with a Rust toolchain where set-up has not been run.
 if [ -x "$HOME/.cargo/bin/cargo" ]; then export PATH="$HOME/.cargo/bin:$PATH"; fi
 features=()
 if [[ " $* " == *" cuda "* ]]; then features=(--features cuda); fi

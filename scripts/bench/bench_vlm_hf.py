@@ -9,7 +9,7 @@ Shapes (random weights, transformers' own initialisation, saved with `save_pretr
         (three DeepStack taps): 408M parameters, the shapes issue 15 was measured on
   2b    Qwen3-VL-2B's widths with 8 of its 28 text layers and 8 of its 24 vision blocks
   8b    Qwen3-VL-8B whole (36 text layers, 27 vision blocks, its vocabulary), in bf16: for a GPU
-        (`--device cuda --dtype bf16 --images 32 --size 768x384`, as scripts/gpu_check.sh runs it)
+        (`--device cuda --dtype bf16 --images 32 --size 768x384`, as the GPU bundle's check.sh runs it)
 
 Each side runs in a process of its own, in `--dtype` on `--device`, with the same number of CPU
 threads, and describes the record `--repeat` + 1 times: the first answer pays one-off costs and

@@ -18,7 +18,9 @@ install_cuda() {
   tmp="$(mktemp -d "$root/.deps/.cuda.XXXXXX")"
   # shellcheck disable=SC2064
   trap "rm -rf -- $(printf %q "$tmp")" EXIT
-  pip3 download --quiet --disable-pip-version-check --no-deps -d "$tmp/wheels" "${cuda_wheels[@]}" >&2
+  # The project venv's pip: Debian's python3 comes without one.
+  "$root/.deps/venv/bin/pip" download --quiet --disable-pip-version-check --no-deps -d "$tmp/wheels" \
+    "${cuda_wheels[@]}" >&2
   for w in "$tmp"/wheels/*.whl; do
     python3 -m zipfile -e "$w" "$tmp/unpacked"
   done

@@ -224,3 +224,35 @@ fn the_check_passes_on_the_cpu_from_an_empty_folder_with_a_minimal_environment()
     // Nothing it ran reached into this checkout.
     assert!(!said.contains(env!("CARGO_MANIFEST_DIR")), "{said}");
 }
+
+/// Without video the rest of the pipe is the same: R2R-CE episodes imported, keyframed from
+/// their poses, described, evaluated and reported by the lean binary give what the full one
+/// gives.
+#[test]
+fn the_lean_binary_imports_describes_evaluates_and_reports_as_the_full_one_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let bin = lean_vti(d);
+    let examples = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/r2r-ce-tiny");
+    let (episodes, gt) = (examples.join("episodes.json"), examples.join("episodes_gt.json"));
+    let import = [
+        "dataset", "import", "r2r-ce", "--episodes", episodes.to_str().unwrap(), "--gt", gt.to_str().unwrap(),
+    ];
+    let both = |args: &[&str], stdin: &[u8]| {
+        let ours = lean(&bin, args, stdin, d).ok().stdout();
+        let theirs = vti(args, stdin, d).ok().stdout();
+        assert_eq!(ours, theirs, "vti {}", args.join(" "));
+        ours
+    };
+    let imported = both(&import, b"");
+    let keyframed = both(&["keyframes", "--preset", "reference"], imported.as_bytes());
+    let described = both(&["describe", "--format", "jsonl"], keyframed.as_bytes());
+    assert!(described.lines().count() >= 2);
+    std::fs::write(d.join("described.jsonl"), &described).unwrap();
+    let scores = both(&["eval", "--format", "json", "described.jsonl"], b"");
+    let scores: serde_json::Value = serde_json::from_str(scores.trim()).unwrap();
+    assert!(scores["CIDEr"].as_f64().is_some(), "{scores}");
+    lean(&bin, &["--workdir", "w", "report", "described.jsonl", "--out", "report"], b"", d).ok();
+    let index = std::fs::read_to_string(d.join("report/index.html")).unwrap();
+    assert!(index.contains("<html"), "{index}");
+}
