@@ -306,7 +306,7 @@ for n in 1 2 3 4 5; do
     sleep 2
     kill -KILL -- "-$pid" 2>/dev/null
     wait "$pid" 2>/dev/null
-    row "$n." "not run: stopped at its limit of $limit s $(cat "$work/part$n.rows" | wc -l | sed 's/^0$//;s/.\+/after & rows/')" "not run" >> "$work/part$n.rows"
+    row "$n." "not run: stopped at its limit of $limit s" "not run" >> "$work/part$n.rows"
     failed=1
   elif ! wait "$pid"; then
     row "$n." "failed: $(tail -1 "$work/part$n.err" | tr '|' '/')" "FAIL" >> "$work/part$n.rows"
