@@ -6,6 +6,8 @@ use anyhow::{Context, bail};
 use serde_json::{Value, json};
 
 use super::locate;
+
+mod trajectory;
 use crate::datasets::predictions::{self, References};
 use crate::io::Output;
 use crate::metrics::corpus::{self, Report, Score};
@@ -55,7 +57,8 @@ Examples:
   vti eval predictions.jsonl
   vti eval --format json --per-item scores.jsonl predictions.jsonl
   vti eval --references R2R_val_unseen.json predictions.json
-  vti eval --faithfulness --per-item f.jsonl described.jsonl";
+  vti eval --faithfulness --per-item f.jsonl described.jsonl
+  vti eval trajectory est.jsonl groundtruth.csv --gt-format csv --align sim3";
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum Format {
@@ -66,7 +69,11 @@ enum Format {
 }
 
 #[derive(Debug, clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub(super) struct Args {
+    /// `vti eval trajectory`: a camera path against ground truth, instead of instructions.
+    #[command(subcommand)]
+    what: Option<What>,
     /// Prediction files (JSON Lines records or a JSON list); `-` or nothing reads stdin.
     #[arg(value_name = "INPUT")]
     inputs: Vec<PathBuf>,
@@ -114,7 +121,18 @@ fn values(r: &Report) -> [Score; 8] {
     ]
 }
 
+/// What else `vti eval` scores.
+#[derive(Debug, clap::Subcommand)]
+enum What {
+    /// Score a tracked camera path against ground truth (ATE, RPE), as evo does.
+    #[command(long_about = trajectory::HELP, after_help = trajectory::EXAMPLES)]
+    Trajectory(trajectory::Args),
+}
+
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(What::Trajectory(a)) = args.what {
+        return trajectory::run(a);
+    }
     std::thread::spawn(crate::metrics::ptb::warm_up);
     let table = args
         .references

@@ -22,5 +22,6 @@ pub mod numpy;
 pub mod ptb;
 pub mod rouge;
 pub mod spice;
+pub mod trajectory;
 
 pub use error::{MetricsError, TableError};

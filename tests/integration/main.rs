@@ -21,6 +21,7 @@ mod report;
 mod same_results;
 mod serve;
 mod train;
+mod trajectory;
 mod video;
 mod vlm_speaker;
 mod vtp_golden;

@@ -1,0 +1,124 @@
+//! `vti eval trajectory`: a tracked camera path against ground truth.
+
+use std::path::PathBuf;
+
+use crate::io::Output;
+use crate::metrics::trajectory::{self, Align, Format, Options, Stats};
+
+pub(in crate::cli) const HELP: &str = "\
+Scores a tracked camera path against ground truth as the evo package (evo_ape, evo_rpe) does:
+poses are associated by time (each pose of the shorter trajectory with the nearest of the other,
+within --max-diff seconds, the estimate's times shifted by --offset), the estimate is aligned to
+the truth (--align: none; se3, the rigid motion that fits the positions best; sim3, the
+similarity, for monocular tracking, which has no scale; origin, the first poses), then:
+  ATE       the absolute trajectory error: the distance of each aligned position from the truth
+  RPE       the relative pose error between poses --delta apart: translation and rotation
+  length    the truth's path length and the aligned estimate's, over the associated poses
+  final     the rotation between the last poses after alignment
+each as rmse, mean, median, std (of the population), min and max.
+
+Formats (--est-format, --gt-format): tum (timestamp tx ty tz qx qy qz qw), csv (the same with
+commas after an optional header, as ../data/real's groundtruth.csv), kitti (3x4 matrices, timed
+by --fps), seven-scenes (a folder of frame-NNNNNN.pose.txt, timed by the frame number and --fps),
+vti (`vti track --poses` lines, or the camera_path of the first record that has one). Poses are
+camera-to-world; orientations are compared in OpenCV's camera axes (TUM's, 7-Scenes', KITTI's):
+vti's own (y up, looking along -z) are turned into them.";
+
+pub(in crate::cli) const EXAMPLES: &str = "\
+Examples:
+  vti track --poses est.jsonl tour.mp4 > /dev/null
+  vti eval trajectory est.jsonl groundtruth.csv --gt-format csv --align sim3
+  vti eval trajectory --est-format tum --gt-format tum est.txt gt.txt --align se3 --format json
+  vti eval trajectory poses.jsonl scene/seq-01 --gt-format seven-scenes --fps 30";
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Out {
+    /// A table for people.
+    Table,
+    /// One JSON object.
+    Json,
+}
+
+#[derive(Debug, clap::Args)]
+pub(in crate::cli) struct Args {
+    /// The estimate.
+    #[arg(value_name = "ESTIMATE")]
+    estimate: PathBuf,
+    /// The ground truth.
+    #[arg(value_name = "TRUTH")]
+    truth: PathBuf,
+    /// The estimate's format.
+    #[arg(long, value_enum, default_value = "vti")]
+    est_format: Format,
+    /// The truth's format.
+    #[arg(long, value_enum, default_value = "tum")]
+    gt_format: Format,
+    /// How the estimate is aligned to the truth.
+    #[arg(long, value_enum, default_value = "sim3")]
+    align: Align,
+    /// Greatest time difference of an associated pair, seconds.
+    #[arg(long, value_name = "S", default_value_t = 0.01)]
+    max_diff: f64,
+    /// Added to the estimate's times before association, seconds.
+    #[arg(long, value_name = "S", default_value_t = 0.0, allow_negative_numbers = true)]
+    offset: f64,
+    /// RPE between associated poses this many apart.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    delta: usize,
+    /// Frames per second, for formats without times.
+    #[arg(long, value_name = "FPS", default_value_t = 30.0)]
+    fps: f64,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "table")]
+    format: Out,
+}
+
+pub(in crate::cli) fn run(args: Args) -> anyhow::Result<()> {
+    if !(args.fps.is_finite() && args.fps > 0.0) {
+        anyhow::bail!("--fps must be positive, not {}", args.fps);
+    }
+    let est = trajectory::read(&args.estimate, args.est_format, args.fps)?;
+    let gt = trajectory::read(&args.truth, args.gt_format, args.fps)?;
+    let opts = Options {
+        align: args.align,
+        max_diff: args.max_diff,
+        offset: args.offset,
+        delta: args.delta,
+    };
+    let s = trajectory::score(&est, &gt, &opts)?;
+    let mut out = Output::create(None)?;
+    match args.format {
+        Out::Json => out.line(&serde_json::to_string(&s)?)?,
+        Out::Table => {
+            out.line(&format!(
+                "{} pairs, aligned {} (scale {:.4}); RPE over {} poses",
+                s.pairs,
+                serde_json::to_value(s.align)?.as_str().unwrap_or_default(),
+                s.scale,
+                s.delta
+            ))?;
+            out.line(&format!(
+                "{:<16} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+                "", "rmse", "mean", "median", "std", "min", "max"
+            ))?;
+            let row = |name: &str, st: &Stats| {
+                format!(
+                    "{name:<16} {:>9.4} {:>9.4} {:>9.4} {:>9.4} {:>9.4} {:>9.4}",
+                    st.rmse, st.mean, st.median, st.std, st.min, st.max
+                )
+            };
+            out.line(&row("ATE (m)", &s.ate))?;
+            out.line(&row("RPE (m)", &s.rpe_translation))?;
+            out.line(&row("RPE (deg)", &s.rpe_rotation_deg))?;
+            out.line(&format!(
+                "length: truth {:.3} m, estimate {:.3} m ({:.3}x); final rotation error {:.2} deg",
+                s.length,
+                s.estimate_length,
+                s.estimate_length / s.length.max(1e-12),
+                s.final_rotation_deg
+            ))?;
+        }
+    }
+    out.finish()?;
+    Ok(())
+}

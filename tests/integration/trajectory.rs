@@ -1,0 +1,177 @@
+//! `vti eval trajectory` against the evo package (`scripts/parity/parity_trajectory.py`, with the
+//! evo that scripts/setup.sh installs): the same pairs and the same ATE and RPE statistics, to
+//! 1e-6, under each alignment, on a synthetic walk with a similarity, noise, jittered times and
+//! missing poses, and on 7-Scenes' real ground truth where ../shared/data/real is at hand.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use nalgebra::{Rotation3, UnitQuaternion, Vector3};
+use serde_json::Value;
+
+use crate::common::vti;
+
+type Pose = (f64, Vector3<f64>, Rotation3<f64>);
+
+fn write_tum(path: &Path, poses: &[Pose]) {
+    let mut s = String::from("# timestamp tx ty tz qx qy qz qw\n");
+    for (t, p, r) in poses {
+        let q = UnitQuaternion::from_rotation_matrix(r);
+        s += &format!("{t:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}\n", p.x, p.y, p.z, q.i, q.j, q.k, q.w);
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+/// A deterministic sequence of numbers in [-1, 1).
+fn noise(seed: u64) -> impl FnMut() -> f64 {
+    let mut x = seed;
+    move || {
+        x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (x >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    }
+}
+
+/// The estimate: `gt` through a similarity, with noise on positions and orientations, times
+/// jittered by a few milliseconds and every 37th pose lost.
+fn estimate_of(gt: &[Pose], scale: f64, seed: u64) -> Vec<Pose> {
+    let (r, t) = (Rotation3::from_euler_angles(0.2, -2.1, 0.4), Vector3::new(3.0, -0.5, 1.2));
+    let mut n = noise(seed);
+    gt.iter()
+        .enumerate()
+        .filter(|(i, _)| i % 37 != 5)
+        .map(|(_, (time, p, q))| {
+            let wobble = Rotation3::from_euler_angles(0.01 * n(), 0.02 * n(), 0.01 * n());
+            let p = r * (scale * (p + Vector3::new(n(), n(), n()) * 0.02)) + t;
+            (time + 0.003 * n(), p, r * q * wobble)
+        })
+        .collect()
+}
+
+fn synthetic_truth() -> Vec<Pose> {
+    (0..400)
+        .map(|i| {
+            let s = i as f64 * 0.02;
+            let p = Vector3::new(2.0 * s.cos(), 0.05 * (5.0 * s).sin(), 1.5 * (2.0 * s).sin());
+            let yaw = (2.0 * s).cos().atan2(-s.sin());
+            (1000.0 + i as f64 / 30.0, p, Rotation3::from_euler_angles(0.05 * s.sin(), yaw, 0.02))
+        })
+        .collect()
+}
+
+fn evo(dir: &Path, gt: &Path, est: &Path) -> Value {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let out = Command::new(root.join(".deps/venv/bin/python"))
+        .arg(root.join("scripts/parity/parity_trajectory.py"))
+        .args([gt, est])
+        .current_dir(dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "evo: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn same_as_evo(dir: &Path, gt: &Path, est: &Path) {
+    let theirs = evo(dir, gt, est);
+    for align in ["none", "se3", "sim3", "origin"] {
+        let ours = vti(
+            &["eval", "trajectory", "--est-format", "tum", "--gt-format", "tum", "--align", align, "--format", "json",
+              est.to_str().unwrap(), gt.to_str().unwrap()],
+            b"",
+            dir,
+        )
+        .ok()
+        .stdout();
+        let ours: Value = serde_json::from_str(ours.trim()).unwrap();
+        assert_eq!(ours["pairs"], theirs["pairs"], "{align}");
+        for part in ["ate", "rpe_translation", "rpe_rotation_deg"] {
+            for stat in ["rmse", "mean", "median", "std", "min", "max"] {
+                let (a, b) = (ours[part][stat].as_f64().unwrap(), theirs[align][part][stat].as_f64().unwrap());
+                assert!((a - b).abs() <= 1e-6, "{align} {part} {stat}: vti {a}, evo {b}");
+            }
+        }
+    }
+}
+
+#[test]
+fn the_errors_are_evos_on_a_synthetic_walk() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let gt = synthetic_truth();
+    write_tum(&d.join("gt.tum"), &gt);
+    for (scale, seed) in [(1.0, 1), (0.37, 2)] {
+        write_tum(&d.join("est.tum"), &estimate_of(&gt, scale, seed));
+        same_as_evo(d, &d.join("gt.tum"), &d.join("est.tum"));
+    }
+    // Sim(3) recovers the scale the estimate was drawn with.
+    let s = vti(
+        &["eval", "trajectory", "--est-format", "tum", "--gt-format", "tum", "--format", "json", "est.tum", "gt.tum"],
+        b"",
+        d,
+    )
+    .ok()
+    .stdout();
+    let s: Value = serde_json::from_str(s.trim()).unwrap();
+    assert!((s["scale"].as_f64().unwrap() * 0.37 - 1.0).abs() < 0.01, "{s}");
+}
+
+#[cfg_attr(
+    not(real_data),
+    ignore = "no ../shared/data/real (or $VTI_REAL_DIR) when the tests were built"
+)]
+#[test]
+fn the_errors_are_evos_on_real_ground_truth() {
+    let real = std::env::var_os("VTI_REAL_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/real"));
+    let csv = std::fs::read_to_string(real.join("7scenes-tsdf-fusion-1000/groundtruth.csv")).unwrap();
+    let gt: Vec<Pose> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(v[7], v[4], v[5], v[6]));
+            (v[0], Vector3::new(v[1], v[2], v[3]), q.to_rotation_matrix())
+        })
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    write_tum(&d.join("gt.tum"), &gt);
+    write_tum(&d.join("est.tum"), &estimate_of(&gt, 0.6, 3));
+    same_as_evo(d, &d.join("gt.tum"), &d.join("est.tum"));
+    // The CSV itself reads as the same trajectory.
+    let a = vti(
+        &["eval", "trajectory", "--est-format", "tum", "--format", "json", "est.tum", "gt.tum"],
+        b"",
+        d,
+    )
+    .ok()
+    .stdout();
+    let gt_csv = real.join("7scenes-tsdf-fusion-1000/groundtruth.csv");
+    let b = vti(
+        &["eval", "trajectory", "--est-format", "tum", "--gt-format", "csv", "--format", "json", "est.tum",
+          gt_csv.to_str().unwrap()],
+        b"",
+        d,
+    )
+    .ok()
+    .stdout();
+    let (a, b): (Value, Value) = (serde_json::from_str(&a).unwrap(), serde_json::from_str(&b).unwrap());
+    assert!((a["ate"]["rmse"].as_f64().unwrap() - b["ate"]["rmse"].as_f64().unwrap()).abs() < 1e-6);
+}
+
+#[test]
+fn bad_inputs_are_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("short.tum"), "0 0 0 0 0 0 0 1\n1 1 0 0\n").unwrap();
+    std::fs::write(d.join("gt.tum"), "0 0 0 0 0 0 0 1\n").unwrap();
+    let err = vti(&["eval", "trajectory", "--est-format", "tum", "short.tum", "gt.tum"], b"", d).fails().stderr();
+    assert!(err.contains("short.tum:2: 4 numbers, not 8"), "{err}");
+    write_tum(&d.join("a.tum"), &synthetic_truth()[..50]);
+    let later: Vec<Pose> = synthetic_truth()[..50].iter().map(|(t, p, r)| (t + 100.0, *p, *r)).collect();
+    write_tum(&d.join("b.tum"), &later);
+    let err = vti(&["eval", "trajectory", "--est-format", "tum", "a.tum", "b.tum"], b"", d).fails().stderr();
+    assert!(err.contains("0 poses matched in time"), "{err}");
+    let err = vti(&["eval", "trajectory", "missing.jsonl", "gt.tum"], b"", d).fails().stderr();
+    assert!(err.contains("missing.jsonl"), "{err}");
+}
