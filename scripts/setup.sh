@@ -86,7 +86,7 @@ fi
 # evo, against whose numbers a test checks `vti eval trajectory`.
 if ! "$venv/bin/python" -c "import evo" 2>/dev/null; then
   echo "setup: installing evo 1.38.1 into .deps/venv" >&2
-  "$venv/bin/pip" install --quiet --disable-pip-version-check evo==1.38.1 >&2
+  "$venv/bin/pip" install --quiet --disable-pip-version-check --no-warn-conflicts evo==1.38.1 >&2
 fi
 # vti's per-user data directory: copies of METEOR's data and of libonnxruntime.so, so that an
 # installed vti (cargo install) works without this checkout.

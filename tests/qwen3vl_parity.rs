@@ -461,7 +461,6 @@ fn the_plain_ops_switch_is_read_from_the_environment() {
     let asked = std::env::var("VTI_PLAIN_OPS").is_ok_and(|v| v == "1");
     assert_eq!(vti::vlm::fast_paths::plain_ops(), asked);
     assert_eq!(vti::vlm::fast_paths::own_kernels(&Device::Cpu), !asked);
-    eprintln!("parity: {}", if asked { "candle's plain ops (the CUDA path)" } else { "vti's CPU kernels" });
 }
 
 /// bfloat16 weights and activations, as on a GPU: the same model to bf16's precision.
