@@ -302,6 +302,16 @@ impl Stats {
     }
 }
 
+/// What the RPE's step counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DeltaUnit {
+    /// Associated poses.
+    Frames,
+    /// Metres walked along the aligned estimate, as evo's `--delta_unit m`.
+    Metres,
+}
+
 /// How to score.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Options {
@@ -311,8 +321,10 @@ pub struct Options {
     pub max_diff: f64,
     /// Added to the estimate's times.
     pub offset: f64,
-    /// RPE over pairs this many associated poses apart.
-    pub delta: usize,
+    /// RPE over pairs this far apart, in `delta_unit`s.
+    pub delta: f64,
+    /// What `delta` counts.
+    pub delta_unit: DeltaUnit,
 }
 
 /// The scores of an estimate.
@@ -330,8 +342,10 @@ pub struct Score {
     pub rpe_translation: Stats,
     /// Relative pose error over `delta` poses: rotation, degrees.
     pub rpe_rotation_deg: Stats,
-    /// The RPE's step, in associated poses.
-    pub delta: usize,
+    /// The RPE's step.
+    pub delta: f64,
+    /// What it counts.
+    pub delta_unit: DeltaUnit,
     /// The truth's path length over the associated poses, metres.
     pub length: f64,
     /// The aligned estimate's, metres.
@@ -354,7 +368,8 @@ pub fn score(est: &Trajectory, gt: &Trajectory, opts: &Options) -> Result<Score,
             opts.max_diff
         )));
     }
-    if opts.delta == 0 || opts.delta >= est.t.len() {
+    let frames = opts.delta_unit == DeltaUnit::Frames;
+    if !(opts.delta > 0.0) || (frames && (opts.delta.fract() != 0.0 || opts.delta >= est.t.len() as f64)) {
         return Err(TrajectoryError(format!("--delta {} for {} matched poses", opts.delta, est.t.len())));
     }
     let (r, t, c) = match opts.align {
@@ -370,9 +385,30 @@ pub fn score(est: &Trajectory, gt: &Trajectory, opts: &Options) -> Result<Score,
         *q = r * *q;
     }
     let ate: Vec<f64> = est.p.iter().zip(&gt.p).map(|(a, b)| (a - b).norm()).collect();
-    // Relative motions between poses `delta` apart (evo: ids 0, delta, 2·delta, … and each with
-    // the next), the estimate's against the truth's.
-    let ids: Vec<usize> = (0..est.t.len()).step_by(opts.delta).collect();
+    // Relative motions between poses `delta` apart, the estimate's against the truth's: as evo
+    // pairs them, ids 0, delta, 2·delta, … (frames) or each pose where the estimate has walked
+    // `delta` metres since the last (metres), and each with the next.
+    let ids: Vec<usize> = match opts.delta_unit {
+        DeltaUnit::Frames => (0..est.t.len()).step_by(opts.delta as usize).collect(),
+        DeltaUnit::Metres => {
+            let (mut ids, mut walked) = (vec![0], 0.0);
+            for i in 1..est.p.len() {
+                walked += (est.p[i] - est.p[i - 1]).norm();
+                if walked >= opts.delta {
+                    ids.push(i);
+                    walked = 0.0;
+                }
+            }
+            ids
+        }
+    };
+    if ids.len() < 2 {
+        return Err(TrajectoryError(format!(
+            "--delta {} {}: no pair of poses that far apart",
+            opts.delta,
+            if frames { "frames" } else { "metres" }
+        )));
+    }
     let (mut rpe_t, mut rpe_r) = (Vec::new(), Vec::new());
     for w in ids.windows(2) {
         let (i, j) = (w[0], w[1]);
@@ -392,6 +428,7 @@ pub fn score(est: &Trajectory, gt: &Trajectory, opts: &Options) -> Result<Score,
         rpe_translation: Stats::of(&rpe_t),
         rpe_rotation_deg: Stats::of(&rpe_r),
         delta: opts.delta,
+        delta_unit: opts.delta_unit,
         length: gt.length(),
         estimate_length: est.length(),
         final_rotation_deg: angle_deg(&(gt.r[last].inverse() * est.r[last])),
@@ -420,7 +457,7 @@ mod tests {
             *p = r * (c * *p) + t;
             *q = r * *q;
         }
-        let opts = Options { align: Align::Sim3, max_diff: 0.01, offset: 0.0, delta: 1 };
+        let opts = Options { align: Align::Sim3, max_diff: 0.01, offset: 0.0, delta: 1.0, delta_unit: DeltaUnit::Frames };
         let s = score(&est, &gt, &opts).unwrap();
         // (Angles near zero come from an arccos, as evo's do: exact to about 1e-6 degrees.)
         assert!(s.ate.max < 1e-9 && s.rpe_rotation_deg.max < 1e-5, "{s:?}");

@@ -58,11 +58,12 @@ fn synthetic_truth() -> Vec<Pose> {
         .collect()
 }
 
-fn evo(dir: &Path, gt: &Path, est: &Path) -> Value {
+fn evo(dir: &Path, gt: &Path, est: &Path, delta: &[&str]) -> Value {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let out = Command::new(root.join(".deps/venv/bin/python"))
         .arg(root.join("scripts/parity/parity_trajectory.py"))
         .args([gt, est])
+        .args(delta)
         .current_dir(dir)
         .output()
         .unwrap();
@@ -70,15 +71,16 @@ fn evo(dir: &Path, gt: &Path, est: &Path) -> Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
-fn same_as_evo(dir: &Path, gt: &Path, est: &Path) {
-    let theirs = evo(dir, gt, est);
+/// The same numbers as evo under each alignment, for RPE steps `delta` (`--delta D
+/// --delta-unit U`, or nothing: one frame).
+fn same_as_evo(dir: &Path, gt: &Path, est: &Path, delta: &[&str]) {
+    let theirs = evo(dir, gt, est, delta);
     for align in ["none", "se3", "sim3", "origin"] {
-        let ours = vti(
-            &["eval", "trajectory", "--est-format", "tum", "--gt-format", "tum", "--align", align, "--format", "json",
-              est.to_str().unwrap(), gt.to_str().unwrap()],
-            b"",
-            dir,
-        )
+        let mut args = vec!["eval", "trajectory", "--est-format", "tum", "--gt-format", "tum", "--align", align,
+                            "--format", "json"];
+        args.extend_from_slice(delta);
+        args.extend([est.to_str().unwrap(), gt.to_str().unwrap()]);
+        let ours = vti(&args, b"", dir)
         .ok()
         .stdout();
         let ours: Value = serde_json::from_str(ours.trim()).unwrap();
@@ -86,7 +88,7 @@ fn same_as_evo(dir: &Path, gt: &Path, est: &Path) {
         for part in ["ate", "rpe_translation", "rpe_rotation_deg"] {
             for stat in ["rmse", "mean", "median", "std", "min", "max"] {
                 let (a, b) = (ours[part][stat].as_f64().unwrap(), theirs[align][part][stat].as_f64().unwrap());
-                assert!((a - b).abs() <= 1e-6, "{align} {part} {stat}: vti {a}, evo {b}");
+                assert!((a - b).abs() <= 1e-6, "{align} {delta:?} {part} {stat}: vti {a}, evo {b}");
             }
         }
     }
@@ -100,8 +102,11 @@ fn the_errors_are_evos_on_a_synthetic_walk() {
     write_tum(&d.join("gt.tum"), &gt);
     for (scale, seed) in [(1.0, 1), (0.37, 2)] {
         write_tum(&d.join("est.tum"), &estimate_of(&gt, scale, seed));
-        same_as_evo(d, &d.join("gt.tum"), &d.join("est.tum"));
+        same_as_evo(d, &d.join("gt.tum"), &d.join("est.tum"), &[]);
     }
+    // RPE over other steps: five frames, and half a metre walked.
+    same_as_evo(d, &d.join("gt.tum"), &d.join("est.tum"), &["--delta", "5", "--delta-unit", "frames"]);
+    same_as_evo(d, &d.join("gt.tum"), &d.join("est.tum"), &["--delta", "0.5", "--delta-unit", "metres"]);
     // Sim(3) recovers the scale the estimate was drawn with.
     let s = vti(
         &["eval", "trajectory", "--est-format", "tum", "--gt-format", "tum", "--format", "json", "est.tum", "gt.tum"],
@@ -137,7 +142,8 @@ fn the_errors_are_evos_on_real_ground_truth() {
     let d = dir.path();
     write_tum(&d.join("gt.tum"), &gt);
     write_tum(&d.join("est.tum"), &estimate_of(&gt, 0.6, 3));
-    same_as_evo(d, &d.join("gt.tum"), &d.join("est.tum"));
+    same_as_evo(d, &d.join("gt.tum"), &d.join("est.tum"), &[]);
+    same_as_evo(d, &d.join("gt.tum"), &d.join("est.tum"), &["--delta", "0.25", "--delta-unit", "metres"]);
     // The CSV itself reads as the same trajectory.
     let a = vti(
         &["eval", "trajectory", "--est-format", "tum", "--format", "json", "est.tum", "gt.tum"],

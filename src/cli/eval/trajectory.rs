@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use crate::io::Output;
-use crate::metrics::trajectory::{self, Align, Format, Options, Stats};
+use crate::metrics::trajectory::{self, Align, DeltaUnit, Format, Options, Stats};
 
 pub(in crate::cli) const HELP: &str = "\
 Scores a tracked camera path against ground truth as the evo package (evo_ape, evo_rpe) does:
@@ -12,7 +12,8 @@ within --max-diff seconds, the estimate's times shifted by --offset), the estima
 the truth (--align: none; se3, the rigid motion that fits the positions best; sim3, the
 similarity, for monocular tracking, which has no scale; origin, the first poses), then:
   ATE       the absolute trajectory error: the distance of each aligned position from the truth
-  RPE       the relative pose error between poses --delta apart: translation and rotation
+  RPE       the relative pose error between poses --delta apart (--delta-unit frames, or
+            metres walked along the aligned estimate): translation and rotation
   length    the truth's path length and the aligned estimate's, over the associated poses
   final     the rotation between the last poses after alignment
 each as rmse, mean, median, std (of the population), min and max.
@@ -62,9 +63,12 @@ pub(in crate::cli) struct Args {
     /// Added to the estimate's times before association, seconds.
     #[arg(long, value_name = "S", default_value_t = 0.0, allow_negative_numbers = true)]
     offset: f64,
-    /// RPE between associated poses this many apart.
-    #[arg(long, value_name = "N", default_value_t = 1)]
-    delta: usize,
+    /// RPE between poses this far apart (in --delta-unit).
+    #[arg(long, value_name = "D", default_value_t = 1.0)]
+    delta: f64,
+    /// What --delta counts: associated poses, or metres walked along the aligned estimate.
+    #[arg(long, value_enum, default_value = "frames")]
+    delta_unit: DeltaUnit,
     /// Frames per second, for formats without times.
     #[arg(long, value_name = "FPS", default_value_t = 30.0)]
     fps: f64,
@@ -84,6 +88,7 @@ pub(in crate::cli) fn run(args: Args) -> anyhow::Result<()> {
         max_diff: args.max_diff,
         offset: args.offset,
         delta: args.delta,
+        delta_unit: args.delta_unit,
     };
     let s = trajectory::score(&est, &gt, &opts)?;
     let mut out = Output::create(None)?;
@@ -91,11 +96,12 @@ pub(in crate::cli) fn run(args: Args) -> anyhow::Result<()> {
         Out::Json => out.line(&serde_json::to_string(&s)?)?,
         Out::Table => {
             out.line(&format!(
-                "{} pairs, aligned {} (scale {:.4}); RPE over {} poses",
+                "{} pairs, aligned {} (scale {:.4}); RPE over {} {}",
                 s.pairs,
                 serde_json::to_value(s.align)?.as_str().unwrap_or_default(),
                 s.scale,
-                s.delta
+                s.delta,
+                serde_json::to_value(s.delta_unit)?.as_str().unwrap_or_default()
             ))?;
             out.line(&format!(
                 "{:<16} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
