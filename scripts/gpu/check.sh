@@ -248,26 +248,32 @@ libraries() {
   fi
   LD_LIBRARY_PATH="$(IFS=:; echo "${dirs[*]}")${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
   export LD_LIBRARY_PATH
-  if [ "$device" = cpu ] && ldd "$vti" | grep -q "not found"; then
+  # ldd's answer is kept and searched, not piped into `grep -q`: with pipefail, grep's early exit
+  # can fail the pipe (ldd's SIGPIPE) and so the test.
+  local found
+  found="$(ldd "$vti")"
+  if [ "$device" = cpu ] && grep -q "not found" <<< "$found"; then
     export LD_LIBRARY_PATH="$here/stubs${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+    found="$(ldd "$vti")"
   fi
   # PyTorch's CUDA 13 wheels have no cuRAND: the bundle's stand-in, only where none is found.
-  if ldd "$vti" | grep -q "libcurand.so.10 => not found"; then
+  if grep -q "libcurand.so.10 => not found" <<< "$found"; then
     export LD_LIBRARY_PATH="$LD_LIBRARY_PATH:$here/curand"
     curand="the bundle's stand-in (curand/; no libcurand.so.10 on this machine)"
+    found="$(ldd "$vti")"
   fi
   local missing
-  missing="$(ldd "$vti" | grep "not found" | awk '{print $1}' | tr '\n' ' ')"
+  missing="$(grep "not found" <<< "$found" | awk '{print $1}' | tr '\n' ' ')"
   if [ -n "$missing" ]; then
     echo "check: the CUDA 13 libraries vti links are not on this machine: $missing(the driver gives libcuda.so.1; PyTorch built for CUDA 13 gives the others; --python names that Python)" >&2
     return 1
   fi
-  if [ "$device" = cuda ] && ldd "$vti" | grep -q "$here/stubs"; then
+  if [ "$device" = cuda ] && grep -q "$here/stubs" <<< "$found"; then
     echo "check: vti would load a stub instead of the GPU's own libraries" >&2
     return 1
   fi
   # Which libraries it will run on, for the table's header.
-  libs="$(ldd "$vti" | awk '/libcuda\.so|libcublas\.so|libcudart\.so|libcurand\.so/ {print $1 " " $3}' | tr '\n' ';' | sed 's/;$//; s/;/; /g')"
+  libs="$(awk '/libcuda\.so|libcublas\.so|libcudart\.so|libcurand\.so/ {print $1 " " $3}' <<< "$found" | tr '\n' ';' | sed 's/;$//; s/;/; /g')"
 }
 
 curand=""

@@ -15,7 +15,9 @@ if [ -x .deps/cuda/bin/nvcc ]; then
   export CUDA_ROOT="$PWD/.deps/cuda"
   export PATH="$CUDA_ROOT/bin:$PATH"
   export CUDA_COMPUTE_CAP="${CUDA_COMPUTE_CAP:-90}"
-  if ! /sbin/ldconfig -p 2>/dev/null | grep -q 'libcuda\.so\.1 '; then
-    export LD_LIBRARY_PATH="$CUDA_ROOT/lib/stubs:$CUDA_ROOT/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
-  fi
+  # (The list is searched whole: `| grep -q` under pipefail can fail on a machine that has it.)
+  case "$(/sbin/ldconfig -p 2>/dev/null)" in
+    *"libcuda.so.1 "*) ;;
+    *) export LD_LIBRARY_PATH="$CUDA_ROOT/lib/stubs:$CUDA_ROOT/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}" ;;
+  esac
 fi
