@@ -231,7 +231,8 @@ pub fn umeyama(x: &[Vector3<f64>], y: &[Vector3<f64>], with_scale: bool) -> (Rot
     let sigma_x = x.iter().map(|p| (p - mx).norm_squared()).sum::<f64>() / n;
     let cov: Matrix3<f64> = x.iter().zip(y).map(|(a, b)| (b - my) * (a - mx).transpose()).sum::<Matrix3<f64>>() / n;
     let svd = cov.svd(true, true);
-    let (u, vt) = (svd.u.expect("u"), svd.v_t.expect("v_t"));
+    // Both are computed when asked for, as here.
+    let (u, vt) = (svd.u.expect("u was asked for"), svd.v_t.expect("v_t was asked for"));
     let mut s = Matrix3::identity();
     if u.determinant() * vt.determinant() < 0.0 {
         s[(2, 2)] = -1.0;
