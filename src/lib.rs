@@ -59,6 +59,7 @@
 pub mod actions;
 pub mod allocator;
 pub mod batch;
+pub mod bitmap_font;
 pub mod build_info;
 pub mod cli;
 pub mod datasets;

@@ -7,6 +7,7 @@ use crate::actions::{ActionSpace, from_poses};
 use crate::error::{Error, Result};
 use crate::geometry::{Camera, Pose, camera::DEFAULT_HFOV_DEG};
 use crate::perception::depth::{DepthModel, Kind};
+use crate::geometry::lens::Lens;
 use crate::perception::learned::PoseModel;
 use crate::perception::vo::{self, Method, Odometry};
 use crate::record::{PoseOf, Record, Source, SourceKind, Step};
@@ -74,6 +75,8 @@ pub struct Options {
     pub sampling: Sampling,
     /// The camera.
     pub intrinsics: Intrinsics,
+    /// Its lens distortion.
+    pub lens: Lens,
     /// Depth.
     pub depth: Depth,
     /// Odometry settings.
@@ -98,6 +101,7 @@ impl Default for Options {
                 max_side: Some(640),
             },
             intrinsics: Intrinsics::default(),
+            lens: Lens::Pinhole,
             depth: Depth::None,
             odometry: vo::Options::default(),
             pose_model: None,
@@ -241,7 +245,8 @@ pub fn track_segments(
         Intrinsics::Fov(f) => Camera::from_hfov(w, h, f),
         Intrinsics::Explicit(k) => Camera::new(info.width, info.height, k).map(|c| c.resized(w, h)),
     }
-    .map_err(Error::Parameter)?;
+    .map_err(Error::Parameter)?
+    .with_lens(opts.lens);
     let mut odometry = Odometry::new(camera, opts.odometry)?;
     let mut learned = match &opts.pose_model {
         Some(path) => Some(PoseModel::open(path, opts.odometry.walking_speed, 0)?),

@@ -180,7 +180,7 @@ pub fn read_rgb(path: &Path) -> Result<image::RgbImage, ImageError> {
     read_image(path).map(|i| i.into_rgb8())
 }
 
-/// A 16-bit PNG depth map in millimetres (0: unknown), in metres, sampled at `w`×`h` by the
+/// A 16-bit PNG depth map in millimetres (0 or 65535: unknown), in metres, sampled at `w`×`h` by the
 /// nearest pixel (depth must not be blurred across edges).
 pub fn read_depth(path: &Path, w: u32, h: u32) -> Result<Vec<f32>, ImageError> {
     let img = read_image(path)?.into_luma16();
@@ -190,7 +190,9 @@ pub fn read_depth(path: &Path, w: u32, h: u32) -> Result<Vec<f32>, ImageError> {
         for x in 0..w {
             let sx = (((x as f64 + 0.5) * dw as f64 / w as f64) as u32).min(dw - 1);
             let sy = (((y as f64 + 0.5) * dh as f64 / h as f64) as u32).min(dh - 1);
-            out.push(img.get_pixel(sx, sy)[0] as f32 / 1000.0);
+            // 65535 is "no reading" in 7-Scenes and other Kinect data, like 0.
+            let mm = img.get_pixel(sx, sy)[0];
+            out.push(if mm == u16::MAX { 0.0 } else { mm as f32 / 1000.0 });
         }
     }
     Ok(out)

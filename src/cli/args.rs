@@ -7,6 +7,7 @@ use anyhow::Context as _;
 
 use crate::actions::ActionSpace;
 use crate::geometry::camera::{DEFAULT_HFOV_DEG, parse_intrinsics};
+use crate::geometry::lens::{Lens, Model, parse_coefficients};
 use crate::io::Output;
 use crate::model_inputs::{Frames, Layout};
 use crate::openai::cache::Cache;
@@ -91,6 +92,14 @@ pub(super) struct VideoArgs {
     /// Camera intrinsics fx,fy,cx,cy in pixels of the full-size upright video.
     #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics)]
     intrinsics: Option<[f64; 4]>,
+    /// Lens distortion: k1,k2,p1,p2[,k3] (OpenCV's radial-tangential model, as TUM and phone
+    /// calibrations publish it), or k1,k2,k3,k4 with --camera fisheye.
+    #[arg(long, value_name = "K1,K2,P1,P2[,K3]", allow_negative_numbers = true)]
+    distortion: Option<String>,
+    /// The lens model: pinhole, or fisheye (OpenCV's equidistant model of action cameras,
+    /// which needs --distortion k1,k2,k3,k4).
+    #[arg(long, value_enum, default_value = "pinhole", requires_if("fisheye", "distortion"))]
+    camera: Model,
     /// Folder of 16-bit PNG depth maps in millimetres, named by frame index (000042.png);
     /// `auto`: VIDEO.depth beside each video.
     #[arg(long, value_name = "DIR", conflicts_with = "depth_model")]
@@ -140,15 +149,23 @@ pub(super) enum CutsArg {
 }
 
 impl VideoArgs {
+    fn lens(&self) -> Result<Lens, String> {
+        let k = match &self.distortion {
+            Some(s) => parse_coefficients(s)?,
+            None => Vec::new(),
+        };
+        Lens::new(self.camera, &k)
+    }
+
     /// Tracking options.
-    pub(super) fn options(&self) -> track::Options {
+    pub(super) fn options(&self) -> anyhow::Result<track::Options> {
         let depth = match (&self.depth_dir, &self.depth_model) {
             (Some(d), _) if d.as_os_str() == "auto" => Depth::BesideVideo,
             (Some(d), _) => Depth::Folder(d.clone()),
             (None, Some(m)) => Depth::Model(m.clone(), self.depth_kind),
             (None, None) => Depth::None,
         };
-        track::Options {
+        Ok(track::Options {
             sampling: Sampling {
                 fps: (self.fps > 0.0).then_some(self.fps),
                 max_side: (self.max_side > 0).then_some(self.max_side),
@@ -157,6 +174,7 @@ impl VideoArgs {
                 Some(k) => Intrinsics::Explicit(k),
                 None => Intrinsics::Fov(self.hfov.unwrap_or(DEFAULT_HFOV_DEG)),
             },
+            lens: self.lens().map_err(|e| anyhow::anyhow!("--distortion: {e}"))?,
             depth,
             odometry: vo::Options {
                 eye_height: self.eye_height,
@@ -175,7 +193,7 @@ impl VideoArgs {
             },
             start: self.start,
             end: self.end,
-        }
+        })
     }
 }
 

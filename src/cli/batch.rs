@@ -137,7 +137,7 @@ pub(super) fn run(args: Args, g: &Globals) -> anyhow::Result<()> {
         jobs: args
             .jobs
             .unwrap_or_else(|| (crate::parallel::threads() / 2).max(1)),
-        method: args.method.method(args.video.options()),
+        method: args.method.method(args.video.options()?),
         style: args.style.style(),
         fail_fast: g.fail_fast,
     };

@@ -126,7 +126,7 @@ fn parse_split(s: &str) -> Result<Split, String> {
 
 pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
     let compress = args.compress()?;
-    let opts = args.video.options();
+    let opts = args.video.options()?;
     let video_stages: Vec<Box<dyn Stage>> = vec![
         Box::new(Track::new(opts.clone())),
         Box::new(compress),

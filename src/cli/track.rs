@@ -78,7 +78,7 @@ pub(super) struct Args {
 }
 
 pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
-    let mut track = Track::new(args.video.options());
+    let mut track = Track::new(args.video.options()?);
     let poses = match &args.poses {
         Some(p) => Some(Rc::new(RefCell::new(Output::create(Some(p))?))),
         None => None,

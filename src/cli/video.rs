@@ -81,7 +81,7 @@ pub(super) fn run(args: Args, g: &super::Globals) -> anyhow::Result<()> {
         _ => None,
     };
     let speaker = speaker(args.speaker, &args.vlm, api.as_ref(), args.method.preset)?;
-    let method = args.method.method(args.video.options());
+    let method = args.method.method(args.video.options()?);
     let mut pipeline = Pipeline::videos(method.stages(Describe {
         speaker,
         style: args.style.style(),

@@ -6,6 +6,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::lens::Lens;
+
 /// The horizontal field of view assumed for a video whose camera is not described: the main
 /// camera of a phone (about 26 mm full-frame equivalent) filming landscape, which is what most
 /// room-tour videos are shot with.
@@ -26,6 +28,9 @@ pub struct Camera {
     pub cx: f64,
     /// Principal point y.
     pub cy: f64,
+    /// Lens distortion (none: not written).
+    #[serde(default, skip_serializing_if = "Lens::is_pinhole")]
+    pub lens: Lens,
 }
 
 impl Camera {
@@ -63,7 +68,33 @@ impl Camera {
             fy,
             cx,
             cy,
+            lens: Lens::Pinhole,
         })
+    }
+
+    /// The same camera with lens distortion `lens`.
+    pub fn with_lens(self, lens: Lens) -> Camera {
+        Camera { lens, ..self }
+    }
+
+    /// Where image point (x, y) would be on an undistorted (pinhole) image of the same
+    /// intrinsics.
+    pub fn ideal(&self, x: f64, y: f64) -> [f64; 2] {
+        if self.lens == Lens::Pinhole {
+            return [x, y];
+        }
+        let [u, v] = self.lens.undistort([(x - self.cx) / self.fx, (y - self.cy) / self.fy]);
+        [self.cx + self.fx * u, self.cy + self.fy * v]
+    }
+
+    /// Where the undistorted image point (x, y) is seen through the lens: the inverse of
+    /// [`Camera::ideal`].
+    pub fn distorted(&self, x: f64, y: f64) -> [f64; 2] {
+        if self.lens == Lens::Pinhole {
+            return [x, y];
+        }
+        let [u, v] = self.lens.distort([(x - self.cx) / self.fx, (y - self.cy) / self.fy]);
+        [self.cx + self.fx * u, self.cy + self.fy * v]
     }
 
     /// The same camera for the image resized to `width` × `height`.
@@ -79,6 +110,8 @@ impl Camera {
             fy: self.fy * sy,
             cx: self.cx * sx,
             cy: self.cy * sy,
+            // Distortion acts on normalised coordinates, which resizing leaves as they are.
+            lens: self.lens,
         }
     }
 
@@ -87,17 +120,18 @@ impl Camera {
         2.0 * (self.width as f64 / 2.0 / self.fx).atan().to_degrees()
     }
 
-    /// The camera-frame direction through image point (x, y), with z = −1: a point at depth d
+    /// The camera-frame direction through image point (x, y) (seen through the lens), with z = −1: a point at depth d
     /// along it is d times this vector.
     pub fn ray(&self, x: f64, y: f64) -> [f64; 3] {
+        let [x, y] = self.ideal(x, y);
         [(x - self.cx) / self.fx, -(y - self.cy) / self.fy, -1.0]
     }
 
-    /// The image point of a camera-frame point in front of the camera (z < 0).
+    /// The image point (through the lens) of a camera-frame point in front of the camera (z < 0).
     pub fn project(&self, p: [f64; 3]) -> Option<[f64; 2]> {
         (p[2] < 0.0).then(|| {
             let d = -p[2];
-            [self.cx + self.fx * p[0] / d, self.cy - self.fy * p[1] / d]
+            self.distorted(self.cx + self.fx * p[0] / d, self.cy - self.fy * p[1] / d)
         })
     }
 }
@@ -135,6 +169,13 @@ mod tests {
         let p = c.project([r[0] * 3.0, r[1] * 3.0, r[2] * 3.0]).unwrap();
         assert!((p[0] - 100.5).abs() < 1e-9 && (p[1] - 400.25).abs() < 1e-9);
         assert!(c.project([0.0, 0.0, 1.0]).is_none());
+        // Through a distorting lens too: the ray is undistorted, the projection distorted.
+        let lens = super::super::lens::Lens::RadialTangential { k: [0.26, -0.95, -0.005, 0.003, 1.16] };
+        let d = c.with_lens(lens).resized(320, 240);
+        let r = d.ray(20.5, 230.0);
+        let p = d.project([r[0] * 2.0, r[1] * 2.0, r[2] * 2.0]).unwrap();
+        assert!((p[0] - 20.5).abs() < 1e-7 && (p[1] - 230.0).abs() < 1e-7, "{p:?}");
+        assert!((d.ray(20.5, 230.0)[0] - c.resized(320, 240).ray(20.5, 230.0)[0]).abs() > 1e-3);
     }
 
     #[test]

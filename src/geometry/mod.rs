@@ -10,6 +10,7 @@
 use serde::{Deserialize, Serialize};
 
 pub mod camera;
+pub mod lens;
 
 pub use camera::Camera;
 

@@ -13,6 +13,7 @@
 
 pub mod bleu;
 pub mod cider;
+pub mod heading;
 pub mod corpus;
 pub mod error;
 pub mod faithfulness;
@@ -23,5 +24,6 @@ pub mod ptb;
 pub mod rouge;
 pub mod spice;
 pub mod trajectory;
+pub mod trajectory_picture;
 
 pub use error::{MetricsError, TableError};

@@ -13,6 +13,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
+use super::heading::Heading;
+
 /// A file that cannot be read as a trajectory, or trajectories that cannot be compared.
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
@@ -280,7 +282,7 @@ pub struct Stats {
 }
 
 impl Stats {
-    fn of(e: &[f64]) -> Stats {
+    pub(crate) fn of(e: &[f64]) -> Stats {
         let n = e.len().max(1) as f64;
         let sse: f64 = e.iter().map(|x| x * x).sum();
         let mean = e.iter().sum::<f64>() / n;
@@ -311,6 +313,8 @@ pub enum DeltaUnit {
     Frames,
     /// Metres walked along the aligned estimate, as evo's `--delta_unit m`.
     Metres,
+    /// Seconds of the estimate's time.
+    Seconds,
 }
 
 /// How to score.
@@ -326,6 +330,8 @@ pub struct Options {
     pub delta: f64,
     /// What `delta` counts.
     pub delta_unit: DeltaUnit,
+    /// The truth's up direction, for the heading (`None`: the mean of its cameras' up axes).
+    pub up: Option<Vector3<f64>>,
 }
 
 /// The scores of an estimate.
@@ -353,6 +359,11 @@ pub struct Score {
     pub estimate_length: f64,
     /// The rotation between the last poses, degrees, after alignment.
     pub final_rotation_deg: f64,
+    /// The yaw about up, and the turns.
+    pub heading: Heading,
+    /// The truth's positions and the aligned estimate's, pose for pose (for the picture).
+    #[serde(skip)]
+    pub paths: (Vec<Vector3<f64>>, Vec<Vector3<f64>>),
 }
 
 fn angle_deg(r: &Rotation3<f64>) -> f64 {
@@ -402,12 +413,21 @@ pub fn score(est: &Trajectory, gt: &Trajectory, opts: &Options) -> Result<Score,
             }
             ids
         }
+        DeltaUnit::Seconds => {
+            let mut ids = vec![0];
+            for i in 1..est.t.len() {
+                if est.t[i] - est.t[ids[ids.len() - 1]] >= opts.delta - 1e-9 {
+                    ids.push(i);
+                }
+            }
+            ids
+        }
     };
     if ids.len() < 2 {
         return Err(TrajectoryError(format!(
             "--delta {} {}: no pair of poses that far apart",
             opts.delta,
-            if frames { "frames" } else { "metres" }
+            serde_json::to_value(opts.delta_unit).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()
         )));
     }
     let (mut rpe_t, mut rpe_r) = (Vec::new(), Vec::new());
@@ -433,6 +453,8 @@ pub fn score(est: &Trajectory, gt: &Trajectory, opts: &Options) -> Result<Score,
         length: gt.length(),
         estimate_length: est.length(),
         final_rotation_deg: angle_deg(&(gt.r[last].inverse() * est.r[last])),
+        heading: super::heading::compare(&gt.t, &est.r, &gt.r, opts.up),
+        paths: (gt.p.clone(), est.p.clone()),
     })
 }
 
@@ -458,7 +480,7 @@ mod tests {
             *p = r * (c * *p) + t;
             *q = r * *q;
         }
-        let opts = Options { align: Align::Sim3, max_diff: 0.01, offset: 0.0, delta: 1.0, delta_unit: DeltaUnit::Frames };
+        let opts = Options { align: Align::Sim3, max_diff: 0.01, offset: 0.0, delta: 1.0, delta_unit: DeltaUnit::Frames, up: None };
         let s = score(&est, &gt, &opts).unwrap();
         // (Angles near zero come from an arccos, as evo's do: exact to about 1e-6 degrees.)
         assert!(s.ate.max < 1e-9 && s.rpe_rotation_deg.max < 1e-5, "{s:?}");

@@ -6,6 +6,7 @@ use std::path::Path;
 
 use image::{Rgb, RgbImage};
 
+use crate::bitmap_font::text;
 use crate::workdir::save_png;
 
 const W: u32 = 720;
@@ -14,58 +15,6 @@ const LEFT: u32 = 70;
 const BOTTOM: u32 = 40;
 const TOP: u32 = 20;
 const RIGHT: u32 = 20;
-
-/// 3×5 glyphs, one row per `u8` (bits 2..0 left to right).
-fn glyph(c: char) -> Option<[u8; 5]> {
-    Some(match c {
-        '0' => [7, 5, 5, 5, 7],
-        '1' => [2, 6, 2, 2, 7],
-        '2' => [7, 1, 7, 4, 7],
-        '3' => [7, 1, 7, 1, 7],
-        '4' => [5, 5, 7, 1, 1],
-        '5' => [7, 4, 7, 1, 7],
-        '6' => [7, 4, 7, 5, 7],
-        '7' => [7, 1, 1, 1, 1],
-        '8' => [7, 5, 7, 5, 7],
-        '9' => [7, 5, 7, 1, 7],
-        '.' => [0, 0, 0, 0, 2],
-        '-' => [0, 0, 7, 0, 0],
-        'e' => [0, 7, 7, 4, 7],
-        'l' => [4, 4, 4, 4, 7],
-        'o' => [0, 7, 5, 5, 7],
-        's' => [0, 7, 6, 1, 7],
-        't' => [2, 7, 2, 2, 3],
-        'p' => [0, 7, 5, 7, 4],
-        'r' => [0, 7, 4, 4, 4],
-        'w' => [0, 5, 5, 7, 5],
-        'a' => [0, 7, 3, 5, 7],
-        'd' => [1, 1, 7, 5, 7],
-        ' ' => [0; 5],
-        _ => return None,
-    })
-}
-
-/// Writes `text` with its top-left corner at (x, y), each font pixel `scale` pixels wide.
-fn text(img: &mut RgbImage, x: u32, y: u32, s: &str, scale: u32) {
-    for (i, c) in s.chars().enumerate() {
-        let Some(g) = glyph(c) else { continue };
-        for (r, bits) in g.iter().enumerate() {
-            for col in 0..3 {
-                if bits & (4 >> col) != 0 {
-                    for dy in 0..scale {
-                        for dx in 0..scale {
-                            let px = x + (i as u32 * 4 + col) * scale + dx;
-                            let py = y + r as u32 * scale + dy;
-                            if px < W && py < H {
-                                img.put_pixel(px, py, Rgb([40, 40, 40]));
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
-}
 
 fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), colour: Rgb<u8>, width: i64) {
     let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);

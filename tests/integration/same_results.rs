@@ -10,7 +10,10 @@
 //! wall the same level walk: its poses moved by millimetres and more frames are floor-scaled;
 //! its events and instruction stayed. `tour.files.sha256` was written again when the prompts began
 //! to be drawn by vti's own rasteriser instead of OpenCV (issue 31): the masks and overlays
-//! changed, the frames did not.
+//! changed, the frames did not. `tour.jsonl` and `tour.files.sha256` were written again when the
+//! odometry began to choose between a turn and a walk by GRIC and to keep a turning camera's
+//! pitch and roll (issue 32): poses moved by a millimetre or less, one keyframe's prompt with
+//! them; the events and the instruction stayed.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

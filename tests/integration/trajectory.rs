@@ -1,7 +1,10 @@
 //! `vti eval trajectory` against the evo package (`scripts/parity/parity_trajectory.py`, with the
 //! evo that scripts/setup.sh installs): the same pairs and the same ATE and RPE statistics, to
 //! 1e-6, under each alignment, on a synthetic walk with a similarity, noise, jittered times and
-//! missing poses, and on 7-Scenes' real ground truth where ../shared/data/real is at hand.
+//! missing poses, and on 7-Scenes' real ground truth where ../shared/data/real is at hand; the
+//! heading and turn legs as the real sequences' own summaries count them; and `vti track` on
+//! those sequences, from the video alone and with depth maps, held to issue 32's goals that it
+//! meets (the numbers of all of them: scripts/bench/bench_real.py).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -180,4 +183,125 @@ fn bad_inputs_are_one_line_errors() {
     assert!(err.contains("0 poses matched in time"), "{err}");
     let err = vti(&["eval", "trajectory", "missing.jsonl", "gt.tum"], b"", d).fails().stderr();
     assert!(err.contains("missing.jsonl"), "{err}");
+}
+
+fn real_dir() -> PathBuf {
+    std::env::var_os("VTI_REAL_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/real"))
+}
+
+#[cfg_attr(
+    not(real_data),
+    ignore = "no ../shared/data/real (or $VTI_REAL_DIR) when the tests were built"
+)]
+#[test]
+fn heading_and_turn_legs_are_those_the_sequences_publish() {
+    // The truth against itself: no error, and the net yaw and the legs of the sequences'
+    // motion_summary.json (their tools/motion_summary.py), about the up it used.
+    let real = real_dir();
+    let dir = tempfile::tempdir().unwrap();
+    for (seq, up) in [("7scenes-tsdf-fusion-1000", None), ("tum-fr1-rpy-gpu-odometry", Some("0,0,1"))] {
+        let gt = real.join(seq).join("groundtruth.csv");
+        let gt = gt.to_str().unwrap();
+        let png = dir.path().join(format!("{seq}.png"));
+        let mut args = vec!["eval", "trajectory", "--est-format", "csv", "--gt-format", "csv", "--format", "json",
+                            "--plot", png.to_str().unwrap(), gt, gt];
+        if let Some(u) = up {
+            args.extend(["--up", u]);
+        }
+        let s: Value = serde_json::from_str(vti(&args, b"", dir.path()).ok().stdout().trim()).unwrap();
+        let summary: Value =
+            serde_json::from_str(&std::fs::read_to_string(real.join(seq).join("motion_summary.json")).unwrap()).unwrap();
+        let h = &s["heading"];
+        assert!(h["error_deg"]["max"].as_f64().unwrap() < 1e-6, "{seq}: {h}");
+        assert!((h["truth_net_deg"].as_f64().unwrap() - summary["net_yaw_deg_ccw"].as_f64().unwrap()).abs() < 0.1, "{seq}: {h}");
+        let (ours, theirs) = (h["truth_legs_deg"].as_array().unwrap(), summary["yaw_legs_deg"].as_array().unwrap());
+        assert_eq!(ours.len(), theirs.len(), "{seq}: {h}");
+        for (a, b) in ours.iter().zip(theirs) {
+            assert!((a.as_f64().unwrap() - b.as_f64().unwrap()).abs() < 0.1, "{seq}: {ours:?} vs {theirs:?}");
+        }
+        // The picture: both paths and both yaws, the estimate (orange) drawn over the truth.
+        let img = image::open(&png).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (1000, 480));
+        assert!(img.pixels().any(|p| p.0 == [220, 100, 20]), "{seq}: the estimate is drawn");
+    }
+}
+
+/// `vti track` of a shared real sequence (monocular, or with its depth maps) scored by `vti eval
+/// trajectory`: the JSON score.
+fn track_real(dir: &Path, seq: &str, extra: &[&str], up: Option<&str>) -> Value {
+    let real = real_dir().join(seq);
+    // Row i of groundtruth.csv is video frame i, at 30 fps.
+    let csv = std::fs::read_to_string(real.join("groundtruth.csv")).unwrap();
+    let retimed: String = csv
+        .lines()
+        .skip(1)
+        .enumerate()
+        .map(|(i, l)| format!("{},{}\n", i as f64 / 30.0, l.split_once(',').unwrap().1))
+        .collect();
+    std::fs::write(dir.join("gt.csv"), retimed).unwrap();
+    let video = real.join("video.mp4");
+    let mut args = vec!["track", "--poses", "poses.jsonl"];
+    args.extend(extra);
+    args.push(video.to_str().unwrap());
+    vti(&args, b"", dir).ok();
+    let mut args = vec!["eval", "trajectory", "poses.jsonl", "gt.csv", "--gt-format", "csv", "--format", "json"];
+    if let Some(u) = up {
+        args.extend(["--up", u]);
+    }
+    serde_json::from_str(vti(&args, b"", dir).ok().stdout().trim()).unwrap()
+}
+
+#[cfg_attr(
+    not(real_data),
+    ignore = "no ../shared/data/real (or $VTI_REAL_DIR) when the tests were built"
+)]
+#[test]
+fn real_footage_keeps_its_heading_from_the_video_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // TUM fr1_rpy: turning on the spot through a distorting lens, with much roll and pitch.
+    let s = track_real(
+        d,
+        "tum-fr1-rpy-gpu-odometry",
+        &["--intrinsics", "517.3,516.5,318.6,255.3", "--distortion", "0.2624,-0.9531,-0.0054,0.0026,1.1633"],
+        Some("0,0,1"),
+    );
+    let h = &s["heading"];
+    assert!(h["final_deg"].as_f64().unwrap().abs() <= 5.0, "{h}");
+    let turns = |k: &str| -> Vec<f64> {
+        h[k].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).filter(|l| l.abs() > 45.0).collect()
+    };
+    let (est, truth) = (turns("estimate_legs_deg"), turns("truth_legs_deg"));
+    assert_eq!(est.len(), truth.len(), "{h}");
+    for (e, t) in est.iter().zip(&truth) {
+        assert!(e.signum() == t.signum() && (e - t).abs() <= 30.0, "{h}");
+    }
+    // 7-Scenes: a hand-held walk around a table.
+    let s = track_real(d, "7scenes-tsdf-fusion-1000", &["--intrinsics", "585,585,320,240"], None);
+    assert!(s["heading"]["final_deg"].as_f64().unwrap().abs() <= 5.0, "{}", s["heading"]);
+}
+
+#[cfg_attr(
+    not(real_data),
+    ignore = "no ../shared/data/real (or $VTI_REAL_DIR) when the tests were built"
+)]
+#[test]
+fn real_footage_with_its_depth_maps_follows_the_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The 7-Scenes depth maps under the names --depth-dir reads (frame index, six digits).
+    let depth = real_dir().join("7scenes-tsdf-fusion-1000/depth10fps");
+    std::fs::create_dir(d.join("depth")).unwrap();
+    for e in std::fs::read_dir(&depth).unwrap().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if let Some(i) = name.strip_prefix("frame-").and_then(|n| n.strip_suffix(".depth.png")) {
+            let i: u32 = i.parse().unwrap();
+            std::os::unix::fs::symlink(e.path(), d.join(format!("depth/{i:06}.png"))).unwrap();
+        }
+    }
+    let s = track_real(d, "7scenes-tsdf-fusion-1000", &["--intrinsics", "585,585,320,240", "--depth-dir", "depth"], None);
+    assert!(s["heading"]["final_deg"].as_f64().unwrap().abs() <= 1.0, "{}", s["heading"]);
+    assert!(s["ate"]["rmse"].as_f64().unwrap() <= 0.085, "{}", s["ate"]);
 }

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use crate::io::Output;
 use crate::metrics::trajectory::{self, Align, DeltaUnit, Format, Options, Stats};
+use crate::metrics::trajectory_picture;
 
 pub(in crate::cli) const HELP: &str = "\
 Scores a tracked camera path against ground truth as the evo package (evo_ape, evo_rpe) does:
@@ -16,7 +17,13 @@ similarity, for monocular tracking, which has no scale; origin, the first poses)
             metres walked along the aligned estimate): translation and rotation
   length    the truth's path length and the aligned estimate's, over the associated poses
   final     the rotation between the last poses after alignment
-each as rmse, mean, median, std (of the population), min and max.
+  heading   the yaw about the truth's up direction (--up, in the truth's world; by default the
+            mean of its cameras' up axes), both counted from the first pose whatever the
+            alignment: |error| over the poses, the error at the end, and the turn legs (the yaw
+            between reversals of 15 degrees, resampled every 0.2 s; legs over 45 degrees are
+            the turns an instruction states), as ../data/real/tools/motion_summary.py counts them
+each as rmse, mean, median, std (of the population), min and max. --plot draws both paths from
+above and both yaws against time (PNG).
 
 Formats (--est-format, --gt-format): tum (timestamp tx ty tz qx qy qz qw), csv (the same with
 commas after an optional header, as ../data/real's groundtruth.csv), kitti (3x4 matrices, timed
@@ -30,7 +37,8 @@ Examples:
   vti track --poses est.jsonl tour.mp4 > /dev/null
   vti eval trajectory est.jsonl groundtruth.csv --gt-format csv --align sim3
   vti eval trajectory --est-format tum --gt-format tum est.txt gt.txt --align se3 --format json
-  vti eval trajectory poses.jsonl scene/seq-01 --gt-format seven-scenes --fps 30";
+  vti eval trajectory poses.jsonl scene/seq-01 --gt-format seven-scenes --fps 30
+  vti eval trajectory est.jsonl groundtruth.csv --gt-format csv --up 0,0,1 --plot paths.png";
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum Out {
@@ -66,15 +74,32 @@ pub(in crate::cli) struct Args {
     /// RPE between poses this far apart (in --delta-unit).
     #[arg(long, value_name = "D", default_value_t = 1.0)]
     delta: f64,
-    /// What --delta counts: associated poses, or metres walked along the aligned estimate.
+    /// What --delta counts: associated poses, seconds, or metres walked along the aligned estimate.
     #[arg(long, value_enum, default_value = "frames")]
     delta_unit: DeltaUnit,
     /// Frames per second, for formats without times.
     #[arg(long, value_name = "FPS", default_value_t = 30.0)]
     fps: f64,
+    /// The truth's up direction in its world, for the heading [default: the mean of its
+    /// cameras' up axes].
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_up, allow_negative_numbers = true)]
+    up: Option<nalgebra::Vector3<f64>>,
+    /// Also draw both paths from above and both yaws against time into this PNG.
+    #[arg(long, value_name = "FILE.png")]
+    plot: Option<PathBuf>,
     /// Output format.
     #[arg(long, value_enum, default_value = "table")]
     format: Out,
+}
+
+fn parse_up(s: &str) -> Result<nalgebra::Vector3<f64>, String> {
+    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| e.to_string())?;
+    match v[..] {
+        [x, y, z] if (x * x + y * y + z * z) > 1e-12 && [x, y, z].iter().all(|c| c.is_finite()) => {
+            Ok(nalgebra::Vector3::new(x, y, z))
+        }
+        _ => Err(format!("{s:?} is not a direction x,y,z")),
+    }
 }
 
 pub(in crate::cli) fn run(args: Args) -> anyhow::Result<()> {
@@ -89,8 +114,12 @@ pub(in crate::cli) fn run(args: Args) -> anyhow::Result<()> {
         offset: args.offset,
         delta: args.delta,
         delta_unit: args.delta_unit,
+        up: args.up,
     };
     let s = trajectory::score(&est, &gt, &opts)?;
+    if let Some(path) = &args.plot {
+        trajectory_picture::write(path, &s).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    }
     let mut out = Output::create(None)?;
     match args.format {
         Out::Json => out.line(&serde_json::to_string(&s)?)?,
@@ -123,6 +152,15 @@ pub(in crate::cli) fn run(args: Args) -> anyhow::Result<()> {
                 s.estimate_length / s.length.max(1e-12),
                 s.final_rotation_deg
             ))?;
+            let h = &s.heading;
+            let legs = |l: &[f64]| l.iter().map(|d| format!("{d:+.0}")).collect::<Vec<_>>().join(" ");
+            out.line(&row("yaw error (deg)", &h.error_deg))?;
+            out.line(&format!(
+                "heading: net yaw truth {:+.1} deg, estimate {:+.1} deg (final error {:+.1} deg)",
+                h.truth_net_deg, h.estimate_net_deg, h.final_deg
+            ))?;
+            out.line(&format!("turn legs (deg, left +): truth {}", legs(&h.truth_legs_deg)))?;
+            out.line(&format!("                     estimate {}", legs(&h.estimate_legs_deg)))?;
         }
     }
     out.finish()?;

@@ -74,6 +74,8 @@ struct PureRotation {
     tolerance: f64,
     /// Which tracks it explains (to within two pixels).
     inlier: Vec<bool>,
+    /// Each track's reprojection error, pixels.
+    errors: Vec<f64>,
 }
 
 /// What the essential matrix between the keyframe and the current frame gives.
@@ -161,22 +163,32 @@ fn fit_rotation(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Rotation3<f64> {
     nearest_rotation(&h)
 }
 
-/// The median Sampson distance, in pixels, of the bearing pairs `a`, `b` from essential matrix
-/// `e` (0 with none).
-fn sampson(c: &Camera, e: &Matrix3<f64>, a: &[Vector3<f64>], b: &[Vector3<f64>]) -> f64 {
-    median(
-        a.iter()
-            .zip(b)
-            .map(|(x, y)| {
-                let (x, y) = (x / x.z, y / y.z);
-                let (ex, ety) = (e * x, e.transpose() * y);
-                let num = y.dot(&ex);
-                let den = ex.x.powi(2) + ex.y.powi(2) + ety.x.powi(2) + ety.y.powi(2);
-                c.fx * num.abs() / den.sqrt().max(1e-12)
-            })
-            .collect(),
-    )
-    .unwrap_or(0.0)
+/// The Sampson distance, in pixels, of each bearing pair `a`, `b` from essential matrix `e`.
+fn sampson_errors(c: &Camera, e: &Matrix3<f64>, a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Vec<f64> {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| {
+            let (x, y) = (x / x.z, y / y.z);
+            let (ex, ety) = (e * x, e.transpose() * y);
+            let num = y.dot(&ex);
+            let den = ex.x.powi(2) + ex.y.powi(2) + ety.x.powi(2) + ety.y.powi(2);
+            c.fx * num.abs() / den.sqrt().max(1e-12)
+        })
+        .collect()
+}
+
+/// Torr's geometric robust information criterion of a two-view model: residuals `errors`
+/// (pixels) at noise `sigma`, a model of `dim` dimensions (2 for a rotation, which maps points
+/// to points; 3 for the essential matrix, which maps them to lines) and `params` degrees of
+/// freedom. The lower wins: the essential matrix explains the tracks of a camera that moved
+/// better than any rotation does, but it explains a turn's tracks as well as the rotation and
+/// pays for its extra dimension, so a turn on the spot stays a rotation however noisy its tracks.
+fn gric(errors: &[f64], sigma: f64, dim: f64, params: f64) -> f64 {
+    const R: f64 = 4.0; // two views, two image coordinates each
+    let n = errors.len() as f64;
+    let cap = 2.0 * (R - dim);
+    let fit: f64 = errors.iter().map(|e| (e * e / (sigma * sigma)).min(cap)).sum();
+    fit + R.ln() * dim * n + (R * n).ln() * params
 }
 
 fn mat3(m: &Mat) -> Result<Matrix3<f64>, VoError> {
@@ -233,7 +245,7 @@ impl Odometry {
         }
         let image = gray(rgb, w, h)?;
         if self.keyframe.is_none() {
-            self.start_keyframe(&image, depth, Motion::identity(), t)?;
+            self.start_keyframe(&image, depth, Motion::identity(), t, false)?;
             self.last_t = t;
             return Ok(self.estimate(Method::Keyframe));
         }
@@ -251,6 +263,7 @@ impl Odometry {
             .map_or(Motion::identity(), |k| k.world);
         // `motion` takes keyframe coordinates to current ones; the camera's pose is the inverse.
         let mut world = kf_world.then(&motion.inverse());
+
         if method == Method::Kept || !self.plausible(&motion, method, t) {
             // Too few corners, or a degenerate fit (RANSAC on too few or badly spread ones):
             // turn by the whole image's shift if it has one (a plain wall in a turn), keep the
@@ -285,7 +298,7 @@ impl Odometry {
             || turned > self.opts.max_turn_deg
             || (method == Method::Floor && motion.t.norm() > FLOOR_BASELINE)
         {
-            self.start_keyframe(&image, depth, world, t)?;
+            self.start_keyframe(&image, depth, world, t, matches!(method, Method::Floor | Method::Speed))?;
         } else {
             self.previous = image;
         }
@@ -321,12 +334,14 @@ impl Odometry {
         }
     }
 
+    /// Starts a keyframe on `image`: its corners, with their depths where a depth map is given.
     fn start_keyframe(
         &mut self,
         image: &Mat,
         depth: Option<&[f32]>,
         world: Motion,
         t: f64,
+        walked: bool,
     ) -> Result<(), VoError> {
         let mut corners = Vector::<Point2f>::new();
         let min_distance = (self.camera.width.max(self.camera.height) as f64 / 80.0).max(4.0);
@@ -344,15 +359,11 @@ impl Odometry {
         )?;
         let points: Vec<Point2f> = corners.to_vec();
         let (w, h) = (self.camera.width as i64, self.camera.height as i64);
-        // Without depth, the camera is taken to stay level (as the first frame is taken to
-        // be): each keyframe keeps its heading and drops the pitch and roll the chained
-        // estimates have drifted into. The floor it measures distance on is the level plane
-        // below it, so a few degrees of drifted pitch would tilt that floor and shrink or
-        // stretch every distance, and tilt the walk into a climb.
-        let world = match depth {
-            Some(_) => world,
-            None => level(&world),
-        };
+        // The keyframe keeps the pitch and roll the estimates found. (It used to be turned
+        // level without depth, so that drifted pitch would not tilt the floor the distances are
+        // measured on; but a hand-held camera does pitch and roll, and levelling each keyframe
+        // turned those real tilts into yaw: 40 degrees of it in TUM fr1_rpy.)
+        let world = if depth.is_none() && walked { level(&world) } else { world };
         // A corner's depth, unless it sits on a depth edge (where the corner's 3-D point is
         // ambiguous between the near and the far surface).
         let depth_at = |p: &Point2f| {
@@ -498,27 +509,27 @@ impl Odometry {
         if let Some(found) = self.pnp(kf, &pairs, &pure)? {
             return Ok(found);
         }
-        // Without depth: too little parallax for the essential matrix to be trusted yet; take
-        // the rotation for now (the distance since the keyframe is measured once it is).
-
-        // The floor near the camera shows a walk long before the far view has the parallax the
-        // essential matrix needs: measure it there first, with the rotation as found (a walk
-        // that is not measured before the next keyframe is lost).
-        let longest = farthest(t - kf.t);
+        // Without depth. The floor near the camera shows a walk long before the far view has
+        // the parallax the essential matrix needs: measure it there first, with the rotation as
+        // found (a walk that is not measured before the next keyframe is lost).
         let all = vec![true; pairs.len()];
-        if let Some(m) = self.floor_translation(kf, &pairs, &all, &pure.motion.r, longest)
+        if let Some(m) = self.floor_translation(kf, &pairs, &all, &pure.motion.r, farthest(t - kf.t))
             && m.t.norm() > 0.0
         {
             return Ok((m, Method::Floor));
         }
-        // Tracking errors grow with how far corners moved, so a fast turn needs more parallax.
-        if pure.residual < (4.0 * pure.tolerance).max(0.1 * self.median_shift()) {
+        // Did the camera move, or only turn? The essential matrix against the rotation, by
+        // their GRIC: in a hand-held walk around a table the rotation alone fits the tracks to
+        // within a few pixels, by turning too far, and taking it made the camera drift by a
+        // degree a second.
+        let Some(essential) = self.essential(&pairs)? else {
+            return Ok((pure.motion, Method::Rotation));
+        };
+        let sigma = 0.5 * (c.width as f64 / 640.0).max(1.0);
+        let se = sampson_errors(c, &mat3(&essential.e)?, &a, &b);
+        if gric(&se, sigma, 3.0, 5.0) >= gric(&pure.errors, sigma, 2.0, 3.0) {
             return Ok((pure.motion, Method::Rotation));
         }
-        // Essential matrix, then a scale prior.
-        let Some(essential) = self.essential(&pairs)? else {
-            return Ok(self.kept(kf));
-        };
         if self.background_disagrees(&pairs, &stayed, &essential.inlier) {
             return Ok((Motion::identity(), Method::Still));
         }
@@ -590,13 +601,21 @@ impl Odometry {
         against >= 0.25 || against > self.coverage(pairs, |i| inlier[i])
     }
 
-    /// The keyframe's corners still tracked: (index, where in the keyframe, where now).
+    /// The keyframe's corners still tracked: (index, where in the keyframe, where now), where
+    /// they would be without the lens's distortion: every fit below is a pinhole camera's. (The
+    /// corners are tracked where they are seen; only their positions are undistorted, not the
+    /// frames.)
     fn pairs(&self, kf: &Keyframe) -> Vec<Pair> {
+        let c = &self.camera;
+        let ideal = |p: Point2f| {
+            let [x, y] = c.ideal(p.x as f64, p.y as f64);
+            Point2f::new(x as f32, y as f32)
+        };
         kf.points
             .iter()
             .zip(&self.tracks)
             .enumerate()
-            .filter_map(|(i, (&a, b))| b.map(|b| (i, a, b)))
+            .filter_map(|(i, (&a, b))| b.map(|b| (i, ideal(a), ideal(b))))
             .collect()
     }
 
@@ -648,7 +667,7 @@ impl Odometry {
         };
         let errors = reprojection(&r);
         let inlier = errors.iter().map(|&e| e < agree).collect();
-        let residual = median(errors).unwrap_or(f64::INFINITY);
+        let residual = median(errors.clone()).unwrap_or(f64::INFINITY);
         let tolerance = 0.75 * (c.width as f64 / 640.0).max(1.0);
         PureRotation {
             motion: Motion {
@@ -658,6 +677,7 @@ impl Odometry {
             residual,
             tolerance,
             inlier,
+            errors,
         }
     }
 
@@ -784,8 +804,8 @@ impl Odometry {
         self.floor_translation(kf, pairs, &essential.inlier, &essential.r, longest)
     }
 
-    /// The essential matrix's motion scaled by the walking-speed prior, or the pure rotation
-    /// when the epipolar geometry does not explain the tracks clearly better.
+    /// The essential matrix's motion scaled by the walking-speed prior; its rotation alone when
+    /// the camera did not clearly walk ahead.
     fn speed(
         &self,
         a: &[Vector3<f64>],
@@ -793,18 +813,22 @@ impl Odometry {
         pure: &PureRotation,
         essential: &Essential,
     ) -> Result<(Motion, Method), VoError> {
-        // No floor to check the translation against: take it only if the epipolar
-        // geometry explains the corners clearly better than the rotation alone does
-        // (fast turns leave tracking errors that the essential matrix fits as well).
-        let sampson = sampson(&self.camera, &mat3(&essential.e)?, a, b);
-        if pure.residual < 3.0 * sampson + pure.tolerance {
-            return Ok((pure.motion, Method::Rotation));
+        // No floor to check the translation against: a walk at the prior's pace only if the
+        // epipolar geometry explains the corners clearly better than the rotation alone does
+        // (a shaking hand moves the camera by millimetres, in any direction).
+        // Nor while the rotation leaves less than a few pixels unexplained: tracking errors grow
+        // with how far corners moved, so a fast turn or a shake needs more parallax.
+        let sampson = median(sampson_errors(&self.camera, &mat3(&essential.e)?, a, b)).unwrap_or(0.0);
+        if pure.residual < 3.0 * sampson + pure.tolerance
+            || pure.residual < (4.0 * pure.tolerance).max(0.1 * self.median_shift())
+        {
+            return Ok((essential.scaled(0.0), Method::Rotation));
         }
         // The prior is a walking speed: it scales walking ahead, not the jitter of a hand-held
         // camera, whose tiny translations point anywhere (the camera centre moves by −Rᵀt).
         let centre = -(essential.r.inverse() * essential.dir);
         if centre.z < 0.8 * centre.norm() {
-            return Ok((pure.motion, Method::Rotation));
+            return Ok((essential.scaled(0.0), Method::Rotation));
         }
         Ok((
             essential.scaled(self.walking_speed() * self.moving),
