@@ -73,6 +73,7 @@ pub mod keyframe_images;
 pub mod method;
 pub mod metrics;
 pub mod model_inputs;
+pub mod npy;
 pub mod number_words;
 pub mod openai;
 pub mod parallel;

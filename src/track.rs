@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use crate::actions::{ActionSpace, from_poses};
 use crate::error::{Error, Result};
 use crate::geometry::{Camera, Pose, camera::DEFAULT_HFOV_DEG};
-use crate::perception::depth::{DepthModel, Kind};
+use crate::perception::depth::{self, DepthModel, Kind, Scaling};
 use crate::geometry::lens::Lens;
 use crate::perception::learned::PoseModel;
 use crate::perception::vo::{self, Method, Odometry};
@@ -35,8 +35,9 @@ pub enum Depth {
     /// No depth: distances come from the odometry's priors.
     #[default]
     None,
-    /// A folder of 16-bit PNG depth maps in millimetres named by frame index (`000042.png`),
-    /// as an RGB-D camera or `vti synth --depth` writes them.
+    /// A folder of depth maps named by frame index: 16-bit PNGs in millimetres (`000042.png`),
+    /// as an RGB-D camera or `vti synth --depth` writes them, or float `.npy` arrays
+    /// (`000042.npy`): metres, or a depth model's raw outputs (see [`Options::folder_kind`]).
     Folder(PathBuf),
     /// Such a folder beside each video, named after it (`tour.mp4.depth/`).
     BesideVideo,
@@ -79,6 +80,9 @@ pub struct Options {
     pub lens: Lens,
     /// Depth.
     pub depth: Depth,
+    /// For depth from a folder: the family of depth model whose raw outputs its `.npy` files
+    /// are, to be scaled as that model's are (`None`: they are metres).
+    pub folder_kind: Option<Kind>,
     /// Odometry settings.
     pub odometry: vo::Options,
     /// A learned two-frame pose model in ONNX to use instead of the odometry (depth unused).
@@ -103,6 +107,7 @@ impl Default for Options {
             intrinsics: Intrinsics::default(),
             lens: Lens::Pinhole,
             depth: Depth::None,
+            folder_kind: None,
             odometry: vo::Options::default(),
             pose_model: None,
             space: ActionSpace::PAPER,
@@ -259,6 +264,7 @@ pub fn track_segments(
         _ => None,
     };
     let depth_folder = opts.depth.folder(video);
+    let mut scaling = opts.folder_kind.map(|k| Scaling::new(k, opts.odometry.eye_height));
     let mut cuts = CutDetector::new();
     let mut ignored = Vec::new();
     let mut done: Vec<Segment> = Vec::new();
@@ -309,11 +315,7 @@ pub fn track_segments(
             (pm.push(&frame.rgb, &camera, frame.t)?, Method::Learned)
         } else {
             let depth = match (&depth_folder, model.as_mut()) {
-                (Some(dir), _) => Some(crate::workdir::read_depth(
-                    &dir.join(format!("{:06}.png", frame.index)),
-                    w,
-                    h,
-                )?),
+                (Some(dir), _) => folder_depth(dir, frame.index, &camera, scaling.as_mut())?,
                 (None, Some(m)) => m.predict(&frame.rgb, &camera)?,
                 (None, None) => None,
             };
@@ -402,6 +404,17 @@ fn segment_record(
         })
         .collect();
     record
+}
+
+/// Frame `index`'s depth, metres, from the folder `dir`: its PNG in millimetres, else its `.npy`
+/// (metres, or scaled by `scaling` as a depth model's raw output).
+fn folder_depth(dir: &Path, index: u64, camera: &Camera, scaling: Option<&mut Scaling>) -> Result<Option<Vec<f32>>> {
+    let png = dir.join(format!("{index:06}.png"));
+    let npy = dir.join(format!("{index:06}.npy"));
+    if !png.exists() && npy.exists() {
+        return Ok(depth::precomputed(&npy, camera, scaling)?);
+    }
+    Ok(Some(crate::workdir::read_depth(&png, camera.width, camera.height)?))
 }
 
 /// The name under which `extra.segment.scale` counts frames estimated by `method`.

@@ -79,6 +79,7 @@ pub(super) enum SpeakerArg {
 /// How videos are read and tracked (`track`, `keyframes`, `video`).
 #[derive(Debug, clap::Args)]
 #[command(next_help_heading = "Video input")]
+#[command(group(clap::ArgGroup::new("depth_source").args(["depth_dir", "depth_model"])))]
 pub(super) struct VideoArgs {
     /// Frames per second to sample (0: every frame).
     #[arg(long, default_value_t = 10.0)]
@@ -94,13 +95,14 @@ pub(super) struct VideoArgs {
     intrinsics: Option<[f64; 4]>,
     /// Lens distortion: k1,k2,p1,p2[,k3] (OpenCV's radial-tangential model, as TUM and phone
     /// calibrations publish it), or k1,k2,k3,k4 with --camera fisheye.
-    #[arg(long, value_name = "K1,K2,P1,P2[,K3]", allow_negative_numbers = true)]
+    #[arg(long, value_name = "K1,K2,P1,P2[,K3]", allow_hyphen_values = true)]
     distortion: Option<String>,
     /// The lens model: pinhole, or fisheye (OpenCV's equidistant model of action cameras,
     /// which needs --distortion k1,k2,k3,k4).
     #[arg(long, value_enum, default_value = "pinhole", requires_if("fisheye", "distortion"))]
     camera: Model,
-    /// Folder of 16-bit PNG depth maps in millimetres, named by frame index (000042.png);
+    /// Folder of depth maps named by frame index: 16-bit PNGs in millimetres (000042.png), or
+    /// float .npy arrays (000042.npy: metres, or a depth model's raw outputs with --depth-kind);
     /// `auto`: VIDEO.depth beside each video.
     #[arg(long, value_name = "DIR", conflicts_with = "depth_model")]
     depth_dir: Option<PathBuf>,
@@ -108,8 +110,9 @@ pub(super) struct VideoArgs {
     /// metric) run on every sampled frame.
     #[arg(long, value_name = "MODEL.onnx")]
     depth_model: Option<PathBuf>,
-    /// Which family --depth-model belongs to [default: from its output names or file name].
-    #[arg(long, value_name = "KIND", requires = "depth_model")]
+    /// Which family --depth-model belongs to [default: from its output names or file name]; with
+    /// --depth-dir, the family whose raw outputs its .npy files are (without it they are metres).
+    #[arg(long, value_name = "KIND", requires = "depth_source")]
     depth_kind: Option<Kind>,
     /// A learned two-frame pose model in ONNX to use instead of visual odometry (the contract
     /// it must meet is in the documentation of vti::perception::learned).
@@ -175,6 +178,7 @@ impl VideoArgs {
                 None => Intrinsics::Fov(self.hfov.unwrap_or(DEFAULT_HFOV_DEG)),
             },
             lens: self.lens().map_err(|e| anyhow::anyhow!("--distortion: {e}"))?,
+            folder_kind: if self.depth_dir.is_some() { self.depth_kind } else { None },
             depth,
             odometry: vo::Options {
                 eye_height: self.eye_height,

@@ -6,6 +6,7 @@ use crate::Error;
 use crate::actions::{Action, ActionSpace};
 use crate::geometry::Camera;
 use crate::geometry::camera::DEFAULT_HFOV_DEG;
+use crate::geometry::lens::{Lens, Model, parse_coefficients};
 use crate::io::Output;
 use crate::record::{Record, Source, SourceKind};
 use crate::stage::{Context, Stage};
@@ -40,7 +41,8 @@ Examples:
   vti synth --actions 1,1,1,2,2,1,1,3,1 --fps 15 walk.mkv
   vti synth --size 256x384 --hfov 90 --views views t.mp4 | vti keyframes | vti render --views views
   vti synth --still 6 --mover --shake 1.5 handheld.mp4
-  vti synth --walking-speed 1.0 --eye-height 1.25 --hfov 90 fast.mp4";
+  vti synth --walking-speed 1.0 --eye-height 1.25 --hfov 90 fast.mp4
+  vti synth --hfov 100 --camera fisheye --distortion 0.05,-0.01,0.002,0 action-cam.mp4";
 
 #[derive(Debug, clap::Args)]
 pub(super) struct Args {
@@ -62,6 +64,13 @@ pub(super) struct Args {
     /// Horizontal field of view, degrees.
     #[arg(long, value_name = "DEG", alias = "fov", default_value_t = DEFAULT_HFOV_DEG)]
     hfov: f64,
+    /// Lens distortion: k1,k2,p1,p2[,k3] (OpenCV's radial-tangential model), or k1,k2,k3,k4
+    /// with --camera fisheye; the truth's camera carries it.
+    #[arg(long, value_name = "K1,K2,P1,P2[,K3]", allow_hyphen_values = true)]
+    distortion: Option<String>,
+    /// The lens model: pinhole, or fisheye (OpenCV's equidistant model; needs --distortion).
+    #[arg(long, value_enum, default_value = "pinhole", requires_if("fisheye", "distortion"))]
+    camera: Model,
     /// Eye height above the floor, metres.
     #[arg(long, value_name = "M", default_value_t = 1.5)]
     eye_height: f64,
@@ -134,7 +143,12 @@ fn parse_actions(s: &str) -> Result<ActionList, String> {
 
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let (w, h) = args.size;
-    let camera = Camera::from_hfov(w, h, args.hfov).map_err(Error::Parameter)?;
+    let coefficients = match &args.distortion {
+        Some(d) => parse_coefficients(d).map_err(|e| anyhow::anyhow!("--distortion: {e}"))?,
+        None => Vec::new(),
+    };
+    let lens = Lens::new(args.camera, &coefficients).map_err(|e| anyhow::anyhow!("--distortion: {e}"))?;
+    let camera = Camera::from_hfov(w, h, args.hfov).map_err(Error::Parameter)?.with_lens(lens);
     let shake_m = args.shake_m.unwrap_or(0.01 * args.shake);
     if !(args.shake.is_finite()
         && (0.0..=20.0).contains(&args.shake)

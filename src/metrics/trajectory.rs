@@ -67,7 +67,8 @@ pub enum Format {
     Kitti,
     /// A 7-Scenes folder of `frame-NNNNNN.pose.txt` 4×4 matrices; time from the frame number and --fps.
     SevenScenes,
-    /// vti's own: `vti track --poses` lines, or records with a `camera_path`.
+    /// vti's own: `vti track --poses` lines, records with a `camera_path`, or the truth of a
+    /// `vti synth` tour (VIDEO.gt.json).
     Vti,
 }
 
@@ -140,8 +141,9 @@ pub fn read(path: &Path, format: Format, fps: f64) -> Result<Trajectory, Traject
 
 fn read_vti_line(path: &Path, n: usize, line: &str, fps: f64, out: &mut Trajectory) -> Result<(), TrajectoryError> {
     let v: serde_json::Value = serde_json::from_str(line).map_err(|e| fail(path, n, e))?;
-    let points: Vec<serde_json::Value> = match v.get("camera_path") {
-        // A record: its path, once (a file of several records gives the first one's).
+    let points: Vec<serde_json::Value> = match v.get("camera_path").or_else(|| v.get("frames")) {
+        // A record: its path, once (a file of several records gives the first one's); or the
+        // truth `vti synth` writes beside a tour (VIDEO.gt.json), its frames.
         Some(serde_json::Value::Array(a)) if out.t.is_empty() => a.clone(),
         Some(_) => return Ok(()),
         None => vec![v],

@@ -26,28 +26,37 @@ pub fn draw(score: &Score) -> RgbImage {
     let left: Panel = [MARGIN[0], MARGIN[1], 440.0 - MARGIN[2], H as f64 - MARGIN[3]];
     let right: Panel = [440.0 + MARGIN[0], MARGIN[1], W as f64 - MARGIN[2], H as f64 - MARGIN[3]];
     let mut labels = Vec::new();
+    key(&mut c);
     paths(&mut c, score, left, &mut labels);
     yaws(&mut c, score, right, &mut labels);
     let mut img = RgbImage::from_raw(W as u32, H as u32, c.data).expect("the canvas is W×H×3");
     for (x, y, s) in labels {
         text(&mut img, x.max(0.0) as u32, y.max(0.0) as u32, &s, 2);
     }
-    // The key, top right.
-    text(&mut img, (W - 260) as u32, 8, "truth", 2);
-    text(&mut img, (W - 130) as u32, 8, "estimate", 2);
+    // The key, bottom centre.
+    text(&mut img, 470, (H - 14) as u32, "truth", 2);
+    text(&mut img, 600, (H - 14) as u32, "estimate", 2);
     img
 }
 
 fn frame(c: &mut Canvas, p: Panel) {
     let box_ = [[p[0], p[1]], [p[2], p[1]], [p[2], p[3]], [p[0], p[3]]];
     c.stroke(&box_, true, 1.0, [150, 150, 150], Edge::Smooth);
-    c.stroke(&[[(W - 290) as f64, 13.0], [(W - 266) as f64, 13.0]], false, 3.0, TRUTH, Edge::Smooth);
-    c.stroke(&[[(W - 160) as f64, 13.0], [(W - 136) as f64, 13.0]], false, 3.0, ESTIMATE, Edge::Smooth);
 }
 
-/// A short number for an axis label.
-fn number(v: f64) -> String {
-    if v.abs() >= 10.0 { format!("{v:.0}") } else { format!("{v:.1}") }
+/// The key: which colour is which path.
+fn key(c: &mut Canvas) {
+    let y = H as f64 - 9.0;
+    c.stroke(&[[440.0, y], [464.0, y]], false, 3.0, TRUTH, Edge::Smooth);
+    c.stroke(&[[570.0, y], [594.0, y]], false, 3.0, ESTIMATE, Edge::Smooth);
+}
+
+/// An axis label for `v` on a grid of `step`: as many decimals as the step needs.
+fn number(v: f64, step: f64) -> String {
+    let decimals = (-step.log10().floor()).clamp(0.0, 4.0) as usize;
+    let s = format!("{v:.decimals$}");
+    // No "-0.0" for a grid line at zero.
+    if s.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') { s.trim_start_matches('-').to_string() } else { s }
 }
 
 /// The paths from above, at one scale for both axes, with a grid line every "nice" step.
@@ -82,14 +91,14 @@ fn paths(c: &mut Canvas, s: &Score, p: Panel, labels: &mut Vec<(f64, f64, String
     while g <= mid[0] + span / 2.0 {
         let x = at(&[g, mid[1]])[0];
         c.stroke(&[[x, p[1] + 1.0], [x, p[3] - 1.0]], false, 1.0, GRID, Edge::Smooth);
-        labels.push((x - 8.0, p[3] + 8.0, number(g)));
+        labels.push((x - 8.0, p[3] + 8.0, number(g, step)));
         g += step;
     }
     let mut g = ((mid[1] - span / 2.0) / step).ceil() * step;
     while g <= mid[1] + span / 2.0 {
         let y = at(&[mid[0], g])[1];
         c.stroke(&[[p[0] + 1.0, y], [p[2] - 1.0, y]], false, 1.0, GRID, Edge::Smooth);
-        labels.push((p[0] - 50.0, y - 5.0, number(g)));
+        labels.push((p[0] - 50.0, y - 5.0, number(g, step)));
         g += step;
     }
     for (path, colour) in [(&truth, TRUTH), (&est, ESTIMATE)] {
@@ -121,13 +130,13 @@ fn yaws(c: &mut Canvas, s: &Score, p: Panel, labels: &mut Vec<(f64, f64, String)
     while g <= hi {
         let y = at(t0, g)[1];
         c.stroke(&[[p[0] + 1.0, y], [p[2] - 1.0, y]], false, 1.0, GRID, Edge::Smooth);
-        labels.push((p[0] - 50.0, y - 5.0, number(g)));
+        labels.push((p[0] - 50.0, y - 5.0, number(g, step)));
         g += step;
     }
     let tstep = nice((t1 - t0) / 6.0);
     let mut g = (t0 / tstep).ceil() * tstep;
     while g <= t1 {
-        labels.push((at(g, lo)[0] - 8.0, p[3] + 8.0, number(g)));
+        labels.push((at(g, lo)[0] - 8.0, p[3] + 8.0, number(g, tstep)));
         g += tstep;
     }
     for (k, colour) in [(1, TRUTH), (2, ESTIMATE)] {

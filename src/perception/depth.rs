@@ -122,8 +122,7 @@ pub struct DepthModel {
     input: String,
     /// The input's fixed (height, width), if the model has one.
     fixed: Option<(usize, usize)>,
-    eye_height: f64,
-    floor: Option<Affine>,
+    scaling: Scaling,
 }
 
 impl DepthModel {
@@ -186,8 +185,7 @@ impl DepthModel {
             model,
             kind,
             fixed,
-            eye_height,
-            floor: None,
+            scaling: Scaling::new(kind, eye_height),
         })
     }
 
@@ -286,6 +284,32 @@ impl DepthModel {
         // Focal lengths in the model's input pixels.
         let fx = camera.fx * p.width as f64 / w as f64;
         let fy = camera.fy * p.height as f64 / h as f64;
+        Ok(self.scaling.metres(&map, camera, (fx, fy)))
+    }
+}
+
+/// What turns a depth model's output, resampled to the frame, into metres: its family's rule,
+/// and for relative disparity the floor's fit, kept from frame to frame.
+#[derive(Debug, Clone)]
+pub struct Scaling {
+    kind: Kind,
+    eye_height: f64,
+    floor: Option<Affine>,
+}
+
+impl Scaling {
+    /// The scaling of `kind`'s outputs, for a camera `eye_height` metres above the floor.
+    pub fn new(kind: Kind, eye_height: f64) -> Scaling {
+        Scaling {
+            kind,
+            eye_height,
+            floor: None,
+        }
+    }
+
+    /// Metres for the output `map` (at `camera`'s size), `focal` the focal lengths (x, y) in
+    /// the model's input pixels; `None` while a relative model has not yet seen a floor.
+    pub fn metres(&mut self, map: &[f32], camera: &Camera, (fx, fy): (f64, f64)) -> Option<Vec<f32>> {
         let metric = |scale: f64| {
             map.iter()
                 .map(|&v| {
@@ -298,11 +322,11 @@ impl DepthModel {
                 })
                 .collect::<Vec<f32>>()
         };
-        Ok(match self.kind {
+        match self.kind {
             Kind::Metric3d => Some(metric(fx / 1000.0)),
             Kind::DepthAnything3Metric => Some(metric((fx + fy) / 2.0 / 300.0)),
             Kind::DepthAnythingV2 => {
-                if let Some(fit) = fit_floor(&map, camera, self.eye_height) {
+                if let Some(fit) = fit_floor(map, camera, self.eye_height) {
                     self.floor = Some(fit);
                 }
                 self.floor.map(|Affine { a, b }| {
@@ -318,8 +342,28 @@ impl DepthModel {
                         .collect()
                 })
             }
-        })
+        }
     }
+}
+
+/// A depth model's output computed elsewhere (a float `.npy` of shape [H, W], [1, H, W] or
+/// [1, 1, H, W], at the model's input size), in metres for a frame of `camera`: resampled to
+/// the frame and scaled by `scaling` (Metric3D and Depth Anything 3 metric take the map's size
+/// for the model's input size), or taken as metres already without one.
+pub fn precomputed(path: &Path, camera: &Camera, scaling: Option<&mut Scaling>) -> Result<Option<Vec<f32>>, OnnxError> {
+    let fail = |what: String| OnnxError(format!("{}: {what}", path.display()));
+    let (shape, raw) = crate::npy::read_f32(path).map_err(|e| fail(e.to_string()))?;
+    let n = shape.len();
+    if n < 2 || shape[..n - 2].iter().product::<usize>() != 1 || shape[n - 1] == 0 || shape[n - 2] == 0 {
+        return Err(fail(format!("an array of shape {shape:?} is not one depth map")));
+    }
+    let (mh, mw) = (shape[n - 2], shape[n - 1]);
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    let map = resample(&raw, mw, mh, (0.0, 0.0, mw as f64, mh as f64), w, h);
+    Ok(match scaling {
+        Some(s) => s.metres(&map, camera, (camera.fx * mw as f64 / w as f64, camera.fy * mh as f64 / h as f64)),
+        None => Some(map.into_iter().map(|z| if z.is_finite() && z > 0.0 { z.min(MAX_DEPTH) } else { 0.0 }).collect()),
+    })
 }
 
 /// The least-squares line y = a x + b through `points`.

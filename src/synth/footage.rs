@@ -1,12 +1,13 @@
-//! What real footage has and a clean tour lacks: a hand-held camera's shake, and something large
-//! moving through the view while the camera stands still.
+//! What real footage has and a clean tour lacks: a hand-held camera's shake, something large
+//! moving through the view while the camera stands still, and a lens that distorts.
 //!
 //! They test that tracking does not turn either into walking or turning. The shake is smooth
 //! noise (a few sinusoids per axis, 0.7–4 Hz, as hand tremor and footsteps) in yaw, pitch, roll
 //! and position; the renderer draws upright cameras only, so pitch and roll are applied to the
 //! upright view as the homography of a pure rotation (exact for any scene; the few pixels the
 //! upright view does not cover repeat its border). The mover is a tall tiled crate carried
-//! across the view in front of where the tour starts and back, coming as near as 1 m.
+//! across the view in front of where the tour starts and back, coming as near as 1 m. A
+//! distorting lens (the tour camera's `lens`) sees a wider pinhole view resampled through it.
 
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 
@@ -127,9 +128,12 @@ fn tilt(s: &Shake) -> UnitQuaternion<f64> {
         * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), s.roll)
 }
 
-/// Renders frame `k` of `tour` with its footage's disturbances.
+/// Renders frame `k` of `tour` with its footage's disturbances, through its camera's lens.
 pub fn render_frame(tour: &Tour, k: usize) -> View {
     let camera = &tour.spec.camera;
+    // The renderer draws pinhole views; a distorting lens sees a pinhole view resampled, one
+    // large enough to hold every ray the lens sees.
+    let pinhole = if camera.lens.is_pinhole() { *camera } else { covering_pinhole(camera) };
     let pose = camera_pose(tour, k);
     let agent = Pose::from_yaw([pose.t[0], 0.0, pose.t[2]], pose.yaw());
     let eye = pose.t[1];
@@ -140,20 +144,51 @@ pub fn render_frame(tour: &Tour, k: usize) -> View {
         layout
             .blocks
             .push(mover_at(&start, tour.frames[k].t, duration));
-        render(&layout, camera, &agent, eye)
+        render(&layout, &pinhole, &agent, eye)
     } else {
-        render(&tour.layout, camera, &agent, eye)
+        render(&tour.layout, &pinhole, &agent, eye)
     };
-    if tour.footage.shake_deg == 0.0 {
+    if tour.footage.shake_deg == 0.0 && camera.lens.is_pinhole() {
         return upright;
     }
-    let s = shake_at(&tour.footage, tour.spec.seed, tour.frames[k].t);
-    tilted(&upright, camera, tilt(&s).to_rotation_matrix())
+    let q = if tour.footage.shake_deg == 0.0 {
+        Rotation3::identity()
+    } else {
+        tilt(&shake_at(&tour.footage, tour.spec.seed, tour.frames[k].t)).to_rotation_matrix()
+    };
+    resampled(&upright, &pinhole, camera, q)
 }
 
-/// The view of a camera turned by `q` (camera frame) from the upright camera that saw `view`.
-fn tilted(view: &View, c: &Camera, q: Rotation3<f64>) -> View {
+/// A pinhole camera of `c`'s focal lengths whose image holds every ray `c`'s lens sees: `c`'s
+/// image with a margin as wide as the lens pushes its border out.
+fn covering_pinhole(c: &Camera) -> Camera {
+    let (w, h) = (c.width as f64, c.height as f64);
+    let (mut mx, mut my) = (0.0f64, 0.0f64);
+    let n = 64;
+    for i in 0..=n {
+        let s = i as f64 / n as f64;
+        for (u, v) in [(s * w, 0.0), (s * w, h), (0.0, s * h), (w, s * h)] {
+            let [x, y] = c.ideal(u, v);
+            mx = mx.max(-x).max(x - w);
+            my = my.max(-y).max(y - h);
+        }
+    }
+    let (mx, my) = (mx.ceil() + 2.0, my.ceil() + 2.0);
+    Camera {
+        width: c.width + 2 * mx as u32,
+        height: c.height + 2 * my as u32,
+        cx: c.cx + mx,
+        cy: c.cy + my,
+        lens: crate::geometry::lens::Lens::Pinhole,
+        ..*c
+    }
+}
+
+/// The view of camera `c` (its lens included), turned by `q` (camera frame) from the upright
+/// pinhole camera `from` that saw `view`.
+fn resampled(view: &View, from: &Camera, c: &Camera, q: Rotation3<f64>) -> View {
     let (w, h) = (c.width as usize, c.height as usize);
+    let (fw, fh) = (from.width as usize, from.height as usize);
     let mut out = View {
         rgb: vec![0; 3 * w * h],
         depth: vec![0.0; w * h],
@@ -161,30 +196,25 @@ fn tilted(view: &View, c: &Camera, q: Rotation3<f64>) -> View {
     for v in 0..h {
         for u in 0..w {
             // The pixel's ray in the tilted camera, in the upright camera's frame.
-            let ray = Vector3::new(
-                (u as f64 + 0.5 - c.cx) / c.fx,
-                -(v as f64 + 0.5 - c.cy) / c.fy,
-                -1.0,
-            );
-            let d = q * ray;
+            let d = q * Vector3::from(c.ray(u as f64 + 0.5, v as f64 + 0.5));
             if d.z >= -1e-6 {
                 continue;
             }
-            let x = (c.cx + c.fx * (d.x / -d.z) - 0.5).clamp(0.0, w as f64 - 1.0);
-            let y = (c.cy - c.fy * (d.y / -d.z) - 0.5).clamp(0.0, h as f64 - 1.0);
+            let x = (from.cx + from.fx * (d.x / -d.z) - 0.5).clamp(0.0, fw as f64 - 1.0);
+            let y = (from.cy - from.fy * (d.y / -d.z) - 0.5).clamp(0.0, fh as f64 - 1.0);
             let (x0, y0) = (x.floor() as usize, y.floor() as usize);
-            let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+            let (x1, y1) = ((x0 + 1).min(fw - 1), (y0 + 1).min(fh - 1));
             let (fx, fy) = (x - x0 as f64, y - y0 as f64);
             let i = v * w + u;
             for ch in 0..3 {
-                let p = |xx: usize, yy: usize| view.rgb[3 * (yy * w + xx) + ch] as f64;
+                let p = |xx: usize, yy: usize| view.rgb[3 * (yy * fw + xx) + ch] as f64;
                 let top = p(x0, y0) * (1.0 - fx) + p(x1, y0) * fx;
                 let bottom = p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx;
                 out.rgb[3 * i + ch] = (top * (1.0 - fy) + bottom * fy).round() as u8;
             }
             // Depth along the tilted axis of the point the upright view saw there.
             let (nx, ny) = (x.round() as usize, y.round() as usize);
-            let du = view.depth[ny * w + nx] as f64;
+            let du = view.depth[ny * fw + nx] as f64;
             let point = d * (du / -d.z);
             out.depth[i] = (-(q.inverse() * point).z) as f32;
         }
@@ -223,7 +253,7 @@ mod tests {
             rgb: (0..32 * 24 * 3).map(|i| (i % 251) as u8).collect(),
             depth: (0..32 * 24).map(|i| 1.0 + i as f32 / 100.0).collect(),
         };
-        let same = tilted(&view, &c, Rotation3::identity());
+        let same = resampled(&view, &c, &c, Rotation3::identity());
         assert_eq!(same.rgb, view.rgb);
         assert!(
             same.depth

@@ -124,9 +124,9 @@ impl Tour {
         footage::camera_pose(self, k)
     }
 
-    /// Renders frame `k`.
+    /// Renders frame `k` (through the camera's lens, if it distorts).
     pub fn render(&self, k: usize) -> View {
-        if !self.footage.is_plain() {
+        if !self.footage.is_plain() || !self.spec.camera.lens.is_pinhole() {
             return footage::render_frame(self, k);
         }
         render(

@@ -1,6 +1,6 @@
 //! Integration tests: what real footage has and clean tours lack. Edited videos with shot cuts,
 //! a still camera filming something that moves, a shaky hand-held camera, walking faster than
-//! the walking-speed prior, and trimming. The videos are made with `vti synth` (and ffmpeg to
+//! the walking-speed prior, lenses that distort, and trimming. The videos are made with `vti synth` (and ffmpeg to
 //! join two tours at a hard cut).
 
 use std::path::Path;
@@ -309,5 +309,51 @@ fn start_and_end_trim_the_video() {
             "{bad:?}: {}",
             r.stderr()
         );
+    }
+}
+
+/// Yaw error (RMS, degrees) and ATE (RMS after Sim(3), metres) of `vti track` (with `extra`)
+/// against a synthetic tour's truth.
+fn tracked_error(dir: &Path, video: &str, extra: &[&str]) -> (f64, f64) {
+    let mut args = vec!["track", "--poses", "poses.jsonl"];
+    args.extend_from_slice(extra);
+    args.push(video);
+    vti(&args, b"", dir).ok();
+    let truth = format!("{video}.gt.json");
+    let s = vti(
+        &["eval", "trajectory", "poses.jsonl", &truth, "--gt-format", "vti", "--up", "0,1,0", "--format", "json"],
+        b"",
+        dir,
+    )
+    .ok()
+    .stdout();
+    let s: Value = serde_json::from_str(s.trim()).unwrap();
+    (s["heading"]["error_deg"]["rmse"].as_f64().unwrap(), s["ate"]["rmse"].as_f64().unwrap())
+}
+
+#[test]
+fn a_distorting_lens_is_undone_on_the_tracked_corners() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // A phone's barrel distortion and an action camera's fisheye, on two tours, at two fields of
+    // view.
+    for (seed, hfov, model, k) in [
+        ("3", "90", "pinhole", "-0.30,0.09,0.001,-0.0005"),
+        ("5", "100", "fisheye", "0.05,-0.01,0.002,0"),
+    ] {
+        let name = format!("lens{seed}.mp4");
+        let truth = synth(
+            d,
+            &name,
+            &["--seed", seed, "--rooms", "3", "--hfov", hfov, "--camera", model, "--distortion", k],
+        );
+        let c = &truth["camera"];
+        assert_eq!(c["lens"]["model"], if model == "fisheye" { "fisheye" } else { "radial-tangential" });
+        let intrinsics = format!("{},{},{},{}", c["fx"], c["fy"], c["cx"], c["cy"]);
+        let (yaw, ate) = tracked_error(d, &name, &["--intrinsics", &intrinsics, "--camera", model, "--distortion", k]);
+        let (yaw_pinhole, ate_pinhole) = tracked_error(d, &name, &["--intrinsics", &intrinsics]);
+        let case = format!("{model} {k}: yaw {yaw:.1} deg, ATE {ate:.2} m with the lens; {yaw_pinhole:.1}, {ate_pinhole:.2} without");
+        assert!(yaw < 8.0 && ate < 0.3, "{case}");
+        assert!(yaw_pinhole > 2.0 * yaw && ate_pinhole > 1.5 * ate, "{case}");
     }
 }

@@ -215,8 +215,11 @@ fn heading_and_turn_legs_are_those_the_sequences_publish() {
             serde_json::from_str(&std::fs::read_to_string(real.join(seq).join("motion_summary.json")).unwrap()).unwrap();
         let h = &s["heading"];
         assert!(h["error_deg"]["max"].as_f64().unwrap() < 1e-6, "{seq}: {h}");
-        assert!((h["truth_net_deg"].as_f64().unwrap() - summary["net_yaw_deg_ccw"].as_f64().unwrap()).abs() < 0.1, "{seq}: {h}");
         let (ours, theirs) = (h["truth_legs_deg"].as_array().unwrap(), summary["yaw_legs_deg"].as_array().unwrap());
+        // Their net yaw is at the last whole 0.2 s step (33.2 s of 33.3 in 7-Scenes), ours at the
+        // last pose: a fraction of a degree apart.
+        let net = h["truth_net_deg"].as_f64().unwrap();
+        assert!((net - summary["net_yaw_deg_ccw"].as_f64().unwrap()).abs() < 1.0, "{seq}: {h}");
         assert_eq!(ours.len(), theirs.len(), "{seq}: {h}");
         for (a, b) in ours.iter().zip(theirs) {
             assert!((a.as_f64().unwrap() - b.as_f64().unwrap()).abs() < 0.1, "{seq}: {ours:?} vs {theirs:?}");

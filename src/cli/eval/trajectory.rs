@@ -28,7 +28,8 @@ above and both yaws against time (PNG).
 Formats (--est-format, --gt-format): tum (timestamp tx ty tz qx qy qz qw), csv (the same with
 commas after an optional header, as ../data/real's groundtruth.csv), kitti (3x4 matrices, timed
 by --fps), seven-scenes (a folder of frame-NNNNNN.pose.txt, timed by the frame number and --fps),
-vti (`vti track --poses` lines, or the camera_path of the first record that has one). Poses are
+vti (`vti track --poses` lines, the camera_path of the first record that has one, or the
+VIDEO.gt.json truth of a `vti synth` tour). Poses are
 camera-to-world; orientations are compared in OpenCV's camera axes (TUM's, 7-Scenes', KITTI's):
 vti's own (y up, looking along -z) are turned into them.";
 
