@@ -242,7 +242,8 @@ pub fn umeyama(x: &[Vector3<f64>], y: &[Vector3<f64>], with_scale: bool) -> (Rot
         s[(2, 2)] = -1.0;
     }
     let r = u * s * vt;
-    let c = if with_scale {
+    // An estimate that never moves has no scale to fit: it is left at its own.
+    let c = if with_scale && sigma_x > 1e-18 {
         (Matrix3::from_diagonal(&svd.singular_values) * s).trace() / sigma_x
     } else {
         1.0
