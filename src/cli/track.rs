@@ -20,13 +20,13 @@ Frames are decoded with FFmpeg (any container and codec it reads; rotation metad
 variable frame rates timed by timestamps) and sampled at --fps, scaled to at most --max-side
 pixels. Poses come from classical visual odometry on OpenCV: corner tracking, a pure-rotation
 test (panning on the spot), PnP on depth when depth is given (--depth-dir), otherwise the
-essential matrix with a prior for distance: the camera is taken to be --eye-height above the
-level floor it sees, and the walk along that floor that carries the floor's corners to where they
-went is measured (a wall ahead is not taken for floor); when the floor is not in view it walks at
-the pace the floor measured so far (with fewer than five measurements, weighed against
---walking-speed as though it were two), and only forward. When most
-of the image, all over it, stands still, the camera stood still, whatever moves in front of it
-(a hand, a box, a person).
+rotation or the essential matrix, whichever GRIC prefers, with a prior for distance: the camera
+is taken to be --eye-height above the level floor it sees, and the walk along that floor that
+carries the floor's corners to where they went is measured (a wall ahead is not taken for
+floor); when the floor is not in view it walks at the pace the floor measured so far (with fewer
+than five measurements, weighed against --walking-speed as though it were two), and only forward.
+When most of the image, all over it, stands still, the camera stood still, whatever moves in
+front of it (a hand, a box, a person).
 
 Shot cuts (an edited video jumping to another shot: a change of the whole picture and its colours
 that no pan explains) split the video by default: each shot is tracked on its own and printed as
@@ -46,7 +46,9 @@ the earlier camera's OpenCV axes as [1,7] (translation in metres, quaternion x,y
 [1,4,4]; the README gives the full contract.
 
 Without --intrinsics the camera is assumed to have a 70 degree horizontal field of view (--hfov;
-a phone's main camera). The first frame is assumed level.
+a phone's main camera). The first frame is assumed level. A distorting lens is given by
+--distortion k1,k2,p1,p2[,k3] (OpenCV's radial-tangential model) or --camera fisheye
+--distortion k1,k2,k3,k4 (OpenCV's equidistant model); the tracked corners are undistorted.
 
 Actions are emitted so that the action path stays within half a turn step of the camera's
 heading and half a forward step of its position along that heading; sideways and backward
@@ -58,7 +60,8 @@ Examples:
   vti track --fps 15 --intrinsics 525,525,319.5,239.5 rgbd.mkv --depth-dir rgbd.depth
   vti synth --depth t.mp4 > truth.jsonl && vti track --depth-dir t.mp4.depth t.mp4
   vti track --cuts fail --start 12.5 --end 40 edited.mp4
-  vti track --eye-height 1.25 --hfov 90 walk.mp4";
+  vti track --eye-height 1.25 --hfov 90 walk.mp4
+  vti track --intrinsics 517.3,516.5,318.6,255.3 --distortion 0.2624,-0.9531,-0.0054,0.0026,1.1633 fr1.mp4";
 
 #[derive(Debug, clap::Args)]
 pub(super) struct Args {

@@ -9,17 +9,19 @@
 //!   within a pixel, that rotation is the motion and the position stays;
 //! - **with depth** (an RGB-D camera, a depth model, or a synthetic tour's truth) the
 //!   keyframe's corners are lifted to 3-D and the pose comes from PnP with RANSAC, in metres;
-//! - **without depth** the essential matrix gives the rotation and the direction of travel, and
-//!   the distance comes from a prior: the camera is assumed to be `eye_height` above a level
-//!   floor, so corners below the horizon are placed on it and the distance that carries most of
-//!   them to where they were tracked is taken. When no floor is seen, a walking-speed prior is
-//!   used for the time in which the view kept changing;
+//! - **without depth** the rotation and the essential matrix are weighed by their GRIC (the
+//!   essential matrix pays for its extra dimension); when it wins it gives the rotation and the
+//!   direction of travel, and the distance comes from a prior: the camera is assumed to be
+//!   `eye_height` above a level floor, so corners below the horizon are placed on it and the
+//!   distance that carries most of them to where they were tracked is taken. When no floor is
+//!   seen, a walking-speed prior is used for the time in which the view kept changing;
 //! - **too few corners** (a plain wall in a turn): the turn since the previous frame comes from
 //!   the shift of the whole image (phase correlation).
 //!
 //! A new keyframe is taken when too few corners survive, the view has shifted too far, or the
 //! camera has turned too much. World coordinates are Habitat's (y up, the camera looking along
-//! −z) with the first frame's camera at the origin; the first frame is assumed level.
+//! −z) with the first frame's camera at the origin; the first frame is assumed level. The tracked
+//! corners are undistorted through the camera's lens (`Camera::lens`) before any fit.
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
