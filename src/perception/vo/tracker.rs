@@ -263,7 +263,6 @@ impl Odometry {
             .map_or(Motion::identity(), |k| k.world);
         // `motion` takes keyframe coordinates to current ones; the camera's pose is the inverse.
         let mut world = kf_world.then(&motion.inverse());
-
         if method == Method::Kept || !self.plausible(&motion, method, t) {
             // Too few corners, or a degenerate fit (RANSAC on too few or badly spread ones):
             // turn by the whole image's shift if it has one (a plain wall in a turn), keep the
@@ -359,10 +358,13 @@ impl Odometry {
         )?;
         let points: Vec<Point2f> = corners.to_vec();
         let (w, h) = (self.camera.width as i64, self.camera.height as i64);
-        // The keyframe keeps the pitch and roll the estimates found. (It used to be turned
-        // level without depth, so that drifted pitch would not tilt the floor the distances are
-        // measured on; but a hand-held camera does pitch and roll, and levelling each keyframe
-        // turned those real tilts into yaw: 40 degrees of it in TUM fr1_rpy.)
+        // Without depth, a keyframe taken during a walk is turned level (its heading kept, the
+        // pitch and roll the chained estimates drifted into dropped): the floor it measures
+        // distance on is the level plane below it, and a few degrees of drifted pitch would
+        // tilt that floor, shrink or stretch every distance, and tilt the walk into a climb. One
+        // taken while the camera turns keeps its pitch and roll: a hand-held camera does tilt as
+        // it turns, and levelling those keyframes turned real tilts into yaw (40 degrees of it
+        // in TUM fr1_rpy).
         let world = if depth.is_none() && walked { level(&world) } else { world };
         // A corner's depth, unless it sits on a depth edge (where the corner's 3-D point is
         // ambiguous between the near and the far surface).
@@ -814,10 +816,9 @@ impl Odometry {
         essential: &Essential,
     ) -> Result<(Motion, Method), VoError> {
         // No floor to check the translation against: a walk at the prior's pace only if the
-        // epipolar geometry explains the corners clearly better than the rotation alone does
-        // (a shaking hand moves the camera by millimetres, in any direction).
-        // Nor while the rotation leaves less than a few pixels unexplained: tracking errors grow
-        // with how far corners moved, so a fast turn or a shake needs more parallax.
+        // epipolar geometry explains the corners clearly better than the rotation alone does,
+        // and the rotation leaves more than a few pixels unexplained (tracking errors grow with
+        // how far corners moved, so a fast turn or a shaking hand needs more parallax).
         let sampson = median(sampson_errors(&self.camera, &mat3(&essential.e)?, a, b)).unwrap_or(0.0);
         if pure.residual < 3.0 * sampson + pure.tolerance
             || pure.residual < (4.0 * pure.tolerance).max(0.1 * self.median_shift())
