@@ -9,7 +9,6 @@
 //! leg once the yaw has come back 15° from its extreme.
 
 use nalgebra::{Rotation3, Vector3};
-use serde::Serialize;
 
 /// Seconds between the resampled yaws the legs are found on.
 const STEP_S: f64 = 0.2;
@@ -99,55 +98,6 @@ pub fn turns(legs: &[f64]) -> Vec<f64> {
     legs.iter().copied().filter(|l| l.abs() > TURN_DEG).collect()
 }
 
-/// How an estimate's heading compares with the truth's.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Heading {
-    /// The truth's up direction, in its world.
-    pub up: [f64; 3],
-    /// |yaw error| at each pose, degrees, both yaws counted from the first pose.
-    pub error_deg: super::trajectory::Stats,
-    /// The signed yaw error at the last pose, degrees (the estimate's net turn less the truth's).
-    pub final_deg: f64,
-    /// The truth's net yaw, degrees.
-    pub truth_net_deg: f64,
-    /// The estimate's.
-    pub estimate_net_deg: f64,
-    /// The truth's legs, degrees, left positive.
-    pub truth_legs_deg: Vec<f64>,
-    /// The estimate's.
-    pub estimate_legs_deg: Vec<f64>,
-    /// Yaws over time for plotting: (t, truth, estimate), degrees from the first pose.
-    #[serde(skip)]
-    pub series: Vec<(f64, f64, f64)>,
-}
-
-/// The heading of `est` against `gt` (associated pose for pose; orientations camera-to-world in
-/// OpenCV axes). The estimate is turned so that its first orientation is the truth's, however
-/// its positions were aligned: a camera turning on the spot has positions too close together to
-/// fix a rotation, and an instruction's turns are counted from where the walk starts. Both yaws
-/// are about `up` (the truth's world; its [`mean_up`] when `None`).
-pub fn compare(t: &[f64], est: &[Rotation3<f64>], gt: &[Rotation3<f64>], up: Option<Vector3<f64>>) -> Heading {
-    let up = up.and_then(|u| u.try_normalize(1e-12)).unwrap_or_else(|| mean_up(gt));
-    let start = gt[0] * est[0].inverse();
-    let turned: Vec<Rotation3<f64>> = est.iter().map(|r| start * r).collect();
-    let (ye, yg) = (yaws(&turned, &up), yaws(gt, &up));
-    let rel = |y: &[f64]| y.iter().map(|v| (v - y[0]).to_degrees()).collect::<Vec<f64>>();
-    let (ye, yg) = (rel(&ye), rel(&yg));
-    let errors: Vec<f64> = ye.iter().zip(&yg).map(|(a, b)| (a - b).abs()).collect();
-    let last = ye.len() - 1;
-    let radians = |y: &[f64]| y.iter().map(|v| v.to_radians()).collect::<Vec<f64>>();
-    Heading {
-        up: [up.x, up.y, up.z],
-        error_deg: super::trajectory::Stats::of(&errors),
-        final_deg: ye[last] - yg[last],
-        truth_net_deg: yg[last],
-        estimate_net_deg: ye[last],
-        truth_legs_deg: legs(t, &radians(&yg)),
-        estimate_legs_deg: legs(t, &radians(&ye)),
-        series: t.iter().zip(yg.iter().zip(&ye)).map(|(&t, (&g, &e))| (t, g, e)).collect(),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -190,19 +140,5 @@ mod tests {
         assert_eq!(l.len(), 3, "{l:?}");
         assert!((l[0] - 90.0).abs() < 1e-9 && (l[1] + 60.0).abs() < 1e-9 && (l[2] - 50.0).abs() < 1e-9);
         assert_eq!(turns(&l), vec![l[0], l[1], l[2]]);
-    }
-
-    #[test]
-    fn heading_error_is_counted_from_the_first_pose() {
-        let gt = turning(&[0.0, 30.0, 60.0, 90.0]);
-        // The estimate's world is another one (a quarter turn about x away), and it turns 10 %
-        // too little.
-        let other = Rotation3::from_euler_angles(1.2, 0.3, -0.7);
-        let est: Vec<Rotation3<f64>> =
-            turning(&[0.0, 27.0, 54.0, 81.0]).iter().map(|r| other * r).collect();
-        let t = [0.0, 1.0, 2.0, 3.0];
-        let h = compare(&t, &est, &gt, Some(Vector3::z()));
-        assert!((h.final_deg + 9.0).abs() < 1e-9, "{h:?}");
-        assert!((h.error_deg.max - 9.0).abs() < 1e-9 && (h.truth_net_deg - 90.0).abs() < 1e-9);
     }
 }

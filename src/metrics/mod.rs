@@ -24,6 +24,5 @@ pub mod ptb;
 pub mod rouge;
 pub mod spice;
 pub mod trajectory;
-pub mod trajectory_picture;
 
 pub use error::{MetricsError, TableError};

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
-use super::heading::Heading;
+use super::heading;
 
 /// A file that cannot be read as a trajectory, or trajectories that cannot be compared.
 #[derive(Debug, thiserror::Error)]
@@ -369,6 +369,55 @@ pub struct Score {
     pub paths: (Vec<Vector3<f64>>, Vec<Vector3<f64>>),
 }
 
+/// How an estimate's heading compares with the truth's.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Heading {
+    /// The truth's up direction, in its world.
+    pub up: [f64; 3],
+    /// |yaw error| at each pose, degrees, both yaws counted from the first pose.
+    pub error_deg: Stats,
+    /// The signed yaw error at the last pose, degrees (the estimate's net turn less the truth's).
+    pub final_deg: f64,
+    /// The truth's net yaw, degrees.
+    pub truth_net_deg: f64,
+    /// The estimate's.
+    pub estimate_net_deg: f64,
+    /// The truth's legs, degrees, left positive.
+    pub truth_legs_deg: Vec<f64>,
+    /// The estimate's.
+    pub estimate_legs_deg: Vec<f64>,
+    /// Yaws over time for plotting: (t, truth, estimate), degrees from the first pose.
+    #[serde(skip)]
+    pub series: Vec<(f64, f64, f64)>,
+}
+
+/// The heading of `est` against `gt` (associated pose for pose; orientations camera-to-world in
+/// OpenCV axes). The estimate is turned so that its first orientation is the truth's, however
+/// its positions were aligned: a camera turning on the spot has positions too close together to
+/// fix a rotation, and an instruction's turns are counted from where the walk starts. Both yaws
+/// are about `up` (the truth's world; its [`heading::mean_up`] when `None`).
+pub fn compare_heading(t: &[f64], est: &[Rotation3<f64>], gt: &[Rotation3<f64>], up: Option<Vector3<f64>>) -> Heading {
+    let up = up.and_then(|u| u.try_normalize(1e-12)).unwrap_or_else(|| heading::mean_up(gt));
+    let start = gt[0] * est[0].inverse();
+    let turned: Vec<Rotation3<f64>> = est.iter().map(|r| start * r).collect();
+    let (ye, yg) = (heading::yaws(&turned, &up), heading::yaws(gt, &up));
+    let rel = |y: &[f64]| y.iter().map(|v| (v - y[0]).to_degrees()).collect::<Vec<f64>>();
+    let (ye, yg) = (rel(&ye), rel(&yg));
+    let errors: Vec<f64> = ye.iter().zip(&yg).map(|(a, b)| (a - b).abs()).collect();
+    let last = ye.len() - 1;
+    let radians = |y: &[f64]| y.iter().map(|v| v.to_radians()).collect::<Vec<f64>>();
+    Heading {
+        up: [up.x, up.y, up.z],
+        error_deg: Stats::of(&errors),
+        final_deg: ye[last] - yg[last],
+        truth_net_deg: yg[last],
+        estimate_net_deg: ye[last],
+        truth_legs_deg: heading::legs(t, &radians(&yg)),
+        estimate_legs_deg: heading::legs(t, &radians(&ye)),
+        series: t.iter().zip(yg.iter().zip(&ye)).map(|(&t, (&g, &e))| (t, g, e)).collect(),
+    }
+}
+
 fn angle_deg(r: &Rotation3<f64>) -> f64 {
     ((r.matrix().trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
 }
@@ -456,7 +505,7 @@ pub fn score(est: &Trajectory, gt: &Trajectory, opts: &Options) -> Result<Score,
         length: gt.length(),
         estimate_length: est.length(),
         final_rotation_deg: angle_deg(&(gt.r[last].inverse() * est.r[last])),
-        heading: super::heading::compare(&gt.t, &est.r, &gt.r, opts.up),
+        heading: compare_heading(&gt.t, &est.r, &gt.r, opts.up),
         paths: (gt.p.clone(), est.p.clone()),
     })
 }
@@ -523,5 +572,26 @@ mod tests {
         let r = from_vti_axes(Rotation3::identity());
         assert!((r * Vector3::z() - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12);
         assert!((r * Vector3::y() - Vector3::new(0.0, -1.0, 0.0)).norm() < 1e-12);
+    }
+
+    fn turning_about_z(yaw_deg: &[f64]) -> Vec<Rotation3<f64>> {
+        // OpenCV camera axes in a z-up world: a level camera looking along world x, turned
+        // about world z (counter-clockwise seen from above, positive).
+        let base = Rotation3::from_matrix_unchecked(Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0));
+        yaw_deg.iter().map(|y| Rotation3::from_axis_angle(&Vector3::z_axis(), y.to_radians()) * base).collect()
+    }
+
+    #[test]
+    fn heading_error_is_counted_from_the_first_pose() {
+        let gt = turning_about_z(&[0.0, 30.0, 60.0, 90.0]);
+        // The estimate's world is another one (a quarter turn about x away), and it turns 10 %
+        // too little.
+        let other = Rotation3::from_euler_angles(1.2, 0.3, -0.7);
+        let est: Vec<Rotation3<f64>> =
+            turning_about_z(&[0.0, 27.0, 54.0, 81.0]).iter().map(|r| other * r).collect();
+        let t = [0.0, 1.0, 2.0, 3.0];
+        let h = compare_heading(&t, &est, &gt, Some(Vector3::z()));
+        assert!((h.final_deg + 9.0).abs() < 1e-9, "{h:?}");
+        assert!((h.error_deg.max - 9.0).abs() < 1e-9 && (h.truth_net_deg - 90.0).abs() < 1e-9);
     }
 }

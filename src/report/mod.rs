@@ -1,5 +1,6 @@
 //! Static HTML for people: the report of a batch of records (`vti report`) and the sheet raters
-//! fill in for the human evaluation of §4.6 ([`humaneval`]).
+//! fill in for the human evaluation of §4.6 ([`humaneval`]); and the picture of a tracked path
+//! against its truth (`vti eval trajectory --plot`, [`trajectory`]).
 //!
 //! A report is a folder: `index.html` (one row per record, then the items that failed) and
 //! `records/NAME/index.html` for each record, with copies of its keyframes and their overlays
@@ -23,6 +24,7 @@ pub mod html;
 pub mod humaneval;
 pub mod page;
 pub mod plot;
+pub mod trajectory;
 
 /// An item of a batch that failed, as a batch folder's `failures.jsonl` lists it.
 #[derive(Debug, Clone, PartialEq, Deserialize)]

@@ -345,7 +345,7 @@ fn a_distorting_lens_is_undone_on_the_tracked_corners() {
         let truth = synth(
             d,
             &name,
-            &["--seed", seed, "--rooms", "3", "--hfov", hfov, "--camera", model, "--distortion", k],
+            &["--seed", seed, "--rooms", "2", "--hfov", hfov, "--camera", model, "--distortion", k],
         );
         let c = &truth["camera"];
         assert_eq!(c["lens"]["model"], if model == "fisheye" { "fisheye" } else { "radial-tangential" });

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use crate::io::Output;
 use crate::metrics::trajectory::{self, Align, DeltaUnit, Format, Options, Stats};
-use crate::metrics::trajectory_picture;
+use crate::report;
 
 pub(in crate::cli) const HELP: &str = "\
 Scores a tracked camera path against ground truth as the evo package (evo_ape, evo_rpe) does:
@@ -119,7 +119,7 @@ pub(in crate::cli) fn run(args: Args) -> anyhow::Result<()> {
     };
     let s = trajectory::score(&est, &gt, &opts)?;
     if let Some(path) = &args.plot {
-        trajectory_picture::write(path, &s).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        report::trajectory::write(path, &s).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     }
     let mut out = Output::create(None)?;
     match args.format {

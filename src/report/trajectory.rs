@@ -4,7 +4,7 @@
 use image::RgbImage;
 use nalgebra::Vector3;
 
-use super::trajectory::Score;
+use crate::metrics::trajectory::Score;
 use crate::bitmap_font::text;
 use crate::vtp::raster::{Canvas, Edge};
 
