@@ -2,7 +2,8 @@
 //! associated by time, the estimate aligned to the truth (not at all, by a rigid motion, by a
 //! similarity (Umeyama's method) or at the first pose), then the absolute trajectory error of the
 //! positions (ATE), the relative pose error over a fixed number of frames (RPE, translation and
-//! rotation), the ratio of the path lengths and the rotation error at the end.
+//! rotation), the ratio of the path lengths and the rotation error at the end; and, for
+//! navigation, the heading: the yaw about the truth's up and the turn legs ([`super::heading`]).
 //!
 //! Orientations are compared in OpenCV's camera axes (x right, y down, z forward), those of TUM,
 //! 7-Scenes and KITTI ground truth; vti's own poses (y up, looking along −z) are turned into them
