@@ -46,7 +46,7 @@ fn parse(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f32>), NpyError> {
     let data = &bytes[start + len..];
     let values: Vec<f32> = match descr {
         "<f4" | "=f4" => chunks(data, count, 4, |b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))?,
-        "<f8" | "=f8" => chunks(data, count, 8, |b| f64::from_le_bytes(b.try_into().expect("8 bytes")) as f32)?,
+        "<f8" | "=f8" => chunks(data, count, 8, |b| f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]) as f32)?,
         "<f2" | "=f2" => chunks(data, count, 2, |b| half(u16::from_le_bytes([b[0], b[1]])))?,
         other => return Err(bad(&format!("values of type {other} (float16, float32 or float64 wanted)"))),
     };

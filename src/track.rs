@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 
 use crate::actions::{ActionSpace, from_poses};
 use crate::error::{Error, Result};
+use crate::geometry::lens::Lens;
 use crate::geometry::{Camera, Pose, camera::DEFAULT_HFOV_DEG};
 use crate::perception::depth::{self, DepthModel, Kind, Scaling};
-use crate::geometry::lens::Lens;
 use crate::perception::learned::PoseModel;
 use crate::perception::vo::{self, Method, Odometry};
 use crate::record::{PoseOf, Record, Source, SourceKind, Step};

@@ -23,6 +23,8 @@ import numpy as np
 from PIL import Image
 from scipy import ndimage
 
+from bench_real import retimed_truth
+
 ROOT = Path(__file__).resolve().parents[2]
 SEQ = "7scenes-tsdf-fusion-1000"
 
@@ -56,11 +58,8 @@ def main():
     a = ap.parse_args()
     real, out = Path(a.real) / SEQ, Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = [l for l in open(real / "groundtruth.csv") if l.strip() and not l[0].isalpha()]
     truth = out / "truth.csv"
-    with open(truth, "w") as f:
-        for i, line in enumerate(rows):
-            f.write(",".join([f"{i / 30.0:.6f}"] + line.strip().split(",")[1:]) + "\n")
+    retimed_truth(real / "groundtruth.csv", 30.0, truth)
     print("| error | yaw err med/max/final (deg) | length (as tracked) | ATE sim3 (m) | frames scaled by depth |")
     print("|---|---|---|---|---|")
     for level in [float(x) for x in a.levels.split(",")]:

@@ -16,9 +16,6 @@ const STEP_S: f64 = 0.2;
 /// A leg ends when the yaw has come back this far from its extreme, degrees.
 const REVERSAL_DEG: f64 = 15.0;
 
-/// A leg larger than this is a turn an instruction would state, degrees.
-pub const TURN_DEG: f64 = 45.0;
-
 /// The up direction of a camera path: the mean of the cameras' up axes (OpenCV's −y), which is
 /// near the world's up for a camera held roughly upright.
 pub fn mean_up(r: &[Rotation3<f64>]) -> Vector3<f64> {
@@ -93,11 +90,6 @@ fn interpolate(t: &[f64], v: &[f64], x: f64) -> f64 {
     v[k - 1] + s * (v[k] - v[k - 1])
 }
 
-/// The legs over [`TURN_DEG`]: the turns.
-pub fn turns(legs: &[f64]) -> Vec<f64> {
-    legs.iter().copied().filter(|l| l.abs() > TURN_DEG).collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -139,6 +131,5 @@ mod tests {
         let l = legs(&t, &y);
         assert_eq!(l.len(), 3, "{l:?}");
         assert!((l[0] - 90.0).abs() < 1e-9 && (l[1] + 60.0).abs() < 1e-9 && (l[2] - 50.0).abs() < 1e-9);
-        assert_eq!(turns(&l), vec![l[0], l[1], l[2]]);
     }
 }
