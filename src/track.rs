@@ -272,7 +272,17 @@ pub fn track_segments(
         frames: Vec::new(),
         cut_before: false,
     };
-    for frame in &mut reader {
+    // Decoding is a fifth of the work: a second thread decodes the next frames while this one
+    // tracks. Dropping `frames` (an early return, or the end of the range) stops it.
+    let (sender, frames) = std::sync::mpsc::sync_channel(8);
+    let decoder = std::thread::spawn(move || {
+        for frame in reader {
+            if sender.send(frame).is_err() {
+                break;
+            }
+        }
+    });
+    for frame in frames.iter() {
         let frame = frame?;
         if frame.t + 1e-9 < from {
             continue;
@@ -331,6 +341,9 @@ pub fn track_segments(
         });
         progress.set((frame.t * 10.0) as u64);
     }
+    drop(frames);
+    // The decoder thread only decodes; it cannot panic on input, and it has ended or is ending.
+    let _ = decoder.join();
     progress.finish();
     done.push(current);
     done.retain(|s| !s.frames.is_empty());

@@ -40,16 +40,18 @@ impl Thumb {
         let mut sum = vec![0f32; w * h];
         let mut count = vec![0f32; w * h];
         let mut hist = vec![0f32; BINS * BINS * BINS];
-        for y in 0..fh {
+        // Every frame is reduced, so the divisions are taken out of the per-pixel loop.
+        let column: Vec<usize> = (0..fw).map(|x| x * w / fw).collect();
+        let bin: [usize; 256] = std::array::from_fn(|v| v * BINS / 256);
+        for (y, row) in rgb.chunks_exact(3 * fw).enumerate() {
             let ty = y * h / fh;
-            for x in 0..fw {
-                let p = &rgb[3 * (y * fw + x)..3 * (y * fw + x) + 3];
+            for (p, &tx) in row.chunks_exact(3).zip(&column) {
                 let g = 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32;
-                let i = ty * w + x * w / fw;
+                let i = ty * w + tx;
                 sum[i] += g;
                 count[i] += 1.0;
-                let bin = |v: u8| v as usize * BINS / 256;
-                hist[(bin(p[0]) * BINS + bin(p[1])) * BINS + bin(p[2])] += 1.0;
+                hist[(bin[p[0] as usize] * BINS + bin[p[1] as usize]) * BINS + bin[p[2] as usize]] +=
+                    1.0;
             }
         }
         let mut grey: Vec<f32> = sum

@@ -261,6 +261,11 @@ fn rotate(rgb: &[u8], w: usize, h: usize, cw: u32) -> Vec<u8> {
     out
 }
 
+// SAFETY: a Reader owns its FFmpeg contexts (demuxer, decoder, scaler, frame) and nothing else
+// holds them; FFmpeg binds none of them to the thread that made it, so moving the whole Reader to
+// another thread (`vti track` decodes on one) is sound. It is not Sync: one thread at a time.
+unsafe impl Send for Reader {}
+
 impl Iterator for Reader {
     type Item = Result<Frame, VideoError>;
 
