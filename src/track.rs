@@ -238,7 +238,7 @@ pub fn track_segments(
 ) -> Result<Vec<Tracked>> {
     opts.space.validate().map_err(Error::Parameter)?;
     let (from, to) = trim_range(opts)?;
-    let mut reader = Reader::open(video, opts.sampling)?;
+    let reader = Reader::open(video, opts.sampling)?;
     let info = reader.info().clone();
     let duration = info.duration.unwrap_or(0.0);
     progress.start(

@@ -11,6 +11,9 @@ turn legs over 45 degrees (estimate, then truth), the pseudo-actions' turn steps
 distance, and the real-time factor (video seconds per wall second). Pictures (--plot) go to
 --out. TUM fr3 long office is held out for final numbers: it runs only with --final.
 
+The two CUT3R home walkthroughs (13 and 15 frames, no truth) are tracked at 2 fps with a 75-degree
+view and listed with what the data's README says they show.
+
 --clips names a folder with OpenCV's sample cup.mp4 (Debian's opencv-doc: a still camera filming
 a hand that turns a cup), where the right answer is no motion at all.
 
@@ -85,20 +88,22 @@ def track(vti, video, args, poses, record):
 
 
 def actions(record):
-    """Turn steps (signed, left +) and metres forward of the record's pseudo-actions."""
-    r = json.loads(open(record).readline())
-    # Habitat's action ids: 0 stop, 1 forward, 2 turn left, 3 turn right.
-    names = [s.get("action") for s in r.get("steps", [])]
-    step = r.get("action_space", {})
-    turns = ["L" if a == 2 else "R" for a in names if a in (2, 3)]
-    forward = sum(1 for a in names if a == 1) * step.get("forward_m", 0.25)
-    return "".join(turns) or "-", forward
+    """Turn steps (signed, left +) and metres forward of the record's pseudo-actions; a video
+    split at a shot cut has one record a shot, and its turns are joined by "|"."""
+    turns, forward = [], 0.0
+    for line in open(record):
+        r = json.loads(line)
+        # Habitat's action ids: 0 stop, 1 forward, 2 turn left, 3 turn right.
+        names = [s.get("action") for s in r.get("steps", [])]
+        step = r.get("action_space", {})
+        turns.append("".join("L" if a == 2 else "R" for a in names if a in (2, 3)) or "-")
+        forward += sum(1 for a in names if a == 1) * step.get("forward_m", 0.25)
+    return "|".join(turns), forward
 
 
 def duration(record):
-    r = json.loads(open(record).readline())
-    seg = r.get("segment", {})
-    return seg.get("end_t", 0.0) - seg.get("start_t", 0.0)
+    segments = [json.loads(line).get("segment", {}) for line in open(record)]
+    return max(s.get("end_t", 0.0) for s in segments) - min(s.get("start_t", 0.0) for s in segments)
 
 
 def main():
@@ -152,6 +157,18 @@ def main():
             wall = track(a.vti, video, [], poses, record)
             turns, forward = actions(record)
             rows.append([clip, "mono", "-", "-", "-", "- (none)", f"{turns} {forward:.2f} m", f"{duration(record) / wall:.1f}x"])
+    # Real walkthroughs without truth (sparse frames, unknown lens: about 75 degrees), with what
+    # the shared data's README says they show.
+    for name, expected in [("cut3r-home-001", "forward, then right 60-90"),
+                           ("cut3r-home-002", "mostly forward, slightly right")]:
+        video = real / name / "video_2fps_960x540.mp4"
+        if (a.only and a.only != name) or not video.exists():
+            continue
+        poses, record = out / f"{name}.poses.jsonl", out / f"{name}.jsonl"
+        wall = track(a.vti, video, ["--fov", "75", "--fps", "2"], poses, record)
+        turns, forward = actions(record)
+        rows.append([name, "2 fps", "-", "-", "-", f"- ({expected})", f"{turns} {forward:.2f} m",
+                     f"{duration(record) / wall:.1f}x"])
     head = ["sequence", "mode", "yaw err med/max/final (deg)", "length (as tracked)", "ATE sim3 (m)",
             "turns > 45 est (truth)", "actions", "speed"]
     print("| " + " | ".join(head) + " |")

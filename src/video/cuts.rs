@@ -127,6 +127,8 @@ pub struct CutDetector {
 
 /// Scores kept for the adaptive threshold.
 const HISTORY: usize = 30;
+/// Scores after which the video's pace is taken as known.
+const PACED: usize = 3;
 /// How far above the recent typical (median) aligned difference a cut's is, at least.
 const RATIO: f32 = 2.5;
 /// A cut by colour: the colours change at least this much (histogram distance), and the
@@ -171,9 +173,13 @@ impl CutDetector {
         let colours = prev.histogram_distance(&thumb);
         let typical = median(&self.recent);
         let above = |floor: f32, ratio: f32| difference >= floor && difference >= ratio * typical;
+        // The first scores of a video or a shot do not yet say how fast it moves: a walk
+        // sampled at 2 fps (CUT3R's home tours) lines up no better than two shots do, so until
+        // a few are known a cut must change the colours too.
+        let paced = self.recent.len() >= PACED;
         let cut = (above(MIN_DIFFERENCE, RATIO) && colours >= CUT_COLOURS)
             || (above(CUT_DIFFERENCE, 4.0) && colours >= SOME_COLOURS)
-            || above(HUGE_DIFFERENCE, 4.0);
+            || (above(HUGE_DIFFERENCE, 4.0) && (paced || colours >= SOME_COLOURS));
         if cut {
             // The new shot's own pace is learnt afresh.
             self.recent.clear();

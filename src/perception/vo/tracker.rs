@@ -525,7 +525,16 @@ impl Odometry {
         // within a few pixels, by turning too far, and taking it made the camera drift by a
         // degree a second.
         let Some(essential) = self.essential(&pairs)? else {
-            return Ok((pure.motion, Method::Rotation));
+            // Too few corners, or too few agreeing, for the essential matrix (the end of a fast
+            // turn, most corners lost): the rotation of the corners left only if it fits them
+            // well, else the whole image's shift. Taking that rotation whatever its fit cost
+            // synthetic tours 30 degrees of a turn, with depth too, and 7-Scenes 2 degrees of
+            // median heading; always taking the shift split the bundled tour's last turn and
+            // cost fr1_rpy, whose tilts the shift cannot follow.
+            if pure.residual < (8.0 * pure.tolerance).max(0.1 * self.median_shift()) {
+                return Ok((pure.motion, Method::Rotation));
+            }
+            return Ok(self.kept(kf));
         };
         let sigma = 0.5 * (c.width as f64 / 640.0).max(1.0);
         let se = sampson_errors(c, &mat3(&essential.e)?, &a, &b);
