@@ -272,17 +272,7 @@ pub fn track_segments(
         frames: Vec::new(),
         cut_before: false,
     };
-    // Decoding is a fifth of the work: a second thread decodes the next frames while this one
-    // tracks. Dropping `frames` (an early return, or the end of the range) stops it.
-    let (sender, frames) = std::sync::mpsc::sync_channel(8);
-    let decoder = std::thread::spawn(move || {
-        for frame in reader {
-            if sender.send(frame).is_err() {
-                break;
-            }
-        }
-    });
-    for frame in frames.iter() {
+    for frame in reader.decode_ahead(8)? {
         let frame = frame?;
         if frame.t + 1e-9 < from {
             continue;
@@ -341,9 +331,6 @@ pub fn track_segments(
         });
         progress.set((frame.t * 10.0) as u64);
     }
-    drop(frames);
-    // The decoder thread only decodes; it cannot panic on input, and it has ended or is ending.
-    let _ = decoder.join();
     progress.finish();
     done.push(current);
     done.retain(|s| !s.frames.is_empty());

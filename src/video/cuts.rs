@@ -253,6 +253,37 @@ mod tests {
     }
 
     #[test]
+    fn a_fast_walk_is_no_cut_before_its_pace_is_known_and_a_new_shot_is_after() {
+        // 10-px blocks of scattered greys, seen shifted `dx` pixels sideways.
+        let blocks = |dx: i64| -> Vec<u8> {
+            let mut rgb = Vec::with_capacity(3 * 160 * 120);
+            for y in 0..120i64 {
+                for x in 0..160i64 {
+                    let (bx, by) = ((x + dx).div_euclid(10), y / 10);
+                    let v = ((bx * 73 + by * 151 + bx * by * 29).rem_euclid(256)) as u8;
+                    rgb.extend([v, v, v]);
+                }
+            }
+            rgb
+        };
+        // A view that nothing lines up with, in exactly the same colours: the first one turned
+        // upside down and back to front (as a sparse, fast walk changes the view of one room).
+        let turned: Vec<u8> = blocks(0).chunks(3).rev().flatten().copied().collect();
+        let mut d = CutDetector::new();
+        d.push(&blocks(0), 160, 120);
+        d.push(&blocks(1), 160, 120);
+        let change = d.push(&turned, 160, 120);
+        assert!(change.difference >= HUGE_DIFFERENCE && change.colours < SOME_COLOURS, "{change:?}");
+        assert!(!change.cut, "one earlier score does not tell a fast walk from a new shot");
+        // The same change after a calm stretch is a cut.
+        let mut d = CutDetector::new();
+        for dx in 0..6 {
+            d.push(&blocks(dx), 160, 120);
+        }
+        assert!(d.push(&turned, 160, 120).cut);
+    }
+
+    #[test]
     fn malformed_frames_are_no_cut() {
         let mut d = CutDetector::new();
         assert!(!d.push(&[0; 5], 160, 120).cut);

@@ -261,6 +261,30 @@ fn rotate(rgb: &[u8], w: usize, h: usize, cw: u32) -> Vec<u8> {
     out
 }
 
+impl Reader {
+    /// The frames, decoded on a thread of their own up to `ahead` frames before the caller takes
+    /// them: decoding is a fifth of `vti track`'s work, and it then runs beside the tracking.
+    /// The thread ends when the frames end or the iterator is dropped.
+    pub fn decode_ahead(
+        self,
+        ahead: usize,
+    ) -> Result<std::sync::mpsc::IntoIter<Result<Frame, VideoError>>, VideoError> {
+        let path = self.path.clone();
+        let (sender, frames) = std::sync::mpsc::sync_channel(ahead);
+        std::thread::Builder::new()
+            .name("decode".into())
+            .spawn(move || {
+                for frame in self {
+                    if sender.send(frame).is_err() {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| VideoError::new(&path, format!("cannot start a decoding thread ({e})")))?;
+        Ok(frames.into_iter())
+    }
+}
+
 // SAFETY: a Reader owns its FFmpeg contexts (demuxer, decoder, scaler, frame) and nothing else
 // holds them; FFmpeg binds none of them to the thread that made it, so moving the whole Reader to
 // another thread (`vti track` decodes on one) is sound. It is not Sync: one thread at a time.

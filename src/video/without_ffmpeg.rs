@@ -32,6 +32,11 @@ impl Reader {
     pub fn frame_size(&self) -> (u32, u32) {
         match *self {}
     }
+
+    /// Never called.
+    pub fn decode_ahead(self, _: usize) -> Result<std::vec::IntoIter<Result<Frame, VideoError>>, VideoError> {
+        match self {}
+    }
 }
 
 impl Iterator for Reader {

@@ -1,7 +1,7 @@
 //! Integration tests: what real footage has and clean tours lack. Edited videos with shot cuts,
 //! a still camera filming something that moves, a shaky hand-held camera, walking faster than
-//! the walking-speed prior, lenses that distort, and trimming. The videos are made with `vti synth` (and ffmpeg to
-//! join two tours at a hard cut).
+//! the walking-speed prior, lenses that distort, the end of a fast turn, and trimming. The
+//! videos are made with `vti synth` (and ffmpeg to join two tours at a hard cut).
 
 use std::path::Path;
 use std::process::Command;
@@ -356,4 +356,32 @@ fn a_distorting_lens_is_undone_on_the_tracked_corners() {
         assert!(yaw < 8.0 && ate < 0.3, "{case}");
         assert!(yaw_pinhole > 2.0 * yaw && ate_pinhole > 1.5 * ate, "{case}");
     }
+}
+
+/// The opening of synthetic seed 7: a fast right turn of 90 degrees, two steps, a half turn.
+/// At the end of the first turn too few corners are left for an essential matrix, and taking
+/// their rotation whatever its fit lost 30 degrees of the turn, with the true depth too; the
+/// whole image's shift finishes it.
+#[test]
+fn the_end_of_a_fast_turn_keeps_its_degrees() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let plan = "3,3,3,1,1,2,2,2,2,2,2,1,1,0";
+    let args = [
+        "synth", "--seed", "7", "--rooms", "4", "--size", "640x480", "--fps", "10", "--depth",
+        "--actions", plan, "turn.mp4",
+    ];
+    let truth = vti(&args, b"", d).ok().records().pop().unwrap();
+    let r = vti(&["track", "--depth-dir", "auto", "turn.mp4"], b"", d).ok();
+    let got = actions(&r.records().pop().unwrap());
+    // Each turn between forward steps, in degrees, left positive.
+    let turns = |ids: &[u64]| -> Vec<i64> {
+        ids.split(|&a| a == 1 || a == 0)
+            .filter(|run| !run.is_empty())
+            .map(|run| run.iter().map(|&a| if a == 2 { 30 } else { -30 }).sum())
+            .collect()
+    };
+    let want = actions(&truth);
+    assert_eq!(turns(&want), vec![-90, 180]);
+    assert_eq!(turns(&got), turns(&want), "{got:?} for {want:?}");
 }
