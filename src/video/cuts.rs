@@ -50,8 +50,8 @@ impl Thumb {
                 let i = ty * w + tx;
                 sum[i] += g;
                 count[i] += 1.0;
-                hist[(bin[p[0] as usize] * BINS + bin[p[1] as usize]) * BINS + bin[p[2] as usize]] +=
-                    1.0;
+                let colour = (bin[p[0] as usize] * BINS + bin[p[1] as usize]) * BINS;
+                hist[colour + bin[p[2] as usize]] += 1.0;
             }
         }
         let mut grey: Vec<f32> = sum
