@@ -7,6 +7,8 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 
 use crate::error::{Error, Result};
+use crate::geometry::lens::{Lens, Model};
+use crate::metrics::trajectory::Format;
 use crate::io::is_video;
 
 /// One video to process, with what the manifest says about its camera and extent.
@@ -21,12 +23,26 @@ pub struct Item {
     pub fov: Option<f64>,
     /// `[fx, fy, cx, cy]`, pixels of the full-size upright frames.
     pub intrinsics: Option<[f64; 4]>,
+    /// The lens's distortion (the `distortion` and `camera` columns).
+    pub lens: Option<Lens>,
+    /// The camera's true path, to score the tracked one against.
+    pub truth: Option<Truth>,
     /// The camera's height above the floor, metres.
     pub eye_height: Option<f64>,
     /// Where to start, seconds.
     pub start: Option<f64>,
     /// Where to end, seconds.
     pub end: Option<f64>,
+}
+
+/// A ground-truth camera path: a file of `format`, its times seconds from its first pose, which
+/// is taken to be the video's start.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Truth {
+    /// The file (a folder for 7-Scenes).
+    pub path: PathBuf,
+    /// Its layout.
+    pub format: Format,
 }
 
 /// The items of `inputs`: folders (every video below them), manifests (`.csv` or `.jsonl`) and
@@ -136,8 +152,10 @@ fn glob(pattern: &Path) -> Result<Vec<Item>> {
 }
 
 /// A manifest: CSV with a header (`path` and any of `id`, `fov`, `intrinsics` as
-/// "fx fy cx cy", `eye_height`, `start`, `end`) or JSON Lines with those keys (`intrinsics` a
-/// list of four numbers). Relative paths are relative to the manifest's folder.
+/// "fx fy cx cy", `distortion` as "k1 k2 p1 p2 [k3]" or, with `camera` fisheye, "k1 k2 k3 k4",
+/// `eye_height`, `start`, `end`, `truth` with `truth_format`, a ground-truth path to score the
+/// tracked one against) or JSON Lines with those keys (`intrinsics` and `distortion` lists of
+/// numbers). Relative paths are relative to the manifest's folder.
 pub fn manifest(path: &Path) -> Result<Vec<Item>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let base = path.parent().unwrap_or(Path::new(""));
@@ -203,14 +221,18 @@ pub fn manifest(path: &Path) -> Result<Vec<Item>> {
 
 /// One manifest row as an item.
 fn item_of(row: &BTreeMap<String, Value>, base: &Path) -> std::result::Result<Item, String> {
-    const KEYS: [&str; 7] = [
+    const KEYS: [&str; 11] = [
         "path",
         "id",
         "fov",
         "intrinsics",
+        "distortion",
+        "camera",
         "eye_height",
         "start",
         "end",
+        "truth",
+        "truth_format",
     ];
     if let Some(k) = row.keys().find(|k| !KEYS.contains(&k.as_str())) {
         return Err(format!("unknown column {k:?} (known: {})", KEYS.join(", ")));
@@ -234,27 +256,56 @@ fn item_of(row: &BTreeMap<String, Value>, base: &Path) -> std::result::Result<It
         Some(Value::String(p)) => base.join(p),
         _ => return Err("no \"path\"".into()),
     };
-    let intrinsics = match row.get("intrinsics") {
-        None | Some(Value::Null) => None,
-        Some(v) => {
-            let values: Vec<f64> = match v {
-                Value::String(s) => s
-                    .split_whitespace()
-                    .map(|x| x.parse::<f64>())
-                    .collect::<std::result::Result<_, _>>()
-                    .map_err(|_| format!("intrinsics {s:?}: four numbers fx fy cx cy"))?,
-                Value::Array(a) => a
-                    .iter()
-                    .map(Value::as_f64)
-                    .collect::<Option<_>>()
-                    .ok_or("intrinsics: four numbers")?,
-                _ => return Err("intrinsics: four numbers fx fy cx cy".into()),
-            };
-            Some(
-                <[f64; 4]>::try_from(values)
-                    .map_err(|_| "intrinsics: four numbers fx fy cx cy".to_string())?,
-            )
+    // A list of numbers: space-separated in a CSV cell (commas separate the cells), a JSON list.
+    let numbers = |k: &str, what: &str| -> std::result::Result<Option<Vec<f64>>, String> {
+        let bad = || format!("{k}: {what}");
+        match row.get(k) {
+            None | Some(Value::Null) => Ok(None),
+            Some(Value::String(s)) => s
+                .split_whitespace()
+                .map(|x| x.parse::<f64>())
+                .collect::<std::result::Result<_, _>>()
+                .map(Some)
+                .map_err(|_| format!("{k} {s:?}: {what}")),
+            Some(Value::Array(a)) => a.iter().map(Value::as_f64).collect::<Option<_>>().map(Some).ok_or_else(bad),
+            Some(_) => Err(bad()),
         }
+    };
+    let intrinsics = match numbers("intrinsics", "four numbers fx fy cx cy")? {
+        None => None,
+        Some(v) => Some(
+            <[f64; 4]>::try_from(v).map_err(|_| "intrinsics: four numbers fx fy cx cy".to_string())?,
+        ),
+    };
+    let model = match row.get("camera") {
+        None | Some(Value::Null) => None,
+        Some(Value::String(s)) => Some(match s.to_lowercase().as_str() {
+            "pinhole" => Model::Pinhole,
+            "fisheye" => Model::Fisheye,
+            _ => return Err(format!("camera {s:?}: pinhole or fisheye")),
+        }),
+        Some(v) => return Err(format!("camera {v}: pinhole or fisheye")),
+    };
+    let lens = match (numbers("distortion", "numbers k1 k2 p1 p2 [k3], or k1 k2 k3 k4 for a fisheye")?, model) {
+        (None, Some(Model::Fisheye)) => return Err("camera fisheye needs its distortion k1 k2 k3 k4".into()),
+        (None, _) => None,
+        (Some(k), model) => Some(Lens::new(model.unwrap_or_default(), &k).map_err(|e| format!("distortion: {e}"))?),
+    };
+    let truth = match (row.get("truth"), row.get("truth_format")) {
+        (None | Some(Value::Null), None | Some(Value::Null)) => None,
+        (Some(Value::String(p)), format) => {
+            let path = base.join(p);
+            let format = match format {
+                None | Some(Value::Null) => Format::of_path(&path),
+                Some(Value::String(f)) => clap::ValueEnum::from_str(f, true).map_err(|_| {
+                    format!("truth_format {f:?}: tum, csv, kitti, seven-scenes or vti")
+                })?,
+                Some(v) => return Err(format!("truth_format {v}: tum, csv, kitti, seven-scenes or vti")),
+            };
+            Some(Truth { path, format })
+        }
+        (None | Some(Value::Null), Some(_)) => return Err("truth_format without a truth".into()),
+        (Some(v), _) => return Err(format!("truth {v} is not a path")),
     };
     let (start, end) = (number("start")?, number("end")?);
     if let (Some(s), Some(e)) = (start, end) {
@@ -272,6 +323,8 @@ fn item_of(row: &BTreeMap<String, Value>, base: &Path) -> std::result::Result<It
         video,
         fov: number("fov")?,
         intrinsics,
+        lens,
+        truth,
         eye_height: number("eye_height")?,
         start,
         end,
@@ -310,8 +363,38 @@ mod tests {
             (items[0].id.as_str(), items[0].intrinsics),
             ("c1", Some([500.0, 500.0, 320.0, 240.0]))
         );
+        // A lens per video: radial-tangential by default, fisheye by the camera column.
+        std::fs::write(
+            &csv,
+            "path,intrinsics,distortion,camera\n\
+             fr1.mp4,517.3 516.5 318.6 255.3,0.2624 -0.9531 -0.0054 0.0026 1.1633,\n\
+             gopro.mp4,,0.05 -0.01 0.002 0,fisheye\nplain.mp4,,,\n",
+        )
+        .unwrap();
+        let items = manifest(&csv).unwrap();
+        assert_eq!(
+            items[0].lens,
+            Some(Lens::RadialTangential { k: [0.2624, -0.9531, -0.0054, 0.0026, 1.1633] })
+        );
+        assert_eq!(items[1].lens, Some(Lens::Fisheye { k: [0.05, -0.01, 0.002, 0.0] }));
+        assert_eq!(items[2].lens, None);
+        std::fs::write(&csv, "path,truth,truth_format\na.mp4,a.csv,\nb.mp4,b.txt,kitti\nc.mp4,c.txt,\n").unwrap();
+        let truth: Vec<_> = manifest(&csv).unwrap().into_iter().map(|i| i.truth.unwrap()).collect();
+        assert_eq!((truth[0].format, truth[1].format, truth[2].format), (Format::Csv, Format::Kitti, Format::Tum));
+        assert_eq!(truth[0].path, dir.path().join("a.csv"));
+        std::fs::write(&jsonl, "{\"path\": \"c.mp4\", \"distortion\": [0.1, -0.2, 0, 0]}\n").unwrap();
+        assert_eq!(
+            manifest(&jsonl).unwrap()[0].lens,
+            Some(Lens::RadialTangential { k: [0.1, -0.2, 0.0, 0.0, 0.0] })
+        );
         for (text, why) in [
             ("path,colour\nx.mp4,red\n", "unknown column"),
+            ("path,distortion\nx.mp4,0.1 0.2\n", "4 or 5 coefficients"),
+            ("path,distortion\nx.mp4,0.1 wide 0 0\n", "distortion \"0.1 wide 0 0\""),
+            ("path,camera\nx.mp4,fisheye\n", "needs its distortion"),
+            ("path,truth,truth_format\nx.mp4,gt.txt,evo\n", "truth_format \"evo\""),
+            ("path,truth_format\nx.mp4,tum\n", "without a truth"),
+            ("path,distortion,camera\nx.mp4,0.1 0 0 0,spherical\n", "pinhole or fisheye"),
             ("path,fov\nx.mp4,wide\n", "not a number"),
             ("path,start,end\nx.mp4,5,2\n", "not after start"),
             ("fov\n90\n", "no \"path\""),

@@ -13,7 +13,7 @@ mod items;
 mod shard;
 mod store;
 
-pub use items::{Item, discover, manifest};
+pub use items::{Item, Truth, discover, manifest};
 pub use shard::Shard;
 pub use store::{Outcome, Store, annotate};
 
@@ -27,6 +27,7 @@ use crate::method::Method;
 use crate::record::Record;
 use crate::speaker::{Describe, Speaker, Style};
 use crate::stage::{Context, Progress, Quiet, Stage};
+use crate::metrics::trajectory;
 use crate::track::{self, Intrinsics};
 
 /// One run of a batch: this shard's share of the items, the method, and how many at once.
@@ -70,6 +71,9 @@ fn options_for(base: &track::Options, item: &Item) -> track::Options {
     } else if let Some(f) = item.fov {
         opts.intrinsics = Intrinsics::Fov(f);
     }
+    if let Some(lens) = item.lens {
+        opts.lens = lens;
+    }
     if let Some(h) = item.eye_height {
         opts.odometry.eye_height = h;
     }
@@ -90,6 +94,15 @@ fn run_item(
     let cx = Context::new(&workdir, &Quiet);
     let opts = options_for(&method.track, item);
     let clock = Instant::now();
+    // The truth is read before the video is tracked: a missing or malformed one fails the item
+    // at once.
+    let truth = match &item.truth {
+        Some(t) => Some(read_truth(t).map_err(|message| Error::Unusable {
+            id: item.id.clone(),
+            message,
+        })?),
+        None => None,
+    };
     let segments = track::track_segments(&item.video, &item.id, &opts, &Quiet)?;
     // Tracking is one pass over the video: its time is shared by the segments.
     let track_s = clock.elapsed().as_secs_f64() / segments.len().max(1) as f64;
@@ -105,6 +118,10 @@ fn run_item(
             })
             .collect();
         record.extra.insert("camera_path".into(), json!(path));
+        if let (Some(gt), Some(t)) = (&truth, &item.truth) {
+            let scored = against_truth(&record.id, &tracked.frames, gt, t, &workdir)?;
+            record.extra.insert("truth".into(), scored);
+        }
         let mut seconds = BTreeMap::from([("track".to_string(), track_s)]);
         for (name, mut stage) in method.after_tracking(&opts) {
             let clock = Instant::now();
@@ -118,6 +135,52 @@ fn run_item(
         records.push(record);
     }
     Ok(records)
+}
+
+/// The truth's poses, its times counted from its first pose (the video's start).
+fn read_truth(truth: &Truth) -> std::result::Result<trajectory::Trajectory, String> {
+    // KITTI and 7-Scenes poses carry no times: their frames are taken at 30 per second.
+    let mut gt = trajectory::read(&truth.path, truth.format, 30.0).map_err(|e| format!("truth: {e}"))?;
+    let t0 = gt.t[0];
+    gt.t.iter_mut().for_each(|t| *t -= t0);
+    Ok(gt)
+}
+
+/// A segment's tracked path scored against the truth as `vti eval trajectory` does by default
+/// (Sim(3) alignment, since a monocular path has no scale of its own; RPE over a second; the
+/// heading about the truth's mean up), its picture written into `workdir` (`truth/ID.png`):
+/// `{path, format, plot, score}` for the record's `truth`.
+fn against_truth(
+    id: &str,
+    frames: &[track::TrackedFrame],
+    gt: &trajectory::Trajectory,
+    truth: &Truth,
+    workdir: &std::path::Path,
+) -> Result<Value> {
+    let est = trajectory::from_vti(frames.iter().map(|f| (f.t, &f.pose)));
+    let opts = trajectory::Options {
+        align: trajectory::Align::Sim3,
+        // Half a frame at 30 per second: truths sampled at the video's frames pair with them.
+        max_diff: 0.02,
+        offset: 0.0,
+        delta: 1.0,
+        delta_unit: trajectory::DeltaUnit::Seconds,
+        up: None,
+    };
+    let unusable = |message: String| Error::Unusable {
+        id: id.into(),
+        message,
+    };
+    let score = trajectory::score(&est, gt, &opts).map_err(|e| unusable(format!("against the truth: {e}")))?;
+    let plot = format!("truth/{}.png", store::file_name(id));
+    let file = workdir.join(&plot);
+    crate::report::trajectory::write(&file, &score).map_err(|e| Error::io(&file, e))?;
+    Ok(json!({
+        "path": truth.path,
+        "format": truth.format,
+        "plot": plot,
+        "score": score,
+    }))
 }
 
 /// Runs `batch`'s share of the items not yet done in `store`, `batch.jobs` at a time, each job

@@ -27,7 +27,7 @@ pub enum Outcome {
 }
 
 /// An id as a file name (a manifest's ids may have any characters).
-fn file_name(id: &str) -> String {
+pub(super) fn file_name(id: &str) -> String {
     id.replace(['/', '\\', ':'], "_")
 }
 

@@ -58,7 +58,8 @@ impl Trajectory {
 }
 
 /// How a trajectory file is laid out.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Format {
     /// `timestamp tx ty tz qx qy qz qw` per line (TUM RGB-D), spaces or commas, `#` comments.
     Tum,
@@ -71,6 +72,29 @@ pub enum Format {
     /// vti's own: `vti track --poses` lines, records with a `camera_path`, or the truth of a
     /// `vti synth` tour (VIDEO.gt.json).
     Vti,
+}
+
+impl Format {
+    /// The format a truth file's name suggests: a folder is 7-Scenes', `.csv` CSV, `.json` and
+    /// `.jsonl` vti's own, anything else TUM's.
+    pub fn of_path(path: &Path) -> Format {
+        let ext = path.extension().map(|e| e.to_string_lossy().to_lowercase());
+        match ext.as_deref() {
+            _ if path.is_dir() => Format::SevenScenes,
+            Some("csv") => Format::Csv,
+            Some("json" | "jsonl") => Format::Vti,
+            _ => Format::Tum,
+        }
+    }
+}
+
+/// A vti camera path (seconds, and camera poses in vti's axes) as a trajectory.
+pub fn from_vti<'a>(points: impl IntoIterator<Item = (f64, &'a crate::geometry::Pose)>) -> Trajectory {
+    let mut out = Trajectory::default();
+    for (t, pose) in points {
+        out.push(t, Vector3::from(pose.t), from_vti_axes(rotation(pose.q)));
+    }
+    out
 }
 
 /// OpenCV's camera axes from vti's (a half turn about x).

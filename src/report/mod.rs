@@ -190,7 +190,16 @@ pub fn write(entries: &[Entry], options: &Options, out: &Path) -> Result<Written
                     previous: neighbour(k.checked_sub(1)),
                     next: neighbour(Some(k + 1)),
                 };
-                let html = page::record(record, &images, track.as_deref(), &nav);
+                // The picture `vti batch` drew against the truth, when the record has one.
+                let truth_plot = match record.extra.get("truth").and_then(|t| t["plot"].as_str()) {
+                    Some(src) => {
+                        files::copy_artefact(&entry.workdir, src, &dir.join("truth.png"), &record.id, "truth plot")?;
+                        written.images += 1;
+                        Some("truth.png")
+                    }
+                    None => None,
+                };
+                let html = page::record(record, &images, track.as_deref(), truth_plot, &nav);
                 write_text(&dir.join("index.html"), &html)?;
                 rows.push(page::Row {
                     record,

@@ -73,6 +73,7 @@ pub fn record(
     record: &Record,
     images: &[KeyframeFiles],
     track: Option<&[CameraPoint]>,
+    truth_plot: Option<&str>,
     nav: &Neighbours,
 ) -> String {
     let mut b = String::from("<nav><a href=\"../../index.html\">↑ all records</a>");
@@ -120,6 +121,7 @@ pub fn record(
 
     keyframes_section(&mut b, record, images);
     plot_section(&mut b, record, track);
+    truth_section(&mut b, record, truth_plot);
     events_section(&mut b, record);
 
     b.push_str("<h2 id=\"references\">References</h2>\n");
@@ -296,6 +298,62 @@ fn plot_section(b: &mut String, record: &Record, track: Option<&[CameraPoint]>) 
         None => b.push_str("<span class=\"none\">no tracked camera path (give report --poses, or a record with camera_path)</span>"),
     }
     b.push_str("<span>● start, ■ end, numbered circles: keyframes</span></p>\n");
+}
+
+/// The tracked path against the truth (`vti batch` with a manifest's `truth`): the numbers a
+/// reader of `vti eval trajectory` looks at first, and its picture.
+fn truth_section(b: &mut String, record: &Record, plot: Option<&str>) {
+    let Some(truth) = record.extra.get("truth") else {
+        return;
+    };
+    b.push_str("<h2 id=\"truth\">Against the truth</h2>\n");
+    let s = &truth["score"];
+    let f = |v: &Value, d: usize| v.as_f64().map(|x| number(x, d)).unwrap_or_else(|| "—".into());
+    let legs = |v: &Value| {
+        let l: Vec<String> = v
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(Value::as_f64)
+            .map(|d| format!("{d:+.0}"))
+            .collect();
+        if l.is_empty() { "none".to_string() } else { l.join(" ") }
+    };
+    let ratio = match (s["estimate_length"].as_f64(), s["length"].as_f64()) {
+        (Some(e), Some(t)) if t > 0.0 => format!("{}×", number(e / t, 2)),
+        _ => "—".into(),
+    };
+    let _ = writeln!(
+        b,
+        "<p class=\"muted\">{} ({}), {} poses paired, aligned {} (scale {})</p>",
+        escape(truth["path"].as_str().unwrap_or_default()),
+        escape(truth["format"].as_str().unwrap_or_default()),
+        s["pairs"],
+        escape(s["align"].as_str().unwrap_or_default()),
+        f(&s["scale"], 3)
+    );
+    let h = &s["heading"];
+    let rows = [
+        ("ATE, RMSE (m)", f(&s["ate"]["rmse"], 3)),
+        ("RPE over 1 s, RMSE (m, °)", format!("{}, {}", f(&s["rpe_translation"]["rmse"], 3), f(&s["rpe_rotation_deg"]["rmse"], 2))),
+        ("path length, tracked / true", ratio),
+        ("yaw error, median / max (°)", format!("{} / {}", f(&h["error_deg"]["median"], 1), f(&h["error_deg"]["max"], 1))),
+        ("yaw error at the end (°)", f(&h["final_deg"], 1)),
+        ("turns, true (°, left +)", legs(&h["truth_legs_deg"])),
+        ("turns, tracked (°, left +)", legs(&h["estimate_legs_deg"])),
+    ];
+    b.push_str("<table class=\"truth\">\n");
+    for (k, v) in rows {
+        let _ = writeln!(b, "<tr><th>{}</th><td class=\"num\">{}</td></tr>", escape(k), escape(&v));
+    }
+    b.push_str("</table>\n");
+    if let Some(p) = plot {
+        let _ = writeln!(
+            b,
+            "<p><img class=\"truth-plot\" src=\"{}\" alt=\"the tracked and true paths from above, and their yaws against time\"></p>",
+            escape(p)
+        );
+    }
 }
 
 fn events_section(b: &mut String, record: &Record) {
@@ -520,13 +578,13 @@ mod tests {
             .insert("faithfulness".into(), json!({"score": 0.5, "why": "<i>"}));
         r.extra
             .insert("segment".into(), json!({"start_s": 1.0, "end_s": 9.5}));
-        let html = record(&r, &[], None, &Neighbours::default());
+        let html = record(&r, &[], None, None, &Neighbours::default());
         assert!(!html.contains("previous"));
         let nav = Neighbours {
             previous: Some(("p_1", "p<1>")),
             next: None,
         };
-        let linked = record(&r, &[], None, &nav);
+        let linked = record(&r, &[], None, None, &nav);
         assert!(linked.contains("<a href=\"../p_1/index.html\">← previous: p&lt;1&gt;</a>"));
         assert!(html.contains("<h1>w&lt;1&gt;</h1>"));
         assert!(html.contains("Go &lt;b&gt;left&lt;/b&gt; &amp; stop"));

@@ -456,3 +456,44 @@ fn a_slurm_array_with_shard_auto_gives_the_results_of_one_run() {
     drop(slurm);
     assert_eq!(results(&d.join("array")), want);
 }
+
+#[test]
+fn a_manifest_gives_each_video_its_lens() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let barrel = "0.12,-0.05,0.001,-0.001";
+    vti(
+        &[
+            "synth", "--size", "320x240", "--fps", "10", "--hfov", "90", "--seed", "4",
+            "--actions", "1,1,2,2,2,1", "--distortion", barrel, "barrel.mp4",
+        ],
+        b"",
+        d,
+    )
+    .ok();
+    std::fs::write(
+        d.join("m.csv"),
+        format!("path,id,fov,distortion\nbarrel.mp4,with,90,{}\nbarrel.mp4,without,90,\n", barrel.replace(',', " ")),
+    )
+    .unwrap();
+    vti(&["batch", "m.csv", "--out", "out"], b"", d).ok();
+    let records = results(&d.join("out"));
+    let camera = |id: &str| {
+        records
+            .iter()
+            .find(|r| r["id"] == id)
+            .unwrap_or_else(|| panic!("no record {id}"))["camera"]
+            .clone()
+    };
+    // The lens is what the tracker undistorted with, and what the record's camera says.
+    assert_eq!(camera("with")["lens"]["model"], "radial-tangential", "{}", camera("with"));
+    assert_eq!(camera("with")["lens"]["k"][0].as_f64(), Some(0.12));
+    assert!(camera("without").get("lens").is_none(), "{}", camera("without"));
+    let path = |id: &str| records.iter().find(|r| r["id"] == id).unwrap()["camera_path"].clone();
+    assert_ne!(path("with"), path("without"), "the lens changes the tracked path");
+    // A malformed lens is the row's one-line error.
+    std::fs::write(d.join("bad.csv"), "path,distortion\nbarrel.mp4,0.1 0.2\n").unwrap();
+    let bad = vti(&["batch", "bad.csv", "--out", "bad"], b"", d);
+    assert!(!bad.out.status.success());
+    assert!(bad.stderr().contains("bad.csv:2") && bad.stderr().contains("4 or 5 coefficients"), "{}", bad.stderr());
+}

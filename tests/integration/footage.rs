@@ -1,7 +1,8 @@
 //! Integration tests: what real footage has and clean tours lack. Edited videos with shot cuts,
 //! a still camera filming something that moves, a shaky hand-held camera, walking faster than
-//! the walking-speed prior, lenses that distort, the end of a fast turn, and trimming. The
-//! videos are made with `vti synth` (and ffmpeg to join two tours at a hard cut).
+//! the walking-speed prior, lenses that distort, the end of a fast turn, trimming, and a swaying
+//! camera filming a box turned by hand. The videos are made with `vti synth` (and ffmpeg to join
+//! two tours at a hard cut, or from frames drawn here).
 
 use std::path::Path;
 use std::process::Command;
@@ -384,4 +385,78 @@ fn the_end_of_a_fast_turn_keeps_its_degrees() {
     let want = actions(&truth);
     assert_eq!(turns(&want), vec![-90, 180]);
     assert_eq!(turns(&got), turns(&want), "{got:?} for {want:?}");
+}
+
+/// A still camera, swaying by a few pixels, filming a hand that slides, tilts and turns a
+/// textured box in front of a plain wall with a few faint marks low down (what OpenCV's sample
+/// cup.mp4 shows): gray frames at 10 per second, written with ffmpeg.
+fn cup_like(dir: &Path, name: &str, seed: u64, w: usize, h: usize) {
+    let mut rng = vti::rng::Rng::new(seed);
+    let marks: Vec<[f64; 4]> = (0..40)
+        .map(|_| {
+            [
+                rng.range(0.2, 0.8) * w as f64,
+                rng.range(0.78, 0.95) * h as f64,
+                rng.range(0.6, 1.5) * w as f64 / 320.0,
+                rng.range(40.0, 120.0),
+            ]
+        })
+        .collect();
+    let texture: Vec<f64> = (0..64 * 32).map(|_| if rng.chance(0.5) { 190.0 } else { 30.0 }).collect();
+    let (wf, hf, phase) = (w as f64, h as f64, seed as f64);
+    let mut raw = Vec::with_capacity(60 * w * h);
+    for k in 0..60 {
+        let t = k as f64 / 10.0;
+        let (sx, sy) = (0.006 * wf * (1.3 * t + phase).sin(), 0.008 * hf * (0.9 * t).sin());
+        let (cx, cy) = (wf / 2.0 + 0.12 * wf * (0.8 * t).sin(), 0.45 * hf + 0.05 * hf * (1.1 * t).sin());
+        let (turn, scale) = ((25.0 * (0.6 * t + 1.0).sin()).to_radians(), 1.0 + 0.15 * (0.5 * t).sin());
+        let (bw, bh) = (0.14 * wf, 0.3 * hf);
+        for y in 0..h {
+            for x in 0..w {
+                let (px, py) = (x as f64 - sx, y as f64 - sy);
+                let mut g = 200.0 + 10.0 * py / hf - 5.0 * px / wf;
+                for [mx, my, r, dark] in &marks {
+                    g -= dark * (-((px - mx).powi(2) + (py - my).powi(2)) / (2.0 * r * r)).exp();
+                }
+                let u = ((px - cx) * turn.cos() + (py - cy) * turn.sin()) / scale;
+                let v = (-(px - cx) * turn.sin() + (py - cy) * turn.cos()) / scale;
+                if u.abs() < bw && v.abs() < bh {
+                    let i = (((v + bh) / (2.0 * bh) * 64.0) as usize).min(63);
+                    let j = (((u + bw) / (2.0 * bw) * 32.0 + 4.0 * t) as usize) % 32;
+                    g = texture[i * 32 + j];
+                }
+                raw.push(g.clamp(0.0, 255.0) as u8);
+            }
+        }
+    }
+    let size = format!("{w}x{h}");
+    let mut child = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "gray", "-s", &size, "-r", "10"])
+        .args(["-i", "-", "-pix_fmt", "yuv420p", "-c:v", "libx264", name])
+        .current_dir(dir)
+        .stdin(std::process::Stdio::piped())
+        .spawn()
+        .expect("ffmpeg runs (scripts/setup.sh installs it)");
+    use std::io::Write as _;
+    child.stdin.take().unwrap().write_all(&raw).unwrap();
+    assert!(child.wait().unwrap().success(), "{name}");
+}
+
+#[test]
+fn a_swaying_camera_filming_a_hand_turning_a_box_turns_nowhere() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // With the background still only to the pixel, the tracker followed seed 8's box through a
+    // turn. (It still walks some of these a step or two: see the README's real-footage notes.)
+    let mut turned = Vec::new();
+    for (seed, w, h) in [(1, 640, 480), (2, 640, 480), (4, 640, 480), (7, 320, 240), (8, 480, 360), (9, 480, 360)] {
+        let name = format!("box{seed}.mp4");
+        cup_like(d, &name, seed, w, h);
+        let recs = vti(&["track", &name], b"", d).ok().records();
+        let got = actions(&recs[0]);
+        if count(&got, 2) + count(&got, 3) > 0 {
+            turned.push(format!("seed {seed}, {w}x{h}: {got:?}"));
+        }
+    }
+    assert!(turned.is_empty(), "a still camera turned: {turned:?}");
 }

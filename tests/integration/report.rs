@@ -730,3 +730,56 @@ fn a_batch_folder_gives_its_records_and_failures_and_outputs_are_deterministic()
     let image = images.into_iter().next().unwrap().unwrap().path();
     assert_eq!(std::fs::read(image).unwrap(), b"plain");
 }
+
+#[test]
+fn a_batch_scored_against_its_truth_shows_the_scores_and_picture() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // vti synth writes each tour's true path beside it (VIDEO.gt.json, vti's own format).
+    for (seed, actions) in [("3", "1,1,1,2,2,2,1,1,1"), ("6", "1,1,3,3,3,1,1,1")] {
+        let args = ["synth", "--size", "320x240", "--fps", "10", "--seed", seed, "--actions", actions];
+        vti(&[&args[..], &[&format!("t{seed}.mp4")]].concat(), b"", d).ok();
+    }
+    std::fs::write(d.join("m.csv"), "path,id,truth\nt3.mp4,a,t3.mp4.gt.json\nt6.mp4,b,t6.mp4.gt.json\nt3.mp4,c,missing.txt\n").unwrap();
+    let run = vti(&["batch", "m.csv", "--out", "out"], b"", d);
+    assert!(!run.out.status.success(), "a missing truth fails its video");
+    let failures = std::fs::read_to_string(d.join("out/failures.jsonl")).unwrap();
+    assert!(failures.contains("missing.txt") && failures.lines().count() == 1, "{failures}");
+    let records: Vec<Value> = std::fs::read_to_string(d.join("out/results.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(records.len(), 2);
+    for r in &records {
+        let truth = &r["truth"];
+        assert_eq!(truth["format"], "vti", "{truth}");
+        let s = &truth["score"];
+        // Every tracked frame pairs with a true one, and the tracked path is the true one to
+        // within a few tens of centimetres after alignment, its turn found.
+        assert_eq!(s["pairs"].as_u64().unwrap() as usize, r["camera_path"].as_array().unwrap().len());
+        assert!(s["ate"]["rmse"].as_f64().unwrap() < 0.3, "{}: {s}", r["id"]);
+        // The turns: legs over 45 degrees.
+        let turns = |legs: &Value| -> Vec<f64> {
+            legs.as_array().unwrap().iter().filter_map(Value::as_f64).filter(|l| l.abs() > 45.0).collect()
+        };
+        let (t, e) = (turns(&s["heading"]["truth_legs_deg"]), turns(&s["heading"]["estimate_legs_deg"]));
+        assert!(t.len() == 1 && e.len() == 1 && (t[0] - e[0]).abs() < 30.0, "{}: {t:?} {e:?}", r["id"]);
+        assert!(d.join("out/work").join(truth["plot"].as_str().unwrap()).exists());
+    }
+    vti(&["report", "out", "--out", "rep"], b"", d).ok();
+    let downloads = tempfile::tempdir().unwrap();
+    let browser = Browser::start(downloads.path());
+    let page = d.join("rep/records/a/index.html");
+    browser.goto(&file_url(&page));
+    browser.assert_no_console_errors("records/a");
+    images_resolve(&browser, "records/a");
+    let shown = browser.exec(
+        "const i = document.querySelector('img.truth-plot'); \
+         return [document.getElementById('truth').innerText, i.naturalWidth, \
+                 document.querySelector('table.truth').innerText];",
+    );
+    assert_eq!(shown[0], "Against the truth");
+    assert!(shown[1].as_u64().unwrap() > 500, "{shown}");
+    assert!(shown[2].as_str().unwrap().contains("ATE"), "{shown}");
+}

@@ -45,6 +45,11 @@ const FLOOR_BASELINE: f64 = 0.3;
 /// 1.4–1.5 m/s, and a lower bound (it was 1.2) cut the floor's lengths of such walks short.
 const FASTEST_WALK: f64 = 2.0;
 
+/// The most a camera held or set down to film something in front of it sways (degrees): a
+/// background that moved by no more than this, while other corners moved more, is a still
+/// camera's.
+const STILL_SWAY_DEG: f64 = 2.0;
+
 /// The farthest a camera can have walked in `seconds`: [`FASTEST_WALK`] plus 0.15 m of slack.
 fn farthest(seconds: f64) -> f64 {
     0.15 + FASTEST_WALK * seconds.max(0.0)
@@ -164,7 +169,12 @@ fn fit_rotation(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Rotation3<f64> {
 }
 
 /// The Sampson distance, in pixels, of each bearing pair `a`, `b` from essential matrix `e`.
-fn sampson_errors(c: &Camera, e: &Matrix3<f64>, a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Vec<f64> {
+fn sampson_errors(
+    c: &Camera,
+    e: &Matrix3<f64>,
+    a: &[Vector3<f64>],
+    b: &[Vector3<f64>],
+) -> Vec<f64> {
     a.iter()
         .zip(b)
         .map(|(x, y)| {
@@ -187,7 +197,10 @@ fn gric(errors: &[f64], sigma: f64, dim: f64, params: f64) -> f64 {
     const R: f64 = 4.0; // two views, two image coordinates each
     let n = errors.len() as f64;
     let cap = 2.0 * (R - dim);
-    let fit: f64 = errors.iter().map(|e| (e * e / (sigma * sigma)).min(cap)).sum();
+    let fit: f64 = errors
+        .iter()
+        .map(|e| (e * e / (sigma * sigma)).min(cap))
+        .sum();
     fit + R.ln() * dim * n + (R * n).ln() * params
 }
 
@@ -297,7 +310,13 @@ impl Odometry {
             || turned > self.opts.max_turn_deg
             || (method == Method::Floor && motion.t.norm() > FLOOR_BASELINE)
         {
-            self.start_keyframe(&image, depth, world, t, matches!(method, Method::Floor | Method::Speed))?;
+            self.start_keyframe(
+                &image,
+                depth,
+                world,
+                t,
+                matches!(method, Method::Floor | Method::Speed),
+            )?;
         } else {
             self.previous = image;
         }
@@ -365,7 +384,11 @@ impl Odometry {
         // taken while the camera turns keeps its pitch and roll: a hand-held camera does tilt as
         // it turns, and levelling those keyframes turned real tilts into yaw (40 degrees of it
         // in TUM fr1_rpy).
-        let world = if depth.is_none() && walked { level(&world) } else { world };
+        let world = if depth.is_none() && walked {
+            level(&world)
+        } else {
+            world
+        };
         // A corner's depth, unless it sits on a depth edge (where the corner's 3-D point is
         // ambiguous between the near and the far surface).
         let depth_at = |p: &Point2f| {
@@ -488,37 +511,66 @@ impl Odometry {
         if pairs.len() < 8 {
             return Ok(self.kept(kf));
         }
-        // A camera that stands still while a hand, a box or a person moves in front of it: the
-        // background's corners stay put all over the image, however many corners move.
-        let stayed = self.stayed(&pairs);
-        let still = self.coverage(&pairs, |i| stayed[i]);
-        if still >= 0.5 {
-            return Ok((Motion::identity(), Method::Still));
-        }
         let c = &self.camera;
         let a: Vec<Vector3<f64>> = pairs.iter().map(|p| bearing(c, p.1)).collect();
         let b: Vec<Vector3<f64>> = pairs.iter().map(|p| bearing(c, p.2)).collect();
+        // A camera that stands still while a hand, a box or a person moves in front of it: the
+        // background's corners stay where they were all over the image, however many corners
+        // move. (Only to the pixel: a slow turn or walk moves every corner by a few.)
+        let unmoved = self.unmoved(&pairs);
+        if self.coverage(&pairs, |i| unmoved[i]) >= 0.5 {
+            return Ok((Motion::identity(), Method::Still));
+        }
+        let (sway, stayed) = self.stayed(&pairs, &a, &b);
         let pure = self.pure_rotation(&pairs, &a, &b);
         // The camera's own motion moves the whole background; a motion that fewer parts of the
         // image agree with than stood still is something moving in front of a still camera
         // (the corners on it may be most of the corners).
-        if self.background_disagrees(&pairs, &stayed, &pure.inlier) {
-            return Ok((Motion::identity(), Method::Still));
-        }
+        let against_rotation =
+            self.background_disagrees(&pairs, &stayed, &pure.errors, &pure.inlier);
         if pure.residual < pure.tolerance {
+            if against_rotation {
+                return Ok((sway, Method::Still));
+            }
             return Ok((pure.motion, Method::Rotation));
         }
-        if let Some(found) = self.pnp(kf, &pairs, &pure)? {
-            return Ok(found);
+        if let Some((m, method)) = self.pnp(kf, &pairs, &pure)? {
+            // With depth, where the motion puts every corner is known: a camera orbiting what
+            // it looks at leaves that in place too, and is not a still one.
+            let against = if method == Method::Pnp {
+                let off = self.reprojection_3d(&m, &pairs, &a, |i, _| kf.depth[i]);
+                self.background_disagrees(&pairs, &stayed, &off, &self.agreeing(&off))
+            } else {
+                against_rotation
+            };
+            if against {
+                return Ok((sway, Method::Still));
+            }
+            return Ok((m, method));
         }
-        // Without depth. The floor near the camera shows a walk long before the far view has
+        // Without depth, a walk's corners are no rotation's, and those far ahead, which barely
+        // move, would pass for a still background: before the essential matrix has its say,
+        // only corners that did not move at all count against the rotation.
+        if self.background_disagrees(&pairs, &unmoved, &pure.errors, &pure.inlier) {
+            return Ok((Motion::identity(), Method::Still));
+        }
+        // The floor near the camera shows a walk long before the far view has
         // the parallax the essential matrix needs: measure it there first, with the rotation as
         // found (a walk that is not measured before the next keyframe is lost).
         let all = vec![true; pairs.len()];
-        if let Some(m) = self.floor_translation(kf, &pairs, &all, &pure.motion.r, farthest(t - kf.t))
+        if let Some(m) =
+            self.floor_translation(kf, &pairs, &all, &pure.motion.r, farthest(t - kf.t))
             && m.t.norm() > 0.0
         {
+            if self.floor_disagrees(kf, &m, &pairs, &a, &stayed) {
+                return Ok((sway, Method::Still));
+            }
             return Ok((m, Method::Floor));
+        }
+        // No walk on the floor: a rotation that a still background's corners contradict is a
+        // mover's.
+        if against_rotation {
+            return Ok((sway, Method::Still));
         }
         // Did the camera move, or only turn? The essential matrix against the rotation, by
         // their GRIC: in a hand-held walk around a table the rotation alone fits the tracks to
@@ -534,20 +586,37 @@ impl Odometry {
             if pure.residual < (8.0 * pure.tolerance).max(0.1 * self.median_shift()) {
                 return Ok((pure.motion, Method::Rotation));
             }
+            // (Nor the whole image's shift, when the background stood still: it follows
+            // whatever in view has the most contrast, a cup turned in front of a wall.)
+            if self.background_stays(&pairs, |i| stayed[i]) {
+                return Ok((sway, Method::Still));
+            }
             return Ok(self.kept(kf));
         };
         let sigma = 0.5 * (c.width as f64 / 640.0).max(1.0);
         let se = sampson_errors(c, &mat3(&essential.e)?, &a, &b);
         if gric(&se, sigma, 3.0, 5.0) >= gric(&pure.errors, sigma, 2.0, 3.0) {
+            if against_rotation {
+                return Ok((sway, Method::Still));
+            }
             return Ok((pure.motion, Method::Rotation));
         }
-        if self.background_disagrees(&pairs, &stayed, &essential.inlier) {
-            return Ok((Motion::identity(), Method::Still));
+        let off = self.reprojection(&essential.r, &pairs, &a);
+        if self.background_disagrees(&pairs, &stayed, &off, &essential.inlier) {
+            return Ok((sway, Method::Still));
         }
         if let Some(m) = self.floor(kf, &pairs, &essential, t) {
+            if self.floor_disagrees(kf, &m, &pairs, &a, &stayed) {
+                return Ok((sway, Method::Still));
+            }
             return Ok((m, Method::Floor));
         }
-        self.speed(&a, &b, &pure, &essential)
+        let (m, method) = self.speed(&a, &b, &pure, &essential)?;
+        // A walk at the prior's pace moves the corners low in the view as it moves the floor's.
+        if method == Method::Speed && self.floor_disagrees(kf, &m, &pairs, &a, &stayed) {
+            return Ok((sway, Method::Still));
+        }
+        Ok((m, method))
     }
 
     /// The walking speed the prior assumes ([`prior_pace`] of the paces the floor measured).
@@ -583,21 +652,64 @@ impl Odometry {
         }
     }
 
-    /// Which tracks stayed where they were in the keyframe (to within a pixel); none unless 8
-    /// or more did. When they cover half of the image's grid cells or more the camera stood
-    /// still: one that turns or walks moves every corner but those near the point it heads
-    /// for, which fill a cell or four of the sixteen, while something moving in front of a
-    /// still camera moves only the corners on it.
-    fn stayed(&self, pairs: &[Pair]) -> Vec<bool> {
+    /// Which tracks are where they were in the keyframe, to the pixel; none unless 8 or more
+    /// are. When they cover half of the image's grid cells or more the camera stood still: one
+    /// that turns or walks moves every corner but those near the point it heads for, which
+    /// fill a cell or four of the sixteen, while something moving in front of a still camera
+    /// moves only the corners on it.
+    fn unmoved(&self, pairs: &[Pair]) -> Vec<bool> {
         let tol = (self.camera.width as f64 / 640.0).max(1.0);
-        let stayed: Vec<bool> = pairs
+        let unmoved: Vec<bool> = pairs
             .iter()
             .map(|(_, a, b)| (((a.x - b.x) as f64).hypot((a.y - b.y) as f64)) < tol)
             .collect();
-        if stayed.iter().filter(|&&s| s).count() < 8 {
+        if unmoved.iter().filter(|&&s| s).count() < 8 {
             return vec![false; pairs.len()];
         }
-        stayed
+        unmoved
+    }
+
+    /// Which tracks stayed where they were in the keyframe up to the sway of a camera held or
+    /// set down to film something (a rotation of a degree or two, found by consensus among the
+    /// tracks that moved that little), and that sway; none unless 8 or more did. These are
+    /// the background a motion that only a mover's corners agree with must leave in place:
+    /// to the pixel, the half-degree nod of the camera filming a hand turning a cup took the
+    /// cup's turn for the camera's.
+    fn stayed(
+        &self,
+        pairs: &[Pair],
+        a: &[Vector3<f64>],
+        b: &[Vector3<f64>],
+    ) -> (Motion, Vec<bool>) {
+        let agree = self.agree_px();
+        // The stillest group first: a hand that moves slowly must not pass for the sway.
+        for degrees in [0.5, 1.0, STILL_SWAY_DEG] {
+            let reach = self.camera.fx * f64::to_radians(degrees).tan();
+            let near: Vec<usize> = (0..pairs.len())
+                .filter(|&i| {
+                    let (_, p, q) = pairs[i];
+                    (((p.x - q.x) as f64).hypot((p.y - q.y) as f64)) < reach
+                })
+                .collect();
+            if near.len() < 8 {
+                continue;
+            }
+            let pick = |v: &[Vector3<f64>]| near.iter().map(|&i| v[i]).collect::<Vec<_>>();
+            let subset: Vec<Pair> = near.iter().map(|&i| pairs[i]).collect();
+            let sway = self.pure_rotation(&subset, &pick(a), &pick(b)).motion;
+            if turn_deg(&sway.r) > degrees {
+                continue;
+            }
+            let stayed: Vec<bool> = self
+                .reprojection(&sway.r, pairs, a)
+                .iter()
+                .map(|&e| e < agree)
+                .collect();
+            if stayed.iter().filter(|&&s| s).count() >= 8 {
+                return (sway, stayed);
+            }
+        }
+        (Motion::identity(), vec![false; pairs.len()])
     }
 
     /// Whether a camera motion that the tracks `inlier` agree with is contradicted by the
@@ -607,9 +719,45 @@ impl Odometry {
     /// still camera agree with leaves the rest of the image where it was (the corners on the
     /// mover may be most of the corners). Corners that stay put near where a walking camera
     /// heads agree with its motion, and do not count against it.
-    fn background_disagrees(&self, pairs: &[Pair], stayed: &[bool], inlier: &[bool]) -> bool {
+    fn background_disagrees(
+        &self,
+        pairs: &[Pair],
+        stayed: &[bool],
+        off: &[f64],
+        inlier: &[bool],
+    ) -> bool {
+        // A motion that leaves the background about where it is (a slow turn, the sway itself)
+        // is not contradicted by it, whatever its inliers: `off` is how far (pixels) each track
+        // is from where the motion puts it (by its rotation alone where depth is unknown).
+        let agree = self.agree_px();
+        let background = (0..pairs.len())
+            .filter(|&i| stayed[i])
+            .map(|i| off[i])
+            .collect();
+        if median(background).is_none_or(|d| d < 3.0 * agree) {
+            return false;
+        }
         let against = self.coverage(pairs, |i| stayed[i] && !inlier[i]);
-        against >= 0.25 || against > self.coverage(pairs, |i| inlier[i])
+        if against >= 0.25 || against > self.coverage(pairs, |i| inlier[i]) {
+            return true;
+        }
+        self.background_stays(pairs, |i| stayed[i] && !inlier[i])
+    }
+
+    /// Whether the tracks `pick` picks out could be a still camera's background that shows
+    /// only a few marks on a plain wall around a mover filling the middle of the view: a dozen
+    /// corners or more, three or more in each of two cells or more, outside the four middle
+    /// cells. (Those are where a camera walking ahead heads, whose corners barely move: in a
+    /// synthetic walk they passed for a background and cut its distance short.)
+    fn background_stays(&self, pairs: &[Pair], pick: impl Fn(usize) -> bool) -> bool {
+        let mut cells = [0usize; 16];
+        for (i, p) in pairs.iter().enumerate() {
+            cells[self.cell(p.1)] += pick(i) as usize;
+        }
+        for middle in [5, 6, 9, 10] {
+            cells[middle] = 0;
+        }
+        cells.iter().sum::<usize>() >= 12 && cells.iter().filter(|&&n| n >= 3).count() >= 2
     }
 
     /// The keyframe's corners still tracked: (index, where in the keyframe, where now), where
@@ -635,6 +783,75 @@ impl Odometry {
         (self.last.inverse().then(&kf.world), Method::Kept)
     }
 
+    /// How far (pixels) each track is from where rotation `r` takes its keyframe bearing `a`.
+    fn reprojection(&self, r: &Rotation3<f64>, pairs: &[Pair], a: &[Vector3<f64>]) -> Vec<f64> {
+        let c = &self.camera;
+        a.iter()
+            .zip(pairs)
+            .map(|(x, p)| {
+                let y = r * x;
+                let (u, v) = (c.cx + c.fx * y.x / y.z, c.cy + c.fy * y.y / y.z);
+                (u - p.2.x as f64).hypot(v - p.2.y as f64)
+            })
+            .collect()
+    }
+
+    /// How far (pixels) each track is from where motion `m` takes its keyframe corner: its
+    /// 3-D point where the keyframe has its depth, else its bearing turned by `m`'s rotation.
+    fn reprojection_3d(
+        &self,
+        m: &Motion,
+        pairs: &[Pair],
+        a: &[Vector3<f64>],
+        depth: impl Fn(usize, &Vector3<f64>) -> Option<f64>,
+    ) -> Vec<f64> {
+        let c = &self.camera;
+        pairs
+            .iter()
+            .zip(a)
+            .map(|(p, x)| {
+                let y = match depth(p.0, x) {
+                    Some(d) => m.r * (x * d) + m.t,
+                    None => m.r * x,
+                };
+                let (u, v) = (c.cx + c.fx * y.x / y.z, c.cy + c.fy * y.y / y.z);
+                (u - p.2.x as f64).hypot(v - p.2.y as f64)
+            })
+            .collect()
+    }
+
+    /// How near (pixels) a track must be to where a motion puts it to agree with it.
+    fn agree_px(&self) -> f64 {
+        2.0 * (self.camera.width as f64 / 640.0).max(1.0)
+    }
+
+    /// Which tracks agree with a motion, given how far (`off`, pixels) each is from where the
+    /// motion puts it.
+    fn agreeing(&self, off: &[f64]) -> Vec<bool> {
+        off.iter().map(|&e| e < self.agree_px()).collect()
+    }
+
+    /// Whether a walk `m` the floor measured is contradicted by the still background: it puts
+    /// the corners below the horizon on the floor, `eye_height` below the keyframe's camera,
+    /// and turns the others. A hand moving a cup low in front of a still camera has a floor's
+    /// parallax; the marks on the wall behind it do not.
+    fn floor_disagrees(
+        &self,
+        kf: &Keyframe,
+        m: &Motion,
+        pairs: &[Pair],
+        a: &[Vector3<f64>],
+        stayed: &[bool],
+    ) -> bool {
+        let down = kf.world.r.inverse() * Vector3::new(0.0, 1.0, 0.0);
+        let h = self.opts.eye_height;
+        let off = self.reprojection_3d(m, pairs, a, |_, x| {
+            let below = x.dot(&down);
+            (below > 0.15 * x.norm()).then(|| h / below)
+        });
+        self.background_disagrees(pairs, stayed, &off, &self.agreeing(&off))
+    }
+
     /// The rotation that best explains the tracks (bearings `a` to `b`) on its own, and its
     /// median reprojection error.
     fn pure_rotation(
@@ -648,17 +865,8 @@ impl Odometry {
         // (rotations through two corners at a time, the one most corners agree with, refitted
         // on those), since some tracks slip or stick in a fast turn and would drag a
         // least-squares fit towards no turn at all.
-        let reprojection = |r: &Rotation3<f64>| -> Vec<f64> {
-            a.iter()
-                .zip(pairs)
-                .map(|(x, p)| {
-                    let y = r * x;
-                    let (u, v) = (c.cx + c.fx * y.x / y.z, c.cy + c.fy * y.y / y.z);
-                    (u - p.2.x as f64).hypot(v - p.2.y as f64)
-                })
-                .collect()
-        };
-        let agree = 2.0 * (c.width as f64 / 640.0).max(1.0);
+        let reprojection = |r: &Rotation3<f64>| self.reprojection(r, pairs, a);
+        let agree = self.agree_px();
         let half = a.len() / 2;
         let mut best = (fit_rotation(a, b), 0);
         for i in (0..half).step_by((half / 40).max(1)) {
@@ -828,7 +1036,8 @@ impl Odometry {
         // epipolar geometry explains the corners clearly better than the rotation alone does,
         // and the rotation leaves more than a few pixels unexplained (tracking errors grow with
         // how far corners moved, so a fast turn or a shaking hand needs more parallax).
-        let sampson = median(sampson_errors(&self.camera, &mat3(&essential.e)?, a, b)).unwrap_or(0.0);
+        let sampson =
+            median(sampson_errors(&self.camera, &mat3(&essential.e)?, a, b)).unwrap_or(0.0);
         if pure.residual < 3.0 * sampson + pure.tolerance
             || pure.residual < (4.0 * pure.tolerance).max(0.1 * self.median_shift())
         {
