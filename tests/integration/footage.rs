@@ -415,8 +415,12 @@ fn cup_like(dir: &Path, name: &str, seed: u64, w: usize, h: usize) {
             for x in 0..w {
                 let (px, py) = (x as f64 - sx, y as f64 - sy);
                 let mut g = 200.0 + 10.0 * py / hf - 5.0 * px / wf;
+                // (Each mark out to 5 of its radii: beyond, it darkens by less than 1e-3.)
                 for [mx, my, r, dark] in &marks {
-                    g -= dark * (-((px - mx).powi(2) + (py - my).powi(2)) / (2.0 * r * r)).exp();
+                    let d2 = (px - mx).powi(2) + (py - my).powi(2);
+                    if d2 < 25.0 * r * r {
+                        g -= dark * (-d2 / (2.0 * r * r)).exp();
+                    }
                 }
                 let u = ((px - cx) * turn.cos() + (py - cy) * turn.sin()) / scale;
                 let v = (-(px - cx) * turn.sin() + (py - cy) * turn.cos()) / scale;
