@@ -785,15 +785,11 @@ impl Odometry {
 
     /// How far (pixels) each track is from where rotation `r` takes its keyframe bearing `a`.
     fn reprojection(&self, r: &Rotation3<f64>, pairs: &[Pair], a: &[Vector3<f64>]) -> Vec<f64> {
-        let c = &self.camera;
-        a.iter()
-            .zip(pairs)
-            .map(|(x, p)| {
-                let y = r * x;
-                let (u, v) = (c.cx + c.fx * y.x / y.z, c.cy + c.fy * y.y / y.z);
-                (u - p.2.x as f64).hypot(v - p.2.y as f64)
-            })
-            .collect()
+        let turn = Motion {
+            r: *r,
+            t: Vector3::zeros(),
+        };
+        self.reprojection_3d(&turn, pairs, a, |_, _| None)
     }
 
     /// How far (pixels) each track is from where motion `m` takes its keyframe corner: its
