@@ -13,7 +13,10 @@
 //! changed, the frames did not. `tour.jsonl` and `tour.files.sha256` were written again when the
 //! odometry began to choose between a turn and a walk by GRIC and to keep a turning camera's
 //! pitch and roll (issue 32): poses moved by a millimetre or less, one keyframe's prompt with
-//! them; the events and the instruction stayed.
+//! them; the events and the instruction stayed. They were written again when steps at the
+//! walking-speed prior's pace began to be taken in any direction and at the keyframe's height
+//! (issue 32): the path's height, which climbed 0.14 m, stays at the floor's, and with it the
+//! events' `rise_m` and one keyframe's prompt; the events' steps and the instruction stayed.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

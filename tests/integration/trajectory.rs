@@ -281,9 +281,13 @@ fn real_footage_keeps_its_heading_from_the_video_alone() {
     for (e, t) in est.iter().zip(&truth) {
         assert!(e.signum() == t.signum() && (e - t).abs() <= 30.0, "{h}");
     }
-    // 7-Scenes: a hand-held walk around a table.
+    // 7-Scenes: a hand-held walk around a table, mostly sideways: its steps are taken at the
+    // walking pace in the essential matrix's direction (with only the steps ahead, its path was
+    // 0.50 m from the truth, a point 0.61 m).
     let s = track_real(d, "7scenes-tsdf-fusion-1000", &["--intrinsics", "585,585,320,240"], None);
     assert!(s["heading"]["final_deg"].as_f64().unwrap().abs() <= 5.0, "{}", s["heading"]);
+    assert!(s["heading"]["error_deg"]["median"].as_f64().unwrap() <= 3.0, "{}", s["heading"]);
+    assert!(s["ate"]["rmse"].as_f64().unwrap() <= 0.3, "{}", s["ate"]);
 }
 
 #[cfg_attr(

@@ -50,6 +50,13 @@ const FASTEST_WALK: f64 = 2.0;
 /// camera's.
 const STILL_SWAY_DEG: f64 = 2.0;
 
+/// Whether motion `m` (keyframe to current) moved the camera mostly along its view axis: a
+/// walk ahead, rather than a hand-held camera's step sideways, up or back.
+fn ahead(m: &Motion) -> bool {
+    let centre = -(m.r.inverse() * m.t);
+    centre.z >= 0.8 * centre.norm()
+}
+
 /// The farthest a camera can have walked in `seconds`: [`FASTEST_WALK`] plus 0.15 m of slack.
 fn farthest(seconds: f64) -> f64 {
     0.15 + FASTEST_WALK * seconds.max(0.0)
@@ -276,6 +283,13 @@ impl Odometry {
             .map_or(Motion::identity(), |k| k.world);
         // `motion` takes keyframe coordinates to current ones; the camera's pose is the inverse.
         let mut world = kf_world.then(&motion.inverse());
+        // Without depth, a rotation is all the tracks show until they have the parallax to show
+        // a step as well: it keeps the position reached, rather than undoing a step measured
+        // from this keyframe a frame or two before.
+        if depth.is_none() && method == Method::Rotation {
+            world.t = self.last.t;
+            motion = world.inverse().then(&kf_world);
+        }
         if method == Method::Kept || !self.plausible(&motion, method, t) {
             // Too few corners, or a degenerate fit (RANSAC on too few or badly spread ones):
             // turn by the whole image's shift if it has one (a plain wall in a turn), keep the
@@ -315,7 +329,8 @@ impl Odometry {
                 depth,
                 world,
                 t,
-                matches!(method, Method::Floor | Method::Speed),
+                // (A hand-held camera's step sideways or back is no walk: it keeps its tilt.)
+                method == Method::Floor || (method == Method::Speed && ahead(&motion)),
             )?;
         } else {
             self.previous = image;
@@ -611,9 +626,18 @@ impl Odometry {
             }
             return Ok((m, Method::Floor));
         }
-        let (m, method) = self.speed(&a, &b, &pure, &essential)?;
-        // A walk at the prior's pace moves the corners low in the view as it moves the floor's.
-        if method == Method::Speed && self.floor_disagrees(kf, &m, &pairs, &a, &stayed) {
+        let (m, method) = self.speed(kf, &a, &b, &pure, &essential)?;
+        // A walk ahead at the prior's pace moves the corners low in the view as it moves the
+        // floor's. A step sideways or back moves every corner: a crate crossing a still
+        // camera's view passes for one, the background that stayed put to the pixel taken for
+        // one at infinity, and that background contradicts it.
+        if method == Method::Speed
+            && if ahead(&m) {
+                self.floor_disagrees(kf, &m, &pairs, &a, &stayed)
+            } else {
+                self.background_stays(&pairs, |i| unmoved[i])
+            }
+        {
             return Ok((sway, Method::Still));
         }
         Ok((m, method))
@@ -1019,16 +1043,17 @@ impl Odometry {
         self.floor_translation(kf, pairs, &essential.inlier, &essential.r, longest)
     }
 
-    /// The essential matrix's motion scaled by the walking-speed prior; its rotation alone when
-    /// the camera did not clearly walk ahead.
+    /// The essential matrix's motion scaled by the walking-speed prior, at the keyframe's
+    /// height; its rotation alone when the camera did not clearly move.
     fn speed(
         &self,
+        kf: &Keyframe,
         a: &[Vector3<f64>],
         b: &[Vector3<f64>],
         pure: &PureRotation,
         essential: &Essential,
     ) -> Result<(Motion, Method), VoError> {
-        // No floor to check the translation against: a walk at the prior's pace only if the
+        // No floor to check the translation against: a step at the prior's pace only if the
         // epipolar geometry explains the corners clearly better than the rotation alone does,
         // and the rotation leaves more than a few pixels unexplained (tracking errors grow with
         // how far corners moved, so a fast turn or a shaking hand needs more parallax).
@@ -1039,16 +1064,15 @@ impl Odometry {
         {
             return Ok((essential.scaled(0.0), Method::Rotation));
         }
-        // The prior is a walking speed: it scales walking ahead, not the jitter of a hand-held
-        // camera, whose tiny translations point anywhere (the camera centre moves by −Rᵀt).
-        let centre = -(essential.r.inverse() * essential.dir);
-        if centre.z < 0.8 * centre.norm() {
-            return Ok((essential.scaled(0.0), Method::Rotation));
-        }
-        Ok((
-            essential.scaled(self.walking_speed() * self.moving),
-            Method::Speed,
-        ))
+        // In whichever direction the essential matrix gives: a hand-held camera steps sideways
+        // and back as often as ahead (7-Scenes' camera, circling a table, mostly sideways; taking
+        // only the steps ahead left its path no closer to the truth than a point is). The pace
+        // is a walk's along the floor, so the step keeps the keyframe's height: a hand's rise
+        // and fall at that pace made the path climb 0.3 m in ten seconds.
+        let m = essential.scaled(self.walking_speed() * self.moving);
+        let mut world = kf.world.then(&m.inverse());
+        world.t.y = kf.world.t.y;
+        Ok((world.inverse().then(&kf.world), Method::Speed))
     }
 
     /// The motion (OpenCV: x_current = R x_keyframe + t, metres) that carries the corners on
@@ -1542,5 +1566,41 @@ mod synthetic {
             "{:?}",
             e.pose.t
         );
+    }
+
+    /// A hand-held camera stepping sideways (left or right, 0.2–0.4 m/s) is tracked in the
+    /// direction it stepped, not taken for one turning on the spot: in 7 of these 10 rooms (in 2
+    /// when only steps ahead were taken). Not yet in every room: where the walls are far, the floor's fit, which
+    /// comes first, can take the step for a turn and a step ahead; and the heading still takes
+    /// up part of the step (degrees to tens of degrees), so only the direction is held here.
+    #[test]
+    fn a_camera_stepping_sideways_moves_sideways() {
+        use crate::geometry::{Pose, forward_xz};
+        let seconds = 3.0;
+        let mut wrong = Vec::new();
+        for seed in 1..=10u64 {
+            let speed = [0.3, -0.25, 0.4, -0.2, 0.35][seed as usize % 5];
+            let t = tour(&[1], seed);
+            let start = t.frames[0].pose;
+            let y0 = start.yaw();
+            // Right of the start's heading, on the floor plane.
+            let right = forward_xz(y0 - std::f64::consts::FRAC_PI_2);
+            let mut vo = Odometry::new(t.spec.camera, Options::default()).unwrap();
+            let mut last = None;
+            for k in 0..=(10.0 * seconds) as usize {
+                let s = k as f64 / 10.0;
+                let (dx, dz) = (right[0] * speed * s, right[1] * speed * s);
+                let pose = Pose::from_yaw([start.t[0] + dx, start.t[1], start.t[2] + dz], y0);
+                let v = crate::synth::render(&t.layout, &t.spec.camera, &pose, t.spec.eye_height);
+                last = Some(vo.push(&v.rgb, None, s).unwrap());
+            }
+            let e = last.unwrap();
+            // In the first frame's axes: x to the right, z backwards.
+            let (x, z) = (e.pose.t[0] * speed.signum(), e.pose.t[2]);
+            if !(x > 0.25 * speed.abs() * seconds && z.atan2(x).to_degrees().abs() < 30.0) {
+                wrong.push(format!("seed {seed}: {:+.2} m to the right tracked at ({:+.2}, {z:+.2})", speed * seconds, e.pose.t[0]));
+            }
+        }
+        assert!(wrong.len() <= 3, "{wrong:?}");
     }
 }
