@@ -43,6 +43,8 @@ pub struct Truth {
     pub path: PathBuf,
     /// Its layout.
     pub format: Format,
+    /// The up direction in its world, where its mean up is not (`truth_up`: TUM's is +z).
+    pub up: Option<[f64; 3]>,
 }
 
 /// The items of `inputs`: folders (every video below them), manifests (`.csv` or `.jsonl`) and
@@ -153,9 +155,9 @@ fn glob(pattern: &Path) -> Result<Vec<Item>> {
 
 /// A manifest: CSV with a header (`path` and any of `id`, `fov`, `intrinsics` as
 /// "fx fy cx cy", `distortion` as "k1 k2 p1 p2 [k3]" or, with `camera` fisheye, "k1 k2 k3 k4",
-/// `eye_height`, `start`, `end`, `truth` with `truth_format`, a ground-truth path to score the
-/// tracked one against) or JSON Lines with those keys (`intrinsics` and `distortion` lists of
-/// numbers). Relative paths are relative to the manifest's folder.
+/// `eye_height`, `start`, `end`, `truth` with `truth_format` and `truth_up` as "x y z", a
+/// ground-truth path to score the tracked one against) or JSON Lines with those keys
+/// (`intrinsics`, `distortion` and `truth_up` lists of numbers). Relative paths are relative to the manifest's folder.
 pub fn manifest(path: &Path) -> Result<Vec<Item>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let base = path.parent().unwrap_or(Path::new(""));
@@ -221,7 +223,7 @@ pub fn manifest(path: &Path) -> Result<Vec<Item>> {
 
 /// One manifest row as an item.
 fn item_of(row: &BTreeMap<String, Value>, base: &Path) -> std::result::Result<Item, String> {
-    const KEYS: [&str; 11] = [
+    const KEYS: [&str; 12] = [
         "path",
         "id",
         "fov",
@@ -233,6 +235,7 @@ fn item_of(row: &BTreeMap<String, Value>, base: &Path) -> std::result::Result<It
         "end",
         "truth",
         "truth_format",
+        "truth_up",
     ];
     if let Some(k) = row.keys().find(|k| !KEYS.contains(&k.as_str())) {
         return Err(format!("unknown column {k:?} (known: {})", KEYS.join(", ")));
@@ -291,6 +294,16 @@ fn item_of(row: &BTreeMap<String, Value>, base: &Path) -> std::result::Result<It
         (None, _) => None,
         (Some(k), model) => Some(Lens::new(model.unwrap_or_default(), &k).map_err(|e| format!("distortion: {e}"))?),
     };
+    let up = match numbers("truth_up", "three numbers x y z")? {
+        None => None,
+        Some(v) => {
+            let up = <[f64; 3]>::try_from(v).map_err(|_| "truth_up: three numbers x y z".to_string())?;
+            if up.iter().map(|x| x * x).sum::<f64>() < 1e-12 {
+                return Err("truth_up: a direction, not zero".into());
+            }
+            Some(up)
+        }
+    };
     let truth = match (row.get("truth"), row.get("truth_format")) {
         (None | Some(Value::Null), None | Some(Value::Null)) => None,
         (Some(Value::String(p)), format) => {
@@ -302,11 +315,14 @@ fn item_of(row: &BTreeMap<String, Value>, base: &Path) -> std::result::Result<It
                 })?,
                 Some(v) => return Err(format!("truth_format {v}: tum, csv, kitti, seven-scenes or vti")),
             };
-            Some(Truth { path, format })
+            Some(Truth { path, format, up })
         }
         (None | Some(Value::Null), Some(_)) => return Err("truth_format without a truth".into()),
         (Some(v), _) => return Err(format!("truth {v} is not a path")),
     };
+    if truth.is_none() && up.is_some() {
+        return Err("truth_up without a truth".into());
+    }
     let (start, end) = (number("start")?, number("end")?);
     if let (Some(s), Some(e)) = (start, end) {
         if e <= s {
@@ -378,9 +394,10 @@ mod tests {
         );
         assert_eq!(items[1].lens, Some(Lens::Fisheye { k: [0.05, -0.01, 0.002, 0.0] }));
         assert_eq!(items[2].lens, None);
-        std::fs::write(&csv, "path,truth,truth_format\na.mp4,a.csv,\nb.mp4,b.txt,kitti\nc.mp4,c.txt,\n").unwrap();
+        std::fs::write(&csv, "path,truth,truth_format,truth_up\na.mp4,a.csv,,\nb.mp4,b.txt,kitti,\nc.mp4,c.txt,,0 0 1\n").unwrap();
         let truth: Vec<_> = manifest(&csv).unwrap().into_iter().map(|i| i.truth.unwrap()).collect();
         assert_eq!((truth[0].format, truth[1].format, truth[2].format), (Format::Csv, Format::Kitti, Format::Tum));
+        assert_eq!((truth[0].up, truth[2].up), (None, Some([0.0, 0.0, 1.0])));
         assert_eq!(truth[0].path, dir.path().join("a.csv"));
         std::fs::write(&jsonl, "{\"path\": \"c.mp4\", \"distortion\": [0.1, -0.2, 0, 0]}\n").unwrap();
         assert_eq!(
@@ -394,6 +411,9 @@ mod tests {
             ("path,camera\nx.mp4,fisheye\n", "needs its distortion"),
             ("path,truth,truth_format\nx.mp4,gt.txt,evo\n", "truth_format \"evo\""),
             ("path,truth_format\nx.mp4,tum\n", "without a truth"),
+            ("path,truth_up\nx.mp4,0 0 1\n", "truth_up without a truth"),
+            ("path,truth,truth_up\nx.mp4,gt.txt,0 1\n", "three numbers"),
+            ("path,truth,truth_up\nx.mp4,gt.txt,0 0 0\n", "not zero"),
             ("path,distortion,camera\nx.mp4,0.1 0 0 0,spherical\n", "pinhole or fisheye"),
             ("path,fov\nx.mp4,wide\n", "not a number"),
             ("path,start,end\nx.mp4,5,2\n", "not after start"),

@@ -148,7 +148,7 @@ fn read_truth(truth: &Truth) -> std::result::Result<trajectory::Trajectory, Stri
 
 /// A segment's tracked path scored against the truth as `vti eval trajectory` does by default
 /// (Sim(3) alignment, since a monocular path has no scale of its own; RPE over a second; the
-/// heading about the truth's mean up), its picture written into `workdir` (`truth/ID.png`):
+/// heading about the truth's `up`, else its mean up), its picture written into `workdir` (`truth/ID.png`):
 /// `{path, format, plot, score}` for the record's `truth`.
 fn against_truth(
     id: &str,
@@ -165,7 +165,7 @@ fn against_truth(
         offset: 0.0,
         delta: 1.0,
         delta_unit: trajectory::DeltaUnit::Seconds,
-        up: None,
+        up: truth.up.map(nalgebra::Vector3::from),
     };
     let unusable = |message: String| Error::Unusable {
         id: id.into(),

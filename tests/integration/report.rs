@@ -740,7 +740,7 @@ fn a_batch_scored_against_its_truth_shows_the_scores_and_picture() {
         let args = ["synth", "--size", "320x240", "--fps", "10", "--seed", seed, "--actions", actions];
         vti(&[&args[..], &[&format!("t{seed}.mp4")]].concat(), b"", d).ok();
     }
-    std::fs::write(d.join("m.csv"), "path,id,truth\nt3.mp4,a,t3.mp4.gt.json\nt6.mp4,b,t6.mp4.gt.json\nt3.mp4,c,missing.txt\n").unwrap();
+    std::fs::write(d.join("m.csv"), "path,id,truth,truth_up\nt3.mp4,a,t3.mp4.gt.json,\nt6.mp4,b,t6.mp4.gt.json,0 -1 0\nt3.mp4,c,missing.txt,\n").unwrap();
     let run = vti(&["batch", "m.csv", "--out", "out"], b"", d);
     assert!(!run.out.status.success(), "a missing truth fails its video");
     let failures = std::fs::read_to_string(d.join("out/failures.jsonl")).unwrap();
@@ -765,6 +765,11 @@ fn a_batch_scored_against_its_truth_shows_the_scores_and_picture() {
         };
         let (t, e) = (turns(&s["heading"]["truth_legs_deg"]), turns(&s["heading"]["estimate_legs_deg"]));
         assert!(t.len() == 1 && e.len() == 1 && (t[0] - e[0]).abs() < 30.0, "{}: {t:?} {e:?}", r["id"]);
+        // b's right turn, about the up its manifest row gives (downwards), is a turn to the left.
+        if r["id"] == "b" {
+            assert_eq!(s["heading"]["up"], serde_json::json!([0.0, -1.0, 0.0]));
+            assert!(t[0] > 0.0, "{t:?}");
+        }
         assert!(d.join("out/work").join(truth["plot"].as_str().unwrap()).exists());
     }
     vti(&["report", "out", "--out", "rep"], b"", d).ok();
