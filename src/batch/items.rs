@@ -157,7 +157,8 @@ fn glob(pattern: &Path) -> Result<Vec<Item>> {
 /// "fx fy cx cy", `distortion` as "k1 k2 p1 p2 [k3]" or, with `camera` fisheye, "k1 k2 k3 k4",
 /// `eye_height`, `start`, `end`, `truth` with `truth_format` and `truth_up` as "x y z", a
 /// ground-truth path to score the tracked one against) or JSON Lines with those keys
-/// (`intrinsics`, `distortion` and `truth_up` lists of numbers). Relative paths are relative to the manifest's folder.
+/// (`intrinsics`, `distortion` and `truth_up` lists of numbers). Relative paths are relative to
+/// the manifest's folder.
 pub fn manifest(path: &Path) -> Result<Vec<Item>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let base = path.parent().unwrap_or(Path::new(""));

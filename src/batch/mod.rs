@@ -141,15 +141,15 @@ fn run_item(
 fn read_truth(truth: &Truth) -> std::result::Result<trajectory::Trajectory, String> {
     // KITTI and 7-Scenes poses carry no times: their frames are taken at 30 per second.
     let mut gt = trajectory::read(&truth.path, truth.format, 30.0).map_err(|e| format!("truth: {e}"))?;
-    let t0 = gt.t[0];
+    let t0 = gt.t.first().copied().unwrap_or(0.0);
     gt.t.iter_mut().for_each(|t| *t -= t0);
     Ok(gt)
 }
 
 /// A segment's tracked path scored against the truth as `vti eval trajectory` does by default
 /// (Sim(3) alignment, since a monocular path has no scale of its own; RPE over a second; the
-/// heading about the truth's `up`, else its mean up), its picture written into `workdir` (`truth/ID.png`):
-/// `{path, format, plot, score}` for the record's `truth`.
+/// heading about the truth's `up`, else its mean up), its picture written into `workdir`
+/// (`truth/ID.png`): `{path, format, plot, score}` for the record's `truth`.
 fn against_truth(
     id: &str,
     frames: &[track::TrackedFrame],

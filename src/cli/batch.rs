@@ -14,8 +14,9 @@ Runs `vti video` over many videos: every video below a folder, the files a glob 
 'tours/*.mp4'), or a manifest (.csv with a header, or .jsonl) of paths with optional per-video
 id, fov, intrinsics (\"fx fy cx cy\"), distortion (\"k1 k2 p1 p2 [k3]\", OpenCV's
 radial-tangential model, or \"k1 k2 k3 k4\" with camera fisheye), eye_height, start and end
-(seconds), and truth (a ground-truth camera path, truth_format tum, csv, kitti, seven-scenes or vti,
-truth_up \"x y z\" where the truth's mean up is not its up, e.g. \"0 0 1\" for TUM's: each record then carries its scores against it and their picture, which `vti report` shows).
+(seconds), and truth (a ground-truth camera path; truth_format tum, csv, kitti, seven-scenes or
+vti; truth_up \"x y z\" where the truth's mean up is not its up, e.g. \"0 0 1\" for TUM's): each
+record then carries its scores against it and their picture, which `vti report` shows.
 Relative manifest paths are relative to the manifest.
 
 --shard I/N takes the I-th of N shares (counted from 1; by a hash of each video's id, so adding

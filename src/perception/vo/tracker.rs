@@ -176,12 +176,7 @@ fn fit_rotation(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Rotation3<f64> {
 }
 
 /// The Sampson distance, in pixels, of each bearing pair `a`, `b` from essential matrix `e`.
-fn sampson_errors(
-    c: &Camera,
-    e: &Matrix3<f64>,
-    a: &[Vector3<f64>],
-    b: &[Vector3<f64>],
-) -> Vec<f64> {
+fn sampson_errors(c: &Camera, e: &Matrix3<f64>, a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Vec<f64> {
     a.iter()
         .zip(b)
         .map(|(x, y)| {
@@ -204,10 +199,7 @@ fn gric(errors: &[f64], sigma: f64, dim: f64, params: f64) -> f64 {
     const R: f64 = 4.0; // two views, two image coordinates each
     let n = errors.len() as f64;
     let cap = 2.0 * (R - dim);
-    let fit: f64 = errors
-        .iter()
-        .map(|e| (e * e / (sigma * sigma)).min(cap))
-        .sum();
+    let fit: f64 = errors.iter().map(|e| (e * e / (sigma * sigma)).min(cap)).sum();
     fit + R.ln() * dim * n + (R * n).ln() * params
 }
 
@@ -399,11 +391,7 @@ impl Odometry {
         // taken while the camera turns keeps its pitch and roll: a hand-held camera does tilt as
         // it turns, and levelling those keyframes turned real tilts into yaw (40 degrees of it
         // in TUM fr1_rpy).
-        let world = if depth.is_none() && walked {
-            level(&world)
-        } else {
-            world
-        };
+        let world = if depth.is_none() && walked { level(&world) } else { world };
         // A corner's depth, unless it sits on a depth edge (where the corner's 3-D point is
         // ambiguous between the near and the far surface).
         let depth_at = |p: &Point2f| {
@@ -705,7 +693,6 @@ impl Odometry {
         a: &[Vector3<f64>],
         b: &[Vector3<f64>],
     ) -> (Motion, Vec<bool>) {
-        let agree = self.agree_px();
         // The stillest group first: a hand that moves slowly must not pass for the sway.
         for degrees in [0.5, 1.0, STILL_SWAY_DEG] {
             let reach = self.camera.fx * f64::to_radians(degrees).tan();
@@ -724,11 +711,7 @@ impl Odometry {
             if turn_deg(&sway.r) > degrees {
                 continue;
             }
-            let stayed: Vec<bool> = self
-                .reprojection(&sway.r, pairs, a)
-                .iter()
-                .map(|&e| e < agree)
-                .collect();
+            let stayed = self.agreeing(&self.reprojection(&sway.r, pairs, a));
             if stayed.iter().filter(|&&s| s).count() >= 8 {
                 return (sway, stayed);
             }
@@ -905,7 +888,7 @@ impl Odometry {
             best.0
         };
         let errors = reprojection(&r);
-        let inlier = errors.iter().map(|&e| e < agree).collect();
+        let inlier = self.agreeing(&errors);
         let residual = median(errors.clone()).unwrap_or(f64::INFINITY);
         let tolerance = 0.75 * (c.width as f64 / 640.0).max(1.0);
         PureRotation {
