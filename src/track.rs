@@ -265,22 +265,26 @@ pub fn track_segments(
     };
     let depth_folder = opts.depth.folder(video);
     let mut scaling = opts.folder_kind.map(|k| Scaling::new(k, opts.odometry.eye_height));
-    let mut cuts = CutDetector::new();
     let mut ignored = Vec::new();
     let mut done: Vec<Segment> = Vec::new();
     let mut current = Segment {
         frames: Vec::new(),
         cut_before: false,
     };
-    for frame in reader.decode_ahead(8)? {
-        let frame = frame?;
-        if frame.t + 1e-9 < from {
+    let before = move |t: f64| t + 1e-9 < from;
+    // The shot-cut check, on the decoding thread, sees the frames the tracking does.
+    let mut cuts = CutDetector::new();
+    let frames = reader.decode_ahead(8, move |frame| {
+        (!before(frame.t)).then(|| cuts.push(&frame.rgb, frame.width, frame.height))
+    })?;
+    for item in frames {
+        let (frame, change) = item?;
+        let Some(change) = change else {
             continue;
-        }
+        };
         if frame.t > to + 1e-9 {
             break;
         }
-        let change = cuts.push(&frame.rgb, frame.width, frame.height);
         if change.cut && !current.frames.is_empty() {
             match opts.cuts {
                 Cuts::Fail => {

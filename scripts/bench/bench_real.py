@@ -1,7 +1,7 @@
 """How `vti track` follows real footage: the shared real sequences against their ground truth.
 
 Usage: .deps/venv/bin/python scripts/bench/bench_real.py [--vti BIN] [--real DIR] [--only NAME]
-       [--clips DIR] [--out DIR] [--final]
+       [--clips DIR] [--out DIR] [--final] [--modes mono,depth] [--sample FPS]
 
 Each sequence is tracked from its video alone (monocular) and, where it has depth maps, with them,
 given its published intrinsics and lens distortion; then `vti eval trajectory` scores the path
@@ -115,6 +115,8 @@ def main():
     ap.add_argument("--out", default=str(ROOT / "target/bench-real"))
     ap.add_argument("--final", action="store_true")
     ap.add_argument("--modes", default="mono,depth")
+    ap.add_argument("--sample", type=float, default=None,
+                    help="sample the tuning sequences at this rate instead of 10 fps (1: as sparse as fr3)")
     ap.add_argument("--ignore-distortion", action="store_true", help="as vti did before it had lens models")
     a = ap.parse_args()
     real, out = Path(a.real), Path(a.out)
@@ -128,7 +130,8 @@ def main():
         for mode in a.modes.split(","):
             if mode == "depth" and "depth" not in s:
                 continue
-            args = ["--intrinsics", s["intrinsics"], "--fps", str(s.get("sample", 10))]
+            rate = s.get("sample", 10) if s.get("final") or a.sample is None else a.sample
+            args = ["--intrinsics", s["intrinsics"], "--fps", str(rate)]
             if "distortion" in s and not a.ignore_distortion:
                 args += ["--distortion", s["distortion"]]
             if mode == "depth":

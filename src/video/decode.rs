@@ -263,19 +263,25 @@ fn rotate(rgb: &[u8], w: usize, h: usize, cw: u32) -> Vec<u8> {
 
 impl Reader {
     /// The frames, decoded on a thread of their own up to `ahead` frames before the caller takes
-    /// them: decoding is a fifth of `vti track`'s work, and it then runs beside the tracking.
+    /// them, each with what `with` makes of it on that thread: decoding is a fifth of `vti
+    /// track`'s work and the shot-cut check a tenth, and both then run beside the tracking.
     /// The thread ends when the frames end or the iterator is dropped.
-    pub fn decode_ahead(
+    pub fn decode_ahead<T: Send + 'static>(
         self,
         ahead: usize,
-    ) -> Result<std::sync::mpsc::IntoIter<Result<Frame, VideoError>>, VideoError> {
+        mut with: impl FnMut(&Frame) -> T + Send + 'static,
+    ) -> Result<std::sync::mpsc::IntoIter<Result<(Frame, T), VideoError>>, VideoError> {
         let path = self.path.clone();
         let (sender, frames) = std::sync::mpsc::sync_channel(ahead);
         std::thread::Builder::new()
             .name("decode".into())
             .spawn(move || {
                 for frame in self {
-                    if sender.send(frame).is_err() {
+                    let item = frame.map(|f| {
+                        let made = with(&f);
+                        (f, made)
+                    });
+                    if sender.send(item).is_err() {
                         break;
                     }
                 }

@@ -34,7 +34,11 @@ impl Reader {
     }
 
     /// Never called.
-    pub fn decode_ahead(self, _: usize) -> Result<std::vec::IntoIter<Result<Frame, VideoError>>, VideoError> {
+    pub fn decode_ahead<T>(
+        self,
+        _: usize,
+        _: impl FnMut(&Frame) -> T,
+    ) -> Result<std::vec::IntoIter<Result<(Frame, T), VideoError>>, VideoError> {
         match self {}
     }
 }

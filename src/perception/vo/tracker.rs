@@ -41,6 +41,12 @@ pub fn opencv_version() -> String {
 /// end of a long one to the walking-speed prior.
 const FLOOR_BASELINE: f64 = 0.3;
 
+/// Frames further apart than this (seconds: sampled at under about 7 fps) whose optical flow
+/// loses most tracks are searched again from the whole image's shift. At 10 fps the synthetic
+/// tours' turns lose most tracks too, but searching again there helped two of five and cost
+/// three a few degrees; at 5 and 2 fps it helped four and five of them.
+const FAR_APART_S: f64 = 0.15;
+
 /// The fastest walk, m/s, an estimate may show before it is taken for a bad fit: a brisk walk is
 /// 1.4–1.5 m/s, and a lower bound (it was 1.2) cut the floor's lengths of such walks short.
 const FASTEST_WALK: f64 = 2.0;
@@ -118,8 +124,10 @@ pub struct Odometry {
     opts: Options,
     k: Mat,
     keyframe: Option<Keyframe>,
-    /// The previous frame, and where each keyframe corner is in it (`None`: lost).
+    /// The previous frame, its image pyramid, and where each keyframe corner is in it
+    /// (`None`: lost).
     previous: Mat,
+    previous_pyramid: Vector<Mat>,
     tracks: Vec<Option<Point2f>>,
     /// The previous frame's pose and time.
     last: Motion,
@@ -129,6 +137,28 @@ pub struct Odometry {
     /// Walking speeds the floor measured lately, m/s: the pace the walking-speed prior takes
     /// once there are a few, instead of the assumed one.
     pace: std::collections::VecDeque<f64>,
+}
+
+/// The optical flow's search window (pixels) and the pyramid levels above the frame.
+const LK_WINDOW: i32 = 21;
+const LK_LEVELS: i32 = 3;
+
+/// The image pyramid that optical flow tracks corners on. Each frame's is built once and used
+/// three times (the flow into it, back from it, and on to the next frame): left to OpenCV, each
+/// call rebuilt both pyramids.
+fn pyramid(image: &Mat) -> Result<Vector<Mat>, VoError> {
+    let mut levels = Vector::<Mat>::new();
+    opencv::video::build_optical_flow_pyramid(
+        image,
+        &mut levels,
+        Size::new(LK_WINDOW, LK_WINDOW),
+        LK_LEVELS,
+        false,
+        core::BORDER_REFLECT_101,
+        core::BORDER_CONSTANT,
+        true,
+    )?;
+    Ok(levels)
 }
 
 fn gray(rgb: &[u8], w: u32, h: u32) -> Result<Mat, VoError> {
@@ -155,6 +185,12 @@ fn turn_deg(r: &Rotation3<f64>) -> f64 {
         .clamp(-1.0, 1.0)
         .acos()
         .to_degrees()
+}
+
+/// The length of pixel offset (dx, dy). (`hypot`, which guards against overflow that pixel
+/// offsets never reach, is several times slower, and this runs for every track in every fit.)
+fn distance(dx: f64, dy: f64) -> f64 {
+    (dx * dx + dy * dy).sqrt()
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
@@ -235,6 +271,7 @@ impl Odometry {
             k,
             keyframe: None,
             previous: Mat::default(),
+            previous_pyramid: Vector::new(),
             tracks: Vec::new(),
             last: Motion::identity(),
             last_t: 0.0,
@@ -256,12 +293,13 @@ impl Odometry {
             )));
         }
         let image = gray(rgb, w, h)?;
+        let pyramid = pyramid(&image)?;
         if self.keyframe.is_none() {
-            self.start_keyframe(&image, depth, Motion::identity(), t, false)?;
+            self.start_keyframe(&image, pyramid, depth, Motion::identity(), t, false)?;
             self.last_t = t;
             return Ok(self.estimate(Method::Keyframe));
         }
-        self.follow(&image, t)?;
+        self.follow(&image, &pyramid, t)?;
         let (mut motion, mut method) = self.relative(t)?;
         if method == Method::Floor && motion.t.norm() > 0.05 && self.moving > 0.2 {
             if self.pace.len() == 30 {
@@ -318,6 +356,7 @@ impl Odometry {
         {
             self.start_keyframe(
                 &image,
+                pyramid,
                 depth,
                 world,
                 t,
@@ -326,6 +365,7 @@ impl Odometry {
             )?;
         } else {
             self.previous = image;
+            self.previous_pyramid = pyramid;
         }
         Ok(est)
     }
@@ -363,6 +403,7 @@ impl Odometry {
     fn start_keyframe(
         &mut self,
         image: &Mat,
+        pyramid: Vector<Mat>,
         depth: Option<&[f32]>,
         world: Motion,
         t: f64,
@@ -419,13 +460,14 @@ impl Odometry {
             t,
         });
         self.previous = image.clone();
+        self.previous_pyramid = pyramid;
         self.moving = 0.0;
         self.last = world;
         Ok(())
     }
 
-    /// Moves every live track from the previous frame into `image`.
-    fn follow(&mut self, image: &Mat, t: f64) -> Result<(), VoError> {
+    /// Moves every live track from the previous frame into `image` (its pyramid: `pyramid`).
+    fn follow(&mut self, image: &Mat, pyramid: &Vector<Mat>, t: f64) -> Result<(), VoError> {
         let live: Vec<usize> = (0..self.tracks.len())
             .filter(|&i| self.tracks[i].is_some())
             .collect();
@@ -433,11 +475,61 @@ impl Odometry {
             return Ok(());
         }
         let from: Vector<Point2f> = live.iter().filter_map(|&i| self.tracks[i]).collect();
-        let lk = |a: &Mat,
-                  b: &Mat,
-                  pts: &Vector<Point2f>|
+        let mut found = self.flow(pyramid, &from, None)?;
+        // Frames far apart (a time-lapse, a video sampled at a frame a second) move the view
+        // further than optical flow searches, about 40 pixels on its pyramid. When most tracks
+        // are lost, they are looked for again from where the whole image's shift puts them.
+        let kept = |f: &[Option<Point2f>]| f.iter().flatten().count();
+        if t - self.last_t > FAR_APART_S
+            && 2 * kept(&found) < live.len()
+            && let Some(d) = self.image_shift(image)?
+            && distance(d.x, d.y) > 10.0
+        {
+            let again = self.flow(pyramid, &from, Some(d))?;
+            if kept(&again) > kept(&found) {
+                found = again;
+            }
+        }
+        let mut moved = Vec::with_capacity(live.len());
+        for ((&i, p), q) in live.iter().zip(from.iter()).zip(found) {
+            self.tracks[i] = q;
+            if let Some(q) = q {
+                moved.push(distance((q.x - p.x) as f64, (q.y - p.y) as f64));
+            }
+        }
+        // A view that did not change is a camera that stood still.
+        if median(moved).unwrap_or(0.0) > 0.3 * (self.camera.width as f64 / 640.0).max(1.0) {
+            self.moving += (t - self.last_t).max(0.0);
+        }
+        Ok(())
+    }
+
+    /// Where the corners `from` of the previous frame are in the frame of pyramid `image`, by
+    /// pyramidal Lucas-Kanade forward and back (`None`: lost, outside the frame, or not found
+    /// again where it started), searching from `from` moved by `shift` if given.
+    fn flow(
+        &self,
+        image: &Vector<Mat>,
+        from: &Vector<Point2f>,
+        shift: Option<core::Point2d>,
+    ) -> Result<Vec<Option<Point2f>>, VoError> {
+        let moved = |pts: &Vector<Point2f>, sign: f64| -> Vector<Point2f> {
+            let d = shift.unwrap_or_default();
+            pts.iter()
+                .map(|p| Point2f::new(p.x + (sign * d.x) as f32, p.y + (sign * d.y) as f32))
+                .collect()
+        };
+        let flags = if shift.is_some() {
+            opencv::video::OPTFLOW_USE_INITIAL_FLOW
+        } else {
+            0
+        };
+        let lk = |a: &Vector<Mat>,
+                  b: &Vector<Mat>,
+                  pts: &Vector<Point2f>,
+                  sign: f64|
          -> Result<(Vector<Point2f>, Vector<u8>), VoError> {
-            let mut to = Vector::<Point2f>::new();
+            let mut to = moved(pts, sign);
             let mut status = Vector::<u8>::new();
             let mut err = Vector::<f32>::new();
             opencv::video::calc_optical_flow_pyr_lk(
@@ -447,46 +539,48 @@ impl Odometry {
                 &mut to,
                 &mut status,
                 &mut err,
-                Size::new(21, 21),
-                3,
+                Size::new(LK_WINDOW, LK_WINDOW),
+                LK_LEVELS,
                 TermCriteria::new(core::TermCriteria_COUNT + core::TermCriteria_EPS, 30, 0.01)?,
-                0,
+                flags,
                 1e-4,
             )?;
             Ok((to, status))
         };
-        let (to, ok) = lk(&self.previous, image, &from)?;
-        let (back, ok_back) = lk(image, &self.previous, &to)?;
+        let (to, ok) = lk(&self.previous_pyramid, image, from, 1.0)?;
+        let (back, ok_back) = lk(image, &self.previous_pyramid, &to, -1.0)?;
         let (w, h) = (self.camera.width as f32, self.camera.height as f32);
-        let mut moved = Vec::with_capacity(live.len());
-        for (k, &i) in live.iter().enumerate() {
+        let mut found = Vec::with_capacity(from.len());
+        for k in 0..from.len() {
             let (p, q, r) = (from.get(k)?, to.get(k)?, back.get(k)?);
             let inside = q.x >= 0.0 && q.y >= 0.0 && q.x < w && q.y < h;
             let consistent = (p.x - r.x).hypot(p.y - r.y) < 1.0;
-            self.tracks[i] =
-                (ok.get(k)? == 1 && ok_back.get(k)? == 1 && inside && consistent).then_some(q);
-            if self.tracks[i].is_some() {
-                moved.push(((q.x - p.x) as f64).hypot((q.y - p.y) as f64));
-            }
+            found.push(
+                (ok.get(k)? == 1 && ok_back.get(k)? == 1 && inside && consistent).then_some(q),
+            );
         }
-        // A view that did not change is a camera that stood still.
-        if median(moved).unwrap_or(0.0) > 0.3 * (w as f64 / 640.0).max(1.0) {
-            self.moving += (t - self.last_t).max(0.0);
-        }
-        Ok(())
+        Ok(found)
     }
 
-    /// The rotation from the previous frame to `image` (OpenCV convention) if the whole image
-    /// moved sideways: a turn about the vertical axis by the angle the shift subtends.
-    fn image_turn(&self, image: &Mat) -> Result<Option<Rotation3<f64>>, VoError> {
+    /// How far the whole previous frame moved into `image` (pixels), by phase correlation;
+    /// `None` when its peak is weak (a blank view, or a view that changed).
+    fn image_shift(&self, image: &Mat) -> Result<Option<core::Point2d>, VoError> {
         let (mut a, mut b, mut window) = (Mat::default(), Mat::default(), Mat::default());
         self.previous.convert_to(&mut a, core::CV_32F, 1.0, 0.0)?;
         image.convert_to(&mut b, core::CV_32F, 1.0, 0.0)?;
         opencv::imgproc::create_hanning_window(&mut window, a.size()?, core::CV_32F)?;
         let mut response = 0.0;
         let d = opencv::imgproc::phase_correlate(&a, &b, &window, Some(&mut response))?;
-        // A weak peak is no shift at all (a blank view, or a view that changed).
-        if !(response >= 0.05 && d.x.is_finite()) || d.x.abs() > 0.3 * self.camera.width as f64 {
+        Ok((response >= 0.05 && d.x.is_finite() && d.y.is_finite()).then_some(d))
+    }
+
+    /// The rotation from the previous frame to `image` (OpenCV convention) if the whole image
+    /// moved sideways: a turn about the vertical axis by the angle the shift subtends.
+    fn image_turn(&self, image: &Mat) -> Result<Option<Rotation3<f64>>, VoError> {
+        let Some(d) = self.image_shift(image)? else {
+            return Ok(None);
+        };
+        if d.x.abs() > 0.3 * self.camera.width as f64 {
             return Ok(None);
         }
         let angle = (d.x / self.camera.fx).atan();
@@ -818,7 +912,7 @@ impl Odometry {
                     None => m.r * x,
                 };
                 let (u, v) = (c.cx + c.fx * y.x / y.z, c.cy + c.fy * y.y / y.z);
-                (u - p.2.x as f64).hypot(v - p.2.y as f64)
+                distance(u - p.2.x as f64, v - p.2.y as f64)
             })
             .collect()
     }
@@ -1112,7 +1206,7 @@ impl Odometry {
             if y.z <= 1e-6 {
                 return f64::INFINITY;
             }
-            (c.fx * (y.x / y.z - q[0])).hypot(c.fy * (y.y / y.z - q[1]))
+            distance(c.fx * (y.x / y.z - q[0]), c.fy * (y.y / y.z - q[1]))
         };
         let on_floor = |floor: &[(Vector3<f64>, [f64; 2])], t: &Vector3<f64>| {
             floor.iter().filter(|f| error(f, t) < tolerance).count()
@@ -1283,9 +1377,7 @@ impl Odometry {
             if y.z <= 1e-6 {
                 return tolerance;
             }
-            (c.fx * (y.x / y.z - q[0]))
-                .hypot(c.fy * (y.y / y.z - q[1]))
-                .min(tolerance)
+            distance(c.fx * (y.x / y.z - q[0]), c.fy * (y.y / y.z - q[1])).min(tolerance)
         };
         let cost = |t: &Vector3<f64>| points.iter().map(|p| error(p, t).powi(2)).sum::<f64>();
         let Some(mut t) = fit_level(points, &mut (0..points.len()), level) else {
@@ -1549,6 +1641,46 @@ mod synthetic {
             "{:?}",
             e.pose.t
         );
+    }
+
+    /// Frames half a second apart, a camera turning on the spot at 40–60° a second (20–30°
+    /// between frames, far more than optical flow searches): the tracks are looked for again
+    /// from where the whole image's shift puts them, and the turns add up to the true heading.
+    /// Rooms, fields of view (60–90°), sizes and turning speeds vary.
+    #[test]
+    fn frames_far_apart_are_followed_through_a_turn() {
+        let mut off = Vec::new();
+        for seed in 1..=6u64 {
+            let (w, h) = [(320, 240), (480, 360), (400, 300)][seed as usize % 3];
+            let hfov = [60.0, 75.0, 90.0][(seed as usize / 2) % 3];
+            let actions: &[u8] =
+                [&[2, 2, 3, 2][..], &[3, 3, 2, 3], &[2, 3, 3, 3]][seed as usize % 3];
+            let t = Tour::new(Spec {
+                camera: Camera::from_hfov(w, h, hfov).unwrap(),
+                fps: 2,
+                motion: Walk {
+                    turn_dps: [40.0, 50.0, 60.0][seed as usize % 3],
+                    ..Walk::default()
+                },
+                ..tour(actions, seed).spec
+            })
+            .unwrap();
+            let mut vo = Odometry::new(t.spec.camera, Options::default()).unwrap();
+            let mut last = None;
+            for k in 0..t.frames.len() {
+                let v = t.render(k);
+                last = Some(vo.push(&v.rgb, None, t.frames[k].t).unwrap());
+            }
+            let truth = relative(&t, t.frames.len() - 1).2;
+            let got = last.unwrap().pose.yaw().to_degrees();
+            let e = crate::geometry::wrap_degrees(got - truth);
+            if e.abs() > 5.0 {
+                off.push(format!(
+                    "seed {seed} ({w}x{h}, {hfov}°): {got:+.1}° of {truth:+.1}°"
+                ));
+            }
+        }
+        assert!(off.is_empty(), "{off:?}");
     }
 
     /// A hand-held camera stepping sideways (left or right, 0.2–0.4 m/s) is tracked in the
