@@ -9,10 +9,14 @@ Usage: .deps/venv/bin/python scripts/bench/records.py COMMAND ARGS...
                           one line comparing `vti track`'s actions (GOT) with the true ones
                           (TRUTH), with its speed (DURATION s of video in WALL s) and peak
                           memory (RSS KiB)
+  heading-error GT_JSON POSES
+                          the heading error of `vti track --poses` against a synthetic tour's
+                          truth over the frames: mean / median / max / final, degrees
 """
 
 import argparse
 import json
+import math
 
 
 def duration(args):
@@ -54,6 +58,33 @@ def track_report(args):
           f"({100 * (g.count(1) / t.count(1) - 1):+.0f}%), turns {events(g)} vs true {events(t)}")
 
 
+def yaw_deg(q):
+    """The heading (about y, y up) of quaternion [x, y, z, w], degrees."""
+    x, y, z, w = q
+    return math.degrees(math.atan2(2 * (w * y + x * z), 1 - 2 * (x * x + y * y)))
+
+
+def wrap(a):
+    return (a + 180) % 360 - 180
+
+
+def heading_error(args):
+    frames = json.load(open(args.gt))["frames"]
+    y0 = yaw_deg(frames[0]["pose"]["q"])
+    truth = {round(f["t"], 3): wrap(yaw_deg(f["pose"]["q"]) - y0) for f in frames}
+    errors = []
+    for line in open(args.poses):
+        p = json.loads(line)
+        t = round(p["t"], 3)
+        if t in truth:
+            errors.append(abs(wrap(yaw_deg(p["pose"]["q"]) - truth[t])))
+    if not errors:
+        raise SystemExit(f"records.py: no pose in {args.poses} at a time of {args.gt}")
+    final = errors[-1]
+    errors.sort()
+    print(f"{sum(errors) / len(errors):.1f} / {errors[len(errors) // 2]:.1f} / {errors[-1]:.1f} / {final:.1f}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -70,6 +101,10 @@ def main():
     for name in ("truth", "got", "mode", "duration", "wall", "rss"):
         p.add_argument(name, metavar=name.upper())
     p.set_defaults(run=track_report)
+    p = sub.add_parser("heading-error", help="`vti track --poses` headings against a tour's truth")
+    p.add_argument("gt", metavar="GT_JSON")
+    p.add_argument("poses", metavar="POSES")
+    p.set_defaults(run=heading_error)
     args = ap.parse_args()
     args.run(args)
 
