@@ -30,6 +30,8 @@ use crate::geometry::Pose;
 // The tracker itself is OpenCV's, so it is in builds with the `video` feature only; a build
 // without it has an `Odometry` that cannot be made and says which feature it needs.
 #[cfg(feature = "video")]
+pub mod essential;
+#[cfg(feature = "video")]
 mod tracker;
 #[cfg(feature = "video")]
 pub use tracker::{Odometry, opencv_version};

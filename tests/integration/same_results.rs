@@ -17,6 +17,9 @@
 //! walking-speed prior's pace began to be taken in any direction and at the keyframe's height
 //! (issue 32): the path's height, which climbed 0.14 m, stays at the floor's, and with it the
 //! events' `rise_m` and one keyframe's prompt; the events' steps and the instruction stayed.
+//! They were written again when the essential matrix's RANSAC became vti's own (issue 32: the
+//! same samples as OpenCV's, more precise roots): poses moved by a tenth of a millimetre or less,
+//! one frame's scale and one keyframe's prompt with them; the events and the instruction stayed.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -4,7 +4,7 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 use opencv::core::{self, Mat, Point2f, Point3f, Size, TermCriteria, Vector};
 use opencv::prelude::*;
 
-use super::{Estimate, Method, Motion, Options, VoError, nearest_rotation, to_pose};
+use super::{Estimate, Method, Motion, Options, VoError, essential, nearest_rotation, to_pose};
 use crate::geometry::Camera;
 
 impl Motion {
@@ -1071,22 +1071,29 @@ impl Odometry {
         if pairs.len() < 30 {
             return Ok(None);
         }
+        let c = &self.camera;
+        let xy = |p: Point2f| [p.x as f64, p.y as f64];
+        let (a, b): (Vec<_>, Vec<_>) = pairs.iter().map(|p| (xy(p.1), xy(p.2))).unzip();
+        let k = essential::Intrinsics {
+            fx: c.fx,
+            fy: c.fy,
+            cx: c.cx,
+            cy: c.cy,
+        };
+        let Some(found) = essential::find(&a, &b, k, 0.999, 1.0, 1000) else {
+            return Ok(None);
+        };
+        let e = Mat::from_slice_2d(&[
+            [found.e[(0, 0)], found.e[(0, 1)], found.e[(0, 2)]],
+            [found.e[(1, 0)], found.e[(1, 1)], found.e[(1, 2)]],
+            [found.e[(2, 0)], found.e[(2, 1)], found.e[(2, 2)]],
+        ])?;
+        let agree: Vec<u8> = found.inlier.iter().map(|&i| i as u8).collect();
+        let mut mask = Mat::from_slice(&agree)?.t()?.to_mat()?;
+        // Which of the four motions the matrix allows puts the corners in front of both
+        // cameras: OpenCV's cheirality check.
         let p1: Vector<Point2f> = pairs.iter().map(|p| p.1).collect();
         let p2: Vector<Point2f> = pairs.iter().map(|p| p.2).collect();
-        let mut mask = Mat::default();
-        let e = opencv::calib3d::find_essential_mat(
-            &p1,
-            &p2,
-            &self.k,
-            opencv::calib3d::RANSAC,
-            0.999,
-            1.0,
-            1000,
-            &mut mask,
-        )?;
-        if e.rows() != 3 || e.cols() != 3 {
-            return Ok(None);
-        }
         let (mut rm, mut tm) = (Mat::default(), Mat::default());
         let good = opencv::calib3d::recover_pose_estimated(
             &e, &p1, &p2, &self.k, &mut rm, &mut tm, &mut mask,
