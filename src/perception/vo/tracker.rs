@@ -137,6 +137,69 @@ pub struct Odometry {
     /// Walking speeds the floor measured lately, m/s: the pace the walking-speed prior takes
     /// once there are a few, instead of the assumed one.
     pace: std::collections::VecDeque<f64>,
+    overlay: Overlay,
+}
+
+/// What is drawn over the picture and stays put on screen while the camera moves: a channel's
+/// logo, subtitles, a timestamp. Its corners stay where they were to the pixel, and a camera
+/// that walks or turns behind it was taken for a still one filming a mover. Found per pixel:
+/// textured (its neighbours differ) and unchanged over frames in which the view slid as one,
+/// as in a turn (see [`Odometry::follow`]). A still camera's background is never taken for one:
+/// a mover in front of it moves the tracks in a few places only.
+struct Overlay {
+    width: usize,
+    /// Per pixel, the frames in a row in which it stayed textured and unchanged while the view
+    /// slid, and its value when that began (a pixel that drifts slowly is no overlay's).
+    still: Vec<u8>,
+    anchor: Vec<u8>,
+}
+
+/// Grey levels by which a pixel must change to count as changed (compression noise is 2–4).
+const CHANGED: u8 = 8;
+/// The frames in a row after which a textured pixel that stays put is an overlay's.
+const OVERLAY_FRAMES: u8 = 8;
+
+impl Overlay {
+    fn new(width: usize, height: usize) -> Overlay {
+        Overlay {
+            width,
+            still: vec![0; width * height],
+            anchor: vec![0; width * height],
+        }
+    }
+
+    /// Takes the next frame `now` after `before` (grey, row by row); `moving`: whether the
+    /// camera moved between them.
+    fn update(&mut self, before: &[u8], now: &[u8], moving: bool) {
+        let w = self.width;
+        if before.len() != now.len() || now.len() != self.still.len() || w < 3 {
+            return;
+        }
+        for i in w + 1..now.len() - w - 1 {
+            if before[i].abs_diff(now[i]) > CHANGED || self.anchor[i].abs_diff(now[i]) > CHANGED {
+                self.still[i] = 0;
+                self.anchor[i] = now[i];
+            } else if moving {
+                let texture =
+                    now[i + 1].abs_diff(now[i - 1]) as u16 + now[i + w].abs_diff(now[i - w]) as u16;
+                if texture >= 100 {
+                    self.still[i] = self.still[i].saturating_add(1);
+                }
+            }
+        }
+    }
+
+    /// Whether point `p` lies on or next to (within 8 pixels of) an overlay.
+    fn covers(&self, p: Point2f) -> bool {
+        let w = self.width as i64;
+        let h = (self.still.len() / self.width.max(1)) as i64;
+        let (x, y) = (p.x.round() as i64, p.y.round() as i64);
+        (y - 8..=y + 8).filter(|v| (0..h).contains(v)).any(|v| {
+            (x - 8..=x + 8)
+                .filter(|u| (0..w).contains(u))
+                .any(|u| self.still[(v * w + u) as usize] >= OVERLAY_FRAMES)
+        })
+    }
 }
 
 /// The optical flow's search window (pixels) and the pyramid levels above the frame.
@@ -277,6 +340,7 @@ impl Odometry {
             last_t: 0.0,
             moving: 0.0,
             pace: std::collections::VecDeque::new(),
+            overlay: Overlay::new(camera.width as usize, camera.height as usize),
         })
     }
 
@@ -299,7 +363,11 @@ impl Odometry {
             self.last_t = t;
             return Ok(self.estimate(Method::Keyframe));
         }
-        self.follow(&image, &pyramid, t)?;
+        // Overlays are looked for only while the whole view slides (a turn): a walk ahead
+        // leaves the point it heads for in place, as an overlay stays.
+        let moving = self.follow(&image, &pyramid, t)?;
+        self.overlay
+            .update(self.previous.data_bytes()?, image.data_bytes()?, moving);
         let (mut motion, mut method) = self.relative(t)?;
         if method == Method::Floor && motion.t.norm() > 0.05 && self.moving > 0.2 {
             if self.pace.len() == 30 {
@@ -423,7 +491,10 @@ impl Odometry {
             false,
             0.04,
         )?;
-        let points: Vec<Point2f> = corners.to_vec();
+        let points: Vec<Point2f> = corners
+            .iter()
+            .filter(|&p| !self.overlay.covers(p))
+            .collect();
         let (w, h) = (self.camera.width as i64, self.camera.height as i64);
         // Without depth, a keyframe taken during a walk is turned level (its heading kept, the
         // pitch and roll the chained estimates drifted into dropped): the floor it measures
@@ -466,13 +537,14 @@ impl Odometry {
         Ok(())
     }
 
-    /// Moves every live track from the previous frame into `image` (its pyramid: `pyramid`).
-    fn follow(&mut self, image: &Mat, pyramid: &Vector<Mat>, t: f64) -> Result<(), VoError> {
+    /// Moves every live track from the previous frame into `image` (its pyramid: `pyramid`),
+    /// dropping those on an overlay; whether the whole view slid (to look for overlays in).
+    fn follow(&mut self, image: &Mat, pyramid: &Vector<Mat>, t: f64) -> Result<bool, VoError> {
         let live: Vec<usize> = (0..self.tracks.len())
             .filter(|&i| self.tracks[i].is_some())
             .collect();
         if live.is_empty() {
-            return Ok(());
+            return Ok(false);
         }
         let from: Vector<Point2f> = live.iter().filter_map(|&i| self.tracks[i]).collect();
         let mut found = self.flow(pyramid, &from, None)?;
@@ -491,17 +563,40 @@ impl Odometry {
             }
         }
         let mut moved = Vec::with_capacity(live.len());
+        let mut cells = [(0usize, 0usize); 16];
+        let px = (self.camera.width as f64 / 640.0).max(1.0);
+        let (mut sum, mut length) = ((0.0, 0.0), 0.0);
         for ((&i, p), q) in live.iter().zip(from.iter()).zip(found) {
+            if let Some(q) = q {
+                let (dx, dy) = ((q.x - p.x) as f64, (q.y - p.y) as f64);
+                let d = distance(dx, dy);
+                let c = &mut cells[self.cell(q)];
+                c.0 += 1;
+                c.1 += (d > px) as usize;
+                if d > 2.0 * px {
+                    sum = (sum.0 + dx, sum.1 + dy);
+                    length += d;
+                }
+            }
+            let q = q.filter(|&q| !self.overlay.covers(q));
             self.tracks[i] = q;
             if let Some(q) = q {
                 moved.push(distance((q.x - p.x) as f64, (q.y - p.y) as f64));
             }
         }
         // A view that did not change is a camera that stood still.
-        if median(moved).unwrap_or(0.0) > 0.3 * (self.camera.width as f64 / 640.0).max(1.0) {
+        if median(moved).unwrap_or(0.0) > 0.3 * px {
             self.moving += (t - self.last_t).max(0.0);
         }
-        Ok(())
+        // The camera moved when the tracks moved by a pixel or more over most of the image: a
+        // mover in front of a still camera moves those in a few cells only. (Counted over the
+        // cells, not the pixels: a walk through a plain room changes only a fifth of them.)
+        // And only while the view slides as one (a turn): a walk ahead leaves the point it heads
+        // for in place, as an overlay stays, and moves the rest outwards, every way.
+        let occupied = cells.iter().filter(|c| c.0 >= 2).count();
+        let moving = cells.iter().filter(|c| c.0 >= 2 && 2 * c.1 >= c.0).count();
+        let slides = length > 0.0 && distance(sum.0, sum.1) >= 0.8 * length;
+        Ok(occupied >= 4 && 2 * moving >= occupied && slides)
     }
 
     /// Where the corners `from` of the previous frame are in the frame of pyramid `image`, by
@@ -1688,6 +1783,59 @@ mod synthetic {
             }
         }
         assert!(off.is_empty(), "{off:?}");
+    }
+
+    /// A turn and a walk filmed with a channel's logo and a line of subtitles drawn over them
+    /// (high-contrast marks that stay put on screen): the walk is found, not taken for a still
+    /// camera filming a mover. The overlay is learnt in the turn, where the whole view slides
+    /// under it.
+    #[test]
+    fn a_walk_under_a_logo_and_subtitles_is_found() {
+        let mut short = Vec::new();
+        for seed in 1..=3u64 {
+            let t = tour(&[3, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1], seed);
+            let (w, h) = (320usize, 240usize);
+            // A logo top right (white stripes on a dark box), and a line of subtitles at the
+            // bottom (white blocky letters outlined in black), as video editors draw them.
+            let letter = |x: usize, y: usize| {
+                (40..280).contains(&x)
+                    && (205..221).contains(&y)
+                    && (x / 5 * 7 + y / 4 * 3 + seed as usize) % 5 < 2
+            };
+            let paint = |x: usize, y: usize| -> Option<u8> {
+                if (250..310).contains(&x) && (12..36).contains(&y) {
+                    return Some(if (x / 4 + y / 6) % 2 == 0 { 250 } else { 30 });
+                }
+                if letter(x, y) {
+                    return Some(250);
+                }
+                let outline = [(x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)]
+                    .iter()
+                    .any(|&(u, v)| letter(u, v));
+                outline.then_some(10)
+            };
+            let mut vo = Odometry::new(t.spec.camera, Options::default()).unwrap();
+            let mut last = None;
+            for k in 0..t.frames.len() {
+                let mut v = t.render(k);
+                for y in 1..h - 1 {
+                    for x in 1..w - 1 {
+                        if let Some(g) = paint(x, y) {
+                            v.rgb[3 * (y * w + x)..3 * (y * w + x) + 3].fill(g);
+                        }
+                    }
+                }
+                last = Some(vo.push(&v.rgb, None, t.frames[k].t).unwrap());
+            }
+            let (x, z, _) = relative(&t, t.frames.len() - 1);
+            let truth = x.hypot(z);
+            let got = last.unwrap().pose.t;
+            let walked = got[0].hypot(got[2]);
+            if walked < 0.5 * truth {
+                short.push(format!("seed {seed}: {walked:.2} m of {truth:.2} m"));
+            }
+        }
+        assert!(short.is_empty(), "{short:?}");
     }
 
     /// A hand-held camera stepping sideways (left or right, 0.2–0.4 m/s) is tracked in the
