@@ -33,10 +33,11 @@ pub struct Intrinsics {
     pub cy: f64,
 }
 
-/// The essential matrix of pixel pairs `(p1[i], p2[i])` by RANSAC: samples of five drawn until
-/// one whose model `confidence` says no better one is likely to be drawn (at most `max_iters`);
-/// a pair agrees with a model when its Sampson distance is within `threshold` pixels. `None`
-/// with fewer than five pairs or when no sample gives a model.
+/// The essential matrix of pixel pairs `(p1[i], p2[i])` by RANSAC: samples of five are drawn
+/// until, with probability `confidence`, one of them was all inliers (at most `max_iters`); a
+/// pair agrees with a model when its Sampson distance is within `threshold` pixels. The model
+/// with the most agreeing pairs is kept, unrefined. `None` with fewer than five pairs or when no
+/// sample gives a model.
 pub fn find(
     p1: &[[f64; 2]],
     p2: &[[f64; 2]],
