@@ -196,36 +196,26 @@ const fn position<const N: usize>(list: &[[u8; 3]; N], e: [u8; 3]) -> usize {
     panic!("no such monomial");
 }
 
-/// Where the product of linear monomial i and linear monomial j is among [`QUADRATIC`], and of
-/// quadratic i and linear j among [`CUBIC`].
-const LL: [[usize; 4]; 4] = {
-    let mut t = [[0; 4]; 4];
+/// Where the product of monomial i of `left` and linear monomial j is among `among`.
+const fn products<const N: usize, const M: usize>(
+    left: &[[u8; 3]; N],
+    among: &[[u8; 3]; M],
+) -> [[usize; 4]; N] {
+    let mut t = [[0; 4]; N];
     let mut i = 0;
-    while i < 4 {
+    while i < N {
         let mut j = 0;
         while j < 4 {
-            let (a, b) = (LINEAR[i], LINEAR[j]);
-            t[i][j] = position(&QUADRATIC, [a[0] + b[0], a[1] + b[1], a[2] + b[2]]);
+            let (a, b) = (left[i], LINEAR[j]);
+            t[i][j] = position(among, [a[0] + b[0], a[1] + b[1], a[2] + b[2]]);
             j += 1;
         }
         i += 1;
     }
     t
-};
-const QL: [[usize; 4]; 10] = {
-    let mut t = [[0; 4]; 10];
-    let mut i = 0;
-    while i < 10 {
-        let mut j = 0;
-        while j < 4 {
-            let (a, b) = (QUADRATIC[i], LINEAR[j]);
-            t[i][j] = position(&CUBIC, [a[0] + b[0], a[1] + b[1], a[2] + b[2]]);
-            j += 1;
-        }
-        i += 1;
-    }
-    t
-};
+}
+const LL: [[usize; 4]; 4] = products(&LINEAR, &QUADRATIC);
+const QL: [[usize; 4]; 10] = products(&QUADRATIC, &CUBIC);
 
 type Linear = [f64; 4];
 type Quadratic = [f64; 10];
